@@ -15,7 +15,23 @@ from harness._version import __version__
 from harness.errors import HarnessError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-SUBCOMMANDS = ("run", "eval", "verify", "keygen", "nightly", "train", "experiment")
+SUBCOMMANDS = (
+    "run",
+    "eval",
+    "verify",
+    "replay",
+    "report",
+    "compare",
+    "plan",
+    "falsify",
+    "keygen",
+    "nightly",
+    "ledger",
+    "train",
+    "experiment",
+    "robot",
+    "retro",
+)
 
 #: Exit status for bad input or usage (argparse uses 2 as well).
 EXIT_USAGE = 2

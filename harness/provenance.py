@@ -1,0 +1,108 @@
+"""The identity of the code that produces evidence: a digest of the harness and backend sources.
+
+A verdict names the code that rolled the policy out and evaluated the rules, so that a run from an
+edited checkout cannot pass for one from the released code. The digest covers every ``.py`` file
+of the importable ``harness`` and ``backends`` packages (wherever they are installed), sorted by
+path relative to the package root; a checkout additionally reports whether its tree is dirty.
+
+>>> a = code_identity(); b = code_identity()
+>>> a.digest == b.digest and len(a.digest) == 64
+True
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import subprocess
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+__all__ = ["CODE_DIGEST_RULE", "CodeIdentity", "code_identity", "source_digest"]
+
+#: How the digest is computed, recorded beside it so a verifier can recompute it.
+CODE_DIGEST_RULE = (
+    "sha256 over lines '<sha256 of file bytes>  <package>/<relative path>\\n' for every *.py file "
+    "of the packages harness and backends, sorted by that path"
+)
+
+#: Packages whose sources are the code of record.
+PACKAGES = ("harness", "backends")
+
+
+@dataclass(frozen=True)
+class CodeIdentity:
+    """The digest of the sources, how many files it covers, and the checkout's state."""
+
+    digest: str
+    files: int
+    git_commit: str | None
+    dirty: bool | None  # None when the code is not in a git checkout
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "digest": self.digest,
+            "files": self.files,
+            "git_commit": self.git_commit,
+            "dirty": self.dirty,
+            "rule": CODE_DIGEST_RULE,
+        }
+
+
+def _package_root(name: str) -> Path | None:
+    spec = importlib.util.find_spec(name)
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
+def source_digest(roots: dict[str, Path]) -> tuple[str, int]:
+    """Digest (hex) and file count of the ``*.py`` files under each named root."""
+    lines: list[str] = []
+    for name, root in sorted(roots.items()):
+        for path in sorted(root.rglob("*.py")):
+            if "__pycache__" in path.parts:
+                continue
+            rel = f"{name}/{path.relative_to(root).as_posix()}"
+            lines.append(f"{hashlib.sha256(path.read_bytes()).hexdigest()}  {rel}\n")
+    lines.sort(key=lambda line: line.split("  ", 1)[1])
+    return hashlib.sha256("".join(lines).encode()).hexdigest(), len(lines)
+
+
+def _git(folder: Path, *args: str) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(folder), *args],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout if out.returncode == 0 else None
+
+
+@lru_cache(maxsize=1)
+def code_identity() -> CodeIdentity:
+    """The identity of the running code (computed once per process)."""
+    roots = {name: root for name in PACKAGES if (root := _package_root(name)) is not None}
+    digest, files = source_digest(roots)
+    harness_root = roots.get("harness")
+    commit = dirty = None
+    if harness_root is not None:
+        head = _git(harness_root, "rev-parse", "HEAD")
+        if head is not None:
+            commit = head.strip() or None
+            status = _git(harness_root, "status", "--porcelain", "--untracked-files=no", "--", ".")
+            top = _git(harness_root, "rev-parse", "--show-toplevel")
+            if status is not None and top is not None:
+                backends = roots.get("backends")
+                extra = (
+                    _git(backends, "status", "--porcelain", "--untracked-files=no", "--", ".")
+                    if backends is not None
+                    else ""
+                )
+                dirty = bool(status.strip() or (extra or "").strip())
+    return CodeIdentity(digest=digest, files=files, git_commit=commit, dirty=dirty)

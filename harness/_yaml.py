@@ -7,7 +7,10 @@ formats the same two departures from PyYAML's YAML 1.1 defaults:
 
 - only ``true``/``false`` (also ``True``/``TRUE``, ``False``/``FALSE``) are booleans, as in
   YAML 1.2, so a signal or parameter named ``on``, ``off``, ``yes`` or ``no`` stays a string;
-- a key given twice in one mapping is an error naming both lines, not "the last one wins".
+- a key given twice in one mapping is an error naming both lines, not "the last one wins";
+- a document may hold at most :data:`MAX_VALUES` values once its aliases are expanded, so an
+  alias bomb (a few lines of ``&a [*b, *b, ...]`` that expand to billions of values) stops at
+  once with the line of the alias instead of filling memory.
 
 Problems are :class:`YamlLoadError` values that carry their kind, key path and position; each
 format re-raises them as its own error (``RuleFileError``, ``CampaignError``) with its wording.
@@ -33,6 +36,7 @@ from typing import NamedTuple
 import yaml
 
 __all__ = [
+    "MAX_VALUES",
     "KeyPath",
     "Loader",
     "Position",
@@ -46,6 +50,10 @@ __all__ = [
 
 #: A key path: mapping keys (``str``) and list indices (``int``) from the document root.
 KeyPath = tuple[str | int, ...]
+
+#: Most values (scalars, lists, mappings) a document may expand to; rule and campaign files hold
+#: hundreds.
+MAX_VALUES = 200_000
 
 _BOOL = "tag:yaml.org,2002:bool"
 _MERGE = "tag:yaml.org,2002:merge"
@@ -77,6 +85,7 @@ class Problem(Enum):
     SYNTAX = "syntax"  #: not YAML, or a tag safe loading refuses
     DUPLICATE_KEY = "duplicate key"  #: a key given twice in one mapping
     NON_STRING_KEY = "non-string key"  #: a key that is not a plain string (``1:``, ``<<:``)
+    TOO_LARGE = "too large"  #: more than :data:`MAX_VALUES` values once aliases are expanded
 
 
 class YamlLoadError(ValueError):
@@ -286,8 +295,21 @@ class _Builder:
         self.positions: dict[KeyPath, Position] = {}
         self.nodes: dict[KeyPath, yaml.Node] = {}
         self._open: set[int] = set()  # collections being built: an alias to one is a cycle
+        self._values = 0
 
     def build(self, node: yaml.Node, path: KeyPath) -> object:
+        self._values += 1
+        if self._values > MAX_VALUES:
+            at = _start(node)
+            raise YamlLoadError(
+                Problem.TOO_LARGE,
+                f"the document expands to more than {MAX_VALUES} values (aliases repeated "
+                "inside aliases: an alias bomb?)",
+                source=self.source,
+                path=path,
+                line=at.line,
+                column=at.column,
+            )
         self.nodes[path] = node
         if not isinstance(node, yaml.MappingNode | yaml.SequenceNode):
             return self.loader.construct_object(node, deep=True)

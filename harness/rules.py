@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from harness._files import read_regular
 from harness._yaml import KeyPath, Problem, YamlDocument, YamlLoadError, format_key_path, load_yaml
 from harness.errors import RuleFileError, SpecError
 
@@ -385,7 +386,7 @@ def load_rules(path: str | os.PathLike[str]) -> RuleSet:
     """
     p = Path(path)
     try:
-        raw = p.read_bytes()
+        raw = read_regular(p, what="a rule file")
     except OSError as err:
         raise RuleFileError(f"cannot read rule file: {err.strerror or err}", source=str(p)) from err
     try:

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from harness._files import atomic_write
 from harness._lazy import require
 from harness.errors import PolicyError
 
@@ -258,9 +259,7 @@ def train(config: TrainConfig, *, progress: bool = True) -> TrainResult:
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         out = Path(config.out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.stem}.partial.zip")
-        model.save(str(tmp))
-        os.replace(tmp, out)
+        atomic_write(out, model.save)
     finally:
         env.close()
     return TrainResult(

@@ -16,6 +16,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from harness._files import read_regular
 from harness._yaml import (
     KeyPath,
     Problem,
@@ -49,9 +50,9 @@ def load_campaign(path: str | Path, overrides: Sequence[str] = ()) -> Campaign:
     """
     source = Path(path).expanduser().resolve()
     try:
-        raw = source.read_bytes()
+        raw = read_regular(source, what="a campaign file")
     except OSError as err:
-        raise CampaignError(f"{source}: cannot read campaign file: {err.strerror}") from err
+        raise CampaignError(f"{source}: cannot read campaign file: {err.strerror or err}") from err
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:

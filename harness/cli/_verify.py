@@ -48,7 +48,12 @@ def _canonical_form(path: Path) -> list[str]:
     payload (whitespace, key order) cannot change unnoticed either."""
     import json
 
-    raw = path.read_bytes()
+    from harness._files import read_regular
+
+    try:
+        raw = read_regular(path, what="a verdict")
+    except OSError:
+        return []  # verify_envelope gives the precise reason
     try:
         doc = json.loads(raw)
         expected = (json.dumps(doc, indent=2, sort_keys=True) + "\n").encode("utf-8")

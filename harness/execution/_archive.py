@@ -21,17 +21,16 @@ resume simply writes again.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from harness._files import atomic_write, file_sha256
 from harness.errors import ExecutionError, TraceError
 from harness.execution._types import RolloutResult, RolloutTask
 
@@ -59,29 +58,6 @@ MANIFEST_FORMAT = "rover-harness/manifest/v1"
 STATUS_FORMAT = "rover-harness/status/v1"
 
 
-def file_sha256(path: Path) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def render_json(doc: Mapping[str, Any]) -> bytes:
     """The bytes of every JSON file in a run directory: indented, key-sorted, one final newline.
 
@@ -92,7 +68,8 @@ def render_json(doc: Mapping[str, Any]) -> bytes:
 
 def atomic_write_json(path: Path, doc: Mapping[str, Any]) -> None:
     """Write ``doc`` with :func:`render_json`, atomically."""
-    _atomic_write_bytes(path, render_json(doc))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, render_json(doc))
 
 
 def incomplete_reason(result: RolloutResult) -> str:

@@ -19,7 +19,6 @@ import csv
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from harness._files import MAX_TRACE_BYTES, atomic_write, check_regular, read_regular
 from harness.errors import TraceError, TraceFileError
 from harness.traces._trace import MetaValue, Trace
 
@@ -117,14 +117,23 @@ def _read_one(path: Path, *, id_column: str, time_column: str) -> list[Trace]:
             f"{path}: unsupported trace file type {path.suffix!r}; expected one of "
             + ", ".join(sorted(readers))
         )
-    if not path.is_file():
-        raise TraceFileError(f"{path}: no such trace file")
+    _check_trace_file(path)
     try:
         return reader(path, id_column, time_column)
     except TraceFileError:
         raise
     except TraceError as err:
         raise TraceFileError(f"{path}: {err}") from err
+
+
+def _check_trace_file(path: Path) -> None:
+    """Refuse a missing trace file, a non-regular one (a FIFO, ``/dev/zero``) or a huge one."""
+    try:
+        check_regular(path, max_bytes=MAX_TRACE_BYTES, what="a trace file")
+    except FileNotFoundError as err:
+        raise TraceFileError(f"{path}: no such trace file") from err
+    except OSError as err:
+        raise TraceFileError(f"{path}: {err.strerror or err}") from err
 
 
 # --- CSV ---------------------------------------------------------------------------------------
@@ -320,10 +329,9 @@ def read_parquet(path: str | os.PathLike[str]) -> Trace:
     """
     p = Path(path)
     pa, pq = _pyarrow()
-    if not p.is_file():
-        raise TraceFileError(f"{p}: no such trace file")
+    _check_trace_file(p)
     try:
-        table = pq.read_table(p)
+        table = pq.read_table(pa.BufferReader(read_regular(p, max_bytes=MAX_TRACE_BYTES)))
     except (OSError, pa.ArrowException) as err:
         raise TraceFileError(f"{p}: cannot read Parquet: {err}") from err
     metadata = table.schema.metadata or {}
@@ -341,27 +349,9 @@ def read_parquet(path: str | os.PathLike[str]) -> Trace:
 
 
 def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Write through a temporary file in the same directory, fsync, then rename over ``path``."""
+    """:func:`harness._files.atomic_write`, creating the folder first."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        write(tmp)
-        with tmp.open("rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    try:
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    atomic_write(path, write)
 
 
 def _metadata_doc(trace: Trace) -> dict[str, object]:

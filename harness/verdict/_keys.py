@@ -6,7 +6,6 @@ SubjectPublicKeyInfo (``rover.pub``) — readable by cosign and openssl.
 
 from __future__ import annotations
 
-import contextlib
 import os
 from pathlib import Path
 from typing import NamedTuple
@@ -14,8 +13,9 @@ from typing import NamedTuple
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
+from harness._files import atomic_write
 from harness.errors import KeyFileError
-from harness.verdict._files import atomic_write
+from harness.verdict import _files
 
 __all__ = [
     "PRIVATE_KEY_NAME",
@@ -67,27 +67,17 @@ def write_private_key(path: Path, key: Ed25519PrivateKey, *, force: bool = False
     With ``force`` an existing file is replaced atomically by a fresh 0600 file.
     """
     data = _private_pem(key)
-    if force:
-        atomic_write(path, data, mode=0o600, what="private key", error=KeyFileError)
-        return
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        atomic_write(path, data, mode=0o600, exclusive=not force)
     except FileExistsError as err:
         raise KeyFileError(f"{path}: a key already exists; pass force to replace it") from err
     except OSError as err:
-        raise KeyFileError(f"{path}: cannot create private key file: {err.strerror}") from err
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-    except OSError as err:
-        with contextlib.suppress(OSError):
-            os.unlink(path)
-        raise KeyFileError(f"{path}: cannot write private key: {err.strerror}") from err
+        raise KeyFileError(f"{path}: cannot write private key: {err.strerror or err}") from err
 
 
 def write_public_key(path: Path, key: Ed25519PublicKey) -> None:
-    """Write a public key PEM atomically (mode 0644)."""
-    atomic_write(path, _public_pem(key), mode=0o644, what="public key", error=KeyFileError)
+    """Write a public key PEM atomically (0666 less the umask, like any file the user creates)."""
+    _files.atomic_write(path, _public_pem(key), what="public key", error=KeyFileError)
 
 
 def generate_keypair(directory: str | Path, *, force: bool = False) -> KeyPair:

@@ -38,5 +38,5 @@ def write_verdict(path: str | Path, envelope: EnvelopeJSON | Mapping[str, Any]) 
     """Write the envelope as indented JSON, atomically (a reader sees the old file or the new)."""
     target = Path(path)
     text = json.dumps(envelope, indent=2, sort_keys=True) + "\n"
-    atomic_write(target, text.encode("utf-8"), mode=0o644, what="verdict", error=VerificationError)
+    atomic_write(target, text.encode("utf-8"), what="verdict", error=VerificationError)
     return target

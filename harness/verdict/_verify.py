@@ -16,6 +16,7 @@ from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
+from harness._files import read_regular
 from harness.campaign import Requirement, canonical_json, rollout_seeds
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._decide import (
@@ -150,9 +151,10 @@ def verify_envelope(
     if isinstance(envelope_or_path, str | Path):
         source = str(envelope_or_path)
         try:
-            raw = Path(envelope_or_path).read_bytes()
+            raw = read_regular(envelope_or_path, what="a verdict")
         except OSError as err:
-            raise VerificationError(f"{source}: cannot read verdict: {err.strerror}") from err
+            reason = err.strerror or err
+            raise VerificationError(f"{source}: cannot read verdict: {reason}") from err
         data = _strict_json(raw, source)
     else:
         source, data = "envelope", envelope_or_path

@@ -1,0 +1,201 @@
+"""Files the harness writes and reads: one atomic write, and bounded reads of regular files.
+
+Every file rover-harness writes whole (traces, JSON documents, verdicts, keys, checkpoints,
+copies of campaign and rule files) goes through :func:`atomic_write`: a fresh temporary file
+beside the target (created ``O_EXCL`` with mode 0666 less the umask, like any file the user's
+tools create, unless a mode is given), its bytes ``fsync``ed, renamed over the target, and the
+directory ``fsync``ed, so that after a crash or power loss a reader finds the old file or the
+new one, never a part, and the rename itself is durable. Temporary files are named
+``.<name>.<random>.tmp`` (:func:`is_temporary`), so a resumed run can recognise and remove the
+ones a killed writer left.
+
+Every file the harness reads from a user or an archive (campaign and rule files, traces,
+verdicts) goes through :func:`read_regular`: a symlink to ``/dev/zero``, a FIFO or a device is
+refused before a byte is read, and so is a file larger than the format can sensibly be.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import hashlib
+import os
+import secrets
+import stat
+from collections.abc import Callable
+from pathlib import Path
+
+__all__ = [
+    "MAX_DOCUMENT_BYTES",
+    "MAX_TRACE_BYTES",
+    "NotRegularFileError",
+    "atomic_write",
+    "check_regular",
+    "file_sha256",
+    "fsync_directory",
+    "is_temporary",
+    "read_regular",
+]
+
+#: Largest campaign, rule or verdict file read (a real one is a few kB; a verdict with
+#: thousands of rollouts a few MB).
+MAX_DOCUMENT_BYTES = 64 << 20
+#: Largest trace file read (a rollout of 10^6 samples of 20 signals is ~160 MB).
+MAX_TRACE_BYTES = 1 << 30
+
+_TMP_SUFFIX = ".tmp"
+
+
+class NotRegularFileError(OSError):
+    """A path that should name a regular file names something else, or a file too large.
+
+    An ``OSError`` (``strerror`` says what was expected and found, ``filename`` is the path):
+    callers that turn unreadable files into their own errors (``CampaignError``,
+    ``TraceFileError``) catch it with the others.
+    """
+
+
+def check_regular(path: str | os.PathLike[str], *, max_bytes: int, what: str = "file") -> int:
+    """The size of ``path`` after checking it is a regular file of at most ``max_bytes``.
+
+    Symlinks are followed (a link to a regular file is fine); what they lead to must be a
+    regular file, not a device (``/dev/zero``), FIFO, socket or directory.
+
+    Raises:
+        FileNotFoundError: there is no such file.
+        NotRegularFileError: it is not a regular file, or is larger than ``max_bytes``.
+    """
+    st = os.stat(path)
+    _check_stat(path, st, max_bytes, what)
+    return st.st_size
+
+
+def _check_stat(
+    path: str | os.PathLike[str], st: os.stat_result, max_bytes: int, what: str
+) -> None:
+    if not stat.S_ISREG(st.st_mode):
+        found = f"expected {what} to be a regular file, found {_kind(st.st_mode)}"
+        raise NotRegularFileError(errno.EINVAL, found, os.fspath(path))
+    if st.st_size > max_bytes:
+        found = f"{what} is {st.st_size} bytes, more than the {max_bytes} accepted"
+        raise NotRegularFileError(errno.EFBIG, found, os.fspath(path))
+
+
+def read_regular(
+    path: str | os.PathLike[str], *, max_bytes: int = MAX_DOCUMENT_BYTES, what: str = "file"
+) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes`` (see :func:`check_regular`).
+
+    The file is opened without blocking (a FIFO swapped in after the check cannot hang the
+    read) and read at most ``max_bytes + 1`` bytes, so a file growing meanwhile is refused too.
+    """
+    check_regular(path, max_bytes=max_bytes, what=what)
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = _kind(st.st_mode)
+            raise NotRegularFileError(f"{path}: expected {what} to be a regular file, found {kind}")
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    finally:
+        os.close(fd)
+    if len(data) > max_bytes:
+        found = f"{what} is more than the {max_bytes} bytes accepted"
+        raise NotRegularFileError(errno.EFBIG, found, os.fspath(path))
+    return data
+
+
+def _kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "a special file"
+
+
+def is_temporary(name: str) -> bool:
+    """Whether a file name is one :func:`atomic_write` uses for its temporary files.
+
+    >>> is_temporary(".rollout-00003.parquet.1f2e3d4c5b6a.tmp"), is_temporary("rollout-1.parquet")
+    (True, False)
+    """
+    return name.startswith(".") and name.endswith(_TMP_SUFFIX)
+
+
+def fsync_directory(path: str | os.PathLike[str]) -> None:
+    """``fsync`` a directory, so the names created or renamed in it survive a crash."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write(
+    path: str | os.PathLike[str],
+    data: bytes | Callable[[Path], None],
+    *,
+    mode: int | None = None,
+    exclusive: bool = False,
+) -> None:
+    """Replace ``path`` atomically and durably with ``data`` (bytes, or a writer of a path).
+
+    Args:
+        path: the file to write; its folder must exist.
+        data: the new content, or a function that writes the content to the path it is given
+            (for libraries that write files themselves, such as pyarrow or SB3).
+        mode: permission bits for the new file; ``None`` gives 0666 less the umask, like
+            ``open(path, "w")`` (a private key passes 0o600).
+        exclusive: never replace an existing file: the complete new file is linked into place
+            only if ``path`` does not exist (``FileExistsError`` otherwise).
+
+    Raises:
+        FileExistsError: ``exclusive`` and ``path`` exists.
+        OSError: the file or its folder cannot be written (read-only, full, missing); the
+            temporary file is removed and the old file, if any, is left as it was.
+    """
+    target = Path(path)
+    tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}{_TMP_SUFFIX}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666 if mode is None else mode)
+    try:
+        try:
+            if mode is not None:
+                os.fchmod(fd, mode)  # the umask may have taken bits the caller asked for
+            if isinstance(data, bytes):
+                view = memoryview(data)
+                while view:
+                    view = view[os.write(fd, view) :]
+        finally:
+            os.close(fd)
+        if not isinstance(data, bytes):
+            data(tmp)
+        with tmp.open("rb+") as fh:
+            os.fsync(fh.fileno())
+        if exclusive:
+            os.link(tmp, target)
+            tmp.unlink()
+        else:
+            os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    fsync_directory(target.parent)
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 (hex) of a file's bytes, read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

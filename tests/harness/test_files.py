@@ -1,0 +1,147 @@
+"""The one atomic write and the bounded reads of regular files (harness._files)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import stat
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from harness._files import (
+    NotRegularFileError,
+    atomic_write,
+    is_temporary,
+    read_regular,
+)
+
+
+def _mode(path: Path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_files_written_atomically_respect_the_umask(tmp_path: Path) -> None:
+    old = os.umask(0o027)
+    try:
+        atomic_write(tmp_path / "a.json", b"{}\n")
+        atomic_write(tmp_path / "b.bin", lambda p: p.write_bytes(b"x"))
+    finally:
+        os.umask(old)
+    assert _mode(tmp_path / "a.json") == 0o640
+    assert _mode(tmp_path / "b.bin") == 0o640
+    assert (tmp_path / "a.json").read_bytes() == b"{}\n"
+
+
+def test_an_explicit_mode_is_kept_whatever_the_umask(tmp_path: Path) -> None:
+    old = os.umask(0o077)
+    try:
+        atomic_write(tmp_path / "pub", b"k", mode=0o644)
+    finally:
+        os.umask(old)
+    assert _mode(tmp_path / "pub") == 0o644
+
+
+def test_an_exclusive_write_never_replaces_an_existing_file(tmp_path: Path) -> None:
+    target = tmp_path / "key"
+    atomic_write(target, b"first", exclusive=True)
+    with pytest.raises(FileExistsError):
+        atomic_write(target, b"second", exclusive=True)
+    assert target.read_bytes() == b"first"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["key"]
+
+
+def test_a_failed_writer_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> None:
+    target = tmp_path / "doc"
+    target.write_bytes(b"old")
+
+    def broken(path: Path) -> None:
+        path.write_bytes(b"half")
+        raise RuntimeError("writer failed")
+
+    with pytest.raises(RuntimeError):
+        atomic_write(target, broken)
+    assert target.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["doc"]
+
+
+def test_a_writer_killed_mid_write_leaves_the_old_file_and_a_recognisable_temporary(
+    tmp_path: Path,
+) -> None:
+    """SIGKILL a real process inside atomic_write: the target is intact, the leftover is a
+    temporary that is_temporary names (what resume removes)."""
+    target = tmp_path / "doc"
+    target.write_bytes(b"old")
+    script = textwrap.dedent(
+        f"""
+        import sys, time
+        from pathlib import Path
+        from harness._files import atomic_write
+        def slow(path):
+            with open(path, "wb") as fh:
+                fh.write(b"partial")
+                fh.flush()
+                print("writing", flush=True)
+                time.sleep(60)
+        atomic_write(Path({str(target)!r}), slow)
+        """
+    )
+    with subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE) as proc:
+        assert proc.stdout is not None
+        assert proc.stdout.readline() == b"writing\n"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    assert target.read_bytes() == b"old"
+    left = [p.name for p in tmp_path.iterdir() if p.name != "doc"]
+    assert len(left) == 1 and is_temporary(left[0]), left
+
+
+def test_writing_into_a_read_only_folder_is_an_oserror_and_leaves_nothing(tmp_path: Path) -> None:
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    _bind_read_only_or_skip(folder)
+    try:
+        with pytest.raises(OSError):
+            atomic_write(folder / "doc", b"x")
+        assert list(folder.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(folder)], check=False)
+
+
+def _bind_read_only_or_skip(folder: Path) -> None:
+    """Make ``folder`` a real read-only mount (root can write through chmod 0555)."""
+    done = subprocess.run(
+        ["mount", "--bind", "-o", "ro", str(folder), str(folder)], capture_output=True
+    )
+    if done.returncode != 0:
+        os.chmod(folder, 0o555)
+        if os.access(folder, os.W_OK):
+            pytest.skip(f"cannot make a read-only folder here: {done.stderr.decode().strip()}")
+
+
+def test_reads_refuse_a_symlink_to_dev_zero_at_once(tmp_path: Path) -> None:
+    link = tmp_path / "trace.parquet"
+    link.symlink_to("/dev/zero")
+    t0 = time.monotonic()
+    with pytest.raises(NotRegularFileError, match="found a character device"):
+        read_regular(link, what="a trace")
+    assert time.monotonic() - t0 < 5
+
+
+def test_reads_refuse_a_fifo_without_blocking(tmp_path: Path) -> None:
+    fifo = tmp_path / "verdict.json"
+    os.mkfifo(fifo)
+    with pytest.raises(NotRegularFileError, match="found a FIFO"):
+        read_regular(fifo, what="a verdict")
+
+
+def test_reads_refuse_a_file_larger_than_the_bound(tmp_path: Path) -> None:
+    big = tmp_path / "campaign.yaml"
+    big.write_bytes(b"#" * 2000)
+    with pytest.raises(NotRegularFileError, match="2000 bytes, more than the 1000"):
+        read_regular(big, max_bytes=1000)
+    assert read_regular(big, max_bytes=2000) == b"#" * 2000

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
+from harness.certification._preflight import preflight
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
@@ -115,39 +116,8 @@ def worker_config(campaign: Campaign) -> WorkerConfig:
     )
 
 
-def _check_policy(campaign: Campaign, config: WorkerConfig) -> str:
-    """Fail before any rollout when the policy cannot be found (the verdict must name it).
-
-    A ``module:function`` policy resolves against the same extra paths the workers use.
-    """
-    import sys
-
-    from harness.verdict import policy_subject
-
-    for entry in reversed(config.extra_paths):
-        if entry not in sys.path:
-            sys.path.insert(0, entry)
-    return str(policy_subject(campaign).sha256)
-
-
 def _tasks(campaign: Campaign) -> tuple[RolloutTask, ...]:
     return tuple(RolloutTask(int(s.index), int(s.seed), dict(s.params)) for s in campaign.plan())
-
-
-def _check_scenario(campaign: Campaign) -> None:
-    """Build the scenario's backend once here, so that a bad backend name or parameter stops the
-    run naming the campaign file and key, before a run folder or a worker exists."""
-    from harness.errors import BackendConfigError, CampaignError
-    from harness.registry import make_env
-
-    try:
-        env = make_env(campaign.scenario.backend, dict(campaign.scenario.params))
-    except BackendConfigError as err:
-        key = "scenario.params" if "scenario.params" in campaign.locations else "scenario"
-        line = campaign.locations.get(key)
-        where = f"{campaign.source}:{line}" if line else str(campaign.source)
-        raise CampaignError(f"{where}: {key}: {err}") from err
-    env.close()
 
 
 def _open_run_dir(campaign: Campaign, out_dir: Path, resume: bool, policy_sha256: str) -> RunDir:
@@ -181,7 +151,10 @@ class _Sink:
     def load_archived(self, tasks: Sequence[RolloutTask]) -> None:
         """Verify the traces a resumed run directory already holds (they are not run again)."""
         seeds = {t.index: t.seed for t in tasks}
-        for index, record in sorted(self.run.archived(tasks).items()):
+        archived = self.run.archived(tasks)
+        for name in self.run.keep_only(archived):
+            self.run.log(f"removed {name}: the journal does not vouch for it")
+        for index, record in sorted(archived.items()):
             trace = self.run.read_trace(record)
             result = RolloutResult(index, seeds[index], RolloutStatus.OK, trace=trace)
             if self.verifier.add(result).complete:
@@ -227,19 +200,45 @@ def run_campaign(
         progress: a display to report to.
 
     Raises:
-        CampaignError: the rule file and the campaign disagree (nothing runs).
-        ExecutionError: the run directory cannot be used, or no worker could start.
+        CampaignError: the rule file, the backend and the campaign disagree (nothing runs).
+        KeyFileError: ``key`` is not a usable private key (nothing runs).
+        PolicyError: the policy cannot be loaded (nothing runs).
+        ExecutionError: the run directory cannot be used or written (another process holds
+            it, it is read-only or full), or no worker could start.
     """
     from harness.rules import load_rules
 
     t0 = time.perf_counter()
     ruleset = load_rules(campaign.specs.file).with_weights(dict(campaign.specs.weights))
     campaign.check_against(ruleset)
-    _check_scenario(campaign)
     config = worker_config(campaign)
-    policy_sha256 = _check_policy(campaign, config)
+    checked = preflight(campaign, ruleset, config, key)
+    run = _open_run_dir(campaign, Path(out_dir), resume, checked.policy_sha256)
+    try:
+        return _execute(campaign, ruleset, config, run, executor, key, resume, progress, t0)
+    except OSError as err:
+        where = f"{err.filename}: " if err.filename else ""
+        raise ExecutionError(
+            f"cannot write the run directory {run.path} ({where}{err.strerror or err}); the run "
+            "stopped without a verdict; the traces archived so far are kept and --resume "
+            "continues once it is writable"
+        ) from err
+    finally:
+        run.close()
+
+
+def _execute(
+    campaign: Campaign,
+    ruleset: RuleSet,
+    config: WorkerConfig,
+    run: RunDir,
+    executor: Executor,
+    key: Path | None,
+    resume: bool,
+    progress: Progress | None,
+    t0: float,
+) -> RunResult:
     tasks = _tasks(campaign)
-    run = _open_run_dir(campaign, Path(out_dir), resume, policy_sha256)
     verifier = StreamingVerifier(ruleset)
     sink = _Sink(run, verifier, progress)
     if resume:

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import traceback
 from collections.abc import Sequence
 
 from harness._version import __version__
@@ -33,7 +35,8 @@ SUBCOMMANDS = (
     "retro",
 )
 
-#: Exit status for bad input or usage (argparse uses 2 as well).
+#: Exit status for bad input or usage (argparse uses 2 as well), and for every failure that
+#: decides no outcome (a file that cannot be written, an internal error): 0, 1 and 3 are outcomes.
 EXIT_USAGE = 2
 
 
@@ -66,6 +69,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.handler(args))
     except HarnessError as err:
         print(f"rover-harness: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as err:  # a file that cannot be read or written: no outcome was decided
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"rover-harness: error: {where}{err.strerror or err}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as err:  # a bug: still never an exit status that reads as an outcome
+        if os.environ.get("ROVER_HARNESS_TRACEBACK"):
+            traceback.print_exc()
+        print(
+            f"rover-harness: internal error: {type(err).__name__}: {err} (no outcome was "
+            "decided; set ROVER_HARNESS_TRACEBACK=1 for the traceback)",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("rover-harness: interrupted", file=sys.stderr)

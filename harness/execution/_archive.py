@@ -16,21 +16,31 @@ Layout (documented in ``docs/run-output.md``)::
 
 A trace counts as archived only when its Parquet file exists, its journal line exists and the
 file's SHA-256 matches that line: a process killed between the two writes leaves a file that
-resume simply writes again.
+resume simply writes again. On resume everything the journal does not vouch for is removed
+(temporary files of a killed write, trace files without a matching line) and the journal is
+rewritten with the vouched lines only, so a resumed archive holds exactly what a clean run
+would.
+
+A run directory has one writer: ``.lock`` is held with an exclusive OS file lock
+(``flock``) from the moment the directory is created or reopened until :meth:`RunDir.close`,
+and a second process (a second fresh run into the same ``--out``, a ``--resume`` of a run still
+going) is refused naming the holder's pid. The kernel drops the lock when its holder dies, even
+by SIGKILL, so a killed run never blocks its resume.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
-import shutil
 import time
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness._files import atomic_write, file_sha256
+from harness._files import atomic_write, file_sha256, is_temporary, read_regular
 from harness.errors import ExecutionError, TraceError
 from harness.execution._types import RolloutResult, RolloutTask
 
@@ -161,9 +171,52 @@ class RunDir:
     METRICS = "metrics.json"
     VERDICT = "verdict.json"
     TRACES = "traces"
+    LOCK = ".lock"
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
+        self._lock_fd: int | None = None
+
+    # -- the one-writer lock --------------------------------------------------------------
+
+    def _lock(self) -> None:
+        """Take the run directory's lock (creating the directory), or refuse naming its holder."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path / self.LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as err:
+            raise ExecutionError(
+                f"{self.path}: cannot create the run directory: {err.strerror or err}"
+            ) from err
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as err:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            raise ExecutionError(
+                f"{self.path} is being written by another process (pid {holder} holds "
+                f"{self.LOCK}); a run directory has one writer: wait for it to finish, or "
+                "choose another --out directory"
+            ) from err
+        except OSError as err:
+            os.close(fd)
+            raise ExecutionError(f"{self.path}: cannot lock the run directory: {err}") from err
+        with contextlib.suppress(OSError):  # the pid is for the message above only
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        self._lock_fd = fd
+
+    def close(self) -> None:
+        """Release the lock (the kernel also does when the process dies)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self) -> RunDir:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # -- creation -------------------------------------------------------------------------
 
@@ -178,22 +231,26 @@ class RunDir:
         policy_sha256: str,
         rules_source: Path | None = None,
     ) -> RunDir:
-        """Start a new run directory; refuses one that already holds a run."""
+        """Start a new run directory, locked; refuses one that already holds a run."""
         run = cls(path)
-        if (run.path / cls.CAMPAIGN_JSON).exists():
-            raise ExecutionError(
-                f"{run.path} already holds a run (found {cls.CAMPAIGN_JSON}); pass --resume to "
-                "continue it, or choose another --out directory"
+        run._lock()
+        try:
+            if (run.path / cls.CAMPAIGN_JSON).exists():
+                raise ExecutionError(
+                    f"{run.path} already holds a run (found {cls.CAMPAIGN_JSON}); pass --resume "
+                    "to continue it, or choose another --out directory"
+                )
+            (run.path / cls.TRACES).mkdir(exist_ok=True)
+            for source, name in ((campaign_source, cls.CAMPAIGN_YAML), (rules_source, cls.RULES)):
+                if source is not None:
+                    atomic_write(run.path / name, read_regular(source))
+            atomic_write_json(
+                run.path / cls.CAMPAIGN_JSON,
+                campaign_doc(campaign_digest, campaign_content, policy_sha256),
             )
-        (run.path / cls.TRACES).mkdir(parents=True, exist_ok=True)
-        if campaign_source is not None:
-            shutil.copyfile(campaign_source, run.path / cls.CAMPAIGN_YAML)
-        if rules_source is not None:
-            shutil.copyfile(rules_source, run.path / cls.RULES)
-        atomic_write_json(
-            run.path / cls.CAMPAIGN_JSON,
-            campaign_doc(campaign_digest, campaign_content, policy_sha256),
-        )
+        except BaseException:
+            run.close()
+            raise
         return run
 
     @classmethod
@@ -211,44 +268,58 @@ class RunDir:
         keeps the campaign digest (same paths) but would change what the traces mean.
         """
         run = cls(path)
-        doc_path = run.path / cls.CAMPAIGN_JSON
-        try:
-            doc = json.loads(doc_path.read_text(encoding="utf-8"))
-        except FileNotFoundError as err:
+        if not (run.path / cls.CAMPAIGN_JSON).is_file():
             raise ExecutionError(
                 f"cannot resume {run.path}: it has no {cls.CAMPAIGN_JSON}, so it is not a run "
                 "directory (or the run never started)"
-            ) from err
-        except json.JSONDecodeError as err:
+            )
+        run._lock()
+        try:
+            run._check_resumable(campaign_digest, policy_sha256, rules_sha256)
+            (run.path / cls.TRACES).mkdir(exist_ok=True)
+        except BaseException:
+            run.close()
+            raise
+        return run
+
+    def _check_resumable(
+        self, campaign_digest: str, policy_sha256: str | None, rules_sha256: str | None
+    ) -> None:
+        doc_path = self.path / self.CAMPAIGN_JSON
+        try:
+            doc = json.loads(read_regular(doc_path).decode("utf-8"))
+        except OSError as err:
             raise ExecutionError(
-                f"cannot resume {run.path}: {doc_path} is not JSON ({err})"
+                f"cannot resume {self.path}: cannot read {doc_path}: {err.strerror or err}"
             ) from err
-        if doc.get("format") != RUN_FORMAT:
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
             raise ExecutionError(
-                f"cannot resume {run.path}: expected run format {RUN_FORMAT!r}, found "
-                f"{doc.get('format')!r}"
+                f"cannot resume {self.path}: {doc_path} is not JSON ({err})"
+            ) from err
+        if not isinstance(doc, dict) or doc.get("format") != RUN_FORMAT:
+            found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+            raise ExecutionError(
+                f"cannot resume {self.path}: expected run format {RUN_FORMAT!r}, found {found!r}"
             )
         found = doc.get("digest")
         if found != campaign_digest:
             raise ExecutionError(
-                f"cannot resume {run.path}: it was written for campaign digest {found}, but the "
+                f"cannot resume {self.path}: it was written for campaign digest {found}, but the "
                 f"campaign (with these overrides) has digest {campaign_digest}; resume with the "
                 "same campaign file and --set values"
             )
         recorded = (doc.get("policy") or {}).get("sha256")
         if policy_sha256 is not None and recorded != policy_sha256:
             raise ExecutionError(
-                f"cannot resume {run.path}: the policy has changed since the run started "
+                f"cannot resume {self.path}: the policy has changed since the run started "
                 f"(sha256 {recorded}, now {policy_sha256})"
             )
-        rules = run.path / cls.RULES
+        rules = self.path / self.RULES
         if rules_sha256 is not None and (not rules.is_file() or file_sha256(rules) != rules_sha256):
             raise ExecutionError(
-                f"cannot resume {run.path}: the rule file has changed since the run started "
+                f"cannot resume {self.path}: the rule file has changed since the run started "
                 f"(its copy {rules} differs from the campaign's rule file)"
             )
-        (run.path / cls.TRACES).mkdir(parents=True, exist_ok=True)
-        return run
 
     # -- traces ---------------------------------------------------------------------------
 
@@ -294,6 +365,32 @@ class RunDir:
             if path.is_file() and file_sha256(path) == record.sha256:
                 found[record.index] = record
         return found
+
+    def keep_only(self, records: Mapping[int, TraceRecord]) -> list[str]:
+        """Remove what the journal does not vouch for; returns the names removed.
+
+        Called on resume with :meth:`archived`'s records: temporary files a killed write left
+        (here and in ``traces/``) and trace files without a vouching journal line are deleted,
+        and the journal is rewritten (atomically) with one line per vouched trace, so a line
+        cut short by a kill cannot swallow the next one appended.
+        """
+        keep = {Path(r.file).name for r in records.values()}
+        removed: list[str] = []
+        for folder in (self.path, self.path / self.TRACES):
+            if not folder.is_dir():
+                continue
+            for entry in sorted(folder.iterdir()):
+                stray = is_temporary(entry.name) or (
+                    folder.name == self.TRACES and entry.name not in keep
+                )
+                if stray and not entry.is_dir():
+                    entry.unlink()
+                    removed.append(str(entry.relative_to(self.path)))
+        lines = [json.dumps(r.to_json(), sort_keys=True) + "\n" for _, r in sorted(records.items())]
+        journal = self.path / self.JOURNAL
+        if journal.exists() or lines:
+            atomic_write(journal, "".join(lines).encode("utf-8"))
+        return removed
 
     def read_trace(self, record: TraceRecord) -> Trace:
         """Read an archived trace back, checking its data digest."""

@@ -97,7 +97,8 @@ def test_a_writer_killed_mid_write_leaves_the_old_file_and_a_recognisable_tempor
         proc.wait(timeout=10)
     assert target.read_bytes() == b"old"
     left = [p.name for p in tmp_path.iterdir() if p.name != "doc"]
-    assert len(left) == 1 and is_temporary(left[0]), left
+    assert len(left) == 1, left
+    assert is_temporary(left[0]), left
 
 
 def test_writing_into_a_read_only_folder_is_an_oserror_and_leaves_nothing(tmp_path: Path) -> None:
@@ -105,7 +106,7 @@ def test_writing_into_a_read_only_folder_is_an_oserror_and_leaves_nothing(tmp_pa
     folder.mkdir()
     _bind_read_only_or_skip(folder)
     try:
-        with pytest.raises(OSError):
+        with pytest.raises(OSError, match=r"Read-only file system|Permission denied"):
             atomic_write(folder / "doc", b"x")
         assert list(folder.iterdir()) == []
     finally:

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -21,17 +25,18 @@ def result(task: RolloutTask) -> RolloutResult:
 
 
 @pytest.fixture
-def run(tmp_path: Path) -> RunDir:
+def run(tmp_path: Path) -> Iterator[RunDir]:
     src = tmp_path / "c.yaml"
     src.write_text("name: demo\n")
-    return RunDir.create(
+    with RunDir.create(
         tmp_path / "run",
         campaign_source=src,
         campaign_digest="abc",
         campaign_content={},
         policy_sha256="p1",
         rules_source=src,
-    )
+    ) as created:
+        yield created
 
 
 def test_a_persisted_trace_is_archived_and_reads_back(run: RunDir) -> None:
@@ -56,6 +61,7 @@ def test_resume_ignores_changed_files_cut_journal_lines_and_other_seeds(run: Run
 def test_create_refuses_a_used_folder_and_resume_checks_the_campaign(
     run: RunDir, tmp_path: Path
 ) -> None:
+    run.close()
     with pytest.raises(ExecutionError, match="already holds a run"):
         RunDir.create(
             run.path,
@@ -66,7 +72,8 @@ def test_create_refuses_a_used_folder_and_resume_checks_the_campaign(
         )
     rules_sha = file_sha256(run.path / "rules.yaml")
     same = {"campaign_digest": "abc", "policy_sha256": "p1", "rules_sha256": rules_sha}
-    assert RunDir.open_for_resume(run.path, **same).path == run.path
+    with RunDir.open_for_resume(run.path, **same) as resumed:
+        assert resumed.path == run.path
     with pytest.raises(ExecutionError, match="the policy has changed"):
         RunDir.open_for_resume(run.path, **{**same, "policy_sha256": "p2"})
     with pytest.raises(ExecutionError, match="the rule file has changed"):
@@ -85,3 +92,100 @@ def test_status_lists_every_incomplete_rollout(run: RunDir) -> None:
         {"index": 2, "seed": 102, "status": "timeout", "reason": f"timeout: {bad.error}"}
     ]
     assert doc["outcome"] == "INCONCLUSIVE"
+
+
+# -- one writer per run directory ---------------------------------------------------------
+
+HOLD = """
+import sys, time
+from pathlib import Path
+from harness.execution import RunDir
+src = Path(sys.argv[1]) / "c.yaml"
+src.write_text("name: demo\\n")
+run = RunDir.create(Path(sys.argv[1]) / "run", campaign_source=src, campaign_digest="abc",
+                    campaign_content={}, policy_sha256="p1", rules_source=src)
+print("holding", flush=True)
+time.sleep(120)
+"""
+
+
+@pytest.fixture
+def holder(tmp_path: Path) -> Iterator[subprocess.Popen[bytes]]:
+    """A real second process that created ``tmp_path/run`` and keeps writing it."""
+    with subprocess.Popen(
+        [sys.executable, "-c", HOLD, str(tmp_path)], stdout=subprocess.PIPE
+    ) as proc:
+        assert proc.stdout is not None
+        assert proc.stdout.readline() == b"holding\n"
+        yield proc
+        proc.kill()
+
+
+def test_a_run_directory_being_written_cannot_be_resumed_by_another_process(
+    holder: subprocess.Popen[bytes], tmp_path: Path
+) -> None:
+    rules_sha = file_sha256(tmp_path / "c.yaml")
+    with pytest.raises(
+        ExecutionError, match=rf"being written by another process \(pid {holder.pid}"
+    ):
+        RunDir.open_for_resume(
+            tmp_path / "run", campaign_digest="abc", policy_sha256="p1", rules_sha256=rules_sha
+        )
+
+
+def test_a_second_fresh_run_into_the_same_folder_is_refused_while_the_first_writes(
+    holder: subprocess.Popen[bytes], tmp_path: Path
+) -> None:
+    with pytest.raises(ExecutionError, match="being written by another process"):
+        RunDir.create(
+            tmp_path / "run",
+            campaign_source=None,
+            campaign_digest="abc",
+            campaign_content={},
+            policy_sha256="p1",
+        )
+
+
+def test_a_writer_killed_with_sigkill_does_not_block_the_resume(
+    holder: subprocess.Popen[bytes], tmp_path: Path
+) -> None:
+    holder.send_signal(signal.SIGKILL)
+    holder.wait(timeout=10)
+    rules_sha = file_sha256(tmp_path / "c.yaml")
+    with RunDir.open_for_resume(
+        tmp_path / "run", campaign_digest="abc", policy_sha256="p1", rules_sha256=rules_sha
+    ) as resumed:
+        assert resumed.path == tmp_path / "run"
+
+
+# -- what resume keeps --------------------------------------------------------------------
+
+
+def test_resume_removes_temporaries_and_traces_the_journal_does_not_vouch_for(
+    run: RunDir,
+) -> None:
+    for task in TASKS[:2]:
+        run.persist(result(task))
+    traces = run.path / "traces"
+    (traces / ".rollout-00002.parquet.0a1b2c3d4e5f.tmp").write_bytes(b"PAR1 half")
+    (traces / "rollout-00002.parquet").write_bytes(b"written, never journaled")
+    (run.path / ".status.json.0a1b2c3d4e5f.tmp").write_bytes(b"{")
+    with (run.path / "journal.jsonl").open("a") as fh:
+        fh.write('{"index": 2, "seed": 10')  # a line cut short by SIGKILL
+
+    archived = run.archived(TASKS)
+    removed = run.keep_only(archived)
+
+    assert sorted(removed) == [
+        ".status.json.0a1b2c3d4e5f.tmp",
+        "traces/.rollout-00002.parquet.0a1b2c3d4e5f.tmp",
+        "traces/rollout-00002.parquet",
+    ]
+    assert sorted(p.name for p in traces.iterdir()) == [
+        "rollout-00000.parquet",
+        "rollout-00001.parquet",
+    ]
+    lines = (run.path / "journal.jsonl").read_text().splitlines()
+    assert [json.loads(line)["index"] for line in lines] == [0, 1]
+    run.persist(result(TASKS[2]))  # appended on a line of its own, not onto the cut one
+    assert set(run.archived(TASKS)) == {0, 1, 2}

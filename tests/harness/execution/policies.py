@@ -3,6 +3,11 @@
 They run inside Ray workers as well as in the driver, so the one-shot faults (crash, hang) are
 armed by a marker file in :data:`MARKERS`: the first rollout step that finds the marker removes
 it and misbehaves, so a retried rollout runs normally.
+
+:data:`MARKERS` is private to one test session (named in ``$ROVER_TEST_MARKERS``, which the Ray
+workers and subprocesses the session starts inherit): with one folder per user, a concurrent
+session's ``disarm_all`` (or its workers) took this session's marker, and a fault "fired"
+without anything crashing.
 """
 
 from __future__ import annotations
@@ -14,8 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
-#: Where tests arm one-shot faults (one folder per user, shared by driver and Ray workers).
-MARKERS = Path(tempfile.gettempdir()) / f"rover-harness-test-markers-{os.getuid()}"
+#: Where tests arm one-shot faults (one folder per test session, shared by its driver and its
+#: Ray workers through the environment they inherit).
+MARKERS = Path(
+    os.environ.setdefault(
+        "ROVER_TEST_MARKERS",
+        str(
+            Path(tempfile.gettempdir()) / f"rover-harness-test-markers-{os.getuid()}-{os.getpid()}"
+        ),
+    )
+)
 
 #: Discrete action 0 turns left at 1.5 rad/s (TurtleBot3 machine-learning action set).
 TURN_LEFT = 0
@@ -71,19 +84,39 @@ def crash_once(obs: np.ndarray) -> np.ndarray:
 _previous: list[np.ndarray] = []
 
 
+#: One line per result that reached the driver (see :func:`confirm_delivery`).
+DELIVERED = "delivered.log"
+
+
 def crash_once_after_a_rollout_ended(obs: np.ndarray) -> np.ndarray:
     """``seek_goal``; once armed, kills its process mid-unit, just after one rollout ended.
 
     A robot whose episode ended keeps its last observation, so an unchanged row means its
-    rollout is over (and its result already streamed) while the others still run.
+    rollout is over (and its result streamed) while the other still runs. The process dies
+    only once the driver has that result: run with one worker and units of two, the driver
+    holds an even count of results when a unit starts and an odd one once the ended rollout's
+    arrived (:func:`confirm_delivery` counts them), whatever the load; a fixed sleep let a slow
+    driver miss it.
     """
     if _previous and _previous[0].shape == obs.shape:
         unchanged = np.all(obs == _previous[0], axis=1)
         if unchanged.any() and not unchanged.all() and _claim("crash-late"):
-            time.sleep(0.3)  # let the streamed result of the ended rollout reach the driver
+            log = MARKERS / DELIVERED
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                if log.exists() and len(log.read_text().splitlines()) % 2 == 1:
+                    break
+                time.sleep(0.01)
             os._exit(18)
     _previous[:] = [obs.copy()]
     return seek_goal(obs)
+
+
+def confirm_delivery(index: int) -> None:
+    """Called by the driver on every result: one line per result, for the policy above."""
+    MARKERS.mkdir(parents=True, exist_ok=True)
+    with (MARKERS / DELIVERED).open("a") as fh:
+        fh.write(f"{index}\n")
 
 
 def hang_once(obs: np.ndarray) -> np.ndarray:

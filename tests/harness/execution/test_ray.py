@@ -49,12 +49,31 @@ def test_results_stream_per_rollout_and_only_undelivered_ones_are_retried(
     ray_local, reference
 ) -> None:
     marker = policies.arm("crash-late")
-    out = run(RayExecutor(workers=2), worker_config("crash_once_after_a_rollout_ended"))
+    out = ConfirmingCollector()
+    # one worker running the units of two in turn: the worker dies once the driver holds the
+    # ended rollout's result (an odd count of results), so the outcome does not depend on load
+    RayExecutor(workers=1).run(
+        worker_config("crash_once_after_a_rollout_ended"),
+        UNITS,
+        retries=2,
+        timeout_s=60.0,
+        on_result=out.on_result,
+        log=out.log,
+    )
     assert not marker.exists()
+    assert any("worker died" in line for line in out.lines), out.lines
     attempts = {r.index: r.attempts for r in out.results}
     # in the unit hit, the rollout that had ended was kept; only its unit-mate ran again
     assert any({attempts[i], attempts[i + 1]} == {1, 2} for i in range(0, 6, 2)), attempts
     assert out.digests() == reference
+
+
+class ConfirmingCollector(Collector):
+    """A collector that tells a worker waiting to crash which results reached the driver."""
+
+    def on_result(self, result) -> None:
+        super().on_result(result)
+        policies.confirm_delivery(result.index)
 
 
 def test_a_unit_past_its_timeout_is_killed_and_retried(ray_local, reference) -> None:

@@ -1,26 +1,32 @@
-"""Scheduled (nightly) certification of new policy checkpoints.
+"""Scheduled (nightly) certification of policy checkpoints, and the ledger that remembers it.
 
 A scheduler (cron, a systemd timer, a CI schedule) runs ``rover-harness nightly`` every night.
-It looks for checkpoints in a folder whose sha256 the **ledger** has not seen, certifies each
-with one campaign (the campaign's ``policy.path`` replaced by the checkpoint), and appends every
-signed verdict to the ledger, a JSON Lines file of DSSE envelopes (``*.intoto.jsonl``). The ledger
-is the history: every line is verified with the public key when it is read, so a tampered or
-foreign line stops the job instead of silently hiding a checkpoint.
+It looks at the checkpoints in a folder and certifies each one the **ledger** holds no verdict
+for *under tonight's conditions*: a ledger line counts only when it was issued for the same
+checkpoint bytes, the same effective campaign, the same rule file and the same code
+(:class:`CertificationKey`), so changing the rules, the sample size or the harness re-certifies
+every checkpoint. The ledger is a JSON Lines file of DSSE envelopes (``*.intoto.jsonl``), one per
+verdict; every line is verified with the public key whenever it is read.
 
-A checkpoint already certified (same bytes, whatever its name) is not run again; a run that
-failed before writing a verdict leaves no ledger line and is retried the next night.
+A night that dies (SIGKILL, a full disk) leaves a run directory without a ledger line: the next
+night resumes it, or starts it again when it cannot be resumed. A checkpoint that cannot be
+certified (a corrupt file) is reported as an error and the others are still certified.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from harness.errors import CampaignError, VerificationError
+from harness._files import MAX_TRACE_BYTES, read_regular
+from harness.errors import CampaignError, ExecutionError, HarnessError, VerificationError
 
 if TYPE_CHECKING:
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
@@ -28,7 +34,87 @@ if TYPE_CHECKING:
     from harness.campaign import Campaign
     from harness.execution import Executor
 
-__all__ = ["LedgerEntry", "NightlyResult", "append_to_ledger", "new_checkpoints", "read_ledger"]
+__all__ = [
+    "CertificationKey",
+    "CheckpointState",
+    "LedgerEntry",
+    "NightlyResult",
+    "Regression",
+    "RequirementLine",
+    "append_to_ledger",
+    "campaign_key_digest",
+    "certify_new",
+    "overall_exit_status",
+    "read_ledger",
+    "regressions",
+]
+
+#: Largest ledger read (thousands of verdicts).
+MAX_LEDGER_BYTES = MAX_TRACE_BYTES
+
+
+def campaign_key_digest(content: Mapping[str, Any]) -> str:
+    """sha256 of the effective campaign without ``policy.path``: the checkpoint is named by its
+    bytes in the key, so moving or renaming it does not re-certify it.
+
+    >>> a = {"name": "x", "policy": {"kind": "sb3", "path": "/a/c.zip"}}
+    >>> b = {"name": "x", "policy": {"kind": "sb3", "path": "/b/renamed.zip"}}
+    >>> campaign_key_digest(a) == campaign_key_digest(b)
+    True
+    """
+    from harness.campaign import canonical_json
+
+    doc = json.loads(json.dumps(content))
+    if isinstance(doc.get("policy"), dict):
+        doc["policy"].pop("path", None)
+    return hashlib.sha256(canonical_json(doc)).hexdigest()
+
+
+@dataclass(frozen=True)
+class CertificationKey:
+    """Everything that decides a verdict: a ledger line counts for tonight only if all match.
+
+    ``code`` is ``None`` for a verdict that does not name its code (such a line never matches).
+    """
+
+    policy_sha256: str
+    campaign: str
+    rules_sha256: str
+    code: str | None
+
+    def short(self) -> str:
+        """Eight hex digits naming the key (in run folder names)."""
+        text = "\n".join((self.policy_sha256, self.campaign, self.rules_sha256, self.code or ""))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()[:8]
+
+    def differences(self, other: CertificationKey) -> list[str]:
+        """What differs from ``other`` (for "re-certifying because ..." lines)."""
+        names = ("policy_sha256", "campaign", "rules_sha256", "code")
+        labels = {"policy_sha256": "checkpoint", "rules_sha256": "rules"}
+        return [labels.get(n, n) for n in names if getattr(self, n) != getattr(other, n)]
+
+
+@dataclass(frozen=True)
+class RequirementLine:
+    """One requirement of a ledger verdict, as the ledger commands print it."""
+
+    rule: str
+    k: int
+    n: int
+    threshold: float
+    confidence: float
+    lower_bound: float
+    status: str
+
+    @property
+    def rate(self) -> float:
+        return self.k / self.n if self.n else 0.0
+
+    def describe(self) -> str:
+        return (
+            f"{self.rule} {self.k}/{self.n} lower bound {self.lower_bound:.3f} at "
+            f"{self.confidence:.0%} vs {self.threshold:g}: {self.status}"
+        )
 
 
 @dataclass(frozen=True)
@@ -39,18 +125,77 @@ class LedgerEntry:
     policy: str
     policy_sha256: str
     outcome: str
+    campaign_name: str
     campaign_digest: str
+    key: CertificationKey
+    issued_at: str | None
+    requirements: tuple[RequirementLine, ...]
+    payload_sha256: str
 
 
-@dataclass(frozen=True)
-class NightlyResult:
-    """The certification of one new checkpoint."""
+def _entry(number: int, vs: Any, payload: bytes) -> list[LedgerEntry]:
+    p = vs.predicate
+    code = p.get("code")
+    code_digest = code.get("digest") if isinstance(code, dict) else None
+    campaign = p.get("campaign", {})
+    reqs = tuple(
+        RequirementLine(
+            r.rule, r.k, r.n, r.threshold, r.confidence, r.lower_bound, str(r.status.value)
+        )
+        for r in vs.requirements
+    )
+    return [
+        LedgerEntry(
+            line=number,
+            policy=s.name,
+            policy_sha256=s.sha256,
+            outcome=str(vs.outcome.name),
+            campaign_name=str(campaign.get("name", "")),
+            campaign_digest=str(vs.campaign_digest),
+            key=CertificationKey(
+                s.sha256,
+                campaign_key_digest(campaign.get("content", {})),
+                str(p.get("rules", {}).get("digest", {}).get("sha256", "")),
+                str(code_digest) if isinstance(code_digest, str) else None,
+            ),
+            issued_at=p.get("issued_at") if isinstance(p.get("issued_at"), str) else None,
+            requirements=reqs,
+            payload_sha256=hashlib.sha256(payload).hexdigest(),
+        )
+        for s in vs.subjects
+    ]
 
-    checkpoint: Path
-    sha256: str
-    outcome: str
-    exit_status: int
-    run_dir: Path
+
+def read_ledger_lines(
+    path: Path, public_key: Ed25519PublicKey
+) -> list[tuple[int, list[LedgerEntry] | str]]:
+    """Every non-blank line of the ledger: its entries, or why it does not verify.
+
+    Raises:
+        VerificationError: the ledger cannot be read (not a regular file, too large).
+    """
+    from harness.verdict import verify_envelope
+    from harness.verdict._dsse import Envelope
+
+    if not path.exists():
+        return []
+    try:
+        raw = read_regular(path, max_bytes=MAX_LEDGER_BYTES, what="a ledger")
+    except OSError as err:
+        raise VerificationError(f"{path}: cannot read the ledger: {err.strerror or err}") from err
+    out: list[tuple[int, list[LedgerEntry] | str]] = []
+    for number, text in enumerate(raw.decode("utf-8", errors="replace").splitlines(), start=1):
+        if not text.strip():
+            continue
+        try:
+            doc = json.loads(text)
+            vs = verify_envelope(doc, public_key)
+            payload = Envelope.from_json(doc, source=f"{path}:{number}").payload
+        except (ValueError, HarnessError) as err:  # JSON, signature and statement errors
+            out.append((number, f"not a valid verdict: {err}"))
+            continue
+        out.append((number, _entry(number, vs, payload)))
+    return out
 
 
 def read_ledger(path: Path, public_key: Ed25519PublicKey) -> list[LedgerEntry]:
@@ -59,33 +204,20 @@ def read_ledger(path: Path, public_key: Ed25519PublicKey) -> list[LedgerEntry]:
     Raises:
         VerificationError: a line is not a valid verdict for ``public_key`` (names the line).
     """
-    from harness.verdict import verify_envelope
-
-    if not path.exists():
-        return []
     entries: list[LedgerEntry] = []
-    for number, text in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
-        if not text.strip():
-            continue
-        try:
-            vs = verify_envelope(json.loads(text), public_key)
-        except (ValueError, VerificationError) as err:
-            raise VerificationError(f"{path}:{number}: not a valid verdict: {err}") from err
-        for subject in vs.subjects:
-            entries.append(
-                LedgerEntry(
-                    number, subject.name, subject.sha256, vs.outcome.name, vs.campaign_digest
-                )
-            )
+    for number, found in read_ledger_lines(path, public_key):
+        if isinstance(found, str):
+            raise VerificationError(f"{path}:{number}: {found}")
+        entries.extend(found)
     return entries
 
 
 def append_to_ledger(path: Path, verdict: Path) -> None:
     """Append one verdict envelope as one line (a single ``write`` on an O_APPEND file)."""
-    envelope = json.loads(verdict.read_text(encoding="utf-8"))
+    envelope = json.loads(read_regular(verdict, what="a verdict"))
     line = (json.dumps(envelope, separators=(",", ":"), sort_keys=True) + "\n").encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
     try:
         os.write(fd, line)
         os.fsync(fd)
@@ -93,26 +225,220 @@ def append_to_ledger(path: Path, verdict: Path) -> None:
         os.close(fd)
 
 
-def new_checkpoints(
-    directory: Path, pattern: str, seen: Sequence[LedgerEntry]
-) -> list[tuple[Path, str]]:
-    """Checkpoints under ``directory`` matching ``pattern`` whose bytes the ledger has not seen.
+# -- regressions ---------------------------------------------------------------------------
 
-    Returns:
-        ``(path, sha256)`` pairs sorted by path; one per distinct content.
+
+@dataclass(frozen=True)
+class Regression:
+    """A checkpoint doing worse on a requirement than the one certified before it."""
+
+    campaign: str
+    rule: str
+    before: LedgerEntry
+    after: LedgerEntry
+    was: RequirementLine
+    now: RequirementLine
+
+    def describe(self) -> str:
+        change = (
+            f"{self.was.status} -> {self.now.status}" if self.was.status != self.now.status else ""
+        )
+        return (
+            f"regression in {self.campaign!r} on {self.rule}: {self.after.policy} "
+            f"(line {self.after.line}) {self.now.k}/{self.now.n} = {self.now.rate:.1%}, its "
+            f"predecessor {self.before.policy} (line {self.before.line}) {self.was.k}/"
+            f"{self.was.n} = {self.was.rate:.1%}" + (f" ({change})" if change else "")
+        )
+
+
+def regressions(entries: Sequence[LedgerEntry]) -> list[Regression]:
+    """Each newer checkpoint (in ledger order, per campaign name) against its predecessor.
+
+    A requirement regresses when its status gets worse (pass to fail or inconclusive) or its
+    satisfaction rate k/n drops. A rate drop alone may be sampling noise: the message gives both
+    k/n so a reader can judge; a status change is the outcome itself changing.
     """
+    rank = {"pass": 0, "inconclusive": 1, "fail": 2}
+    found: list[Regression] = []
+    latest: dict[str, LedgerEntry] = {}
+    for entry in entries:
+        before = latest.get(entry.campaign_name)
+        if before is not None and before.policy_sha256 != entry.policy_sha256:
+            was_by_rule = {r.rule: r for r in before.requirements}
+            for now in entry.requirements:
+                was = was_by_rule.get(now.rule)
+                if was is None:
+                    continue
+                worse = rank.get(now.status, 1) > rank.get(was.status, 1)
+                if worse or now.rate < was.rate:
+                    found.append(Regression(entry.campaign_name, now.rule, before, entry, was, now))
+        latest[entry.campaign_name] = entry
+    return found
+
+
+# -- a night ---------------------------------------------------------------------------------
+
+
+class CheckpointState(Enum):
+    """What tonight did with a checkpoint."""
+
+    CERTIFIED_TONIGHT = "certified tonight"
+    ALREADY_IN_LEDGER = "already in the ledger"
+    WOULD_CERTIFY = "would certify"  #: ``--dry-run``
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class NightlyResult:
+    """One checkpoint of the night: its newest outcome (tonight's or the ledger's) or an error."""
+
+    checkpoint: Path
+    sha256: str
+    state: CheckpointState
+    outcome: str | None  #: CERTIFIED / NOT_CERTIFIED / INCONCLUSIVE; None for an error or dry run
+    run_dir: Path | None
+    detail: str  #: failed requirements, the error, or what changed since the ledger's verdict
+
+    @property
+    def exit_status(self) -> int:
+        if self.state is CheckpointState.ERROR:
+            return 2
+        return {"CERTIFIED": 0, "NOT_CERTIFIED": 1, "INCONCLUSIVE": 3}.get(self.outcome or "", 0)
+
+    def line(self) -> str:
+        """The per-checkpoint line the job prints."""
+        head = f"{self.checkpoint.name} (sha256 {self.sha256[:12]}): "
+        if self.state is CheckpointState.ERROR:
+            return head + f"ERROR: {self.detail}"
+        if self.state is CheckpointState.WOULD_CERTIFY:
+            return head + f"would certify ({self.detail})"
+        where = f" [{self.run_dir}]" if self.run_dir is not None else ""
+        tail = f"; {self.detail}" if self.detail else ""
+        return head + f"{self.outcome} ({self.state.value}){tail}{where}"
+
+
+def _checkpoints(directory: Path, pattern: str) -> list[tuple[Path, str]]:
+    """``(path, sha256)`` of each regular file matching ``pattern``, one per content."""
     from harness.verdict import file_sha256
 
     if not directory.is_dir():
         raise CampaignError(f"--checkpoints: expected a folder, found none at {directory}")
-    known = {e.policy_sha256 for e in seen}
+    seen: set[str] = set()
     found: list[tuple[Path, str]] = []
     for path in sorted(p for p in directory.glob(pattern) if p.is_file()):
         digest = file_sha256(path)
-        if digest not in known:
-            known.add(digest)
+        if digest not in seen:
+            seen.add(digest)
             found.append((path.resolve(), digest))
     return found
+
+
+def _failed_requirements(requirements: Sequence[Any]) -> str:
+    bad = [r for r in requirements if str(r.status.value) != "pass"]
+    return "; ".join(
+        f"{r.rule} {r.k}/{r.n} lower bound {r.lower_bound:.3f} < {r.threshold:g}"
+        if str(r.status.value) == "fail"
+        else f"{r.rule} {r.k}/{r.n} {r.status.value}"
+        for r in bad
+    )
+
+
+@dataclass(frozen=True)
+class _Night:
+    campaign_path: Path
+    ledger: Path
+    out_root: Path
+    key: Path
+    overrides: tuple[str, ...]
+    make_executor: Callable[[Campaign], Executor]
+    announce: Callable[[str], None]
+    code: str
+
+
+def _key_of(campaign: Campaign, sha256: str, code: str) -> CertificationKey:
+    from harness.verdict import file_sha256
+
+    rules = file_sha256(campaign.specs.file)
+    return CertificationKey(sha256, campaign_key_digest(campaign.to_json()), rules, code)
+
+
+def _run_one(night: _Night, campaign: Campaign, run_dir: Path) -> Any:
+    """Run (or resume) one checkpoint's campaign into ``run_dir``."""
+    from harness.certification import run_campaign
+
+    executor = night.make_executor(campaign)
+    if (run_dir / "campaign.json").is_file():
+        try:
+            night.announce(f"  resuming the run a previous night left in {run_dir}")
+            return run_campaign(
+                campaign, executor=executor, out_dir=run_dir, key=night.key, resume=True
+            )
+        except ExecutionError as err:
+            if "being written by another process" in str(err):
+                raise
+            aside = run_dir.with_name(f"{run_dir.name}.unusable-{time.strftime('%Y%m%dT%H%M%SZ')}")
+            night.announce(f"  cannot resume ({err}); moved it to {aside}, starting again")
+            run_dir.rename(aside)
+    return run_campaign(campaign, executor=executor, out_dir=run_dir, key=night.key)
+
+
+def _certify_one(
+    night: _Night,
+    path: Path,
+    sha256: str,
+    seen: Mapping[CertificationKey, LedgerEntry],
+    by_policy: Mapping[str, LedgerEntry],
+    *,
+    dry_run: bool,
+    force: bool,
+) -> NightlyResult:
+    from harness.campaign import load_campaign
+
+    campaign = load_campaign(night.campaign_path, (*night.overrides, f"policy.path={path}"))
+    key = _key_of(campaign, sha256, night.code)
+    known = seen.get(key)
+    if known is not None and not force:
+        detail = "" if known.outcome == "CERTIFIED" else _failed(known)
+        return NightlyResult(
+            path,
+            sha256,
+            CheckpointState.ALREADY_IN_LEDGER,
+            known.outcome,
+            None,
+            f"ledger line {known.line}" + (f": {detail}" if detail else ""),
+        )
+    previous = by_policy.get(sha256)
+    why = (
+        "new checkpoint"
+        if previous is None
+        else (
+            "changed since ledger line "
+            f"{previous.line}: {', '.join(key.differences(previous.key)) or 'forced'}"
+        )
+    )
+    if force and known is not None:
+        why = f"--force (ledger line {known.line} holds {known.outcome})"
+    if dry_run:
+        return NightlyResult(path, sha256, CheckpointState.WOULD_CERTIFY, None, None, why)
+    run_dir = night.out_root / f"{path.stem}-{sha256[:12]}-{key.short()}"
+    if force and known is not None:
+        run_dir = run_dir.with_name(f"{run_dir.name}-{time.strftime('%Y%m%dT%H%M%SZ')}")
+    night.announce(f"certifying {path.name} (sha256 {sha256[:12]}; {why}) into {run_dir}")
+    result = _run_one(night, campaign, run_dir)
+    append_to_ledger(night.ledger, result.verdict_path)
+    outcome = str(result.outcome.name)
+    return NightlyResult(
+        path,
+        sha256,
+        CheckpointState.CERTIFIED_TONIGHT,
+        outcome,
+        run_dir,
+        _failed_requirements(result.requirements),
+    )
+
+
+def _failed(entry: LedgerEntry) -> str:
+    return "; ".join(r.describe() for r in entry.requirements if r.status != "pass")
 
 
 def certify_new(
@@ -126,45 +452,73 @@ def certify_new(
     overrides: Sequence[str] = (),
     make_executor: Callable[[Campaign], Executor],
     announce: Callable[[str], None] = print,
+    dry_run: bool = False,
+    force: bool = False,
 ) -> list[NightlyResult]:
-    """Certify every checkpoint the ledger has not seen, appending each verdict to it.
+    """Certify every checkpoint the ledger holds no verdict for under tonight's conditions.
 
     Args:
         campaign_path: the campaign to certify with (its ``policy.path`` is replaced).
-        checkpoints: the folder new checkpoints appear in.
+        checkpoints: the folder checkpoints appear in.
         ledger: the JSON Lines file of verdicts.
-        out_root: run directories go to ``out_root/<checkpoint stem>-<sha256[:12]>``.
+        out_root: run directories go to ``out_root/<stem>-<sha256[:12]>-<key>``.
         key: Ed25519 private key signing the verdicts (its public half verifies the ledger).
         pattern: glob of checkpoint files within ``checkpoints``.
         overrides: ``--set`` overrides applied to the campaign before the policy path.
         make_executor: builds the executor for a loaded campaign.
         announce: where progress lines go.
-    """
-    from harness.campaign import load_campaign
-    from harness.certification import run_campaign
-    from harness.verdict import load_public_key
+        dry_run: say what would be certified, run nothing.
+        force: certify every checkpoint again, even those the ledger holds.
 
-    seen = read_ledger(ledger, load_public_key(key))
-    todo = new_checkpoints(checkpoints, pattern, seen)
-    announce(f"{len(seen)} verdicts in {ledger}; {len(todo)} new checkpoints in {checkpoints}")
+    Returns:
+        One result per distinct checkpoint, in path order: tonight's outcome, the ledger's
+        outcome for a checkpoint already certified under the same key, or the error that kept
+        it from being certified (the other checkpoints are certified all the same).
+
+    Raises:
+        CampaignError: the checkpoint folder is missing, or the campaign itself is malformed.
+        VerificationError: a ledger line does not verify with ``key``.
+    """
+    from harness.provenance import code_identity
+    from harness.verdict import load_private_key
+
+    public = load_private_key(key).public_key()
+    seen_entries = read_ledger(ledger, public)
+    seen = {e.key: e for e in seen_entries}  # the latest line per key wins
+    by_policy = {e.policy_sha256: e for e in seen_entries}
+    found = _checkpoints(checkpoints, pattern)
+    night = _Night(
+        campaign_path,
+        ledger,
+        out_root,
+        key,
+        tuple(overrides),
+        make_executor,
+        announce,
+        code_identity().digest,
+    )
+    announce(f"{len(seen_entries)} verdicts in {ledger}; {len(found)} checkpoints in {checkpoints}")
     results: list[NightlyResult] = []
-    for path, digest in todo:
-        campaign = load_campaign(campaign_path, (*overrides, f"policy.path={path}"))
-        run_dir = out_root / f"{path.stem}-{digest[:12]}"
-        announce(f"certifying {path.name} (sha256 {digest[:12]}) into {run_dir}")
-        result = run_campaign(campaign, executor=make_executor(campaign), out_dir=run_dir, key=key)
-        append_to_ledger(ledger, result.verdict_path)
-        outcome = str(result.outcome.name)
-        announce(f"  {path.name}: {outcome}")
-        results.append(NightlyResult(path, digest, outcome, int(result.exit_status), run_dir))
+    for path, sha256 in found:
+        try:
+            result = _certify_one(
+                night, path, sha256, seen, by_policy, dry_run=dry_run, force=force
+            )
+        except CampaignError:
+            raise  # the campaign, its rules or its backend are wrong: so for every checkpoint
+        except (HarnessError, OSError) as err:
+            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+            result = NightlyResult(path, sha256, CheckpointState.ERROR, None, None, reason)
+        announce(f"  {result.line()}")
+        results.append(result)
     return results
 
 
 def overall_exit_status(results: Sequence[NightlyResult]) -> int:
-    """1 if any checkpoint was not certified, else 3 if any was inconclusive, else 0."""
+    """The newest state of every checkpoint: 1 if any is NOT_CERTIFIED, else 2 if any could not
+    be certified (an error), else 3 if any is INCONCLUSIVE, else 0 (also for none at all)."""
     statuses = {r.exit_status for r in results}
-    if 1 in statuses:
-        return 1
-    if 3 in statuses:
-        return 3
+    for status in (1, 2, 3):
+        if status in statuses:
+            return status
     return 0

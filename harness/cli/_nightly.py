@@ -1,8 +1,9 @@
 """``rover-harness nightly CAMPAIGN --checkpoints DIR``: certify every new checkpoint.
 
-Meant to be run by a scheduler; see ``docs/nightly.md``. Exit status: 0 when every new checkpoint
-is certified (or there is none), 1 when any is not certified, 3 when any is inconclusive, 2 bad
-input.
+Meant to be run by a scheduler; see ``docs/nightly.md``. The exit status is the newest state of
+every checkpoint in the folder (tonight's verdict, or the ledger's under the same conditions):
+1 when any is NOT_CERTIFIED, else 2 when any could not be certified (or bad input), else 3 when
+any is INCONCLUSIVE, else 0.
 """
 
 from __future__ import annotations
@@ -23,9 +24,12 @@ def register(subparsers: Any) -> None:
         "nightly",
         help="certify every checkpoint a ledger has not seen (for scheduled runs)",
         description=(
-            "Certify each checkpoint in --checkpoints whose sha256 is not yet in the ledger, "
-            "with CAMPAIGN (its policy.path replaced), and append the signed verdicts to the "
-            "ledger (JSON Lines of DSSE envelopes)."
+            "Certify each checkpoint in --checkpoints that the ledger holds no verdict for "
+            "under the same checkpoint bytes, effective campaign, rule file and code, with "
+            "CAMPAIGN (its policy.path replaced), and append the signed verdicts to the "
+            "ledger (JSON Lines of DSSE envelopes). Exit status: 1 if any checkpoint is "
+            "NOT_CERTIFIED, else 2 if any could not be certified, else 3 if any is "
+            "INCONCLUSIVE, else 0."
         ),
     )
     p.add_argument("campaign", type=Path, help="campaign file to certify with")
@@ -39,6 +43,12 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("runs/nightly"), help="run directories root")
     p.add_argument("--key", type=Path, required=True, help="Ed25519 private key (PEM)")
+    p.add_argument(
+        "--dry-run", action="store_true", help="say what would be certified and why; run nothing"
+    )
+    p.add_argument(
+        "--force", action="store_true", help="certify every checkpoint again, even those certified"
+    )
     add_campaign_options(p)
     p.set_defaults(handler=_handle)
 
@@ -59,5 +69,7 @@ def _handle(args: argparse.Namespace) -> int:
         pattern=args.pattern,
         overrides=tuple(args.overrides),
         make_executor=executor_for,
+        dry_run=args.dry_run,
+        force=args.force,
     )
     return overall_exit_status(results)

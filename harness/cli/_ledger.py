@@ -1,0 +1,127 @@
+"""``rover-harness ledger list|show LEDGER --key PUB``: read a nightly ledger, verifying each line.
+
+``list`` prints one line per verdict (issued, checkpoint, outcome, k/n per requirement, run
+folder); ``show`` prints one verdict in full (the last, or ``--line N``). Both report regressions:
+a checkpoint doing worse on a requirement than the one certified before it in the same campaign.
+Exit status: 0 every line verifies and nothing regressed, 1 a line does not verify or a
+regression is reported, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from harness.errors import VerificationError
+
+if TYPE_CHECKING:
+    from harness.nightly import LedgerEntry
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "ledger",
+        help="list or show the verdicts of a nightly ledger, verifying each line",
+        description=(
+            "Read a ledger written by `rover-harness nightly`, verify every line with --key "
+            "and print it. Exit status: 0 all lines verify and nothing regressed, 1 a line "
+            "does not verify or a regression is reported, 2 bad input."
+        ),
+    )
+    sub = p.add_subparsers(dest="ledger_command", metavar="ACTION", required=True)
+    for name, text in (
+        ("list", "one line per verdict: issued, checkpoint, outcome, k/n, run folder"),
+        ("show", "one verdict in full: every requirement, the digests it was issued under"),
+    ):
+        q = sub.add_parser(name, help=text, description=text)
+        q.add_argument("ledger", type=Path, help="the ledger (*.intoto.jsonl)")
+        q.add_argument(
+            "--key", type=Path, required=True, help="public key (PEM) the verdicts are signed with"
+        )
+        q.add_argument(
+            "--runs",
+            type=Path,
+            default=None,
+            help="folder of the nightly run directories (default: the ledger's folder)",
+        )
+        if name == "show":
+            q.add_argument("--line", type=int, default=None, help="ledger line (default: last)")
+        q.set_defaults(handler=_handle)
+
+
+def _run_folders(root: Path) -> dict[str, Path]:
+    """Run directories under ``root`` by the sha256 of their verdict's payload."""
+    import hashlib
+    import json
+
+    from harness._files import read_regular
+    from harness.verdict._dsse import Envelope
+
+    found: dict[str, Path] = {}
+    for verdict in sorted(root.glob("*/verdict.json")):
+        try:
+            doc = json.loads(read_regular(verdict, what="a verdict"))
+            payload = Envelope.from_json(doc, source=str(verdict)).payload
+        except (OSError, ValueError):
+            continue
+        found[hashlib.sha256(payload).hexdigest()] = verdict.parent
+    return found
+
+
+def _reqs(entry: LedgerEntry) -> str:
+    return ", ".join(f"{r.rule} {r.k}/{r.n}" for r in entry.requirements)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    from harness.nightly import read_ledger_lines, regressions
+    from harness.verdict import load_public_key
+
+    if not args.ledger.is_file():
+        raise VerificationError(f"{args.ledger}: no such ledger")
+    lines = read_ledger_lines(args.ledger, load_public_key(args.key))
+    folders = _run_folders(args.runs or args.ledger.parent)
+    entries = [e for _, found in lines if not isinstance(found, str) for e in found]
+    invalid = [(n, why) for n, why in lines if isinstance(why, str)]
+    out = sys.stdout
+    if args.ledger_command == "list":
+        for number, line in lines:
+            if isinstance(line, str):
+                print(f"{number:>4}  INVALID  {line}", file=out)
+                continue
+            for e in line:
+                run = folders.get(e.payload_sha256)
+                print(
+                    f"{number:>4}  {e.issued_at or '-':20}  {e.policy} ({e.policy_sha256[:12]})  "
+                    f"{e.outcome:13}  {_reqs(e)}  {run or '(run folder not found)'}",
+                    file=out,
+                )
+    else:
+        chosen = [e for e in entries if args.line is None or e.line == args.line]
+        if not chosen:
+            raise VerificationError(f"{args.ledger}: no valid verdict on line {args.line}")
+        _show(chosen[-1], folders.get(chosen[-1].payload_sha256), out)
+    for number, why in invalid:
+        print(f"INVALID line {number}: {why}", file=sys.stderr)
+    worse = regressions(entries)
+    for r in worse:
+        print(r.describe(), file=out)
+    print(
+        f"{len(entries)} verdicts verified, {len(invalid)} invalid lines, {len(worse)} regressions",
+        file=out,
+    )
+    return 1 if invalid or worse else 0
+
+
+def _show(e: LedgerEntry, run: Path | None, out: Any) -> None:
+    print(f"line        {e.line}", file=out)
+    print(f"issued      {e.issued_at or '-'}", file=out)
+    print(f"checkpoint  {e.policy} (sha256 {e.policy_sha256})", file=out)
+    print(f"campaign    {e.campaign_name} (digest {e.campaign_digest})", file=out)
+    print(f"rules       sha256 {e.key.rules_sha256}", file=out)
+    print(f"code        {e.key.code or '(not recorded)'}", file=out)
+    print(f"outcome     {e.outcome}", file=out)
+    for r in e.requirements:
+        print(f"  {r.describe()}", file=out)
+    print(f"run folder  {run or '(not found)'}", file=out)

@@ -78,6 +78,7 @@ def parse_campaign(
         problems = [_describe(e, source, lines, set_paths) for e in err.errors()]
         raise CampaignError("\n".join(problems)) from err
     _check_vary_is_not_fixed(model, source, lines)
+    _check_claims(model, source, lines)
     digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
     return to_campaign(
         model,
@@ -208,6 +209,31 @@ def _check_vary_is_not_fixed(
             f"expected a parameter that scenario.params does not fix, found it fixed there"
             + (f" (line {fixed})" if fixed else "")
             + "; give it in one place"
+        )
+
+
+#: The lowest confidence a requirement may state unless the campaign allows weak claims.
+MIN_CONFIDENCE = 0.8
+
+
+def _check_claims(model: CampaignModel, source: Path, lines: Mapping[KeyPath, int]) -> None:
+    """Refuse requirements so weak that a certificate would mislead, unless the file says
+    ``allow_weak_claims: true`` (a confidence of 1e-6 certifies a 30 % policy against 50 %;
+    a threshold of 0 certifies 0 of 20)."""
+    if model.allow_weak_claims:
+        return
+    for i, r in enumerate(model.requirements):
+        if r.confidence < MIN_CONFIDENCE:
+            key: KeyPath = ("requirements", i, "confidence")
+            problem = f"expected at least {MIN_CONFIDENCE}, found {r.confidence}"
+        elif r.min_satisfaction <= 0.0:
+            key = ("requirements", i, "min_satisfaction")
+            problem = "expected a threshold above 0 (0 certifies any policy), found 0"
+        else:
+            continue
+        raise CampaignError(
+            f"{source}:{_line(key, lines)}: {format_key_path(key)}: {problem}; a weaker claim "
+            "needs `allow_weak_claims: true` in the campaign"
         )
 
 

@@ -256,6 +256,13 @@ class CampaignModel(BaseModel):
     specs: SpecsModel
     requirements: list[RequirementModel] = Field(min_length=1)
     execution: ExecutionModel = Field(default_factory=ExecutionModel)  # type: ignore[arg-type]
+    allow_weak_claims: bool = Field(
+        False,
+        description=(
+            "Allow requirements with confidence below 0.8 or a threshold of 0: claims so weak "
+            "that a certificate would mislead. Recorded in the verdict."
+        ),
+    )
 
 
 def _resolve(base: Path, text: str) -> Path:
@@ -313,6 +320,7 @@ def to_campaign(
             retries=ex.retries,
             batch=ex.batch,
         ),
+        allow_weak_claims=model.allow_weak_claims,
         source=source,
         source_bytes_digest=source_bytes_digest,
         overrides=overrides,

@@ -187,6 +187,7 @@ class Campaign:
     execution: Execution
     source: Path
     source_bytes_digest: str
+    allow_weak_claims: bool = False
     overrides: tuple[str, ...] = ()
     locations: Mapping[str, int] = field(default_factory=dict, compare=False, repr=False)
 
@@ -205,6 +206,7 @@ class Campaign:
             "specs": self.specs.to_json(),
             "requirements": [r.to_json() for r in self.requirements],
             "execution": self.execution.to_json(),
+            "allow_weak_claims": self.allow_weak_claims,
         }
 
     def plan(self) -> tuple[RolloutSpec, ...]:

@@ -8,11 +8,13 @@ requirements and signs the verdict; and it re-evaluates an archived run for ``ve
 
 from harness.certification._executor import make_executor
 from harness.certification._reevaluate import reevaluate_run
+from harness.certification._replay import Replay, Replayer, first_difference
 from harness.certification._run import (
     DEFAULT_BATCH,
     Progress,
     RunResult,
     default_run_dir,
+    effective_batch,
     run_campaign,
     worker_config,
 )
@@ -20,8 +22,12 @@ from harness.certification._run import (
 __all__ = [
     "DEFAULT_BATCH",
     "Progress",
+    "Replay",
+    "Replayer",
     "RunResult",
     "default_run_dir",
+    "effective_batch",
+    "first_difference",
     "make_executor",
     "reevaluate_run",
     "run_campaign",

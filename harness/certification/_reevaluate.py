@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -25,6 +25,8 @@ from harness.execution._archive import (
 )
 
 if TYPE_CHECKING:
+    from harness.traces import Trace
+    from harness.verdict import TraceRecord as StatementTrace
     from harness.verdict import VerifiedStatement
 
 __all__ = ["reevaluate_run"]
@@ -109,6 +111,54 @@ def archive_files(
     return reasons
 
 
+def planned_rollouts(
+    run_dir: Path,
+    statement: VerifiedStatement,
+    records: Sequence[StatementTrace],
+    traces: Sequence[Trace],
+) -> list[str]:
+    """Each archived trace must be the rollout its index plans (seed, index and scenario
+    parameters in its meta), and no two rollouts may hold the same signal data.
+
+    Two different seeds never give bit-identical signals in a varied scenario; identical
+    data under different seeds means copied traces (or a scenario that ignores its seed, whose
+    rollouts are then not independent trials either way).
+    """
+    from harness.verdict import rederive_campaign
+
+    plan = {
+        s.index: s
+        for s in rederive_campaign(statement, Path(run_dir) / RunDir.CAMPAIGN_YAML).plan()
+    }
+    reasons: list[str] = []
+    first: dict[str, int] = {}
+    for record, trace in zip(records, traces, strict=True):
+        spec = plan.get(record.index)
+        if spec is None:
+            reasons.append(f"trace {record.trace_id!r}: rollout {record.index} is not planned")
+            continue
+        params = json.dumps({k: _json_safe(v) for k, v in spec.params.items()}, sort_keys=True)
+        recorded = (trace.meta.get("index"), trace.meta.get("seed"), trace.meta.get("params"))
+        if recorded != (spec.index, spec.seed, params):
+            reasons.append(
+                f"trace {record.trace_id!r}: records rollout {recorded[0]} seed {recorded[1]} "
+                f"params {recorded[2]}, but the plan gives rollout {spec.index} the seed "
+                f"{spec.seed} and params {params}"
+            )
+        data = trace.digest()
+        if data in first:
+            reasons.append(
+                f"trace {record.trace_id!r} (seed {spec.seed}) holds the same signal data as "
+                f"rollout {first[data]}: copied traces, or a scenario that ignores its seed"
+            )
+        first.setdefault(data, record.index)
+    return reasons
+
+
+def _json_safe(value: object) -> object:
+    return list(value) if isinstance(value, tuple) else value
+
+
 def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     """Recompute every rule on every archived trace; return the mismatches (empty: all agree).
 
@@ -139,25 +189,13 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     if hashlib.sha256(rules_bytes).hexdigest() != want:
         return [*reasons, f"{rules_path}: sha256 is not the rule file's the verdict names ({want})"]
     ruleset = load_rules(rules_path).with_weights(dict(predicate["rules"]["weights"]))
-    seeds = predicate["sampling"]["seeds"]
-    traces = []
-    for record in sorted(statement.traces, key=lambda t: t.index):
-        trace = read_parquet(trace_path(run_dir, record.trace_id))
-        seed = trace.meta.get("seed")
-        planned = seeds[record.index] if 0 <= record.index < len(seeds) else None
-        if seed != planned:
-            reasons.append(
-                f"trace {record.trace_id!r}: recorded seed {seed}, but the plan gives rollout "
-                f"{record.index} the seed {planned}"
-            )
-        traces.append(trace)
+    ordered = sorted(statement.traces, key=lambda t: t.index)
+    traces = [read_parquet(trace_path(run_dir, r.trace_id)) for r in ordered]
+    reasons += planned_rollouts(run_dir, statement, ordered, traces)
     reasons += archive_files(
         run_dir,
         statement,
-        {
-            r.index: t.digest()
-            for r, t in zip(sorted(statement.traces, key=lambda t: t.index), traces, strict=True)
-        },
+        {r.index: t.digest() for r, t in zip(ordered, traces, strict=True)},
     )
     requirements = [Requirement(r.rule, r.threshold, r.confidence) for r in statement.requirements]
     try:

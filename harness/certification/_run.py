@@ -96,6 +96,14 @@ def default_run_dir(campaign: Campaign, root: Path = Path("runs")) -> Path:
     return root / str(campaign.name) / stamp
 
 
+def effective_batch(campaign: Campaign) -> int:
+    """``execution.batch``, or :data:`DEFAULT_BATCH` when the campaign leaves it ``null``.
+
+    The verdict records it: slot and batch move a rollout's signals in the last bits.
+    """
+    return campaign.execution.batch or DEFAULT_BATCH
+
+
 def worker_config(campaign: Campaign) -> WorkerConfig:
     """What each worker needs to build its backends and policy, from the campaign."""
     policy = campaign.policy
@@ -104,7 +112,7 @@ def worker_config(campaign: Campaign) -> WorkerConfig:
         path=None if policy.path is None else str(policy.path),
         options=dict(policy.options),
     )
-    batch = campaign.execution.batch or DEFAULT_BATCH
+    batch = effective_batch(campaign)
     extra = [str(Path.cwd()), str(Path(campaign.source).resolve().parent)]
     return WorkerConfig(
         backend=campaign.scenario.backend,
@@ -304,6 +312,7 @@ def _finish(
         records=records,
         incomplete=incomplete,
         key=key,
+        batch=effective_batch(campaign),
     )
     planned = len(records) + len(incomplete)
     run.write_status(

@@ -104,12 +104,15 @@ def sign_run(
     records: Mapping[int, TraceRecord],
     incomplete: Sequence[RolloutResult],
     key: Path | None,
+    batch: int,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``."""
     from harness.verdict import (
         IncompleteRollout,
         build_statement,
         decide,
+        find_earlier_runs,
+        policy_subject,
         sign_statement,
         write_verdict,
     )
@@ -121,6 +124,7 @@ def sign_run(
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest(ordered)
     private_key, new_key = _signing_key(key)
+    subject = policy_subject(campaign)
     statement = build_statement(
         campaign,
         results=results,
@@ -130,6 +134,10 @@ def sign_run(
         traces=[StatementTrace(r.index, r.trace_id, r.sha256) for r in ordered],
         incomplete=[IncompleteRollout(r.index, r.seed, incomplete_reason(r)) for r in incomplete],
         rules_bytes=(run.path / RunDir.RULES).read_bytes(),
+        campaign_bytes=(run.path / RunDir.CAMPAIGN_YAML).read_bytes(),
+        policy=subject,
+        batch=batch,
+        earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
     )
     verdict = write_verdict(run.path / RunDir.VERDICT, sign_statement(statement, private_key))
     return Signed(outcome, tuple(results), verdict, new_key)

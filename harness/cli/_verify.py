@@ -1,20 +1,34 @@
 """``rover-harness verify RUN_DIR_OR_VERDICT --key PUBLIC_KEY``: check a signed verdict.
 
-With a run directory (or a ``verdict.json`` inside one) it checks the signature, every digest
-in the archive, and re-evaluates every rule from the archived traces; with a verdict file on its
-own, the signature and the statement. Exit status: 0 valid, 1 invalid, 2 bad input or usage.
+A verdict on its own is checked for its signature, its schema and its self-consistency (the
+outcome must follow from its counts, the campaign from its embedded campaign file). A run
+directory (or a ``verdict.json`` inside one) is checked in full: every file, every rule
+re-evaluated from the archived traces, and with ``--replay K`` K rollouts chosen at random here
+re-run and compared bit for bit.
+
+Exit status: 0 valid (and every ``--require-*`` met), 1 invalid or a requirement not met,
+2 unusable input (no such target, a bad key file, bad options).
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from harness.errors import VerificationError
 
+if TYPE_CHECKING:
+    from harness.verdict import RunVerification, VerifiedStatement
+
 EXIT_VALID = 0
 EXIT_INVALID = 1
+
+#: Simulator and policy libraries whose versions ``verify`` prints (when the verdict has them).
+LIBRARIES = ("pybullet", "gymnasium", "torch", "stable-baselines3", "stable-retro", "eclipse-zenoh")
+
+_OUTCOMES = ("certified", "not_certified", "inconclusive")
 
 
 def register(subparsers: Any) -> None:
@@ -22,84 +36,166 @@ def register(subparsers: Any) -> None:
         "verify",
         help="verify a signed verdict and, with its run directory, re-evaluate the archive",
         description=(
-            "Check a verdict's signature and digests; with the run directory present, "
-            "re-evaluate every rule from the archived traces and check that the metrics and "
-            "the outcome match. Exit status: 0 valid, 1 invalid, 2 bad input."
+            "Check a verdict's signature, schema and consistency; with the run directory, every "
+            "file of the archive and every rule re-evaluated; with --replay K, K rollouts re-run "
+            "bit for bit. Exit status: 0 valid, 1 invalid (or a --require-* not met), "
+            "2 unusable input."
         ),
     )
-    p.add_argument("target", type=Path, help="run directory, or its verdict.json")
+    p.add_argument("target", type=Path, help="run directory, or a verdict.json")
     p.add_argument("--key", type=Path, required=True, help="Ed25519 public key (PEM)")
+    p.add_argument(
+        "--replay",
+        type=int,
+        default=0,
+        metavar="K",
+        help="re-run K archived rollouts chosen at random and require bit-identical traces",
+    )
+    p.add_argument(
+        "--policy",
+        type=Path,
+        default=None,
+        help="the policy checkpoint (checked against the subject; needed by --replay for files)",
+    )
+    p.add_argument(
+        "--require-outcome",
+        choices=_OUTCOMES,
+        default=None,
+        help="exit 1 unless the valid verdict has this outcome (a CI gate)",
+    )
+    p.add_argument(
+        "--require-code",
+        default=None,
+        metavar="DIGEST",
+        help="exit 1 unless the verdict's code digest is DIGEST (rover-harness provenance)",
+    )
     p.set_defaults(handler=_handle)
 
 
 def _run_dir_of(target: Path) -> Path | None:
-    """The run directory behind ``target``, when its archive is there."""
-    from harness.verdict import METRICS_FILE, TRACES_DIR, VERDICT_FILE
+    """The run directory behind ``target``: a folder, or the folder of a ``verdict.json``
+    that holds any file of a run (a partly deleted run is still a run, and invalid)."""
+    from harness.verdict import RUN_FILES, VERDICT_FILE
 
-    folder = target if target.is_dir() else target.parent
-    named = target.is_dir() or target.name == VERDICT_FILE
-    if named and ((folder / METRICS_FILE).exists() or (folder / TRACES_DIR).is_dir()):
+    if target.is_dir():
+        if not (target / VERDICT_FILE).is_file():
+            raise VerificationError(f"{target}: not a run directory (it has no {VERDICT_FILE})")
+        return target
+    folder = target.parent
+    if target.name == VERDICT_FILE and any((folder / n.rstrip("/")).exists() for n in RUN_FILES):
         return folder
     return None
 
 
-def _canonical_form(path: Path) -> list[str]:
-    """A verdict file must be byte for byte what rover-harness writes: bytes outside the signed
-    payload (whitespace, key order) cannot change unnoticed either."""
-    import json
+def _replay(run_dir: Path, vs: VerifiedStatement, k: int, policy: Path | None) -> list[str]:
+    """Re-run ``k`` archived rollouts chosen with this process's own randomness."""
+    import secrets
 
-    raw = path.read_bytes()
+    from harness.certification import Replayer
+
+    indices = sorted(secrets.SystemRandom().sample([t.index for t in vs.traces], k))
+    replayer = Replayer(run_dir, vs, policy_path=policy)
     try:
-        doc = json.loads(raw)
-        expected = (json.dumps(doc, indent=2, sort_keys=True) + "\n").encode("utf-8")
-    except (UnicodeDecodeError, json.JSONDecodeError, TypeError, ValueError):
-        return []  # not JSON: verify_envelope gives the precise reason
-    if raw != expected:
-        at = next(
-            (i for i, (a, b) in enumerate(zip(raw, expected, strict=False)) if a != b),
-            len(expected),
+        results = replayer.replay_all(indices)
+    finally:
+        replayer.close()
+    print(f"        replayed rollouts {', '.join(map(str, indices))} (chosen here at random)")
+    return [
+        f"replay of rollout {r.index} (seed {r.seed}, slot {r.slot}): {r.difference}"
+        for r in results
+        if not r.identical
+    ]
+
+
+def _describe(vs: VerifiedStatement) -> list[str]:
+    """What the verdict claims, and on what evidence and code."""
+    p = vs.predicate
+    code = p["code"]
+    dirty = {True: "dirty checkout", False: "clean checkout", None: "not a git checkout"}
+    packages = p["environment"]["packages"]
+    libs = ", ".join(f"{n} {packages[n]}" for n in LIBRARIES if packages.get(n)) or "none"
+    lines = [
+        f"issued {vs.issued_at}, signed by key {vs.keyid[:16]}",
+        f"code {code['digest']} ({code['files']} files, commit {code['git_commit']}, "
+        f"{dirty[code['dirty']]}); libraries: {libs}",
+        f"rollouts: {p['rollouts']['planned']} planned, {len(vs.traces)} complete, "
+        f"{len(vs.incomplete)} incomplete; batch {vs.batch}",
+    ]
+    for r in vs.requirements:
+        lines.append(
+            f"  {r.status.value:9} {r.rule}: {r.k}/{r.n} satisfied, lower bound "
+            f"{r.lower_bound:.4f} at confidence {r.confidence:g} vs threshold {r.threshold:g}"
         )
-        return [f"{path}: not in the form rover-harness writes (bytes differ at offset {at})"]
-    return []
+    level = min(r.confidence for r in vs.requirements)
+    lines.append(
+        f"claim level {level:g} (the weakest confidence): each requirement holds at its own "
+        "level; the bounds are not simultaneous"
+    )
+    if vs.campaign.get("allow_weak_claims"):
+        lines.append("WARNING the campaign allows weak claims (allow_weak_claims: true)")
+    earlier = p["earlier_runs"]
+    if earlier:
+        outcomes = ", ".join(f"{e['run']} {e['outcome']}" for e in earlier)
+        lines.append(
+            f"WARNING {len(earlier)} earlier run(s) of this campaign and policy beside it: "
+            f"{outcomes}"
+        )
+    return lines
+
+
+def _requirements(args: argparse.Namespace, vs: VerifiedStatement) -> list[str]:
+    unmet = []
+    if args.require_outcome is not None and vs.outcome.value != args.require_outcome:
+        unmet.append(f"--require-outcome {args.require_outcome}: the outcome is {vs.outcome.value}")
+    if args.require_code is not None and vs.code_digest != args.require_code:
+        unmet.append(f"--require-code {args.require_code}: the code digest is {vs.code_digest}")
+    return unmet
+
+
+def _report(
+    target: Path, report: RunVerification, extra: Sequence[str], args: argparse.Namespace, what: str
+) -> int:
+    reasons = [*report.reasons, *extra]
+    if reasons or report.statement is None:
+        print(f"INVALID {target}")
+        for reason in reasons:
+            print(f"  {reason}")
+        return EXIT_INVALID
+    vs = report.statement
+    print(f"VALID   {target}: outcome {vs.outcome.value}, {what}")
+    for line in _describe(vs):
+        print(f"        {line}")
+    unmet = _requirements(args, vs)
+    for line in unmet:
+        print(f"NOT MET {line}")
+    return EXIT_INVALID if unmet else EXIT_VALID
 
 
 def _handle(args: argparse.Namespace) -> int:
     from harness.certification import reevaluate_run
-    from harness.verdict import VERDICT_FILE, load_public_key, verify_envelope, verify_run_dir
+    from harness.verdict import load_public_key, verify_run_dir, verify_verdict
 
     target: Path = args.target
     if not target.exists():
         raise VerificationError(f"{target}: no such run directory or verdict file")
+    if args.replay < 0:
+        raise VerificationError(f"--replay: expected a count >= 0, found {args.replay}")
     public_key = load_public_key(args.key)  # a bad key file is bad input (exit 2)
     run_dir = _run_dir_of(target)
     if run_dir is None:
-        if target.is_dir():
-            raise VerificationError(f"{target}: not a run directory (no verdict.json archive)")
+        if args.replay:
+            raise VerificationError(f"--replay needs the run directory; {target} is a lone verdict")
+        report = verify_verdict(target, public_key)
+        what = "signature and statement only: no archive next to the verdict"
+        return _report(target, report, [], args, what)
+    report = verify_run_dir(run_dir, public_key, reevaluate=reevaluate_run, policy_path=args.policy)
+    extra: list[str] = []
+    vs = report.statement
+    if report.ok and vs is not None and args.replay:
+        k = min(args.replay, len(vs.traces))
         try:
-            vs = verify_envelope(target, public_key)
+            extra = _replay(run_dir, vs, k, args.policy)
         except VerificationError as err:
-            print(f"INVALID {target}\n  {err}")
-            return EXIT_INVALID
-        form = _canonical_form(target)
-        if form:
-            print(f"INVALID {target}\n  {form[0]}")
-            return EXIT_INVALID
-        print(f"VALID   {target}: outcome {vs.outcome.value}, signed by key {vs.keyid[:16]}")
-        print("        (signature and statement only: no archive next to the verdict)")
-        return EXIT_VALID
-    report = verify_run_dir(run_dir, public_key, reevaluate=reevaluate_run)
-    reasons = list(report.reasons)
-    if (run_dir / VERDICT_FILE).is_file():
-        reasons += _canonical_form(run_dir / VERDICT_FILE)
-    if reasons:
-        print(f"INVALID {run_dir}")
-        for reason in reasons:
-            print(f"  {reason}")
-        return EXIT_INVALID
-    checked = report.statement
-    assert checked is not None
-    print(
-        f"VALID   {run_dir}: outcome {checked.outcome.value}, {len(checked.traces)} traces "
-        f"re-evaluated, signed by key {checked.keyid[:16]}"
-    )
-    return EXIT_VALID
+            extra = [f"replay: {err}"]
+    what = f"{len(vs.traces) if vs else 0} traces re-evaluated"
+    return _report(run_dir, report, extra, args, what)

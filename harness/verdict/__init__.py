@@ -7,6 +7,7 @@ archive's digest; ``sign_statement`` wraps it in a DSSE envelope written as ``ve
 ``docs/verdict-format.md``.
 """
 
+from harness.verdict._checks import check_statement, rederive_campaign, trace_id_of
 from harness.verdict._decide import (
     Count,
     Outcome,
@@ -18,6 +19,7 @@ from harness.verdict._decide import (
 )
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, EnvelopeJSON, keyid, pae
 from harness.verdict._files import file_sha256
+from harness.verdict._history import EarlierRun, find_earlier_runs
 from harness.verdict._keys import (
     DefaultKey,
     KeyPair,
@@ -40,19 +42,24 @@ from harness.verdict._statement import (
     build_statement,
     collect_environment,
     git_commit,
+    issued_now,
     policy_subject,
     trace_manifest_digest,
 )
 from harness.verdict._verify import (
     METRICS_FILE,
+    RUN_FILES,
     TRACES_DIR,
     VERDICT_FILE,
     Reevaluate,
     RunVerification,
     VerifiedStatement,
+    missing_run_files,
+    read_unverified,
     trace_path,
     verify_envelope,
     verify_run_dir,
+    verify_verdict,
 )
 
 __all__ = [
@@ -60,11 +67,13 @@ __all__ = [
     "METRICS_FILE",
     "PREDICATE_TYPE",
     "PREDICATE_VERSION",
+    "RUN_FILES",
     "STATEMENT_TYPE",
     "TRACES_DIR",
     "VERDICT_FILE",
     "Count",
     "DefaultKey",
+    "EarlierRun",
     "Envelope",
     "EnvelopeJSON",
     "Environment",
@@ -80,24 +89,32 @@ __all__ = [
     "TraceRecord",
     "VerifiedStatement",
     "build_statement",
+    "check_statement",
     "collect_environment",
     "decide",
     "default_key_path",
     "exit_status",
     "file_sha256",
+    "find_earlier_runs",
     "generate_keypair",
     "git_commit",
+    "issued_now",
     "keyid",
     "load_or_create_default_key",
     "load_private_key",
     "load_public_key",
     "lower_bound",
+    "missing_run_files",
     "pae",
     "policy_subject",
+    "read_unverified",
+    "rederive_campaign",
     "sign_statement",
+    "trace_id_of",
     "trace_manifest_digest",
     "trace_path",
     "verify_envelope",
     "verify_run_dir",
+    "verify_verdict",
     "write_verdict",
 ]

@@ -36,7 +36,7 @@ __all__ = [
 #: DSSE payload type of an in-toto Statement.
 IN_TOTO_PAYLOAD_TYPE = "application/vnd.in-toto+json"
 
-_B64 = re.compile(r"[A-Za-z0-9+/\-_]*={0,2}")
+_B64 = re.compile(r"[A-Za-z0-9+/]*={0,2}")
 
 
 class SignatureJSON(TypedDict):
@@ -69,25 +69,29 @@ def keyid(public_key: Ed25519PublicKey) -> str:
 
 
 def b64decode(text: object, *, what: str) -> bytes:
-    """Decode standard or URL-safe base64 (padding optional), accepting one encoding only.
+    """Decode base64 in the one encoding we write: standard alphabet, with padding.
 
-    Non-canonical text (stray bits in the last character, misplaced padding) is refused, so a
-    changed character can never decode to the same bytes.
+    Each byte string has exactly one such text, so no changed character (``+`` for ``-``,
+    dropped padding, stray bits in the last character) decodes to the same bytes. (DSSE lets
+    producers choose URL-safe or unpadded encodings; we refuse them, so that a verdict has one
+    form and every change of its bytes is a change.)
 
-    >>> b64decode("aGk-", what="x") == b64decode("aGk+", what="x") == b"hi>"
-    True
+    >>> b64decode("aGk+", what="x")
+    b'hi>'
+    >>> b64decode("aGk-", what="x")
+    Traceback (most recent call last):
+    ...
+    harness.errors.VerificationError: x: expected standard padded base64, found 'aGk-'
     """
-    if not isinstance(text, str) or not _B64.fullmatch(text):
-        raise VerificationError(f"{what}: expected base64 text, found {str(text)[:40]!r}")
-    stripped = text.rstrip("=")
-    body = stripped.replace("-", "+").replace("_", "/")
+    if not isinstance(text, str) or not _B64.fullmatch(text) or len(text) % 4:
+        raise VerificationError(
+            f"{what}: expected standard padded base64, found {str(text)[:40]!r}"
+        )
     try:
-        data = base64.b64decode(body + "=" * (-len(body) % 4), validate=True)
+        data = base64.b64decode(text, validate=True)
     except (binascii.Error, ValueError) as err:
         raise VerificationError(f"{what}: invalid base64 ({err})") from err
-    canonical = base64.b64encode(data).decode("ascii")
-    padding = len(text) - len(stripped)
-    if canonical.rstrip("=") != body or padding not in (0, len(canonical) - len(body)):
+    if base64.b64encode(data).decode("ascii") != text:
         raise VerificationError(f"{what}: base64 is not canonical (altered padding or bits)")
     return data
 

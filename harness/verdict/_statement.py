@@ -13,6 +13,7 @@ import platform
 import re
 import subprocess
 import sys
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,8 +22,10 @@ from typing import Any
 from harness._version import __version__
 from harness.campaign import Campaign, PolicyKind, canonical_json, rollout_seeds
 from harness.errors import PolicyError, VerificationError
+from harness.provenance import CodeIdentity, code_identity
 from harness.verdict._decide import Outcome, RequirementResult
 from harness.verdict._files import file_sha256
+from harness.verdict._history import EarlierRun
 
 __all__ = [
     "PREDICATE_TYPE",
@@ -38,13 +41,14 @@ __all__ = [
     "build_statement",
     "collect_environment",
     "git_commit",
+    "issued_now",
     "policy_subject",
     "trace_manifest_digest",
 ]
 
 STATEMENT_TYPE = "https://in-toto.io/Statement/v1"
 PREDICATE_TYPE = "https://rover-harness.dev/certification/v1"
-PREDICATE_VERSION = 1
+PREDICATE_VERSION = 2
 
 SEED_DERIVATION = "int(numpy.random.SeedSequence(seed).spawn(rollouts)[i].generate_state(1)[0])"
 TRACE_MANIFEST_RULE = (
@@ -227,6 +231,38 @@ class Statement:
         }
 
 
+def issued_now() -> str:
+    """The current UTC time as a verdict records it (``2026-12-15T13:37:00Z``)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _campaign_source(campaign: Campaign, source: bytes | None) -> tuple[str, str]:
+    """The campaign file's text and sha256; the text must give this very campaign.
+
+    A verifier re-derives the effective campaign from this text and the overrides, so a text
+    that gives another campaign (the file edited since it was loaded) is refused here.
+    """
+    from harness.campaign import parse_campaign
+    from harness.errors import CampaignError
+
+    if source is None:
+        try:
+            source = Path(campaign.source).read_bytes()
+        except OSError as err:
+            raise VerificationError(f"{campaign.source}: cannot read the campaign file") from err
+    try:
+        text = source.decode("utf-8")
+        again = parse_campaign(text, source=Path(campaign.source), overrides=campaign.overrides)
+    except (UnicodeDecodeError, CampaignError) as err:
+        raise VerificationError(f"{campaign.source}: the campaign file no longer loads") from err
+    if again.digest != campaign.digest:
+        raise VerificationError(
+            f"{campaign.source}: the campaign file changed since it was loaded (it now gives "
+            f"digest {again.digest}, not {campaign.digest})"
+        )
+    return text, hashlib.sha256(source).hexdigest()
+
+
 def build_statement(
     campaign: Campaign,
     *,
@@ -235,12 +271,16 @@ def build_statement(
     metrics: Mapping[str, Any],
     metrics_sha256: str,
     traces: Sequence[TraceRecord],
+    batch: int,
     incomplete: Sequence[IncompleteRollout] = (),
     policy: Subject | None = None,
     rules_bytes: bytes | None = None,
+    campaign_bytes: bytes | None = None,
     weights: Mapping[str, float] | None = None,
     environment: Environment | None = None,
+    code: CodeIdentity | None = None,
     issued_at: str | None = None,
+    earlier_runs: Sequence[EarlierRun] = (),
 ) -> Statement:
     """Assemble the certification statement for a finished campaign.
 
@@ -250,12 +290,18 @@ def build_statement(
         metrics: the metrics JSON of ``harness.metrics`` (embedded as given).
         metrics_sha256: sha256 of the ``metrics.json`` bytes written to the run folder.
         traces: every archived trace (sha256 of its ``traces/<id>.parquet`` bytes).
+        batch: the effective ``execution.batch`` the rollouts ran with (slot and batch move
+            a rollout's signals in the last bits, so a replay needs it).
         incomplete: planned rollouts without a usable trace.
         policy: the subject; by default the checkpoint file named by the campaign.
         rules_bytes: the rule file as read; by default read from ``campaign.specs.file``.
+        campaign_bytes: the campaign file as read (a run directory's copy); by default read
+            from ``campaign.source``. With the overrides it must give ``campaign``.
         weights: effective rule weights; by default the campaign's ``specs.weights``.
         environment: by default :func:`collect_environment`.
-        issued_at: an ISO 8601 time to record; omitted by default (verdicts stay reproducible).
+        code: the code that produced the evidence; by default ``code_identity()``.
+        issued_at: ``YYYY-MM-DDTHH:MM:SSZ``; by default now.
+        earlier_runs: other verdicts of this campaign and policy beside the run.
     """
     check_sha256(metrics_sha256, "metrics_sha256")
     for t in traces:
@@ -270,6 +316,9 @@ def build_statement(
             rules_bytes = campaign.specs.file.read_bytes()
         except OSError as err:
             raise VerificationError(f"{campaign.specs.file}: cannot read the rule file") from err
+    if batch < 1:
+        raise VerificationError(f"batch: expected the effective batch (>= 1), found {batch}")
+    text, text_sha256 = _campaign_source(campaign, campaign_bytes)
     subject = policy if policy is not None else policy_subject(campaign)
     env = environment if environment is not None else collect_environment()
     s = campaign.sampling
@@ -277,16 +326,18 @@ def build_statement(
     predicate: dict[str, Any] = {
         "version": PREDICATE_VERSION,
         "outcome": outcome.value,
+        "issued_at": issued_at if issued_at is not None else issued_now(),
         "harness": {
             "name": "rover-harness",
             "version": __version__,
             "git_commit": git_commit(harness_dir),
         },
         "environment": env.to_json(),
+        "code": (code if code is not None else code_identity()).to_json(),
         "campaign": {
             "name": campaign.name,
             "digest": {"sha256": campaign.digest},
-            "source": {"sha256": campaign.source_bytes_digest},
+            "source": {"sha256": text_sha256, "text": text},
             "overrides": list(campaign.overrides),
             "git_commit": git_commit(campaign.source),
             "content": campaign.to_json(),
@@ -306,6 +357,7 @@ def build_statement(
             "seed_derivation": SEED_DERIVATION,
             "seeds": list(rollout_seeds(s.seed, s.rollouts)),
         },
+        "execution": {"batch": batch},
         "requirements": [r.to_json() for r in results],
         "rollouts": {
             "planned": s.rollouts,
@@ -318,9 +370,8 @@ def build_statement(
             "rule": TRACE_MANIFEST_RULE,
             "entries": [t.to_json() for t in sorted(traces, key=lambda t: t.index)],
         },
+        "earlier_runs": [r.to_json() for r in earlier_runs],
     }
-    if issued_at is not None:
-        predicate["issued_at"] = issued_at
     try:
         canonical_json(predicate)  # fail here, not at signing, on NaN/inf or non-JSON values
     except (TypeError, ValueError) as err:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,17 +15,13 @@ from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
-from harness.campaign import Requirement, canonical_json, rollout_seeds
 from harness.errors import HarnessError, VerificationError
-from harness.verdict._decide import (
-    Outcome,
-    RequirementResult,
-    RequirementStatus,
-    decide,
-)
+from harness.verdict._checks import check_statement
+from harness.verdict._decide import Outcome, RequirementResult, RequirementStatus
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, verify_payload
 from harness.verdict._files import file_sha256
 from harness.verdict._keys import load_public_key
+from harness.verdict._schema import validate_statement
 from harness.verdict._statement import (
     PREDICATE_TYPE,
     PREDICATE_VERSION,
@@ -34,22 +29,25 @@ from harness.verdict._statement import (
     IncompleteRollout,
     Subject,
     TraceRecord,
-    check_sha256,
     check_trace_id,
-    trace_manifest_digest,
 )
 
 __all__ = [
     "METRICS_FILE",
+    "RUN_FILES",
     "TRACES_DIR",
     "TRACE_SUFFIX",
     "VERDICT_FILE",
     "Reevaluate",
     "RunVerification",
     "VerifiedStatement",
+    "canonical_form",
+    "missing_run_files",
+    "read_unverified",
     "trace_path",
     "verify_envelope",
     "verify_run_dir",
+    "verify_verdict",
 ]
 
 VERDICT_FILE = "verdict.json"
@@ -81,6 +79,11 @@ class VerifiedStatement:
     metrics: Mapping[str, Any]
     campaign_digest: str
     campaign: Mapping[str, Any]
+    campaign_text: str
+    overrides: tuple[str, ...]
+    batch: int
+    issued_at: str
+    code_digest: str
 
     @property
     def predicate(self) -> Mapping[str, Any]:
@@ -167,6 +170,22 @@ def verify_envelope(
     return _parse_statement(statement, keyid, source)
 
 
+def read_unverified(path: str | Path) -> VerifiedStatement:
+    """Read a verdict's statement WITHOUT checking its signature (for reproduction tools that
+    say so; ``keyid`` is empty). The schema is still checked.
+
+    Raises:
+        VerificationError: the file is not a well-formed verdict.
+    """
+    source = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as err:
+        raise VerificationError(f"{source}: cannot read verdict: {err.strerror}") from err
+    envelope = Envelope.from_json(_strict_json(raw, source), source=source)
+    return _parse_statement(_strict_json(envelope.payload, f"{source}: payload"), "", source)
+
+
 def _parse_statement(st: Any, keyid: str, source: str) -> VerifiedStatement:
     what = f"{source}: statement"
     kind = _field(st, "_type", str, what)
@@ -179,139 +198,51 @@ def _parse_statement(st: Any, keyid: str, source: str) -> VerifiedStatement:
             f"{what}.predicateType: expected {PREDICATE_TYPE!r}, found {ptype!r} ({known})"
         )
     pred = _field(st, "predicate", dict, what)
-    what = f"{what}.predicate"
-    version = _field(pred, "version", int, what)
+    version = _field(pred, "version", int, f"{what}.predicate")
     if version != PREDICATE_VERSION:
         raise VerificationError(
-            f"{what}.version: unsupported predicate version {version}; "
+            f"{what}.predicate.version: unsupported predicate version {version}; "
             f"this rover-harness reads version {PREDICATE_VERSION}"
+            + (
+                " (version 1 verdicts lack the code identity and the campaign file: re-run)"
+                if version == 1
+                else ""
+            )
         )
-    subjects = []
-    for i, s in enumerate(_field(st, "subject", list, f"{source}: statement")):
-        digest = _field(s, "digest", dict, f"{source}: subject[{i}]")
-        sha = check_sha256(digest.get("sha256"), f"{source}: subject[{i}].digest.sha256")
-        subjects.append(Subject(_field(s, "name", str, f"{source}: subject[{i}]"), sha))
-    if not subjects:
-        raise VerificationError(f"{source}: statement.subject: expected at least one subject")
-    try:
-        outcome = Outcome(_field(pred, "outcome", str, what))
-    except ValueError as err:
-        raise VerificationError(f"{what}.outcome: unknown outcome {pred['outcome']!r}") from err
-    traces_obj = _field(pred, "traces", dict, what)
-    traces = tuple(
-        TraceRecord(
-            _field(t, "index", int, f"{what}.traces.entries[{i}]"),
-            check_trace_id(t.get("trace_id"), f"{what}.traces.entries[{i}].trace_id"),
-            check_sha256(t.get("sha256"), f"{what}.traces.entries[{i}].sha256"),
-        )
-        for i, t in enumerate(_field(traces_obj, "entries", list, f"{what}.traces"))
-    )
-    metrics = _field(pred, "metrics", dict, what)
-    rollouts = _field(pred, "rollouts", dict, what)
-    campaign = _field(pred, "campaign", dict, what)
+    model = validate_statement(st, source)
+    p = model.predicate
     return VerifiedStatement(
         statement=st,
         keyid=keyid,
-        subjects=tuple(subjects),
-        outcome=outcome,
+        subjects=tuple(Subject(s.name, s.digest.sha256) for s in model.subject),
+        outcome=Outcome(p.outcome),
         requirements=tuple(
-            _parse_result(r, f"{what}.requirements[{i}]")
-            for i, r in enumerate(_field(pred, "requirements", list, what))
+            RequirementResult(
+                r.rule,
+                r.threshold,
+                r.confidence,
+                r.k,
+                r.n,
+                r.lower_bound,
+                RequirementStatus(r.status),
+            )
+            for r in p.requirements
         ),
         incomplete=tuple(
-            IncompleteRollout(
-                _field(r, "index", int, f"{what}.rollouts.incomplete[{i}]"),
-                _field(r, "seed", int, f"{what}.rollouts.incomplete[{i}]"),
-                _field(r, "reason", str, f"{what}.rollouts.incomplete[{i}]"),
-            )
-            for i, r in enumerate(_field(rollouts, "incomplete", list, f"{what}.rollouts"))
+            IncompleteRollout(r.index, r.seed, r.reason) for r in p.rollouts.incomplete
         ),
-        traces=traces,
-        trace_manifest_sha256=check_sha256(
-            _field(traces_obj, "digest", dict, f"{what}.traces").get("sha256"),
-            f"{what}.traces.digest.sha256",
-        ),
-        metrics_sha256=check_sha256(
-            _field(metrics, "digest", dict, f"{what}.metrics").get("sha256"),
-            f"{what}.metrics.digest.sha256",
-        ),
-        metrics=_field(metrics, "report", dict, f"{what}.metrics"),
-        campaign_digest=check_sha256(
-            _field(campaign, "digest", dict, f"{what}.campaign").get("sha256"),
-            f"{what}.campaign.digest.sha256",
-        ),
-        campaign=_field(campaign, "content", dict, f"{what}.campaign"),
+        traces=tuple(TraceRecord(t.index, t.trace_id, t.sha256) for t in p.traces.entries),
+        trace_manifest_sha256=p.traces.digest.sha256,
+        metrics_sha256=p.metrics.digest.sha256,
+        metrics=p.metrics.report,
+        campaign_digest=p.campaign.digest.sha256,
+        campaign=p.campaign.content,
+        campaign_text=p.campaign.source.text,
+        overrides=tuple(p.campaign.overrides),
+        batch=p.execution.batch,
+        issued_at=p.issued_at,
+        code_digest=p.code.digest,
     )
-
-
-def _parse_result(r: Any, what: str) -> RequirementResult:
-    try:
-        status = RequirementStatus(_field(r, "status", str, what))
-    except ValueError as err:
-        raise VerificationError(f"{what}.status: unknown status {r['status']!r}") from err
-    return RequirementResult(
-        rule=_field(r, "rule", str, what),
-        threshold=float(_field(r, "threshold", (int, float), what)),
-        confidence=float(_field(r, "confidence", (int, float), what)),
-        k=_field(r, "k", int, what),
-        n=_field(r, "n", int, what),
-        lower_bound=float(_field(r, "lower_bound", (int, float), what)),
-        status=status,
-    )
-
-
-def _digests(vs: VerifiedStatement) -> list[str]:
-    """Digests the predicate states about its own content."""
-    reasons = []
-    if trace_manifest_digest(vs.traces) != vs.trace_manifest_sha256:
-        reasons.append("traces.digest does not match the listed trace entries")
-    if hashlib.sha256(canonical_json(vs.campaign)).hexdigest() != vs.campaign_digest:
-        reasons.append("campaign.digest does not match the embedded campaign content")
-    rules = vs.predicate.get("rules", {})
-    text, digest = rules.get("text"), rules.get("digest", {}).get("sha256")
-    if not isinstance(text, str) or hashlib.sha256(text.encode()).hexdigest() != digest:
-        reasons.append("rules.digest does not match the embedded rule text")
-    sampling = vs.predicate.get("sampling", {})
-    try:
-        seeds = list(rollout_seeds(int(sampling["seed"]), int(sampling["rollouts"])))
-    except (KeyError, TypeError, ValueError):
-        return [*reasons, "sampling: expected integer seed and rollouts"]
-    if sampling.get("seeds") != seeds:
-        reasons.append("sampling.seeds are not the seeds the root seed derives")
-    return reasons
-
-
-def _consistency(vs: VerifiedStatement) -> list[str]:
-    """Re-derive what the signer derived: digests, requirements and the decision."""
-    reasons = _digests(vs)
-    wanted = [
-        (r.get("rule"), r.get("min_satisfaction"), r.get("confidence"))
-        for r in vs.campaign.get("requirements", [])
-        if isinstance(r, Mapping)
-    ]
-    if [(r.rule, r.threshold, r.confidence) for r in vs.requirements] != wanted:
-        reasons.append("requirements differ from the campaign's requirements")
-    reqs = [Requirement(r.rule, r.threshold, r.confidence) for r in vs.requirements]
-    try:
-        results, outcome = decide(
-            reqs, {r.rule: (r.k, r.n) for r in vs.requirements}, incomplete=len(vs.incomplete)
-        )
-    except VerificationError as err:
-        return [*reasons, f"requirements cannot be re-decided: {err}"]
-    for got, want in zip(vs.requirements, results, strict=True):
-        if got.status is not want.status or not math.isclose(
-            got.lower_bound, want.lower_bound, rel_tol=1e-9, abs_tol=1e-12
-        ):
-            reasons.append(
-                f"requirement {got.rule!r}: recorded {got.status.value} with lower bound "
-                f"{got.lower_bound}, but k={got.k}, n={got.n} give {want.status.value} "
-                f"with {want.lower_bound}"
-            )
-    if outcome is not vs.outcome:
-        reasons.append(
-            f"outcome {vs.outcome.value} does not follow from the requirements ({outcome.value})"
-        )
-    return reasons
 
 
 def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
@@ -351,6 +282,66 @@ def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
     return reasons
 
 
+def canonical_form(path: Path, raw: bytes) -> list[str]:
+    """A verdict file must be byte for byte what ``write_verdict`` writes: bytes outside the
+    signed payload (whitespace, key order) cannot change unnoticed either."""
+    try:
+        doc = json.loads(raw)
+        expected = (json.dumps(doc, indent=2, sort_keys=True) + "\n").encode("utf-8")
+    except (UnicodeDecodeError, json.JSONDecodeError, TypeError, ValueError):
+        return []  # not JSON: verify_envelope gives the precise reason
+    if raw == expected:
+        return []
+    at = next(
+        (i for i, (a, b) in enumerate(zip(raw, expected, strict=False)) if a != b),
+        min(len(raw), len(expected)),
+    )
+    return [f"{path}: not in the form rover-harness writes (bytes differ at offset {at})"]
+
+
+def verify_verdict(
+    verdict: str | Path,
+    public_key: Ed25519PublicKey | Ed25519PrivateKey | str | Path,
+    *,
+    campaign_file: Path | None = None,
+) -> RunVerification:
+    """Verify a verdict file on its own: signature, schema, form, and self-consistency.
+
+    Everything the statement says must follow from what else it says (``_checks``): a lone
+    verdict cannot claim an outcome its own counts do not give, nor a campaign its embedded
+    campaign file does not give. ``campaign_file`` is where relative paths resolve.
+    """
+    path = Path(verdict)
+    try:
+        vs = verify_envelope(path, public_key)
+    except VerificationError as err:
+        return RunVerification(ok=False, reasons=(str(err),))
+    reasons = canonical_form(path, path.read_bytes()) + check_statement(vs, where=campaign_file)
+    return RunVerification(ok=not reasons, reasons=tuple(reasons), statement=vs)
+
+
+#: What a run directory holds besides the verdict (``docs/run-output.md``).
+RUN_FILES = (
+    "campaign.yaml",
+    "campaign.json",
+    "rules.yaml",
+    "manifest.json",
+    "status.json",
+    METRICS_FILE,
+    f"{TRACES_DIR}/",
+)
+
+
+def missing_run_files(run_dir: Path) -> list[str]:
+    """The files of a run directory that are not there (``traces/`` must be a folder)."""
+    run = Path(run_dir)
+    return [
+        name
+        for name in RUN_FILES
+        if not ((run / name).is_dir() if name.endswith("/") else (run / name).is_file())
+    ]
+
+
 def verify_run_dir(
     run_dir: str | Path,
     public_key: Ed25519PublicKey | Ed25519PrivateKey | str | Path,
@@ -360,18 +351,21 @@ def verify_run_dir(
 ) -> RunVerification:
     """Verify ``run_dir/verdict.json`` and every file of the archive it vouches for.
 
-    Checks, in order: the envelope and signature; that the manifest digest and the outcome follow
-    from what the predicate lists; every trace file's sha256 (and no unlisted trace files); the
-    metrics file's sha256 and content; the policy file's sha256 when ``policy_path`` is given;
-    then, when the archive is intact, ``reevaluate(run_dir, statement)`` whose returned mismatch
-    reasons fail the verification.
+    Checks, in order: the verdict on its own (:func:`verify_verdict`); that the run directory
+    is complete; every trace file's sha256 (and no unlisted trace files); the metrics file's
+    sha256 and content; the policy file's sha256 when ``policy_path`` is given; then, when all
+    that holds, ``reevaluate(run_dir, statement)`` whose returned mismatch reasons fail it.
     """
     run = Path(run_dir)
-    try:
-        vs = verify_envelope(run / VERDICT_FILE, public_key)
-    except VerificationError as err:
-        return RunVerification(ok=False, reasons=(str(err),))
-    reasons = _consistency(vs) + _archive(run, vs)
+    lone = verify_verdict(run / VERDICT_FILE, public_key, campaign_file=run / "campaign.yaml")
+    vs = lone.statement
+    if vs is None:
+        return lone
+    reasons = list(lone.reasons)
+    missing = missing_run_files(run)
+    if missing:
+        reasons.append(f"{run}: the run directory is incomplete: missing {', '.join(missing)}")
+    reasons += _archive(run, vs)
     if policy_path is not None:
         try:
             digest = file_sha256(policy_path)

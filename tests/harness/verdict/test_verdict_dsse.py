@@ -23,11 +23,13 @@ def test_pae_matches_the_dsse_test_vector() -> None:
 
 
 @pytest.mark.parametrize("data", [b"", b"a", b"ab", b"abc", bytes(range(256)), b"\xfb\xff\xbf"])
-def test_standard_and_url_safe_base64_decode_alike(data: bytes) -> None:
+def test_only_the_one_encoding_we_write_decodes(data: bytes) -> None:
     std = base64.b64encode(data).decode()
+    assert b64decode(std, what="x") == data
     url = base64.urlsafe_b64encode(data).decode()
-    for text in (std, url, std.rstrip("="), url.rstrip("=")):
-        assert b64decode(text, what="x") == data
+    for other in {url, std.rstrip("="), url.rstrip("=")} - {std}:
+        with pytest.raises(VerificationError):
+            b64decode(other, what="x")
 
 
 @pytest.mark.parametrize("text", ["aGk=x", "a", "aGk==", "aGl=", "a\nGk", "aG*k", 12])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ from verdict_runs import ENV, make_run
 import harness
 from harness.campaign import load_campaign
 from harness.errors import PolicyError, VerificationError
+from harness.provenance import code_identity
 from harness.verdict import (
     Outcome,
     TraceRecord,
@@ -83,6 +85,7 @@ def _build(campaign, **changes):  # type: ignore[no-untyped-def]
         "metrics_sha256": SHA,
         "traces": [TraceRecord(0, "rollout-0", SHA)],
         "environment": ENV,
+        "batch": 4,
     }
     args.update(changes)
     return build_statement(campaign, **args)
@@ -95,8 +98,23 @@ def test_build_statement_records_what_it_is_given(campaign) -> None:  # type: ig
     assert p["rules"]["weights"] == {"slow": 2.0}
     assert p["metrics"] == {"digest": {"sha256": SHA}, "report": {"a": 1}}
     assert p["rollouts"] == {"planned": 6, "complete": 1, "incomplete": []}
-    assert "issued_at" not in _build(campaign).to_json()["predicate"]
-    assert _build(campaign).to_json() == _build(campaign).to_json()  # reproducible bytes
+    assert p["execution"] == {"batch": 4}
+    assert p["code"] == code_identity().to_json()
+    assert p["campaign"]["source"]["text"] == campaign.source.read_text()
+    assert p["earlier_runs"] == []
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", _build(campaign).predicate["issued_at"])
+
+
+def test_the_campaign_file_must_still_give_the_campaign(campaign, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    edited = campaign.source.read_bytes().replace(b"rollouts: 6", b"rollouts: 7")
+    with pytest.raises(VerificationError, match="changed since it was loaded"):
+        _build(campaign, campaign_bytes=edited)
+    same = campaign.source.read_bytes().replace(b"seed: 7}", b"seed: 7 }")  # reformatted only
+    assert (
+        _build(campaign, campaign_bytes=same)
+        .predicate["campaign"]["source"]["text"]
+        .endswith(same.decode().splitlines()[-1] + "\n")
+    )
 
 
 @pytest.mark.parametrize(
@@ -108,6 +126,7 @@ def test_build_statement_records_what_it_is_given(campaign) -> None:  # type: ig
         ({"traces": [TraceRecord(0, "a", SHA), TraceRecord(0, "b", SHA)]}, "unique"),
         ({"metrics": {"x": float("nan")}}, "finite JSON"),
         ({"metrics": {"x": object()}}, "finite JSON"),
+        ({"batch": 0}, "effective batch"),
     ],
 )
 def test_build_statement_refuses_bad_input(campaign, changes, fragment: str) -> None:  # type: ignore[no-untyped-def]

@@ -25,6 +25,7 @@ from harness.verdict import (
     trace_manifest_digest,
     verify_envelope,
     verify_run_dir,
+    write_verdict,
 )
 
 
@@ -51,7 +52,7 @@ def test_statement_layout(run: Run) -> None:
         == __import__("hashlib").sha256((run.path / "policy.pt").read_bytes()).hexdigest()
     )
     p = vs.predicate
-    assert p["version"] == 1
+    assert p["version"] == 2
     assert p["campaign"]["digest"]["sha256"] == run.campaign.digest == vs.campaign_digest
     assert p["campaign"]["content"] == run.campaign.to_json()
     assert p["rules"]["text"] == (run.path / "rules.yaml").read_text()
@@ -68,10 +69,13 @@ def test_statement_layout(run: Run) -> None:
     assert payload == st
 
 
-def test_verify_accepts_url_safe_base64_and_a_mapping(run: Run) -> None:
+def test_verify_accepts_a_mapping_and_only_the_canonical_base64(run: Run) -> None:
     env = dict(run.envelope)
-    env["payload"] = base64.urlsafe_b64encode(base64.b64decode(env["payload"])).decode().rstrip("=")  # type: ignore[arg-type]
     assert isinstance(verify_envelope(env, run.key.public_key()), VerifiedStatement)
+    payload = base64.b64decode(env["payload"])  # type: ignore[arg-type]
+    env["payload"] = base64.urlsafe_b64encode(payload).decode().rstrip("=")
+    with pytest.raises(VerificationError, match="standard padded base64"):
+        verify_envelope(env, run.key.public_key())
 
 
 def test_wrong_key_is_a_signature_error(run: Run) -> None:
@@ -142,7 +146,7 @@ def test_a_resigned_but_inconsistent_outcome_is_caught(run: Run) -> None:
     st["predicate"]["outcome"] = (
         "not_certified" if st["predicate"]["outcome"] == "certified" else "certified"
     )
-    (run.path / "verdict.json").write_text(json.dumps(sign_statement(st, run.key)))
+    write_verdict(run.path / "verdict.json", sign_statement(st, run.key))
     reasons = verify_run_dir(run.path, run.key.public_key()).reasons
     assert any("does not follow from the requirements" in r for r in reasons)
 
@@ -154,14 +158,14 @@ def test_a_resigned_but_inconsistent_outcome_is_caught(run: Run) -> None:
         (lambda p: p["rules"].update(text="rules: []"), "rules.digest"),
         (lambda p: p["sampling"]["seeds"].reverse(), "sampling.seeds"),
         (lambda p: p["traces"]["entries"].pop(), "traces.digest"),
-        (lambda p: p["requirements"][0].update(threshold=0.1), "campaign's requirements"),
+        (lambda p: p["requirements"][0].update(threshold=0.1), "requirements: the verdict says"),
         (lambda p: p["requirements"][0].update(k=6), "recorded failed"),
     ],
 )
 def test_resigned_predicates_must_be_self_consistent(run: Run, edit, fragment: str) -> None:  # type: ignore[no-untyped-def]
     st = json.loads(base64.b64decode(run.envelope["payload"]))  # type: ignore[arg-type]
     edit(st["predicate"])
-    (run.path / "verdict.json").write_text(json.dumps(sign_statement(st, run.key)))
+    write_verdict(run.path / "verdict.json", sign_statement(st, run.key))
     reasons = verify_run_dir(run.path, run.key.public_key()).reasons
     assert any(fragment in r for r in reasons), reasons
 
@@ -194,10 +198,14 @@ def test_reevaluation_hook_mismatches_fail(run: Run) -> None:
         (lambda st: st.update(_type="https://in-toto.io/Statement/v0.1"), "_type"),
         (lambda st: st.update(predicateType=PREDICATE_TYPE[:-1] + "2"), "unsupported version"),
         (lambda st: st.update(predicateType="https://example.com/x"), "unknown"),
-        (lambda st: st["predicate"].update(version=2), "unsupported predicate version 2"),
-        (lambda st: st.update(subject=[]), "at least one subject"),
-        (lambda st: st["predicate"].update(outcome="great"), "unknown outcome"),
-        (lambda st: st["predicate"]["traces"]["entries"][0].update(trace_id="../x"), "trace id"),
+        (lambda st: st["predicate"].update(version=3), "unsupported predicate version 3"),
+        (lambda st: st["predicate"].update(version=1), "lack the code identity"),
+        (lambda st: st.update(subject=[]), r"statement.subject: List should have at least 1"),
+        (lambda st: st["predicate"].update(outcome="great"), "predicate.outcome: Input should be"),
+        (
+            lambda st: st["predicate"]["traces"]["entries"][0].update(trace_id="../x"),
+            r"traces.entries\[0\].trace_id",
+        ),
     ],
 )
 def test_statements_we_do_not_read_are_refused(run: Run, edit, fragment: str) -> None:  # type: ignore[no-untyped-def]

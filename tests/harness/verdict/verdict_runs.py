@@ -11,6 +11,8 @@ import numpy as np
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from harness.campaign import Campaign, load_campaign
+from harness.execution._archive import TraceRecord as ArchiveRecord
+from harness.execution._archive import atomic_write_json, campaign_doc, manifest_doc, status_doc
 from harness.metrics import evaluate
 from harness.rules import load_rules
 from harness.traces import Trace, write_parquet
@@ -56,6 +58,23 @@ requirements:
 ENV = Environment("3.11.0", "cpython", "Linux", "x86_64", {"numpy": "2.0.0", "torch": None})
 
 
+def write_run_files(folder: Path, campaign: Campaign, records: list[TraceRecord], outcome: str):
+    """campaign.json, manifest.json and status.json as a run writes them (no incomplete)."""
+    policy = file_sha256(folder / "policy.pt")
+    atomic_write_json(
+        folder / "campaign.json", campaign_doc(campaign.digest, campaign.to_json(), policy)
+    )
+    rows = [
+        ArchiveRecord(
+            r.index, int(r.index), r.trace_id, f"traces/{r.trace_id}.parquet", r.sha256, ""
+        )
+        for r in records
+    ]
+    atomic_write_json(folder / "manifest.json", manifest_doc(rows))
+    doc = status_doc(planned=len(records), completed=len(records), incomplete=(), outcome=outcome)
+    atomic_write_json(folder / "status.json", doc)
+
+
 @dataclass(frozen=True)
 class Run:
     path: Path
@@ -95,8 +114,10 @@ def make_run(folder: Path, key: Ed25519PrivateKey) -> Run:
         metrics=metrics,
         metrics_sha256=hashlib.sha256((folder / "metrics.json").read_bytes()).hexdigest(),
         traces=records,
+        batch=1,
         environment=ENV,
     )
     envelope = sign_statement(statement, key)
     write_verdict(folder / "verdict.json", envelope)
+    write_run_files(folder, campaign, records, outcome.name)
     return Run(folder, campaign, key, dict(envelope))

@@ -1,0 +1,217 @@
+"""Replay archived rollouts and require bit-identical traces: evidence re-produced, not re-read.
+
+Re-evaluating the archive shows the verdict follows from the traces; it cannot show the traces
+came from the policy. A replay re-runs a rollout from what the verdict records — its seed and
+scenario parameters (re-derived from the embedded campaign file), the policy (its file must have
+the subject's sha256), the effective ``execution.batch`` and the rollout's slot in its work unit
+(``index mod batch``) — and compares the new trace with the archived one bit for bit. One core
+serves ``rover-harness replay`` and ``rover-harness verify --replay K``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from harness.errors import VerificationError
+
+if TYPE_CHECKING:
+    from harness.campaign import Campaign
+    from harness.execution import RolloutRunner
+    from harness.traces import Trace
+    from harness.verdict import VerifiedStatement
+
+__all__ = ["Replay", "Replayer", "first_difference"]
+
+
+@dataclass(frozen=True)
+class Replay:
+    """One replayed rollout: ``identical`` when the new trace equals the archived one.
+
+    Attributes:
+        index: the rollout's plan index.
+        seed: its seed.
+        slot: its place in its work unit (``index mod batch``).
+        identical: bit-identical to the archive (or, for a rollout the archive lists as
+            incomplete, incomplete again).
+        difference: what differs first (``None`` when identical).
+        trace: the replayed trace (``None`` when the replay did not complete).
+    """
+
+    index: int
+    seed: int
+    slot: int
+    identical: bool
+    difference: str | None
+    trace: Trace | None
+
+
+def _bits(values: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(values, dtype="<f8").view("<u8")
+
+
+def first_difference(archived: Trace, replayed: Trace) -> str | None:
+    """Where two traces first differ, bit for bit (``None`` when they are identical).
+
+    Signals are compared as float64 bit patterns (so ``-0.0`` is not ``0.0``); the first
+    differing sample is named with every signal that differs there.
+
+    >>> from harness.traces import Trace
+    >>> a = Trace("r", {"x": np.array([0.0, 1.0, 2.0])}, dt=0.1)
+    >>> first_difference(a, Trace("r", {"x": np.array([0.0, 1.0, 2.0])}, dt=0.1)) is None
+    True
+    >>> first_difference(a, Trace("r", {"x": np.array([0.0, 1.0 + 1e-12, 2.0])}, dt=0.1))
+    "sample 1 (t = 0.1 s): 'x' archived 1.0, replayed 1.000000000001"
+    """
+    if set(archived.signals) != set(replayed.signals):
+        return f"signals: archived {sorted(archived.signals)}, replayed {sorted(replayed.signals)}"
+    names = sorted(archived.signals)
+    n = min(len(archived), len(replayed))
+    for t in range(n):
+        wrong = [
+            name
+            for name in names
+            if _bits(archived.signals[name][t : t + 1])[0]
+            != _bits(replayed.signals[name][t : t + 1])[0]
+        ]
+        if wrong:
+            at = "" if archived.dt is None else f" (t = {round(t * archived.dt, 9):g} s)"
+            return f"sample {t}{at}: " + ", ".join(
+                f"{name!r} archived {float(archived.signals[name][t])!r}, "
+                f"replayed {float(replayed.signals[name][t])!r}"
+                for name in wrong
+            )
+    if len(archived) != len(replayed):
+        return f"length: archived {len(archived)} samples, replayed {len(replayed)}"
+    for what, a, b in (
+        ("dt", archived.dt, replayed.dt),
+        ("units", dict(archived.units), dict(replayed.units)),
+        ("meta", dict(archived.meta), dict(replayed.meta)),
+        ("trace id", archived.trace_id, replayed.trace_id),
+    ):
+        if a != b:
+            return f"{what}: archived {a!r:.120}, replayed {b!r:.120}"
+    return None
+
+
+def _policy_source(
+    campaign: Campaign, statement: VerifiedStatement, policy_path: Path | None
+) -> tuple[str | None, str]:
+    """The policy file to load (``None`` for a callable) after checking it is the subject."""
+    from harness.verdict import file_sha256, policy_subject
+
+    subjects = {s.sha256 for s in statement.subjects}
+    spec = campaign.policy
+    if spec.kind.value == "callable":
+        if policy_path is not None:
+            raise VerificationError(
+                f"--policy: the campaign's policy is the callable {spec.target!r}, not a file"
+            )
+        digest = policy_subject(campaign).sha256
+        if digest not in subjects:
+            raise VerificationError(
+                f"the module of {spec.target!r} here has sha256 {digest}, not the verdict's "
+                "subject: this is not the policy that was certified"
+            )
+        return None, str(spec.target)
+    assert spec.path_text is not None
+    path = policy_path if policy_path is not None else Path(spec.path_text)
+    try:
+        digest = file_sha256(path)
+    except OSError as err:
+        raise VerificationError(
+            f"{path}: cannot read the policy ({err.strerror}); give the checkpoint the verdict "
+            "names with --policy PATH"
+        ) from err
+    if digest not in subjects:
+        raise VerificationError(
+            f"{path}: sha256 {digest} is not the verdict's subject: this is not the policy "
+            "that was certified"
+        )
+    return str(path), str(path)
+
+
+class Replayer:
+    """Re-runs rollouts of one run directory in this process, with the run's own settings.
+
+    Args:
+        run_dir: the run directory (its verdict already verified into ``statement``).
+        statement: the verified statement.
+        policy_path: the policy checkpoint (file policies); by default the path the campaign
+            gives, relative to the current directory. A ``module:function`` policy is imported
+            from the current directory. Either way its sha256 must be the verdict's subject.
+
+    Raises:
+        VerificationError: the policy is not the subject, or the campaign does not load.
+    """
+
+    def __init__(
+        self, run_dir: Path, statement: VerifiedStatement, *, policy_path: Path | None = None
+    ) -> None:
+        from harness.execution import PolicySource, WorkerConfig
+        from harness.verdict import rederive_campaign
+
+        self.run_dir = Path(run_dir)
+        self.statement = statement
+        cwd = str(Path.cwd())
+        if cwd not in sys.path:
+            sys.path.insert(0, cwd)
+        campaign = rederive_campaign(statement, self.run_dir / "campaign.yaml")
+        path, self.policy = _policy_source(campaign, statement, policy_path)
+        self.plan = {s.index: s for s in campaign.plan()}
+        self.config = WorkerConfig(
+            backend=campaign.scenario.backend,
+            params=dict(campaign.scenario.params),
+            policy=PolicySource(campaign.policy.kind.value, path, dict(campaign.policy.options)),
+            batch=statement.batch,
+            extra_paths=(cwd,),
+        )
+        self._runner: RolloutRunner | None = None
+
+    def _run(self, index: int) -> tuple[Trace | None, str | None]:
+        from harness.execution import RolloutRunner, RolloutTask, WorkUnit
+
+        if self._runner is None:
+            self._runner = RolloutRunner(self.config)
+        spec = self.plan[index]
+        task = RolloutTask(spec.index, spec.seed, dict(spec.params))
+        unit = index // self.config.batch
+        (result,) = self._runner.run(WorkUnit(unit, unit * self.config.batch, (task,)))
+        return result.trace, result.error
+
+    def replay(self, index: int) -> Replay:
+        """Re-run rollout ``index`` and compare it with the archive."""
+        from harness.traces import read_parquet
+        from harness.verdict import trace_path
+
+        if index not in self.plan:
+            raise VerificationError(
+                f"rollout {index}: the run planned rollouts 0 to {len(self.plan) - 1}"
+            )
+        seed, slot = self.plan[index].seed, index % self.config.batch
+        archived = {t.index: t for t in self.statement.traces}
+        trace, error = self._run(index)
+        if index not in archived:
+            lost = next(r.reason for r in self.statement.incomplete if r.index == index)
+            same = trace is None
+            diff = None if same else f"the archive lists it incomplete ({lost}); the replay ran"
+            return Replay(index, seed, slot, same, diff, trace)
+        if trace is None:
+            return Replay(index, seed, slot, False, f"the replay did not complete: {error}", None)
+        diff = first_difference(
+            read_parquet(trace_path(self.run_dir, archived[index].trace_id)), trace
+        )
+        return Replay(index, seed, slot, diff is None, diff, trace)
+
+    def replay_all(self, indices: Sequence[int]) -> list[Replay]:
+        return [self.replay(i) for i in indices]
+
+    def close(self) -> None:
+        if self._runner is not None:
+            self._runner.close()
+            self._runner = None

@@ -1,0 +1,91 @@
+"""``rover-harness replay RUN_DIR ROLLOUT``: re-run one rollout and compare it bit for bit.
+
+The rollout runs in this process from what the verdict records: its seed and scenario
+parameters, the policy (``--policy PATH``, checked against the subject), the effective batch
+and its slot. With ``--key`` the verdict's signature and consistency are checked first; without,
+the verdict is read as it is (a reproduction, not a verification) and the output says so.
+
+Exit status: 0 bit-identical, 1 different (the first differing sample is printed), 2 unusable
+input.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from harness.errors import VerificationError
+
+if TYPE_CHECKING:
+    from harness.verdict import VerifiedStatement
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="re-run one archived rollout and check the new trace is bit-identical",
+        description=(
+            "Re-run rollout ROLLOUT of RUN_DIR from its recorded seed, parameters, policy and "
+            "batch slot, and compare the trace with the archived one bit for bit. Exit status: "
+            "0 identical, 1 different, 2 unusable input."
+        ),
+    )
+    p.add_argument("run_dir", type=Path, help="a run directory")
+    p.add_argument("rollout", help="rollout index (7) or trace id (rollout-00007)")
+    p.add_argument("--key", type=Path, default=None, help="check the verdict with this key first")
+    p.add_argument("--policy", type=Path, default=None, help="the policy checkpoint (files)")
+    p.add_argument("--record", type=Path, default=None, help="write the replayed trace here")
+    p.set_defaults(handler=_handle)
+
+
+def _index(text: str) -> int:
+    from harness.verdict import trace_id_of
+
+    try:
+        index = int(text.removeprefix("rollout-"))
+    except ValueError:
+        index = -1
+    if index < 0 or text not in (str(index), trace_id_of(index)):
+        raise VerificationError(
+            f"ROLLOUT: expected a rollout index or a trace id like rollout-00007, found {text!r}"
+        )
+    return index
+
+
+def _statement(run_dir: Path, key: Path | None) -> VerifiedStatement:
+    from harness.verdict import VERDICT_FILE, read_unverified, verify_verdict
+
+    verdict = run_dir / VERDICT_FILE
+    if not verdict.is_file():
+        raise VerificationError(f"{run_dir}: not a run directory (it has no {VERDICT_FILE})")
+    if key is not None:
+        report = verify_verdict(verdict, key, campaign_file=run_dir / "campaign.yaml")
+        if not report.ok or report.statement is None:
+            raise VerificationError(f"{verdict}: invalid: " + "; ".join(report.reasons))
+        return report.statement
+    print(f"note: {verdict} read without checking its signature (no --key)")
+    return read_unverified(verdict)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    from harness.certification import Replayer
+    from harness.traces import write_parquet
+
+    run_dir: Path = args.run_dir
+    index = _index(args.rollout)
+    vs = _statement(run_dir, args.key)
+    replayer = Replayer(run_dir, vs, policy_path=args.policy)
+    try:
+        result = replayer.replay(index)
+    finally:
+        replayer.close()
+    if args.record is not None and result.trace is not None:
+        write_parquet(result.trace, args.record)
+        print(f"recorded the replayed trace in {args.record}")
+    where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {vs.batch})"
+    if result.identical:
+        print(f"IDENTICAL {where}: the replay is bit-identical to the archive")
+        return 0
+    print(f"DIFFERENT {where}: {result.difference}")
+    return 1

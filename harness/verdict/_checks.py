@@ -1,0 +1,222 @@
+"""What a signed statement must satisfy on its own, whether or not its run directory is there.
+
+A signature proves who signed, not that what was signed is coherent; a verifier re-derives what
+the signer derived and refuses any statement whose parts disagree:
+
+- the digests it states about its own content (campaign, campaign source, rules, traces);
+- the effective campaign, re-derived from the embedded campaign file and ``--set`` overrides,
+  against the embedded content, its digest, and every section that repeats part of it
+  (scenario, policy kind, rule file and weights, sampling, batch, requirements);
+- coverage: trace indices and incomplete indices partition ``0..N-1`` (N planned rollouts),
+  each with the seed the root seed derives and the trace id its index names;
+- the requirements: ``n`` the number of complete rollouts, ``k`` the embedded metrics' count,
+  and status, lower bound and outcome what ``decide`` gives for those counts.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from harness.campaign import Requirement, canonical_json, parse_campaign, rollout_seeds
+from harness.errors import CampaignError, VerificationError
+from harness.verdict._decide import decide
+from harness.verdict._statement import trace_manifest_digest
+
+if TYPE_CHECKING:
+    from harness.campaign import Campaign
+    from harness.verdict._verify import VerifiedStatement
+
+__all__ = ["check_statement", "rederive_campaign", "trace_id_of"]
+
+
+def trace_id_of(index: int) -> str:
+    """The trace id a rollout's plan index gives it (``harness.execution.RolloutTask``).
+
+    >>> trace_id_of(7)
+    'rollout-00007'
+    """
+    return f"rollout-{index:05d}"
+
+
+def rederive_campaign(vs: VerifiedStatement, where: Path | None = None) -> Campaign:
+    """The effective campaign from the embedded campaign file and overrides.
+
+    ``where`` is the file's place (a run directory's ``campaign.yaml``): relative paths resolve
+    against its folder. By default the current directory.
+
+    Raises:
+        VerificationError: the embedded file or its overrides do not load.
+    """
+    source = (where or Path.cwd() / "campaign.yaml").absolute()
+    text = vs.campaign_text
+    try:
+        return parse_campaign(
+            text, source=source, overrides=vs.overrides, source_bytes=text.encode("utf-8")
+        )
+    except CampaignError as err:
+        raise VerificationError(
+            f"the campaign file embedded in the verdict does not load with its overrides: {err}"
+        ) from err
+
+
+def _digests(vs: VerifiedStatement) -> list[str]:
+    p = vs.predicate
+    reasons = []
+    if trace_manifest_digest(vs.traces) != vs.trace_manifest_sha256:
+        reasons.append("traces.digest does not match the listed trace entries")
+    if hashlib.sha256(canonical_json(vs.campaign)).hexdigest() != vs.campaign_digest:
+        reasons.append("campaign.digest does not match the embedded campaign content")
+    source = p["campaign"]["source"]
+    if hashlib.sha256(source["text"].encode("utf-8")).hexdigest() != source["sha256"]:
+        reasons.append("campaign.source.sha256 does not match the embedded campaign file")
+    rules = p["rules"]
+    if hashlib.sha256(rules["text"].encode("utf-8")).hexdigest() != rules["digest"]["sha256"]:
+        reasons.append("rules.digest does not match the embedded rule text")
+    sampling = p["sampling"]
+    if sampling["seeds"] != list(rollout_seeds(sampling["seed"], sampling["rollouts"])):
+        reasons.append("sampling.seeds are not the seeds the root seed derives")
+    return reasons
+
+
+def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
+    """The embedded campaign file, with the overrides, must give everything the verdict says."""
+    try:
+        campaign = rederive_campaign(vs, where)
+    except VerificationError as err:
+        return [str(err)]
+    p = vs.predicate
+    reasons = []
+    if campaign.to_json() != vs.campaign or campaign.digest != vs.campaign_digest:
+        reasons.append(
+            "campaign.content is not the campaign the embedded campaign file and overrides "
+            f"give (digest {campaign.digest}, verdict says {vs.campaign_digest})"
+        )
+    s = campaign.sampling
+    given: dict[str, tuple[Any, Any]] = {
+        "campaign.name": (p["campaign"]["name"], campaign.name),
+        "scenario": (p["scenario"], campaign.scenario.to_json()),
+        "policy.kind": (p["policy"]["kind"], campaign.policy.kind.value),
+        "rules.file": (p["rules"]["file"], campaign.specs.file_text),
+        "rules.weights": (p["rules"]["weights"], dict(campaign.specs.weights)),
+        "sampling.strategy": (p["sampling"]["strategy"], s.strategy.value),
+        "sampling.rollouts": (p["sampling"]["rollouts"], s.rollouts),
+        "sampling.seed": (p["sampling"]["seed"], s.seed),
+        "requirements": (
+            [(r.rule, r.threshold, r.confidence) for r in vs.requirements],
+            [(r.rule, r.min_satisfaction, r.confidence) for r in campaign.requirements],
+        ),
+    }
+    if campaign.execution.batch is not None:
+        given["execution.batch"] = (vs.batch, campaign.execution.batch)
+    for key, (got, want) in given.items():
+        if got != want:
+            reasons.append(f"{key}: the verdict says {got!r:.80}, the campaign gives {want!r:.80}")
+    if campaign.policy.kind.value == "callable":
+        name = campaign.policy.target
+        if all(s.name != name for s in vs.subjects):
+            reasons.append(f"subject: expected the callable policy {name!r}")
+    elif campaign.policy.path is not None and all(
+        s.name != campaign.policy.path.name for s in vs.subjects
+    ):
+        reasons.append(f"subject: expected the policy file {campaign.policy.path.name!r}")
+    record = p["policy"]
+    if all((s.name, s.sha256) != (record["name"], record["digest"]["sha256"]) for s in vs.subjects):
+        reasons.append("policy: names a policy that is not the statement's subject")
+    return reasons
+
+
+def _coverage(vs: VerifiedStatement) -> list[str]:
+    """Traces and incomplete rollouts must be exactly the planned ones, each with its seed."""
+    p = vs.predicate
+    planned, seeds = p["sampling"]["rollouts"], p["sampling"]["seeds"]
+    reasons = []
+    if p["rollouts"]["planned"] != planned:
+        reasons.append(
+            f"rollouts.planned is {p['rollouts']['planned']}, sampling.rollouts is {planned}"
+        )
+    if p["rollouts"]["complete"] != len(vs.traces):
+        reasons.append(
+            f"rollouts.complete is {p['rollouts']['complete']}, but {len(vs.traces)} traces "
+            "are listed"
+        )
+    indices = [t.index for t in vs.traces] + [r.index for r in vs.incomplete]
+    duplicated = sorted({i for i in indices if indices.count(i) > 1})
+    missing = sorted(set(range(planned)) - set(indices))
+    unplanned = sorted(set(indices) - set(range(planned)))
+    for what, items in (
+        ("listed twice", duplicated),
+        ("neither archived nor listed as incomplete", missing),
+        ("outside the plan", unplanned),
+    ):
+        if items:
+            reasons.append(f"rollouts {_span(items)} of the {planned} planned are {what}")
+    for t in vs.traces:
+        if t.trace_id != trace_id_of(t.index):
+            reasons.append(f"trace {t.trace_id!r}: rollout {t.index} is {trace_id_of(t.index)!r}")
+    for r in vs.incomplete:
+        if 0 <= r.index < len(seeds) and r.seed != seeds[r.index]:
+            reasons.append(
+                f"incomplete rollout {r.index}: seed {r.seed}, the plan gives {seeds[r.index]}"
+            )
+    return reasons
+
+
+def _span(items: Sequence[int]) -> str:
+    shown = ", ".join(map(str, items[:8]))
+    return shown + (f" … ({len(items)} in all)" if len(items) > 8 else "")
+
+
+def _decision(vs: VerifiedStatement) -> list[str]:
+    """Counts, bounds, statuses and the outcome must follow from each other."""
+    reasons = []
+    complete = len(vs.traces)
+    rules = vs.metrics.get("rules") if isinstance(vs.metrics.get("rules"), Mapping) else {}
+    for r in vs.requirements:
+        if r.n != complete:
+            reasons.append(f"requirement {r.rule!r}: n={r.n}, but {complete} rollouts completed")
+        m = rules.get(r.rule) if isinstance(rules, Mapping) else None
+        if isinstance(m, Mapping) and (m.get("satisfied"), m.get("n")) != (r.k, r.n):
+            reasons.append(
+                f"requirement {r.rule!r}: k={r.k}, n={r.n}, but the embedded metrics give "
+                f"{m.get('satisfied')}/{m.get('n')}"
+            )
+        elif complete and not isinstance(m, Mapping):
+            reasons.append(f"requirement {r.rule!r}: the embedded metrics have no such rule")
+    reqs = [Requirement(r.rule, r.threshold, r.confidence) for r in vs.requirements]
+    try:
+        results, outcome = decide(
+            reqs, {r.rule: (r.k, r.n) for r in vs.requirements}, incomplete=len(vs.incomplete)
+        )
+    except VerificationError as err:
+        return [*reasons, f"requirements cannot be re-decided: {err}"]
+    for got, want in zip(vs.requirements, results, strict=True):
+        if got.status is not want.status or not math.isclose(
+            got.lower_bound, want.lower_bound, rel_tol=1e-9, abs_tol=1e-12
+        ):
+            reasons.append(
+                f"requirement {got.rule!r}: recorded {got.status.value} with lower bound "
+                f"{got.lower_bound}, but k={got.k}, n={got.n} give {want.status.value} "
+                f"with {want.lower_bound}"
+            )
+    for i, r in enumerate(vs.predicate["requirements"]):
+        if r["passed"] is not (r["status"] == "passed"):
+            reasons.append(f"requirements[{i}].passed disagrees with its status {r['status']!r}")
+    if outcome is not vs.outcome:
+        reasons.append(
+            f"outcome {vs.outcome.value} does not follow from the requirements ({outcome.value})"
+        )
+    return reasons
+
+
+def check_statement(vs: VerifiedStatement, *, where: Path | None = None) -> list[str]:
+    """Every reason the statement is not self-consistent (empty when it is).
+
+    Args:
+        vs: a statement whose signature and schema checked out.
+        where: the run directory's ``campaign.yaml``, when there is one.
+    """
+    return _digests(vs) + _campaign(vs, where) + _coverage(vs) + _decision(vs)

@@ -1,0 +1,117 @@
+"""Tools of a forger with the signing key: edit a signed statement, rebuild a run's records.
+
+Each forgery the verifier must reject is made with the harness's own functions, so what the
+tests forge is exactly what a holder of the key could sign (digests recomputed, files rebuilt).
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from harness.campaign import Requirement, canonical_json
+from harness.certification._signing import counts_of, metrics_document, metrics_report
+from harness.execution._archive import (
+    TraceRecord,
+    atomic_write_json,
+    file_sha256,
+    manifest_doc,
+    status_doc,
+)
+from harness.metrics import evaluate
+from harness.rules import load_rules
+from harness.traces import Trace, read_parquet, write_parquet
+from harness.verdict import (
+    TraceRecord as StatementTrace,
+)
+from harness.verdict import (
+    decide,
+    sign_statement,
+    trace_manifest_digest,
+    write_verdict,
+)
+
+Statement = dict[str, Any]
+
+
+def statement_of(verdict: Path) -> Statement:
+    envelope = json.loads(verdict.read_text())
+    return json.loads(base64.b64decode(envelope["payload"]))  # type: ignore[no-any-return]
+
+
+def resign(verdict: Path, key: Any, edit: Callable[[Statement], None]) -> Statement:
+    """Edit the statement of ``verdict`` and sign it again with ``key``, in place."""
+    st = statement_of(verdict)
+    edit(st)
+    write_verdict(verdict, sign_statement(st, key))
+    return st
+
+
+def redecide(p: Mapping[str, Any], counts: Mapping[str, tuple[int, int]], incomplete: int) -> None:
+    """Requirements and outcome of predicate ``p`` recomputed for ``counts`` (as a signer would)."""
+    reqs = [Requirement(r["rule"], r["threshold"], r["confidence"]) for r in p["requirements"]]
+    results, outcome = decide(reqs, counts, incomplete=incomplete)
+    p["requirements"][:] = [r.to_json() for r in results]  # type: ignore[index]
+    p["outcome"] = outcome.value  # type: ignore[index]
+
+
+def rebuild(run: Path, key: Any, traces: Mapping[int, Trace]) -> Statement:
+    """Make ``run`` hold exactly ``traces`` (index -> trace) and re-sign everything to match:
+    trace files and journal, metrics.json, manifest.json, status.json, the verdict."""
+    folder = run / "traces"
+    for old in folder.iterdir():
+        old.unlink()
+    records = []
+    journal = []
+    for index, trace in sorted(traces.items()):
+        path = folder / f"{trace.trace_id}.parquet"
+        write_parquet(trace, path)
+        record = TraceRecord(
+            index, int(trace.meta["seed"]), trace.trace_id, f"traces/{path.name}",
+            file_sha256(path), trace.digest(),
+        )  # fmt: skip
+        records.append(record)
+        journal.append(json.dumps(record.to_json(), sort_keys=True) + "\n")
+    (run / "journal.jsonl").write_text("".join(journal))
+    st = statement_of(run / "verdict.json")
+    p = st["predicate"]
+    ruleset = load_rules(run / "rules.yaml").with_weights(p["rules"]["weights"])
+    matrix = evaluate(ruleset, [traces[i] for i in sorted(traces)])
+    confidence = max(r["confidence"] for r in p["requirements"])
+    doc = metrics_document(ruleset, metrics_report(ruleset, matrix, confidence))
+    atomic_write_json(run / "metrics.json", doc)
+    atomic_write_json(run / "manifest.json", manifest_doc(records))
+    entries = [StatementTrace(r.index, r.trace_id, r.sha256) for r in records]
+    p["traces"]["entries"] = [e.to_json() for e in entries]
+    p["traces"]["digest"]["sha256"] = trace_manifest_digest(entries)
+    p["rollouts"]["complete"] = len(records)
+    p["metrics"] = {
+        "digest": {"sha256": file_sha256(run / "metrics.json")},
+        "report": json.loads((run / "metrics.json").read_text()),
+    }
+    redecide(p, counts_of(matrix), len(p["rollouts"]["incomplete"]))
+    status = status_doc(
+        planned=len(records), completed=len(records), incomplete=(), outcome=p["outcome"].upper()
+    )
+    atomic_write_json(run / "status.json", status)
+    write_verdict(run / "verdict.json", sign_statement(st, key))
+    return st
+
+
+def archived(run: Path) -> dict[int, Trace]:
+    entries = statement_of(run / "verdict.json")["predicate"]["traces"]["entries"]
+    return {e["index"]: read_parquet(run / "traces" / f"{e['trace_id']}.parquet") for e in entries}
+
+
+def relabel(trace: Trace, like: Trace) -> Trace:
+    """``trace``'s signals under ``like``'s id, seed, index and parameters (a relabelled copy)."""
+    return Trace(like.trace_id, dict(trace.signals), dt=trace.dt, units=trace.units, meta=like.meta)
+
+
+def set_campaign_content(p: dict[str, Any], content: Mapping[str, Any]) -> None:
+    p["campaign"]["content"] = dict(content)
+    p["campaign"]["digest"]["sha256"] = hashlib.sha256(canonical_json(content)).hexdigest()

@@ -1,0 +1,426 @@
+"""``rover-harness verify`` rejects what a forger holding the signing key can make (issue 9).
+
+Every forgery starts from a real PyBullet run (12 rollouts; Don't Linger 6/12, lower bound
+0.288 < 0.5: NOT_CERTIFIED) and is made with the harness's own functions (``forgery.py``):
+re-signed with the key, metrics, manifest and status rebuilt to match.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from harness.provenance import code_identity
+from harness.traces import Trace, read_parquet
+from harness.verdict import generate_keypair
+from tests.harness.cli.forgery import (
+    archived,
+    rebuild,
+    redecide,
+    relabel,
+    resign,
+    set_campaign_content,
+    statement_of,
+)
+from tests.harness.execution.conftest import write_campaign
+
+pytestmark = pytest.mark.pybullet
+
+REPO = Path(__file__).resolve().parents[3]
+RULE = "dont_linger_near_obstacle"
+
+
+@pytest.fixture(scope="module")
+def keys(tmp_path_factory: pytest.TempPathFactory):
+    return generate_keypair(tmp_path_factory.mktemp("keys"))
+
+
+@pytest.fixture(scope="module")
+def failing(tmp_path_factory: pytest.TempPathFactory, keys) -> Path:
+    """A genuine NOT_CERTIFIED run: 6 of 12 rollouts linger near an obstacle."""
+    folder = tmp_path_factory.mktemp("failing")
+    campaign = write_campaign(folder, rollouts=12, max_steps=120)
+    out = folder / "runs" / "first"
+    argv = ["run", str(campaign), "--executor", "inprocess", "--out", str(out), "--quiet"]
+    assert main([*argv, "--key", str(keys.private_path)]) == 1
+    return out
+
+
+@pytest.fixture
+def run(failing: Path, tmp_path: Path) -> Path:
+    copy = tmp_path / "run"
+    shutil.copytree(failing, copy)
+    return copy
+
+
+def verify(target: Path, keys, *extra: str) -> int:
+    return main(["verify", str(target), "--key", str(keys.public_path), *extra])
+
+
+def passing_and_failing(run: Path) -> tuple[list[int], list[int]]:
+    p = statement_of(run / "verdict.json")["predicate"]
+    (req,) = p["requirements"]
+    assert (req["k"], req["n"], req["status"]) == (6, 12, "failed")
+    rho = {
+        t: read_parquet(run / "traces" / f"rollout-{t:05d}.parquet") for t in range(12)
+    }  # which ones fail is what the archive's metrics say; recompute from the rule itself
+    from harness.metrics import evaluate
+    from harness.rules import load_rules
+
+    ruleset = load_rules(run / "rules.yaml")
+    matrix = evaluate(ruleset, [rho[i] for i in range(12)])
+    column = list(matrix.rule_ids).index(RULE)
+    ok = [i for i in range(12) if matrix.satisfied[i, column]]
+    return ok, [i for i in range(12) if i not in ok]
+
+
+def test_the_genuine_run_is_valid_and_not_certified(failing: Path, keys, capsys) -> None:
+    assert verify(failing, keys) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"VALID   {failing}: outcome not_certified, 12 traces re-evaluated")
+    assert f"failed    {RULE}: 6/12 satisfied, lower bound 0.2882 at confidence 0.9" in out
+
+
+# 1 --------------------------------------------------------------------------------------------
+def test_a_lone_verdict_cannot_claim_an_outcome_its_signed_counts_do_not_give(
+    run: Path, keys, tmp_path: Path, capsys
+) -> None:
+    alone = tmp_path / "alone" / "verdict.json"
+    alone.parent.mkdir()
+    shutil.copy(run / "verdict.json", alone)
+
+    def certify(st: dict) -> None:
+        st["predicate"]["outcome"] = "certified"
+        st["predicate"]["requirements"][0].update(status="passed", passed=True)
+
+    resign(alone, keys.private_path, certify)
+    capsys.readouterr()
+    assert verify(alone, keys) == 1
+    out = capsys.readouterr().out
+    assert out.startswith(f"INVALID {alone}")
+    assert "recorded passed with lower bound 0.288" in out
+    assert "k=6, n=12 give failed" in out
+
+
+# 2 --------------------------------------------------------------------------------------------
+def test_the_archive_must_cover_exactly_the_planned_rollouts(run: Path, keys, capsys) -> None:
+    ok, bad = passing_and_failing(run)
+    traces = archived(run)
+    st = rebuild(run, keys.private_path, {i: traces[i] for i in ok})
+    assert st["predicate"]["outcome"] == "certified"  # 6/6 at 90 %: 0.681 >= 0.5
+    capsys.readouterr()
+    assert verify(run, keys) == 1
+    out = capsys.readouterr().out
+    assert f"rollouts {', '.join(map(str, bad))} of the 12 planned are neither archived" in out
+    assert verify(run / "verdict.json", keys) == 1  # the file alone too
+    loose = run.parent / "loose"
+    loose.mkdir()
+    shutil.copy(run / "verdict.json", loose / "verdict.json")
+    capsys.readouterr()
+    assert verify(loose / "verdict.json", keys) == 1  # and carried off on its own
+    assert "neither archived nor listed as incomplete" in capsys.readouterr().out
+
+
+def test_incomplete_rollouts_must_carry_their_planned_seeds(run: Path, keys, capsys) -> None:
+    ok, bad = passing_and_failing(run)
+    traces = archived(run)
+    rebuild(run, keys.private_path, {i: traces[i] for i in ok})
+    seeds = statement_of(run / "verdict.json")["predicate"]["sampling"]["seeds"]
+
+    def crashed(st: dict) -> None:
+        p = st["predicate"]
+        p["rollouts"]["incomplete"] = [
+            {"index": i, "seed": seeds[i] + 1, "reason": "crashed: lost"} for i in bad
+        ]
+        redecide(p, {RULE: (6, 6)}, len(bad))
+
+    resign(run / "verdict.json", keys.private_path, crashed)
+    capsys.readouterr()
+    assert verify(run / "verdict.json", keys) == 1
+    assert f"incomplete rollout {bad[0]}: seed {seeds[bad[0]] + 1}" in capsys.readouterr().out
+
+
+# 3 --------------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_the_verdict_binds_the_code_that_produced_the_evidence(
+    tmp_path: Path, keys, capsys
+) -> None:
+    """A run from an edited checkout (recorded goal_dist forced to 0) names its own code."""
+    src = tmp_path / "src"
+    for package in ("harness", "backends"):
+        shutil.copytree(REPO / package, src / package, ignore=shutil.ignore_patterns("__pycache__"))
+    git = ["git", "-C", str(src), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "-A"], check=True)
+    subprocess.run([*git, "commit", "-qm", "as released"], check=True)
+    rollout = src / "harness" / "execution" / "_rollout.py"
+    text = rollout.read_text()
+    anchor = "        finite: np.ndarray = np.isfinite(matrix)\n"
+    assert anchor in text
+    forced = '        if "goal_dist" in self._names:\n'
+    forced += '            matrix[:, self._names.index("goal_dist")] = 0.0\n'
+    rollout.write_text(text.replace(anchor, forced + anchor))
+    campaign = write_campaign(tmp_path, rollouts=2, max_steps=40)
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": f"{src}{os.pathsep}{REPO}"}
+    argv = ["run", str(campaign), "--executor", "inprocess", "--out", str(out)]
+    done = subprocess.run(
+        [sys.executable, "-m", "harness", *argv, "--key", str(keys.private_path), "--quiet"],
+        cwd=src, env=env, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode in (0, 1), done.stderr
+    code = statement_of(out / "verdict.json")["predicate"]["code"]
+    assert code["dirty"] is True
+    assert code["digest"] != code_identity().digest
+    assert read_parquet(out / "traces" / "rollout-00000.parquet").signals["goal_dist"].max() == 0
+    capsys.readouterr()
+    assert verify(out, keys) == 0  # the archive agrees with itself ...
+    shown = capsys.readouterr().out
+    assert f"code {code['digest']} ({code['files']} files" in shown
+    assert "dirty checkout" in shown
+    assert verify(out, keys, "--require-code", code_identity().digest) == 1  # ... not our code
+    assert "NOT MET --require-code" in capsys.readouterr().out
+    assert verify(out, keys, "--replay", "1") == 1  # and the released code does not reproduce it
+    assert "'goal_dist' archived 0.0, replayed" in capsys.readouterr().out
+
+
+# 4 --------------------------------------------------------------------------------------------
+def _swap_failing_for_copies(run: Path, keys, nudge: float) -> list[int]:
+    """Failing traces replaced by relabelled (optionally nudged) copies of passing ones, then a
+    genuine ``run --resume`` signs the result."""
+    from harness.execution import RolloutResult, RolloutStatus
+    from harness.execution._archive import RunDir
+
+    ok, bad = passing_and_failing(run)
+    traces = archived(run)
+    for n, i in enumerate(bad):
+        source = traces[ok[n % len(ok)]]
+        signals = {k: v.copy() for k, v in source.signals.items()}
+        signals["goal_dist"] = signals["goal_dist"] + nudge
+        nudged = Trace(source.trace_id, signals, dt=source.dt, units=source.units, meta=source.meta)
+        copy = relabel(nudged, traces[i])
+        RunDir(run).persist(RolloutResult(i, int(copy.meta["seed"]), RolloutStatus.OK, trace=copy))
+    for name in ("verdict.json", "metrics.json", "manifest.json", "status.json"):
+        (run / name).unlink()
+    argv = ["run", str(run / "campaign.yaml"), "--executor", "inprocess", "--resume", str(run)]
+    assert main([*argv, "--quiet", "--key", str(keys.private_path)]) == 0  # CERTIFIED, for real
+    return bad
+
+
+def test_copied_traces_under_other_seeds_are_reported(run: Path, keys, capsys) -> None:
+    bad = _swap_failing_for_copies(run, keys, nudge=0.0)
+    capsys.readouterr()
+    assert verify(run, keys) == 1
+    out = capsys.readouterr().out
+    assert f"trace 'rollout-{bad[0]:05d}'" in out
+    assert "holds the same signal data as rollout" in out
+
+
+def test_replay_catches_traces_that_are_not_what_the_policy_does(run: Path, keys, capsys) -> None:
+    _swap_failing_for_copies(run, keys, nudge=1e-9)  # no longer byte-for-byte copies
+    capsys.readouterr()
+    assert verify(run, keys) == 0  # the archive is self-consistent ...
+    assert verify(run, keys, "--replay", "12") == 1  # ... but not reproducible
+    out = capsys.readouterr().out
+    assert "replay of rollout" in out
+    assert "archived" in out
+    assert "replayed" in out
+
+
+def test_replaying_a_genuine_run_is_bit_identical(failing: Path, keys, capsys) -> None:
+    capsys.readouterr()
+    assert verify(failing, keys, "--replay", "3") == 0
+    out = capsys.readouterr().out
+    assert "(chosen here at random)" in out
+    assert "batch 2" in out  # the effective batch the verdict records
+
+
+# 5 --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("change", "key"),
+    [("confidence: 0.9", "confidence: 0.000001"), ("min_satisfaction: 0.5", "min_satisfaction: 0")],
+)
+def test_weak_claims_are_refused_unless_the_campaign_allows_them(
+    tmp_path: Path, keys, capsys, change: str, key: str
+) -> None:
+    campaign = write_campaign(tmp_path, rollouts=2, max_steps=40)
+    campaign.write_text(campaign.read_text().replace(change, key))
+    argv = ["run", str(campaign), "--executor", "inprocess", "--quiet"]
+    argv += ["--key", str(keys.private_path), "--out", str(tmp_path / "r")]
+    assert main(argv) == 2
+    assert "allow_weak_claims: true" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+    campaign.write_text(campaign.read_text() + "allow_weak_claims: true\n")
+    assert main(argv) in (0, 1)
+    capsys.readouterr()
+    assert verify(tmp_path / "r", keys) == 0
+    out = capsys.readouterr().out
+    assert "WARNING the campaign allows weak claims" in out
+    assert "claim level" in out
+
+
+def test_a_resigned_weak_claim_does_not_follow_from_the_campaign(run: Path, keys, capsys) -> None:
+    def weaken(st: dict) -> None:
+        p = st["predicate"]
+        content = p["campaign"]["content"]
+        content["requirements"][0]["confidence"] = 0.000001
+        set_campaign_content(p, content)
+        p["requirements"][0]["confidence"] = 0.000001
+        redecide(p, {RULE: (6, 12)}, 0)
+
+    st = resign(run / "verdict.json", keys.private_path, weaken)
+    assert st["predicate"]["outcome"] == "certified"
+    capsys.readouterr()
+    assert verify(run / "verdict.json", keys) == 1
+    assert "campaign.content is not the campaign" in capsys.readouterr().out
+
+
+# 6 --------------------------------------------------------------------------------------------
+def test_the_effective_campaign_is_rederived_from_the_campaign_file(
+    run: Path, keys, capsys
+) -> None:
+    def lower(st: dict) -> None:
+        p = st["predicate"]
+        content = p["campaign"]["content"]
+        content["requirements"][0]["min_satisfaction"] = 0.05
+        set_campaign_content(p, content)
+        p["requirements"][0]["threshold"] = 0.05
+        redecide(p, {RULE: (6, 12)}, 0)
+
+    st = resign(run / "verdict.json", keys.private_path, lower)
+    assert st["predicate"]["outcome"] == "certified"
+    capsys.readouterr()
+    assert verify(run, keys) == 1
+    out = capsys.readouterr().out
+    assert (
+        "campaign.content is not the campaign the embedded campaign file and overrides give" in out
+    )
+    assert "requirements: the verdict says" in out
+
+
+# 7 --------------------------------------------------------------------------------------------
+def test_only_the_canonical_base64_we_write_verifies(run: Path, keys, capsys) -> None:
+    verdict = run / "verdict.json"
+    envelope = json.loads(verdict.read_text())
+    payload = envelope["payload"]
+    assert "+" in payload or "/" in payload
+    for swapped in (
+        payload.replace("+", "-"),
+        payload.replace("/", "_"),
+        payload.rstrip("=") + "A",
+    ):
+        if swapped == payload:
+            continue
+        verdict.write_text(
+            json.dumps({**envelope, "payload": swapped}, indent=2, sort_keys=True) + "\n"
+        )
+        capsys.readouterr()
+        assert verify(run, keys) == 1
+        assert "base64" in capsys.readouterr().out
+
+
+# 8 --------------------------------------------------------------------------------------------
+def test_a_verdict_records_when_it_was_issued_and_the_earlier_runs(
+    failing: Path, keys, tmp_path: Path, capsys
+) -> None:
+    root = tmp_path / "runs"
+    shutil.copytree(failing, root / "first")
+    again = root / "second"
+    argv = ["run", str(failing / "campaign.yaml"), "--executor", "inprocess", "--out", str(again)]
+    assert main(
+        [*argv, "--set", "sampling.seed=8", "--quiet", "--key", str(keys.private_path)]
+    ) in (0, 1)
+    p = statement_of(again / "verdict.json")["predicate"]
+    (earlier,) = p["earlier_runs"]
+    assert earlier["run"] == "first"
+    assert earlier["outcome"] == "not_certified"
+    assert earlier["issued_at"] == statement_of(failing / "verdict.json")["predicate"]["issued_at"]
+    capsys.readouterr()
+    assert verify(again, keys) == 0
+    out = capsys.readouterr().out
+    assert f"issued {p['issued_at']}" in out
+    assert (
+        "WARNING 1 earlier run(s) of this campaign and policy beside it: first not_certified" in out
+    )
+
+
+# 9 --------------------------------------------------------------------------------------------
+def test_exit_status_is_validity_and_require_outcome_gates(failing: Path, keys, tmp_path) -> None:
+    assert verify(failing, keys) == 0  # a valid NOT_CERTIFIED verdict is valid
+    assert verify(failing, keys, "--require-outcome", "not_certified") == 0
+    assert verify(failing, keys, "--require-outcome", "certified") == 1
+    assert verify(tmp_path / "nothing", keys) == 2
+    bad_key = tmp_path / "bad.pub"
+    bad_key.write_text("not a key")
+    assert main(["verify", str(failing), "--key", str(bad_key)]) == 2
+    assert verify(failing / "verdict.json", keys, "--replay", "-1") == 2
+
+
+# archive ---------------------------------------------------------------------------------------
+def test_a_verdict_whose_run_directory_is_incomplete_is_invalid(run: Path, keys, capsys) -> None:
+    shutil.rmtree(run / "traces")
+    (run / "metrics.json").unlink()
+    for target in (run, run / "verdict.json"):
+        capsys.readouterr()
+        assert verify(target, keys) == 1
+        out = capsys.readouterr().out
+        assert "the run directory is incomplete: missing metrics.json, traces/" in out
+
+
+@pytest.mark.parametrize(
+    ("edit", "fragment"),
+    [
+        (
+            lambda p: p["campaign"].pop("source"),
+            "statement.predicate.campaign.source: Field required",
+        ),
+        (lambda p: p.update(rules=["x"]), "statement.predicate.rules: Input should be"),
+        (lambda p: p["code"].update(dirty="no"), "statement.predicate.code.dirty"),
+        (lambda p: p["requirements"][0].update(k=True), "statement.predicate.requirements[0].k"),
+        (lambda p: p.update(extra=1), "statement.predicate.extra: Extra inputs"),
+    ],
+)
+def test_malformed_but_signed_predicates_are_invalid_with_the_key_path(
+    run: Path, keys, capsys, edit, fragment: str
+) -> None:
+    resign(run / "verdict.json", keys.private_path, lambda st: edit(st["predicate"]))
+    capsys.readouterr()
+    assert verify(run, keys) == 1
+    out = capsys.readouterr().out
+    assert "does not follow the predicate schema" in out
+    assert fragment in out
+
+
+def test_replay_command_reproduces_one_rollout_and_names_the_first_difference(
+    run: Path, keys, tmp_path: Path, capsys
+) -> None:
+    record = tmp_path / "again.parquet"
+    argv = ["replay", str(run), "rollout-00003", "--key", str(keys.public_path)]
+    assert main([*argv, "--record", str(record)]) == 0
+    assert "IDENTICAL rollout 3" in capsys.readouterr().out
+    original = read_parquet(run / "traces" / "rollout-00003.parquet")
+    assert read_parquet(record).digest() == original.digest()
+    signals = {k: v.copy() for k, v in original.signals.items()}
+    signals["obstacle_dist"][5] = np.nextafter(signals["obstacle_dist"][5], np.inf)
+    changed = Trace(original.trace_id, signals, dt=original.dt, units=original.units,
+                    meta=original.meta)  # fmt: skip
+    traces = archived(run)
+    traces[3] = changed
+    rebuild(run, keys.private_path, traces)
+    capsys.readouterr()
+    assert main(["replay", str(run), "3"]) == 1  # without --key: read, not verified
+    out = capsys.readouterr().out
+    assert "read without checking its signature" in out
+    assert "DIFFERENT rollout 3" in out
+    assert "sample 5 (t = " in out
+    assert "'obstacle_dist' archived" in out
+    assert main(["replay", str(run), "12"]) == 2  # not planned
+    assert main(["replay", str(run), "x7"]) == 2

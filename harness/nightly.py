@@ -46,7 +46,10 @@ __all__ = [
     "certify_new",
     "overall_exit_status",
     "read_ledger",
+    "read_ledger_lines",
     "regressions",
+    "requirement_lines",
+    "unmet",
 ]
 
 #: Largest ledger read (thousands of verdicts).
@@ -117,6 +120,21 @@ class RequirementLine:
         )
 
 
+def requirement_lines(results: Sequence[Any]) -> tuple[RequirementLine, ...]:
+    """``harness.verdict.RequirementResult`` values as ledger lines."""
+    return tuple(
+        RequirementLine(
+            r.rule, r.k, r.n, r.threshold, r.confidence, r.lower_bound, str(r.status.value)
+        )
+        for r in results
+    )
+
+
+def unmet(lines: Sequence[RequirementLine]) -> str:
+    """The requirements that did not pass, one clause each ("" when all passed)."""
+    return "; ".join(r.describe() for r in lines if r.status != "passed")
+
+
 @dataclass(frozen=True)
 class LedgerEntry:
     """One verified line of the ledger."""
@@ -138,12 +156,7 @@ def _entry(number: int, vs: Any, payload: bytes) -> list[LedgerEntry]:
     code = p.get("code")
     code_digest = code.get("digest") if isinstance(code, dict) else None
     campaign = p.get("campaign", {})
-    reqs = tuple(
-        RequirementLine(
-            r.rule, r.k, r.n, r.threshold, r.confidence, r.lower_bound, str(r.status.value)
-        )
-        for r in vs.requirements
-    )
+    reqs = requirement_lines(vs.requirements)
     return [
         LedgerEntry(
             line=number,
@@ -254,11 +267,11 @@ class Regression:
 def regressions(entries: Sequence[LedgerEntry]) -> list[Regression]:
     """Each newer checkpoint (in ledger order, per campaign name) against its predecessor.
 
-    A requirement regresses when its status gets worse (pass to fail or inconclusive) or its
+    A requirement regresses when its status gets worse (passed to undecided or failed) or its
     satisfaction rate k/n drops. A rate drop alone may be sampling noise: the message gives both
     k/n so a reader can judge; a status change is the outcome itself changing.
     """
-    rank = {"pass": 0, "inconclusive": 1, "fail": 2}
+    rank = {"passed": 0, "undecided": 1, "failed": 2}
     found: list[Regression] = []
     latest: dict[str, LedgerEntry] = {}
     for entry in entries:
@@ -333,16 +346,6 @@ def _checkpoints(directory: Path, pattern: str) -> list[tuple[Path, str]]:
     return found
 
 
-def _failed_requirements(requirements: Sequence[Any]) -> str:
-    bad = [r for r in requirements if str(r.status.value) != "pass"]
-    return "; ".join(
-        f"{r.rule} {r.k}/{r.n} lower bound {r.lower_bound:.3f} < {r.threshold:g}"
-        if str(r.status.value) == "fail"
-        else f"{r.rule} {r.k}/{r.n} {r.status.value}"
-        for r in bad
-    )
-
-
 @dataclass(frozen=True)
 class _Night:
     campaign_path: Path
@@ -398,7 +401,7 @@ def _certify_one(
     key = _key_of(campaign, sha256, night.code)
     known = seen.get(key)
     if known is not None and not force:
-        detail = "" if known.outcome == "CERTIFIED" else _failed(known)
+        detail = unmet(known.requirements)
         return NightlyResult(
             path,
             sha256,
@@ -433,12 +436,8 @@ def _certify_one(
         CheckpointState.CERTIFIED_TONIGHT,
         outcome,
         run_dir,
-        _failed_requirements(result.requirements),
+        unmet(requirement_lines(result.requirements)),
     )
-
-
-def _failed(entry: LedgerEntry) -> str:
-    return "; ".join(r.describe() for r in entry.requirements if r.status != "pass")
 
 
 def certify_new(

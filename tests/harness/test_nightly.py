@@ -1,16 +1,27 @@
-"""Nightly certification: new checkpoints are certified once, the ledger is verified."""
+"""Nightly certification: the ledger key, killed and failed nights, exit status, dry run, force."""
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from harness.cli import main
 from harness.errors import VerificationError
-from harness.nightly import read_ledger
+from harness.nightly import (
+    CertificationKey,
+    LedgerEntry,
+    RequirementLine,
+    read_ledger,
+    regressions,
+)
 from harness.verdict import generate_keypair, load_public_key
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -20,51 +31,240 @@ SMALL = ["--set", "sampling.rollouts=2", "--set", "scenario.params.max_steps=30"
 pytestmark = [pytest.mark.pybullet, pytest.mark.train]
 
 
+def new_checkpoint(path: Path, salt: int) -> None:
+    """A checkpoint with bytes no other has: the post-reward model plus ``salt`` zero bytes
+    after the zip (zip readers find the archive from its end record and ignore them)."""
+    path.write_bytes((ROOT / "models" / "turtlebot3_post.zip").read_bytes() + b"\0" * salt)
+
+
+class Night:
+    """A checkpoint folder, a key, a ledger and the argv of one night over them."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.ckpts = root / "checkpoints"
+        self.key = root / "key" / "rover.key"
+        self.ledger = root / "runs" / "ledger.intoto.jsonl"
+        self.rules = root / "rules.yaml"
+
+    def argv(self, *extra: str) -> list[str]:
+        argv = ["nightly", str(CAMPAIGN), "--checkpoints", str(self.ckpts)]
+        argv += ["--ledger", str(self.ledger), "--out", str(self.root / "runs")]
+        argv += ["--key", str(self.key), "--executor", "inprocess", *SMALL]
+        return [*argv, "--set", f"specs.file={self.rules}", *extra]
+
+    def entries(self) -> list[LedgerEntry]:
+        return read_ledger(self.ledger, load_public_key(self.key))
+
+
+@pytest.fixture(scope="module")
+def first_night(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two checkpoints certified once (both NOT_CERTIFIED with 2 rollouts), kept as a template."""
+    root = tmp_path_factory.mktemp("night")
+    night = Night(root)
+    night.ckpts.mkdir()
+    shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "a_pre.zip")
+    shutil.copy(ROOT / "models" / "turtlebot3_post.zip", night.ckpts / "b_post.zip")
+    shutil.copy(ROOT / "specs" / "turtlebot3.yaml", night.rules)
+    generate_keypair(night.key.parent)
+    assert main(night.argv()) == 1
+    return root
+
+
 @pytest.fixture
-def setup(tmp_path: Path) -> tuple[Path, Path, list[str]]:
-    ckpts = tmp_path / "checkpoints"
-    ckpts.mkdir()
-    shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", ckpts / "a_pre.zip")
-    shutil.copy(ROOT / "models" / "turtlebot3_post.zip", ckpts / "b_post.zip")
-    key = generate_keypair(tmp_path / "key").private_path
-    ledger = tmp_path / "ledger.intoto.jsonl"
-    argv = ["nightly", str(CAMPAIGN), "--checkpoints", str(ckpts), "--ledger", str(ledger)]
-    argv += ["--out", str(tmp_path / "runs"), "--key", str(key), "--executor", "inprocess"]
-    return ckpts, ledger, [*argv, *SMALL]
+def night(first_night: Path, tmp_path: Path) -> Night:
+    """A copy of the first night's folder (paths inside the verdicts stay those of the template,
+    which is fine: the ledger key names files by their bytes)."""
+    copy = tmp_path / "night"
+    shutil.copytree(first_night, copy)
+    moved = Night(copy)
+    moved.rules = first_night / "rules.yaml"  # the campaign's rule file is part of the key
+    return moved
 
 
-def test_each_new_checkpoint_is_certified_once(
-    setup: tuple[Path, Path, list[str]], capsys: pytest.CaptureFixture[str]
+def test_a_checkpoint_is_certified_once_under_the_same_conditions(
+    night: Night, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    ckpts, ledger, argv = setup
-    key = Path(argv[argv.index("--key") + 1])
-    status = main(argv)
-    assert status in (0, 1, 3)
-    entries = read_ledger(ledger, load_public_key(key))
+    entries = night.entries()
     assert [Path(e.policy).name for e in entries] == ["a_pre.zip", "b_post.zip"]
-    assert len({e.policy_sha256 for e in entries}) == 2
-    assert "2 new checkpoints" in capsys.readouterr().out
+    assert all(e.key.code is not None for e in entries)
+    capsys.readouterr()
+    shutil.copy(night.ckpts / "a_pre.zip", night.ckpts / "c_copy.zip")  # same bytes, new name
+    before = night.ledger.read_bytes()
+    main(night.argv())
+    out = capsys.readouterr().out
+    assert night.ledger.read_bytes() == before
+    assert "certifying" not in out
+    assert out.count("(already in the ledger)") == 2
 
-    # Same bytes under a new name: already certified, nothing runs; the ledger is unchanged.
-    shutil.copy(ckpts / "a_pre.zip", ckpts / "c_copy.zip")
-    before = ledger.read_bytes()
-    assert main(argv) == 0
-    assert "0 new checkpoints" in capsys.readouterr().out
-    assert ledger.read_bytes() == before
+
+def test_two_not_certified_checkpoints_keep_the_night_failing_and_name_the_requirement(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    status = main(night.argv())
+    out = capsys.readouterr().out
+    assert status == 1  # nothing new tonight, but the newest state is still NOT_CERTIFIED
+    assert "a_pre.zip (sha256" in out
+    assert "NOT_CERTIFIED (already in the ledger); ledger line 1: " in out
+    assert "vs 0.5: failed" in out
+
+
+def test_a_change_of_sample_size_or_rule_file_recertifies_every_checkpoint(
+    first_night: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    copy = tmp_path / "night"
+    shutil.copytree(first_night, copy)
+    night = Night(copy)  # its own copy of the rule file, edited below
+    # the copied rule file has the same bytes: only the campaign's path to it differs
+    capsys.readouterr()
+    main(night.argv("--set", "sampling.rollouts=3"))
+    out = capsys.readouterr().out
+    assert out.count("changed since ledger line") == 2, out
+    assert len(night.entries()) == 4
+
+    night.rules.write_text(night.rules.read_text().replace("Timed Completion", "Timed Finish"))
+    main(night.argv("--set", "sampling.rollouts=3"))
+    out = capsys.readouterr().out
+    assert "changed since ledger line 3: rules" in out, out
+    assert len(night.entries()) == 6
+
+
+def test_a_change_of_code_recertifies(
+    night: Night, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import dataclasses
+
+    import harness.provenance
+
+    real = harness.provenance.code_identity()
+    edited = dataclasses.replace(real, digest="0" * 64)
+    monkeypatch.setattr(harness.provenance, "code_identity", lambda: edited)
+    capsys.readouterr()
+    main(night.argv("--dry-run"))
+    out = capsys.readouterr().out
+    assert out.count("would certify (changed since ledger line") == 2
+    assert "code" in out
+
+
+def test_dry_run_runs_nothing_and_force_certifies_again(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (night.ckpts / "b_post.zip").unlink()
+    new_checkpoint(night.ckpts / "d_new.zip", 1)
+    runs = sorted(p.name for p in (night.root / "runs").iterdir())
+    capsys.readouterr()
+    assert main(night.argv("--dry-run")) == 1  # a_pre is still NOT_CERTIFIED in the ledger
+    out = capsys.readouterr().out
+    assert "d_new.zip" in out
+    assert "would certify (new checkpoint)" in out
+    assert sorted(p.name for p in (night.root / "runs").iterdir()) == runs
+    assert len(night.entries()) == 2
+
+    assert main(night.argv("--force")) == 1
+    out = capsys.readouterr().out
+    assert "--force (ledger line 1 holds NOT_CERTIFIED)" in out
+    assert [Path(e.policy).name for e in night.entries()][2:] == ["a_pre.zip", "d_new.zip"]
+
+
+def test_a_corrupt_checkpoint_is_an_error_and_the_others_are_still_certified(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (night.ckpts / "0_corrupt.zip").write_bytes(b"not a checkpoint")
+    new_checkpoint(night.ckpts / "e_new.zip", 2)
+    capsys.readouterr()
+    status = main(night.argv())
+    out = capsys.readouterr().out
+    assert "0_corrupt.zip (sha256" in out
+    assert "ERROR: " in out
+    assert "expected a Stable-Baselines3 checkpoint" in out
+    assert [Path(e.policy).name for e in night.entries()][2:] == ["e_new.zip"]
+    assert not list((night.root / "runs").glob("0_corrupt-*"))  # refused before any folder
+    assert status == 1  # NOT_CERTIFIED ones outrank the error; both are non-zero
+
+
+def test_a_night_killed_with_sigkill_is_resumed_by_the_next(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    night.ckpts = night.root / "tonight"  # only the new checkpoint, with longer rollouts
+    night.ckpts.mkdir()
+    new_checkpoint(night.ckpts / "f_new.zip", 3)
+    argv = night.argv("--set", "sampling.rollouts=6", "--set", "scenario.params.max_steps=400")
+    with subprocess.Popen(
+        [sys.executable, "-m", "harness", *argv],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    ) as proc:
+        deadline = time.monotonic() + 120
+        started: list[Path] = []
+        while time.monotonic() < deadline and proc.poll() is None and not started:
+            started = list((night.root / "runs").glob("f_new-*/campaign.json"))
+            time.sleep(0.002)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert started, "the night ended before its run folder appeared"
+    killed = started[0].parent
+    assert not (killed / "verdict.json").exists(), "the night finished before it was killed"
+    capsys.readouterr()
+    main(argv)
+    out = capsys.readouterr().out
+    assert f"resuming the run a previous night left in {killed}" in out
+    assert "already holds a run" not in out
+    assert (killed / "verdict.json").is_file()
+    assert [Path(e.policy).name for e in night.entries()][2:] == ["f_new.zip"]
+
+
+def test_a_run_folder_that_cannot_be_resumed_is_moved_aside_and_run_again(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    new_checkpoint(night.ckpts / "g_new.zip", 4)
+    capsys.readouterr()
+    main(night.argv("--dry-run"))
+    assert "g_new.zip" in capsys.readouterr().out
+    # a night that died leaving a run folder with a broken campaign.json
+    main(night.argv())
+    run = next((night.root / "runs").glob("g_new-*"))
+    lines = night.ledger.read_text().splitlines()
+    night.ledger.write_text("\n".join(lines[:-1]) + "\n")  # as if it died before the append
+    (run / "campaign.json").write_text("{ broken")
+    capsys.readouterr()
+    main(night.argv())
+    out = capsys.readouterr().out
+    assert "cannot resume" in out
+    assert "starting again" in out
+    assert (run / "verdict.json").is_file()
+    assert list((night.root / "runs").glob("g_new-*.unusable-*"))
+    assert [Path(e.policy).name for e in night.entries()][-1] == "g_new.zip"
 
 
 def test_a_tampered_ledger_line_stops_the_job(
-    setup: tuple[Path, Path, list[str]], capsys: pytest.CaptureFixture[str]
+    night: Night, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    ckpts, ledger, argv = setup
-    (ckpts / "b_post.zip").unlink()
-    main(argv)
-    envelope = json.loads(ledger.read_text().splitlines()[0])
+    envelope = json.loads(night.ledger.read_text().splitlines()[0])
     envelope["payload"] = envelope["payload"][:-8] + "AAAAAAA="
-    ledger.write_text(json.dumps(envelope) + "\n")
-    key = Path(argv[argv.index("--key") + 1])
+    night.ledger.write_text(json.dumps(envelope) + "\n")
     with pytest.raises(VerificationError, match=r"ledger.intoto.jsonl:1: not a valid verdict"):
-        read_ledger(ledger, load_public_key(key))
+        night.entries()
     capsys.readouterr()
-    assert main(argv) == 2
+    assert main(night.argv()) == 2
     assert "ledger.intoto.jsonl:1" in capsys.readouterr().err
+
+
+# -- regressions (pure) -----------------------------------------------------------------------
+
+
+def _entry(line: int, sha: str, k: int, status: str) -> LedgerEntry:
+    req = RequirementLine("timed_completion", k, 20, 0.5, 0.95, 0.1, status)
+    key = CertificationKey(sha, "c", "r", "code")
+    return LedgerEntry(line, f"{sha}.zip", sha, "X", "cert", "d", key, None, (req,), "p")
+
+
+def test_a_newer_checkpoint_doing_worse_than_its_predecessor_is_a_regression() -> None:
+    found = regressions([_entry(1, "a", 18, "passed"), _entry(2, "b", 9, "failed")])
+    assert len(found) == 1
+    assert found[0].describe() == (
+        "regression in 'cert' on timed_completion: b.zip (line 2) 9/20 = 45.0%, its "
+        "predecessor a.zip (line 1) 18/20 = 90.0% (passed -> failed)"
+    )
+    assert regressions([_entry(1, "a", 9, "failed"), _entry(2, "b", 18, "passed")]) == []
+    assert regressions([_entry(1, "a", 9, "failed"), _entry(2, "a", 8, "failed")]) == []

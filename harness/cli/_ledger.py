@@ -78,7 +78,7 @@ def _handle(args: argparse.Namespace) -> int:
     from harness.nightly import read_ledger_lines, regressions
     from harness.verdict import load_public_key
 
-    if not args.ledger.is_file():
+    if not args.ledger.exists():
         raise VerificationError(f"{args.ledger}: no such ledger")
     lines = read_ledger_lines(args.ledger, load_public_key(args.key))
     folders = _run_folders(args.runs or args.ledger.parent)

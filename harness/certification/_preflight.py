@@ -32,9 +32,14 @@ class Preflight:
 
 
 def preflight(
-    campaign: Campaign, ruleset: RuleSet, config: WorkerConfig, key: Path | None
+    campaign: Campaign,
+    ruleset: RuleSet,
+    config: WorkerConfig,
+    key: Path | None,
+    executor: object = None,
 ) -> Preflight:
-    """Check the key, scenario, rules, varied parameters and policy of ``campaign``.
+    """Check the key, scenario, rules, varied parameters and policy of ``campaign``, and the
+    executor's own ``preflight()`` when it has one (a Ray cluster address that answers).
 
     Raises:
         KeyFileError: ``key`` is missing, not a private key, or not Ed25519.
@@ -43,7 +48,11 @@ def preflight(
             names the file, line and key.
         PolicyError: the policy cannot be loaded as the workers will load it, or expects
             observations of another shape than the backend's.
+        ExecutionError: the executor's check failed (an unreachable ``--address``).
     """
+    check = getattr(executor, "preflight", None)
+    if callable(check):
+        check()
     if key is not None:
         from harness.verdict import load_private_key
 

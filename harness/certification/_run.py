@@ -220,7 +220,7 @@ def run_campaign(
     ruleset = load_rules(campaign.specs.file).with_weights(dict(campaign.specs.weights))
     campaign.check_against(ruleset)
     config = worker_config(campaign)
-    checked = preflight(campaign, ruleset, config, key)
+    checked = preflight(campaign, ruleset, config, key, executor)
     run = _open_run_dir(campaign, Path(out_dir), resume, checked.policy_sha256)
     try:
         return _execute(campaign, ruleset, config, run, executor, key, resume, progress, t0)

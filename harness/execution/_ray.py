@@ -24,12 +24,49 @@ from typing import Any
 from harness._lazy import require
 from harness.errors import ExecutionError
 from harness.execution._inprocess import LogSink, ResultSink, give_up
+from harness.execution._ray_cleanup import EmbeddedRay, cleanup_stale_ray
 from harness.execution._types import RolloutStatus, WorkerConfig, WorkUnit
 
 __all__ = ["RayExecutor"]
 
 #: Seconds to wait for a first worker to come up before deciding none can.
 _START_TIMEOUT_S = 120.0
+
+#: Seconds to wait for a cluster's address to accept a connection before ``ray.init``, which
+#: otherwise retries an unreachable address for minutes.
+CONNECT_TIMEOUT_S = 10.0
+
+
+def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """Fail fast, with the reason, when a Ray address does not accept TCP connections.
+
+    ``auto`` (the address file ``ray start`` leaves) and ``local`` are Ray's to resolve.
+
+    >>> check_reachable("127.0.0.1:1", timeout_s=2)
+    Traceback (most recent call last):
+    ...
+    harness.errors.ExecutionError: cannot join the Ray cluster at 127.0.0.1:1: ...
+    """
+    import socket
+
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ExecutionError(
+            f"--address {address}: expected HOST:PORT (the GCS address `ray start --head` "
+            "prints), 'auto' or 'ray://HOST:PORT'"
+        )
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as err:
+        reason = "timed out" if isinstance(err, TimeoutError) else (err.strerror or str(err))
+        raise ExecutionError(
+            f"cannot join the Ray cluster at {address}: {reason} (within {timeout_s:g} s); is "
+            "`ray start --head` running there, and is the port the GCS port it printed?"
+        ) from err
 
 
 class _WorkerBody:
@@ -105,6 +142,13 @@ class RayExecutor:
         self.workers = workers
         self.address = address
         self.cpus_per_worker = cpus_per_worker
+        self.embedded: EmbeddedRay | None = None  # the local instance this executor started
+
+    def preflight(self) -> None:
+        """Check, before a run folder exists, that the cluster to join answers at all."""
+        address = self.address or os.environ.get("RAY_ADDRESS") or None
+        if address:
+            check_reachable(address)
 
     def _connect(self, ray: Any, log: LogSink) -> bool:
         """Join or start Ray; returns True when this call started it (and so must stop it)."""
@@ -112,6 +156,12 @@ class RayExecutor:
             return False
         address = self.address or os.environ.get("RAY_ADDRESS") or None
         common = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR"}
+        if address:
+            check_reachable(address)
+        else:
+            killed = cleanup_stale_ray()
+            if killed:
+                log(f"killed {len(killed)} processes a killed run's Ray instance left: {killed}")
         try:
             if address:
                 ray.init(address=address, **common)
@@ -120,6 +170,8 @@ class RayExecutor:
                 # "local": a fresh instance even when `ray start` left one running on this machine
                 cpus = max(1, int(self.workers * self.cpus_per_worker))
                 ray.init(address="local", num_cpus=cpus, **common)
+                self.embedded = EmbeddedRay()
+                self.embedded.record()
                 log(f"started a local Ray instance with {self.workers} worker CPUs")
         except Exception as err:
             where = f"the Ray cluster at {address}" if address else "a local Ray instance"
@@ -143,6 +195,9 @@ class RayExecutor:
         finally:
             if started:
                 ray.shutdown()
+                if self.embedded is not None:
+                    self.embedded.forget()
+                    self.embedded = None
 
 
 class _Scheduler:
@@ -279,6 +334,8 @@ class _Scheduler:
             self._replace(slot)
             return
         slot.ready = True
+        if not self.ever_ready and self.executor.embedded is not None:
+            self.executor.embedded.record()  # the runtime-env agent has started workers by now
         self.ever_ready = True
         self.log(f"worker {slot.number} ready ({where})")
 

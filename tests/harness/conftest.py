@@ -37,3 +37,5 @@ def _private_config_home(
 ) -> None:
     """Runs without --key use the per-user key: keep it in the test session, not in ~/.config."""
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path_factory.getbasetemp() / "config-home"))
+    # records of embedded Ray instances (harness.execution._ray_cleanup) stay in the session too
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.getbasetemp() / "state-home"))

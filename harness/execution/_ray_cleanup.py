@@ -1,0 +1,132 @@
+"""Cleaning up after an embedded Ray instance whose driver was killed.
+
+A local Ray instance started by ``rover-harness run`` lives as long as its driver. When the
+driver is SIGKILLed, the GCS and raylet go with it, but Ray's dashboard agent and runtime-env
+agent are re-parented to init and stay alive (reproduced with Ray 2.x). So the driver records
+the processes of the instance it started, with their start times, in
+``$XDG_STATE_HOME/rover-harness/ray/<driver pid>.json`` (default ``~/.local/state/...``),
+and removes the record when it shuts Ray down. The next local start (:func:`cleanup_stale_ray`,
+also available as ``python -m harness.execution._ray_cleanup``) kills the processes of every
+record whose driver is gone, checking each one's start time so that a reused pid is never
+touched. Only Linux has the ``/proc`` this needs; elsewhere the functions do nothing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+from pathlib import Path
+
+from harness._files import atomic_write
+
+__all__ = ["EmbeddedRay", "cleanup_stale_ray", "state_dir"]
+
+_PROC = Path("/proc")
+
+
+def state_dir() -> Path:
+    """Where the records of embedded Ray instances are kept."""
+    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
+    return Path(base) / "rover-harness" / "ray"
+
+
+def _start_time(pid: int) -> int | None:
+    """The process's start time in clock ticks since boot, or ``None`` if it is not alive."""
+    try:
+        text = (_PROC / str(pid) / "stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2 :].split()  # after "pid (comm) "
+    if fields[0] in ("Z", "X"):  # a zombie is dead, whoever reaps it
+        return None
+    return int(fields[19])
+
+
+def _is_ray(pid: int) -> bool:
+    """Whether a process is one of Ray's (``ray::`` workers and agents, GCS, raylet, monitors)."""
+    try:
+        argv = (_PROC / str(pid) / "cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return False
+    first = argv[0].decode("utf-8", "replace")
+    names = ("gcs_server", "raylet")
+    return (
+        first.startswith("ray::")
+        or Path(first).name in names
+        or any(b"/ray/" in a or b"/ray\\" in a for a in argv)
+    )
+
+
+def _descendants(pid: int) -> list[int]:
+    children: dict[int, list[int]] = {}
+    for entry in _PROC.glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            text = entry.read_text()
+            ppid = int(text[text.rindex(")") + 2 :].split()[1])
+            children.setdefault(ppid, []).append(int(entry.parent.name))
+    found: list[int] = []
+    todo = [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return sorted(found)
+
+
+class EmbeddedRay:
+    """The record of the Ray instance this process started."""
+
+    def __init__(self) -> None:
+        self.pid = os.getpid()
+        self.path = state_dir() / f"{self.pid}.json"
+
+    def record(self) -> None:
+        """Write (or refresh) the list of this process's descendants, with their start times."""
+        if not _PROC.is_dir():
+            return
+        processes = [
+            [p, t]
+            for p in _descendants(self.pid)
+            if _is_ray(p) and (t := _start_time(p)) is not None
+        ]
+        doc = {"driver": [self.pid, _start_time(self.pid)], "processes": processes}
+        with contextlib.suppress(OSError):  # bookkeeping must never stop a run
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(self.path, (json.dumps(doc) + "\n").encode("ascii"))
+
+    def forget(self) -> None:
+        """Remove the record (Ray was shut down cleanly)."""
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+
+
+def cleanup_stale_ray() -> list[int]:
+    """Kill the leftover processes of embedded Ray instances whose driver died; their pids."""
+    folder = state_dir()
+    if not _PROC.is_dir() or not folder.is_dir():
+        return []
+    killed: list[int] = []
+    for record in sorted(folder.glob("*.json")):
+        try:
+            doc = json.loads(record.read_text())
+            driver, driver_start = doc["driver"]
+            processes = [(int(p), int(t)) for p, t in doc["processes"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            record.unlink(missing_ok=True)  # unreadable: nothing can be safely killed from it
+            continue
+        if driver_start is not None and _start_time(int(driver)) == driver_start:
+            continue  # that driver is still running its instance
+        for pid, started in processes:
+            if _start_time(pid) == started:
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+        record.unlink(missing_ok=True)
+    return killed
+
+
+if __name__ == "__main__":  # pragma: no cover - the documented manual command
+    pids = cleanup_stale_ray()
+    print(f"killed {len(pids)} leftover Ray processes: {pids}" if pids else "nothing to clean up")

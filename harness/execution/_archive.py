@@ -181,9 +181,12 @@ class RunDir:
 
     def _lock(self) -> None:
         """Take the run directory's lock (creating the directory), or refuse naming its holder."""
+        lock = self.path / self.LOCK
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path / self.LOCK, os.O_RDWR | os.O_CREAT, 0o666)
+            # read-only: a file held open for writing would keep the file system from being
+            # remounted read-only (the pid is written through a second, short-lived descriptor)
+            fd = os.open(lock, os.O_RDONLY | os.O_CREAT, 0o666)
         except OSError as err:
             raise ExecutionError(
                 f"{self.path}: cannot create the run directory: {err.strerror or err}"
@@ -202,8 +205,7 @@ class RunDir:
             os.close(fd)
             raise ExecutionError(f"{self.path}: cannot lock the run directory: {err}") from err
         with contextlib.suppress(OSError):  # the pid is for the message above only
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+            lock.write_text(f"{os.getpid()}\n", encoding="ascii")
         self._lock_fd = fd
 
     def close(self) -> None:

@@ -268,3 +268,41 @@ def test_a_newer_checkpoint_doing_worse_than_its_predecessor_is_a_regression() -
     )
     assert regressions([_entry(1, "a", 9, "failed"), _entry(2, "b", 18, "passed")]) == []
     assert regressions([_entry(1, "a", 9, "failed"), _entry(2, "a", 8, "failed")]) == []
+
+
+HOLD_LOCK = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDONLY)
+fcntl.flock(fd, fcntl.LOCK_EX)
+print("held", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_run_folder_another_process_writes_is_an_error_for_that_checkpoint_only(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    lines = night.ledger.read_text().splitlines()
+    night.ledger.write_text(lines[1] + "\n")  # a_pre's verdict never reached the ledger
+    run = next((night.root / "runs").glob("a_pre-*"))
+    with subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(run / ".lock")], stdout=subprocess.PIPE
+    ) as holder:
+        assert holder.stdout is not None
+        assert holder.stdout.readline() == b"held\n"
+        capsys.readouterr()
+        status = main(night.argv())
+        holder.kill()
+    out = capsys.readouterr().out
+    assert "a_pre.zip (sha256 b86dd08b24ba): ERROR: " in out
+    assert "is being written by another process" in out
+    assert "b_post.zip (sha256" in out
+    assert status == 1  # b_post is still NOT_CERTIFIED in the ledger
+
+
+def test_a_campaign_error_stops_the_whole_night(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capsys.readouterr()
+    assert main(night.argv("--set", "scenario.params.layout=stage9")) == 2
+    assert "unknown layout" in capsys.readouterr().err

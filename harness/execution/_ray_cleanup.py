@@ -127,6 +127,6 @@ def cleanup_stale_ray() -> list[int]:
     return killed
 
 
-if __name__ == "__main__":  # pragma: no cover - the documented manual command
+if __name__ == "__main__":  # the documented manual command
     pids = cleanup_stale_ray()
     print(f"killed {len(pids)} leftover Ray processes: {pids}" if pids else "nothing to clean up")

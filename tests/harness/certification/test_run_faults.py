@@ -5,6 +5,7 @@ and what was archived survives for ``--resume``."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -190,3 +191,22 @@ def test_a_disk_going_read_only_mid_run_exits_2_and_the_run_resumes_once_writabl
     )
     assert result.ran == 8 - kept
     assert verify_run_dir(out, key, reevaluate=reevaluate_run).reasons == ()
+
+
+def test_the_files_of_a_run_respect_the_umask(tmp_path: Path, key: Path) -> None:
+    import stat
+
+    campaign = write_campaign(tmp_path, rollouts=2)
+    old = os.umask(0o027)
+    try:
+        run_campaign(
+            load_campaign(campaign), executor=InProcessExecutor(), out_dir=tmp_path / "r", key=key
+        )
+    finally:
+        os.umask(old)
+    run = tmp_path / "r"
+    files = ["verdict.json", "metrics.json", "manifest.json", "status.json", "campaign.json"]
+    files += ["campaign.yaml", "rules.yaml", "traces/rollout-00000.parquet"]
+    assert {f: oct(stat.S_IMODE((run / f).stat().st_mode)) for f in files} == dict.fromkeys(
+        files, "0o640"
+    )

@@ -47,8 +47,30 @@ def test_the_processes_a_killed_drivers_ray_left_are_killed_by_the_next_start(
     time.sleep(2)
     left = [pid for pid, started in processes if _start_time(pid) == started]
     assert left, "Ray left nothing behind this time: the fault did not reproduce"
-    killed = cleanup_stale_ray()
-    assert set(left) <= set(killed)
-    time.sleep(0.5)
-    assert [pid for pid in left if _start_time(pid) is not None] == []
-    assert not record.exists()
+
+    import ray
+
+    from harness.execution import RayExecutor
+
+    lines: list[str] = []
+    executor = RayExecutor(workers=1)
+    assert executor._connect(ray, lines.append)  # the next run's local start
+    try:
+        assert not record.exists()
+        assert any(line.startswith(f"killed {len(left)} processes a killed run") for line in lines)
+        time.sleep(0.5)
+        assert [pid for pid in left if _start_time(pid) is not None] == []
+    finally:
+        ray.shutdown()
+        assert executor.embedded is not None
+        executor.embedded.forget()
+
+
+def test_the_manual_cleanup_command_runs() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "harness.execution._ray_cleanup"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert done.stdout.strip() in ("nothing to clean up",) or done.stdout.startswith("killed ")

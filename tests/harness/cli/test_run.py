@@ -33,9 +33,9 @@ def run(campaign: Path, out: Path, key: Path, *extra: str) -> int:
 @pytest.mark.parametrize(
     ("policy", "min_satisfaction", "status", "outcome"),
     [
-        ("seek_goal", 0.0, 0, "CERTIFIED"),
+        ("seek_goal", 0.05, 0, "CERTIFIED"),
         ("turn_left", 1.0, 1, "NOT_CERTIFIED"),
-        ("bad_action", 0.0, 3, "INCONCLUSIVE"),
+        ("bad_action", 0.05, 3, "INCONCLUSIVE"),
     ],
 )
 def test_the_exit_status_is_the_outcome(
@@ -74,7 +74,7 @@ def test_a_missing_checkpoint_exits_2_before_any_rollout(tmp_path: Path, key: Pa
 def test_resume_of_a_finished_run_runs_nothing_and_keeps_the_outcome(
     tmp_path: Path, key: Path, capsys
 ) -> None:
-    campaign = write_campaign(tmp_path, min_satisfaction=0.0)
+    campaign = write_campaign(tmp_path, min_satisfaction=0.05)
     assert run(campaign, tmp_path / "run", key) == 0
     metrics = (tmp_path / "run" / "metrics.json").read_bytes()
     capsys.readouterr()
@@ -88,7 +88,7 @@ def test_resume_of_a_finished_run_runs_nothing_and_keeps_the_outcome(
 def test_the_default_run_folder_and_a_bare_resume_of_the_latest_run(
     tmp_path: Path, key: Path, monkeypatch, capsys
 ) -> None:
-    campaign = write_campaign(tmp_path, min_satisfaction=0.0)
+    campaign = write_campaign(tmp_path, min_satisfaction=0.05)
     monkeypatch.chdir(tmp_path)
     argv = ["run", str(campaign), "--executor", "inprocess", "--key", str(key), "--quiet"]
     assert main([*argv, *SMALL]) == 0
@@ -103,7 +103,7 @@ def test_the_default_run_folder_and_a_bare_resume_of_the_latest_run(
 
 @pytest.mark.ray
 def test_the_default_executor_starts_its_own_local_ray(tmp_path: Path, key: Path) -> None:
-    campaign = write_campaign(tmp_path, min_satisfaction=0.0)
+    campaign = write_campaign(tmp_path, min_satisfaction=0.05)
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "harness", "run", str(campaign), "--workers", "2"]
     cmd += ["--out", str(out), "--key", str(key), *SMALL]

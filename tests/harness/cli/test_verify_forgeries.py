@@ -7,6 +7,7 @@ re-signed with the key, metrics, manifest and status rebuilt to match.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -87,6 +88,8 @@ def test_the_genuine_run_is_valid_and_not_certified(failing: Path, keys, capsys)
     out = capsys.readouterr().out
     assert out.startswith(f"VALID   {failing}: outcome not_certified, 12 traces re-evaluated")
     assert f"failed    {RULE}: 6/12 satisfied, lower bound 0.2882 at confidence 0.9" in out
+    assert "claim level 0.9 (the weakest confidence)" in out
+    assert "libraries: pybullet " in out
 
 
 # 1 --------------------------------------------------------------------------------------------
@@ -264,7 +267,7 @@ def test_weak_claims_are_refused_unless_the_campaign_allows_them(
     assert verify(tmp_path / "r", keys) == 0
     out = capsys.readouterr().out
     assert "WARNING the campaign allows weak claims" in out
-    assert "claim level" in out
+    assert "the bounds are not simultaneous" in out
 
 
 def test_a_resigned_weak_claim_does_not_follow_from_the_campaign(run: Path, keys, capsys) -> None:
@@ -281,6 +284,18 @@ def test_a_resigned_weak_claim_does_not_follow_from_the_campaign(run: Path, keys
     capsys.readouterr()
     assert verify(run / "verdict.json", keys) == 1
     assert "campaign.content is not the campaign" in capsys.readouterr().out
+
+    def weaken_the_file_too(st: dict) -> None:
+        source = st["predicate"]["campaign"]["source"]
+        source["text"] = source["text"].replace("confidence: 0.9", "confidence: 0.000001")
+        source["sha256"] = hashlib.sha256(source["text"].encode()).hexdigest()
+
+    resign(run / "verdict.json", keys.private_path, weaken_the_file_too)
+    capsys.readouterr()
+    assert verify(run / "verdict.json", keys) == 1
+    out = capsys.readouterr().out
+    assert "the campaign file embedded in the verdict does not load" in out
+    assert "allow_weak_claims: true" in out
 
 
 # 6 --------------------------------------------------------------------------------------------

@@ -2,8 +2,9 @@
 
 Evaluates a rule file over trace files (CSV, Parquet, NPZ), prints the paper's per-rule table
 (satisfaction with its exact lower bound, TRV, mean, LRV and its trace, AVRV, coloured by band,
-and the recommendation) and the safety score, and writes ``metrics.json``
-(``docs/metrics-format.md``). Exit status: 0 on success, 2 on bad input.
+and the recommendation) and the safety score; with ``--out DIR`` it also writes
+``DIR/metrics.json`` (``docs/metrics-format.md``), and nothing otherwise. Exit status: 0 on
+success, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,8 @@ def register(subparsers: Any) -> None:
         help="compute the ROVER metrics of trace files against a rule file",
         description=(
             "Evaluate the rules of RULES over the traces in TRACES (CSV, Parquet or NPZ), print "
-            "the per-rule metrics table and the safety score, and write metrics.json. "
+            "the per-rule metrics table and the safety score; --out DIR also writes "
+            "DIR/metrics.json. "
             "Exit status: 0 on success, 2 on bad input."
         ),
     )
@@ -36,15 +37,17 @@ def register(subparsers: Any) -> None:
         "--out",
         type=Path,
         default=None,
-        help="directory for metrics.json (default runs/eval/<UTC timestamp>/)",
+        help="write metrics.json into this directory (default: write nothing)",
     )
     p.add_argument(
+        "--weight",
         "--weights",
-        nargs="+",
-        action="extend",
+        dest="weights",
+        action="append",
         default=[],
         metavar="ID=W",
-        help="replace rule weights, e.g. --weights no_sharp_turns=2 timed_completion=0.5",
+        help="replace a rule's weight, e.g. --weight no_sharp_turns=2 (repeatable; default: the "
+        "rule file's weights)",
     )
     p.add_argument(
         "--confidence",
@@ -52,10 +55,18 @@ def register(subparsers: Any) -> None:
         default=0.95,
         help="confidence of the Clopper-Pearson bounds (default 0.95)",
     )
-    p.add_argument("--id-column", default="trace_id", help="trace-id column in multi-trace tables")
-    p.add_argument("--time-column", default="t", help="time column used to infer dt")
     p.add_argument(
-        "--json-only", action="store_true", help="print the metrics JSON instead of the table"
+        "--id-column",
+        default="trace_id",
+        help="trace-id column in multi-trace tables (default: trace_id)",
+    )
+    p.add_argument("--time-column", default="t", help="time column used to infer dt (default: t)")
+    p.add_argument(
+        "--json",
+        "--json-only",
+        dest="json_only",
+        action="store_true",
+        help="print the metrics JSON instead of the table (default: the table)",
     )
     p.set_defaults(handler=_handle)
 
@@ -80,11 +91,6 @@ def parse_weights(items: list[str]) -> dict[str, float]:
     return out
 
 
-def _default_out() -> Path:
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")  # names the directory, nothing else
-    return Path("runs") / "eval" / stamp
-
-
 def _handle(args: argparse.Namespace) -> int:
     from harness.execution._archive import atomic_write_json
     from harness.metrics import compute_metrics, evaluate, render_table
@@ -100,13 +106,16 @@ def _handle(args: argparse.Namespace) -> int:
     traces = read_traces(args.traces, id_column=args.id_column, time_column=args.time_column)
     report = compute_metrics(ruleset, evaluate(ruleset, traces), confidence=args.confidence)
     doc = report.to_json()
-    out = args.out if args.out is not None else _default_out()
-    path = out / "metrics.json"
-    atomic_write_json(path, doc)  # the same bytes a campaign run writes for these metrics
+    path = None
+    if args.out is not None:
+        path = args.out / "metrics.json"
+        args.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(path, doc)  # the same bytes a campaign run writes for these metrics
     if args.json_only:
         json.dump(doc, sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write("\n")
     else:
         render_table(report, sys.stdout)
-        print(f"wrote {path}")
+        if path is not None:
+            print(f"wrote {path}")
     return 0

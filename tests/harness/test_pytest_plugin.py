@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,31 @@ pytest_plugins = ["pytester"]
 ROOT = Path(__file__).resolve().parents[2]
 RULES = ROOT / "specs" / "turtlebot3.yaml"
 TRACES = sorted((ROOT / "examples" / "traces" / "turtlebot3").glob("*.csv"))
+
+STRAIGHT = """
+import numpy as np
+
+def act(obs):
+    return np.full(len(obs), 2, dtype=np.int64)  # action 2: no turn
+
+def explode(obs):
+    raise RuntimeError("policy exploded")
+"""
+
+
+def _campaign(name: str = "plugin-smoke", target: str = "straight:act", extra: str = "") -> str:
+    return f"""
+schema: 1
+name: {name}
+policy: {{kind: callable, target: "{target}"}}
+scenario: {{backend: pybullet/turtlebot3-nav, params: {{layout: empty, max_steps: 40}}}}
+sampling: {{rollouts: 3, seed: 7}}
+specs: {{file: {RULES}}}
+requirements:
+  - {{rule: no_sharp_turns, min_satisfaction: 0.1}}
+  - {{rule: timed_completion, min_satisfaction: 0.9}}
+execution: {{workers: 1, rollout_timeout_s: 60, retries: 0}}
+{extra}"""
 
 
 def _expected(rule_id: str) -> tuple[int, int]:
@@ -53,57 +79,51 @@ def test_assert_satisfaction_passes_and_fails_with_the_counts(pytester: pytest.P
             f"FAIL dont_linger_near_obstacle: {k}/{n}*lower95%*",
         ]
     )
+    # plugin frames are hidden from the failure's traceback
+    assert "_pytest_session.py" not in result.stdout.str()
 
 
-def test_unknown_rule_lists_the_rules(pytester: pytest.Pytester) -> None:
+def test_unknown_rule_suggests_the_closest_and_lists_the_rules(pytester: pytest.Pytester) -> None:
     pytester.makepyfile(
         test_unknown=f"""
         import pytest
 
         def test_it(rover):
             report = rover.evaluate({str(RULES)!r}, {[str(p) for p in TRACES]!r})
-            with pytest.raises(KeyError, match="timed_completion"):
-                rover.assert_satisfaction(report, "no_such_rule", at_least=0.5)
+            with pytest.raises(KeyError, match="did you mean 'timed_completion'.*no_sharp_turns"):
+                rover.assert_satisfaction(report, "timed_completions", at_least=0.5)
         """
     )
     pytester.runpytest_subprocess().assert_outcomes(passed=1)
 
 
+def test_rover_marker_deselects_every_test_using_the_fixture(pytester: pytest.Pytester) -> None:
+    pytester.makepyfile(
+        test_sel="""
+        def test_uses_rover(rover):
+            pass
+
+        def test_plain():
+            pass
+        """
+    )
+    result = pytester.runpytest_subprocess("-m", "not rover")
+    result.assert_outcomes(passed=1, deselected=1)
+    pytester.runpytest_subprocess("-m", "rover").assert_outcomes(passed=1, deselected=1)
+
+
 @pytest.mark.pybullet
 @pytest.mark.ray
 @pytest.mark.parametrize("executor", ["inprocess", "ray"])
-def test_certify_runs_a_campaign_once_and_reports_it(
+def test_certify_runs_a_campaign_once_and_reports_it_with_the_item(
     pytester: pytest.Pytester, executor: str
 ) -> None:
-    pytester.makepyfile(
-        straight="""
-        import numpy as np
-
-        def act(obs):
-            return np.full(len(obs), 2, dtype=np.int64)  # action 2: no turn
-        """
-    )
-    campaign = pytester.path / "c.yaml"
-    campaign.write_text(
-        f"""
-schema: 1
-name: plugin-smoke
-policy: {{kind: callable, target: "straight:act"}}
-scenario: {{backend: pybullet/turtlebot3-nav, params: {{layout: empty, max_steps: 40}}}}
-sampling: {{rollouts: 3, seed: 7}}
-specs: {{file: {RULES}}}
-requirements:
-  - {{rule: no_sharp_turns, min_satisfaction: 0.1}}
-execution: {{workers: 1, rollout_timeout_s: 60, retries: 0}}
-"""
-    )
+    pytester.makepyfile(straight=STRAIGHT)
+    (pytester.path / "c.yaml").write_text(_campaign())
     pytester.makeconftest(
         """
-        SEEN = []
-
-        def pytest_rover_certified(config, campaign, result):
-            SEEN.append((campaign.name, result.completed))
-            print(f"certified {campaign.name} completed={result.completed}")
+        def pytest_rover_certified(config, campaign, result, item):
+            print(f"certified {campaign.name} completed={result.completed} by {item.name}")
         """
     )
     pytester.makepyfile(
@@ -119,5 +139,147 @@ execution: {{workers: 1, rollout_timeout_s: 60, retries: 0}}
     )
     result = pytester.runpytest_subprocess("-s", "-p", "no:randomly", "--rover-executor", executor)
     result.assert_outcomes(passed=2)
-    assert result.stdout.str().count("certified plugin-smoke completed=3") == 1
+    out = result.stdout.str()
+    assert out.count("certified plugin-smoke completed=3 by test_no_sharp_turns") == 1
     result.stdout.fnmatch_lines(["PASS no_sharp_turns: 3/3*"])
+
+
+@pytest.mark.pybullet
+def test_a_ci_job_can_rerun_into_one_out_dir_with_junit_claims(pytester: pytest.Pytester) -> None:
+    """The CI story: same --rover-out twice, claims in JUnit XML, campaign beside the test."""
+    from harness.verdict import verify_envelope
+
+    sub = pytester.mkdir("cert")
+    (sub / "straight.py").write_text(STRAIGHT)
+    (sub / "c.yaml").write_text(_campaign())
+    (sub / "test_cert.py").write_text(
+        """
+import sys, pathlib
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+
+def test_outcome(rover):
+    result = rover.certify("c.yaml")           # beside this file, not in the working directory
+    rover.assert_satisfaction(result, "no_sharp_turns", at_least=0.1)
+    rover.assert_outcome(result, "certified")  # timed_completion cannot pass on 3 rollouts
+"""
+    )
+    pytester.makeini("[pytest]\nrover_executor = inprocess\n")
+    out_dir = pytester.path / "rover-runs"
+    elsewhere = pytester.mkdir("elsewhere")
+    runs = []
+    for attempt in range(2):
+        junit = pytester.path / f"junit-{attempt}.xml"
+        with pytest.MonkeyPatch.context() as mp:
+            mp.chdir(elsewhere)
+            result = pytester.runpytest_subprocess(
+                str(sub), f"--rover-out={out_dir}", f"--junitxml={junit}", "-p", "no:randomly"
+            )
+        result.assert_outcomes(failed=1)
+        result.stdout.fnmatch_lines(["*campaign outcome not_certified, expected certified*"])
+        runs.append(junit)
+    sessions = sorted(p for p in out_dir.iterdir() if p.is_dir())
+    assert len(sessions) == 2  # each pytest run its own folder
+    verdicts = sorted(out_dir.glob("*/run-000-plugin-smoke/verdict.json"))
+    assert len(verdicts) == 2
+    # signed with the per-user key (the test session's private XDG_CONFIG_HOME), not a throwaway
+    import os
+
+    pub = Path(os.environ["XDG_CONFIG_HOME"]) / "rover-harness" / "rover.pub"
+    for verdict in verdicts:
+        assert verify_envelope(verdict, pub).outcome.value == "not_certified"
+    props = {p.get("name"): p.get("value") for p in ET.parse(runs[1]).getroot().iter("property")}
+    assert props["rover.rule"] in ("no_sharp_turns", "timed_completion")
+    assert props["rover.outcome"] == "not_certified"
+    assert props["rover.expected_outcome"] == "certified"
+    assert {"rover.k", "rover.n", "rover.confidence", "rover.lower_bound"} <= set(props)
+    assert props["rover.n"] == "3"
+    assert Path(props["rover.run_dir"]).parent in sessions
+
+
+@pytest.mark.pybullet
+def test_rover_key_signs_with_the_given_key(pytester: pytest.Pytester) -> None:
+    from harness.verdict import generate_keypair, verify_envelope
+
+    keys = generate_keypair(pytester.path / "keys")
+    pytester.makepyfile(straight=STRAIGHT)
+    (pytester.path / "c.yaml").write_text(_campaign())
+    pytester.makepyfile(
+        test_key="""
+        def test_it(rover):
+            assert rover.certify("c.yaml").completed == 3
+        """
+    )
+    out = pytester.path / "out"
+    result = pytester.runpytest_subprocess(
+        "--rover-executor=inprocess", f"--rover-key={keys.private_path}", f"--rover-out={out}"
+    )
+    result.assert_outcomes(passed=1)
+    (verdict,) = out.glob("*/run-000-plugin-smoke/verdict.json")
+    assert verify_envelope(verdict, keys.public_path).outcome.value == "not_certified"
+
+
+@pytest.mark.pybullet
+def test_command_line_override_wins_and_is_reported(pytester: pytest.Pytester) -> None:
+    pytester.makepyfile(straight=STRAIGHT)
+    (pytester.path / "c.yaml").write_text(_campaign())
+    pytester.makepyfile(
+        test_over="""
+        def test_it(rover):
+            result = rover.certify("c.yaml", overrides=["sampling.rollouts=4"])
+            assert result.planned == 2
+        """
+    )
+    result = pytester.runpytest_subprocess(
+        "--rover-executor=inprocess", "--rover-set", "sampling.rollouts=2"
+    )
+    result.assert_outcomes(passed=1)
+    result.stdout.fnmatch_lines(
+        ["override: sampling.rollouts: --rover-set sampling.rollouts=2 overrides the test's*=4*"]
+    )
+
+
+@pytest.mark.pybullet
+def test_a_run_with_no_completed_rollout_says_why(pytester: pytest.Pytester) -> None:
+    pytester.makepyfile(straight=STRAIGHT)
+    (pytester.path / "c.yaml").write_text(_campaign(target="straight:explode"))
+    pytester.makepyfile(
+        test_none="""
+        def test_it(rover):
+            rover.assert_satisfaction(rover.certify("c.yaml"), "no_sharp_turns", at_least=0.5)
+        """
+    )
+    result = pytester.runpytest_subprocess("--rover-executor=inprocess")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines(["*completed none of its 3 rollouts*policy exploded*"])
+
+
+@pytest.mark.pybullet
+def test_campaign_files_collect_as_one_item_per_requirement(pytester: pytest.Pytester) -> None:
+    pytester.makepyfile(straight=STRAIGHT)
+    folder = pytester.mkdir("campaigns")
+    (folder / "smoke.yaml").write_text(_campaign())
+    (folder / "notes.yaml").write_text("title: not a campaign\n")
+    result = pytester.runpytest_subprocess(
+        str(folder), "--rover-executor=inprocess", "-v", "-p", "no:randomly"
+    )
+    result.assert_outcomes(passed=1, failed=1)
+    result.stdout.fnmatch_lines(
+        [
+            "*smoke.yaml::no_sharp_turns PASSED*",
+            "*smoke.yaml::timed_completion FAILED*",
+            "*requirement timed_completion: failed: satisfied in */3 rollouts*",
+        ]
+    )
+    assert "notes.yaml" not in result.stdout.str()
+    deselected = pytester.runpytest_subprocess(str(folder), "-m", "not rover")
+    deselected.assert_outcomes(deselected=2)
+
+
+def test_a_broken_campaign_file_is_a_collection_error_naming_the_key(
+    pytester: pytest.Pytester,
+) -> None:
+    folder = pytester.mkdir("campaigns")
+    (folder / "bad.yaml").write_text(_campaign().replace("rollouts: 3", "rollouts: three"))
+    result = pytester.runpytest_subprocess(str(folder))
+    result.assert_outcomes(errors=1)
+    result.stdout.fnmatch_lines(["*bad.yaml*sampling.rollouts*"])

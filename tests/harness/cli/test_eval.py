@@ -58,7 +58,7 @@ def test_weights_change_the_safety_score(
     assert _run(capsys, "eval", SPEC, *EXAMPLES, "--out", base, "--json-only")[0] == 0
     code, out, _ = _run(
         capsys, "eval", SPEC, *EXAMPLES, "--out", heavy, "--json-only",
-        "--weights", "timed_completion=3", "no_sharp_turns=0.5",
+        "--weight", "timed_completion=3", "--weight", "no_sharp_turns=0.5",
     )  # fmt: skip
     assert code == 0
     doc = json.loads(out)  # --json-only prints the document and nothing else
@@ -115,12 +115,24 @@ def test_bad_files_exit_2_naming_the_file(
     assert "'partial'" in err
 
 
-def test_default_out_dir_is_timestamped_under_runs_eval(
+def test_eval_writes_nothing_unless_asked(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    code, _out, _ = _run(capsys, "eval", SPEC, *EXAMPLES[:2])
+    code, out, _ = _run(capsys, "eval", SPEC, *EXAMPLES[:2])
     assert code == 0
-    (written,) = (tmp_path / "runs/eval").glob("*/metrics.json")
-    assert written.parent.name.endswith("Z")
-    assert json.loads(written.read_text())["n_traces"] == 2
+    assert "timed_completion" in out
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_weight_option_never_swallows_the_trace_arguments(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--weight`` takes one value, so traces after it are still traces (nargs=+ ate them)."""
+    code, out, _ = _run(
+        capsys, "eval", "--weight", "timed_completion=2", SPEC, *EXAMPLES[:2], "--json"
+    )
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["n_traces"] == 2
+    assert doc["weight_overrides"] == {"timed_completion": 2.0}

@@ -1,8 +1,10 @@
 """PyBullet backend: TurtleBot3 Burger navigation in the turtlebot3_machine_learning arenas.
 
-Importing this package registers ``rover/TurtleBot3Nav-v0`` with gymnasium. The harness reaches
-it only by name (``"pybullet/turtlebot3-nav"`` -> ``backends.pybullet:make_env``). See
-``docs/backends-pybullet.md``.
+Importing this package registers ``rover/TurtleBot3Nav-v0`` with gymnasium, so
+``gymnasium.make("backends.pybullet:rover/TurtleBot3Nav-v0")`` works in a fresh interpreter
+(Gymnasium 1.x imports the module named before the colon; it has no plugin entry points). The
+harness reaches it only by name (``"pybullet/turtlebot3-nav"`` -> ``backends.pybullet:make_env``).
+See ``docs/backends-pybullet.md``.
 """
 
 from __future__ import annotations
@@ -69,7 +71,11 @@ __all__ = [
 ENV_ID = "rover/TurtleBot3Nav-v0"
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="backends.pybullet._env:TurtleBot3NavEnv")
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="backends.pybullet._env:TurtleBot3NavEnv",
+        max_episode_steps=NavConfig().max_steps,
+    )
 
 
 def make_env(params: Mapping[str, object] | None = None) -> TurtleBot3NavEnv:

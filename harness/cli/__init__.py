@@ -52,7 +52,32 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue  # subcommand not built yet
         module.register(sub)
+    for subparser in sub.choices.values():
+        show_defaults(subparser)
     return parser
+
+
+def show_defaults(parser: argparse.ArgumentParser) -> None:
+    """End every optional argument's help with its default, unless the help already says it.
+
+    One rule for every subcommand, so no option's default is a secret (``--help`` is the
+    documentation users read first).
+    """
+    for action in parser._actions:
+        if not action.option_strings or action.help == argparse.SUPPRESS:
+            continue
+        if isinstance(action, argparse._HelpAction | argparse._VersionAction):
+            continue
+        text = action.help or ""
+        if "default" in text.lower() or action.required:
+            continue
+        if isinstance(action, argparse._StoreTrueAction | argparse._StoreFalseAction):
+            shown = "off" if action.default is False else "on"
+        elif action.default is None or action.default == []:
+            shown = "none"
+        else:
+            shown = str(action.default)
+        action.help = f"{text} (default: {shown})" if text else f"default: {shown}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

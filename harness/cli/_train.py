@@ -46,13 +46,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         description="Train PPO (Stable-Baselines3) with the pre or post reward and save an SB3 "
         "checkpoint; --init continues from a checkpoint (pre -> post retraining).",
     )
-    p.add_argument("--reward", choices=("pre", "post"), required=True)
-    p.add_argument("--seed", type=int, required=True)
+    p.add_argument(
+        "--reward", choices=("pre", "post"), required=True, help="reward preset (required)"
+    )
+    p.add_argument("--seed", type=int, required=True, help="training seed (required)")
     p.add_argument("--steps", type=int, required=True, help="environment steps to train for")
     p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.zip)")
     p.add_argument("--init", type=Path, default=None, help="continue from this PPO checkpoint")
-    p.add_argument("--layout", default="stage2")
-    p.add_argument("--n-envs", type=int, default=4)
+    p.add_argument("--layout", default="stage2", help="arena layout")
+    p.add_argument("--n-envs", type=int, default=4, help="parallel training environments")
     p.add_argument("--env", default="pybullet/turtlebot3-nav", help="backend registry name")
     p.add_argument(
         "--param",

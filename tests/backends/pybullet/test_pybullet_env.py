@@ -328,3 +328,22 @@ def test_public_surface_resolves() -> None:
     for name in bp.__all__:
         assert getattr(bp, name) is not None, name
     assert ENV_ID in gymnasium.registry
+
+
+def test_gymnasium_make_in_a_fresh_interpreter_needs_no_import() -> None:
+    """``gymnasium.make("backends.pybullet:rover/TurtleBot3Nav-v0")`` with nothing imported."""
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium\n"
+        "env = gymnasium.make('backends.pybullet:rover/TurtleBot3Nav-v0', layout='empty')\n"
+        "obs, info = env.reset(seed=3)\n"
+        "print(env.spec.max_episode_steps, obs.shape, sorted(info['signals'])[:2])\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    steps, shape, _ = out.stdout.split(" ", 2)
+    assert steps == "800"
+    assert shape.startswith("(26")

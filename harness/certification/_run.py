@@ -89,6 +89,37 @@ class RunResult:
 
         return exit_status(self.outcome)
 
+    def to_json(self) -> dict[str, object]:
+        """The result as JSON (what ``rover-harness run --json`` prints)."""
+        return {
+            "outcome": self.outcome.value,
+            "exit_status": self.exit_status,
+            "requirements": [
+                {
+                    "rule": r.rule,
+                    "k": r.k,
+                    "n": r.n,
+                    "threshold": r.threshold,
+                    "confidence": r.confidence,
+                    "lower_bound": r.lower_bound,
+                    "status": r.status.value,
+                }
+                for r in self.requirements
+            ],
+            "planned": self.planned,
+            "completed": self.completed,
+            "incomplete": [
+                {"index": r.index, "seed": r.seed, "status": r.status.value, "reason": r.error}
+                for r in self.incomplete
+            ],
+            "ran": self.ran,
+            "run_dir": str(self.run_dir),
+            "verdict": str(self.verdict_path),
+            "new_key": str(self.new_key) if self.new_key is not None else None,
+            "elapsed_s": round(self.elapsed_s, 3),
+            "metrics": self.metrics.to_json() if self.metrics is not None else None,
+        }
+
 
 def default_run_dir(campaign: Campaign, root: Path = Path("runs")) -> Path:
     """``runs/<campaign name>/<UTC timestamp>/`` (the stamp only names the folder)."""

@@ -7,6 +7,7 @@ printed and nothing runs).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -45,6 +46,11 @@ def register(subparsers: Any) -> None:
         "--key", type=Path, default=None, help="Ed25519 private key (PEM) to sign the verdict"
     )
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print the result as one JSON document on stdout (no table, no progress display)",
+    )
     p.set_defaults(handler=_handle)
 
 
@@ -76,11 +82,15 @@ def _handle(args: argparse.Namespace) -> int:
     campaign = load_campaign(args.campaign, overrides=tuple(args.overrides))
     executor = make_executor(campaign, args.executor, workers=args.workers, address=args.address)
     out_dir, resume = _run_dir(args, campaign)
-    display = None if args.quiet else RichProgress()
+    display = None if args.quiet or args.json else RichProgress()
     result = run_campaign(
         campaign, executor=executor, out_dir=out_dir, key=args.key, resume=resume, progress=display
     )
-    _summary(result, campaign)
+    if args.json:
+        json.dump(result.to_json(), sys.stdout, indent=2, allow_nan=False)
+        sys.stdout.write("\n")
+    else:
+        _summary(result, campaign)
     return int(result.exit_status)
 
 

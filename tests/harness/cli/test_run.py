@@ -113,3 +113,21 @@ def test_the_default_executor_starts_its_own_local_ray(tmp_path: Path, key: Path
     assert len(json.loads((out / "manifest.json").read_text())["traces"]) == 4
     assert "rollouts" in proc.stderr  # the progress display, with the running satisfaction
     assert "dont_linger_near_obstacle" in proc.stderr
+
+
+def test_json_prints_the_result_as_one_document(tmp_path: Path, key: Path, capsys) -> None:
+    campaign = write_campaign(tmp_path, policy="turn_left", min_satisfaction=1.0)
+    assert run(campaign, tmp_path / "run", key, "--json") == 1
+    doc = json.loads(capsys.readouterr().out)  # nothing but the document on stdout
+    assert doc["outcome"] == "not_certified"
+    assert doc["exit_status"] == 1
+    assert doc["planned"] == doc["completed"] == 4
+    assert doc["run_dir"] == str(tmp_path / "run")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert doc["metrics"] == metrics
+    (req,) = doc["requirements"]
+    assert (req["k"], req["n"], req["status"]) == (
+        metrics["rules"][req["rule"]]["satisfied"],
+        4,
+        "failed",
+    )

@@ -69,15 +69,16 @@ def parse_campaign(
     source_bytes: bytes | None = None,
 ) -> Campaign:
     """Validate campaign YAML ``text`` as if read from ``source`` (paths resolve against it)."""
-    data, lines = _compose(text, source)
+    data, lines, columns = _compose(text, source)
     set_paths = _apply_overrides(data, overrides, source)
     _check_schema(data, source, lines)
     try:
         model = CampaignModel.model_validate(data)
     except ValidationError as err:
-        problems = [_describe(e, source, lines, set_paths) for e in err.errors()]
+        problems = [_describe(e, source, lines, columns, set_paths) for e in err.errors()]
         raise CampaignError("\n".join(problems)) from err
     _check_vary_is_not_fixed(model, source, lines)
+    _check_requirements_are_distinct(model, source, lines, columns)
     digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
     return to_campaign(
         model,
@@ -91,7 +92,8 @@ def parse_campaign(
 # --- YAML with line numbers ---------------------------------------------------------------
 
 
-def _compose(text: str, source: Path) -> tuple[Any, dict[KeyPath, int]]:
+def _compose(text: str, source: Path) -> tuple[Any, dict[KeyPath, int], dict[KeyPath, int]]:
+    """The data, and the 1-based line and column of every key path's value."""
     try:
         doc = load_yaml(text, source=source)
     except YamlLoadError as err:
@@ -99,8 +101,9 @@ def _compose(text: str, source: Path) -> tuple[Any, dict[KeyPath, int]]:
     if doc.is_empty:
         raise CampaignError(f"{source}:1: expected a campaign mapping, found an empty file")
     lines = {path: at.line for path, at in doc.positions.items()}
+    columns = {path: at.column for path, at in doc.positions.items()}
     lines[()] = 1  # top-level problems point at the file's first line
-    return doc.data, lines
+    return doc.data, lines, columns
 
 
 def _yaml_problem(err: YamlLoadError, source: Path) -> str:
@@ -211,10 +214,38 @@ def _check_vary_is_not_fixed(
         )
 
 
+def _check_requirements_are_distinct(
+    model: CampaignModel,
+    source: Path,
+    lines: Mapping[KeyPath, int],
+    columns: Mapping[KeyPath, int],
+) -> None:
+    """The same rule required twice is a mistake (which threshold holds?): refuse it."""
+    first: dict[str, int] = {}
+    for i, req in enumerate(model.requirements):
+        if req.rule in first:
+            j = first[req.rule]
+            path: KeyPath = ("requirements", i, "rule")
+            raise CampaignError(
+                f"{source}:{_where(path, lines, columns)}: requirements[{i}].rule: rule "
+                f"{req.rule!r} is already required by requirements[{j}] (line "
+                f"{_line(('requirements', j, 'rule'), lines)}); give each rule one requirement"
+            )
+        first[req.rule] = i
+
+
+def _where(path: KeyPath, lines: Mapping[KeyPath, int], columns: Mapping[KeyPath, int]) -> str:
+    """``line:column`` of ``path`` itself, else the line of its nearest ancestor."""
+    if path in lines and path in columns:
+        return f"{lines[path]}:{columns[path]}"
+    return str(_line(path, lines))
+
+
 def _describe(
     error: Mapping[str, Any],
     source: Path,
     lines: Mapping[KeyPath, int],
+    columns: Mapping[KeyPath, int],
     set_paths: Mapping[KeyPath, str],
 ) -> str:
     loc: KeyPath = tuple(error["loc"])
@@ -255,10 +286,9 @@ def _describe(
             options = re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
             message += _suggest(str(error.get("input")), options)
     where = str(source)
-    line = _line(path, lines)
     via = next((t for p, t in set_paths.items() if _related(p, path)), None)
     if via is None or path in lines:
-        where += f":{line}"
+        where += f":{_where(path, lines, columns)}"
     suffix = f" (after --set {via})" if via else ""
     return f"{where}: {format_key_path(path)}: {message}{suffix}"
 

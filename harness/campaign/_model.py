@@ -202,7 +202,7 @@ class SpecsModel(BaseModel):
 
     model_config = _CONFIG
     file: str = Field(min_length=1, description="Rule file, relative to the campaign file.")
-    weights: dict[str, Annotated[Finite, Field(ge=0.0)]] = Field(
+    weights: dict[str, Annotated[Finite, Field(gt=0.0)]] = Field(
         default_factory=dict, description="Rule id -> weight, replacing the rule file's weight."
     )
 

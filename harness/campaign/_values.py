@@ -10,10 +10,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from harness.campaign._sampling import ParamValue, RolloutSpec, Sampling, plan_rollouts
 from harness.errors import CampaignError
+
+if TYPE_CHECKING:
+    from harness.rules import RuleSet
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -210,6 +213,28 @@ class Campaign:
     def plan(self) -> tuple[RolloutSpec, ...]:
         """Every rollout with its seed and varied parameters (pure; independent of workers)."""
         return plan_rollouts(self.sampling)
+
+    def load_rules(self) -> RuleSet:
+        """The rule file ``specs.file`` with the campaign's weights, checked against it.
+
+        Raises:
+            CampaignError: the rule file cannot be read or is malformed (the message names this
+                campaign's ``specs.file`` key and line, then the rule file's own error), or a
+                required or re-weighted rule is not in it.
+        """
+        from harness.errors import HarnessError
+        from harness.rules import load_rules
+
+        try:
+            ruleset = load_rules(self.specs.file)
+        except HarnessError as err:
+            line = self.locations.get("specs.file")
+            where = f"{self.source}:{line}" if line else str(self.source)
+            raise CampaignError(
+                f"{where}: specs.file: the rule file it names is unusable: {err}"
+            ) from err
+        self.check_against(ruleset)
+        return ruleset.with_weights(dict(self.specs.weights))
 
     def check_against(self, ruleset: RuleSetLike) -> None:
         """Check that every required and re-weighted rule exists in the loaded rule file.

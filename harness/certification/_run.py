@@ -261,11 +261,9 @@ def run_campaign(
         CampaignError: the rule file and the campaign disagree (nothing runs).
         ExecutionError: the run directory cannot be used, or no worker could start.
     """
-    from harness.rules import load_rules
 
     t0 = time.perf_counter()
-    ruleset = load_rules(campaign.specs.file).with_weights(dict(campaign.specs.weights))
-    campaign.check_against(ruleset)
+    ruleset = campaign.load_rules()
     _check_scenario(campaign)
     config = worker_config(campaign)
     policy_sha256 = _check_policy(campaign, config)

@@ -173,7 +173,7 @@ def test_check_against_ruleset(write: Callable[..., Path]) -> None:
 BAD = [
     # (replace this, with that, expected fragments of the message)
     ("sampling:\n", "samplng:\n", ["c.yaml:7:", "samplng", "did you mean 'sampling'?"]),
-    ("rollouts: 100", "rollouts: many", ["c.yaml:8:", "sampling.rollouts", "integer", "'many'"]),
+    ("rollouts: 100", "rollouts: many", ["c.yaml:8:3:", "sampling.rollouts", "integer", "'many'"]),
     ("rollouts: 100", "rollouts: 0", ["c.yaml:8:", "sampling.rollouts", "greater than or equal"]),
     ("rollouts: 100", "rollouts: true", ["sampling.rollouts", "integer", "found True"]),
     ("  seed: 2026\n", "", ["c.yaml:7:", "sampling.seed", "required key is missing"]),
@@ -205,6 +205,11 @@ BAD = [
     ("rollouts: 100", "rollouts: [1", ["c.yaml:", "invalid YAML"]),
     ("timed_completion: 3", "timed_completion: -3", ["specs.weights.timed_completion"]),
     ("speed: {uniform", "max_steps: {uniform", ["c.yaml:13:", "fixed there (line 6)"]),
+    (
+        "  - rule: no_collision\n",
+        "  - rule: timed_completion\n",
+        ["c.yaml:20:5:", "requirements[1].rule", "already required by requirements[0] (line 19)"],
+    ),
 ]
 
 
@@ -291,3 +296,16 @@ def test_unreadable_and_non_utf8_files(campaign_dir: Path) -> None:
     bad.write_bytes(b"schema: 1\nname: caf\xe9\n")
     with pytest.raises(CampaignError, match="expected UTF-8"):
         load_campaign(bad)
+
+
+def test_a_broken_rule_file_names_the_campaign_key_that_points_at_it(
+    write: Callable[..., Path], campaign_dir: Path
+) -> None:
+    rules = campaign_dir / "rules.yaml"
+    rules.write_text("schema: 1\nscenario: x\nrules:\n  - id: a\n    formula: G(x >\n")
+    path = write(GOOD.replace("file: ../specs/turtlebot3.yaml", "file: rules.yaml"))
+    with pytest.raises(CampaignError) as err:
+        load_campaign(path).load_rules()
+    msg = str(err.value)
+    assert msg.startswith(f"{path}:16: specs.file: the rule file it names is unusable: ")
+    assert str(rules) in msg  # then the rule file's own error, with its own position

@@ -94,7 +94,7 @@ def archive_files(
             planned=len(records) + len(incomplete),
             completed=len(records),
             incomplete=incomplete,
-            outcome=Outcome(statement.outcome).name,
+            outcome=Outcome(statement.outcome).value,
         ),
     }
     for name, doc in expected.items():

@@ -339,7 +339,7 @@ def _finish(
         planned=planned,
         completed=len(records),
         incomplete=incomplete,
-        outcome=str(signed.outcome.name),
+        outcome=signed.outcome.value,
     )
     if signed.new_key is not None:
         run.log(f"created the per-user signing key {signed.new_key}")

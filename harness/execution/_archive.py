@@ -56,7 +56,7 @@ __all__ = [
 #: Version tag of the run directory layout and of its JSON files.
 RUN_FORMAT = "rover-harness/run/v1"
 MANIFEST_FORMAT = "rover-harness/manifest/v1"
-STATUS_FORMAT = "rover-harness/status/v1"
+STATUS_FORMAT = "rover-harness/status/v2"  # v2: outcome spelt as in the verdict
 
 
 def file_sha256(path: Path) -> str:

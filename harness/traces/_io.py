@@ -33,6 +33,10 @@ from harness.traces._trace import MetaValue, Trace
 __all__ = [
     "PARQUET_FORMAT_VERSION",
     "PARQUET_METADATA_KEY",
+    "READABLE_VERSIONS",
+    "TIME_COLUMN",
+    "UNIT_FIELD_KEY",
+    "column_order",
     "infer_dt",
     "read_parquet",
     "read_traces",
@@ -42,8 +46,14 @@ __all__ = [
 
 #: Key of the JSON document in the Parquet schema metadata that makes a file a rover trace.
 PARQUET_METADATA_KEY = b"rover.trace"
-#: Version of that document; readers reject any other.
-PARQUET_FORMAT_VERSION = 1
+#: Version of that document written now; readers accept the versions in READABLE_VERSIONS.
+#: Version 2: the time column comes first and every column carries its unit as field metadata.
+PARQUET_FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+#: Field-metadata key of a column's unit (Parquet format version 2).
+UNIT_FIELD_KEY = b"unit"
+#: The time column's name when a reader or writer is not told otherwise.
+TIME_COLUMN = "t"
 
 _TRUE = frozenset({"true", "True", "TRUE"})
 _FALSE = frozenset({"false", "False", "FALSE"})
@@ -74,14 +84,15 @@ def read_traces(
     paths: Iterable[str | os.PathLike[str]],
     *,
     id_column: str = "trace_id",
-    time_column: str = "t",
+    time_column: str | None = None,
 ) -> list[Trace]:
     """Read every trace in ``paths`` (CSV, Parquet or NPZ, by file extension).
 
     Args:
         paths: trace files; each holds one trace, or several split by ``id_column``.
         id_column: name of the column holding trace ids in multi-trace tables.
-        time_column: name of the time column used to infer ``dt``.
+        time_column: the time column, used to infer ``dt`` and checked to increase strictly;
+            ``None`` means ``t`` when a file has it. A name given explicitly must exist.
 
     Returns:
         The traces, file by file, each file's traces in order of first appearance.
@@ -94,6 +105,11 @@ def read_traces(
     for raw in paths:
         path = Path(raw)
         for trace in _read_one(path, id_column=id_column, time_column=time_column):
+            if time_column is not None and time_column not in trace.signals:
+                raise TraceFileError(
+                    f"{path}: no time column {time_column!r}; the columns are "
+                    + ", ".join(sorted(trace.signals))
+                )
             if trace.trace_id in seen:
                 raise TraceFileError(
                     f"{path}: trace id {trace.trace_id!r} was already read from "
@@ -104,7 +120,7 @@ def read_traces(
     return traces
 
 
-def _read_one(path: Path, *, id_column: str, time_column: str) -> list[Trace]:
+def _read_one(path: Path, *, id_column: str, time_column: str | None) -> list[Trace]:
     readers: dict[str, Callable[[Path, str, str], list[Trace]]] = {
         ".csv": _read_csv,
         ".parquet": _read_parquet_any,
@@ -120,7 +136,7 @@ def _read_one(path: Path, *, id_column: str, time_column: str) -> list[Trace]:
     if not path.is_file():
         raise TraceFileError(f"{path}: no such trace file")
     try:
-        return reader(path, id_column, time_column)
+        return reader(path, id_column, time_column or TIME_COLUMN)
     except TraceFileError:
         raise
     except TraceError as err:
@@ -141,7 +157,7 @@ def _parse_cell(cell: str) -> float:
 
 def _read_csv(path: Path, id_column: str, time_column: str) -> list[Trace]:
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:  # a BOM is not a column name
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as err:
         raise TraceFileError(f"{path}: cannot read CSV: {err}") from err
@@ -207,7 +223,26 @@ def _build(
     ]
 
 
+def _check_time(path: Path, trace_id: str, t: npt.NDArray[np.float64], name: str) -> None:
+    """Time must be finite and strictly increasing: a sample's place in the trace is its time."""
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise TraceFileError(
+            f"{path}: trace {trace_id!r}: time column {name!r} is not finite at sample "
+            f"{int(bad[0])} ({float(t[bad[0]])!r})"
+        )
+    back = np.flatnonzero(np.diff(t) <= 0.0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise TraceFileError(
+            f"{path}: trace {trace_id!r}: time column {name!r} must increase strictly, but "
+            f"sample {i} ({float(t[i])!r}) follows sample {i - 1} ({float(t[i - 1])!r})"
+        )
+
+
 def _make(path: Path, trace_id: str, columns: Columns, time_column: str, dt: float | None) -> Trace:
+    if time_column in columns:
+        _check_time(path, trace_id, columns[time_column], time_column)
     if dt is None and time_column in columns:
         dt = infer_dt(columns[time_column])
     meta: dict[str, MetaValue] = {"source": path.name}
@@ -293,10 +328,10 @@ def _rover_trace(path: Path, table: Any, raw: bytes) -> Trace:
     if not isinstance(doc, dict):
         raise TraceFileError(f"{path}: rover.trace metadata must be a JSON object")
     version = doc.get("version")
-    if version != PARQUET_FORMAT_VERSION:
+    if version not in READABLE_VERSIONS or isinstance(version, bool):
         raise TraceFileError(
             f"{path}: rover.trace format version {version!r} is not supported; this reader "
-            f"supports version {PARQUET_FORMAT_VERSION}"
+            f"supports versions {', '.join(map(str, READABLE_VERSIONS))}"
         )
     try:
         trace_id = str(doc["trace_id"])
@@ -377,18 +412,37 @@ def _metadata_doc(trace: Trace) -> dict[str, object]:
     }
 
 
+def column_order(names: Iterable[str], time_column: str = TIME_COLUMN) -> list[str]:
+    """The time column first, then the other signals in sorted order.
+
+    >>> column_order(["y", "t", "x"])
+    ['t', 'x', 'y']
+    """
+    rest = sorted(n for n in names if n != time_column)
+    return [time_column, *rest] if time_column in names else rest
+
+
 def write_parquet(trace: Trace, path: str | os.PathLike[str]) -> None:
     """Write ``trace`` to ``path`` as Parquet, atomically (no partial file is ever visible).
 
-    One float64 column per signal, in sorted name order; id, dt, units and meta go into the
-    schema metadata under ``rover.trace`` (see ``docs/trace-formats.md``).
+    One float64 column per signal, the time column ``t`` first and the others in sorted order,
+    each with its unit as field metadata; id, dt, units and meta go into the schema metadata
+    under ``rover.trace`` (format version 2, see ``docs/trace-formats.md``).
     """
     pa, pq = _pyarrow()
-    names = sorted(trace.signals)
+    names = column_order(list(trace.signals))
     doc = json.dumps(_metadata_doc(trace), sort_keys=True, allow_nan=False).encode("utf-8")
-    table = pa.table(
-        {n: pa.array(trace.signals[n], type=pa.float64()) for n in names},
-    ).replace_schema_metadata({PARQUET_METADATA_KEY: doc})
+    fields = [
+        pa.field(
+            n,
+            pa.float64(),
+            nullable=False,
+            metadata={UNIT_FIELD_KEY: trace.units[n].encode()} if n in trace.units else None,
+        )
+        for n in names
+    ]
+    schema = pa.schema(fields, metadata={PARQUET_METADATA_KEY: doc})
+    table = pa.table([pa.array(trace.signals[n], type=pa.float64()) for n in names], schema=schema)
     _atomic_write(Path(path), lambda tmp: pq.write_table(table, tmp))
 
 
@@ -398,10 +452,10 @@ def write_csv(trace: Trace, path: str | os.PathLike[str], *, columns: Sequence[s
     Args:
         trace: the trace to write.
         path: destination; the trace id is *not* stored (it is the file stem when read back).
-        columns: column order; signals not listed follow in sorted order.
+        columns: column order; signals not listed follow (the time column first, then sorted).
     """
     order = [c for c in columns if c in trace.signals]
-    order += sorted(set(trace.signals) - set(order))
+    order += [c for c in column_order(list(trace.signals)) if c not in order]
     data = np.column_stack([trace.signals[c] for c in order])
 
     def write(tmp: Path) -> None:

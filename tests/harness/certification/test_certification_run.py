@@ -55,7 +55,12 @@ def test_a_run_leaves_traces_manifest_metrics_status_and_verdict(reference) -> N
     assert status["incomplete"] == []
     envelope = json.loads((run / "verdict.json").read_text())
     assert envelope["payloadType"] == "application/vnd.in-toto+json"
-    assert reference.outcome in set(Outcome)
+    # the outcome is the one the requirement counts decide, and the one status.json records
+    passed = [r.status.value == "passed" for r in reference.requirements]
+    assert passed
+    expected = Outcome.CERTIFIED if all(passed) else Outcome.NOT_CERTIFIED
+    assert reference.outcome is expected
+    assert status["outcome"].lower() == expected.value
     assert reference.ran == 6
 
 

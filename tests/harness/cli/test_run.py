@@ -33,9 +33,9 @@ def run(campaign: Path, out: Path, key: Path, *extra: str) -> int:
 @pytest.mark.parametrize(
     ("policy", "min_satisfaction", "status", "outcome"),
     [
-        ("seek_goal", 0.0, 0, "CERTIFIED"),
-        ("turn_left", 1.0, 1, "NOT_CERTIFIED"),
-        ("bad_action", 0.0, 3, "INCONCLUSIVE"),
+        ("seek_goal", 0.0, 0, "certified"),
+        ("turn_left", 1.0, 1, "not_certified"),
+        ("bad_action", 0.0, 3, "inconclusive"),
     ],
 )
 def test_the_exit_status_is_the_outcome(
@@ -44,7 +44,7 @@ def test_the_exit_status_is_the_outcome(
     campaign = write_campaign(tmp_path, policy=policy, min_satisfaction=min_satisfaction)
     assert run(campaign, tmp_path / "run", key) == status
     assert json.loads((tmp_path / "run" / "status.json").read_text())["outcome"] == outcome
-    assert f"outcome    {outcome}" in capsys.readouterr().out
+    assert f"outcome    {outcome.upper()}" in capsys.readouterr().out
 
 
 def test_a_bad_campaign_exits_2_with_the_error_and_runs_nothing(

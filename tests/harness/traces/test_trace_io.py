@@ -119,16 +119,67 @@ def test_parquet_round_trip_keeps_everything(tmp_path: Path) -> None:
     assert [p.name for p in out.parent.iterdir()] == ["r.parquet"]  # no temp file left
     (via_reader,) = read_traces([out])
     assert via_reader.digest() == tr.digest()
-    doc = json.loads(pq.read_schema(out).metadata[PARQUET_METADATA_KEY])
-    assert doc["version"] == 1
+    schema = pq.read_schema(out)
+    doc = json.loads(schema.metadata[PARQUET_METADATA_KEY])
+    assert doc["version"] == 2
+    # the time column first, each column's unit as its field metadata
+    assert schema.names == ["t", "speed"]
+    assert schema.field("speed").metadata == {b"unit": b"m/s"}
+    assert schema.field("t").metadata == {b"unit": b"s"}
+
+
+def test_parquet_version_1_files_still_read(tmp_path: Path) -> None:
+    doc = json.dumps({"version": 1, "trace_id": "old", "dt": 0.5, "units": {"x": "m"}})
+    table = pa.table({"x": [1.0, 2.0]}).replace_schema_metadata({PARQUET_METADATA_KEY: doc})
+    pq.write_table(table, tmp_path / "v1.parquet")
+    back = read_parquet(tmp_path / "v1.parquet")
+    assert (back.trace_id, back.dt, dict(back.units)) == ("old", 0.5, {"x": "m"})
 
 
 def test_parquet_unknown_version_is_rejected(tmp_path: Path) -> None:
-    doc = json.dumps({"version": 2, "trace_id": "x", "dt": None})
+    doc = json.dumps({"version": 3, "trace_id": "x", "dt": None})
     table = pa.table({"x": [1.0]}).replace_schema_metadata({PARQUET_METADATA_KEY: doc})
-    pq.write_table(table, tmp_path / "v2.parquet")
-    with pytest.raises(TraceFileError, match=r"format version 2 is not supported.*version 1"):
-        read_parquet(tmp_path / "v2.parquet")
+    pq.write_table(table, tmp_path / "v3.parquet")
+    with pytest.raises(TraceFileError, match=r"format version 3 is not supported.*versions 1, 2"):
+        read_parquet(tmp_path / "v3.parquet")
+
+
+def test_a_csv_with_a_byte_order_mark_reads_its_first_column(tmp_path: Path) -> None:
+    path = tmp_path / "bom.csv"
+    path.write_bytes("\ufefft,x\n0.0,1\n0.1,2\n".encode())
+    (tr,) = read_traces([path])
+    assert sorted(tr.signals) == ["t", "x"]
+    assert tr.dt == 0.1
+
+
+@pytest.mark.parametrize(
+    ("times", "fragment"),
+    [
+        ("0.0 0.1 0.05", "sample 2 (0.05) follows sample 1 (0.1)"),
+        ("0.0 0.1 0.1", "sample 2 (0.1) follows sample 1 (0.1)"),
+        ("0.0 nan 0.2", "not finite at sample 1"),
+    ],
+)
+def test_a_time_column_that_does_not_increase_is_refused(
+    tmp_path: Path, times: str, fragment: str
+) -> None:
+    path = tmp_path / "back.csv"
+    path.write_text("t,x\n" + "".join(f"{t},1\n" for t in times.split()))
+    with pytest.raises(TraceFileError, match=r"must increase strictly|not finite") as err:
+        read_traces([path])
+    assert fragment in str(err.value)
+    assert "back.csv" in str(err.value)
+
+
+def test_an_unknown_time_column_names_the_columns(tmp_path: Path) -> None:
+    path = tmp_path / "c.csv"
+    path.write_text("time,x\n0.0,1\n0.1,2\n")
+    with pytest.raises(TraceFileError, match=r"no time column 'stamp'; the columns are time, x"):
+        read_traces([path], time_column="stamp")
+    (tr,) = read_traces([path], time_column="time")
+    assert tr.dt == 0.1
+    (untimed,) = read_traces([path])  # no "t": no dt, no error
+    assert untimed.dt is None
 
 
 def test_plain_parquet_table_and_bad_columns(tmp_path: Path) -> None:

@@ -119,5 +119,5 @@ def make_run(folder: Path, key: Ed25519PrivateKey) -> Run:
     )
     envelope = sign_statement(statement, key)
     write_verdict(folder / "verdict.json", envelope)
-    write_run_files(folder, campaign, records, outcome.name)
+    write_run_files(folder, campaign, records, outcome.value)
     return Run(folder, campaign, key, dict(envelope))

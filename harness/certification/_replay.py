@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from harness.errors import VerificationError
+from harness.errors import PolicyError, VerificationError
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
@@ -102,19 +102,24 @@ def first_difference(archived: Trace, replayed: Trace) -> str | None:
 def _policy_source(
     campaign: Campaign, statement: VerifiedStatement, policy_path: Path | None
 ) -> tuple[str | None, str]:
-    """The policy file to load (``None`` for a callable) after checking it is the subject."""
+    """The policy file to load (``None`` for a callable) after checking it is the subject.
+
+    Raises:
+        PolicyError: the policy is not here, or is not the verdict's subject (a replay cannot
+            be done with it: unusable input, not evidence against the verdict).
+    """
     from harness.verdict import file_sha256, policy_subject
 
     subjects = {s.sha256 for s in statement.subjects}
     spec = campaign.policy
     if spec.kind.value == "callable":
         if policy_path is not None:
-            raise VerificationError(
+            raise PolicyError(
                 f"--policy: the campaign's policy is the callable {spec.target!r}, not a file"
             )
         digest = policy_subject(campaign).sha256
         if digest not in subjects:
-            raise VerificationError(
+            raise PolicyError(
                 f"the module of {spec.target!r} here has sha256 {digest}, not the verdict's "
                 "subject: this is not the policy that was certified"
             )
@@ -124,12 +129,12 @@ def _policy_source(
     try:
         digest = file_sha256(path)
     except OSError as err:
-        raise VerificationError(
+        raise PolicyError(
             f"{path}: cannot read the policy ({err.strerror}); give the checkpoint the verdict "
             "names with --policy PATH"
         ) from err
     if digest not in subjects:
-        raise VerificationError(
+        raise PolicyError(
             f"{path}: sha256 {digest} is not the verdict's subject: this is not the policy "
             "that was certified"
         )
@@ -147,7 +152,8 @@ class Replayer:
             from the current directory. Either way its sha256 must be the verdict's subject.
 
     Raises:
-        VerificationError: the policy is not the subject, or the campaign does not load.
+        PolicyError: the policy is not here or is not the subject.
+        VerificationError: the campaign does not load.
     """
 
     def __init__(
@@ -197,7 +203,11 @@ class Replayer:
         archived = {t.index: t for t in self.statement.traces}
         trace, error = self._run(index)
         if index not in archived:
-            lost = next(r.reason for r in self.statement.incomplete if r.index == index)
+            lost = next((r.reason for r in self.statement.incomplete if r.index == index), None)
+            if lost is None:
+                raise VerificationError(
+                    f"rollout {index} is neither archived nor listed as incomplete in the verdict"
+                )
             same = trace is None
             diff = None if same else f"the archive lists it incomplete ({lost}); the replay ran"
             return Replay(index, seed, slot, same, diff, trace)

@@ -84,6 +84,9 @@ def _handle(args: argparse.Namespace) -> int:
         write_parquet(result.trace, args.record)
         print(f"recorded the replayed trace in {args.record}")
     where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {vs.batch})"
+    if result.identical and result.trace is None:
+        print(f"IDENTICAL {where}: incomplete again, as the archive lists it")
+        return 0
     if result.identical:
         print(f"IDENTICAL {where}: the replay is bit-identical to the archive")
         return 0

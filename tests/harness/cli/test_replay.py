@@ -1,0 +1,64 @@
+"""``rover-harness replay``: incomplete rollouts, hostile input, and the policy it must use."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from harness.cli import main
+from harness.verdict import generate_keypair
+from tests.harness.execution.conftest import write_campaign
+
+pytestmark = pytest.mark.pybullet
+
+
+@pytest.fixture(scope="module")
+def inconclusive(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A run in which rollouts answer outside the action space (deterministically)."""
+    folder = tmp_path_factory.mktemp("bad")
+    keys = generate_keypair(folder / "keys")
+    campaign = write_campaign(folder, policy="bad_action", rollouts=4, max_steps=40)
+    out = folder / "run"
+    argv = ["run", str(campaign), "--executor", "inprocess", "--out", str(out), "--quiet"]
+    assert (
+        main(
+            [
+                *argv,
+                "--key",
+                str(keys.private_path),
+                "--set",
+                "requirements[0].min_satisfaction=0.05",
+            ]
+        )
+        == 3
+    )
+    return out, keys.public_path
+
+
+def test_an_incomplete_rollout_replays_as_incomplete(inconclusive, capsys) -> None:
+    run, key = inconclusive
+    status = json.loads((run / "status.json").read_text())
+    lost = status["incomplete"][0]["index"]
+    kept = next(i for i in range(4) if i not in {r["index"] for r in status["incomplete"]})
+    assert main(["replay", str(run), str(lost), "--key", str(key)]) == 0
+    out = capsys.readouterr().out
+    assert f"IDENTICAL rollout {lost}" in out
+    assert "incomplete again, as the archive lists it" in out
+    assert main(["replay", str(run), str(kept), "--key", str(key)]) == 0
+    assert "the replay is bit-identical to the archive" in capsys.readouterr().out
+
+
+def test_a_policy_other_than_the_subject_is_unusable_input(inconclusive, tmp_path, capsys) -> None:
+    run, key = inconclusive
+    other = tmp_path / "policy.zip"
+    other.write_bytes(b"not the policy")
+    assert main(["replay", str(run), "0", "--policy", str(other)]) == 2
+    assert "callable" in capsys.readouterr().err
+    assert main(["replay", str(tmp_path), "0"]) == 2  # not a run directory
+    assert main(["replay", str(run), "-1"]) == 2
+    capsys.readouterr()
+    argv = ["verify", str(run), "--key", str(key), "--replay", "2", "--policy", str(other)]
+    assert main(argv) == 1  # a --policy that is not the subject fails the verification
+    assert "is not the verdict's subject" in capsys.readouterr().out

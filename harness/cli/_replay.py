@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness.errors import VerificationError
+from harness.errors import TraceError, VerificationError
 
 if TYPE_CHECKING:
     from harness.verdict import VerifiedStatement
@@ -74,15 +74,21 @@ def _handle(args: argparse.Namespace) -> int:
 
     run_dir: Path = args.run_dir
     index = _index(args.rollout)
+    record: Path | None = args.record
+    if record is not None and (record.is_dir() or record.name in ("", ".", "..")):
+        raise VerificationError(f"--record {record}: expected a file path, found a directory")
     vs = _statement(run_dir, args.key)
     replayer = Replayer(run_dir, vs, policy_path=args.policy)
     try:
         result = replayer.replay(index)
     finally:
         replayer.close()
-    if args.record is not None and result.trace is not None:
-        write_parquet(result.trace, args.record)
-        print(f"recorded the replayed trace in {args.record}")
+    if record is not None and result.trace is not None:
+        try:
+            write_parquet(result.trace, record)
+        except OSError as err:
+            raise TraceError(f"--record {record}: cannot write the trace: {err.strerror}") from err
+        print(f"recorded the replayed trace in {record}")
     where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {vs.batch})"
     if result.identical and result.trace is None:
         print(f"IDENTICAL {where}: incomplete again, as the archive lists it")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -144,7 +145,7 @@ def _coverage(vs: VerifiedStatement) -> list[str]:
             "are listed"
         )
     indices = [t.index for t in vs.traces] + [r.index for r in vs.incomplete]
-    duplicated = sorted({i for i in indices if indices.count(i) > 1})
+    duplicated = sorted(i for i, n in Counter(indices).items() if n > 1)
     missing = sorted(set(range(planned)) - set(indices))
     unplanned = sorted(set(indices) - set(range(planned)))
     for what, items in (

@@ -70,9 +70,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         parser.addini(f"rover_{name}", f"{text}{shown}", default=None)
     parser.addini(
         "rover_campaign_dirs",
-        "folder names whose campaign files are collected as test items (default: campaigns)",
+        "folder names whose campaign files are always collected as test items (default: none; "
+        "campaign files under a path named on the command line are collected)",
         type="linelist",
-        default=["campaigns"],
+        default=[],
     )
 
 
@@ -84,13 +85,22 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Collector | None:
-    """A campaign file in a ``campaigns`` folder, or named on the command line, is collected."""
+    """A campaign file under a path named on the command line (``pytest campaigns/``) is collected.
+
+    A plain ``pytest`` (testpaths, no arguments) collects none, so running a project's tests
+    never starts a 100-rollout campaign by surprise; ini ``rover_campaign_dirs`` opts folders in.
+    """
     if file_path.suffix not in (".yaml", ".yml"):
         return None
     config = parent.config
     dirs = set(config.getini("rover_campaign_dirs"))
-    named = {Path(str(a).split("::")[0]).resolve() for a in config.args}
-    wanted = bool(dirs.intersection(file_path.parent.parts)) or file_path.resolve() in named
+    named: set[Path] = set()
+    if config.args_source is pytest.Config.ArgsSource.ARGS:
+        named = {Path(str(a).split("::")[0]).resolve() for a in config.args}
+    here = file_path.resolve()
+    wanted = bool(dirs.intersection(file_path.parent.parts)) or any(
+        here == p or p in here.parents for p in named
+    )
     if not wanted or not is_campaign_file(file_path):
         return None
     return CampaignFile.from_parent(parent, path=file_path)

@@ -31,6 +31,7 @@ SUBCOMMANDS = (
     "experiment",
     "robot",
     "retro",
+    "examples",
 )
 
 #: Exit status for bad input or usage (argparse uses 2 as well).

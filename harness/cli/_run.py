@@ -29,7 +29,12 @@ def register(subparsers: Any) -> None:
             "Exit status: 0 certified, 1 not certified, 3 inconclusive, 2 bad input."
         ),
     )
-    p.add_argument("campaign", type=Path, help="campaign file (campaigns/*.yaml)")
+    p.add_argument(
+        "campaign",
+        type=Path,
+        help="campaign file (campaigns/*.yaml), or the name of a shipped campaign "
+        "(turtlebot_cert; see `rover-harness examples --list`)",
+    )
     add_campaign_options(p)
     p.add_argument(
         "--out", type=Path, default=None, help="run directory (default runs/<name>/<UTC stamp>/)"
@@ -78,8 +83,9 @@ def _run_dir(args: argparse.Namespace, campaign: Any) -> tuple[Path, bool]:
 def _handle(args: argparse.Namespace) -> int:
     from harness.campaign import load_campaign
     from harness.certification import make_executor, run_campaign
+    from harness.examples import campaign_path
 
-    campaign = load_campaign(args.campaign, overrides=tuple(args.overrides))
+    campaign = load_campaign(campaign_path(args.campaign), overrides=tuple(args.overrides))
     executor = make_executor(campaign, args.executor, workers=args.workers, address=args.address)
     out_dir, resume = _run_dir(args, campaign)
     display = None if args.quiet or args.json else RichProgress()

@@ -1,0 +1,48 @@
+"""``rover-harness examples DIR``: copy the shipped campaigns, rule files and checkpoints out.
+
+After ``pip install rover-harness[pybullet]`` the shipped files live inside the package;
+``rover-harness run turtlebot_cert`` runs one by name, and this command copies all of them into
+a folder (``DIR/campaigns``, ``DIR/specs``, ``DIR/models``, side by side, so the campaigns'
+relative references hold) to read and edit.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+__all__ = ["register"]
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "examples",
+        help="copy the shipped campaigns, rule files and checkpoints into a folder",
+        description=(
+            "Copy campaigns/, specs/ and models/ as shipped with the package into DIR "
+            "(kept side by side, so the campaigns' relative paths work), or list the shipped "
+            "campaigns with --list. Exit status: 0 on success, 2 on bad input."
+        ),
+    )
+    p.add_argument("dest", type=Path, nargs="?", metavar="DIR", help="folder to copy into")
+    p.add_argument("--list", action="store_true", help="list the shipped campaigns and exit")
+    p.add_argument("--force", action="store_true", help="overwrite folders DIR already holds")
+    p.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    from harness.errors import CampaignError
+    from harness.examples import copy_examples, examples_root, shipped_campaigns
+
+    if args.list:
+        for name, path in shipped_campaigns().items():
+            print(f"{name:28} {path}")
+        return 0
+    if args.dest is None:
+        raise CampaignError("examples: give a folder to copy into (or --list)")
+    written = copy_examples(args.dest, force=args.force)
+    print(f"copied {len(written)} files from {examples_root()} into {args.dest}")
+    for name in shipped_campaigns():
+        print(f"  rover-harness run {args.dest / 'campaigns' / (name + '.yaml')}")
+    return 0

@@ -1,0 +1,77 @@
+"""The shipped campaigns, rule files and checkpoints work from an installed wheel, by name."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from harness.errors import CampaignError
+from harness.examples import campaign_path, copy_examples, shipped_campaign, shipped_campaigns
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_every_campaign_of_the_checkout_is_shipped() -> None:
+    assert set(shipped_campaigns()) == {p.stem for p in (ROOT / "campaigns").glob("*.yaml")}
+
+
+def test_a_bare_name_is_a_shipped_campaign_and_a_path_stays_a_path(tmp_path: Path) -> None:
+    assert campaign_path("turtlebot_cert") == shipped_campaign("turtlebot_cert.yaml")
+    assert campaign_path(tmp_path / "x.yaml") == tmp_path / "x.yaml"  # missing: the loader says so
+    with pytest.raises(CampaignError, match="no shipped campaign of that name; shipped: turtlebot"):
+        campaign_path("turtlebot_certt")
+
+
+def test_copied_examples_keep_their_relative_references(tmp_path: Path) -> None:
+    from harness.campaign import load_campaign
+
+    written = copy_examples(tmp_path)
+    assert {p.parent.name for p in written} >= {"campaigns", "specs", "models"}
+    campaign = load_campaign(tmp_path / "campaigns" / "turtlebot_cert.yaml")
+    assert campaign.policy.path is not None
+    assert Path(campaign.policy.path).is_file()
+    assert tmp_path in Path(campaign.policy.path).parents
+    with pytest.raises(CampaignError, match="pass --force"):
+        copy_examples(tmp_path)
+    assert copy_examples(tmp_path, force=True) == written
+
+
+@pytest.mark.slow
+@pytest.mark.pybullet
+def test_a_wheel_runs_a_shipped_campaign_by_name_outside_the_checkout(tmp_path: Path) -> None:
+    wheels = tmp_path / "wheels"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+         "-w", str(wheels), str(ROOT)],
+        check=True, capture_output=True, timeout=300,
+    )  # fmt: skip
+    (wheel,) = wheels.glob("rover_harness-*.whl")
+    site = tmp_path / "site"
+    with zipfile.ZipFile(wheel) as zf:
+        names = zf.namelist()
+        zf.extractall(site)
+    for shipped in ("campaigns/turtlebot_cert.yaml", "specs/turtlebot3.yaml",
+                    "models/turtlebot3_pre.zip"):  # fmt: skip
+        assert f"harness/examples/{shipped}" in names
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(site), "XDG_CONFIG_HOME": str(tmp_path / "cfg")}
+    run = [sys.executable, "-m", "harness", "run", "turtlebot_cert", "--executor", "inprocess",
+           "--set", "sampling.rollouts=2", "--set", "scenario.params.max_steps=30",
+           "--out", "r", "--json"]  # fmt: skip
+    done = subprocess.run(run, cwd=elsewhere, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode in (0, 1), done.stderr
+    result = json.loads(done.stdout)
+    assert result["planned"] == result["completed"] == 2
+    assert (elsewhere / "r" / "verdict.json").is_file()
+    where = subprocess.run(
+        [sys.executable, "-c", "import harness.examples as e; print(e.examples_root())"],
+        cwd=elsewhere, env=env, capture_output=True, text=True, check=True, timeout=60,
+    )  # fmt: skip
+    assert Path(where.stdout.strip()) == site / "harness" / "examples"  # the wheel's, not ours

@@ -26,6 +26,10 @@ RUN mkdir -p backends && touch harness/__init__.py backends/__init__.py \
  && pip uninstall -y rover-harness
 COPY harness harness
 COPY backends backends
+# harness/examples links to these three folders; the wheel holds copies (package data)
+COPY specs specs
+COPY campaigns campaigns
+COPY models models
 RUN pip install --no-deps .
 
 FROM python:${PYTHON_VERSION}-slim-bookworm

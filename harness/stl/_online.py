@@ -299,19 +299,17 @@ class OnlineMonitor:
             self._start_steps()
             return self.update(sample)
         t = self._seen
-        for name in self._names:
-            try:
+        inf = math.inf
+        values: list[float] = []
+        try:  # the same reading, and on failure the same diagnosis, as the step engine's
+            for name in self._names:
                 value = float(sample[name])
-            except KeyError:
-                present = ", ".join(sorted(map(str, sample))) or "none"
-                raise MissingSignalError(
-                    f"sample {t} lacks signal {name!r} which the formula needs; "
-                    f"signals present: {present}"
-                ) from None
-            if not math.isfinite(value):
-                raise NonFiniteSignalError(
-                    f"signal {name!r} holds {value!r} at sample {t}; every sample must be finite"
-                )
+                if not -inf < value < inf:
+                    raise ValueError
+                values.append(value)
+        except (KeyError, TypeError, ValueError):
+            self._bad_sample(sample, t)
+        for name, value in zip(self._names, values, strict=True):
             self._pending[name].append(value)
         self._seen += 1
         self._n_pending += 1

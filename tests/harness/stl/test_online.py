@@ -218,3 +218,26 @@ def test_update_block_returns_what_updates_would() -> None:
     got = [*blocks.update_block({"x": sig["x"][:2]}), *blocks.update_block({"x": sig["x"][2:]})]
     assert got == singles
     assert blocks.finish() == one.finish()
+
+
+BAD = [
+    ({"x": 1.0}, MissingSignalError, "sample 1 lacks signal 'y' which the formula needs"),
+    ({"x": math.nan, "y": 1.0}, NonFiniteSignalError, "signal 'x' holds nan at sample 1"),
+    ({"x": math.inf, "y": 1.0}, NonFiniteSignalError, "signal 'x' holds inf at sample 1"),
+    ({"x": "oops", "y": 1.0}, TraceError, "signal 'x' at sample 1 is not a number: 'oops'"),
+    ({"x": None, "y": 1.0}, TraceError, "signal 'x' at sample 1 is not a number: None"),
+]
+
+
+@pytest.mark.parametrize(("sample", "error", "message"), BAD)
+@pytest.mark.parametrize("block", [1, 4])
+def test_both_engines_refuse_a_bad_sample_with_one_error(
+    sample: dict[str, object], error: type[Exception], message: str, block: int
+) -> None:
+    """The step engine (block=1) and the block engine (block=4) read samples one way."""
+    m = OnlineMonitor(parse("F[0:2] (x > 0 and y > 0)"), block=block)
+    m.update({"x": 1.0, "y": 2.0})
+    with pytest.raises(error) as err:
+        m.update(sample)  # type: ignore[arg-type]
+    assert str(err.value) == message or str(err.value).startswith(message)
+    assert type(err.value) is error

@@ -399,7 +399,7 @@ def load_rules(path: str | os.PathLike[str]) -> RuleSet:
     data = doc.data
     if not isinstance(data, dict):
         raise _error(p, doc, (), "a rule file must be a mapping with schema, scenario, rules")
-    if data.get("schema") != SCHEMA_VERSION:
+    if type(data.get("schema")) is not int or data.get("schema") != SCHEMA_VERSION:
         found = data.get("schema", "<missing>")
         raise _error(
             p,

@@ -192,7 +192,7 @@ def _check_schema(data: Any, source: Path, lines: Mapping[KeyPath, int]) -> None
             f"version), found no schema key{hint}"
         )
     version = data["schema"]
-    if version != SCHEMA_VERSION or isinstance(version, bool):
+    if type(version) is not int or version != SCHEMA_VERSION:
         raise CampaignError(
             f"{source}:{lines.get(('schema',), 1)}: schema: unsupported campaign schema "
             f"{version!r}; this rover-harness reads schema {SCHEMA_VERSION}"

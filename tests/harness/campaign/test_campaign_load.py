@@ -179,6 +179,8 @@ BAD = [
     ("  seed: 2026\n", "", ["c.yaml:7:", "sampling.seed", "required key is missing"]),
     ("seed: 2026", "sede: 2026", ["c.yaml:9:", "sampling.sede", "did you mean 'seed'?"]),
     ("schema: 1", "schema: 2", ["c.yaml:1:", "unsupported campaign schema 2", "reads schema 1"]),
+    ("schema: 1", "schema: true", ["c.yaml:1:", "unsupported campaign schema True"]),
+    ("schema: 1", "schema: 1.0", ["c.yaml:1:", "unsupported campaign schema 1.0"]),
     ("schema: 1", "shema: 1", ["schema", "no schema key", "'shema'"]),
     ("kind: sb3", "kind: sb2", ["c.yaml:3:", "policy.kind", "'sb2'", "did you mean 'sb3'?"]),
     ("algo: PPO, ", "", ["c.yaml:3:", "policy.algo", "required key is missing"]),

@@ -163,7 +163,12 @@ def test_undeclared_signal_is_rejected(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("schema", "found"),
-    [("schema: 2", "2"), ("schema: one", "'one'"), ("schema: true", "True"), ("schema: 1.0", "1.0")],
+    [
+        ("schema: 2", "2"),
+        ("schema: one", "'one'"),
+        ("schema: true", "True"),
+        ("schema: 1.0", "1.0"),
+    ],
 )
 def test_unknown_schema_is_rejected(tmp_path: Path, schema: str, found: str) -> None:
     err = _error(tmp_path, GOOD.replace("schema: 1", schema))

@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from harness._validation import explain
 from harness._yaml import KeyPath, Problem, YamlDocument, YamlLoadError, format_key_path, load_yaml
 from harness.errors import RuleFileError, SpecError
 
@@ -280,14 +281,8 @@ class _FileModel(_Model):
     rules: Annotated[list[_RuleModel], Field(min_length=1)]
 
 
-_FIELDS: dict[str, tuple[str, ...]] = {
-    "": ("schema", "scenario", "description", "defaults", "rules"),
-    "defaults": tuple(_DefaultsModel.model_fields),
-    "rule": tuple(_RuleModel.model_fields),
-    "bands": tuple(_BandsModel.model_fields),
-    "limits": tuple(_BandLimitsModel.model_fields),
-    "thresholds": tuple(_ThresholdsModel.model_fields),
-}
+#: Recommendation threshold names (the keys of ``thresholds:``).
+_THRESHOLD_NAMES = tuple(_ThresholdsModel.model_fields)
 
 
 # --- loading -----------------------------------------------------------------------------------
@@ -309,44 +304,16 @@ def _yaml_error(path: Path, text: str, err: YamlLoadError) -> RuleFileError:
     )
 
 
-def _field_kind(loc: KeyPath) -> str:
-    if len(loc) >= 2 and loc[0] == "rules" and isinstance(loc[1], int):
-        rest = loc[2:]
-        kind = "rule"
-    elif loc and loc[0] == "defaults":
-        rest, kind = loc[1:], "defaults"
-    else:
-        return ""
-    if rest and rest[0] in ("bands", "thresholds"):
-        kind = str(rest[0])
-        if kind == "bands" and len(rest) >= 2:
-            kind = "limits"
-    return kind
-
-
 def _validation_error(path: Path, doc: YamlDocument, err: ValidationError) -> RuleFileError:
     # a misspelt key also makes the right key "missing": report the misspelling first
     errors = sorted(err.errors(include_url=False), key=lambda e: e["type"] != "extra_forbidden")
-    first = errors[0]
-    loc: KeyPath = tuple(first["loc"])
-    close: list[str] = []
-    if first["type"] == "extra_forbidden":
-        key = str(loc[-1])
-        allowed = _FIELDS.get(_field_kind(loc[:-1]), ())
-        close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        msg = f"unknown key {key!r}{hint} (allowed: {', '.join(allowed)})"
-    elif first["type"] == "missing":
-        msg = "required key is missing"
-    else:
-        msg = f"{first['msg']} (found {first.get('input')!r})"
+    first = explain(errors[0], _FileModel)
     explained: set[KeyPath] = set()  # the key a misspelling stands for is not a second problem
-    if first["type"] == "extra_forbidden" and close:
-        explained.add((*loc[:-1], close[0]))
-    more = sum(1 for e in errors[1:] if tuple(e["loc"]) not in explained)
-    if more:
-        msg += f" [and {more} more problem(s)]"
-    return _error(path, doc, loc, msg)
+    if errors[0]["type"] == "extra_forbidden" and first.suggestion:
+        explained.add((*first.path[:-1], first.suggestion))
+    more = sum(1 for e in errors[1:] if explain(e, _FileModel).path not in explained)
+    msg = first.message + (f" [and {more} more problem(s)]" if more else "")
+    return _error(path, doc, first.path, msg)
 
 
 def _limits(m: _BandLimitsModel | None, fallback: BandLimits | None) -> BandLimits | None:
@@ -370,7 +337,7 @@ def _thresholds(rule: _ThresholdsModel, file: _ThresholdsModel) -> Recommendatio
             (v for v in (getattr(rule, name), getattr(file, name)) if v is not None),
             getattr(base, name),
         )
-        for name in _FIELDS["thresholds"]
+        for name in _THRESHOLD_NAMES
     }
     return RecommendationThresholds(**values)
 

@@ -8,14 +8,13 @@ from __future__ import annotations
 import difflib
 import hashlib
 import re
-import types
-import typing
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ValidationError
+from pydantic import ValidationError
 
+from harness._validation import explain
 from harness._yaml import (
     KeyPath,
     Problem,
@@ -29,14 +28,6 @@ from harness.campaign._values import SCHEMA_VERSION, Campaign
 from harness.errors import CampaignError
 
 __all__ = ["format_key_path", "load_campaign", "parse_campaign"]
-
-#: pydantic's wording -> ours ("expected ..., found ...").
-_PHRASES = (
-    ("Input should be", "expected"),
-    ("String should match", "expected a string matching"),
-    ("String should have", "expected a string with"),
-    ("List should have", "expected a list with"),
-)
 
 _SEGMENT = re.compile(r"([^.\[\]=]+)((?:\[\d+\])*)")
 
@@ -248,43 +239,7 @@ def _describe(
     columns: Mapping[KeyPath, int],
     set_paths: Mapping[KeyPath, str],
 ) -> str:
-    loc: KeyPath = tuple(error["loc"])
-    kind = error["type"]
-    path, model = _walk(loc[:-1] if kind == "extra_forbidden" else loc)
-    ctx = error.get("ctx") or {}
-    if kind == "extra_forbidden":
-        key = str(loc[-1])
-        path = (*path, key)
-        allowed = sorted(_aliases(model)) if model else []
-        message = f"unknown key {key!r}; expected one of {', '.join(allowed)}"
-        message += _suggest(key, allowed)
-    elif kind == "missing":
-        message = "required key is missing"
-    elif kind in ("union_tag_invalid", "union_tag_not_found"):
-        path = (*path, "kind")
-        tags = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
-        tags = [t for t in tags if t] or _tags_at(loc)
-        found = ctx.get("tag")
-        message = f"expected one of {', '.join(tags)}, found " + (
-            repr(found) if found is not None else "no kind key"
-        )
-        message += _suggest(str(found), tags) if found is not None else ""
-    elif kind == "value_error":
-        message = str(error["msg"]).removeprefix("Value error, ")
-    else:
-        expected = str(error["msg"])
-        for should, say in _PHRASES:
-            expected = expected.replace(should, say, 1)
-        expected = re.sub(
-            r"a valid dictionary( or (object to extract fields from|instance of \w+))?",
-            "a mapping",
-            expected,
-        )
-        expected = re.sub(r" after validation, not \d+$", "", expected)
-        message = f"{expected}, found {error.get('input')!r}"
-        if kind == "literal_error":
-            options = re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
-            message += _suggest(str(error.get("input")), options)
+    path, message, _ = explain(error, CampaignModel)
     where = str(source)
     via = next((t for p, t in set_paths.items() if _related(p, path)), None)
     if via is None or path in lines:
@@ -303,78 +258,3 @@ def _line(path: KeyPath, lines: Mapping[KeyPath, int]) -> int:
         if path[:n] in lines:
             return lines[path[:n]]
     return 1
-
-
-def _suggest(word: str, options: Sequence[str]) -> str:
-    close = difflib.get_close_matches(word, options, n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
-
-
-def _unwrap(tp: Any) -> Any:
-    while True:
-        origin = typing.get_origin(tp)
-        if origin is typing.Annotated:
-            tp = typing.get_args(tp)[0]
-        elif origin in (typing.Union, types.UnionType):
-            members = [a for a in typing.get_args(tp) if a is not type(None)]
-            if len(members) != 1:
-                return tp
-            tp = members[0]
-        else:
-            return tp
-
-
-def _is_model(tp: Any) -> bool:
-    return isinstance(tp, type) and issubclass(tp, BaseModel)
-
-
-def _aliases(model: type[BaseModel]) -> dict[str, Any]:
-    return {(f.alias or name): f.annotation for name, f in model.model_fields.items()}
-
-
-def _union_member(tp: Any, tag: object) -> type[BaseModel] | None:
-    for member in typing.get_args(tp):
-        kind = _aliases(member).get("kind") if _is_model(member) else None
-        if kind is not None and tag in typing.get_args(kind):
-            return typing.cast(type[BaseModel], member)
-    return None
-
-
-def _tags_at(loc: KeyPath) -> list[str]:
-    _, tp = _walk_type(loc)
-    return [str(a) for m in typing.get_args(tp) if _is_model(m) for a in _tag_values(m)]
-
-
-def _tag_values(model: type[BaseModel]) -> tuple[Any, ...]:
-    return typing.get_args(_aliases(model).get("kind"))
-
-
-def _walk(loc: KeyPath) -> tuple[KeyPath, type[BaseModel] | None]:
-    """Map a pydantic error location to the user's key path and the model found there."""
-    path, tp = _walk_type(loc)
-    tp = _unwrap(tp)
-    return path, (tp if _is_model(tp) else None)
-
-
-def _walk_type(loc: KeyPath) -> tuple[KeyPath, Any]:
-    tp: Any = CampaignModel
-    path: list[str | int] = []
-    for part in loc:
-        tp = _unwrap(tp)
-        origin = typing.get_origin(tp)
-        if _is_model(tp):
-            tp = _aliases(tp).get(str(part))
-        elif origin in (typing.Union, types.UnionType):
-            member = _union_member(tp, part)
-            if member is not None:  # pydantic puts the discriminator tag in the location
-                tp = member
-                continue
-            tp = None
-        elif origin is list:
-            tp = typing.get_args(tp)[0]
-        elif origin is dict:
-            tp = typing.get_args(tp)[1]
-        else:
-            tp = None
-        path.append(part)
-    return tuple(path), tp

@@ -207,3 +207,19 @@ def test_ruleset_lookup_and_weights(tmp_path: Path) -> None:
     assert heavier.digest == rs.digest
     with pytest.raises(SpecError, match="unknown rule id 'trak'"):
         rs.with_weights({"trak": 2})
+
+
+def test_the_documented_error_is_the_one_printed(tmp_path: Path) -> None:
+    """docs/rule-files.md shows a misspelt key's error: it is the loader's message verbatim."""
+    root = Path(__file__).resolve().parents[2]
+    doc = (root / "docs" / "rule-files.md").read_text()
+    shown = next(line for line in doc.splitlines() if "unknown key 'formla'" in line)
+    lines = (root / "specs" / "turtlebot3.yaml").read_text().splitlines()
+    lines[40] = lines[40].replace("formula:", "formla:")
+    path = tmp_path / "specs" / "turtlebot3.yaml"
+    path.parent.mkdir()
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(RuleFileError) as err:
+        load_rules(path)
+    first = str(err.value).splitlines()[0]
+    assert first.removeprefix(str(path)) == shown.removeprefix("specs/turtlebot3.yaml")

@@ -1,0 +1,180 @@
+"""pydantic validation errors in our words: the one translator behind rule and campaign files.
+
+Each file format validates its YAML with pydantic models at the edge; a pydantic error names a
+location in the *model* (with union tags in it) and speaks pydantic's phrases. :func:`explain`
+turns one error into the user's key path and a message that says what was expected and what was
+found, with the allowed keys and a close match for a misspelt key or value. Where the message
+goes (file:line:column, how many problems are reported) stays with each format's loader.
+
+>>> from pydantic import BaseModel, ConfigDict, ValidationError
+>>> class M(BaseModel):
+...     model_config = ConfigDict(extra="forbid")
+...     rollouts: int
+>>> try:
+...     M.model_validate({"rolouts": 3})
+... except ValidationError as err:
+...     for e in err.errors():
+...         print(explain(e, M).message)
+required key is missing
+unknown key 'rolouts'; expected one of rollouts; did you mean 'rollouts'?
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
+
+from pydantic import BaseModel
+
+from harness._yaml import KeyPath
+
+__all__ = ["Explanation", "explain", "suggest"]
+
+#: pydantic's wording -> ours ("expected ..., found ...").
+_PHRASES = (
+    ("Input should be", "expected"),
+    ("String should match", "expected a string matching"),
+    ("String should have", "expected a string with"),
+    ("List should have", "expected a list with"),
+)
+
+
+class Explanation(NamedTuple):
+    """One validation problem: where (the user's key path), what, and a close match if any."""
+
+    path: KeyPath
+    message: str
+    suggestion: str | None
+
+
+def suggest(word: str, options: Sequence[str]) -> str | None:
+    """The option closest to ``word``, if one is close enough."""
+    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def _hint(close: str | None) -> str:
+    return f"; did you mean {close!r}?" if close else ""
+
+
+def explain(error: Mapping[str, Any], root: type[BaseModel]) -> Explanation:
+    """Translate one pydantic error (``ValidationError.errors()`` item) against model ``root``."""
+    loc: KeyPath = tuple(error["loc"])
+    kind = error["type"]
+    path, model = _walk(root, loc[:-1] if kind == "extra_forbidden" else loc)
+    ctx = error.get("ctx") or {}
+    close: str | None = None
+    if kind == "extra_forbidden":
+        key = str(loc[-1])
+        path = (*path, key)
+        allowed = sorted(_aliases(model)) if model else []
+        close = suggest(key, allowed)
+        message = f"unknown key {key!r}; expected one of {', '.join(allowed)}" + _hint(close)
+    elif kind == "missing":
+        message = "required key is missing"
+    elif kind in ("union_tag_invalid", "union_tag_not_found"):
+        path = (*path, "kind")
+        tags = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
+        tags = [t for t in tags if t] or _tags_at(root, loc)
+        found = ctx.get("tag")
+        message = f"expected one of {', '.join(tags)}, found " + (
+            repr(found) if found is not None else "no kind key"
+        )
+        if found is not None:
+            close = suggest(str(found), tags)
+            message += _hint(close)
+    elif kind == "value_error":
+        message = str(error["msg"]).removeprefix("Value error, ")
+    else:
+        expected = str(error["msg"])
+        for should, say in _PHRASES:
+            expected = expected.replace(should, say, 1)
+        expected = re.sub(
+            r"a valid dictionary( or (object to extract fields from|instance of \w+))?",
+            "a mapping",
+            expected,
+        )
+        expected = re.sub(r" after validation, not \d+$", "", expected)
+        message = f"{expected}, found {error.get('input')!r}"
+        if kind == "literal_error":
+            options = re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
+            close = suggest(str(error.get("input")), options)
+            message += _hint(close)
+    return Explanation(path, message, close)
+
+
+# --- walking the model types along an error location --------------------------------------
+
+
+def _unwrap(tp: Any) -> Any:
+    while True:
+        origin = typing.get_origin(tp)
+        if origin is typing.Annotated:
+            tp = typing.get_args(tp)[0]
+        elif origin in (typing.Union, types.UnionType):
+            members = [a for a in typing.get_args(tp) if a is not type(None)]
+            if len(members) != 1:
+                return tp
+            tp = members[0]
+        else:
+            return tp
+
+
+def _is_model(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, BaseModel)
+
+
+def _aliases(model: type[BaseModel]) -> dict[str, Any]:
+    return {(f.alias or name): f.annotation for name, f in model.model_fields.items()}
+
+
+def _union_member(tp: Any, tag: object) -> type[BaseModel] | None:
+    for member in typing.get_args(tp):
+        kind = _aliases(member).get("kind") if _is_model(member) else None
+        if kind is not None and tag in typing.get_args(kind):
+            return typing.cast(type[BaseModel], member)
+    return None
+
+
+def _tag_values(model: type[BaseModel]) -> tuple[Any, ...]:
+    return typing.get_args(_aliases(model).get("kind"))
+
+
+def _tags_at(root: type[BaseModel], loc: KeyPath) -> list[str]:
+    _, tp = _walk_type(root, loc)
+    return [str(a) for m in typing.get_args(tp) if _is_model(m) for a in _tag_values(m)]
+
+
+def _walk(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, type[BaseModel] | None]:
+    """Map a pydantic error location to the user's key path and the model found there."""
+    path, tp = _walk_type(root, loc)
+    tp = _unwrap(tp)
+    return path, (tp if _is_model(tp) else None)
+
+
+def _walk_type(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, Any]:
+    tp: Any = root
+    path: list[str | int] = []
+    for part in loc:
+        tp = _unwrap(tp)
+        origin = typing.get_origin(tp)
+        if _is_model(tp):
+            tp = _aliases(tp).get(str(part))
+        elif origin in (typing.Union, types.UnionType):
+            member = _union_member(tp, part)
+            if member is not None:  # pydantic puts the discriminator tag in the location
+                tp = member
+                continue
+            tp = None
+        elif origin is list:
+            tp = typing.get_args(tp)[0]
+        elif origin is dict:
+            tp = typing.get_args(tp)[1]
+        else:
+            tp = None
+        path.append(part)
+    return tuple(path), tp

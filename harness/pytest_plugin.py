@@ -70,10 +70,10 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         parser.addini(f"rover_{name}", f"{text}{shown}", default=None)
     parser.addini(
         "rover_campaign_dirs",
-        "folder names whose campaign files are always collected as test items (default: none; "
-        "campaign files under a path named on the command line are collected)",
+        "names of folders whose campaign files are collected when a path above them is named "
+        "on the command line (default: campaigns)",
         type="linelist",
-        default=[],
+        default=["campaigns"],
     )
 
 
@@ -85,21 +85,23 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Collector | None:
-    """A campaign file under a path named on the command line (``pytest campaigns/``) is collected.
+    """Collect a campaign file named on the command line, or in a ``campaigns`` folder under one.
 
-    A plain ``pytest`` (testpaths, no arguments) collects none, so running a project's tests
-    never starts a 100-rollout campaign by surprise; ini ``rover_campaign_dirs`` opts folders in.
+    ``pytest campaigns/`` or ``pytest campaigns/turtlebot_cert.yaml`` collects; a plain
+    ``pytest`` (testpaths, no arguments) collects no campaign, so running a project's tests
+    never starts a 100-rollout campaign by surprise.
     """
+    config = parent.config
     if file_path.suffix not in (".yaml", ".yml"):
         return None
-    config = parent.config
-    dirs = set(config.getini("rover_campaign_dirs"))
-    named: set[Path] = set()
-    if config.args_source is pytest.Config.ArgsSource.ARGS:
-        named = {Path(str(a).split("::")[0]).resolve() for a in config.args}
+    if config.args_source is not pytest.Config.ArgsSource.ARGS:
+        return None
+    named = {Path(str(a).split("::")[0]).resolve() for a in config.args}
     here = file_path.resolve()
-    wanted = bool(dirs.intersection(file_path.parent.parts)) or any(
-        here == p or p in here.parents for p in named
+    dirs = set(config.getini("rover_campaign_dirs"))
+    wanted = here in named or any(
+        p in here.parents and dirs.intersection((*here.relative_to(p).parent.parts, p.name))
+        for p in named
     )
     if not wanted or not is_campaign_file(file_path):
         return None

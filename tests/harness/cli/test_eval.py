@@ -106,7 +106,8 @@ def test_bad_files_exit_2_naming_the_file(
     rules.write_text(SPEC.read_text().replace("    formula: F[0:800]", "    formla: F[0:800]"))
     code, _, err = _run(capsys, "eval", rules, EXAMPLES[0], "--out", tmp_path)
     assert code == 2
-    assert "rules[1].formla: unknown key 'formla'; did you mean 'formula'?" in err
+    assert "r.yaml:41:5: rules[1].formla: unknown key 'formla'; expected one of " in err
+    assert "did you mean 'formula'?" in err
     partial = tmp_path / "partial.csv"
     partial.write_text("t,yaw_rate\n0,0.1\n0.1,0.1\n")
     code, _, err = _run(capsys, "eval", SPEC, partial, "--out", tmp_path)

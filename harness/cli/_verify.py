@@ -109,15 +109,22 @@ def _replay(run_dir: Path, vs: VerifiedStatement, k: int, policy: Path | None) -
 
 def _describe(vs: VerifiedStatement) -> list[str]:
     """What the verdict claims, and on what evidence and code."""
+    from harness.provenance import code_identity
+
     p = vs.predicate
     code = p["code"]
+    here = (
+        "the code running this verify"
+        if code_identity().digest == code["digest"]
+        else ("NOT the code running this verify")
+    )
     dirty = {True: "dirty checkout", False: "clean checkout", None: "not a git checkout"}
     packages = p["environment"]["packages"]
     libs = ", ".join(f"{n} {packages[n]}" for n in LIBRARIES if packages.get(n)) or "none"
     lines = [
         f"issued {vs.issued_at}, signed by key {vs.keyid[:16]}",
         f"code {code['digest']} ({code['files']} files, commit {code['git_commit']}, "
-        f"{dirty[code['dirty']]}); libraries: {libs}",
+        f"{dirty[code['dirty']]}; {here}); libraries: {libs}",
         f"rollouts: {p['rollouts']['planned']} planned, {len(vs.traces)} complete, "
         f"{len(vs.incomplete)} incomplete; batch {vs.batch}",
     ]

@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from harness.campaign._sampling import MAX_ROLLOUTS
 from harness.errors import VerificationError
 
 __all__ = ["PredicateModel", "StatementModel", "validate_statement"]
@@ -94,7 +95,7 @@ class RulesRecord(_Strict):
 
 class SamplingRecord(_Strict):
     strategy: str
-    rollouts: Annotated[int, Field(ge=1)]
+    rollouts: Annotated[int, Field(ge=1, le=MAX_ROLLOUTS)]
     seed: _Count
     seed_derivation: str
     seeds: list[int]
@@ -122,7 +123,7 @@ class IncompleteRecord(_Strict):
 
 
 class RolloutsRecord(_Strict):
-    planned: Annotated[int, Field(ge=1)]
+    planned: Annotated[int, Field(ge=1, le=MAX_ROLLOUTS)]
     complete: _Count
     incomplete: list[IncompleteRecord]
 

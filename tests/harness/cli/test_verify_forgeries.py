@@ -90,6 +90,7 @@ def test_the_genuine_run_is_valid_and_not_certified(failing: Path, keys, capsys)
     assert f"failed    {RULE}: 6/12 satisfied, lower bound 0.2882 at confidence 0.9" in out
     assert "claim level 0.9 (the weakest confidence)" in out
     assert "libraries: pybullet " in out
+    assert "; the code running this verify)" in out
 
 
 # 1 --------------------------------------------------------------------------------------------
@@ -188,7 +189,7 @@ def test_the_verdict_binds_the_code_that_produced_the_evidence(
     assert verify(out, keys) == 0  # the archive agrees with itself ...
     shown = capsys.readouterr().out
     assert f"code {code['digest']} ({code['files']} files" in shown
-    assert "dirty checkout" in shown
+    assert "dirty checkout; NOT the code running this verify" in shown
     assert verify(out, keys, "--require-code", code_identity().digest) == 1  # ... not our code
     assert "NOT MET --require-code" in capsys.readouterr().out
     assert verify(out, keys, "--replay", "1") == 1  # and the released code does not reproduce it

@@ -179,47 +179,64 @@ class Replayer:
         )
         self._runner: RolloutRunner | None = None
 
-    def _run(self, index: int) -> tuple[Trace | None, str | None]:
+    def _run(self, indices: Sequence[int]) -> dict[int, tuple[Trace | None, str | None]]:
+        """Run rollouts in their work units (those of one unit side by side, in their slots)."""
         from harness.execution import RolloutRunner, RolloutTask, WorkUnit
 
         if self._runner is None:
             self._runner = RolloutRunner(self.config)
-        spec = self.plan[index]
-        task = RolloutTask(spec.index, spec.seed, dict(spec.params))
-        unit = index // self.config.batch
-        (result,) = self._runner.run(WorkUnit(unit, unit * self.config.batch, (task,)))
-        return result.trace, result.error
+        batch = self.config.batch
+        units: dict[int, list[RolloutTask]] = {}
+        for index in sorted(set(indices)):
+            spec = self.plan[index]
+            units.setdefault(index // batch, []).append(
+                RolloutTask(spec.index, spec.seed, dict(spec.params))
+            )
+        out = {}
+        for unit, tasks in units.items():
+            for result in self._runner.run(WorkUnit(unit, unit * batch, tuple(tasks))):
+                out[result.index] = (result.trace, result.error)
+        return out
 
     def replay(self, index: int) -> Replay:
         """Re-run rollout ``index`` and compare it with the archive."""
-        from harness.traces import read_parquet
-        from harness.verdict import trace_path
+        (result,) = self.replay_all([index])
+        return result
 
-        if index not in self.plan:
+    def replay_all(self, indices: Sequence[int]) -> list[Replay]:
+        """Re-run rollouts (each once; a unit's rollouts together) and compare each."""
+        unknown = [i for i in indices if i not in self.plan]
+        if unknown:
             raise VerificationError(
-                f"rollout {index}: the run planned rollouts 0 to {len(self.plan) - 1}"
+                f"rollout {unknown[0]}: the run planned rollouts 0 to {len(self.plan) - 1}"
             )
-        seed, slot = self.plan[index].seed, index % self.config.batch
-        archived = {t.index: t for t in self.statement.traces}
-        trace, error = self._run(index)
-        if index not in archived:
-            lost = next((r.reason for r in self.statement.incomplete if r.index == index), None)
-            if lost is None:
+        accounted = {t.index for t in self.statement.traces} | {
+            r.index for r in self.statement.incomplete
+        }
+        for index in indices:
+            if index not in accounted:
                 raise VerificationError(
                     f"rollout {index} is neither archived nor listed as incomplete in the verdict"
                 )
+        ran = self._run(indices)
+        return [self._compare(i, *ran[i]) for i in dict.fromkeys(indices)]
+
+    def _compare(self, index: int, trace: Trace | None, error: str | None) -> Replay:
+        from harness.traces import read_parquet
+        from harness.verdict import trace_path
+
+        seed, slot = self.plan[index].seed, index % self.config.batch
+        archived = {t.index: t for t in self.statement.traces}
+        if index not in archived:
+            lost = next(r.reason for r in self.statement.incomplete if r.index == index)
             same = trace is None
             diff = None if same else f"the archive lists it incomplete ({lost}); the replay ran"
             return Replay(index, seed, slot, same, diff, trace)
         if trace is None:
             return Replay(index, seed, slot, False, f"the replay did not complete: {error}", None)
-        diff = first_difference(
-            read_parquet(trace_path(self.run_dir, archived[index].trace_id)), trace
-        )
+        kept = read_parquet(trace_path(self.run_dir, archived[index].trace_id))
+        diff = first_difference(kept, trace)
         return Replay(index, seed, slot, diff is None, diff, trace)
-
-    def replay_all(self, indices: Sequence[int]) -> list[Replay]:
-        return [self.replay(i) for i in indices]
 
     def close(self) -> None:
         if self._runner is not None:

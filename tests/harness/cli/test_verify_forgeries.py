@@ -242,6 +242,7 @@ def test_replay_catches_traces_that_are_not_what_the_policy_does(run: Path, keys
 def test_replaying_a_genuine_run_is_bit_identical(failing: Path, keys, capsys) -> None:
     capsys.readouterr()
     assert verify(failing, keys, "--replay", "3") == 0
+    assert verify(failing, keys, "--replay", "12") == 0  # every unit, rollouts side by side
     out = capsys.readouterr().out
     assert "(chosen here at random)" in out
     assert "batch 2" in out  # the effective batch the verdict records

@@ -60,7 +60,7 @@ def _statement(run_dir: Path, key: Path | None) -> VerifiedStatement:
     if not verdict.is_file():
         raise VerificationError(f"{run_dir}: not a run directory (it has no {VERDICT_FILE})")
     if key is not None:
-        report = verify_verdict(verdict, key, campaign_file=run_dir / "campaign.yaml")
+        report = verify_verdict(verdict, key)
         if not report.ok or report.statement is None:
             raise VerificationError(f"{verdict}: invalid: " + "; ".join(report.reasons))
         return report.statement

@@ -309,14 +309,16 @@ def verify_verdict(
 
     Everything the statement says must follow from what else it says (``_checks``): a lone
     verdict cannot claim an outcome its own counts do not give, nor a campaign its embedded
-    campaign file does not give. ``campaign_file`` is where relative paths resolve.
+    campaign file does not give. Problems in the embedded campaign file are reported at
+    ``<verdict>#campaign.source.text:<line>`` (or at ``campaign_file``, when given).
     """
     path = Path(verdict)
     try:
         vs = verify_envelope(path, public_key)
     except VerificationError as err:
         return RunVerification(ok=False, reasons=(str(err),))
-    reasons = canonical_form(path, path.read_bytes()) + check_statement(vs, where=campaign_file)
+    embedded = campaign_file or Path(f"{path.absolute()}#campaign.source.text")
+    reasons = canonical_form(path, path.read_bytes()) + check_statement(vs, where=embedded)
     return RunVerification(ok=not reasons, reasons=tuple(reasons), statement=vs)
 
 
@@ -357,7 +359,7 @@ def verify_run_dir(
     that holds, ``reevaluate(run_dir, statement)`` whose returned mismatch reasons fail it.
     """
     run = Path(run_dir)
-    lone = verify_verdict(run / VERDICT_FILE, public_key, campaign_file=run / "campaign.yaml")
+    lone = verify_verdict(run / VERDICT_FILE, public_key)
     vs = lone.statement
     if vs is None:
         return lone

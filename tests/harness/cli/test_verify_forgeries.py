@@ -297,6 +297,7 @@ def test_a_resigned_weak_claim_does_not_follow_from_the_campaign(run: Path, keys
     assert verify(run / "verdict.json", keys) == 1
     out = capsys.readouterr().out
     assert "the campaign file embedded in the verdict does not load" in out
+    assert "verdict.json#campaign.source.text:" in out
     assert "allow_weak_claims: true" in out
 
 

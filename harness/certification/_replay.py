@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from harness.errors import VerificationError
+from harness.errors import PolicyError, VerificationError
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
@@ -102,19 +102,24 @@ def first_difference(archived: Trace, replayed: Trace) -> str | None:
 def _policy_source(
     campaign: Campaign, statement: VerifiedStatement, policy_path: Path | None
 ) -> tuple[str | None, str]:
-    """The policy file to load (``None`` for a callable) after checking it is the subject."""
+    """The policy file to load (``None`` for a callable) after checking it is the subject.
+
+    Raises:
+        PolicyError: the policy is not here, or is not the verdict's subject (a replay cannot
+            be done with it: unusable input, not evidence against the verdict).
+    """
     from harness.verdict import file_sha256, policy_subject
 
     subjects = {s.sha256 for s in statement.subjects}
     spec = campaign.policy
     if spec.kind.value == "callable":
         if policy_path is not None:
-            raise VerificationError(
+            raise PolicyError(
                 f"--policy: the campaign's policy is the callable {spec.target!r}, not a file"
             )
         digest = policy_subject(campaign).sha256
         if digest not in subjects:
-            raise VerificationError(
+            raise PolicyError(
                 f"the module of {spec.target!r} here has sha256 {digest}, not the verdict's "
                 "subject: this is not the policy that was certified"
             )
@@ -124,12 +129,12 @@ def _policy_source(
     try:
         digest = file_sha256(path)
     except OSError as err:
-        raise VerificationError(
+        raise PolicyError(
             f"{path}: cannot read the policy ({err.strerror}); give the checkpoint the verdict "
             "names with --policy PATH"
         ) from err
     if digest not in subjects:
-        raise VerificationError(
+        raise PolicyError(
             f"{path}: sha256 {digest} is not the verdict's subject: this is not the policy "
             "that was certified"
         )
@@ -147,7 +152,8 @@ class Replayer:
             from the current directory. Either way its sha256 must be the verdict's subject.
 
     Raises:
-        VerificationError: the policy is not the subject, or the campaign does not load.
+        PolicyError: the policy is not here or is not the subject.
+        VerificationError: the campaign does not load.
     """
 
     def __init__(
@@ -173,29 +179,54 @@ class Replayer:
         )
         self._runner: RolloutRunner | None = None
 
-    def _run(self, index: int) -> tuple[Trace | None, str | None]:
+    def _run(self, indices: Sequence[int]) -> dict[int, tuple[Trace | None, str | None]]:
+        """Run rollouts in their work units (those of one unit side by side, in their slots)."""
         from harness.execution import RolloutRunner, RolloutTask, WorkUnit
 
         if self._runner is None:
             self._runner = RolloutRunner(self.config)
-        spec = self.plan[index]
-        task = RolloutTask(spec.index, spec.seed, dict(spec.params))
-        unit = index // self.config.batch
-        (result,) = self._runner.run(WorkUnit(unit, unit * self.config.batch, (task,)))
-        return result.trace, result.error
+        batch = self.config.batch
+        units: dict[int, list[RolloutTask]] = {}
+        for index in sorted(set(indices)):
+            spec = self.plan[index]
+            units.setdefault(index // batch, []).append(
+                RolloutTask(spec.index, spec.seed, dict(spec.params))
+            )
+        out = {}
+        for unit, tasks in units.items():
+            for result in self._runner.run(WorkUnit(unit, unit * batch, tuple(tasks))):
+                out[result.index] = (result.trace, result.error)
+        return out
 
     def replay(self, index: int) -> Replay:
         """Re-run rollout ``index`` and compare it with the archive."""
+        (result,) = self.replay_all([index])
+        return result
+
+    def replay_all(self, indices: Sequence[int]) -> list[Replay]:
+        """Re-run rollouts (each once; a unit's rollouts together) and compare each."""
+        unknown = [i for i in indices if i not in self.plan]
+        if unknown:
+            raise VerificationError(
+                f"rollout {unknown[0]}: the run planned rollouts 0 to {len(self.plan) - 1}"
+            )
+        accounted = {t.index for t in self.statement.traces} | {
+            r.index for r in self.statement.incomplete
+        }
+        for index in indices:
+            if index not in accounted:
+                raise VerificationError(
+                    f"rollout {index} is neither archived nor listed as incomplete in the verdict"
+                )
+        ran = self._run(indices)
+        return [self._compare(i, *ran[i]) for i in dict.fromkeys(indices)]
+
+    def _compare(self, index: int, trace: Trace | None, error: str | None) -> Replay:
         from harness.traces import read_parquet
         from harness.verdict import trace_path
 
-        if index not in self.plan:
-            raise VerificationError(
-                f"rollout {index}: the run planned rollouts 0 to {len(self.plan) - 1}"
-            )
         seed, slot = self.plan[index].seed, index % self.config.batch
         archived = {t.index: t for t in self.statement.traces}
-        trace, error = self._run(index)
         if index not in archived:
             lost = next(r.reason for r in self.statement.incomplete if r.index == index)
             same = trace is None
@@ -203,13 +234,9 @@ class Replayer:
             return Replay(index, seed, slot, same, diff, trace)
         if trace is None:
             return Replay(index, seed, slot, False, f"the replay did not complete: {error}", None)
-        diff = first_difference(
-            read_parquet(trace_path(self.run_dir, archived[index].trace_id)), trace
-        )
+        kept = read_parquet(trace_path(self.run_dir, archived[index].trace_id))
+        diff = first_difference(kept, trace)
         return Replay(index, seed, slot, diff is None, diff, trace)
-
-    def replay_all(self, indices: Sequence[int]) -> list[Replay]:
-        return [self.replay(i) for i in indices]
 
     def close(self) -> None:
         if self._runner is not None:

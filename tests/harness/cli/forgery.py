@@ -95,7 +95,7 @@ def rebuild(run: Path, key: Any, traces: Mapping[int, Trace]) -> Statement:
     }
     redecide(p, counts_of(matrix), len(p["rollouts"]["incomplete"]))
     status = status_doc(
-        planned=len(records), completed=len(records), incomplete=(), outcome=p["outcome"].upper()
+        planned=len(records), completed=len(records), incomplete=(), outcome=p["outcome"]
     )
     atomic_write_json(run / "status.json", status)
     write_verdict(run / "verdict.json", sign_statement(st, key))

@@ -202,6 +202,8 @@ def read_ledger_lines(
             continue
         try:
             doc = json.loads(text)
+            if not isinstance(doc, dict):  # verify_envelope would take a string for a path
+                raise VerificationError("expected a DSSE envelope object")
             vs = verify_envelope(doc, public_key)
             payload = Envelope.from_json(doc, source=f"{path}:{number}").payload
         except (ValueError, HarnessError) as err:  # JSON, signature and statement errors

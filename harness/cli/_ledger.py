@@ -102,8 +102,9 @@ def _handle(args: argparse.Namespace) -> int:
         if not chosen:
             raise VerificationError(f"{args.ledger}: no valid verdict on line {args.line}")
         _show(chosen[-1], folders.get(chosen[-1].payload_sha256), out)
-    for number, why in invalid:
-        print(f"INVALID line {number}: {why}", file=sys.stderr)
+    if args.ledger_command == "show":
+        for number, why in invalid:
+            print(f"INVALID line {number}: {why}", file=sys.stderr)
     worse = regressions(entries)
     for r in worse:
         print(r.describe(), file=out)

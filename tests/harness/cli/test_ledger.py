@@ -70,12 +70,13 @@ def test_a_line_that_does_not_verify_is_listed_invalid_and_fails_the_command(
     good = ledger_night.ledger.read_text().splitlines()[0]
     envelope = json.loads(good)
     envelope["signatures"][0]["sig"] = "A" * 86 + "=="
-    forged.write_text(good + "\n" + json.dumps(envelope) + "\n")
+    forged.write_text(good + "\n" + json.dumps(envelope) + "\n" + '"/dev/zero"\n')
     capsys.readouterr()
     assert main(["ledger", "list", str(forged), "--key", pub(ledger_night)]) == 1
     captured = capsys.readouterr()
     assert "   2  INVALID  not a valid verdict" in captured.out
-    assert "1 verdicts verified, 1 invalid lines" in captured.out
+    assert "   3  INVALID  not a valid verdict: expected a DSSE envelope object" in captured.out
+    assert "1 verdicts verified, 2 invalid lines" in captured.out
 
 
 def test_a_ledger_that_is_not_a_regular_file_is_refused(

@@ -40,6 +40,6 @@ WORKDIR /work
 COPY --chown=rover:rover specs specs
 COPY --chown=rover:rover campaigns campaigns
 COPY --chown=rover:rover models models
-USER rover
+USER 1000:1000
 ENTRYPOINT ["rover-harness"]
 CMD ["--help"]

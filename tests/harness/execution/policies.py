@@ -111,3 +111,9 @@ def slow_seek_goal(obs: np.ndarray) -> np.ndarray:
     """``seek_goal`` that takes 5 ms per call, so a test can kill a run half way."""
     time.sleep(0.005)
     return seek_goal(obs)
+
+
+def slow_turn_left(obs: np.ndarray) -> np.ndarray:
+    """``turn_left`` at 5 ms per call: every rollout runs to ``max_steps``, slowly."""
+    time.sleep(0.005)
+    return turn_left(obs)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -267,6 +267,9 @@ def run_campaign(
     _check_scenario(campaign)
     config = worker_config(campaign)
     policy_sha256 = _check_policy(campaign, config)
+    if config.policy.path is not None and campaign.policy.kind.value != "callable":
+        # workers check that the checkpoint they load is the one certified (other nodes)
+        config = replace(config, policy=replace(config.policy, sha256=policy_sha256))
     tasks = _tasks(campaign)
     run = _open_run_dir(campaign, Path(out_dir), resume, policy_sha256)
     verifier = StreamingVerifier(ruleset)

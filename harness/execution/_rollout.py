@@ -138,9 +138,23 @@ def make_batch_env(backend: str, params: Mapping[str, Any], k: int) -> BatchEnv:
 
 
 def load_worker_policy(source: PolicySource) -> _BatchPolicy:
-    """Load the policy under test through ``harness.policy.load_policy``."""
-    from harness.policy import load_policy
+    """Load the policy under test through ``harness.policy.load_policy``.
 
+    Raises:
+        PolicyError: the checkpoint this worker sees is not the one the driver certifies.
+    """
+    from harness.errors import PolicyError
+    from harness.policy import load_policy, policy_digest
+
+    if source.sha256 is not None and source.path is not None:
+        found = policy_digest(source.path)
+        if found != source.sha256:
+            import socket
+
+            raise PolicyError(
+                f"{source.path}: on {socket.gethostname()} this checkpoint has sha256 {found}, "
+                f"but the campaign certifies {source.sha256}: every node must hold the same file"
+            )
     options: dict[str, Any] = dict(source.options)
     return load_policy(source.kind, source.path, **options)
 

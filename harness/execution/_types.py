@@ -62,11 +62,16 @@ class RolloutResult:
 
 @dataclass(frozen=True)
 class PolicySource:
-    """How a worker loads the policy under test (passed to ``harness.policy.load_policy``)."""
+    """How a worker loads the policy under test (passed to ``harness.policy.load_policy``).
+
+    ``sha256`` is the checkpoint the driver certifies: a worker whose file at ``path`` has other
+    bytes (another node holding another version) refuses to run instead of rolling it out.
+    """
 
     kind: str
     path: str | None = None
     options: Mapping[str, Scalar] = field(default_factory=dict)
+    sha256: str | None = None
 
 
 @dataclass(frozen=True)

@@ -146,3 +146,24 @@ def test_a_nan_signal_fails_that_rollout_only_naming_index_seed_and_signal() -> 
     assert results[1].error == (
         "rollout 1 (seed 11): step 5: signal 'obstacle_dist' is nan (not finite)"
     )
+
+
+@pytest.mark.train
+def test_a_worker_refuses_a_checkpoint_other_than_the_certified_one(tmp_path) -> None:
+    """On a cluster each node loads the policy from its own disk: other bytes are refused."""
+    import shutil
+    from pathlib import Path
+
+    from harness.errors import PolicyError
+    from harness.execution import PolicySource
+    from harness.execution._rollout import load_worker_policy
+    from harness.policy import policy_digest
+
+    models = Path(__file__).resolve().parents[3] / "models"
+    here = tmp_path / "policy.zip"
+    shutil.copy(models / "turtlebot3_pre.zip", here)
+    certified = policy_digest(models / "turtlebot3_pre.zip")
+    assert load_worker_policy(PolicySource("sb3", str(here), sha256=certified)) is not None
+    shutil.copy(models / "turtlebot3_post.zip", here)  # this node holds another version
+    with pytest.raises(PolicyError, match=f"but the campaign certifies {certified}"):
+        load_worker_policy(PolicySource("sb3", str(here), sha256=certified))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -250,6 +250,9 @@ def run_campaign(
     ruleset = campaign.load_rules()
     config = worker_config(campaign)
     checked = preflight(campaign, ruleset, config, key, executor)
+    if config.policy.path is not None and campaign.policy.kind.value != "callable":
+        # workers check that the checkpoint they load is the one certified (other nodes)
+        config = replace(config, policy=replace(config.policy, sha256=checked.policy_sha256))
     run = _open_run_dir(campaign, Path(out_dir), resume, checked.policy_sha256)
     try:
         return _execute(campaign, ruleset, config, run, executor, key, resume, progress, t0)

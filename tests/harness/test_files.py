@@ -146,3 +146,52 @@ def test_reads_refuse_a_file_larger_than_the_bound(tmp_path: Path) -> None:
     with pytest.raises(NotRegularFileError, match="2000 bytes, more than the 1000"):
         read_regular(big, max_bytes=1000)
     assert read_regular(big, max_bytes=2000) == b"#" * 2000
+
+
+def _readers() -> dict[str, object]:
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    from harness.campaign import load_campaign
+    from harness.nightly import read_ledger
+    from harness.rules import load_rules
+    from harness.traces import read_parquet, read_traces
+    from harness.verdict import verify_envelope
+
+    key = Ed25519PrivateKey.generate().public_key()
+    return {
+        "campaign.yaml": load_campaign,
+        "rules.yaml": load_rules,
+        "rollout-00000.parquet": read_parquet,
+        "trace.csv": lambda p: read_traces([p]),
+        "verdict.json": lambda p: verify_envelope(p, key),
+        "ledger.intoto.jsonl": lambda p: read_ledger(p, key),
+    }
+
+
+@pytest.mark.parametrize("special", ["dev-zero", "fifo"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "campaign.yaml",
+        "rules.yaml",
+        "rollout-00000.parquet",
+        "trace.csv",
+        "verdict.json",
+        "ledger.intoto.jsonl",
+    ],
+)
+def test_every_reader_refuses_a_non_regular_file_at_once(
+    tmp_path: Path, name: str, special: str
+) -> None:
+    """A campaign, rule, trace, verdict or ledger path that is a symlink to /dev/zero or a FIFO
+    is refused with the harness's error, before a byte is read (it used to read forever)."""
+    from harness.errors import HarnessError
+
+    path = tmp_path / name
+    if special == "fifo":
+        os.mkfifo(path)
+    else:
+        path.symlink_to("/dev/zero")
+    found = "a FIFO" if special == "fifo" else "a character device"
+    with pytest.raises(HarnessError, match=f"found {found}"):
+        _readers()[name](path)  # type: ignore[operator]

@@ -119,3 +119,35 @@ def test_unprintable_characters_are_a_syntax_error() -> None:
         load_yaml("\x07a: 1\n", source="c.yaml")
     assert err.value.kind is Problem.SYNTAX
     assert "unacceptable character #x0007" in str(err.value)
+
+
+BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{n}: &{n} [{', '.join([f'*{p}'] * 9)}]\n" for p, n in zip("abcdefgh", "bcdefghi", strict=True)
+)  # 9**9 = 387 million strings from nine lines
+
+
+def test_an_alias_bomb_stops_at_once_with_its_line() -> None:
+    import time
+
+    t0 = time.monotonic()
+    with pytest.raises(YamlLoadError, match="expands to more than 200000 values") as caught:
+        load_yaml(BOMB, source="bomb.yaml")
+    assert time.monotonic() - t0 < 30  # it used to run until killed (2.6 GB after 25 s)
+    assert caught.value.kind is Problem.TOO_LARGE
+    assert caught.value.line is not None
+
+
+@pytest.mark.parametrize("loader", ["campaign", "rules"])
+def test_campaign_and_rule_files_refuse_an_alias_bomb(tmp_path, loader: str) -> None:
+    from harness.campaign import load_campaign
+    from harness.errors import CampaignError, RuleFileError
+    from harness.rules import load_rules
+
+    path = tmp_path / "bomb.yaml"
+    path.write_text("schema: 1\n" + BOMB)
+    load, error = {
+        "campaign": (load_campaign, CampaignError),
+        "rules": (load_rules, RuleFileError),
+    }[loader]
+    with pytest.raises(error, match=r"bomb\.yaml:\d+.*expands to more than 200000 values"):
+        load(path)

@@ -100,7 +100,8 @@ def _handle(args: argparse.Namespace) -> int:
     else:
         chosen = [e for e in entries if args.line is None or e.line == args.line]
         if not chosen:
-            raise VerificationError(f"{args.ledger}: no valid verdict on line {args.line}")
+            where = "in it" if args.line is None else f"on line {args.line}"
+            raise VerificationError(f"{args.ledger}: no valid verdict {where}")
         _show(chosen[-1], folders.get(chosen[-1].payload_sha256), out)
     if args.ledger_command == "show":
         for number, why in invalid:

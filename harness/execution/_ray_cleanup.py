@@ -2,7 +2,7 @@
 
 A local Ray instance started by ``rover-harness run`` lives as long as its driver. When the
 driver is SIGKILLed, the GCS and raylet go with it, but Ray's dashboard agent and runtime-env
-agent are re-parented to init and stay alive (reproduced with Ray 2.x). So the driver records
+agent are re-parented to init and stay alive (reproduced with Ray 2.61). So the driver records
 the processes of the instance it started, with their start times, in
 ``$XDG_STATE_HOME/rover-harness/ray/<driver pid>.json`` (default ``~/.local/state/...``),
 and removes the record when it shuts Ray down. The next local start (:func:`cleanup_stale_ray`,

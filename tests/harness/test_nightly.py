@@ -163,6 +163,8 @@ def test_dry_run_runs_nothing_and_force_certifies_again(
     assert main(night.argv("--force")) == 1
     out = capsys.readouterr().out
     assert "--force (ledger line 1 holds NOT_CERTIFIED)" in out
+    stamped = [p.name for p in (night.root / "runs").glob("a_pre-*-*-20*Z")]
+    assert len(stamped) == 1, stamped  # beside the earlier run, which is kept
     assert [Path(e.policy).name for e in night.entries()][2:] == ["a_pre.zip", "d_new.zip"]
 
 

@@ -150,6 +150,21 @@ def _describe(vs: VerifiedStatement) -> list[str]:
     return lines
 
 
+def _policy_reasons(report: RunVerification, policy: Path | None) -> list[str]:
+    """With ``--policy``, the file's sha256 must be a subject (also for a lone verdict)."""
+    from harness.verdict import file_sha256
+
+    if policy is None or report.statement is None:
+        return []
+    try:
+        digest = file_sha256(policy)
+    except OSError as err:
+        raise VerificationError(f"{policy}: cannot read the policy: {err.strerror}") from err
+    if all(s.sha256 != digest for s in report.statement.subjects):
+        return [f"{policy}: sha256 {digest} is not the verdict's subject"]
+    return []
+
+
 def _requirements(args: argparse.Namespace, vs: VerifiedStatement) -> list[str]:
     unmet = []
     if args.require_outcome is not None and vs.outcome.value != args.require_outcome:
@@ -193,8 +208,8 @@ def _handle(args: argparse.Namespace) -> int:
         if args.replay:
             raise VerificationError(f"--replay needs the run directory; {target} is a lone verdict")
         report = verify_verdict(target, public_key)
-        what = "signature and statement only: no archive next to the verdict"
-        return _report(target, report, [], args, what)
+        what = "signature, schema and consistency only: no archive beside the verdict"
+        return _report(target, report, _policy_reasons(report, args.policy), args, what)
     report = verify_run_dir(run_dir, public_key, reevaluate=reevaluate_run, policy_path=args.policy)
     extra: list[str] = []
     vs = report.statement

@@ -29,8 +29,8 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory, keys) -> Path:
     return out
 
 
-def verify(target: Path, key: Path) -> int:
-    return main(["verify", str(target), "--key", str(key)])
+def verify(target: Path, key: Path, *extra: str) -> int:
+    return main(["verify", str(target), "--key", str(key), *extra])
 
 
 def test_a_run_and_its_verdict_verify(run_dir: Path, keys, capsys) -> None:
@@ -43,7 +43,11 @@ def test_a_verdict_alone_verifies_its_signature(run_dir: Path, keys, tmp_path: P
     alone = tmp_path / "verdict.json"
     shutil.copy(run_dir / "verdict.json", alone)
     assert verify(alone, keys.public_path) == 0
-    assert "signature and statement only" in capsys.readouterr().out
+    assert "signature, schema and consistency only" in capsys.readouterr().out
+    other = tmp_path / "other.pt"
+    other.write_bytes(b"another policy")
+    assert verify(alone, keys.public_path, "--policy", str(other)) == 1
+    assert "is not the verdict's subject" in capsys.readouterr().out
 
 
 def test_another_key_fails(run_dir: Path, tmp_path: Path, capsys) -> None:

@@ -7,6 +7,7 @@ and becomes a frozen :class:`Campaign`; :meth:`Campaign.plan` expands it into th
 from harness.campaign._load import format_key_path, load_campaign, parse_campaign
 from harness.campaign._sampling import (
     Choice,
+    Design,
     Distribution,
     Grid,
     ParamValue,
@@ -35,6 +36,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "Campaign",
     "Choice",
+    "Design",
     "Distribution",
     "Execution",
     "Grid",

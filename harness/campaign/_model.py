@@ -16,6 +16,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validat
 from harness.campaign._sampling import (
     MAX_ROLLOUTS,
     Choice,
+    Design,
     Distribution,
     Grid,
     ParamValue,
@@ -167,7 +168,12 @@ class SamplingModel(BaseModel):
     """How many rollouts, from which root seed, and which scenario parameters vary."""
 
     model_config = _CONFIG
-    rollouts: int = Field(ge=1, le=MAX_ROLLOUTS, description="Number of rollouts to plan.")
+    rollouts: int = Field(
+        ge=1, le=MAX_ROLLOUTS, description="Rollouts to plan (the maximum, when sequential)."
+    )
+    design: Literal["fixed", "sequential"] = Field(
+        "fixed", description="fixed: run every rollout; sequential: stop once settled."
+    )
     seed: int = Field(ge=0, description="Root of every rollout seed (numpy SeedSequence).")
     strategy: Literal["random", "sobol", "grid"] = Field("random", description="Sampler.")
     vary: dict[str, DistributionModel] = Field(
@@ -287,6 +293,7 @@ def to_campaign(
         seed=s.seed,
         strategy=Strategy(s.strategy),
         vary={k: s.vary[k].to_distribution() for k in sorted(s.vary)},
+        design=Design(s.design),
     )
     ex = model.execution
     return Campaign(

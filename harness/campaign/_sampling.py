@@ -30,6 +30,7 @@ import numpy as np
 __all__ = [
     "SOBOL_SPAWN_KEY",
     "Choice",
+    "Design",
     "Distribution",
     "Grid",
     "ParamValue",
@@ -58,6 +59,17 @@ class Strategy(Enum):
     RANDOM = "random"
     SOBOL = "sobol"
     GRID = "grid"
+
+
+class Design(Enum):
+    """How many of the planned rollouts the decision uses (``docs/sequential.md``).
+
+    ``FIXED`` runs all ``rollouts``; ``SEQUENTIAL`` decides after every rollout in plan order
+    and stops once every requirement is settled, ``rollouts`` being the maximum.
+    """
+
+    FIXED = "fixed"
+    SEQUENTIAL = "sequential"
 
 
 @dataclass(frozen=True)
@@ -132,6 +144,7 @@ class Sampling:
     seed: int
     strategy: Strategy
     vary: Mapping[str, Distribution]
+    design: Design = Design.FIXED
 
     @property
     def grid_cells(self) -> int:
@@ -139,12 +152,15 @@ class Sampling:
         return math.prod(len(d.values) for d in self.vary.values() if isinstance(d, Grid))
 
     def to_json(self) -> dict[str, object]:
-        return {
+        doc: dict[str, object] = {
             "rollouts": self.rollouts,
             "seed": self.seed,
             "strategy": self.strategy.value,
             "vary": {name: self.vary[name].to_json() for name in sorted(self.vary)},
         }
+        if self.design is not Design.FIXED:  # the default is left out: digests stay as they were
+            doc["design"] = self.design.value
+        return doc
 
 
 @dataclass(frozen=True)

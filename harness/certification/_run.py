@@ -12,8 +12,9 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
+from harness.certification._sequential import SequentialState, check_can_pass
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
@@ -235,6 +236,7 @@ def run_campaign(
     t0 = time.perf_counter()
     ruleset = load_rules(campaign.specs.file).with_weights(dict(campaign.specs.weights))
     campaign.check_against(ruleset)
+    check_can_pass(campaign)
     _check_scenario(campaign)
     config = worker_config(campaign)
     policy_sha256 = _check_policy(campaign, config)
@@ -244,7 +246,10 @@ def run_campaign(
     sink = _Sink(run, verifier, progress)
     if resume:
         sink.load_archived(tasks)
+    seq = SequentialState.of(campaign, verifier, sink)
     todo = tuple(t for t in tasks if t.index not in sink.records)
+    if seq is not None and seq.stop.is_set():
+        todo = ()  # a resumed sequential run that was already settled
     units = cut_units(todo, config.batch)
     run.log(
         f"{'resume' if resume else 'start'}: campaign {campaign.name} digest {campaign.digest}; "
@@ -259,16 +264,24 @@ def run_campaign(
             units,
             retries=campaign.execution.retries,
             timeout_s=campaign.execution.rollout_timeout_s,
-            on_result=sink.on_result,
+            on_result=sink.on_result if seq is None else seq.on_result,
             log=run.log,
+            **({} if seq is None else {"stop": seq.stop}),
         )
     finally:
         if progress is not None:
             progress.stop()
+    design = None
+    if seq is not None:
+        seq.trim(run, sink.records, sink.failed)
+        design = seq.record(sink.failed)
+        tasks = tasks[: seq.stopping_time] if seq.stop.is_set() else tasks
     missing = [t.index for t in tasks if t.index not in sink.records and t.index not in sink.failed]
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
-    return _finish(campaign, ruleset, run, verifier, sink.records, sink.failed, key, len(todo), t0)
+    return _finish(
+        campaign, ruleset, run, verifier, sink.records, sink.failed, key, len(todo), t0, design
+    )
 
 
 def _finish(
@@ -281,6 +294,7 @@ def _finish(
     key: Path | None,
     ran: int,
     t0: float,
+    design: dict[str, Any] | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -304,6 +318,7 @@ def _finish(
         records=records,
         incomplete=incomplete,
         key=key,
+        design=design,
     )
     planned = len(records) + len(incomplete)
     run.write_status(

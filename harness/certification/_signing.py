@@ -104,8 +104,13 @@ def sign_run(
     records: Mapping[int, TraceRecord],
     incomplete: Sequence[RolloutResult],
     key: Path | None,
+    design: Mapping[str, Any] | None = None,
 ) -> Signed:
-    """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``."""
+    """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
+
+    ``design`` is a sequential run's record (``certification._sequential``): the requirements
+    are then decided from it, and it goes into the verdict.
+    """
     from harness.verdict import (
         IncompleteRollout,
         build_statement,
@@ -115,7 +120,14 @@ def sign_run(
     )
     from harness.verdict import TraceRecord as StatementTrace
 
-    results, outcome = decide(campaign.requirements, counts, incomplete=len(incomplete))
+    if design is None:
+        results, outcome = decide(campaign.requirements, counts, incomplete=len(incomplete))
+    else:
+        from harness.verdict._sequential import decide_sequential
+
+        results, outcome = decide_sequential(
+            campaign.requirements, counts, design, incomplete=len(incomplete)
+        )
     metrics_path = run.path / RunDir.METRICS
     atomic_write_json(metrics_path, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
@@ -130,6 +142,7 @@ def sign_run(
         traces=[StatementTrace(r.index, r.trace_id, r.sha256) for r in ordered],
         incomplete=[IncompleteRollout(r.index, r.seed, incomplete_reason(r)) for r in incomplete],
         rules_bytes=(run.path / RunDir.RULES).read_bytes(),
+        design=design,
     )
     verdict = write_verdict(run.path / RunDir.VERDICT, sign_statement(statement, private_key))
     return Signed(outcome, tuple(results), verdict, new_key)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
@@ -36,7 +37,10 @@ class Executor(Protocol):
         timeout_s: float | None,
         on_result: ResultSink,
         log: LogSink,
-    ) -> None: ...
+        stop: threading.Event | None = None,
+    ) -> None:
+        """Run ``units``; once ``stop`` is set, start no new rollout and return soon."""
+        ...
 
 
 def give_up(
@@ -83,11 +87,14 @@ class InProcessExecutor:
         timeout_s: float | None,
         on_result: ResultSink,
         log: LogSink,
+        stop: threading.Event | None = None,
     ) -> None:
         del timeout_s
         runner: RolloutRunner | None = None
         try:
             for unit in units:
+                if stop is not None and stop.is_set():
+                    return
                 attempt, rest = 1, unit
                 while rest.tasks:
                     delivered: set[int] = set()
@@ -97,6 +104,8 @@ class InProcessExecutor:
                         for result in runner.run_iter(rest, attempt=attempt):
                             delivered.add(result.index)
                             on_result(result)
+                            if stop is not None and stop.is_set():
+                                return
                     except HarnessError:
                         raise
                     except Exception as err:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import re
+import threading
 import time
 from collections import deque
 from collections.abc import Iterator, Sequence
@@ -135,17 +136,22 @@ class RayExecutor:
         timeout_s: float | None,
         on_result: ResultSink,
         log: LogSink,
+        stop: threading.Event | None = None,
     ) -> None:
         ray = require("ray", "ray", "the Ray executor")
         started = self._connect(ray, log)
         try:
-            _Scheduler(ray, self, config, units, retries, timeout_s, on_result, log).run()
+            scheduler = _Scheduler(ray, self, config, units, retries, timeout_s, on_result, log)
+            scheduler.stop = stop  # set by a sequential run once settled: the actors are killed
+            scheduler.run()
         finally:
             if started:
                 ray.shutdown()
 
 
 class _Scheduler:
+    stop: threading.Event | None = None
+
     def __init__(
         self,
         ray: Any,
@@ -208,6 +214,9 @@ class _Scheduler:
             self._spawn(slot)
         try:
             while self.queue or any(s.unit is not None for s in self.slots):
+                if self.stop is not None and self.stop.is_set():
+                    self.log("stop requested: the workers are stopped")
+                    break
                 self._dispatch()
                 self._wait_once()
                 self._check_start()

@@ -88,6 +88,16 @@ class StreamingVerifier:
         self._sat += sat
         return result
 
+    def satisfied_row(self, index: int) -> np.ndarray:
+        """Which rules rollout ``index`` satisfied (it must have been added)."""
+        return self._rows[index][2]
+
+    def drop(self, index: int) -> None:
+        """Forget rollout ``index`` (a sequential run stopped before it; see certification)."""
+        row = self._rows.pop(index, None)
+        if row is not None:
+            self._sat -= row[2]
+
     def progress(self) -> tuple[RuleProgress, ...]:
         """Running satisfaction per rule, in rule-file order."""
         n = len(self._rows)

@@ -241,6 +241,7 @@ def build_statement(
     weights: Mapping[str, float] | None = None,
     environment: Environment | None = None,
     issued_at: str | None = None,
+    design: Mapping[str, Any] | None = None,
 ) -> Statement:
     """Assemble the certification statement for a finished campaign.
 
@@ -256,6 +257,7 @@ def build_statement(
         weights: effective rule weights; by default the campaign's ``specs.weights``.
         environment: by default :func:`collect_environment`.
         issued_at: an ISO 8601 time to record; omitted by default (verdicts stay reproducible).
+        design: a sequential design's record (``docs/sequential.md``); omitted for fixed N.
     """
     check_sha256(metrics_sha256, "metrics_sha256")
     for t in traces:
@@ -321,6 +323,8 @@ def build_statement(
     }
     if issued_at is not None:
         predicate["issued_at"] = issued_at
+    if design is not None:
+        predicate["design"] = dict(design)
     try:
         canonical_json(predicate)  # fail here, not at signing, on NaN/inf or non-JSON values
     except (TypeError, ValueError) as err:

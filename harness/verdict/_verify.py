@@ -27,6 +27,7 @@ from harness.verdict._decide import (
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, verify_payload
 from harness.verdict._files import file_sha256
 from harness.verdict._keys import load_public_key
+from harness.verdict._sequential import check_design_record, decide_sequential, is_sequential
 from harness.verdict._statement import (
     PREDICATE_TYPE,
     PREDICATE_VERSION,
@@ -292,10 +293,16 @@ def _consistency(vs: VerifiedStatement) -> list[str]:
     if [(r.rule, r.threshold, r.confidence) for r in vs.requirements] != wanted:
         reasons.append("requirements differ from the campaign's requirements")
     reqs = [Requirement(r.rule, r.threshold, r.confidence) for r in vs.requirements]
+    counts = {r.rule: (r.k, r.n) for r in vs.requirements}
     try:
-        results, outcome = decide(
-            reqs, {r.rule: (r.k, r.n) for r in vs.requirements}, incomplete=len(vs.incomplete)
-        )
+        if is_sequential(vs.predicate):
+            planned = int(vs.predicate.get("sampling", {}).get("rollouts", -1))
+            reasons += check_design_record(reqs, vs.predicate["design"], planned)
+            results, outcome = decide_sequential(
+                reqs, counts, vs.predicate["design"], incomplete=len(vs.incomplete)
+            )
+        else:
+            results, outcome = decide(reqs, counts, incomplete=len(vs.incomplete))
     except VerificationError as err:
         return [*reasons, f"requirements cannot be re-decided: {err}"]
     for got, want in zip(vs.requirements, results, strict=True):

@@ -1,0 +1,231 @@
+"""Sequential campaigns: decide in plan order after every rollout, stop the workers once settled.
+
+Results arrive in any order; the decision only ever sees the **plan-order prefix** of rollouts
+whose fate is known (a trace, or a final failure), so a fast failure is never seen before a
+slow pass that precedes it in the plan. When the joint walk (``harness.stats.JointWalk``) says
+the outcome is settled after rollout τ, the executor is told to stop; rollouts past τ that
+finished anyway are kept out of the decision and out of ``traces/`` (moved to ``after_stop/``,
+listed in ``run.log``), so the verdict and its archive describe exactly the first τ rollouts.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from harness.campaign import Design
+from harness.errors import CampaignError
+from harness.stats import (
+    METHOD,
+    JointWalk,
+    SequentialDesign,
+    anytime_lower_bound,
+    zero_failure_n,
+)
+
+if TYPE_CHECKING:
+    from harness.campaign import Campaign, Requirement
+    from harness.execution._archive import RunDir, TraceRecord
+    from harness.execution._types import RolloutResult
+    from harness.execution._verifier import StreamingVerifier
+
+__all__ = [
+    "AFTER_STOP",
+    "PRIOR",
+    "SequentialState",
+    "check_can_pass",
+    "designs_of",
+    "walk_matrix",
+]
+
+#: Where rollouts that finished after the stopping time go (out of ``traces/``).
+AFTER_STOP = "after_stop"
+#: The Beta prior of both e-processes (uniform; ``docs/sequential.md`` says why).
+PRIOR = (1.0, 1.0)
+
+
+def designs_of(campaign: Campaign) -> tuple[SequentialDesign, ...]:
+    """One sequential design per requirement, with the campaign's maximum N."""
+    return tuple(
+        SequentialDesign(r.min_satisfaction, r.confidence, campaign.sampling.rollouts, *PRIOR)
+        for r in campaign.requirements
+    )
+
+
+def check_can_pass(campaign: Campaign) -> None:
+    """Refuse a campaign that can never pass, naming the N it needs (before anything runs).
+
+    Raises:
+        CampaignError: a requirement cannot be met even if every planned rollout passes.
+    """
+    n = campaign.sampling.rollouts
+    line = campaign.locations.get("sampling.rollouts")
+    where = f"{campaign.source}:{line}" if line else str(campaign.source)
+    for i, req in enumerate(campaign.requirements):
+        if req.min_satisfaction <= 0.0:
+            continue  # always met
+        if req.min_satisfaction >= 1.0:
+            raise CampaignError(
+                f"{where}: requirements[{i}] ({req.rule}): min_satisfaction 1.0 can never be "
+                "demonstrated from a finite sample; use a rate below 1"
+            )
+        if campaign.sampling.design is Design.SEQUENTIAL:
+            first = SequentialDesign(req.min_satisfaction, req.confidence, n, *PRIOR).first_pass
+            need = first or _sequential_first_pass(req)
+        else:
+            first = None
+            need = zero_failure_n(req.min_satisfaction, req.confidence)
+        if (campaign.sampling.design is Design.SEQUENTIAL and first is None) or n < need:
+            raise CampaignError(
+                f"{where}: sampling.rollouts: {n} rollouts can never pass requirements[{i}] "
+                f"({req.rule}: {req.min_satisfaction} at {req.confidence:.0%}): even with every "
+                f"rollout passing the {campaign.sampling.design.value} design needs {need}; "
+                f"`rover-harness plan {campaign.source}` sizes it"
+            )
+
+
+def _sequential_first_pass(req: Requirement) -> int:
+    start = zero_failure_n(req.min_satisfaction, req.confidence)
+    design = SequentialDesign(req.min_satisfaction, req.confidence, 64 * start, *PRIOR)
+    first = design.first_pass
+    assert first is not None  # the all-pass e-process grows without bound
+    return first
+
+
+def walk_matrix(
+    designs: Sequence[SequentialDesign],
+    rows: Sequence[Sequence[bool | None]],
+) -> JointWalk:
+    """Walk plan-order outcome rows (``None``: incomplete) until the outcome is settled."""
+    walk = JointWalk(designs)
+    for row in rows:
+        if walk.push(row):
+            break
+    return walk
+
+
+class SequentialState:
+    """The driver's side of a sequential run: the plan-order frontier and the stop signal."""
+
+    def __init__(self, campaign: Campaign, verifier: StreamingVerifier) -> None:
+        self.campaign = campaign
+        self.verifier = verifier
+        self.walk = JointWalk(designs_of(campaign))
+        self.rule_columns = [verifier.rule_ids.index(r.rule) for r in campaign.requirements]
+        self.frontier = 0  # plan indices below it are in the walk
+        self.stop = threading.Event()
+        self.sink: Any = None
+
+    @classmethod
+    def of(
+        cls, campaign: Campaign, verifier: StreamingVerifier, sink: Any
+    ) -> SequentialState | None:
+        """The state of a sequential campaign (``None`` for a fixed one), fed by ``sink``."""
+        if campaign.sampling.design is not Design.SEQUENTIAL:
+            return None
+        state = cls(campaign, verifier)
+        state.sink = sink
+        state.advance(sink.records, sink.failed)  # what a resumed run already holds
+        return state
+
+    def on_result(self, result: RolloutResult) -> None:
+        """The executor's sink: archive and verify as usual, then move the frontier."""
+        self.sink.on_result(result)
+        self.advance(self.sink.records, self.sink.failed)
+
+    def advance(self, records: Mapping[int, object], failed: Mapping[int, object]) -> None:
+        """Push every newly contiguous plan index into the walk; set ``stop`` once settled."""
+        planned = self.campaign.sampling.rollouts
+        while not self.walk.stopped and self.frontier < planned:
+            i = self.frontier
+            if i in records:
+                sat = self.verifier.satisfied_row(i)
+                row: list[bool | None] = [bool(sat[j]) for j in self.rule_columns]
+            elif i in failed:
+                row = [None] * len(self.rule_columns)
+            else:
+                return
+            self.frontier += 1
+            if self.walk.push(row):
+                self.stop.set()
+
+    @property
+    def stopping_time(self) -> int:
+        return self.walk.n
+
+    def trim(
+        self,
+        run: RunDir,
+        records: dict[int, TraceRecord],
+        failed: dict[int, RolloutResult],
+    ) -> None:
+        """Keep the first τ rollouts only: move later traces to ``after_stop/``, log them."""
+        tau = self.stopping_time
+        late = sorted(i for i in records if i >= tau)
+        for i in late:
+            record = records.pop(i)
+            source = run.path / record.file
+            target = run.path / AFTER_STOP / Path(record.file).name
+            target.parent.mkdir(exist_ok=True)
+            source.replace(target)
+            self.verifier.drop(i)
+        for i in sorted(i for i in failed if i >= tau):
+            del failed[i]
+        if late:
+            run.log(
+                f"sequential: stopped after rollout {tau}; {len(late)} rollouts that finished "
+                f"later are not part of the decision (moved to {AFTER_STOP}/): {late}"
+            )
+
+    def record(self, failed: Mapping[int, object]) -> dict[str, Any]:
+        """The ``design`` block of the verdict: method, boundary, stopping time and reason."""
+        return design_record(self.campaign, self.walk, min(failed, default=None))
+
+
+def design_record(
+    campaign: Campaign, walk: JointWalk, first_incomplete: int | None
+) -> dict[str, Any]:
+    """What a verdict records about a sequential design and where it stopped.
+
+    ``first_incomplete`` is the plan index of the first rollout before τ that did not complete.
+    """
+    reqs = []
+    for req, w in zip(campaign.requirements, walk.walks, strict=True):
+        up, down = w.log_e()
+        reqs.append(
+            {
+                "rule": req.rule,
+                "decision": w.settled.value,
+                "settled_at": w.settled_n if w.settled.value != "continue" else None,
+                "passes_at_settlement": w.settled_k if w.settled.value != "continue" else None,
+                "passes_or_incomplete_at_settlement": (
+                    w.settled_k_fail if w.settled.value != "continue" else None
+                ),
+                "log_e_certify": _finite(up),
+                "log_e_fail": _finite(down),
+                "log_boundary": -math.log(1.0 - req.confidence),
+                "anytime_lower_bound": anytime_lower_bound(w.k_certify, w.n, req.confidence, PRIOR),
+            }
+        )
+    return {
+        "kind": Design.SEQUENTIAL.value,
+        "method": METHOD,
+        "prior": {"a": PRIOR[0], "b": PRIOR[1]},
+        "max_rollouts": campaign.sampling.rollouts,
+        "stopping_time": walk.n,
+        "first_incomplete": first_incomplete,
+        "stop_reason": walk.reason,
+        "combination": (
+            "intersection: CERTIFIED only when every requirement reaches its certify boundary; "
+            "each requirement's false-pass probability is at most 1 - its confidence under any "
+            "stopping, so the campaign's is at most the largest of them"
+        ),
+        "requirements": reqs,
+    }
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None

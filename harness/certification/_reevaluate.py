@@ -117,6 +117,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         statement: the verified statement (``harness.verdict.VerifiedStatement``).
     """
     from harness.campaign import Requirement
+    from harness.certification._sequential import rewalk
     from harness.certification._signing import (
         confidence_of_requirements,
         counts_of,
@@ -127,6 +128,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     from harness.rules import load_rules
     from harness.traces import read_parquet
     from harness.verdict import decide, trace_path
+    from harness.verdict._sequential import decide_sequential, is_sequential
 
     predicate = statement.predicate
     reasons: list[str] = []
@@ -170,7 +172,13 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     for diff in _differences(recomputed, dict(statement.metrics)):
         reasons.append(f"metrics differ at {diff}")
     counts = counts_of(matrix)
-    results, outcome = decide(requirements, counts, incomplete=len(statement.incomplete))
+    if is_sequential(predicate):
+        reasons += rewalk(requirements, predicate, matrix, statement)
+        results, outcome = decide_sequential(
+            requirements, counts, predicate["design"], incomplete=len(statement.incomplete)
+        )
+    else:
+        results, outcome = decide(requirements, counts, incomplete=len(statement.incomplete))
     for got, recorded in zip(results, statement.requirements, strict=True):
         if (got.k, got.n) != (recorded.k, recorded.n):
             reasons.append(

@@ -280,7 +280,16 @@ def run_campaign(
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
     return _finish(
-        campaign, ruleset, run, verifier, sink.records, sink.failed, key, len(todo), t0, design
+        campaign,
+        ruleset,
+        run,
+        verifier,
+        sink.records,
+        sink.failed,
+        key,
+        len(todo) if seq is None else seq.delivered,
+        t0,
+        design,
     )
 
 

@@ -31,6 +31,8 @@ if TYPE_CHECKING:
     from harness.execution._archive import RunDir, TraceRecord
     from harness.execution._types import RolloutResult
     from harness.execution._verifier import StreamingVerifier
+    from harness.metrics import RobustnessMatrix
+    from harness.verdict import VerifiedStatement
 
 __all__ = [
     "AFTER_STOP",
@@ -118,6 +120,7 @@ class SequentialState:
         self.frontier = 0  # plan indices below it are in the walk
         self.stop = threading.Event()
         self.sink: Any = None
+        self.delivered = 0  # results the executor handed over in this invocation
 
     @classmethod
     def of(
@@ -133,6 +136,7 @@ class SequentialState:
 
     def on_result(self, result: RolloutResult) -> None:
         """The executor's sink: archive and verify as usual, then move the frontier."""
+        self.delivered += 1
         self.sink.on_result(result)
         self.advance(self.sink.records, self.sink.failed)
 
@@ -182,18 +186,26 @@ class SequentialState:
 
     def record(self, failed: Mapping[int, object]) -> dict[str, Any]:
         """The ``design`` block of the verdict: method, boundary, stopping time and reason."""
-        return design_record(self.campaign, self.walk, min(failed, default=None))
+        return design_record(
+            self.campaign.requirements,
+            self.campaign.sampling.rollouts,
+            self.walk,
+            min(failed, default=None),
+        )
 
 
 def design_record(
-    campaign: Campaign, walk: JointWalk, first_incomplete: int | None
+    requirements: Sequence[Requirement],
+    max_rollouts: int,
+    walk: JointWalk,
+    first_incomplete: int | None,
 ) -> dict[str, Any]:
     """What a verdict records about a sequential design and where it stopped.
 
     ``first_incomplete`` is the plan index of the first rollout before τ that did not complete.
     """
     reqs = []
-    for req, w in zip(campaign.requirements, walk.walks, strict=True):
+    for req, w in zip(requirements, walk.walks, strict=True):
         up, down = w.log_e()
         reqs.append(
             {
@@ -214,7 +226,7 @@ def design_record(
         "kind": Design.SEQUENTIAL.value,
         "method": METHOD,
         "prior": {"a": PRIOR[0], "b": PRIOR[1]},
-        "max_rollouts": campaign.sampling.rollouts,
+        "max_rollouts": max_rollouts,
         "stopping_time": walk.n,
         "first_incomplete": first_incomplete,
         "stop_reason": walk.reason,
@@ -229,3 +241,52 @@ def design_record(
 
 def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
+
+
+def rewalk(
+    requirements: Sequence[Requirement],
+    predicate: Mapping[str, Any],
+    matrix: RobustnessMatrix,
+    statement: VerifiedStatement,
+) -> list[str]:
+    """Walk the archived traces again in plan order; where the recorded design disagrees."""
+    record = predicate["design"]
+    planned = int(predicate["sampling"]["rollouts"])
+    designs = tuple(
+        SequentialDesign(r.min_satisfaction, r.confidence, planned, *PRIOR) for r in requirements
+    )
+    columns = [matrix.rule_ids.index(r.rule) for r in requirements]
+    by_index = {t.index: i for i, t in enumerate(sorted(statement.traces, key=lambda t: t.index))}
+    gaps = {r.index for r in statement.incomplete}
+    tau = len(by_index) + len(gaps)
+    rows: list[list[bool | None]] = []
+    for index in range(tau):
+        if index in by_index:
+            rows.append([bool(matrix.satisfied[by_index[index], j]) for j in columns])
+        elif index in gaps:
+            rows.append([None] * len(columns))
+        else:
+            return [
+                f"design: rollout {index} before the stopping time is neither archived nor listed"
+            ]
+    walk = walk_matrix(designs, rows)
+    again = design_record(requirements, planned, walk, min(gaps, default=None))
+    reasons = []
+    if walk.n != tau:
+        reasons.append(
+            f"design: the archive settles the outcome after {walk.n} rollouts, but the run "
+            f"stopped after {tau}"
+        )
+    for got, want in zip(again["requirements"], record.get("requirements", []), strict=False):
+        for key in ("decision", "settled_at", "passes_at_settlement"):
+            if got[key] != want.get(key):
+                reasons.append(
+                    f"design: requirement {got['rule']!r}: the archive gives {key} "
+                    f"{got[key]!r}, the verdict records {want.get(key)!r}"
+                )
+    if again["stopping_time"] != record.get("stopping_time"):
+        reasons.append(
+            f"design: stopping time {again['stopping_time']} from the archive, "
+            f"{record.get('stopping_time')!r} in the verdict"
+        )
+    return reasons

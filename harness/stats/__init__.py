@@ -25,6 +25,7 @@ from harness.stats._sequential import (
     Settled,
     anytime_lower_bound,
     sequential_n,
+    simulate_joint,
 )
 
 __all__ = [
@@ -42,5 +43,6 @@ __all__ = [
     "fixed_n",
     "fixed_power",
     "sequential_n",
+    "simulate_joint",
     "zero_failure_n",
 ]

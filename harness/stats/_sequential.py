@@ -44,6 +44,7 @@ __all__ = [
     "Settled",
     "anytime_lower_bound",
     "sequential_n",
+    "simulate_joint",
 ]
 
 #: The method's name as a verdict records it.
@@ -251,13 +252,22 @@ class SequentialDesign:
         rows, cols = outcomes.shape
         if cols != self.max_rollouts:
             raise ValueError(f"expected {self.max_rollouts} columns, found {cols}")
-        k = np.cumsum(outcomes, axis=1, dtype=np.int64)
-        n = np.arange(1, cols + 1)[None, :]
-        codes = self.table[n, k]
-        stopped = codes != 0
-        first = np.argmax(stopped, axis=1)  # the last column is always a stop
-        return first + 1, codes[np.arange(rows), first]
+        table = self.table
+        n = np.arange(1, cols + 1, dtype=np.int32)[None, :]
+        times = np.empty(rows, dtype=np.int64)
+        codes = np.empty(rows, dtype=np.int8)
+        for lo in range(0, rows, _CHUNK):
+            block = outcomes[lo : lo + _CHUNK]
+            k = np.cumsum(block, axis=1, dtype=np.int32)
+            stopped = table[n, k]
+            first = np.argmax(stopped != 0, axis=1)  # the last column is always a stop
+            times[lo : lo + len(block)] = first + 1
+            codes[lo : lo + len(block)] = stopped[np.arange(len(block)), first]
+        return times, codes
 
+
+#: Simulated campaigns handled at once (bounds the memory of :meth:`SequentialDesign.simulate`).
+_CHUNK = 8192
 
 _CODES = {
     Decision.CONTINUE: 0,
@@ -422,3 +432,24 @@ class JointWalk:
         if self.stopped:
             return "every requirement reached the certify boundary"
         return "the rollouts ran out before the outcome was settled"
+
+
+def simulate_joint(
+    designs: Sequence[SequentialDesign], outcomes: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stopping time and CERTIFIED flag of simulated campaigns with several requirements.
+
+    ``outcomes[j]`` is a (campaigns, N) boolean array for requirement ``j``. The campaign is
+    certified exactly when every requirement, walked alone, reaches its certify boundary (no
+    requirement failing, the joint walk never stops before); it stops at the first failure,
+    or at the last requirement to pass.
+    """
+    times, codes = zip(
+        *(d.simulate(o) for d, o in zip(designs, outcomes, strict=True)), strict=True
+    )
+    t = np.stack(times)
+    passed = np.stack(codes) == PASS_CODE
+    certified = passed.all(axis=0)
+    fail_time = np.where(passed, np.iinfo(np.int64).max, t).min(axis=0)
+    stop = np.where(certified, t.max(axis=0), fail_time)
+    return stop, certified

@@ -1,0 +1,128 @@
+"""The sequential design: false-CERTIFIED ≤ α on 100,000+ simulated campaigns, exact OC, walks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import beta
+
+from harness.stats import (
+    Decision,
+    JointWalk,
+    RequirementWalk,
+    SequentialDesign,
+    anytime_lower_bound,
+    fixed_n,
+    sequential_n,
+    simulate_joint,
+)
+
+CAMPAIGNS = 100_000
+
+
+def upper_99(hits: int, n: int) -> float:
+    """One-sided 99 % Clopper–Pearson upper bound of a simulated rate."""
+    return 1.0 if hits == n else float(beta.ppf(0.99, hits + 1, n - hits))
+
+
+@pytest.mark.parametrize(("theta", "max_n"), [(0.5, 300), (0.9, 400)])
+def test_false_certified_at_the_threshold_stays_below_alpha(theta: float, max_n: int) -> None:
+    design = SequentialDesign(theta, 0.95, max_n)
+    rng = np.random.default_rng(2026)
+    outcomes = rng.random((CAMPAIGNS, max_n)) < theta  # true rate exactly θ: H0 holds
+    _, codes = design.simulate(outcomes)
+    hits = int((codes == 1).sum())
+    assert upper_99(hits, CAMPAIGNS) <= 0.05
+    # the simulation and the exact dynamic programme agree (99.9 % band of the simulation)
+    exact = design.operating_point(theta).p_certify
+    sd = np.sqrt(exact * (1 - exact) / CAMPAIGNS)
+    assert abs(hits / CAMPAIGNS - exact) < 3.3 * sd
+
+
+def test_the_intersection_of_two_requirements_keeps_the_level() -> None:
+    """One requirement at its threshold, one far above: CERTIFIED still at most α."""
+    rng = np.random.default_rng(7)
+    designs = (SequentialDesign(0.7, 0.95, 250), SequentialDesign(0.5, 0.9, 250))
+    outcomes = (rng.random((CAMPAIGNS, 250)) < 0.7, rng.random((CAMPAIGNS, 250)) < 0.95)
+    stop, certified = simulate_joint(designs, outcomes)
+    assert upper_99(int(certified.sum()), CAMPAIGNS) <= 0.05
+    assert (stop <= 250).all()
+    assert (stop >= 1).all()
+
+
+def test_peeking_after_every_rollout_cannot_raise_the_error() -> None:
+    """Optional stopping: certify at the first crossing of any of the 2,000 looks."""
+    design = SequentialDesign(0.8, 0.95, 2000)
+    exact = design.operating_point(0.8).p_certify
+    assert exact <= 0.05
+
+
+@pytest.mark.parametrize("rate", [0.1, 0.3, 0.7, 0.9])
+def test_clear_cases_take_at_most_half_the_fixed_n_of_the_same_power(rate: float) -> None:
+    theta, expected, power = 0.5, 0.6, 0.8
+    fixed = fixed_n(theta, 0.95, expected, power).n
+    plan = sequential_n(theta, 0.95, expected, power)
+    assert plan.at_expected.p_certify >= power
+    design = SequentialDesign(theta, 0.95, plan.max_rollouts)
+    assert design.operating_point(rate).mean_n <= fixed / 2
+
+
+def test_the_vectorised_simulation_settles_like_the_walk() -> None:
+    rng = np.random.default_rng(3)
+    design = SequentialDesign(0.6, 0.9, 80)
+    outcomes = rng.random((300, 80)) < 0.62
+    times, codes = design.simulate(outcomes)
+    for row, t, code in zip(outcomes, times, codes, strict=True):
+        settled = design.settle(list(row))
+        assert settled.n == t
+        walk = RequirementWalk(design)
+        for x in row[:t]:
+            walk.push(bool(x))
+        assert walk.settled is settled.decision
+        assert int(code) == list(Decision).index(settled.decision)
+
+
+def test_an_incomplete_rollout_counts_against_both_decisions() -> None:
+    design = SequentialDesign(0.5, 0.95, 100)
+    clean = design.settle([True] * 7)
+    assert clean.decision is Decision.PASS
+    walk = RequirementWalk(design)
+    for x in [True, None, True, True, True, True, True]:
+        walk.push(x)
+    assert walk.settled is Decision.CONTINUE  # the gap is a failure on the certify side
+    fail_walk = RequirementWalk(design)
+    outcomes = [False] * 7
+    assert design.settle(outcomes).decision is Decision.FAIL
+    for x in [False, None, False, False, False, False, False]:
+        fail_walk.push(x)
+    assert fail_walk.settled is Decision.CONTINUE  # ... and a pass on the fail side
+
+
+def test_the_joint_walk_stops_at_the_first_failure() -> None:
+    designs = (SequentialDesign(0.5, 0.95, 100), SequentialDesign(0.5, 0.95, 100))
+    walk = JointWalk(designs)
+    n = 0
+    while not walk.push([True, False]):
+        n += 1
+    assert walk.walks[1].settled is Decision.FAIL
+    assert walk.n == walk.walks[1].settled_n
+    assert "fail" in walk.reason
+
+
+def test_the_maximum_n_ends_an_undecided_requirement() -> None:
+    design = SequentialDesign(0.5, 0.95, 20)
+    settled = design.settle([True, False] * 10)
+    assert settled.decision in (Decision.FUTILE, Decision.EXHAUSTED)
+    assert settled.n <= 20
+
+
+def test_the_anytime_lower_bound_is_below_the_fixed_design_bound_and_certifies_consistently() -> (
+    None
+):
+    from harness.metrics import clopper_pearson_lower
+
+    for k, n in [(90, 100), (30, 40), (299, 299)]:
+        low = anytime_lower_bound(k, n, 0.95, (1.0, 1.0))
+        assert 0.0 < low < clopper_pearson_lower(k, n, 0.95)
+        design = SequentialDesign(low - 1e-6, 0.95, n)
+        assert design.log_e(k, n)[0] >= design.log_boundary

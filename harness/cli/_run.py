@@ -96,9 +96,17 @@ def _summary(result: Any, campaign: Any) -> None:
         f"(verifier busy {result.verifier_busy_s:.2f} s)",
         file=out,
     )
+    sequential = campaign.sampling.design.value == "sequential"
+    if sequential:
+        print(
+            f"sequential stopped after {result.planned} of {campaign.sampling.rollouts} "
+            "rollouts (anytime-valid bounds, docs/sequential.md)",
+            file=out,
+        )
+    bound = "anytime lower bound" if sequential else "lower bound"
     for req in result.requirements:
         print(
-            f"  {req.rule}: {req.k}/{req.n} satisfied, lower bound {req.lower_bound:.3f} at "
+            f"  {req.rule}: {req.k}/{req.n} satisfied, {bound} {req.lower_bound:.3f} at "
             f"{req.confidence:.0%} vs required {req.threshold:g}: {req.status.value}",
             file=out,
         )

@@ -13,6 +13,7 @@ Ray is imported only when a run starts (``harness.execution`` itself never impor
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import threading
@@ -126,6 +127,17 @@ class RayExecutor:
             where = f"the Ray cluster at {address}" if address else "a local Ray instance"
             raise ExecutionError(f"cannot start or join {where}: {err}") from err
         return True
+
+    @contextlib.contextmanager
+    def session(self, log: LogSink) -> Iterator[None]:
+        """Keep Ray up across several :meth:`run` calls (a search runs one per generation)."""
+        ray = require("ray", "ray", "the Ray executor")
+        started = self._connect(ray, log)
+        try:
+            yield
+        finally:
+            if started:
+                ray.shutdown()
 
     def run(
         self,

@@ -31,18 +31,26 @@ def run(campaign: Path, out: Path, key: Path, *extra: str) -> int:
 
 
 @pytest.mark.parametrize(
-    ("policy", "min_satisfaction", "status", "outcome"),
+    ("policy", "min_satisfaction", "status", "outcome", "extra"),
     [
-        ("seek_goal", 0.0, 0, "CERTIFIED"),
-        ("turn_left", 1.0, 1, "NOT_CERTIFIED"),
-        ("bad_action", 0.0, 3, "INCONCLUSIVE"),
+        ("seek_goal", 0.0, 0, "CERTIFIED", ()),
+        # spinning in place never reaches the goal (a rate of 1.0 could never pass: exit 2)
+        ("turn_left", 0.5, 1, "NOT_CERTIFIED", ("--set", "requirements[0].rule=timed_completion")),
+        ("bad_action", 0.0, 3, "INCONCLUSIVE", ()),
     ],
 )
 def test_the_exit_status_is_the_outcome(
-    tmp_path: Path, key: Path, capsys, policy: str, min_satisfaction: float, status: int, outcome
+    tmp_path: Path,
+    key: Path,
+    capsys,
+    policy: str,
+    min_satisfaction: float,
+    status: int,
+    outcome,
+    extra: tuple[str, ...],
 ) -> None:
     campaign = write_campaign(tmp_path, policy=policy, min_satisfaction=min_satisfaction)
-    assert run(campaign, tmp_path / "run", key) == status
+    assert run(campaign, tmp_path / "run", key, *extra) == status
     assert json.loads((tmp_path / "run" / "status.json").read_text())["outcome"] == outcome
     assert f"outcome    {outcome}" in capsys.readouterr().out
 

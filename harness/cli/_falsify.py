@@ -1,0 +1,93 @@
+"""``rover-harness falsify CAMPAIGN``: search the scenario space for counterexamples.
+
+Search, not estimation: the output lists violating scenarios, never a satisfaction rate, and
+nothing it finds enters a verdict. Exit status: 0 no counterexample within the budget, 1 at least
+one found, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from harness.cli._options import add_campaign_options
+
+#: Counterexamples printed (all are in falsification.json).
+SHOWN = 10
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "falsify",
+        help="search the scenario parameters for rule violations (search, not estimation)",
+        description=(
+            "Minimise one rule's robustness over the campaign's sampling.vary ranges "
+            "(CMA-ES, cross-entropy or random search) on the campaign's executor, and list the "
+            "counterexamples found, each with its parameters, seed and trace. Adaptive search "
+            "gives no estimate of the satisfaction rate and never enters a verdict. "
+            "Exit status: 0 none found, 1 found, 2 bad input."
+        ),
+    )
+    p.add_argument("campaign", type=Path, help="campaign file (campaigns/*.yaml)")
+    p.add_argument("--budget", type=int, default=200, help="rollouts in total (default 200)")
+    p.add_argument(
+        "--method", choices=("cma", "cross-entropy", "random"), default="cma", help="optimiser"
+    )
+    p.add_argument("--rule", default=None, help="rule id (default: the first requirement's)")
+    p.add_argument("--population", type=int, default=None, help="rollouts per generation")
+    p.add_argument("--seed", type=int, default=None, help="search seed (default: campaign's)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="run directory (default runs/<name>-falsify/...)"
+    )
+    add_campaign_options(p)
+    p.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    from harness.campaign import load_campaign
+    from harness.certification import make_executor
+    from harness.falsify import NOTE, default_falsify_dir, falsify
+
+    campaign = load_campaign(args.campaign, overrides=tuple(args.overrides))
+    executor = make_executor(campaign, args.executor, workers=args.workers, address=args.address)
+    out_dir = args.out or default_falsify_dir(campaign)
+    result = falsify(
+        campaign,
+        executor=executor,
+        out_dir=out_dir,
+        rule=args.rule,
+        budget=args.budget,
+        method=args.method,
+        population=args.population,
+        seed=args.seed,
+    )
+    out = sys.stdout
+    found = result.counterexamples
+    print(f"falsify    {campaign.name}: rule {result.rule}, {result.method}", file=out)
+    print(f"NOTE       {NOTE}", file=out)
+    print(
+        f"rollouts   {len(result.evaluations)}; counterexamples (robustness < 0): {len(found)}"
+        + (f", first after {result.first_violation} rollouts" if found else ""),
+        file=out,
+    )
+    for rank, e in enumerate(found[:SHOWN], start=1):
+        params = ", ".join(f"{k}={_show(v)}" for k, v in e.params.items())
+        print(
+            f"  #{rank:<3d} robustness {e.robustness:+.4g}  rollout {e.index}  seed {e.seed}  "
+            f"{params}  {e.trace}",
+            file=out,
+        )
+    if len(found) > SHOWN:
+        print(f"  ... {len(found) - SHOWN} more in falsification.json", file=out)
+    print(f"run dir    {result.run_dir}", file=out)
+    return 1 if found else 0
+
+
+def _show(value: object) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, tuple):
+        return "(" + ", ".join(_show(v) for v in value) + ")"
+    return str(value)

@@ -1,0 +1,333 @@
+"""Falsification: search the scenario parameters for the lowest robustness of one rule.
+
+**Search, not estimation.** The points depend on earlier outcomes, so the fraction of violating
+rollouts says nothing about the policy's satisfaction rate: nothing here enters a verdict. What
+a search gives is evidence of another kind — concrete counterexamples (robustness < 0), each
+with its scenario parameters, seed and trace, replayable bit for bit.
+
+The loop asks the optimiser for a generation of points in the unit cube, maps them to scenario
+parameters (:class:`SearchSpace`), runs them as rollouts on the campaign's executor (work units
+cut by plan index exactly as for a certification run: evaluation ``i`` runs in slot
+``i mod batch`` of unit ``i // batch``), evaluates the rule on each trace and tells the
+optimiser. ``falsification.json`` is rewritten after every generation, so a killed search keeps
+what it found.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from harness.errors import CampaignError, HarnessError
+from harness.execution._archive import RunDir, atomic_write_json, file_sha256
+from harness.execution._types import RolloutResult, RolloutTask, cut_units
+from harness.falsify._optimisers import METHODS, Optimiser, default_population, make_optimiser
+from harness.falsify._space import SearchSpace
+
+if TYPE_CHECKING:
+    from harness.campaign import Campaign
+    from harness.execution import Executor
+    from harness.rules import RuleSet
+
+__all__ = [
+    "FALSIFICATION_FILE",
+    "FALSIFICATION_FORMAT",
+    "FALSIFY_SPAWN_KEY",
+    "NOTE",
+    "Evaluation",
+    "FalsificationResult",
+    "default_falsify_dir",
+    "falsify",
+]
+
+FALSIFICATION_FORMAT = "rover-harness/falsification/v1"
+FALSIFICATION_FILE = "falsification.json"
+#: Spawn key of the search's seed stream (apart from the campaign's rollouts and Sobol' keys).
+FALSIFY_SPAWN_KEY = 0xFA15
+NOTE = (
+    "search, not estimation: these scenarios were chosen adaptively to make the rule fail; the "
+    "share of violations among them is not an estimate of the policy's satisfaction rate and "
+    "never enters a verdict"
+)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One rollout of the search."""
+
+    index: int
+    generation: int
+    seed: int
+    params: dict[str, Any]
+    status: str
+    robustness: float | None  # None when the rollout did not complete
+    trace: str | None  # run-directory path of the trace
+    error: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "generation": self.generation,
+            "seed": self.seed,
+            "params": {k: list(v) if isinstance(v, tuple) else v for k, v in self.params.items()},
+            "status": self.status,
+            "robustness": self.robustness,
+            "trace": self.trace,
+            "error": self.error,
+        }
+
+
+@dataclass(frozen=True)
+class FalsificationResult:
+    run_dir: Path
+    rule: str
+    method: str
+    evaluations: tuple[Evaluation, ...]
+
+    @property
+    def counterexamples(self) -> tuple[Evaluation, ...]:
+        """Violating rollouts, lowest robustness first (ties: earliest first)."""
+        bad = [e for e in self.evaluations if e.robustness is not None and e.robustness < 0]
+        return tuple(sorted(bad, key=lambda e: (e.robustness, e.index)))
+
+    @property
+    def first_violation(self) -> int | None:
+        """Rollouts the search took to find its first counterexample (1-based)."""
+        hits = [e.index for e in self.evaluations if e.robustness is not None and e.robustness < 0]
+        return min(hits) + 1 if hits else None
+
+
+def default_falsify_dir(campaign: Campaign, root: Path = Path("runs")) -> Path:
+    """``runs/<campaign name>-falsify/<UTC stamp>/`` (apart from the certification runs)."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return root / f"{campaign.name}-falsify" / stamp
+
+
+def _seeds(root: int, budget: int) -> list[int]:
+    children = np.random.SeedSequence(root, spawn_key=(FALSIFY_SPAWN_KEY,)).spawn(budget + 1)
+    return [int(c.generate_state(1)[0]) for c in children]
+
+
+def falsify(
+    campaign: Campaign,
+    *,
+    executor: Executor,
+    out_dir: Path,
+    rule: str | None = None,
+    budget: int = 200,
+    method: str = "cma",
+    population: int | None = None,
+    seed: int | None = None,
+    stop_at_first: bool = False,
+    on_generation: Callable[[FalsificationResult], None] | None = None,
+) -> FalsificationResult:
+    """Search ``campaign``'s ``sampling.vary`` space for violations of ``rule``.
+
+    Args:
+        rule: the rule id (default: the first requirement's rule).
+        budget: rollouts in total.
+        method: ``cma``, ``cross-entropy`` or ``random``.
+        population: rollouts per generation (default CMA-ES's ``4 + ⌊3 ln d⌋``).
+        seed: root of the search's randomness (default: the campaign's ``sampling.seed``).
+        stop_at_first: end the search after the generation that found a counterexample.
+
+    Raises:
+        CampaignError: nothing varies, an unknown rule, method or a budget below 1.
+    """
+    from harness.certification import worker_config
+    from harness.rules import load_rules
+    from harness.verdict import policy_subject
+
+    if method not in METHODS:
+        raise CampaignError(f"--method: expected one of {', '.join(METHODS)}, found {method!r}")
+    if budget < 1:
+        raise CampaignError(f"--budget: expected a number of rollouts >= 1, found {budget}")
+    space = SearchSpace.of(campaign.sampling.vary)
+    ruleset = load_rules(campaign.specs.file).with_weights(dict(campaign.specs.weights))
+    campaign.check_against(ruleset)
+    rule_id = rule or campaign.requirements[0].rule
+    ids = [r.id for r in ruleset.rules]
+    if rule_id not in ids:
+        raise CampaignError(f"--rule: {rule_id!r} is not a rule of {campaign.specs.file}: {ids}")
+    lam = population or default_population(space.dims)
+    if lam < 1:
+        raise CampaignError(f"--population: expected >= 1, found {lam}")
+    root = campaign.sampling.seed if seed is None else seed
+    seeds = _seeds(root, budget)
+    config = worker_config(campaign)
+    policy_sha = policy_subject(campaign).sha256
+    run = RunDir.create(
+        Path(out_dir),
+        campaign_source=Path(campaign.source),
+        campaign_digest=campaign.digest,
+        campaign_content=campaign.to_json(),
+        policy_sha256=policy_sha,
+        rules_source=Path(campaign.specs.file),
+    )
+    optimiser = make_optimiser(method, space.dims, lam, seeds[-1])
+    header = {
+        "format": FALSIFICATION_FORMAT,
+        "kind": "search",
+        "note": NOTE,
+        "campaign": {"name": campaign.name, "digest": campaign.digest},
+        "policy": {"sha256": policy_sha},
+        "rule": rule_id,
+        "formula": ruleset[rule_id].formula_text,
+        "method": method,
+        "library": optimiser.library,
+        "budget": budget,
+        "population": lam,
+        "seed": root,
+        "seed_derivation": (
+            f"int(numpy.random.SeedSequence(seed, spawn_key=({FALSIFY_SPAWN_KEY},))"
+            f".spawn(budget + 1)[i].generate_state(1)[0]); the last one seeds the optimiser"
+        ),
+        "batch": config.batch,
+        "slot_rule": "evaluation i runs in slot i mod batch of work unit i // batch",
+        "space": space.to_json(),
+    }
+    run.log(f"falsify: {method} on rule {rule_id}, budget {budget}, population {lam}")
+    loop = _Loop(campaign, run, ruleset, ids.index(rule_id), header, seeds, space, optimiser)
+    session = getattr(executor, "session", None)  # keeps Ray up across the generations
+    with session(run.log) if session is not None else contextlib.nullcontext():
+        result = loop.search(executor, budget, lam, stop_at_first, on_generation)
+    run.log(
+        f"falsify: done, {len(result.evaluations)} rollouts, {len(result.counterexamples)} "
+        f"counterexamples (first after {result.first_violation})"
+    )
+    return result
+
+
+@dataclass
+class _Loop:
+    campaign: Campaign
+    run: RunDir
+    ruleset: RuleSet
+    column: int
+    header: dict[str, Any]
+    seeds: list[int]
+    space: SearchSpace
+    optimiser: Optimiser
+
+    def search(
+        self,
+        executor: Executor,
+        budget: int,
+        lam: int,
+        stop_at_first: bool,
+        on_generation: Callable[[FalsificationResult], None] | None,
+    ) -> FalsificationResult:
+        from harness.certification import worker_config
+
+        config = worker_config(self.campaign)
+        evaluations: list[Evaluation] = []
+        result = FalsificationResult(self.run.path, self.header["rule"], self.header["method"], ())
+        generation = 0
+        while len(evaluations) < budget:
+            points = self.optimiser.ask()[: budget - len(evaluations)]
+            start = len(evaluations)
+            tasks = [
+                RolloutTask(start + j, self.seeds[start + j], self.space.params(points[j]))
+                for j in range(len(points))
+            ]
+            got: dict[int, RolloutResult] = {}
+            executor.run(
+                config,
+                cut_units(tasks, config.batch),
+                retries=self.campaign.execution.retries,
+                timeout_s=self.campaign.execution.rollout_timeout_s,
+                on_result=_collector(got),
+                log=self.run.log,
+            )
+            batch = [
+                _evaluate(self.run, self.ruleset, self.column, t, got.get(t.index), generation)
+                for t in tasks
+            ]
+            evaluations.extend(batch)
+            values = np.array([_penalised(e, evaluations) for e in batch])
+            if len(points) == lam:  # a short last generation is not told (CMA-ES needs λ)
+                self.optimiser.tell(points, values)
+            result = FalsificationResult(
+                self.run.path, result.rule, result.method, tuple(evaluations)
+            )
+            _write(self.run, self.header, result)
+            if on_generation is not None:
+                on_generation(result)
+            generation += 1
+            if stop_at_first and result.counterexamples:
+                break
+        return result
+
+
+def _collector(into: dict[int, RolloutResult]) -> Callable[[RolloutResult], None]:
+    def keep(result: RolloutResult) -> None:
+        into[result.index] = result
+
+    return keep
+
+
+def _penalised(e: Evaluation, so_far: list[Evaluation]) -> float:
+    """The value an optimiser sees: robustness, or (incomplete) worse than anything seen."""
+    if e.robustness is not None and math.isfinite(e.robustness):
+        return e.robustness
+    seen = [
+        x.robustness for x in so_far if x.robustness is not None and math.isfinite(x.robustness)
+    ]
+    return (max(seen) if seen else 0.0) + 1.0
+
+
+def _evaluate(
+    run: RunDir,
+    ruleset: RuleSet,
+    column: int,
+    task: RolloutTask,
+    result: RolloutResult | None,
+    generation: int,
+) -> Evaluation:
+    from harness.metrics import evaluate
+
+    params = dict(task.params)
+    if result is None or not result.complete or result.trace is None:
+        status = "missing" if result is None else result.status.value
+        error = None if result is None else result.error
+        return Evaluation(task.index, generation, task.seed, params, status, None, None, error)
+    try:
+        rho = float(evaluate(ruleset, [result.trace]).rho[0, column])
+    except HarnessError as err:
+        return Evaluation(task.index, generation, task.seed, params, "error", None, None, str(err))
+    record = run.persist(result)
+    run.log(f"falsify: rollout {task.index} seed {task.seed} robustness {rho:.6g} {params}")
+    return Evaluation(task.index, generation, task.seed, params, "ok", rho, record.file)
+
+
+def _write(run: RunDir, header: dict[str, Any], result: FalsificationResult) -> None:
+    ranked = [
+        {"rank": i + 1, **e.to_json(), "trace_sha256": file_sha256(run.path / str(e.trace))}
+        for i, e in enumerate(result.counterexamples)
+    ]
+    doc = {
+        **header,
+        "rollouts": len(result.evaluations),
+        "first_violation": result.first_violation,
+        "counterexamples": ranked,
+        "evaluations": [e.to_json() for e in result.evaluations],
+    }
+    atomic_write_json(run.path / FALSIFICATION_FILE, _finite(doc))
+
+
+def _finite(value: Any) -> Any:
+    """Robustness can be ±inf (an empty window): JSON gets null and a string instead."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    return value

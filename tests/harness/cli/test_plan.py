@@ -1,0 +1,89 @@
+"""``rover-harness plan``: fixed and sequential sample sizes, for numbers and campaign files."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from harness.cli import main
+from harness.stats import SequentialDesign, fixed_n, sequential_n
+
+REPO = Path(__file__).resolve().parents[3]
+POST = REPO / "campaigns" / "turtlebot_cert_post.yaml"
+
+
+def plan(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    status = main(["plan", *argv])
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def test_the_zero_failure_n_of_099_at_95_percent_is_299(capsys) -> None:
+    status, out, _ = plan(capsys, "--threshold", "0.99", "--confidence", "0.95")
+    assert status == 0
+    assert "at least 299 rollouts (zero-failure N" in out
+
+
+def test_with_an_expected_rate_it_prints_the_fixed_n_and_the_sequential_n_and_percentiles(
+    capsys,
+) -> None:
+    status, out, _ = plan(
+        capsys, "--threshold", "0.9", "--confidence", "0.95", "--expected", "0.97"
+    )
+    assert status == 0
+    fixed = fixed_n(0.9, 0.95, 0.97, 0.8)
+    seq = sequential_n(0.9, 0.95, 0.97, 0.8)
+    assert f"power 0.8 at rate 0.97: {fixed.n} (certifies with >= {fixed.critical}" in out
+    assert f"maximum N {seq.max_rollouts}" in out
+    assert f"{seq.at_expected.mean_n:.1f} rollouts on average" in out
+    assert f"95th percentile {seq.at_expected.quantile_n}" in out
+
+
+def test_a_campaign_file_is_planned_per_requirement(capsys) -> None:
+    status, out, _ = plan(
+        capsys, str(POST), "--set", "sampling.design=sequential", "--expected", "0.8"
+    )
+    assert status == 0
+    assert out.count("\nrequirement ") == 2
+    point = SequentialDesign(0.5, 0.95, 100).operating_point(0.8)
+    assert f"maximum N = 100 at rate 0.8: P(certify) {point.p_certify:.4f}" in out
+
+
+def test_a_campaign_that_can_never_pass_is_named(capsys) -> None:
+    status, out, _ = plan(capsys, str(POST), "--set", "sampling.rollouts=3")
+    assert status == 0
+    assert "N = 3 can NEVER pass" in out
+    assert "it needs at least 5" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--threshold", "1.5", "--confidence", "0.95"], "--threshold: expected a number"),
+        (["--threshold", "0.9"], "both --threshold and --confidence"),
+        (["--threshold", "0.9", "--confidence", "0.95", "--expected", "0.8"], "must be above"),
+        (["--threshold", "0.9", "--confidence", "0.95", "--power", "1"], "--power"),
+        ([str(POST), "--threshold", "0.9"], "without a campaign file"),
+        (["no-such.yaml"], "no-such.yaml"),
+    ],
+)
+def test_bad_input_exits_2_with_the_reason(capsys, argv: list[str], message: str) -> None:
+    status, _, err = plan(capsys, *argv)
+    assert status == 2
+    assert re.search(re.escape(message), err), err
+
+
+@pytest.mark.parametrize(("design", "needs"), [("fixed", 5), ("sequential", 7)])
+def test_run_refuses_a_campaign_that_can_never_pass_with_exit_2_and_the_n_it_needs(
+    capsys, tmp_path: Path, design: str, needs: int
+) -> None:
+    out = tmp_path / "run"
+    argv = ["run", str(POST), "--executor", "inprocess", "--out", str(out), "--quiet"]
+    argv += ["--set", "sampling.rollouts=4", "--set", f"sampling.design={design}"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "turtlebot_cert_post.yaml:16: sampling.rollouts" in err
+    assert f"design needs {needs}" in err
+    assert not out.exists()

@@ -21,6 +21,7 @@ HEAVY = (
     "gymnasium",
     "stable_retro",
     "stable_baselines3",
+    "cma",
 )
 
 

@@ -142,7 +142,6 @@ def falsify(
         CampaignError: nothing varies, an unknown rule, method or a budget below 1.
     """
     from harness.certification import worker_config
-    from harness.rules import load_rules
     from harness.verdict import policy_subject
 
     if method not in METHODS:
@@ -150,8 +149,7 @@ def falsify(
     if budget < 1:
         raise CampaignError(f"--budget: expected a number of rollouts >= 1, found {budget}")
     space = SearchSpace.of(campaign.sampling.vary)
-    ruleset = load_rules(campaign.specs.file).with_weights(dict(campaign.specs.weights))
-    campaign.check_against(ruleset)
+    ruleset = campaign.load_rules()
     rule_id = rule or campaign.requirements[0].rule
     ids = [r.id for r in ruleset.rules]
     if rule_id not in ids:

@@ -33,10 +33,10 @@ def run(campaign: Path, out: Path, key: Path, *extra: str) -> int:
 @pytest.mark.parametrize(
     ("policy", "min_satisfaction", "status", "outcome", "extra"),
     [
-        ("seek_goal", 0.0, 0, "CERTIFIED", ()),
+        ("seek_goal", 0.0, 0, "certified", ()),
         # spinning in place never reaches the goal (a rate of 1.0 could never pass: exit 2)
-        ("turn_left", 0.5, 1, "NOT_CERTIFIED", ("--set", "requirements[0].rule=timed_completion")),
-        ("bad_action", 0.0, 3, "INCONCLUSIVE", ()),
+        ("turn_left", 0.5, 1, "not_certified", ("--set", "requirements[0].rule=timed_completion")),
+        ("bad_action", 0.0, 3, "inconclusive", ()),
     ],
 )
 def test_the_exit_status_is_the_outcome(
@@ -52,7 +52,7 @@ def test_the_exit_status_is_the_outcome(
     campaign = write_campaign(tmp_path, policy=policy, min_satisfaction=min_satisfaction)
     assert run(campaign, tmp_path / "run", key, *extra) == status
     assert json.loads((tmp_path / "run" / "status.json").read_text())["outcome"] == outcome
-    assert f"outcome    {outcome}" in capsys.readouterr().out
+    assert f"outcome    {outcome.upper()}" in capsys.readouterr().out
 
 
 def test_a_bad_campaign_exits_2_with_the_error_and_runs_nothing(
@@ -121,3 +121,21 @@ def test_the_default_executor_starts_its_own_local_ray(tmp_path: Path, key: Path
     assert len(json.loads((out / "manifest.json").read_text())["traces"]) == 4
     assert "rollouts" in proc.stderr  # the progress display, with the running satisfaction
     assert "dont_linger_near_obstacle" in proc.stderr
+
+
+def test_json_prints_the_result_as_one_document(tmp_path: Path, key: Path, capsys) -> None:
+    campaign = write_campaign(tmp_path, policy="turn_left", min_satisfaction=1.0)
+    assert run(campaign, tmp_path / "run", key, "--json") == 1
+    doc = json.loads(capsys.readouterr().out)  # nothing but the document on stdout
+    assert doc["outcome"] == "not_certified"
+    assert doc["exit_status"] == 1
+    assert doc["planned"] == doc["completed"] == 4
+    assert doc["run_dir"] == str(tmp_path / "run")
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert doc["metrics"] == metrics
+    (req,) = doc["requirements"]
+    assert (req["k"], req["n"], req["status"]) == (
+        metrics["rules"][req["rule"]]["satisfied"],
+        4,
+        "failed",
+    )

@@ -109,3 +109,19 @@ def test_a_fixed_campaign_that_can_never_pass_is_refused_with_the_n_it_needs(
     with pytest.raises(CampaignError, match=r"never pass .* needs 45"):
         run_campaign(campaign, executor=InProcessExecutor(), out_dir=tmp_path / "r")
     assert not (tmp_path / "r").exists()
+
+
+def test_resuming_a_settled_sequential_run_runs_nothing_and_still_verifies(
+    reference, keys, tmp_path: Path
+) -> None:
+    run = tmp_path / "copy"
+    shutil.copytree(reference.run_dir, run)
+    campaign = load_campaign(run / "campaign.yaml")
+    again = run_campaign(
+        campaign, executor=InProcessExecutor(), out_dir=run, key=keys.private_path, resume=True
+    )
+    assert again.ran == 0
+    assert again.outcome is reference.outcome
+    assert predicate(run)["design"] == predicate(reference.run_dir)["design"]
+    check = verify_run_dir(run, keys.public_path, reevaluate=reevaluate_run)
+    assert check.ok, check.reasons

@@ -16,11 +16,13 @@ from harness.certification._run import (
     run_campaign,
     worker_config,
 )
+from harness.certification._sequential import check_can_pass
 
 __all__ = [
     "DEFAULT_BATCH",
     "Progress",
     "RunResult",
+    "check_can_pass",
     "default_run_dir",
     "make_executor",
     "reevaluate_run",

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
-from harness.certification._sequential import SequentialState, check_can_pass
+from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
@@ -265,7 +265,6 @@ def run_campaign(
 
     t0 = time.perf_counter()
     ruleset = campaign.load_rules()
-    check_can_pass(campaign)
     _check_scenario(campaign)
     config = worker_config(campaign)
     policy_sha256 = _check_policy(campaign, config)

@@ -82,10 +82,11 @@ def _run_dir(args: argparse.Namespace, campaign: Any) -> tuple[Path, bool]:
 
 def _handle(args: argparse.Namespace) -> int:
     from harness.campaign import load_campaign
-    from harness.certification import make_executor, run_campaign
+    from harness.certification import check_can_pass, make_executor, run_campaign
     from harness.examples import campaign_path
 
     campaign = load_campaign(campaign_path(args.campaign), overrides=tuple(args.overrides))
+    check_can_pass(campaign)  # one that can never pass: exit 2, naming the N it needs
     executor = make_executor(campaign, args.executor, workers=args.workers, address=args.address)
     out_dir, resume = _run_dir(args, campaign)
     display = None if args.quiet or args.json else RichProgress()

@@ -16,9 +16,6 @@ from harness.verdict import generate_keypair, load_public_key
 ROOT = Path(__file__).resolve().parents[2]
 CAMPAIGN = ROOT / "campaigns" / "turtlebot_cert.yaml"
 SMALL = ["--set", "sampling.rollouts=2", "--set", "scenario.params.max_steps=30"]
-# two rollouts can demonstrate at most 0.05^(1/2) = 0.22 at 95 % (`run` refuses less)
-SMALL += ["--set", "requirements[0].min_satisfaction=0.2"]
-SMALL += ["--set", "requirements[1].min_satisfaction=0.2"]
 
 pytestmark = [pytest.mark.pybullet, pytest.mark.train]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from harness.campaign import load_campaign
-from harness.certification import reevaluate_run, run_campaign
+from harness.certification import check_can_pass, reevaluate_run, run_campaign
 from harness.errors import CampaignError
 from harness.execution import InProcessExecutor, RayExecutor
 from harness.verdict import verify_run_dir
@@ -102,13 +102,15 @@ def test_a_tampered_stopping_record_fails_verification(reference, keys, tmp_path
     assert any("design.requirements[0]" in r for r in check.reasons), check.reasons
 
 
-def test_a_fixed_campaign_that_can_never_pass_is_refused_with_the_n_it_needs(
-    tmp_path: Path,
+@pytest.mark.parametrize(("design", "needs"), [("fixed", 22), ("sequential", 34)])
+def test_a_campaign_that_can_never_pass_is_named_with_the_n_it_needs(
+    tmp_path: Path, design: str, needs: int
 ) -> None:
-    campaign = load_campaign(write_campaign(tmp_path, rollouts=20, min_satisfaction=0.95))
-    with pytest.raises(CampaignError, match=r"never pass .* needs 45"):
-        run_campaign(campaign, executor=InProcessExecutor(), out_dir=tmp_path / "r")
-    assert not (tmp_path / "r").exists()
+    path = write_campaign(tmp_path, rollouts=20, min_satisfaction=0.9)  # at 90 % confidence
+    overrides = (f"sampling.design={design}",)
+    with pytest.raises(CampaignError, match=rf"never pass .* design needs {needs};"):
+        check_can_pass(load_campaign(path, overrides=overrides))
+    check_can_pass(load_campaign(path, overrides=(*overrides, f"sampling.rollouts={needs}")))
 
 
 def test_resuming_a_settled_sequential_run_runs_nothing_and_still_verifies(

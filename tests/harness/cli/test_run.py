@@ -124,8 +124,9 @@ def test_the_default_executor_starts_its_own_local_ray(tmp_path: Path, key: Path
 
 
 def test_json_prints_the_result_as_one_document(tmp_path: Path, key: Path, capsys) -> None:
-    campaign = write_campaign(tmp_path, policy="turn_left", min_satisfaction=1.0)
-    assert run(campaign, tmp_path / "run", key, "--json") == 1
+    campaign = write_campaign(tmp_path, policy="turn_left", min_satisfaction=0.5)
+    extra = ("--set", "requirements[0].rule=timed_completion")  # spinning never gets there
+    assert run(campaign, tmp_path / "run", key, "--json", *extra) == 1
     doc = json.loads(capsys.readouterr().out)  # nothing but the document on stdout
     assert doc["outcome"] == "not_certified"
     assert doc["exit_status"] == 1

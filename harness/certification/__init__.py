@@ -18,6 +18,7 @@ from harness.certification._run import (
     run_campaign,
     worker_config,
 )
+from harness.certification._sequential import check_can_pass
 
 __all__ = [
     "DEFAULT_BATCH",
@@ -25,6 +26,7 @@ __all__ = [
     "Replay",
     "Replayer",
     "RunResult",
+    "check_can_pass",
     "default_run_dir",
     "effective_batch",
     "first_difference",

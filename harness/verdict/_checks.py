@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 from harness.campaign import Requirement, canonical_json, parse_campaign, rollout_seeds
 from harness.errors import CampaignError, VerificationError
 from harness.verdict._decide import decide
+from harness.verdict._sequential import check_design_record, decide_sequential, is_sequential
 from harness.verdict._statement import trace_manifest_digest
 
 if TYPE_CHECKING:
@@ -139,6 +140,11 @@ def _coverage(vs: VerifiedStatement) -> list[str]:
         reasons.append(
             f"rollouts.planned is {p['rollouts']['planned']}, sampling.rollouts is {planned}"
         )
+    if is_sequential(p):  # a sequential run's evidence is the first τ rollouts of the plan
+        tau = p["design"].get("stopping_time")
+        if not isinstance(tau, int) or isinstance(tau, bool) or not 0 < tau <= planned:
+            return [*reasons, f"design.stopping_time {tau!r} is not within 1..{planned}"]
+        planned = tau
     if p["rollouts"]["complete"] != len(vs.traces):
         reasons.append(
             f"rollouts.complete is {p['rollouts']['complete']}, but {len(vs.traces)} traces "
@@ -188,10 +194,16 @@ def _decision(vs: VerifiedStatement) -> list[str]:
         elif complete and not isinstance(m, Mapping):
             reasons.append(f"requirement {r.rule!r}: the embedded metrics have no such rule")
     reqs = [Requirement(r.rule, r.threshold, r.confidence) for r in vs.requirements]
+    counts = {r.rule: (r.k, r.n) for r in vs.requirements}
     try:
-        results, outcome = decide(
-            reqs, {r.rule: (r.k, r.n) for r in vs.requirements}, incomplete=len(vs.incomplete)
-        )
+        if is_sequential(vs.predicate):
+            design = vs.predicate["design"]
+            reasons += check_design_record(reqs, design, int(vs.predicate["sampling"]["rollouts"]))
+            results, outcome = decide_sequential(
+                reqs, counts, design, incomplete=len(vs.incomplete)
+            )
+        else:
+            results, outcome = decide(reqs, counts, incomplete=len(vs.incomplete))
     except VerificationError as err:
         return [*reasons, f"requirements cannot be re-decided: {err}"]
     for got, want in zip(vs.requirements, results, strict=True):

@@ -281,6 +281,7 @@ def build_statement(
     code: CodeIdentity | None = None,
     issued_at: str | None = None,
     earlier_runs: Sequence[EarlierRun] = (),
+    design: Mapping[str, Any] | None = None,
 ) -> Statement:
     """Assemble the certification statement for a finished campaign.
 
@@ -302,6 +303,7 @@ def build_statement(
         code: the code that produced the evidence; by default ``code_identity()``.
         issued_at: ``YYYY-MM-DDTHH:MM:SSZ``; by default now.
         earlier_runs: other verdicts of this campaign and policy beside the run.
+        design: a sequential design's record (``docs/sequential.md``); omitted for fixed N.
     """
     check_sha256(metrics_sha256, "metrics_sha256")
     for t in traces:
@@ -372,6 +374,8 @@ def build_statement(
         },
         "earlier_runs": [r.to_json() for r in earlier_runs],
     }
+    if design is not None:
+        predicate["design"] = dict(design)
     try:
         canonical_json(predicate)  # fail here, not at signing, on NaN/inf or non-JSON values
     except (TypeError, ValueError) as err:

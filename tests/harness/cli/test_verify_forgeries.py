@@ -172,7 +172,7 @@ def test_the_verdict_binds_the_code_that_produced_the_evidence(
     forced = '        if "goal_dist" in self._names:\n'
     forced += '            matrix[:, self._names.index("goal_dist")] = 0.0\n'
     rollout.write_text(text.replace(anchor, forced + anchor))
-    campaign = write_campaign(tmp_path, rollouts=2, max_steps=40)
+    campaign = write_campaign(tmp_path, rollouts=4, max_steps=40)
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": f"{src}{os.pathsep}{REPO}"}
     argv = ["run", str(campaign), "--executor", "inprocess", "--out", str(out)]
@@ -256,7 +256,7 @@ def test_replaying_a_genuine_run_is_bit_identical(failing: Path, keys, capsys) -
 def test_weak_claims_are_refused_unless_the_campaign_allows_them(
     tmp_path: Path, keys, capsys, change: str, key: str
 ) -> None:
-    campaign = write_campaign(tmp_path, rollouts=2, max_steps=40)
+    campaign = write_campaign(tmp_path, rollouts=4, max_steps=40)
     campaign.write_text(campaign.read_text().replace(change, key))
     argv = ["run", str(campaign), "--executor", "inprocess", "--quiet"]
     argv += ["--key", str(keys.private_path), "--out", str(tmp_path / "r")]

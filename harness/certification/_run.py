@@ -12,9 +12,10 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from harness.certification._preflight import preflight
+from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
@@ -283,7 +284,10 @@ def _execute(
     sink = _Sink(run, verifier, progress)
     if resume:
         sink.load_archived(tasks)
+    seq = SequentialState.of(campaign, verifier, sink)
     todo = tuple(t for t in tasks if t.index not in sink.records)
+    if seq is not None and seq.stop.is_set():
+        todo = ()  # a resumed sequential run that was already settled
     units = cut_units(todo, config.batch)
     run.log(
         f"{'resume' if resume else 'start'}: campaign {campaign.name} digest {campaign.digest}; "
@@ -298,16 +302,33 @@ def _execute(
             units,
             retries=campaign.execution.retries,
             timeout_s=campaign.execution.rollout_timeout_s,
-            on_result=sink.on_result,
+            on_result=sink.on_result if seq is None else seq.on_result,
             log=run.log,
+            **({} if seq is None else {"stop": seq.stop}),
         )
     finally:
         if progress is not None:
             progress.stop()
+    design = None
+    if seq is not None:
+        seq.trim(run, sink.records, sink.failed)
+        design = seq.record(sink.failed)
+        tasks = tasks[: seq.stopping_time] if seq.stop.is_set() else tasks
     missing = [t.index for t in tasks if t.index not in sink.records and t.index not in sink.failed]
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
-    return _finish(campaign, ruleset, run, verifier, sink.records, sink.failed, key, len(todo), t0)
+    return _finish(
+        campaign,
+        ruleset,
+        run,
+        verifier,
+        sink.records,
+        sink.failed,
+        key,
+        len(todo) if seq is None else seq.delivered,
+        t0,
+        design,
+    )
 
 
 def _finish(
@@ -320,6 +341,7 @@ def _finish(
     key: Path | None,
     ran: int,
     t0: float,
+    design: dict[str, Any] | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -344,6 +366,7 @@ def _finish(
         incomplete=incomplete,
         key=key,
         batch=effective_batch(campaign),
+        design=design,
     )
     planned = len(records) + len(incomplete)
     run.write_status(

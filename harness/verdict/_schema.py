@@ -173,6 +173,7 @@ class PredicateModel(_Strict):
     metrics: MetricsRecord
     traces: TracesRecord
     earlier_runs: list[EarlierRun]
+    design: dict[str, Any] | None = None  # a sequential design (checked by _sequential)
 
 
 class StatementModel(_Strict):

@@ -31,18 +31,26 @@ def run(campaign: Path, out: Path, key: Path, *extra: str) -> int:
 
 
 @pytest.mark.parametrize(
-    ("policy", "min_satisfaction", "status", "outcome"),
+    ("policy", "min_satisfaction", "status", "outcome", "extra"),
     [
-        ("seek_goal", 0.05, 0, "certified"),
-        ("turn_left", 1.0, 1, "not_certified"),
-        ("bad_action", 0.05, 3, "inconclusive"),
+        ("seek_goal", 0.05, 0, "certified", ()),
+        # spinning in place never reaches the goal (a rate of 1.0 could never pass: exit 2)
+        ("turn_left", 0.5, 1, "not_certified", ("--set", "requirements[0].rule=timed_completion")),
+        ("bad_action", 0.05, 3, "inconclusive", ()),
     ],
 )
 def test_the_exit_status_is_the_outcome(
-    tmp_path: Path, key: Path, capsys, policy: str, min_satisfaction: float, status: int, outcome
+    tmp_path: Path,
+    key: Path,
+    capsys,
+    policy: str,
+    min_satisfaction: float,
+    status: int,
+    outcome,
+    extra: tuple[str, ...],
 ) -> None:
     campaign = write_campaign(tmp_path, policy=policy, min_satisfaction=min_satisfaction)
-    assert run(campaign, tmp_path / "run", key) == status
+    assert run(campaign, tmp_path / "run", key, *extra) == status
     assert json.loads((tmp_path / "run" / "status.json").read_text())["outcome"] == outcome
     assert f"outcome    {outcome.upper()}" in capsys.readouterr().out
 
@@ -116,8 +124,9 @@ def test_the_default_executor_starts_its_own_local_ray(tmp_path: Path, key: Path
 
 
 def test_json_prints_the_result_as_one_document(tmp_path: Path, key: Path, capsys) -> None:
-    campaign = write_campaign(tmp_path, policy="turn_left", min_satisfaction=1.0)
-    assert run(campaign, tmp_path / "run", key, "--json") == 1
+    campaign = write_campaign(tmp_path, policy="turn_left", min_satisfaction=0.5)
+    extra = ("--set", "requirements[0].rule=timed_completion")  # spinning never gets there
+    assert run(campaign, tmp_path / "run", key, "--json", *extra) == 1
     doc = json.loads(capsys.readouterr().out)  # nothing but the document on stdout
     assert doc["outcome"] == "not_certified"
     assert doc["exit_status"] == 1

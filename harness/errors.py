@@ -18,9 +18,10 @@ builtin it refines, so callers can catch either::
     │   └── RobotLinkError (ConnectionError) a robot stopped answering
     ├── ExecutionError (RuntimeError)     the rollout machinery failed
     │   └── RolloutError                  one rollout failed (with its index and seed)
-    └── VerificationError (ValueError)    a verdict or archive does not check out
-        ├── SignatureError                the signature is invalid or the key is wrong
-        └── KeyFileError                  a signing key file cannot be read or written
+    ├── VerificationError (ValueError)    a verdict or archive does not check out
+    │   ├── SignatureError                the signature is invalid or the key is wrong
+    │   └── KeyFileError                  a signing key file cannot be read or written
+    └── ReportError (ValueError)          a run directory cannot be reported or compared
 
 Messages say what was expected, what was found, and where (file:line:column, key path,
 trace id, sample index). Third-party failures are re-raised as one of these with ``from err``.
@@ -39,6 +40,7 @@ __all__ = [
     "MissingSignalError",
     "NonFiniteSignalError",
     "PolicyError",
+    "ReportError",
     "RobotLinkError",
     "RolloutError",
     "RuleFileError",
@@ -179,3 +181,7 @@ class SignatureError(VerificationError):
 
 class KeyFileError(VerificationError):
     """A signing or verification key file cannot be read, or would be overwritten."""
+
+
+class ReportError(HarnessError, ValueError):
+    """A run directory cannot be turned into a report, or two runs cannot be compared."""

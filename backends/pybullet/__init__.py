@@ -85,3 +85,26 @@ def make_env(params: Mapping[str, object] | None = None) -> TurtleBot3NavEnv:
 def make_vec_env(num_envs: int, params: Mapping[str, object] | None = None) -> TurtleBot3NavVecEnv:
     """K robots in one client, for batched policy inference (see :class:`TurtleBot3NavVecEnv`)."""
     return TurtleBot3NavVecEnv(num_envs=num_envs, **NavConfig.from_params(params).__dict__)
+
+
+def arena(params: Mapping[str, object] | None = None) -> dict[str, object]:
+    """The arena top-down, for drawing (``harness.report`` looks for ``<module>:arena``).
+
+    Returns ``bounds`` (xmin, xmax, ymin, ymax), ``boxes`` (x, y, half_x, half_y), ``circles``
+    (x, y, radius, moving: the rotating cylinders at t = 0) and the layout ``name``.
+    """
+    from backends.pybullet._world import Box, Cylinder, get_layout
+
+    layout = get_layout(NavConfig.from_params(params).layout)
+    outer = max(
+        max(abs(s.x) + s.half_x, abs(s.y) + s.half_y) for s in layout.static if isinstance(s, Box)
+    )
+    boxes = [(s.x, s.y, s.half_x, s.half_y) for s in layout.static if isinstance(s, Box)]
+    circles = [(s.x, s.y, s.radius, False) for s in layout.static if isinstance(s, Cylinder)]
+    circles += [(c.x, c.y, c.radius, True) for c in layout.rotating]
+    return {
+        "name": layout.name,
+        "bounds": (-outer, outer, -outer, outer),
+        "boxes": boxes,
+        "circles": circles,
+    }

@@ -104,7 +104,10 @@ def archive_files(
         except OSError as err:
             reasons.append(f"{path}: cannot read it: {err.strerror}")
             continue
-        if raw != render_json(doc):
+        accepted = {render_json(doc)}
+        if name == RunDir.MANIFEST:  # a run written before manifests listed unsigned files
+            accepted.add(render_json(manifest_doc(records, unsigned=())))
+        if raw not in accepted:
             reasons.append(f"{path}: differs from what the verdict implies it must hold")
     return reasons
 
@@ -123,7 +126,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         metrics_document,
         metrics_report,
     )
-    from harness.metrics import evaluate
+    from harness.metrics import evaluate, outcome_counts, trace_outcome
     from harness.rules import load_rules
     from harness.traces import read_parquet
     from harness.verdict import decide, trace_path
@@ -163,7 +166,16 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     try:
         matrix = evaluate(ruleset, traces)
         confidence = confidence_of_requirements(requirements)
-        doc = metrics_document(ruleset, metrics_report(ruleset, matrix, confidence))
+        report = metrics_report(ruleset, matrix, confidence)
+    except HarnessError as err:
+        return [*reasons, f"the archived traces cannot be evaluated: {err}"]
+    outcomes = None
+    if "outcomes" in statement.metrics:  # runs written before outcome counts have none
+        outcomes = outcome_counts(
+            (trace_outcome(t) for t in traces), incomplete=len(statement.incomplete)
+        )
+    try:
+        doc = metrics_document(ruleset, report, outcomes)
     except HarnessError as err:
         return [*reasons, f"the archived traces cannot be evaluated: {err}"]
     recomputed = json.loads(json.dumps(doc, allow_nan=False))

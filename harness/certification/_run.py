@@ -26,6 +26,8 @@ from harness.execution._types import (
     cut_units,
 )
 from harness.execution._verifier import RuleProgress, StreamingVerifier
+from harness.metrics._outcomes import RolloutOutcome, outcome_counts, trace_outcome
+from harness.report._write import write_run_report
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
@@ -177,6 +179,7 @@ class _Sink:
         self.progress = progress
         self.records: dict[int, TraceRecord] = {}
         self.failed: dict[int, RolloutResult] = {}
+        self.outcomes: dict[int, RolloutOutcome] = {}  # of the completed rollouts
 
     def load_archived(self, tasks: Sequence[RolloutTask]) -> None:
         """Verify the traces a resumed run directory already holds (they are not run again)."""
@@ -186,6 +189,7 @@ class _Sink:
             result = RolloutResult(index, seeds[index], RolloutStatus.OK, trace=trace)
             if self.verifier.add(result).complete:
                 self.records[index] = record
+                self.outcomes[index] = trace_outcome(trace)
 
     def on_result(self, result: RolloutResult) -> None:
         if result.index in self.records:
@@ -194,6 +198,7 @@ class _Sink:
             result = self.verifier.add(result)
         if result.complete:
             self.records[result.index] = self.run.persist(result)
+            self.outcomes[result.index] = trace_outcome(result.trace)  # type: ignore[arg-type]
             self.failed.pop(result.index, None)
             self.run.log(
                 f"rollout {result.index} seed {result.seed} ok (attempt {result.attempts})"
@@ -268,7 +273,9 @@ def run_campaign(
     missing = [t.index for t in tasks if t.index not in sink.records and t.index not in sink.failed]
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
-    return _finish(campaign, ruleset, run, verifier, sink.records, sink.failed, key, len(todo), t0)
+    result = _finish(campaign, ruleset, run, verifier, sink, key, len(todo), t0)
+    write_run_report(run, key)
+    return result
 
 
 def _finish(
@@ -276,8 +283,7 @@ def _finish(
     ruleset: RuleSet,
     run: RunDir,
     verifier: StreamingVerifier,
-    records: dict[int, TraceRecord],
-    failed: dict[int, RolloutResult],
+    sink: _Sink,
     key: Path | None,
     ran: int,
     t0: float,
@@ -290,11 +296,13 @@ def _finish(
         sign_run,
     )
 
+    records, failed = sink.records, sink.failed
     matrix = verifier.matrix()
     confidence = confidence_of_requirements(campaign.requirements)
     report = metrics_report(ruleset, matrix, confidence)
-    metrics_doc = metrics_document(ruleset, report)
     incomplete = tuple(failed[i] for i in sorted(failed))
+    outcomes = outcome_counts((sink.outcomes[i] for i in records), incomplete=len(incomplete))
+    metrics_doc = metrics_document(ruleset, report, outcomes)
     signed = sign_run(
         campaign=campaign,
         ruleset=ruleset,

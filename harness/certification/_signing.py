@@ -69,9 +69,15 @@ def metrics_report(
     return compute_metrics(ruleset, matrix, confidence=confidence)
 
 
-def metrics_document(ruleset: RuleSet, report: MetricsReport | None) -> dict[str, Any]:
-    """What ``metrics.json`` holds: the report's JSON, or the empty document without one."""
-    return empty_metrics(ruleset) if report is None else dict(report.to_json())
+def metrics_document(
+    ruleset: RuleSet, report: MetricsReport | None, outcomes: Mapping[str, int] | None = None
+) -> dict[str, Any]:
+    """What ``metrics.json`` holds: the report's JSON, or the empty document without one, and
+    the rollouts' outcome counts (``harness.metrics.outcome_counts``) when given."""
+    doc = empty_metrics(ruleset) if report is None else dict(report.to_json())
+    if outcomes is not None:
+        doc["outcomes"] = dict(outcomes)
+    return doc
 
 
 def confidence_of_requirements(requirements: Sequence[Requirement]) -> float:

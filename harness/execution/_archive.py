@@ -13,6 +13,8 @@ Layout (documented in ``docs/run-output.md``)::
       status.json          counts and the rollouts that did not complete, with the reason
       metrics.json         the metrics report
       verdict.json         the signed verdict (DSSE envelope)
+      report.html          the run's report: a view rebuilt from the above, listed in the
+                           manifest as unsigned, never evidence
 
 A trace counts as archived only when its Parquet file exists, its journal line exists and the
 file's SHA-256 matches that line: a process killed between the two writes leaves a file that
@@ -42,6 +44,7 @@ __all__ = [
     "MANIFEST_FORMAT",
     "RUN_FORMAT",
     "STATUS_FORMAT",
+    "UNSIGNED_FILES",
     "RunDir",
     "TraceRecord",
     "atomic_write_json",
@@ -115,10 +118,21 @@ def campaign_doc(digest: str, content: Mapping[str, Any], policy_sha256: str) ->
     }
 
 
-def manifest_doc(records: Iterable[TraceRecord]) -> dict[str, Any]:
-    """The content of ``manifest.json``: every archived trace in plan order."""
+#: Files of a run directory that are views of the evidence, rebuilt from it, never signed.
+UNSIGNED_FILES = ("report.html",)
+
+
+def manifest_doc(
+    records: Iterable[TraceRecord], unsigned: Iterable[str] = UNSIGNED_FILES
+) -> dict[str, Any]:
+    """The content of ``manifest.json``: every archived trace in plan order, and the files
+    that are views, not evidence (``unsigned``: listed, never hashed or signed)."""
     ordered = sorted(records, key=lambda r: r.index)
-    return {"format": MANIFEST_FORMAT, "traces": [r.to_json() for r in ordered]}
+    doc: dict[str, Any] = {"format": MANIFEST_FORMAT, "traces": [r.to_json() for r in ordered]}
+    unsigned = sorted(unsigned)
+    if unsigned:
+        doc["unsigned"] = unsigned
+    return doc
 
 
 def status_doc(

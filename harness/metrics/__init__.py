@@ -7,8 +7,10 @@ from harness.metrics._metrics import (
     RunningSatisfaction,
     compute_metrics,
     recommend,
+    recommend_with_reason,
     rule_metrics,
 )
+from harness.metrics._outcomes import RolloutOutcome, outcome_counts, trace_outcome
 from harness.metrics._report import (
     METRICS_FORMAT,
     METRICS_VERSION,
@@ -29,6 +31,7 @@ __all__ = [
     "MetricsReport",
     "Recommendation",
     "RobustnessMatrix",
+    "RolloutOutcome",
     "RuleMetrics",
     "RunningSatisfaction",
     "SafetyScore",
@@ -36,8 +39,11 @@ __all__ = [
     "clopper_pearson_lower",
     "compute_metrics",
     "evaluate",
+    "outcome_counts",
     "recommend",
+    "recommend_with_reason",
     "render_table",
     "rule_metrics",
+    "trace_outcome",
     "zero_failure_runs",
 ]

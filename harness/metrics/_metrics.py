@@ -37,6 +37,7 @@ __all__ = [
     "RunningSatisfaction",
     "compute_metrics",
     "recommend",
+    "recommend_with_reason",
     "rule_metrics",
 ]
 
@@ -70,19 +71,55 @@ def recommend(
     >>> recommend(satisfaction=0.09, lrv=-0.03, avrv=-0.01, bands=b, thresholds=T()).value
     'policy_improvement'
     """
+    return recommend_with_reason(
+        satisfaction=satisfaction, lrv=lrv, avrv=avrv, bands=bands, thresholds=thresholds
+    )[0]
+
+
+def recommend_with_reason(
+    *,
+    satisfaction: float,
+    lrv: float | None,
+    avrv: float | None,
+    bands: MetricBands,
+    thresholds: RecommendationThresholds,
+) -> tuple[Recommendation, str]:
+    """:func:`recommend` and the sentence saying which of its rules decided (for reports).
+
+    >>> from harness.rules import RecommendationThresholds as T
+    >>> b = MetricBands(Band.YELLOW, Band.YELLOW, Band.YELLOW)
+    >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=T())
+    (<Recommendation.NONE: 'none'>, 'every rollout satisfies the rule')
+    """
+    t = thresholds
     if satisfaction >= 1.0:
-        return Recommendation.NONE
-    if satisfaction < thresholds.min_satisfaction or bands.trv is Band.RED:
-        return Recommendation.POLICY_IMPROVEMENT
+        return Recommendation.NONE, "every rollout satisfies the rule"
+    if satisfaction < t.min_satisfaction:
+        return Recommendation.POLICY_IMPROVEMENT, (
+            f"violations are frequent: satisfaction {satisfaction:.1%} is below "
+            f"min_satisfaction {t.min_satisfaction:.0%}"
+        )
+    if bands.trv is Band.RED:
+        return Recommendation.POLICY_IMPROVEMENT, "the mean robustness (TRV) is in the red band"
     if bands.lrv is Band.RED and lrv is not None:
-        atypical = avrv is not None and lrv <= thresholds.edge_case_ratio * avrv
-        rare = 1.0 - satisfaction <= thresholds.rare_violation_rate
-        if atypical or rare:
-            return Recommendation.EDGE_CASE_ANALYSIS
-        return Recommendation.POLICY_IMPROVEMENT
+        atypical = avrv is not None and lrv <= t.edge_case_ratio * avrv
+        rare = 1.0 - satisfaction <= t.rare_violation_rate
+        if atypical:
+            return Recommendation.EDGE_CASE_ANALYSIS, (
+                f"the worst violation (LRV {lrv:.3g}, red) is atypical: at most "
+                f"{t.edge_case_ratio:g} x AVRV ({avrv:.3g})"
+            )
+        if rare:
+            return Recommendation.EDGE_CASE_ANALYSIS, (
+                f"the worst violation (LRV {lrv:.3g}) is severe (red) but violations are rare "
+                f"({1.0 - satisfaction:.1%} <= {t.rare_violation_rate:.0%} of rollouts)"
+            )
+        return Recommendation.POLICY_IMPROVEMENT, (
+            f"severe violations (LRV {lrv:.3g}, red) are typical, not rare edge cases"
+        )
     if bands.avrv is Band.RED:
-        return Recommendation.POLICY_IMPROVEMENT
-    return Recommendation.NONE
+        return Recommendation.POLICY_IMPROVEMENT, "the average violation (AVRV) is in the red band"
+    return Recommendation.NONE, "violations are mild or moderate (no metric in the red band)"
 
 
 def _classify(

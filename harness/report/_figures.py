@@ -1,0 +1,318 @@
+"""The report's figures, drawn with matplotlib and inlined as SVG.
+
+Figures are built on ``matplotlib.figure.Figure`` directly (no pyplot, no global figure
+state) and written with ``svg.fonttype = none`` (text stays text) and no date, so the same run
+gives the same bytes. Each figure gets its own ``svg.hashsalt``: the ids matplotlib writes
+(clip paths) must not collide between the SVGs of one page.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import re
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from harness._lazy import require
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from harness.report._arena import Arena
+    from harness.report._load import RolloutView
+    from harness.rules import Rule
+    from harness.traces import Trace
+
+__all__ = [
+    "histogram",
+    "rollout_detail",
+    "signals_of_worst",
+    "thresholds_of",
+    "trajectories",
+]
+
+#: Colours: paths, violating segments, goals, the zero line.
+PATH = "#8a8f98"
+VIOLATION = "#d62728"
+GOAL = "#2ca02c"
+OBSTACLE = "#4a4a4a"
+SECOND = "#1f77b4"  # the second run's paths in a comparison
+
+
+def _mpl() -> Any:
+    return require("matplotlib", "report", "the HTML report")
+
+
+def _figure(width: float, height: float) -> Figure:
+    _mpl()
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=72, layout="constrained")
+
+
+_XML_HEAD = re.compile(r"^.*?(?=<svg)", re.DOTALL)
+
+
+def to_svg(fig: Figure, salt: str) -> str:
+    """The figure as an inline ``<svg>`` element (no XML prolog or doctype)."""
+    import matplotlib
+
+    buf = io.StringIO()
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": salt}):
+        fig.savefig(buf, format="svg", metadata={"Date": None})
+    return _XML_HEAD.sub("", buf.getvalue(), count=1)
+
+
+def _draw_arena(ax: Axes, arena: Arena | None, paths: Sequence[npt.NDArray[np.float64]]) -> None:
+    from matplotlib.patches import Circle, Rectangle
+
+    if arena is not None:
+        for x, y, hx, hy in arena.boxes:
+            ax.add_patch(Rectangle((x - hx, y - hy), 2 * hx, 2 * hy, color=OBSTACLE, lw=0))
+        for x, y, r, moving in arena.circles:
+            ax.add_patch(
+                Circle((x, y), r, fill=not moving, color=OBSTACLE, lw=1, ls="--" if moving else "-")
+            )
+        xmin, xmax, ymin, ymax = arena.bounds
+    elif paths:
+        allp = np.concatenate(paths)
+        xmin, ymin = allp.min(axis=0) - 0.2
+        xmax, ymax = allp.max(axis=0) + 0.2
+    else:
+        xmin, xmax, ymin, ymax = -1.0, 1.0, -1.0, 1.0
+    ax.set_xlim(xmin, xmax)
+    ax.set_ylim(ymin, ymax)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+
+
+def _segments(
+    path: npt.NDArray[np.float64], mask: npt.NDArray[np.bool_]
+) -> list[npt.NDArray[np.float64]]:
+    """The violating runs of a decimated path, each as one polyline."""
+    out: list[npt.NDArray[np.float64]] = []
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return out
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]])
+    for a, b in zip(starts, ends, strict=True):
+        out.append(path[a : b + 2])  # segment j joins points j and j+1
+    return out
+
+
+def _panel(
+    ax: Axes,
+    rollouts: Sequence[RolloutView],
+    rule_id: str | None,
+    colour: str,
+    arena: Arena | None,
+) -> int:
+    """Draw paths (and their violations of ``rule_id``) on ``ax``; returns violating segments."""
+    from matplotlib.collections import LineCollection
+
+    drawn = [r for r in rollouts if r.path is not None and len(r.path) > 1]
+    paths = [r.path for r in drawn if r.path is not None]
+    _draw_arena(ax, arena, paths)
+    ax.add_collection(LineCollection(paths, colors=colour, linewidths=0.6, alpha=0.55))
+    red: list[npt.NDArray[np.float64]] = []
+    if rule_id is not None:
+        for r in drawn:
+            assert r.path is not None
+            red += _segments(r.path, r.violating[rule_id])
+        ax.add_collection(LineCollection(red, colors=VIOLATION, linewidths=1.1))
+    goals = [r.params["goal"] for r in drawn if isinstance(r.params.get("goal"), list)]
+    if goals:
+        g = np.asarray(goals, dtype=np.float64)
+        ax.scatter(g[:, 0], g[:, 1], s=10, marker="*", color=GOAL, zorder=3, lw=0)
+    if paths:
+        starts = np.asarray([p[0] for p in paths])
+        ax.scatter(starts[:, 0], starts[:, 1], s=8, marker="o", color="black", zorder=3, lw=0)
+    return len(red)
+
+
+def trajectories(
+    rollouts: Sequence[RolloutView],
+    rules: Sequence[Rule],
+    arena: Arena | None,
+    *,
+    salt: str,
+    colour: str = PATH,
+) -> tuple[str, dict[str, int]]:
+    """One top-down panel per rule: every path, the rule's violating segments in red.
+
+    Returns the SVG and, per rule, the number of red segments drawn.
+    """
+    n = max(1, len(rules))
+    cols = min(3, n)
+    rows = math.ceil(n / cols)
+    fig = _figure(3.6 * cols, 3.6 * rows)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    counts: dict[str, int] = {}
+    for ax, rule in zip(axes, rules, strict=False):
+        counts[rule.id] = _panel(ax, rollouts, rule.id, colour, arena)
+        ax.set_title(rule.name, fontsize=9)
+    for ax in axes[len(rules) :]:
+        ax.set_visible(False)
+    return to_svg(fig, salt), counts
+
+
+def histogram(
+    values: Sequence[float], rule: Rule, *, salt: str, second: Sequence[float] | None = None
+) -> str:
+    """The distribution of a rule's robustness over rollouts, zero marked; ±inf counted."""
+    fig = _figure(3.4, 2.3)
+    ax = fig.subplots()
+    arr = np.asarray(values, dtype=np.float64)
+    sets = [("run", arr, PATH)] if second is None else [("A", arr, PATH), ("B", None, SECOND)]
+    if second is not None:
+        sets[1] = ("B", np.asarray(second, dtype=np.float64), SECOND)
+    fin_all = np.concatenate([s[1][np.isfinite(s[1])] for s in sets if s[1] is not None])
+    bins: Any = 20
+    if fin_all.size:
+        lo, hi = float(fin_all.min()), float(fin_all.max())
+        bins = np.linspace(lo, hi if hi > lo else lo + 1e-9, 21)
+    notes = []
+    for label, data, colour in sets:
+        assert data is not None
+        fin = data[np.isfinite(data)]
+        if fin.size:
+            ax.hist(fin, bins=bins, color=colour, alpha=0.7, label=label if second else None)
+        pos, neg = int(np.sum(data == np.inf)), int(np.sum(data == -np.inf))
+        if pos or neg:
+            notes.append(f"{label + ': ' if second else ''}+inf {pos}, −inf {neg}")
+    ax.axvline(0.0, color=VIOLATION, lw=1.2)
+    ax.set_xlabel("robustness", fontsize=8)
+    ax.set_ylabel("rollouts", fontsize=8)
+    ax.set_title(rule.name, fontsize=9)
+    ax.tick_params(labelsize=7)
+    if notes:
+        ax.text(0.02, 0.95, "; ".join(notes), transform=ax.transAxes, fontsize=7, va="top")
+    if second is not None:
+        ax.legend(fontsize=7)
+    return to_svg(fig, salt)
+
+
+def thresholds_of(rule: Rule) -> dict[str, list[float]]:
+    """Signal -> the constants the rule compares it (or its absolute value) with.
+
+    >>> from harness.rules import load_rules
+    >>> rs = load_rules("specs/turtlebot3.yaml")
+    >>> thresholds_of(rs["no_sharp_turns"])
+    {'yaw_rate': [-0.2, 0.2]}
+    """
+    from harness.stl import _ast as A
+
+    found: dict[str, set[float]] = {}
+
+    def term_signal(t: Any) -> tuple[str, bool] | None:
+        if isinstance(t, A.Signal):
+            return t.name, False
+        if isinstance(t, A.Abs) and isinstance(t.arg, A.Signal):
+            return t.arg.name, True
+        return None
+
+    def walk(node: Any) -> None:
+        if isinstance(node, A.Compare):
+            for sig, const in ((node.left, node.right), (node.right, node.left)):
+                hit = term_signal(sig)
+                if hit is not None and isinstance(const, A.Const):
+                    name, absolute = hit
+                    c = float(const.value)
+                    found.setdefault(name, set()).update({c, -c} if absolute else {c})
+            return
+        if dataclasses.is_dataclass(node):
+            for f in dataclasses.fields(node):
+                child = getattr(node, f.name)
+                if dataclasses.is_dataclass(child):
+                    walk(child)
+
+    walk(rule.formula.node)
+    return {k: sorted(v) for k, v in sorted(found.items())}
+
+
+def _intervals(mask: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """Runs of True as (first, last) sample indices."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]])
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def _time(trace: Trace) -> npt.NDArray[np.float64]:
+    if "t" in trace.signals:
+        return np.asarray(trace.signals["t"], dtype=np.float64)
+    dt = trace.dt or 1.0
+    return np.arange(len(trace), dtype=np.float64) * dt
+
+
+def signals_of_worst(
+    rule: Rule, trace: Trace, mask: npt.NDArray[np.bool_], *, salt: str
+) -> tuple[str, int]:
+    """A rule's signals over time in one rollout, violating intervals shaded, thresholds drawn.
+
+    Returns the SVG and the number of shaded intervals.
+    """
+    names = sorted(rule.formula.signals)
+    limits = thresholds_of(rule)
+    fig = _figure(6.8, 1.5 + 1.2 * len(names))
+    axes = fig.subplots(len(names), 1, squeeze=False, sharex=True).ravel()
+    t = _time(trace)
+    spans = _intervals(mask)
+    step = max(1, len(t) // 4000)
+    for ax, name in zip(axes, names, strict=True):
+        ax.plot(t[::step], np.asarray(trace.signals[name])[::step], color="black", lw=0.8)
+        for a, b in spans:
+            ax.axvspan(t[a], t[min(b + 1, len(t) - 1)], color=VIOLATION, alpha=0.25, lw=0)
+        for c in limits.get(name, []):
+            ax.axhline(c, color=SECOND, lw=0.8, ls="--")
+        unit = rule.signals.get(name, "")
+        ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[-1].set_xlabel("time (s)" if trace.dt else "sample", fontsize=8)
+    axes[0].set_title(f"{rule.name}: {trace.trace_id}", fontsize=9)
+    return to_svg(fig, salt), len(spans)
+
+
+def rollout_detail(
+    rollout: RolloutView,
+    trace: Trace,
+    rules: Sequence[Rule],
+    masks: Mapping[str, npt.NDArray[np.bool_]],
+    arena: Arena | None,
+    *,
+    salt: str,
+) -> str:
+    """One rollout: its path (violations of any rule in red) and each rule's violations."""
+    fig = _figure(7.0, 2.8)
+    ax_path, ax_time = fig.subplots(1, 2, width_ratios=[1, 1.6])
+    _panel(ax_path, [rollout], None, PATH, arena)
+    if rollout.path is not None and rollout.violating:
+        any_bad = np.logical_or.reduce(list(rollout.violating.values()))
+        from matplotlib.collections import LineCollection
+
+        ax_path.add_collection(
+            LineCollection(_segments(rollout.path, any_bad), colors=VIOLATION, linewidths=1.2)
+        )
+    t = _time(trace)
+    for j, rule in enumerate(rules):
+        for a, b in _intervals(masks[rule.id]):
+            ax_time.plot([t[a], t[b]], [j, j], color=VIOLATION, lw=6, solid_capstyle="butt")
+        ax_time.plot([t[0], t[-1]], [j, j], color=PATH, lw=0.5)
+    ax_time.set_yticks(range(len(rules)), [r.id for r in rules], fontsize=7)
+    ax_time.set_ylim(-0.6, len(rules) - 0.4)
+    ax_time.set_xlabel("time (s)" if trace.dt else "sample", fontsize=8)
+    ax_time.tick_params(labelsize=7)
+    ax_time.set_title("violating intervals per rule", fontsize=9)
+    ax_path.set_title(f"{rollout.trace_id} ({rollout.outcome})", fontsize=9)
+    return to_svg(fig, salt)

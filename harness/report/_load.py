@@ -1,0 +1,327 @@
+"""Read a run directory into what the report shows: the verdict, the metrics, every rollout.
+
+Everything comes from the archive alone (``docs/run-output.md``): ``verdict.json`` (its signed
+statement, decoded; the signature is checked separately), ``metrics.json``, ``rules.yaml``,
+``status.json`` and the Parquet traces. Each trace is read once: its rules are evaluated at
+every sample (``robustness_trace``) to find the violating segments, its path is decimated, and
+only that small summary is kept, so a run of 1,000 rollouts x 800 steps fits in memory easily.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from harness.errors import ReportError
+from harness.execution._archive import RunDir
+from harness.report._decimate import decimate
+from harness.stl import Formula
+from harness.stl import _ast as A
+
+if TYPE_CHECKING:
+    from harness.metrics import MetricsReport
+    from harness.rules import Rule, RuleSet
+    from harness.traces import Trace
+
+__all__ = ["RolloutView", "RunView", "body_formula", "load_run", "violation_mask"]
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class RolloutView:
+    """One planned rollout as the report shows it.
+
+    Attributes:
+        index, seed: its place in the plan and its seed.
+        trace_id: the archived trace (``None`` when it did not complete).
+        outcome: goal / collision / timeout (from the trace), or the executor's status.
+        steps: control steps taken (``None`` without a trace).
+        params: the scenario parameters it ran with (the varied ones, and the goal).
+        rho: rule id -> robustness at t = 0; ``satisfied``: rule id -> Boolean verdict.
+        reason: why it did not complete (``None`` when it did).
+        path: decimated ``(x, y)`` points, ``None`` when the trace has no position signals.
+        violating: rule id -> per decimated segment, True where that rule is violated.
+        violated_samples: rule id -> samples where the rule is violated (before decimation).
+    """
+
+    index: int
+    seed: int
+    trace_id: str | None
+    outcome: str
+    steps: int | None
+    params: Mapping[str, Any]
+    rho: Mapping[str, float] = field(default_factory=dict)
+    satisfied: Mapping[str, bool] = field(default_factory=dict)
+    reason: str | None = None
+    path: FloatArray | None = None
+    violating: Mapping[str, BoolArray] = field(default_factory=dict)
+    violated_samples: Mapping[str, int] = field(default_factory=dict)
+
+    @property
+    def complete(self) -> bool:
+        return self.trace_id is not None
+
+    @property
+    def passed(self) -> bool | None:
+        """Every rule satisfied (``None`` when the rollout did not complete)."""
+        return None if not self.complete else all(self.satisfied.values())
+
+
+@dataclass(frozen=True)
+class RunView:
+    """A run directory, read for the report."""
+
+    path: Path
+    statement: Mapping[str, Any]
+    keyid: str
+    metrics_doc: Mapping[str, Any]
+    metrics: MetricsReport | None
+    ruleset: RuleSet
+    rollouts: tuple[RolloutView, ...]
+    arena: Any  # harness.report._arena.Arena | None
+
+    @property
+    def predicate(self) -> Mapping[str, Any]:
+        return self.statement["predicate"]  # type: ignore[no-any-return]
+
+    @property
+    def name(self) -> str:
+        return str(self.predicate["campaign"]["name"])
+
+    @property
+    def outcome(self) -> str:
+        return str(self.predicate["outcome"])
+
+    @property
+    def complete(self) -> tuple[RolloutView, ...]:
+        return tuple(r for r in self.rollouts if r.complete)
+
+    @property
+    def incomplete(self) -> tuple[RolloutView, ...]:
+        return tuple(r for r in self.rollouts if not r.complete)
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise ReportError(f"{path}: missing; is {path.parent} a finished run directory?") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise ReportError(f"{path}: cannot read it: {err}") from err
+    except json.JSONDecodeError as err:
+        raise ReportError(
+            f"{path}: invalid JSON at line {err.lineno} column {err.colno}: {err.msg}"
+        ) from err
+
+
+def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
+    """The in-toto statement of ``verdict.json`` (decoded, not verified) and its key id."""
+    from harness.errors import VerificationError
+    from harness.verdict import Envelope
+
+    path = run_dir / RunDir.VERDICT
+    doc = _read_json(path)
+    try:
+        envelope = Envelope.from_json(doc, source=str(path))
+        statement = json.loads(envelope.payload.decode("utf-8"))
+        statement["predicate"]["campaign"]["name"]
+    except (VerificationError, ValueError, KeyError, TypeError) as err:
+        raise ReportError(f"{path}: not a rover-harness verdict: {err}") from err
+    keyid = envelope.signatures[0].keyid if envelope.signatures else ""
+    return statement, keyid
+
+
+def body_formula(rule: Rule) -> Formula:
+    """What "violating here" means for a rule: the body of a top-level unbounded ``G``
+    (negative at the samples that break it), else the whole formula (negative from where on
+    it can no longer hold)."""
+    node = rule.formula.node
+    if isinstance(node, A.Always) and node.interval is None:
+        return Formula(
+            text=f"body of {rule.id}",
+            node=node.arg,
+            time_unit=rule.formula.time_unit,
+            source=rule.formula.source,
+        )
+    return rule.formula
+
+
+def violation_mask(formula: Formula, trace: Trace) -> BoolArray:
+    """Samples where ``formula``'s robustness is negative (``-inf`` included)."""
+    f = (
+        formula
+        if formula.time_unit == "samples" or trace.dt is None
+        else formula.in_samples(trace.dt)
+    )
+    rho = f.robustness_trace(trace.signals, trace_id=trace.trace_id)
+    return np.asarray(rho < 0, dtype=np.bool_)
+
+
+def _params(trace: Trace) -> dict[str, Any]:
+    raw = trace.meta.get("params")
+    try:
+        params = json.loads(raw) if isinstance(raw, str) else {}
+    except json.JSONDecodeError:
+        params = {}
+    if not isinstance(params, dict):
+        params = {}
+    goal = _goal(trace)
+    if goal is not None and "goal" not in params:
+        params["goal"] = [round(goal[0], 3), round(goal[1], 3)]
+    return params
+
+
+def _goal(trace: Trace) -> tuple[float, float] | None:
+    """The goal, from the first sample: pose plus distance and heading to the goal."""
+    s = trace.signals
+    if not {"x", "y", "yaw", "goal_dist", "goal_heading"} <= set(s):
+        return None
+    x, y, yaw, d, h = (float(s[k][0]) for k in ("x", "y", "yaw", "goal_dist", "goal_heading"))
+    return x + d * math.cos(yaw + h), y + d * math.sin(yaw + h)
+
+
+def summarise(
+    trace: Trace,
+    index: int,
+    seed: int,
+    ruleset: RuleSet,
+    bodies: Mapping[str, Formula],
+    max_points: int,
+) -> RolloutView:
+    """Evaluate one trace and keep only what the report draws."""
+    from harness.metrics import trace_outcome
+
+    rho: dict[str, float] = {}
+    sat: dict[str, bool] = {}
+    masks: dict[str, BoolArray] = {}
+    for rule in ruleset.rules:
+        f = rule.formula if trace.dt is None else rule.formula.in_samples(trace.dt)
+        rho[rule.id] = f.robustness(trace.signals, trace_id=trace.trace_id)
+        sat[rule.id] = f.satisfied(trace.signals, trace_id=trace.trace_id)
+        masks[rule.id] = violation_mask(bodies[rule.id], trace)
+    path: FloatArray | None = None
+    violating: dict[str, BoolArray] = {}
+    if "x" in trace.signals and "y" in trace.signals:
+        keep = decimate(len(trace), list(masks.values()), max_points)
+        path = np.column_stack([trace.signals["x"][keep], trace.signals["y"][keep]])
+        violating = {rid: m[keep[:-1]] for rid, m in masks.items()}
+    steps = trace.meta.get("steps")
+    return RolloutView(
+        index=index,
+        seed=seed,
+        trace_id=trace.trace_id,
+        outcome=trace_outcome(trace).value,
+        steps=int(steps) if isinstance(steps, int | float) else len(trace) - 1,
+        params=_params(trace),
+        rho=rho,
+        satisfied=sat,
+        path=path,
+        violating=violating,
+        violated_samples={rid: int(m.sum()) for rid, m in masks.items()},
+    )
+
+
+def points_per_path(n_rollouts: int, budget: int = 150_000) -> int:
+    """How many points each drawn path keeps: all of a short run's, fewer as runs grow.
+
+    >>> points_per_path(4), points_per_path(1000)
+    (2000, 150)
+    """
+    return max(60, min(2000, budget // max(1, n_rollouts)))
+
+
+def load_run(run_dir: str | Path) -> RunView:
+    """Read a finished run directory.
+
+    Raises:
+        ReportError: a file the report needs is missing or malformed (the message names it).
+    """
+    from harness.errors import HarnessError
+    from harness.metrics import MetricsReport
+    from harness.report._arena import arena_for
+    from harness.rules import load_rules
+    from harness.traces import read_parquet
+
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise ReportError(f"{run}: no such run directory")
+    statement, keyid = read_statement(run)
+    predicate = statement["predicate"]
+    metrics_doc = _read_json(run / RunDir.METRICS)
+    try:
+        weights = dict(predicate.get("rules", {}).get("weights", {}))
+        ruleset = load_rules(run / RunDir.RULES).with_weights(weights)
+        metrics = MetricsReport.from_json(metrics_doc) if metrics_doc.get("rules") else None
+    except HarnessError as err:
+        raise ReportError(f"{run}: {err}") from err
+    seeds = list(predicate.get("sampling", {}).get("seeds", []))
+    entries = predicate.get("traces", {}).get("entries", [])
+    bodies = {r.id: body_formula(r) for r in ruleset.rules}
+    per_path = points_per_path(len(entries))
+    rollouts: list[RolloutView] = []
+    for entry in entries:
+        path = run / RunDir.TRACES / f"{entry['trace_id']}.parquet"
+        try:
+            trace = read_parquet(path)
+            index = int(entry["index"])
+            seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
+            rollouts.append(summarise(trace, index, seed, ruleset, bodies, per_path))
+        except HarnessError as err:
+            raise ReportError(f"{path}: {err}") from err
+    for row in predicate.get("rollouts", {}).get("incomplete", []):
+        reason = str(row.get("reason", ""))
+        rollouts.append(
+            RolloutView(
+                index=int(row["index"]),
+                seed=int(row["seed"]),
+                trace_id=None,
+                outcome=reason.partition(":")[0] or "error",
+                steps=None,
+                params={},
+                reason=reason,
+            )
+        )
+    rollouts.sort(key=lambda r: r.index)
+    scenario = predicate.get("scenario", {})
+    return RunView(
+        path=run,
+        statement=statement,
+        keyid=keyid,
+        metrics_doc=metrics_doc,
+        metrics=metrics,
+        ruleset=ruleset,
+        rollouts=tuple(rollouts),
+        arena=arena_for(str(scenario.get("backend", "")), dict(scenario.get("params", {}))),
+    )
+
+
+def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:
+    """The whole archived trace of one rollout (for the worst-rollout plots)."""
+    from harness.traces import read_parquet
+
+    assert rollout.trace_id is not None
+    return read_parquet(run.path / RunDir.TRACES / f"{rollout.trace_id}.parquet")
+
+
+def worst_rollouts(run: RunView) -> dict[str, RolloutView]:
+    """Rule id -> the completed rollout with the smallest robustness for it (ties: first)."""
+    out: dict[str, RolloutView] = {}
+    for rule in run.ruleset.rules:
+        ranked = sorted(run.complete, key=lambda r: (r.rho[rule.id], r.index))
+        if ranked:
+            out[rule.id] = ranked[0]
+    return out
+
+
+def finite(values: Sequence[float]) -> FloatArray:
+    arr = np.asarray(values, dtype=np.float64)
+    return arr[np.isfinite(arr)]

@@ -1,0 +1,209 @@
+"""A run's report page: what goes on it (a typed context) and the Jinja template that lays it out.
+
+Every number printed comes from ``metrics.json`` or the verdict as read by
+:func:`harness.report._load.load_run`; each such cell also carries the exact value in a
+``data-value`` attribute, so the browser tests read back what was printed and compare it
+with the files.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from typing import TYPE_CHECKING, Any
+
+from harness._lazy import require
+from harness.report import _figures as F
+from harness.report._load import (
+    RolloutView,
+    RunView,
+    body_formula,
+    read_full_trace,
+    violation_mask,
+    worst_rollouts,
+)
+
+if TYPE_CHECKING:
+    import jinja2
+
+__all__ = ["DETAIL_LIMIT", "Signature", "render_report", "render_template", "report_context"]
+
+#: Rollouts that get their own detail figure: all of a small run, else the worst ones.
+DETAIL_LIMIT = 24
+
+
+@dataclass(frozen=True)
+class Signature:
+    """What the report says about the verdict's signature."""
+
+    status: str  # "verified", "not checked", "invalid"
+    detail: str
+
+
+def environment() -> jinja2.Environment:
+    jinja = require("jinja2", "report", "the HTML report")
+    env = jinja.Environment(
+        loader=jinja.PackageLoader("harness.report", "templates"),
+        autoescape=jinja.select_autoescape(["html", "j2"]),
+        undefined=jinja.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    env.filters["num"] = fmt_num
+    env.filters["pct"] = fmt_pct
+    env.filters["jsnum"] = data_num
+    return env  # type: ignore[no-any-return]
+
+
+def fmt_num(x: float | None, digits: int = 4) -> str:
+    """A metric as printed: ``—`` when undefined, ``+inf``/``−inf``, else 4 significant digits.
+
+    >>> fmt_num(None), fmt_num(float("-inf")), fmt_num(-0.123456)
+    ('—', '−inf', '-0.1235')
+    """
+    if x is None:
+        return "—"
+    if math.isinf(x):
+        return "+inf" if x > 0 else "−inf"
+    return f"{x:.{digits}g}"
+
+
+def fmt_pct(x: float | None) -> str:
+    """A rate as a percentage with one decimal.
+
+    >>> fmt_pct(0.5), fmt_pct(None)
+    ('50.0 %', '—')
+    """
+    return "—" if x is None else f"{100 * x:.1f} %"
+
+
+def data_num(x: float | None) -> str:
+    """A number for a ``data-value`` attribute: ``repr`` (round-trips), ``inf``, or empty.
+
+    >>> data_num(0.1), data_num(float("inf")), data_num(None)
+    ('0.1', 'inf', '')
+    """
+    if x is None:
+        return ""
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return repr(float(x))
+
+
+def _static(name: str) -> str:
+    return (resources.files("harness.report") / "templates" / name).read_text(encoding="utf-8")
+
+
+def _rule_rows(run: RunView) -> list[dict[str, Any]]:
+    from harness.metrics import recommend_with_reason
+
+    rows: list[dict[str, Any]] = []
+    if run.metrics is None:
+        return rows
+    for rule in run.ruleset.rules:
+        m = run.metrics.rules.get(rule.id)
+        if m is None:
+            continue
+        _, why = recommend_with_reason(
+            satisfaction=m.satisfaction,
+            lrv=m.lrv,
+            avrv=m.avrv,
+            bands=m.bands,
+            thresholds=rule.thresholds,
+        )
+        rows.append({"rule": rule, "m": m, "why": why})
+    return rows
+
+
+def _outcomes(run: RunView) -> dict[str, int]:
+    from harness.metrics import RolloutOutcome, outcome_counts
+
+    recorded = run.metrics_doc.get("outcomes")
+    if isinstance(recorded, Mapping):
+        return {str(k): int(v) for k, v in recorded.items()}
+    return outcome_counts(
+        (RolloutOutcome(r.outcome) for r in run.complete), incomplete=len(run.incomplete)
+    )
+
+
+def _detail_rollouts(run: RunView) -> list[RolloutView]:
+    """All completed rollouts of a small run; else those that violate most, worst first."""
+    done = list(run.complete)
+    if len(done) <= DETAIL_LIMIT:
+        return done
+
+    def severity(r: RolloutView) -> tuple[float, int]:
+        return (min(r.rho.values(), default=0.0), r.index)
+
+    return sorted(sorted(done, key=severity)[:DETAIL_LIMIT], key=lambda r: r.index)
+
+
+def figures(run: RunView, salt: str) -> dict[str, Any]:
+    """Every figure of the report, as inline SVG."""
+    rules = run.ruleset.rules
+    traj, red = F.trajectories(run.complete, rules, run.arena, salt=f"{salt}-traj")
+    hist = {
+        r.id: F.histogram([x.rho[r.id] for x in run.complete], r, salt=f"{salt}-h-{r.id}")
+        for r in rules
+    }
+    worst: dict[str, dict[str, Any]] = {}
+    for rule_id, rollout in worst_rollouts(run).items():
+        rule = run.ruleset[rule_id]
+        trace = read_full_trace(run, rollout)
+        mask = violation_mask(body_formula(rule), trace)
+        svg, spans = F.signals_of_worst(rule, trace, mask, salt=f"{salt}-w-{rule_id}")
+        worst[rule_id] = {"rollout": rollout, "svg": svg, "intervals": spans}
+    details = {}
+    for rollout in _detail_rollouts(run):
+        trace = read_full_trace(run, rollout)
+        masks = {r.id: violation_mask(body_formula(r), trace) for r in rules}
+        details[rollout.index] = F.rollout_detail(
+            rollout, trace, rules, masks, run.arena, salt=f"{salt}-d-{rollout.index}"
+        )
+    return {
+        "trajectories": traj,
+        "red_segments": red,
+        "hist": hist,
+        "worst": worst,
+        "details": details,
+    }
+
+
+def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
+    """Everything the report template shows."""
+    p = run.predicate
+    subject = run.statement.get("subject", [{}])[0]
+    return {
+        "run": run,
+        "p": p,
+        "outcome": run.outcome,
+        "signature": signature,
+        "policy_sha256": subject.get("digest", {}).get("sha256", ""),
+        "requirements": p.get("requirements", []),
+        "rules": _rule_rows(run),
+        "metrics": run.metrics,
+        "outcomes": _outcomes(run),
+        "rollouts": run.rollouts,
+        "incomplete": run.incomplete,
+        "figures": figures(run, salt=run.name),
+        "detail_limit": DETAIL_LIMIT,
+    }
+
+
+def render_template(name: str, context: Mapping[str, Any]) -> str:
+    """Render one of the package's templates with the page's own CSS and script inlined."""
+    env = environment()
+    return env.get_template(name).render(
+        css=_static("report.css"), script=_static("report.js"), **context
+    )
+
+
+def render_report(run: RunView, signature: Signature) -> str:
+    """The whole report page of one run (self-contained HTML)."""
+    return render_template("report.html.j2", report_context(run, signature))
+
+
+def rules_of(rows: Sequence[dict[str, Any]]) -> list[str]:
+    return [row["rule"].id for row in rows]

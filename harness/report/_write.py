@@ -1,0 +1,114 @@
+"""Write a run's ``report.html``: by ``rover-harness report``, and at the end of every run.
+
+The signature is checked here with the public key given (or the per-user default key's),
+together with the archive's hashes (``harness.verdict.verify_run_dir`` without re-evaluating
+the rules: ``rover-harness verify`` does that); the page says which was done.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from harness.errors import HarnessError, ReportError
+
+if TYPE_CHECKING:
+    from harness.execution._archive import RunDir
+    from harness.report._page import Signature
+
+__all__ = [
+    "REPORT_FILE",
+    "build_report",
+    "check_signature",
+    "write_html",
+    "write_report",
+    "write_run_report",
+]
+
+#: The report's name in a run directory (listed in the manifest as unsigned).
+REPORT_FILE = "report.html"
+
+
+def _key(path: Path | None) -> object | None:
+    """A public key from a public or private PEM file; the per-user key when ``None``."""
+    from harness.verdict import default_key_path, load_private_key, load_public_key
+
+    if path is None:
+        default = default_key_path()
+        pub = default.with_suffix(".pub")
+        if pub.is_file():
+            return load_public_key(pub)
+        return load_private_key(default).public_key() if default.is_file() else None
+    try:
+        return load_public_key(path)
+    except HarnessError:
+        return load_private_key(path).public_key()
+
+
+def check_signature(run_dir: Path, key: Path | None) -> Signature:
+    """Check the verdict's signature and the archive's hashes with ``key`` (a PEM file)."""
+    from harness.report._page import Signature
+    from harness.verdict import verify_run_dir
+
+    try:
+        public = _key(key)
+    except HarnessError as err:
+        return Signature("not checked", f"the key could not be read: {err}")
+    if public is None:
+        return Signature("not checked", "no public key given (rover-harness report --key)")
+    result = verify_run_dir(run_dir, public)  # type: ignore[arg-type]
+    if result.ok:
+        return Signature(
+            "verified",
+            "the DSSE signature, the statement and the SHA-256 of every trace and of "
+            "metrics.json check out (rover-harness verify also re-evaluates the rules)",
+        )
+    return Signature("invalid", "; ".join(result.reasons))
+
+
+def build_report(run_dir: str | Path, *, key: Path | None = None) -> str:
+    """The report page of a finished run directory, from its archive alone."""
+    from harness.report._load import load_run
+    from harness.report._page import render_report
+
+    run = load_run(run_dir)
+    return render_report(run, check_signature(Path(run_dir), key))
+
+
+def write_html(path: Path, html: str) -> Path:
+    """Write a page atomically (a reader sees the old page or the new one)."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as err:
+        raise ReportError(f"{path}: cannot write the report: {err.strerror}") from err
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(html)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise ReportError(f"{path}: cannot write the report: {err.strerror}") from err
+    return path
+
+
+def write_report(run_dir: str | Path, out: Path | None = None, *, key: Path | None = None) -> Path:
+    """Build a run's report and write it (default ``RUN_DIR/report.html``)."""
+    html = build_report(run_dir, key=key)
+    return write_html(Path(out) if out is not None else Path(run_dir) / REPORT_FILE, html)
+
+
+def write_run_report(run: RunDir, key: Path | None) -> Path | None:
+    """The end of ``rover-harness run``: write ``report.html``; a failure is logged, never
+    fatal (the verdict is already signed, and ``rover-harness report`` can try again)."""
+    try:
+        path = write_report(run.path, key=key)
+    except (HarnessError, ImportError, OSError) as err:
+        run.log(f"report.html not written: {err} (rebuild it with: rover-harness report)")
+        return None
+    run.log(f"wrote {path.name}")
+    return path

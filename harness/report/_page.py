@@ -122,7 +122,9 @@ def _outcomes(run: RunView) -> dict[str, int]:
 
     recorded = run.metrics_doc.get("outcomes")
     if isinstance(recorded, Mapping):
-        return {str(k): int(v) for k, v in recorded.items()}
+        order = [o.value for o in RolloutOutcome]
+        keys = sorted(recorded, key=lambda k: (order.index(k) if k in order else len(order), k))
+        return {str(k): int(recorded[k]) for k in keys}
     return outcome_counts(
         (RolloutOutcome(r.outcome) for r in run.complete), incomplete=len(run.incomplete)
     )

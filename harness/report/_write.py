@@ -112,3 +112,19 @@ def write_run_report(run: RunDir, key: Path | None) -> Path | None:
         return None
     run.log(f"wrote {path.name}")
     return path
+
+
+def write_compare(
+    run_a: str | Path,
+    run_b: str | Path,
+    out: Path,
+    *,
+    allow_different_rules: bool = False,
+    key: Path | None = None,
+) -> tuple[Path, object]:
+    """Write the comparison page of two runs; returns its path and the ``Comparison``."""
+    from harness.report._compare import build_compare, compare_runs
+
+    c = compare_runs(run_a, run_b, allow_different_rules=allow_different_rules)
+    html = build_compare(c, check_signature(c.a.path, key), check_signature(c.b.path, key))
+    return write_html(Path(out), html), c

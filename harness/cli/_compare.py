@@ -1,0 +1,58 @@
+"""``rover-harness compare RUN_A RUN_B``: two runs side by side (the paper's pre/post layout).
+
+Prints the per-rule change as a terminal table and writes a comparison page. Refuses two runs
+judged by different rule files unless ``--allow-different-rules`` (then it says what differs).
+Exit status: 0 compared, 2 bad input or different rule files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "compare",
+        help="compare two runs: tables side by side with the change per metric and rule",
+        description=(
+            "Compare run A (e.g. the pre-verification policy) with run B (post): both tables "
+            "with the change per metric and per rule, both runs' trajectories, and the "
+            "satisfaction change with each run's confidence interval. Writes a page and "
+            "prints a terminal table."
+        ),
+    )
+    p.add_argument("run_a", type=Path, help="run directory A (the baseline)")
+    p.add_argument("run_b", type=Path, help="run directory B")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="where to write the page (default ./compare.html)",
+    )
+    p.add_argument(
+        "--allow-different-rules",
+        action="store_true",
+        help="compare runs judged by different rule files (only the shared rules)",
+    )
+    p.add_argument("--key", type=Path, default=None, help="key PEM to check both signatures with")
+    p.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    from harness.report._compare import render_compare_table
+    from harness.report._write import write_compare
+
+    out = args.out if args.out is not None else Path("compare.html")
+    path, comparison = write_compare(
+        args.run_a,
+        args.run_b,
+        out,
+        allow_different_rules=args.allow_different_rules,
+        key=args.key,
+    )
+    render_compare_table(comparison, sys.stdout)  # type: ignore[arg-type]
+    print(f"wrote {path}")
+    return 0

@@ -1,0 +1,44 @@
+"""``rover-harness report RUN_DIR``: rebuild a run's ``report.html`` from its archive alone.
+
+Exit status: 0 written, 2 bad input (not a run directory, unreadable file, missing extra).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "report",
+        help="rebuild a run's report.html (one self-contained page) from its archive",
+        description=(
+            "Build the report page of a finished run directory: the verdict, the paper's "
+            "tables coloured by band, trajectories with violating segments, distributions, "
+            "the worst rollouts and every rollout. Needs the 'report' extra."
+        ),
+    )
+    p.add_argument("run_dir", type=Path, help="a run directory (rover-harness run --out)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="where to write the page (default RUN_DIR/report.html)",
+    )
+    p.add_argument(
+        "--key",
+        type=Path,
+        default=None,
+        help="public (or private) key PEM to check the signature with (default: the per-user key)",
+    )
+    p.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    from harness.report import write_report
+
+    path = write_report(args.run_dir, args.out, key=args.key)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    return 0

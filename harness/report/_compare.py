@@ -1,0 +1,239 @@
+"""Two runs side by side: the paper's pre/post layout, as a page and as a terminal table.
+
+Both runs must have been judged by the same rule file (same SHA-256) unless the caller allows
+otherwise; then the page and the table show the rules the two share, and say what differs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
+
+from harness.errors import ReportError
+
+if TYPE_CHECKING:
+    from harness.metrics import RuleMetrics
+    from harness.report._load import RunView
+    from harness.report._page import Signature
+
+__all__ = [
+    "METRICS",
+    "Comparison",
+    "build_compare",
+    "compare_runs",
+    "render_compare_table",
+    "rule_differences",
+]
+
+#: The compared metrics: (key, label, RuleMetrics attribute). Higher is better for all.
+METRICS: tuple[tuple[str, str, str], ...] = (
+    ("satisfaction", "satisfaction", "satisfaction"),
+    ("satisfaction_lower95", "lower bound", "satisfaction_lower95"),
+    ("trv", "TRV (sum)", "trv"),
+    ("mean", "mean", "mean"),
+    ("lrv", "LRV", "lrv"),
+    ("avrv", "AVRV", "avrv"),
+)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Two loaded runs and how their rule files relate."""
+
+    a: RunView
+    b: RunView
+    rules: tuple[str, ...]  # rule ids both runs have, in A's order
+    differences: tuple[str, ...]  # what differs between the rule files (empty: the same)
+
+
+def rule_differences(a: RunView, b: RunView) -> list[str]:
+    """What differs between the rule files two runs were judged by (empty: same digest)."""
+    da = a.predicate["rules"]["digest"]["sha256"]
+    db = b.predicate["rules"]["digest"]["sha256"]
+    if da == db:
+        return []
+    out = [f"rule file sha256 {da[:12]}… ({a.path}) vs {db[:12]}… ({b.path})"]
+    ra, rb = {r.id: r for r in a.ruleset.rules}, {r.id: r for r in b.ruleset.rules}
+    if only := sorted(set(ra) - set(rb)):
+        out.append(f"only in A: {', '.join(only)}")
+    if only := sorted(set(rb) - set(ra)):
+        out.append(f"only in B: {', '.join(only)}")
+    for rid in (r for r in ra if r in rb):
+        x, y = ra[rid], rb[rid]
+        if x.formula_text.strip() != y.formula_text.strip():
+            out.append(f"{rid}: formula {x.formula_text!r} vs {y.formula_text!r}")
+        if x.weight != y.weight:
+            out.append(f"{rid}: weight {x.weight:g} vs {y.weight:g}")
+        if x.bands != y.bands:
+            out.append(f"{rid}: bands differ")
+        if x.thresholds != y.thresholds:
+            out.append(f"{rid}: recommendation thresholds differ")
+    return out
+
+
+def compare_runs(
+    run_a: str | Path, run_b: str | Path, *, allow_different_rules: bool = False
+) -> Comparison:
+    """Load two runs for comparison.
+
+    Raises:
+        ReportError: a run cannot be read, or the rule files differ and that is not allowed
+            (the message lists the differences).
+    """
+    from harness.report._load import load_run
+
+    a, b = load_run(run_a), load_run(run_b)
+    diffs = rule_differences(a, b)
+    if diffs and not allow_different_rules:
+        raise ReportError(
+            "the two runs were judged by different rule files, so their metrics do not "
+            "compare: " + "; ".join(diffs) + " (pass --allow-different-rules to compare the "
+            "rules they share anyway)"
+        )
+    ids_b = set(b.ruleset.ids)
+    return Comparison(a, b, tuple(r for r in a.ruleset.ids if r in ids_b), tuple(diffs))
+
+
+def _value(m: RuleMetrics | None, attr: str) -> float | None:
+    if m is None:
+        return None
+    v = getattr(m, attr)
+    return None if v is None else float(v)
+
+
+def _rows(c: Comparison) -> list[dict[str, Any]]:
+    rows = []
+    for rid in c.rules:
+        ma = c.a.metrics.rules.get(rid) if c.a.metrics else None
+        mb = c.b.metrics.rules.get(rid) if c.b.metrics else None
+        cells = []
+        for key, label, attr in METRICS:
+            x, y = _value(ma, attr), _value(mb, attr)
+            delta = None if x is None or y is None else y - x
+            cells.append({"key": key, "label": label, "a": x, "b": y, "delta": delta})
+        rows.append({"rule": c.a.ruleset[rid], "a": ma, "b": mb, "cells": cells})
+    return rows
+
+
+def _satisfaction_figure(c: Comparison, salt: str) -> str:
+    """Satisfaction of each rule in A and B with their confidence intervals."""
+    from harness.report import _figures as F
+
+    fig = F._figure(6.5, 0.9 + 0.55 * max(1, len(c.rules)))
+    ax = fig.subplots()
+    for k, (run, colour, label) in enumerate(((c.a, F.PATH, "A"), (c.b, F.SECOND, "B"))):
+        for j, rid in enumerate(c.rules):
+            m = run.metrics.rules.get(rid) if run.metrics else None
+            if m is None:
+                continue
+            lo, hi = m.satisfaction_ci95
+            y = j + (0.15 if k else -0.15)
+            ax.errorbar(
+                [m.satisfaction],
+                [y],
+                xerr=[[m.satisfaction - lo], [hi - m.satisfaction]],
+                fmt="o",
+                color=colour,
+                capsize=3,
+                label=label if j == 0 else None,
+            )
+    ax.set_yticks(range(len(c.rules)), list(c.rules), fontsize=8)
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_xlabel("satisfaction (with confidence interval)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.invert_yaxis()
+    ax.legend(fontsize=7, loc="lower right")
+    return F.to_svg(fig, salt)
+
+
+def _compare_figures(c: Comparison) -> dict[str, Any]:
+    from harness.report import _figures as F
+
+    shared = [c.a.ruleset[r] for r in c.rules]
+    traj_a, red_a = F.trajectories(c.a.complete, shared, c.a.arena, salt="cmp-a")
+    traj_b, red_b = F.trajectories(c.b.complete, shared, c.b.arena, salt="cmp-b")
+    hist = {
+        r.id: F.histogram(
+            [x.rho[r.id] for x in c.a.complete],
+            r,
+            salt=f"cmp-h-{r.id}",
+            second=[x.rho[r.id] for x in c.b.complete],
+        )
+        for r in shared
+    }
+    return {
+        "traj_a": traj_a,
+        "traj_b": traj_b,
+        "red_a": red_a,
+        "red_b": red_b,
+        "hist": hist,
+        "satisfaction": _satisfaction_figure(c, "cmp-sat"),
+    }
+
+
+def _side(run: RunView, signature: Signature) -> dict[str, Any]:
+    from harness.report._page import _outcomes
+
+    return {
+        "run": run,
+        "p": run.predicate,
+        "signature": signature,
+        "outcomes": _outcomes(run),
+        "policy_sha256": run.statement.get("subject", [{}])[0].get("digest", {}).get("sha256"),
+    }
+
+
+def build_compare(c: Comparison, sig_a: Signature, sig_b: Signature) -> str:
+    """The comparison page (self-contained HTML)."""
+    from harness.report._page import render_template
+
+    return render_template(
+        "compare.html.j2",
+        {
+            "a": _side(c.a, sig_a),
+            "b": _side(c.b, sig_b),
+            "rows": _rows(c),
+            "differences": c.differences,
+            "figures": _compare_figures(c),
+        },
+    )
+
+
+def _fmt(x: float | None, pct: bool) -> str:
+    if x is None:
+        return "—"
+    return f"{100 * x:.1f} %" if pct else f"{x:.4g}"
+
+
+def render_compare_table(c: Comparison, file: IO[str] | None = None) -> None:
+    """The comparison as a terminal table (plain text when ``file`` is not a terminal)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(file=file, width=None if file is None else 140, highlight=False)
+    table = Table(title=f"A: {c.a.name} ({c.a.outcome})  vs  B: {c.b.name} ({c.b.outcome})")
+    for col in ("rule", "metric", "A", "B", "B − A"):
+        table.add_column(col, justify="left" if col in ("rule", "metric") else "right")
+    for row in _rows(c):
+        for k, cell in enumerate(row["cells"]):
+            pct = cell["key"].startswith("satisfaction")
+            d = cell["delta"]
+            delta = "—" if d is None else (f"{100 * d:+.1f} pp" if pct else f"{d:+.4g}")
+            table.add_row(
+                row["rule"].id if k == 0 else "",
+                cell["label"],
+                _fmt(cell["a"], pct),
+                _fmt(cell["b"], pct),
+                delta,
+            )
+    console.print(table)
+    for side, run in (("A", c.a), ("B", c.b)):
+        m = run.metrics
+        score = "—" if m is None else f"{m.safety_score.scalar:.4f}"
+        console.print(
+            f"{side}: {run.path}  outcome {run.outcome}, safety score {score}, "
+            f"{len(run.complete)} completed, {len(run.incomplete)} incomplete"
+        )
+    for diff in c.differences:
+        console.print(f"rule files differ: {diff}")

@@ -21,6 +21,8 @@ HEAVY = (
     "gymnasium",
     "stable_retro",
     "stable_baselines3",
+    "matplotlib",
+    "jinja2",
 )
 
 

@@ -49,7 +49,9 @@ def test_a_run_leaves_traces_manifest_metrics_status_and_verdict(reference) -> N
     assert [e["index"] for e in entries] == list(range(6))
     for e in entries:
         assert file_sha256(run / e["file"]) == e["sha256"]
-    assert json.loads((run / "metrics.json").read_text()) == reference.metrics.to_json()
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert sum(metrics.pop("outcomes").values()) == 6
+    assert metrics == reference.metrics.to_json()
     status = json.loads((run / "status.json").read_text())
     assert status["completed"] == 6
     assert status["incomplete"] == []

@@ -1,0 +1,164 @@
+"""The report and comparison pages in a real headless Chromium: they render from the file
+system with no console error and no network request, and the numbers read back from the
+rendered DOM are those of ``metrics.json`` and the signed verdict."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from harness.report import write_report
+from tests.harness.report.chromium import Browser
+from tests.harness.report.conftest import read_json, statement
+
+pytestmark = pytest.mark.pybullet
+
+#: metrics.json key -> the page's data-metric name, for every per-rule number.
+RULE_FIELDS = {
+    "satisfied": "satisfied",
+    "n": "n",
+    "satisfaction": "satisfaction",
+    "satisfaction_lower95": "satisfaction_lower95",
+    "trv": "trv",
+    "mean": "mean",
+    "lrv": "lrv",
+    "avrv": "avrv",
+    "n_pos_infinite": "n_pos_infinite",
+    "n_neg_infinite": "n_neg_infinite",
+    "weight": "weight",
+}
+
+
+def _num(text: str) -> float | None:
+    if text == "":
+        return None
+    special = {"inf": math.inf, "-inf": -math.inf}
+    return special[text] if text in special else float(text)
+
+
+def _open(browser: Browser, page: Path, shot: Path) -> None:
+    browser.open(page)
+    assert browser.errors() == []
+    assert browser.requests() == [page.resolve().as_uri()]
+    browser.screenshot(shot)
+    assert shot.stat().st_size > 10_000
+
+
+def _data(browser: Browser, selector: str) -> list[str]:
+    return browser.js(
+        f"Array.from(document.querySelectorAll({selector!r})).map(e => e.dataset.value)"
+    )
+
+
+def check_report(browser: Browser, run: Path) -> dict:
+    """Everything a report page must show, read back from the DOM against the files."""
+    metrics, pred = read_json(run / "metrics.json"), statement(run)
+    assert browser.js("document.querySelector('#verdict').dataset.outcome") == pred["outcome"]
+    assert browser.js("document.querySelector('#signature').dataset.status") == "verified"
+    for req in pred["requirements"]:
+        row = f"#requirements tr[data-rule={req['rule']!r}]"
+        for field in ("k", "n", "lower_bound", "threshold", "confidence"):
+            got = _data(browser, f"{row} [data-field={field!r}]")
+            assert [_num(v) for v in got] == [req[field]], (req["rule"], field)
+    for name, count in metrics["outcomes"].items():
+        assert _data(browser, f"#outcome-counts [data-outcome={name!r}]") == [str(count)]
+    for rid, m in metrics["rules"].items():
+        row = f"#metrics-table tr[data-rule={rid!r}]"
+        for key, attr in RULE_FIELDS.items():
+            got = _data(browser, f"{row} [data-metric={attr!r}]")
+            assert [_num(v) for v in got] == [m[key]], (rid, key)
+        assert _data(browser, f"{row} [data-metric='recommendation']") == [m["recommendation"]]
+        for metric, cls in (("mean", "trv"), ("avrv", "avrv")):
+            band = m["bands"][cls] or "none"
+            assert browser.js(
+                f"document.querySelector({row!r} + ' [data-metric={metric}]')"
+                f".classList.contains('band-{band}')"
+            ), (rid, metric, band)
+        assert browser.js(f"document.querySelectorAll('#fig-hist-{rid} svg').length") == 1
+    score = metrics["safety_score"]["scalar"]
+    assert _num(_data(browser, "#safety-score [data-metric='scalar']")[0]) == score
+    assert browser.js("document.querySelectorAll('#fig-trajectories svg path').length") > 10
+    rows = browser.js("document.querySelectorAll('#rollout-table tbody tr').length")
+    assert rows == pred["rollouts"]["planned"]
+    incomplete = browser.js(
+        "Array.from(document.querySelectorAll('#incomplete li')).map(e => e.textContent)"
+    )
+    assert len(incomplete) == len(pred["rollouts"]["incomplete"])
+    for row, text in zip(pred["rollouts"]["incomplete"], incomplete, strict=True):
+        assert row["reason"] in text
+    return metrics
+
+
+def test_a_run_with_incomplete_rollouts_a_silent_rule_and_infinite_robustness_renders(
+    chromium: Browser, edge_run: Path, shots: Path
+) -> None:
+    page = edge_run / "report.html"  # written by the run itself
+    _open(chromium, page, shots / "edge-report.png")
+    metrics = check_report(chromium, edge_run)
+    assert metrics["outcomes"]["error"] == 2
+    assert chromium.js("document.querySelectorAll('#rollout-table tr.incomplete').length") == 2
+    # The rule that never fires: every rollout satisfies it, nothing drawn red.
+    assert metrics["rules"]["never_fires"]["satisfaction"] == 1.0
+    red = "document.querySelector('[data-red-segments=\"%s\"]').textContent"
+    assert chromium.js(red % "never_fires") == "0"
+    assert int(chromium.js(red % "no_sharp_turns")) >= 0
+    # Windows past the end: +inf for G, -inf for F, printed as such per rollout.
+    cells = "Array.from(document.querySelectorAll('#rollout-table td[data-rule=\"%s\"]'))"
+    pos = chromium.js((cells % "past_end_always") + ".map(e => e.textContent)")
+    neg = chromium.js((cells % "past_end_eventually") + ".map(e => e.textContent)")
+    assert pos.count("+inf") == 2 and neg.count("−inf") == 2
+    assert metrics["rules"]["past_end_always"]["n_pos_infinite"] == 2
+
+
+def test_the_rollout_table_sorts_by_a_rule_column(chromium: Browser, edge_run: Path) -> None:
+    chromium.open(edge_run / "report.html")
+    column = "#rollout-table th[data-rule='dont_linger_near_obstacle']"
+    read = (
+        "Array.from(document.querySelectorAll("
+        "'#rollout-table tbody td[data-rule=\"dont_linger_near_obstacle\"]'))"
+        ".map(e => e.dataset.value)"
+    )
+    for direction in (1, -1):
+        chromium.js(f"document.querySelector({column!r}).click()")
+        values = [v for v in chromium.js(read) if v != ""]
+        floats = [float(v) for v in values]
+        assert floats == sorted(floats, reverse=direction < 0)
+        assert len(values) == 2  # the incomplete rollouts have no value
+    assert chromium.errors() == []
+
+
+def test_a_single_rollout_run_renders(
+    chromium: Browser, single_run: Path, shots: Path, key: Path
+) -> None:
+    page = write_report(single_run, single_run / "rebuilt.html", key=key.with_suffix(".pub"))
+    _open(chromium, page, shots / "single-report.png")
+    check_report(chromium, single_run)
+    assert chromium.js("document.querySelectorAll('#details figure').length") == 1
+
+
+def test_the_comparison_page_shows_both_runs_numbers_and_their_change(
+    chromium: Browser, pair_runs: tuple[Path, Path], shots: Path, tmp_path: Path, key: Path
+) -> None:
+    from harness.cli import main
+
+    a, b = pair_runs
+    page = tmp_path / "compare.html"
+    assert main(["compare", str(a), str(b), "--out", str(page), "--key", str(key)]) == 0
+    _open(chromium, page, shots / "compare.png")
+    ma, mb = read_json(a / "metrics.json"), read_json(b / "metrics.json")
+    for side, run in (("A", a), ("B", b)):
+        outcome = statement(run)["outcome"]
+        assert chromium.js(f"document.querySelector('#verdict-{side}').dataset.outcome") == outcome
+    for rid in ma["rules"]:
+        for metric in ("satisfaction", "satisfaction_lower95", "trv", "mean", "lrv", "avrv"):
+            row = f"#compare-table tr[data-rule={rid!r}][data-metric={metric!r}]"
+            x = _num(_data(chromium, f"{row} [data-side='A']")[0])
+            y = _num(_data(chromium, f"{row} [data-side='B']")[0])
+            d = _num(_data(chromium, f"{row} [data-side='delta']")[0])
+            assert (x, y) == (ma["rules"][rid][metric], mb["rules"][rid][metric])
+            if x is not None and y is not None:
+                assert d == pytest.approx(y - x)
+    for fig in ("#fig-satisfaction", "#fig-trajectories-A", "#fig-trajectories-B"):
+        assert chromium.js(f"document.querySelectorAll('{fig} svg').length") == 1

@@ -108,7 +108,8 @@ def test_a_run_with_incomplete_rollouts_a_silent_rule_and_infinite_robustness_re
     cells = "Array.from(document.querySelectorAll('#rollout-table td[data-rule=\"%s\"]'))"
     pos = chromium.js((cells % "past_end_always") + ".map(e => e.textContent)")
     neg = chromium.js((cells % "past_end_eventually") + ".map(e => e.textContent)")
-    assert pos.count("+inf") == 2 and neg.count("−inf") == 2
+    assert pos.count("+inf") == 2
+    assert neg.count("−inf") == 2
     assert metrics["rules"]["past_end_always"]["n_pos_infinite"] == 2
 
 

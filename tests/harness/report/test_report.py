@@ -1,0 +1,156 @@
+"""The report without a browser: decimation, what `run` leaves, `report` and `compare` as
+commands (and as a hostile user would call them), verify beside a report."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from harness.cli import main
+from harness.report._decimate import decimate
+from tests.harness.report.conftest import read_json
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.booleans(), min_size=2, max_size=3000),
+    st.integers(min_value=2, max_value=200),
+)
+def test_decimation_keeps_every_violating_segment(flags: list[bool], max_points: int) -> None:
+    mask = np.array(flags)
+    keep = decimate(len(mask), [mask], max_points)
+    assert keep[0] == 0
+    assert keep[-1] == len(mask) - 1
+    assert np.all(np.diff(keep) > 0)
+    # Each decimated segment takes its first point's flag; redrawn at full resolution it
+    # covers exactly the violating samples (segment j joins samples j and j+1).
+    drawn = np.zeros(len(mask), dtype=bool)
+    for a, b in itertools.pairwise(keep):
+        drawn[a:b] = mask[a]
+    drawn[-1] = mask[-1]
+    assert np.array_equal(drawn[:-1], mask[:-1])
+
+
+def test_decimation_thins_long_clean_paths() -> None:
+    assert len(decimate(800, [np.zeros(800, dtype=bool)], 100)) <= 101
+
+
+@pytest.mark.pybullet
+def test_run_writes_the_report_lists_it_unsigned_and_verify_ignores_it(
+    edge_run: Path, key: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert (edge_run / "report.html").stat().st_size > 10_000
+    assert read_json(edge_run / "manifest.json")["unsigned"] == ["report.html"]
+    assert "wrote report.html" in (edge_run / "run.log").read_text()
+    pub = str(key.with_suffix(".pub"))
+    assert main(["verify", str(edge_run), "--key", pub]) == 0
+    copy = edge_run.parent / "tampered"
+    shutil.copytree(edge_run, copy)
+    (copy / "report.html").write_text("<html>anything</html>")
+    assert main(["verify", str(copy), "--key", pub]) == 0  # a view, not evidence
+    metrics = json.loads((copy / "metrics.json").read_text())
+    metrics["outcomes"]["goal"] += 1
+    (copy / "metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    assert main(["verify", str(copy), "--key", pub]) == 1  # outcome counts are signed
+    capsys.readouterr()
+
+
+@pytest.mark.pybullet
+def test_report_rebuilds_the_page_from_the_archive_alone(
+    edge_run: Path, tmp_path: Path, key: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    copy = tmp_path / "copy"
+    shutil.copytree(edge_run, copy)
+    (copy / "report.html").unlink()
+    pub = str(key.with_suffix(".pub"))
+    assert main(["report", str(copy), "--key", pub]) == 0
+    rebuilt = (copy / "report.html").read_text()
+    assert rebuilt == (edge_run / "report.html").read_text().replace(str(edge_run), str(copy))
+    assert "wrote" in capsys.readouterr().out
+
+
+@pytest.mark.pybullet
+def test_a_report_that_cannot_be_written_does_not_fail_the_run(tmp_path: Path, key: Path) -> None:
+    from harness.campaign import load_campaign
+    from harness.certification import run_campaign
+    from harness.execution import InProcessExecutor
+    from tests.harness.execution.conftest import write_campaign
+
+    out = tmp_path / "run"
+    (out / "report.html").mkdir(parents=True)  # in the way of the page
+    campaign = load_campaign(write_campaign(tmp_path, rollouts=2))
+    result = run_campaign(campaign, executor=InProcessExecutor(), out_dir=out, key=key)
+    assert result.completed == 2
+    assert (out / "verdict.json").is_file()
+    assert "report.html not written" in (out / "run.log").read_text()
+
+
+def test_report_refuses_what_is_not_a_run_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "no such run directory" in capsys.readouterr().err
+    assert main(["report", str(tmp_path)]) == 2
+    assert "verdict.json: missing" in capsys.readouterr().err
+    (tmp_path / "verdict.json").write_text("{not json")
+    assert main(["report", str(tmp_path)]) == 2
+    assert "verdict.json: invalid JSON at line 1" in capsys.readouterr().err
+
+
+@pytest.mark.pybullet
+def test_report_into_a_read_only_folder_says_so(
+    edge_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import os
+
+    if os.geteuid() == 0:
+        target = Path("/proc/rover-report.html")  # not writable even for root
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        target = ro / "report.html"
+    assert main(["report", str(edge_run), "--out", str(target)]) == 2
+    assert "cannot write the report" in capsys.readouterr().err
+
+
+@pytest.mark.pybullet
+def test_compare_refuses_different_rule_files_and_says_what_differs(
+    edge_run: Path,
+    pair_runs: tuple[Path, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    a, _ = pair_runs
+    page = tmp_path / "c.html"
+    assert main(["compare", str(a), str(edge_run), "--out", str(page)]) == 2
+    err = capsys.readouterr().err
+    assert "different rule files" in err
+    assert "only in B: never_fires, past_end_always, past_end_eventually" in err
+    assert not page.exists()
+    argv = ["compare", str(a), str(edge_run), "--out", str(page), "--allow-different-rules"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "rule files differ: only in B" in out
+    assert "never_fires" not in page.read_text().split('id="change"')[1].split("</table>")[0]
+
+
+@pytest.mark.pybullet
+def test_compare_prints_the_change_per_rule_and_metric(
+    pair_runs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a, b = pair_runs
+    assert main(["compare", str(a), str(b), "--out", str(tmp_path / "c.html")]) == 0
+    out = capsys.readouterr().out
+    ma, mb = read_json(a / "metrics.json"), read_json(b / "metrics.json")
+    for rid in ma["rules"]:
+        assert rid in out
+    sat = mb["rules"]["dont_linger_near_obstacle"]["satisfaction"]
+    sat -= ma["rules"]["dont_linger_near_obstacle"]["satisfaction"]
+    assert f"{100 * sat:+.1f} pp" in out

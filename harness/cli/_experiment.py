@@ -2,7 +2,9 @@
 
 ``turtlebot3-prepost`` certifies the pre- and post-verification TurtleBot3 checkpoints on the
 same N rollouts (same seeds, hence the same goals) against ``specs/turtlebot3.yaml`` and prints
-the paper's per-rule tables side by side, with the paper's own numbers for reference.
+the paper's per-rule tables side by side, with the paper's own numbers for reference. Each arm
+is a campaign run kept in ``OUT/pre`` and ``OUT/post`` (traces, signed verdict, report.html);
+the experiment ends with their comparison (``OUT/compare.html`` and a terminal table).
 """
 
 from __future__ import annotations
@@ -154,6 +156,88 @@ def certify_arm(
     )
 
 
+def _campaign_text(
+    label: str,
+    checkpoint: Path,
+    rules: Path,
+    seed: int,
+    rollouts: int,
+    params: dict[str, Any],
+    deterministic: bool,
+) -> str:
+    """The campaign one arm runs: the experiment's options as a campaign file, so its run
+    directory is a run like any other (signed, verifiable, with its report)."""
+    return json.dumps(
+        {
+            "schema": 1,
+            "name": f"turtlebot3-prepost-{label}",
+            "policy": {
+                "kind": "sb3",
+                "algo": "PPO",
+                "path": str(Path(checkpoint).resolve()),
+                "deterministic": deterministic,
+            },
+            "scenario": {"backend": BACKEND, "params": params},
+            "sampling": {"rollouts": rollouts, "seed": seed, "strategy": "random"},
+            "specs": {"file": str(Path(rules).resolve())},
+            "requirements": [
+                {"rule": r, "min_satisfaction": 0.5, "confidence": 0.95}
+                for r in ("timed_completion", "dont_linger_near_obstacle")
+            ],
+            "execution": {"workers": 1, "batch": 8, "retries": 0},
+        },
+        indent=2,
+    )
+
+
+def run_arm(
+    label: str,
+    checkpoint: Path,
+    rules: Path,
+    seed: int,
+    rollouts: int,
+    *,
+    params: dict[str, Any],
+    deterministic: bool,
+    out: Path,
+    key: Path | None = None,
+) -> Arm:
+    """Certify one checkpoint as a campaign run in ``out/<label>/`` (kept: traces, verdict,
+    report) and return what the tables need."""
+    from harness.campaign import load_campaign
+    from harness.certification import run_campaign
+    from harness.execution import InProcessExecutor
+    from harness.metrics import RolloutOutcome, outcome_counts
+    from harness.policy import policy_digest
+    from harness.traces import read_parquet
+
+    t0 = time.perf_counter()
+    path = out / f"{label}-campaign.yaml"
+    path.write_text(
+        _campaign_text(label, checkpoint, rules, seed, rollouts, params, deterministic) + "\n"
+    )
+    result = run_campaign(
+        load_campaign(path), executor=InProcessExecutor(), out_dir=out / label, key=key
+    )
+    if result.metrics is None:
+        raise ExecutionError(f"{label} ({checkpoint}): none of {rollouts} rollouts completed")
+    traces = [read_parquet(p) for p in sorted((result.run_dir / "traces").glob("*.parquet"))]
+    counts = json.loads((result.run_dir / "metrics.json").read_text()).get("outcomes")
+    if counts is None:
+        counts = outcome_counts(RolloutOutcome(str(t.meta.get("outcome"))) for t in traces)
+    counts = {k: v for k, v in counts.items() if v and k != "error"}
+    return Arm(
+        label=label,
+        checkpoint=checkpoint,
+        digest=policy_digest(checkpoint),
+        report=result.metrics,
+        outcomes=Counter(counts),
+        incomplete=len(result.incomplete),
+        steps=sum(len(t) - 1 for t in traces),
+        seconds=time.perf_counter() - t0,
+    )
+
+
 def paper_key(rule_name: str) -> str | None:
     """Which paper table a rule is, by a word of its name.
 
@@ -245,6 +329,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--rules", type=Path, default=Path("specs/turtlebot3.yaml"))
     p.add_argument("--layout", default="stage2")
     p.add_argument(
+        "--key", type=Path, default=None, help="Ed25519 private key (PEM) to sign both runs"
+    )
+    p.add_argument(
         "--stochastic",
         action="store_true",
         help="sample actions from the policy (seeded per rollout); default: its most probable "
@@ -259,19 +346,31 @@ def _handle(args: argparse.Namespace) -> int:
     if args.rollouts < 1:
         raise ExecutionError(f"experiment: expected --rollouts >= 1, found {args.rollouts}")
     ruleset = load_rules(args.rules)
-    seeds = rollout_seeds(args.seed, args.rollouts)
     params: dict[str, Any] = {"layout": args.layout}
+    for label in ("pre", "post"):
+        if (args.out / label / "campaign.json").exists():
+            raise ExecutionError(
+                f"experiment: {args.out / label} already holds a run; choose another --out"
+            )
+    args.out.mkdir(parents=True, exist_ok=True)
     arms = []
     for label, path in (("pre", args.pre), ("post", args.post)):
         print(f"{label}: {args.rollouts} rollouts of {path} ...", flush=True)
-        arm = certify_arm(
-            label, path, ruleset, seeds, params=params, deterministic=not args.stochastic
+        arm = run_arm(
+            label,
+            path,
+            args.rules,
+            args.seed,
+            args.rollouts,
+            params=params,
+            deterministic=not args.stochastic,
+            out=args.out,
+            key=args.key,
         )
         print(f"{label}: {arm.steps} steps in {arm.seconds:.1f} s", flush=True)
         arms.append(arm)
     pre, post = arms
     print(render_tables(ruleset, pre, post))
-    args.out.mkdir(parents=True, exist_ok=True)
     for arm in arms:
         (args.out / f"{arm.label}-metrics.json").write_text(
             json.dumps(arm.report.to_json(), indent=2, sort_keys=True) + "\n"
@@ -297,4 +396,23 @@ def _handle(args: argparse.Namespace) -> int:
     }
     (args.out / "experiment.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     print(f"\nwrote {args.out}/pre-metrics.json, post-metrics.json, experiment.json")
+    print(f"kept the runs (traces, signed verdicts, report.html): {args.out}/pre, {args.out}/post")
+    _compare(args.out, args.key)
     return 0
+
+
+def _compare(out: Path, key: Path | None) -> None:
+    """End with the comparison of the two runs (page and terminal table)."""
+    import sys
+
+    from harness.errors import HarnessError
+    from harness.report._compare import render_compare_table
+    from harness.report._write import write_compare
+
+    try:
+        page, comparison = write_compare(out / "pre", out / "post", out / "compare.html", key=key)
+    except (HarnessError, ImportError) as err:
+        print(f"compare report not written: {err}", file=sys.stderr)
+        return
+    render_compare_table(comparison, sys.stdout)  # type: ignore[arg-type]
+    print(f"wrote {page}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -40,6 +41,16 @@ def test_prepost_prints_both_arms_beside_the_paper(tmp_path, capsys):
         assert metrics["n_traces"] == 3
         assert sum(summary["arms"][arm]["outcomes"].values()) == 3
         assert summary["arms"][arm]["steps"] >= 3
+        run = out / arm  # kept: a signed run with its report
+        assert len(list((run / "traces").glob("*.parquet"))) == 3
+        assert (run / "report.html").is_file()
+        assert json.loads((run / "metrics.json").read_text())["outcomes"]["error"] == 0
+    assert (out / "compare.html").is_file()
+    assert "B − A" in printed
+    pub = Path(os.environ["XDG_CONFIG_HOME"]) / "rover-harness" / "rover.pub"
+    assert main(["verify", str(out / "pre"), "--key", str(pub)]) == 0
+    assert main(["experiment", *argv[1:]]) == 2  # its runs are never overwritten
+    assert "already holds a run" in capsys.readouterr().err
 
 
 def test_rollouts_are_reproducible_and_share_seeds():

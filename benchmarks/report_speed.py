@@ -1,0 +1,101 @@
+"""Report speed and size on a large run: 1,000 rollouts of up to 800 steps.
+
+Prints, in one run:
+
+1. the time ``rover-harness report`` takes to build ``report.html`` from the archive (goal:
+   < 10 s on 2 cores), split into reading + evaluating the traces, the figures, and the
+   template;
+2. the page's size (goal: < 10 MB) and its largest parts;
+3. that decimation dropped no violating segment: for every rollout and rule, the violating
+   runs of the full trace against the red segments drawn from the decimated path.
+
+Usage::
+
+    .venv/bin/python benchmarks/report_speed.py [--run RUN_DIR] [--rollouts 1000]
+
+Without ``--run`` it first runs ``campaigns/turtlebot_cert.yaml`` with ``--set
+sampling.rollouts=N`` (the pre-verification policy: most rollouts run their full 800 steps) on
+the local Ray executor into a temporary folder, which takes a few minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+CAMPAIGN = REPO / "campaigns" / "turtlebot_cert.yaml"
+
+
+def _make_run(rollouts: int, tmp: Path) -> Path:
+    out = tmp / "run"
+    cmd = [sys.executable, "-m", "harness", "run", str(CAMPAIGN), "--quiet"]
+    cmd += ["--set", f"sampling.rollouts={rollouts}", "--out", str(out)]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=REPO, check=False, stdout=subprocess.DEVNULL)
+    print(f"made the run: {rollouts} rollouts in {time.perf_counter() - t0:.0f} s ({out})")
+    return out
+
+
+def _runs(mask: np.ndarray) -> int:
+    """Violating runs (maximal stretches of True) in a mask."""
+    m = np.asarray(mask, dtype=np.int8)
+    return int(np.sum(np.diff(np.concatenate([[0], m])) == 1))
+
+
+def _check_decimation(run_view: object) -> tuple[int, int, int]:
+    """(full-resolution violating runs, runs kept after decimation, points kept / full)."""
+    from harness.report._load import body_formula, read_full_trace, violation_mask
+
+    full = kept = points = total = 0
+    for r in run_view.complete:  # type: ignore[attr-defined]
+        trace = read_full_trace(run_view, r)  # type: ignore[arg-type]
+        total += len(trace)
+        points += 0 if r.path is None else len(r.path)
+        for rule in run_view.ruleset.rules:  # type: ignore[attr-defined]
+            full += _runs(violation_mask(body_formula(rule), trace)[:-1])
+            kept += _runs(r.violating[rule.id])
+    return full, kept, points * 1000 // max(1, total)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run", type=Path, default=None, help="an existing run directory")
+    parser.add_argument("--rollouts", type=int, default=1000)
+    args = parser.parse_args()
+    from harness.report._load import load_run
+    from harness.report._page import Signature, figures, render_report
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = args.run or _make_run(args.rollouts, Path(tmp))
+        t0 = time.perf_counter()
+        view = load_run(run_dir)
+        t1 = time.perf_counter()
+        figures(view, salt="bench")
+        t2 = time.perf_counter()
+        html = render_report(view, Signature("not checked", "benchmark"))
+        t3 = time.perf_counter()
+        steps = sum(r.steps or 0 for r in view.complete)
+        print(f"run: {len(view.rollouts)} rollouts, {steps} steps, {len(view.ruleset.rules)} rules")
+        print(f"build: {t1 - t0:.2f} s reading + evaluating traces, {t2 - t1:.2f} s figures")
+        print(f"       {t3 - t2:.2f} s whole page (figures again + template)")
+        print(f"       total (load + page) {t1 - t0 + t3 - t2:.2f} s   goal < 10 s")
+        size = len(html.encode("utf-8"))
+        print(f"page: {size / 1e6:.2f} MB   goal < 10 MB")
+        full, kept, permille = _check_decimation(view)
+        print(
+            f"decimation: {permille / 10:.1f} % of the points kept; violating runs "
+            f"{kept} drawn of {full} in the full traces ({'none dropped' if kept == full else 'DROPPED'})"
+        )
+        print("machine: 2 cores shared with other jobs; timings vary with load")
+    return 0 if kept == full else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

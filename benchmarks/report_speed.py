@@ -89,9 +89,10 @@ def main() -> int:
         size = len(html.encode("utf-8"))
         print(f"page: {size / 1e6:.2f} MB   goal < 10 MB")
         full, kept, permille = _check_decimation(view)
+        verdict = "none dropped" if kept == full else "DROPPED"
         print(
             f"decimation: {permille / 10:.1f} % of the points kept; violating runs "
-            f"{kept} drawn of {full} in the full traces ({'none dropped' if kept == full else 'DROPPED'})"
+            f"{kept} drawn of {full} in the full traces ({verdict})"
         )
         print("machine: 2 cores shared with other jobs; timings vary with load")
     return 0 if kept == full else 1

@@ -29,7 +29,7 @@ def decimate(
 
     >>> m = np.zeros(1000, dtype=bool); m[500] = True
     >>> keep = decimate(1000, [m], 10)
-    >>> 500 in keep and 501 in keep, len(keep) < 20, keep[0], keep[-1]
+    >>> 500 in keep and 501 in keep, len(keep) < 20, int(keep[0]), int(keep[-1])
     (True, True, 0, 999)
     """
     if n <= 0:

@@ -57,6 +57,18 @@ def _figure(width: float, height: float) -> Figure:
 
 
 _XML_HEAD = re.compile(r"^.*?(?=<svg)", re.DOTALL)
+_PATH_DATA = re.compile(r' d="([^"]*)"')
+_LONG_DECIMAL = re.compile(r"(\.\d)\d+")
+
+
+def _short_paths(svg: str) -> str:
+    """Path coordinates to 0.1 px (matplotlib writes 6 decimals): a third of the bytes of a
+    large trajectory panel, invisible at any zoom a reader uses.
+
+    >>> _short_paths('<path d="M 12.345678 9.87 L 1 2"/>')
+    '<path d="M 12.3 9.8 L 1 2"/>'
+    """
+    return _PATH_DATA.sub(lambda m: ' d="' + _LONG_DECIMAL.sub(r"\1", m.group(1)) + '"', svg)
 
 
 def to_svg(fig: Figure, salt: str) -> str:
@@ -66,7 +78,7 @@ def to_svg(fig: Figure, salt: str) -> str:
     buf = io.StringIO()
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": salt}):
         fig.savefig(buf, format="svg", metadata={"Date": None})
-    return _XML_HEAD.sub("", buf.getvalue(), count=1)
+    return _short_paths(_XML_HEAD.sub("", buf.getvalue(), count=1))
 
 
 def _draw_arena(ax: Axes, arena: Arena | None, paths: Sequence[npt.NDArray[np.float64]]) -> None:

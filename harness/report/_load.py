@@ -230,11 +230,11 @@ def summarise(
     )
 
 
-def points_per_path(n_rollouts: int, budget: int = 150_000) -> int:
+def points_per_path(n_rollouts: int, budget: int = 60_000) -> int:
     """How many points each drawn path keeps: all of a short run's, fewer as runs grow.
 
     >>> points_per_path(4), points_per_path(1000)
-    (2000, 150)
+    (2000, 60)
     """
     return max(60, min(2000, budget // max(1, n_rollouts)))
 

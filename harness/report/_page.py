@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 __all__ = ["DETAIL_LIMIT", "Signature", "render_report", "render_template", "report_context"]
 
 #: Rollouts that get their own detail figure: all of a small run, else the worst ones.
-DETAIL_LIMIT = 24
+DETAIL_LIMIT = 12
 
 
 @dataclass(frozen=True)

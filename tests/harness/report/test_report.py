@@ -154,3 +154,15 @@ def test_compare_prints_the_change_per_rule_and_metric(
     sat = mb["rules"]["dont_linger_near_obstacle"]["satisfaction"]
     sat -= ma["rules"]["dont_linger_near_obstacle"]["satisfaction"]
     assert f"{100 * sat:+.1f} pp" in out
+
+
+def test_every_template_file_ships_as_package_data() -> None:
+    import fnmatch
+    import tomllib
+
+    root = Path(__file__).resolve().parents[3]
+    globs = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"
+    ]["harness.report"]
+    for f in (root / "harness" / "report" / "templates").iterdir():
+        assert any(fnmatch.fnmatch(f"templates/{f.name}", g) for g in globs), f.name

@@ -107,17 +107,9 @@ def _draw_arena(ax: Axes, arena: Arena | None, paths: Sequence[npt.NDArray[np.fl
 def _segments(
     path: npt.NDArray[np.float64], mask: npt.NDArray[np.bool_]
 ) -> list[npt.NDArray[np.float64]]:
-    """The violating runs of a decimated path, each as one polyline."""
-    out: list[npt.NDArray[np.float64]] = []
-    idx = np.flatnonzero(mask)
-    if idx.size == 0:
-        return out
-    breaks = np.flatnonzero(np.diff(idx) > 1)
-    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
-    ends = np.concatenate([idx[breaks], [idx[-1]]])
-    for a, b in zip(starts, ends, strict=True):
-        out.append(path[a : b + 2])  # segment j joins points j and j+1
-    return out
+    """The violating runs of a decimated path, each as one polyline (segment j joins points
+    j and j+1)."""
+    return [path[a : b + 2] for a, b in _intervals(mask)]
 
 
 def _panel(

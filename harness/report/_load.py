@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -276,7 +276,7 @@ def load_run(run_dir: str | Path) -> RunView:
             seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
             rollouts.append(summarise(trace, index, seed, ruleset, bodies, per_path))
         except HarnessError as err:
-            raise ReportError(f"{path}: {err}") from err
+            raise ReportError(str(err) if str(path) in str(err) else f"{path}: {err}") from err
     for row in predicate.get("rollouts", {}).get("incomplete", []):
         reason = str(row.get("reason", ""))
         rollouts.append(
@@ -284,7 +284,7 @@ def load_run(run_dir: str | Path) -> RunView:
                 index=int(row["index"]),
                 seed=int(row["seed"]),
                 trace_id=None,
-                outcome=reason.partition(":")[0] or "error",
+                outcome=f"not completed ({reason.partition(':')[0] or 'error'})",
                 steps=None,
                 params={},
                 reason=reason,
@@ -320,8 +320,3 @@ def worst_rollouts(run: RunView) -> dict[str, RolloutView]:
         if ranked:
             out[rule.id] = ranked[0]
     return out
-
-
-def finite(values: Sequence[float]) -> FloatArray:
-    arr = np.asarray(values, dtype=np.float64)
-    return arr[np.isfinite(arr)]

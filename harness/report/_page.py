@@ -9,7 +9,7 @@ with the files.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from typing import TYPE_CHECKING, Any
@@ -205,7 +205,3 @@ def render_template(name: str, context: Mapping[str, Any]) -> str:
 def render_report(run: RunView, signature: Signature) -> str:
     """The whole report page of one run (self-contained HTML)."""
     return render_template("report.html.j2", report_context(run, signature))
-
-
-def rules_of(rows: Sequence[dict[str, Any]]) -> list[str]:
-    return [row["rule"].id for row in rows]

@@ -78,8 +78,16 @@ def build_report(run_dir: str | Path, *, key: Path | None = None) -> str:
 
 
 def write_html(path: Path, html: str) -> Path:
-    """Write a page atomically (a reader sees the old page or the new one)."""
+    """Write a page atomically (a reader sees the old page or the new one).
+
+    A symlink is written through (its target gets the page); anything else already there that
+    is not a regular file (a folder, a device such as ``/dev/full``) is refused, never replaced.
+    """
     path = Path(path)
+    if path.is_symlink():
+        path = path.resolve()
+    if path.exists() and not path.is_file():
+        raise ReportError(f"{path}: cannot write the report: it exists and is not a regular file")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -166,3 +166,20 @@ def test_every_template_file_ships_as_package_data() -> None:
     ]["harness.report"]
     for f in (root / "harness" / "report" / "templates").iterdir():
         assert any(fnmatch.fnmatch(f"templates/{f.name}", g) for g in globs), f.name
+
+
+@pytest.mark.pybullet
+def test_report_never_replaces_a_device_or_a_folder(
+    edge_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import stat
+
+    targets = [tmp_path]
+    if Path("/dev/full").exists() and stat.S_ISCHR(Path("/dev/full").stat().st_mode):
+        targets.append(Path("/dev/full"))
+    for target in targets:
+        assert main(["report", str(edge_run), "--out", str(target)]) == 2
+        assert "exists and is not a regular file" in capsys.readouterr().err
+    assert tmp_path.is_dir()
+    if len(targets) == 2:
+        assert stat.S_ISCHR(Path("/dev/full").stat().st_mode)

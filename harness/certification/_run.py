@@ -9,8 +9,8 @@ did not complete, the manifest and the signed verdict.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -69,6 +69,7 @@ class RunResult:
         new_key: the per-user default signing key, when this run created it.
         elapsed_s: wall time of this invocation.
         verifier_busy_s: part of it spent evaluating rules.
+        outcomes: how the planned rollouts ended (``harness.metrics.outcome_counts``).
     """
 
     run_dir: Path
@@ -83,6 +84,7 @@ class RunResult:
     new_key: Path | None
     elapsed_s: float
     verifier_busy_s: float
+    outcomes: Mapping[str, int] = field(default_factory=dict)
 
     @property
     def exit_status(self) -> int:
@@ -119,7 +121,11 @@ class RunResult:
             "verdict": str(self.verdict_path),
             "new_key": str(self.new_key) if self.new_key is not None else None,
             "elapsed_s": round(self.elapsed_s, 3),
-            "metrics": self.metrics.to_json() if self.metrics is not None else None,
+            "metrics": (
+                None
+                if self.metrics is None
+                else {**self.metrics.to_json(), "outcomes": dict(self.outcomes)}
+            ),
         }
 
 
@@ -368,4 +374,5 @@ def _finish(
         new_key=signed.new_key,
         elapsed_s=time.perf_counter() - t0,
         verifier_busy_s=verifier.busy_s,
+        outcomes=outcomes,
     )

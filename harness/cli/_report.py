@@ -39,8 +39,9 @@ def register(subparsers: Any) -> None:
 def _handle(args: argparse.Namespace) -> int:
     from harness.report._load import load_run
     from harness.report._page import render_report
-    from harness.report._write import REPORT_FILE, check_signature, write_html
+    from harness.report._write import REPORT_FILE, check_signature, target, write_html
 
+    target(args.out or Path(args.run_dir) / REPORT_FILE)  # refuse before the work
     run = load_run(args.run_dir)
     signature = check_signature(run.path, args.key)
     path = write_html(args.out or run.path / REPORT_FILE, render_report(run, signature))

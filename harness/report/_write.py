@@ -77,17 +77,23 @@ def build_report(run_dir: str | Path, *, key: Path | None = None) -> str:
     return render_report(run, check_signature(Path(run_dir), key))
 
 
+def target(path: Path) -> Path:
+    """Where a page for ``path`` goes (a symlink's target), refusing what must not be replaced."""
+    path = Path(path)
+    if path.is_symlink():
+        path = path.resolve()
+    if path.exists() and not path.is_file():
+        raise ReportError(f"{path}: cannot write the report: it exists and is not a regular file")
+    return path
+
+
 def write_html(path: Path, html: str) -> Path:
     """Write a page atomically (a reader sees the old page or the new one).
 
     A symlink is written through (its target gets the page); anything else already there that
     is not a regular file (a folder, a device such as ``/dev/full``) is refused, never replaced.
     """
-    path = Path(path)
-    if path.is_symlink():
-        path = path.resolve()
-    if path.exists() and not path.is_file():
-        raise ReportError(f"{path}: cannot write the report: it exists and is not a regular file")
+    path = target(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -106,8 +112,8 @@ def write_html(path: Path, html: str) -> Path:
 
 def write_report(run_dir: str | Path, out: Path | None = None, *, key: Path | None = None) -> Path:
     """Build a run's report and write it (default ``RUN_DIR/report.html``)."""
-    html = build_report(run_dir, key=key)
-    return write_html(Path(out) if out is not None else Path(run_dir) / REPORT_FILE, html)
+    path = target(Path(out) if out is not None else Path(run_dir) / REPORT_FILE)
+    return write_html(path, build_report(run_dir, key=key))
 
 
 def write_run_report(run: RunDir, key: Path | None) -> Path | None:
@@ -133,6 +139,7 @@ def write_compare(
     """Write the comparison page of two runs; returns its path and the ``Comparison``."""
     from harness.report._compare import build_compare, compare_runs
 
+    target(Path(out))
     c = compare_runs(run_a, run_b, allow_different_rules=allow_different_rules)
     html = build_compare(c, check_signature(c.a.path, key), check_signature(c.b.path, key))
     return write_html(Path(out), html), c

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -135,6 +135,14 @@ def default_run_dir(campaign: Campaign, root: Path = Path("runs")) -> Path:
     return root / str(campaign.name) / stamp
 
 
+def effective_batch(campaign: Campaign) -> int:
+    """``execution.batch``, or :data:`DEFAULT_BATCH` when the campaign leaves it ``null``.
+
+    The verdict records it: slot and batch move a rollout's signals in the last bits.
+    """
+    return campaign.execution.batch or DEFAULT_BATCH
+
+
 def worker_config(campaign: Campaign) -> WorkerConfig:
     """What each worker needs to build its backends and policy, from the campaign."""
     policy = campaign.policy
@@ -143,7 +151,7 @@ def worker_config(campaign: Campaign) -> WorkerConfig:
         path=None if policy.path is None else str(policy.path),
         options=dict(policy.options),
     )
-    batch = campaign.execution.batch or DEFAULT_BATCH
+    batch = effective_batch(campaign)
     extra = [str(Path.cwd()), str(Path(campaign.source).resolve().parent)]
     return WorkerConfig(
         backend=campaign.scenario.backend,
@@ -278,6 +286,9 @@ def run_campaign(
     _check_scenario(campaign)
     config = worker_config(campaign)
     policy_sha256 = _check_policy(campaign, config)
+    if config.policy.path is not None and campaign.policy.kind.value != "callable":
+        # workers check that the checkpoint they load is the one certified (other nodes)
+        config = replace(config, policy=replace(config.policy, sha256=policy_sha256))
     tasks = _tasks(campaign)
     run = _open_run_dir(campaign, Path(out_dir), resume, policy_sha256)
     verifier = StreamingVerifier(ruleset)
@@ -347,6 +358,7 @@ def _finish(
         records=records,
         incomplete=incomplete,
         key=key,
+        batch=effective_batch(campaign),
     )
     planned = len(records) + len(incomplete)
     run.write_status(

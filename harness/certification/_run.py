@@ -9,8 +9,8 @@ did not complete, the manifest and the signed verdict.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -28,6 +28,8 @@ from harness.execution._types import (
     cut_units,
 )
 from harness.execution._verifier import RuleProgress, StreamingVerifier
+from harness.metrics._outcomes import RolloutOutcome, outcome_counts, trace_outcome
+from harness.report._write import write_run_report
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
@@ -69,6 +71,7 @@ class RunResult:
         new_key: the per-user default signing key, when this run created it.
         elapsed_s: wall time of this invocation.
         verifier_busy_s: part of it spent evaluating rules.
+        outcomes: how the planned rollouts ended (``harness.metrics.outcome_counts``).
     """
 
     run_dir: Path
@@ -83,6 +86,7 @@ class RunResult:
     new_key: Path | None
     elapsed_s: float
     verifier_busy_s: float
+    outcomes: Mapping[str, int] = field(default_factory=dict)
 
     @property
     def exit_status(self) -> int:
@@ -119,7 +123,11 @@ class RunResult:
             "verdict": str(self.verdict_path),
             "new_key": str(self.new_key) if self.new_key is not None else None,
             "elapsed_s": round(self.elapsed_s, 3),
-            "metrics": self.metrics.to_json() if self.metrics is not None else None,
+            "metrics": (
+                None
+                if self.metrics is None
+                else {**self.metrics.to_json(), "outcomes": dict(self.outcomes)}
+            ),
         }
 
 
@@ -187,6 +195,7 @@ class _Sink:
         self.progress = progress
         self.records: dict[int, TraceRecord] = {}
         self.failed: dict[int, RolloutResult] = {}
+        self.outcomes: dict[int, RolloutOutcome] = {}  # of the completed rollouts
 
     def load_archived(self, tasks: Sequence[RolloutTask]) -> None:
         """Verify the traces a resumed run directory already holds (they are not run again)."""
@@ -199,6 +208,7 @@ class _Sink:
             result = RolloutResult(index, seeds[index], RolloutStatus.OK, trace=trace)
             if self.verifier.add(result).complete:
                 self.records[index] = record
+                self.outcomes[index] = trace_outcome(trace)
 
     def on_result(self, result: RolloutResult) -> None:
         if result.index in self.records:
@@ -207,6 +217,7 @@ class _Sink:
             result = self.verifier.add(result)
         if result.complete:
             self.records[result.index] = self.run.persist(result)
+            self.outcomes[result.index] = trace_outcome(result.trace)  # type: ignore[arg-type]
             self.failed.pop(result.index, None)
             self.run.log(
                 f"rollout {result.index} seed {result.seed} ok (attempt {result.attempts})"
@@ -317,18 +328,19 @@ def _execute(
     missing = [t.index for t in tasks if t.index not in sink.records and t.index not in sink.failed]
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
-    return _finish(
+    result = _finish(
         campaign,
         ruleset,
         run,
         verifier,
-        sink.records,
-        sink.failed,
+        sink,
         key,
         len(todo) if seq is None else seq.delivered,
         t0,
         design,
     )
+    write_run_report(run, key)
+    return result
 
 
 def _finish(
@@ -336,8 +348,7 @@ def _finish(
     ruleset: RuleSet,
     run: RunDir,
     verifier: StreamingVerifier,
-    records: dict[int, TraceRecord],
-    failed: dict[int, RolloutResult],
+    sink: _Sink,
     key: Path | None,
     ran: int,
     t0: float,
@@ -351,11 +362,13 @@ def _finish(
         sign_run,
     )
 
+    records, failed = sink.records, sink.failed
     matrix = verifier.matrix()
     confidence = confidence_of_requirements(campaign.requirements)
     report = metrics_report(ruleset, matrix, confidence)
-    metrics_doc = metrics_document(ruleset, report)
     incomplete = tuple(failed[i] for i in sorted(failed))
+    outcomes = outcome_counts((sink.outcomes[i] for i in records), incomplete=len(incomplete))
+    metrics_doc = metrics_document(ruleset, report, outcomes)
     signed = sign_run(
         campaign=campaign,
         ruleset=ruleset,
@@ -394,4 +407,5 @@ def _finish(
         new_key=signed.new_key,
         elapsed_s=time.perf_counter() - t0,
         verifier_busy_s=verifier.busy_s,
+        outcomes=outcomes,
     )

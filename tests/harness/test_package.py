@@ -22,6 +22,8 @@ HEAVY = (
     "stable_retro",
     "stable_baselines3",
     "cma",
+    "matplotlib",
+    "jinja2",
 )
 
 

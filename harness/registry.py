@@ -64,6 +64,8 @@ _TURTLEBOT3 = BackendTarget(
 _BUILTIN: dict[str, BackendTarget] = {
     "pybullet/turtlebot3-nav": _TURTLEBOT3,
     "rover/TurtleBot3Nav-v0": _TURTLEBOT3,  # the gymnasium id, accepted as an alias
+    "ros2/turtlebot3-nav": BackendTarget("backends.ros2:make_env", None, "ros2"),
+    "zenoh/turtlebot3-nav": BackendTarget("backends.zenoh:make_env", None, "zenoh"),
 }
 
 _registered: dict[str, BackendTarget] = {}

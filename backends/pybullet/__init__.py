@@ -17,8 +17,9 @@ import gymnasium  # noqa: E402
 
 from backends.pybullet._config import NavConfig  # noqa: E402
 from backends.pybullet._env import TurtleBot3NavEnv  # noqa: E402
-from backends.pybullet._episode import SIGNAL_UNITS  # noqa: E402
-from backends.pybullet._rewards import (  # noqa: E402
+from backends.pybullet._vec import TurtleBot3NavVecEnv  # noqa: E402
+from backends.pybullet._world import LAYOUTS, Layout  # noqa: E402
+from backends.turtlebot3._rewards import (  # noqa: E402
     POST,
     PRE,
     REWARD_PRESETS,
@@ -26,7 +27,7 @@ from backends.pybullet._rewards import (  # noqa: E402
     RewardConfig,
     RewardTerms,
 )
-from backends.pybullet._robot import (  # noqa: E402
+from backends.turtlebot3._robot import (  # noqa: E402
     ACTION_ANG_VELS,
     BURGER,
     FRONT_ANGLES,
@@ -36,8 +37,7 @@ from backends.pybullet._robot import (  # noqa: E402
     front_ranges_from_scan,
     observation_from,
 )
-from backends.pybullet._vec import TurtleBot3NavVecEnv  # noqa: E402
-from backends.pybullet._world import LAYOUTS, Layout  # noqa: E402
+from backends.turtlebot3._task import SIGNAL_UNITS  # noqa: E402
 
 __all__ = [
     "ACTION_ANG_VELS",

@@ -7,9 +7,9 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from backends.pybullet._rewards import PRE, RewardConfig
-from backends.pybullet._robot import BURGER
 from backends.pybullet._world import DEFAULT_LAYOUT, get_layout
+from backends.turtlebot3._rewards import PRE, RewardConfig
+from backends.turtlebot3._robot import BURGER
 from harness.errors import BackendConfigError
 
 __all__ = ["NavConfig"]

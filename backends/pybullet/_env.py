@@ -12,22 +12,11 @@ import numpy.typing as npt
 from backends.pybullet._config import NavConfig
 from backends.pybullet._episode import RobotEpisode, TaskProperties
 from backends.pybullet._physics import PhysicsWorlds
-from backends.pybullet._robot import ACTION_ANG_VELS, BURGER, FRONT_ANGLES, OBS_SIZE
+from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES
+from backends.turtlebot3._task import observation_space
 from harness.errors import BackendConfigError
 
-__all__ = ["TurtleBot3NavEnv", "observation_space"]
-
-#: Upper bound on the goal distance in the observation (the arena diagonal is 6.65 m).
-MAX_GOAL_DIST = 10.0
-
-
-def observation_space() -> gymnasium.spaces.Box:
-    """24 ranges in [0, 3.5] m, goal distance in [0, 10] m, goal heading in [-pi, pi] rad."""
-    low = np.zeros(OBS_SIZE, dtype=np.float32)
-    high = np.full(OBS_SIZE, BURGER.range_max, dtype=np.float32)
-    high[-2] = MAX_GOAL_DIST
-    low[-1], high[-1] = -np.pi, np.pi
-    return gymnasium.spaces.Box(low=low, high=high, dtype=np.float32)
+__all__ = ["TurtleBot3NavEnv"]
 
 
 class TurtleBot3NavEnv(TaskProperties, gymnasium.Env[npt.NDArray[np.float32], np.int64]):

@@ -15,8 +15,9 @@ import numpy as np
 import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
-from backends.pybullet._rewards import Outcome, RewardConfig, RewardTerms, compute_reward
-from backends.pybullet._robot import (
+from backends.pybullet._world import ARENA_HALF, Layout, get_layout, goal_candidates
+from backends.turtlebot3._rewards import Outcome, RewardConfig, RewardTerms, compute_reward
+from backends.turtlebot3._robot import (
     ACTION_ANG_VELS,
     BURGER,
     FRONT_ANGLES,
@@ -28,28 +29,10 @@ from backends.pybullet._robot import (
     make_observation,
     wrap_angle,
 )
-from backends.pybullet._world import ARENA_HALF, Layout, get_layout, goal_candidates
-from harness.errors import BackendConfigError, BackendError, PolicyError
+from backends.turtlebot3._task import SIGNAL_UNITS, action_index
+from harness.errors import BackendConfigError, BackendError
 
 __all__ = ["RESET_OPTIONS", "SIGNAL_UNITS", "RobotEpisode", "StepResult", "TaskProperties"]
-
-#: Unit of every signal in ``info["signals"]``; "1" marks dimensionless values (flags, index).
-SIGNAL_UNITS: Mapping[str, str] = {
-    "t": "s",
-    "x": "m",
-    "y": "m",
-    "yaw": "rad",
-    "yaw_rate": "rad/s",
-    "lin_vel": "m/s",
-    "ang_vel": "rad/s",
-    "goal_dist": "m",
-    "goal_heading": "rad",
-    "obstacle_dist": "m",
-    "clearance": "m",
-    "collided": "1",
-    "goal_reached": "1",
-    "action": "1",
-}
 
 #: Keys ``reset(options=...)`` accepts.
 RESET_OPTIONS = ("goal", "start", "start_yaw")
@@ -67,21 +50,6 @@ def _point(name: str, value: object) -> tuple[float, float]:
     if arr.shape != (2,) or not np.isfinite(arr).all():
         raise BackendConfigError(f"option {name!r} must be (x, y) in metres, found {value!r}")
     return float(arr[0]), float(arr[1])
-
-
-def _action_index(action: object) -> int:
-    if isinstance(action, bool | np.bool_):
-        raise PolicyError(
-            f"action must be an integer in 0..{len(ACTION_ANG_VELS) - 1}, found {action!r}"
-        )
-    if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
-        action = action.item()
-    if not isinstance(action, int | np.integer) or not 0 <= int(action) < len(ACTION_ANG_VELS):
-        raise PolicyError(
-            f"action must be an integer in 0..{len(ACTION_ANG_VELS) - 1} (Discrete(5): angular "
-            f"velocity {list(ACTION_ANG_VELS)} rad/s), found {action!r} ({type(action).__name__})"
-        )
-    return int(action)
 
 
 class TaskProperties:
@@ -233,7 +201,7 @@ class RobotEpisode:
             raise BackendError(
                 f"step() called after the episode ended ({self.outcome.value}); call reset()"
             )
-        index = _action_index(action)
+        index = action_index(action)
         ang_cmd = ACTION_ANG_VELS[index]
         v, w = execute_command(self.cfg.lin_vel, ang_cmd, self.spec)
         new_pose = integrate_pose(self.pose, v, w, self.cfg.dt)

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from backends.pybullet._robot import BURGER, Pose, RobotSpec
 from backends.pybullet._world import WALL_HEIGHT, Box, Layout, Shape
+from backends.turtlebot3._robot import BURGER, Pose, RobotSpec
 from harness._lazy import require
 from harness.errors import BackendError
 

@@ -17,10 +17,10 @@ import numpy as np
 import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
-from backends.pybullet._env import observation_space
 from backends.pybullet._episode import RobotEpisode, TaskProperties
 from backends.pybullet._physics import PhysicsWorlds
-from backends.pybullet._robot import ACTION_ANG_VELS, FRONT_ANGLES, Pose
+from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES, Pose
+from backends.turtlebot3._task import observation_space
 from harness.errors import BackendConfigError
 
 __all__ = ["TurtleBot3NavVecEnv"]

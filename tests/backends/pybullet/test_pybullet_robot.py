@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from backends.pybullet._robot import (
+from backends.turtlebot3._robot import (
     BURGER,
     FRONT_ANGLES,
     FRONT_BINS,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from backends.pybullet._physics import PhysicsWorlds
-from backends.pybullet._robot import FRONT_ANGLES, Pose
+from backends.turtlebot3._robot import FRONT_ANGLES, Pose
 from backends.pybullet._world import (
     ARENA_HALF,
     GOAL_GRID,

@@ -22,6 +22,7 @@ __all__ = [
     "FRONT_ANGLES",
     "FRONT_BINS",
     "OBS_SIZE",
+    "WAFFLE_PI",
     "Pose",
     "RobotSpec",
     "execute_command",
@@ -56,6 +57,12 @@ class RobotSpec:
 
 #: The TurtleBot3 Burger.
 BURGER = RobotSpec()
+
+#: The TurtleBot3 Waffle Pi (wider wheelbase, 0.26 m/s, 1.82 rad/s; LDS on the body axis is an
+#: approximation: on the Waffle it sits 64 mm behind the wheel axis).
+WAFFLE_PI = RobotSpec(
+    wheel_separation=0.287, max_lin_vel=0.26, max_ang_vel=1.82, body_radius=0.22, body_height=0.141
+)
 
 #: Angular velocity (rad/s) of each discrete action, as in turtlebot3_machine_learning.
 ACTION_ANG_VELS: tuple[float, ...] = (1.5, 0.75, 0.0, -0.75, -1.5)

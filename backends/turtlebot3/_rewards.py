@@ -41,6 +41,7 @@ class Outcome(StrEnum):
     GOAL = "goal"
     COLLISION = "collision"
     TIMEOUT = "timeout"
+    GEOFENCE = "geofence"  # a real robot left its arena (never produced in simulation)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,105 @@
+"""The newest odometry and scan, kept from the middleware's threads for the control loop."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+from backends.robot._msgs import Codec, Odom, Scan, Topic
+from backends.robot._transport import Clock, SimClock
+from harness.errors import BackendError
+
+__all__ = ["Sensors"]
+
+
+class Sensors:
+    """Decodes what arrives and keeps the newest sample of each kind.
+
+    Odometry or a scan stamped earlier than the one held is *out of order*: it is counted and
+    dropped (the pose never goes back in time). Ages are measured from the moment a sample
+    arrived on the driver's clock, not from its stamp, so a robot whose clock is off from the
+    driver's still gets a correct watchdog. A payload that does not decode is counted and
+    dropped; the watchdog then sees the topic go stale if nothing good follows.
+
+    Args:
+        codec: the message codec.
+        clock: the control clock (its ``now()`` stamps arrivals).
+        tap: called with every sample received (topic, bytes), e.g. a bag recorder.
+    """
+
+    def __init__(
+        self, codec: Codec, clock: Clock, tap: Callable[[Topic, bytes], None] | None = None
+    ) -> None:
+        self._codec, self._clock, self.tap = codec, clock, tap
+        self._lock = threading.Lock()
+        self.odom: Odom | None = None
+        self.scan: Scan | None = None
+        self.out_of_order = 0
+        self.undecodable = 0
+        self.last_error: str | None = None
+        self.confirmations: list[str] = []
+        self.arrived = threading.Condition(self._lock)
+
+    def sink(self, topic: Topic, data: bytes) -> None:
+        """The transport's :data:`MessageSink`."""
+        tap = self.tap
+        if tap is not None:
+            tap(topic, data)
+        try:
+            if topic is Topic.CLOCK:
+                if isinstance(self._clock, SimClock):
+                    self._clock.update(self._codec.decode_clock(data))
+                return
+            now = self._clock.now()
+            with self._lock:
+                if topic is Topic.ODOM:
+                    odom = self._codec.decode_odom(data, now)
+                    if self.odom is not None and odom.stamp < self.odom.stamp:
+                        self.out_of_order += 1
+                    else:
+                        self.odom = odom
+                elif topic is Topic.SCAN:
+                    scan = self._codec.decode_scan(data, now)
+                    if self.scan is not None and scan.stamp < self.scan.stamp:
+                        self.out_of_order += 1
+                    else:
+                        self.scan = scan
+                elif topic is Topic.CONFIRM:
+                    self.confirmations.append(self._codec.decode_text(topic, data))
+                self.arrived.notify_all()
+        except BackendError as err:
+            with self._lock:
+                self.undecodable += 1
+                self.last_error = str(err)
+
+    def latest(self) -> tuple[Odom | None, Scan | None]:
+        with self._lock:
+            return self.odom, self.scan
+
+    def ages(self) -> tuple[float, float]:
+        """Age (s) of the newest odometry and scan; ``inf`` for one never received."""
+        now = self._clock.now()
+        with self._lock:
+            odom, scan = self.odom, self.scan
+        return (
+            float("inf") if odom is None else now - odom.received,
+            float("inf") if scan is None else now - scan.received,
+        )
+
+    def wait_fresh(self, max_age: float, timeout_s: float) -> bool:
+        """Wait (wall time) until both topics are younger than ``max_age``; False on timeout."""
+        import time
+
+        end = time.monotonic() + timeout_s
+        with self._lock:
+            while True:
+                now = self._clock.now()
+                fresh = all(
+                    s is not None and now - s.received <= max_age for s in (self.odom, self.scan)
+                )
+                if fresh:
+                    return True
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self.arrived.wait(min(left, 0.05))

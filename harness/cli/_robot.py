@@ -1,0 +1,164 @@
+"""``rover-harness robot sim|confirm``: an emulated TurtleBot3, and the operator's reset button.
+
+``robot sim`` runs the PyBullet TurtleBot3 behind the real ROS 2 or Zenoh interfaces (so a
+real-robot campaign can be rehearsed on a laptop); ``robot confirm`` tells a rollout waiting
+for an operator reset (``reset: operator``) that the robot is in place. Both reach the backends
+by module name only (``harness`` never imports ``backends``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import time
+from typing import Any
+
+from harness.errors import BackendConfigError, RobotLinkError
+
+
+def _link_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--transport", choices=("ros2", "zenoh"), default="ros2")
+    p.add_argument("--ns", default="", metavar="NS", help="robot namespace (tb3_1 -> tb3_1/odom)")
+    p.add_argument(
+        "--domain-id", type=int, default=None, help="ROS 2: domain (default $ROS_DOMAIN_ID)"
+    )
+    p.add_argument(
+        "--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh: session mode"
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh: e.g. tcp/10.0.0.5:7447",
+    )
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh: e.g. tcp/0.0.0.0:7447",
+    )
+    p.add_argument("--no-multicast", action="store_true", help="Zenoh: no multicast scouting")
+
+
+def _link_params(args: argparse.Namespace) -> dict[str, object]:
+    if args.transport == "ros2":
+        return {"domain_id": args.domain_id}
+    return {
+        "mode": args.mode,
+        "connect": list(args.connect),
+        "listen": list(args.listen),
+        "multicast": not args.no_multicast,
+    }
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "robot",
+        help="emulated TurtleBot3 (sim) and operator reset confirmation (confirm)",
+        description="Tools for real-robot campaigns (ros2/turtlebot3-nav, zenoh/turtlebot3-nav).",
+    )
+    sub = p.add_subparsers(dest="robot_command", metavar="ACTION", required=True)
+    sim = sub.add_parser(
+        "sim",
+        help="the PyBullet TurtleBot3 behind real ROS 2 / Zenoh topics, on the wall clock",
+        description=(
+            "Publish odom and scan of a simulated TurtleBot3 Burger and obey cmd_vel, over real "
+            "DDS or Zenoh, until Ctrl-C. Rehearse a real-robot campaign against it."
+        ),
+    )
+    _link_options(sim)
+    sim.add_argument("--layout", default="stage2", help="arena (empty, stage2, moving, dense)")
+    sim.add_argument("--start", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"))
+    sim.add_argument("--start-yaw", type=float, default=0.0, metavar="RAD")
+    sim.add_argument("--twist", action="store_true", help="cmd_vel is plain Twist (Humble)")
+    sim.add_argument("--scan-samples", type=int, default=360, help="360 (LDS-01) or ~460 (LDS-02)")
+    sim.add_argument("--scan-hz", type=float, default=5.0)
+    sim.add_argument("--odom-hz", type=float, default=20.0)
+    sim.add_argument("--no-return", choices=("inf", "nan", "zero"), default="inf")
+    sim.add_argument(
+        "--dropout", type=float, default=0.0, help="fraction of samples with no return"
+    )
+    sim.add_argument("--cmd-log", default=None, metavar="FILE", help="append each cmd_vel as JSON")
+    sim.add_argument(
+        "--mute-after",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop publishing S s after motion starts",
+    )
+    sim.add_argument(
+        "--mute-for", type=float, default=None, metavar="S", help="... for S s (default: for good)"
+    )
+    sim.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S s")
+    sim.set_defaults(handler=_sim)
+    confirm = sub.add_parser(
+        "confirm",
+        help="confirm an operator reset: the robot is placed and the arena clear",
+        description=(
+            "Wait for a rollout announcing that it awaits the operator (reset: operator) on "
+            "this robot, and confirm it. Exit status 0 confirmed, 2 nothing waiting."
+        ),
+    )
+    _link_options(confirm)
+    confirm.add_argument("--timeout", type=float, default=10.0, metavar="S")
+    confirm.set_defaults(handler=_confirm)
+
+
+def _sim(args: argparse.Namespace) -> int:
+    sim = importlib.import_module("backends.robot.sim")
+    opts = sim.SimOptions(
+        transport=args.transport,
+        namespace=args.ns,
+        layout=args.layout,
+        start=tuple(args.start),
+        start_yaw=args.start_yaw,
+        stamped=not args.twist,
+        scan_samples=args.scan_samples,
+        scan_hz=args.scan_hz,
+        odom_hz=args.odom_hz,
+        no_return=args.no_return,
+        dropout=args.dropout,
+        cmd_log=args.cmd_log,
+        mute_after=args.mute_after,
+        mute_for=args.mute_for,
+        duration=args.duration,
+        link=_link_params(args),
+    )
+    return int(sim.run_sim(opts))
+
+
+def _confirm(args: argparse.Namespace) -> int:
+    robot = importlib.import_module("backends.robot")
+    sim = importlib.import_module("backends.robot.sim")
+    topic = robot.Topic
+    codec = robot.Codec()
+    waiting: list[str] = []
+
+    def sink(t: Any, data: bytes) -> None:
+        if t is topic.AWAITING:
+            waiting.append(codec.decode_text(t, data))
+
+    if args.timeout <= 0:
+        raise BackendConfigError(f"--timeout must be positive, found {args.timeout}")
+    link = sim.make_link(args.transport, args.ns, (topic.CONFIRM,), _link_params(args), True)
+    try:
+        link.open((topic.AWAITING,), sink)
+        end = time.monotonic() + args.timeout
+        while not waiting and time.monotonic() < end:
+            time.sleep(0.05)
+        if not waiting:
+            raise RobotLinkError(
+                f"no rollout is waiting for an operator on {args.transport} robot "
+                f"{args.ns or '(no namespace)'} (waited {args.timeout} s)"
+            )
+        nonce = waiting[-1]
+        for _ in range(5):
+            link.send(topic.CONFIRM, codec.encode_text(topic.CONFIRM, nonce))
+            time.sleep(0.1)
+        link.flush(1.0)
+    finally:
+        link.close()
+    print(f"confirmed the reset of robot {args.ns or '(no namespace)'} ({nonce})")
+    return 0

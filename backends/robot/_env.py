@@ -55,6 +55,9 @@ ROBOT_SIGNAL_UNITS: Mapping[str, str] = {
 #: Goals are drawn on this grid (m), like the PyBullet backend's.
 GOAL_STEP = 0.1
 
+#: Robots driven by an open env of this process: (transport, namespace) -> True.
+_DRIVEN: set[tuple[str, str]] = set()
+
 
 def relative_pose(start: Odom, odom: Odom) -> Pose:
     """``odom``'s pose in the frame of ``start`` (the pose where the episode began).
@@ -103,6 +106,14 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         self._running = False
         self._episodes = 0
         self._home: Odom | None = None
+        self._robot_key = (transport.name, config.namespace)
+        if self._robot_key in _DRIVEN:
+            self._closed = True
+            raise BackendConfigError(
+                f"robot {config.namespace or '(no namespace)'} over {transport.name} is already "
+                "driven by another env in this process: one rollout at a time per robot (set "
+                "execution.batch: 1 and one worker per robot)"
+            )
         topics = [Topic.ODOM, Topic.SCAN, Topic.CONFIRM]
         if config.use_sim_time:
             topics.append(Topic.CLOCK)
@@ -112,6 +123,7 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
             raise
         except Exception as err:
             raise RobotLinkError(f"{transport.name}: cannot open the robot link: {err}") from err
+        _DRIVEN.add(self._robot_key)
         self.watchdog = Watchdog(self.clock, self.emergency_stop, self.sensors.ages, config.stale_s)
         stop_on_signals(self)
         self._resetter = ResetProcedure(self)
@@ -401,6 +413,7 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
             self._end_rollout()
         finally:
             self._closed = True
+            _DRIVEN.discard(self._robot_key)
             self.watchdog.close()
             self.transport.close()
         super().close()

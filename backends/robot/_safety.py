@@ -146,3 +146,6 @@ def stop_on_signals(owner: Any) -> None:
     """
     _HOOKS.stops.add(owner)
     _HOOKS.install()
+    # atexit runs last-registered first: stop before any link registered since closes itself
+    atexit.unregister(_HOOKS.stop_all)
+    atexit.register(_HOOKS.stop_all)

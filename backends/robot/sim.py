@@ -118,6 +118,12 @@ class _Sim:
                 self.log.write(json.dumps({"t": now, "v": v, "w": w}) + "\n")
                 self.log.flush()
 
+    def event(self, name: str, t: float) -> None:
+        with self.lock:
+            if self.log is not None:
+                self.log.write(json.dumps({"t": t, "event": name}) + "\n")
+                self.log.flush()
+
     def muted(self, now: float) -> bool:
         o = self.opts
         if self.manual_mute:
@@ -141,6 +147,7 @@ class _Sim:
         t_start = next_tick = time.monotonic()
         next_odom = next_scan = t_start
         moved = 0.0
+        was_quiet = False
         while not stop.is_set():
             now = time.monotonic()
             if o.duration is not None and now - t_start > o.duration:
@@ -158,6 +165,9 @@ class _Sim:
                 v, w = 0.0, 0.0
             quiet = self.muted(now)
             stamp = time.time()
+            if quiet != was_quiet:
+                was_quiet = quiet
+                self.event("muted" if quiet else "unmuted", stamp)
             if now >= next_odom:
                 next_odom += 1.0 / o.odom_hz
                 if not quiet:

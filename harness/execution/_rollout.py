@@ -75,6 +75,7 @@ class _SingleEnvs:
         self._obs: list[np.ndarray] = []
         self._signals: list[Mapping[str, float]] = []
         self._outcome: list[str] = []
+        self._meta: list[Mapping[str, Any]] = []
 
     def _infos(self) -> dict[str, Any]:
         names = list(self._signals[0])
@@ -83,12 +84,14 @@ class _SingleEnvs:
                 n: np.array([s[n] for s in self._signals], dtype=np.float64) for n in names
             },
             "outcome": tuple(self._outcome),
+            "trace_meta": tuple(self._meta),
         }
 
     def reset(
         self, *, seeds: Sequence[int], options: Sequence[Mapping[str, Any]]
     ) -> tuple[np.ndarray, Mapping[str, Any]]:
         self._obs, self._signals, self._outcome = [], [], []
+        self._meta = [{} for _ in self.envs]
         for env, seed, opts in zip(self.envs, seeds, options, strict=True):
             obs, info = env.reset(seed=int(seed), options=dict(opts))
             self._obs.append(np.asarray(obs))
@@ -110,6 +113,7 @@ class _SingleEnvs:
             self._obs[k] = np.asarray(obs)
             self._signals[k] = dict(info["signals"])
             self._outcome[k] = str(info.get("outcome", "running"))
+            self._meta[k] = dict(info.get("trace_meta", {}))
             rewards[k], terminated[k], truncated[k] = reward, term, trunc
             self._done[k] = bool(term or trunc)
         return np.stack(self._obs), rewards, terminated, truncated, self._infos()
@@ -155,11 +159,21 @@ class _Slot:
         self.error: str | None = None
         self.done = task is None
         self.reported = False
+        self.meta: dict[str, Any] = {}  # the backend's trace metadata, given as it ends
 
     def fail(self, message: str) -> None:
         assert self.task is not None
         self.done = True
         self.error = f"rollout {self.task.index} (seed {self.task.seed}): {message}"
+
+
+def _scalars(meta: Any) -> dict[str, Any]:
+    """The scalar entries of a backend's ``info["trace_meta"]`` (what a trace's meta holds)."""
+    if not isinstance(meta, Mapping):
+        return {}
+    return {
+        str(k): v for k, v in meta.items() if v is None or isinstance(v, str | int | float | bool)
+    }
 
 
 def _json_safe(value: Any) -> Any:
@@ -240,10 +254,13 @@ class RolloutRunner:
             self._record(slots, infos, moved, step)
             ends = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
             outcomes = infos.get("outcome")
+            metas = infos.get("trace_meta")
             for k, s in enumerate(slots):
                 if not s.done and moved[k] and ends[k]:
                     s.done = True
                     s.outcome = None if outcomes is None else str(outcomes[k])
+                    if metas is not None:
+                        s.meta = _scalars(metas[k])
             yield from self._finished(slots, attempt)
         yield from self._finished(slots, attempt)
 
@@ -348,6 +365,7 @@ class RolloutRunner:
             dt=getattr(self._env, "dt", None),
             units={k: v for k, v in units.items() if k in signals},
             meta={
+                **s.meta,
                 "index": task.index,
                 "seed": task.seed,
                 "backend": self.config.backend,

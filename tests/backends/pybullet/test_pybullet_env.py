@@ -12,8 +12,8 @@ from gymnasium.utils.env_checker import check_env
 
 import backends.pybullet as bp
 from backends.pybullet import ENV_ID, LAYOUTS, TurtleBot3NavEnv, make_env
-from backends.turtlebot3._robot import FRONT_ANGLES
 from backends.pybullet._world import ARENA_HALF
+from backends.turtlebot3._robot import FRONT_ANGLES
 from harness.errors import BackendConfigError, BackendError, PolicyError
 
 pytestmark = pytest.mark.pybullet

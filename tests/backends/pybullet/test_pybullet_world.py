@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from backends.pybullet._physics import PhysicsWorlds
-from backends.turtlebot3._robot import FRONT_ANGLES, Pose
 from backends.pybullet._world import (
     ARENA_HALF,
     GOAL_GRID,
@@ -16,6 +15,7 @@ from backends.pybullet._world import (
     get_layout,
     goal_candidates,
 )
+from backends.turtlebot3._robot import FRONT_ANGLES, Pose
 from harness.errors import BackendConfigError
 
 

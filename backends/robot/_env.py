@@ -193,7 +193,6 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         self._outcome = Outcome.RUNNING
         self._prev_ang = 0.0
         self._periods: list[float] = []
-        self._t0 = self._last = self._tick = self.clock.now()
         self._episodes += 1
         self._start_recording(seed)
         _, scan = self.sensors.latest()
@@ -343,6 +342,8 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         obs = make_observation(front, goal_dist, heading)
         obstacle = nearest_return(scan, spec.range_min, spec.range_max)
         now = self.clock.now()
+        if action < 0:  # the reset's sample: time starts here
+            self._t0 = self._last = self._tick = now
         period = now - self._last
         self._last = now
         if action >= 0:

@@ -38,8 +38,20 @@ class ResetProcedure:
 
     # ------------------------------------------------------------ sensors
     def wait_fresh(self, when: str) -> None:
+        """Fresh odometry and scan, and the robot listening to ``cmd_vel`` (else the first
+        commands of a rollout could go nowhere while discovery completes)."""
         s = self.env.sensors
-        if not s.wait_fresh(self.cfg.stale_s, self.cfg.connect_timeout_s):
+        end = time.monotonic() + self.cfg.connect_timeout_s
+        fresh = s.wait_fresh(self.cfg.stale_s, self.cfg.connect_timeout_s)
+        while fresh and not self.env.transport.matched(Topic.CMD_VEL):
+            if time.monotonic() > end:
+                raise RobotLinkError(
+                    f"{self.env.transport.name} robot {self.cfg.namespace!r}: it publishes "
+                    f"odometry and scans but nothing subscribes to its cmd_vel within "
+                    f"connect_timeout_s = {self.cfg.connect_timeout_s} s"
+                )
+            time.sleep(0.02)
+        if not fresh:
             odom_age, scan_age = s.ages()
             raise RobotLinkError(
                 f"{self.env.transport.name} robot {self.cfg.namespace!r}: no fresh odometry "

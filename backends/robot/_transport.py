@@ -35,6 +35,9 @@ class Transport(Protocol):
     def flush(self, timeout_s: float) -> bool:
         """Wait until what was sent has left for the robot (acknowledged where possible)."""
 
+    def matched(self, topic: Topic) -> bool:
+        """Whether a subscriber of ``topic`` (the robot's ``cmd_vel``) is connected."""
+
     def close(self) -> None:
         """Release the middleware (idempotent)."""
 

@@ -12,6 +12,7 @@ import atexit
 import itertools
 import os
 import threading
+import warnings
 import weakref
 from collections.abc import Iterable
 from typing import Any
@@ -99,35 +100,11 @@ class Ros2Link:
         self._thread: threading.Thread | None = None
 
     def open(self, topics: Iterable[Topic], sink: MessageSink) -> None:
-        rclpy = self._rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
         try:
-            self._ctx = Context()
-            rclpy.init(
-                context=self._ctx,
-                domain_id=self.domain_id,
-                signal_handler_options=SignalHandlerOptions.NO,
-            )
-            self._node = rclpy.create_node(
-                f"rover_harness_{os.getpid()}_{next(_NODE_IDS)}", context=self._ctx
-            )
-            for t in self._publishes:
-                self._pubs[t] = self._node.create_publisher(
-                    self._types[t], topic_name(t, self.namespace), _qos(t)
-                )
-            for t in topics:
-                self._node.create_subscription(
-                    self._types[t],
-                    topic_name(t, self.namespace),
-                    lambda data, t=t: sink(t, data),
-                    _qos(t),
-                    raw=True,
-                )
-            self._executor = SingleThreadedExecutor(context=self._ctx)
-            self._executor.add_node(self._node)
+            with warnings.catch_warnings():
+                # rclpy's parameter parsing imports lark, which imports the deprecated sre_* modules
+                warnings.filterwarnings("ignore", "module 'sre_", DeprecationWarning)
+                self._start_node(topics, sink)
         except Exception as err:
             self.close()
             raise RobotLinkError(f"ros2: cannot start the node: {err}") from err
@@ -135,6 +112,36 @@ class Ros2Link:
         self._thread.start()
         # rclpy aborts the interpreter if its context is still spinning at exit
         atexit.register(_close_weakly, weakref.ref(self))
+
+    def _start_node(self, topics: Iterable[Topic], sink: MessageSink) -> None:
+        rclpy = self._rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+
+        self._ctx = Context()
+        rclpy.init(
+            context=self._ctx,
+            domain_id=self.domain_id,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
+        self._node = rclpy.create_node(
+            f"rover_harness_{os.getpid()}_{next(_NODE_IDS)}", context=self._ctx
+        )
+        for t in self._publishes:
+            self._pubs[t] = self._node.create_publisher(
+                self._types[t], topic_name(t, self.namespace), _qos(t)
+            )
+        for t in topics:
+            self._node.create_subscription(
+                self._types[t],
+                topic_name(t, self.namespace),
+                lambda data, t=t: sink(t, data),
+                _qos(t),
+                raw=True,
+            )
+        self._executor = SingleThreadedExecutor(context=self._ctx)
+        self._executor.add_node(self._node)
 
     def _spin(self) -> None:
         while not self._halt.is_set() and self._ctx.ok():
@@ -151,6 +158,10 @@ class Ros2Link:
             if self._halt.is_set():
                 return
             pub.publish(data)
+
+    def matched(self, topic: Topic) -> bool:
+        pub = self._pubs.get(topic)
+        return pub is not None and pub.get_subscription_count() > 0
 
     def flush(self, timeout_s: float) -> bool:
         from rclpy.duration import Duration

@@ -110,6 +110,10 @@ class ZenohLink:
             if not self._closed:
                 pub.put(data)
 
+    def matched(self, topic: Topic) -> bool:
+        pub = self._pubs.get(topic)
+        return pub is not None and bool(pub.matching_status.matching)
+
     def flush(self, timeout_s: float) -> bool:
         del timeout_s  # express puts leave at once; Zenoh has no end-to-end acknowledgement
         return True

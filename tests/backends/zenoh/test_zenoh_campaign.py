@@ -13,7 +13,7 @@ pytest.importorskip("zenoh")
 pytest.importorskip("pybullet")
 pytest.importorskip("stable_baselines3")
 
-from tests.backends.robot import rig  # noqa: E402
+from tests.backends.robot import rig
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.pybullet, pytest.mark.train, pytest.mark.slow]
 

@@ -150,6 +150,7 @@ class ScriptedRobot:
         odom_hz: float = 50.0,
         scan_hz: float = 10.0,
         stamped: bool = True,
+        clock_rate: float | None = None,
     ) -> None:
         from backends.robot import Codec, Topic
         from backends.robot.sim import make_link
@@ -163,9 +164,9 @@ class ScriptedRobot:
         self.cmd = (0.0, 0.0)
         self.commands: list[tuple[float, float, float]] = []  # (arrival monotonic, v, w)
         self.lock = threading.Lock()
-        self.link = make_link(
-            wiring.transport, ns, (Topic.ODOM, Topic.SCAN), wiring.robot_params(), stamped
-        )
+        self.clock_rate = clock_rate  # publish /clock at this many sim seconds per second
+        publishes = (Topic.ODOM, Topic.SCAN) + ((Topic.CLOCK,) if clock_rate else ())
+        self.link = make_link(wiring.transport, ns, publishes, wiring.robot_params(), stamped)
         self.link.open((Topic.CMD_VEL,), self._on_cmd)
         self._halt = threading.Event()
         self._odom_dt, self._scan_dt = 1.0 / odom_hz, 1.0 / scan_hz
@@ -184,9 +185,13 @@ class ScriptedRobot:
         self.link.send(self.Topic.ODOM, self.codec.encode_odom(x, y, yaw, v, w, stamp))
 
     def _run(self) -> None:
-        last = next_scan = time.monotonic()
+        last = next_scan = begun = time.monotonic()
         while not self._halt.wait(self._odom_dt):
             now = time.monotonic()
+            if self.clock_rate:
+                self.link.send(
+                    self.Topic.CLOCK, self.codec.encode_clock((now - begun) * self.clock_rate)
+                )
             with self.lock:
                 v, w = self.cmd if self.still else (0.1, 0.0)
                 x, y, yaw = self.pose

@@ -1,0 +1,80 @@
+"""The Zenoh transport on real peers over loopback: the zenoh-bridge-ros2dds key layout and
+payloads, a rollout against a robot in this process, and ``use_sim_time``."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import pytest
+
+zenoh = pytest.importorskip("zenoh")
+pytest.importorskip("gymnasium")
+
+from tests.backends.robot import rig  # noqa: E402
+
+pytestmark = [pytest.mark.zenoh]
+
+
+def test_cmd_vel_is_a_cdr_twiststamped_on_the_bridge_key(tmp_path) -> None:
+    wiring = rig.Wiring("zenoh")
+    robot = rig.ScriptedRobot(wiring, ns="bot1")
+    got: list[bytes] = []
+    seen = threading.Event()
+    port = rig.free_port()  # a third peer, that the driver connects to as well
+    listener = zenoh.open(
+        zenoh.Config.from_json5(
+            json.dumps(
+                {
+                    "mode": "peer",
+                    "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+                }
+            )
+        )
+    )
+
+    def on_sample(sample: object) -> None:
+        got.append(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        seen.set()
+
+    sub = listener.declare_subscriber("bot1/cmd_vel", on_sample)
+    ends = [f"tcp/127.0.0.1:{wiring.port}", f"tcp/127.0.0.1:{port}"]
+    env = rig.make_env(wiring, ns="bot1", max_steps=2, connect=ends)
+    try:
+        env.reset(seed=0)
+        env.step(1)
+        *_, trunc, info = env.step(1)
+        assert trunc
+        assert info["outcome"] == "timeout"
+        assert seen.wait(5)
+        time.sleep(0.2)
+    finally:
+        env.close()
+        sub.undeclare()
+        listener.close()
+        robot.close()
+    assert got[0][:4] == b"\x00\x01\x00\x00"  # the DDS sample's CDR header, as the bridge puts it
+    assert {len(p) for p in got} == {76}
+    sent = [c[1:] for c in robot.commands]
+    assert [c for c in sent if c != (0.0, 0.0)] == [(0.15, 0.75), (0.15, 0.75)]
+    assert sent[-1] == (0.0, 0.0)  # stopped at the end of the episode (and again on close)
+
+
+def test_use_sim_time_runs_the_control_period_on_clock() -> None:
+    wiring = rig.Wiring("zenoh")
+    robot = rig.ScriptedRobot(wiring, clock_rate=0.5)  # the simulator runs at half speed
+    env = rig.make_env(wiring, use_sim_time=True, max_steps=50)
+    try:
+        env.reset(seed=0)
+        t = time.monotonic()
+        for _ in range(4):
+            *_, info = env.step(2)
+        wall = time.monotonic() - t
+        assert info["signals"]["t"] == pytest.approx(0.4, abs=0.03)  # sim seconds
+        assert wall >= 0.75  # 0.4 sim s at half speed is 0.8 wall s
+        assert info["signals"]["period"] == pytest.approx(0.1, abs=0.03)
+    finally:
+        env.close()
+        robot.close()

@@ -228,6 +228,30 @@ class ExecutionModel(BaseModel):
     rollout_timeout_s: Finite = Field(300.0, gt=0.0, description="Wall time per rollout.")
     retries: int = Field(2, ge=0, le=100, description="Re-runs of a rollout that crashed.")
     batch: int | None = Field(None, ge=1, description="Robots per worker environment.")
+    robots: list[Annotated[str, Field(pattern=_NAME)]] | None = Field(
+        None,
+        min_length=1,
+        description=(
+            "Real robots, one worker each: the worker of robot NAME needs the Ray resource "
+            "robot:NAME and drives scenario.params.namespace = NAME, one rollout at a time."
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _check_robots(self) -> ExecutionModel:
+        if self.robots is None:
+            return self
+        if len(set(self.robots)) != len(self.robots):
+            raise ValueError(f"robots: each robot once, found {self.robots}")
+        if self.batch not in (None, 1):
+            raise ValueError(
+                f"robots: one rollout at a time per robot needs batch: 1, found {self.batch}"
+            )
+        if self.workers not in ("auto", len(self.robots)):
+            raise ValueError(
+                f"robots: one worker per robot ({len(self.robots)}), found workers: {self.workers}"
+            )
+        return self
 
     @field_validator("workers")
     @classmethod
@@ -311,7 +335,8 @@ def to_campaign(
             workers=None if ex.workers == "auto" else int(ex.workers),
             rollout_timeout_s=float(ex.rollout_timeout_s),
             retries=ex.retries,
-            batch=ex.batch,
+            batch=1 if ex.robots else ex.batch,
+            robots=tuple(ex.robots or ()),
         ),
         source=source,
         source_bytes_digest=source_bytes_digest,

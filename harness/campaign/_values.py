@@ -140,18 +140,24 @@ class Execution:
     rollout_timeout_s: float = 300.0
     retries: int = 2
     batch: int | None = None
+    robots: tuple[str, ...] = ()  # real robots, one worker (and Ray resource robot:NAME) each
 
     def resolved_workers(self) -> int:
-        """Worker count to start: the given number, or the CPU count for ``auto``."""
+        """Worker count to start: one per robot, the given number, or the CPU count (``auto``)."""
+        if self.robots:
+            return len(self.robots)
         return self.workers if self.workers is not None else max(1, os.cpu_count() or 1)
 
     def to_json(self) -> dict[str, object]:
-        return {
+        out: dict[str, object] = {
             "workers": "auto" if self.workers is None else self.workers,
             "rollout_timeout_s": self.rollout_timeout_s,
             "retries": self.retries,
             "batch": self.batch,
         }
+        if self.robots:  # absent otherwise, so that earlier campaigns keep their digest
+            out["robots"] = list(self.robots)
+        return out
 
 
 class _RuleLike(Protocol):

@@ -29,9 +29,19 @@ def make_executor(
 
     if workers is not None and workers < 1:
         raise CampaignError(f"--workers: expected an integer >= 1, found {workers}")
+    robots = campaign.execution.robots
+    if robots and workers is not None and workers != len(robots):
+        raise CampaignError(
+            f"--workers {workers}: the campaign drives {len(robots)} robots, one worker each"
+        )
     if kind == "inprocess":
-        return InProcessExecutor()
+        if len(robots) > 1:
+            raise CampaignError(
+                f"execution.robots: the in-process executor drives one robot, found "
+                f"{len(robots)} ({', '.join(robots)}); use the Ray executor for a fleet"
+            )
+        return InProcessExecutor(robot=robots[0] if robots else None)
     if kind != "ray":
         raise CampaignError(f"executor: expected 'ray' or 'inprocess', found {kind!r}")
     count = workers or campaign.execution.resolved_workers()
-    return RayExecutor(workers=count, address=address)
+    return RayExecutor(workers=count, address=address, robots=robots)

@@ -12,6 +12,7 @@ from harness.execution._types import (
     RolloutStatus,
     WorkerConfig,
     WorkUnit,
+    robot_config,
 )
 
 __all__ = ["Executor", "InProcessExecutor", "give_up"]
@@ -67,12 +68,14 @@ class InProcessExecutor:
 
     Args:
         policy: an already loaded policy object; by default each runner loads the campaign's.
+        robot: the one real robot this process drives (its name is the scenario's namespace).
     """
 
     name = "inprocess"
 
-    def __init__(self, *, policy: Any = None) -> None:
+    def __init__(self, *, policy: Any = None, robot: str | None = None) -> None:
         self._policy = policy
+        self.robot = robot
 
     def run(
         self,
@@ -85,6 +88,8 @@ class InProcessExecutor:
         log: LogSink,
     ) -> None:
         del timeout_s
+        if self.robot is not None:
+            config = robot_config(config, self.robot)
         runner: RolloutRunner | None = None
         try:
             for unit in units:

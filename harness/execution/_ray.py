@@ -24,7 +24,7 @@ from typing import Any
 from harness._lazy import require
 from harness.errors import ExecutionError
 from harness.execution._inprocess import LogSink, ResultSink, give_up
-from harness.execution._types import RolloutStatus, WorkerConfig, WorkUnit
+from harness.execution._types import RolloutStatus, WorkerConfig, WorkUnit, robot_config
 
 __all__ = ["RayExecutor"]
 
@@ -93,15 +93,29 @@ class RayExecutor:
         address: a Ray cluster to join (``ray.init(address=...)``); ``None`` joins the cluster
             named by ``RAY_ADDRESS`` if set, else starts a local instance with ``workers`` CPUs.
         cpus_per_worker: CPUs each actor reserves.
+        robots: real robots, one actor each (``workers`` is then their number): actor n asks
+            for the custom resource ``robot:<name>`` (so it lands on the node wired to that
+            robot) and drives it with ``params["namespace"] = name``. A local instance this
+            executor starts offers every ``robot:<name>`` itself.
     """
 
     name = "ray"
 
     def __init__(
-        self, *, workers: int, address: str | None = None, cpus_per_worker: float = 1.0
+        self,
+        *,
+        workers: int,
+        address: str | None = None,
+        cpus_per_worker: float = 1.0,
+        robots: Sequence[str] = (),
     ) -> None:
         if workers < 1:
             raise ExecutionError(f"workers must be at least 1, found {workers}")
+        self.robots = tuple(robots)
+        if self.robots and workers != len(self.robots):
+            raise ExecutionError(
+                f"one worker per robot: {len(self.robots)} robots, found workers={workers}"
+            )
         self.workers = workers
         self.address = address
         self.cpus_per_worker = cpus_per_worker
@@ -119,7 +133,8 @@ class RayExecutor:
             else:
                 # "local": a fresh instance even when `ray start` left one running on this machine
                 cpus = max(1, int(self.workers * self.cpus_per_worker))
-                ray.init(address="local", num_cpus=cpus, **common)
+                resources = {f"robot:{r}": 1.0 for r in self.robots}
+                ray.init(address="local", num_cpus=cpus, resources=resources or None, **common)
                 log(f"started a local Ray instance with {self.workers} worker CPUs")
         except Exception as err:
             where = f"the Ray cluster at {address}" if address else "a local Ray instance"
@@ -173,9 +188,17 @@ class _Scheduler:
 
     def _spawn(self, slot: _Slot) -> None:
         actor_cls = _actor_class(self.ray)
+        config, resources = self.config, None
+        if self.executor.robots:
+            robot = self.executor.robots[slot.number]
+            config = robot_config(config, robot)
+            resources = {f"robot:{robot}": 1.0}
         slot.actor = actor_cls.options(
-            num_cpus=self.executor.cpus_per_worker, max_restarts=0, max_task_retries=0
-        ).remote(self.config)
+            num_cpus=self.executor.cpus_per_worker,
+            max_restarts=0,
+            max_task_retries=0,
+            resources=resources,
+        ).remote(config)
         slot.ready_ref = slot.actor.ready.remote()
         slot.ready = False
         slot.started = time.monotonic()

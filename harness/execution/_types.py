@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -122,3 +123,12 @@ def cut_units(tasks: Sequence[RolloutTask], batch: int) -> tuple[WorkUnit, ...]:
     for task in sorted(tasks, key=lambda t: t.index):
         groups.setdefault(task.index // batch, []).append(task)
     return tuple(WorkUnit(n, n * batch, tuple(g)) for n, g in sorted(groups.items()))
+
+
+def robot_config(config: WorkerConfig, robot: str) -> WorkerConfig:
+    """``config`` for the worker wired to ``robot``: its scenario ``namespace`` is the robot's.
+
+    >>> robot_config(WorkerConfig("ros2/x", {"reset": "none"}, PolicySource("sb3")), "tb3_1").params
+    {'reset': 'none', 'namespace': 'tb3_1'}
+    """
+    return dataclasses.replace(config, params={**config.params, "namespace": robot})

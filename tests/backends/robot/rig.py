@@ -418,3 +418,13 @@ def check_interrupt(wiring: Wiring, tmp: Path, key: Path, sig: int) -> None:
     assert stops, f"no zero velocity after the last motion command; driver said:\n{err}"
     assert all((c["v"], c["w"]) == (0.0, 0.0) for c in stops)
     assert stops[0]["t"] < exited
+
+
+def run_cli_ray(campaign: Path, out: Path, key: Path) -> subprocess.CompletedProcess[str]:
+    """``rover-harness run`` with its own local Ray instance (the default executor)."""
+    cmd = [sys.executable, "-m", "harness", "run", str(campaign), "--out", str(out)]
+    cmd += ["--key", str(key), "--quiet"]
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    return subprocess.run(
+        cmd, cwd=REPO, capture_output=True, text=True, timeout=300, check=False, env=env
+    )

@@ -37,14 +37,11 @@ def test_the_pre_policy_certified_end_to_end_over_dds(
     rig.check_campaign_end_to_end(wiring, tmp_path, key)
 
 
-def test_link_loss_is_an_infrastructure_error_and_stops_the_robot(
+# Link loss through a whole campaign runs over Zenoh (tests/backends/zenoh); over DDS the
+# watchdog's bound is tested in tests/backends/robot/test_robot_safety.py, and SIGTERM there.
+
+
+def test_ctrl_c_of_the_driver_stops_the_robot_before_it_exits(
     wiring: rig.Wiring, tmp_path: Path, key: Path
 ) -> None:
-    rig.check_link_loss(wiring, tmp_path, key)
-
-
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_a_signal_to_the_driver_stops_the_robot_before_it_exits(
-    wiring: rig.Wiring, tmp_path: Path, key: Path, sig: int
-) -> None:
-    rig.check_interrupt(wiring, tmp_path, key, sig)
+    rig.check_interrupt(wiring, tmp_path, key, signal.SIGINT)

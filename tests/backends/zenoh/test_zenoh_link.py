@@ -43,7 +43,9 @@ def test_cmd_vel_is_a_cdr_twiststamped_on_the_bridge_key(tmp_path) -> None:
     ends = [f"tcp/127.0.0.1:{wiring.port}", f"tcp/127.0.0.1:{port}"]
     env = rig.make_env(wiring, ns="bot1", max_steps=2, connect=ends)
     try:
-        rig.wait_for(lambda: env.unwrapped.command(0.0, 0.0) and seen.wait(0.05), 10, "the listener")
+        rig.wait_for(
+            lambda: env.unwrapped.command(0.0, 0.0) and seen.wait(0.05), 10, "the listener"
+        )
         env.reset(seed=0)
         env.step(1)
         *_, trunc, info = env.step(1)

@@ -309,9 +309,10 @@ def check_campaign_end_to_end(wiring: Wiring, tmp: Path, key: Path) -> None:
             "max_steps": 25,
             "bag_dir": str(tmp / "bags"),
         }
-        campaign = write_campaign(
-            tmp / "c.yaml", wiring.transport, {**params, **wiring.driver_params()}, 3
-        )
+        link = wiring.driver_params()
+        if wiring.transport == "zenoh":
+            link["mode"] = "client"  # as the shipped campaign connects to a robot's bridge
+        campaign = write_campaign(tmp / "c.yaml", wiring.transport, {**params, **link}, 3)
         proc = run_cli(campaign, tmp / "run", key)
     finally:
         sim.stop()

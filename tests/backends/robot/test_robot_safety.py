@@ -223,7 +223,8 @@ def test_reset_operator_waits_for_robot_confirm(wiring, robot) -> None:
         env.close()
 
 
-def test_sigterm_of_a_driver_process_sends_zero_before_it_exits(wiring, robot) -> None:
+@pytest.mark.parametrize("ending", ["sigterm", "exit"])
+def test_a_driver_process_ending_sends_zero_before_it_exits(wiring, robot, ending: str) -> None:
     script = textwrap.dedent(
         f"""
         import sys
@@ -232,8 +233,9 @@ def test_sigterm_of_a_driver_process_sends_zero_before_it_exits(wiring, robot) -
         env = rig.make_env(rig.Wiring("ros2"))
         env.reset(seed=0)
         print("driving", flush=True)
-        while True:
+        for _ in range(10 if {ending!r} == "exit" else 10**9):
             env.step(2)
+        sys.exit(0)  # without env.close(): the atexit hook must stop the robot
         """
     )
     driver = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
@@ -241,7 +243,8 @@ def test_sigterm_of_a_driver_process_sends_zero_before_it_exits(wiring, robot) -
         assert driver.stdout is not None
         assert driver.stdout.readline().strip() == "driving"
         robot.wait_command((0.15, 0.0), since=0.0, timeout=10)
-        driver.terminate()
+        if ending == "sigterm":
+            driver.terminate()
         driver.wait(10)
         exited = time.monotonic()
     finally:
@@ -249,7 +252,7 @@ def test_sigterm_of_a_driver_process_sends_zero_before_it_exits(wiring, robot) -
             driver.kill()
             driver.wait()
         driver.stdout.close()  # type: ignore[union-attr]
-    assert driver.returncode == 128 + 15
+    assert driver.returncode == (128 + 15 if ending == "sigterm" else 0)
     stop = robot.wait_command(ZERO, since=0.0)
     assert stop < exited
     time.sleep(0.1)

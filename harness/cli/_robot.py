@@ -17,29 +17,40 @@ from harness.errors import BackendConfigError, RobotLinkError
 
 
 def _link_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--transport", choices=("ros2", "zenoh"), default="ros2")
-    p.add_argument("--ns", default="", metavar="NS", help="robot namespace (tb3_1 -> tb3_1/odom)")
     p.add_argument(
-        "--domain-id", type=int, default=None, help="ROS 2: domain (default $ROS_DOMAIN_ID)"
+        "--transport", choices=("ros2", "zenoh"), default="ros2", help="middleware (default ros2)"
     )
     p.add_argument(
-        "--mode", choices=("peer", "client", "router"), default="peer", help="Zenoh: session mode"
+        "--ns", default="", metavar="NS", help="robot namespace, tb3_1 -> tb3_1/odom (default none)"
+    )
+    p.add_argument(
+        "--domain-id", type=int, default=None, help="ROS 2: domain (default $ROS_DOMAIN_ID, else 0)"
+    )
+    p.add_argument(
+        "--mode",
+        choices=("peer", "client", "router"),
+        default="peer",
+        help="Zenoh: session mode (default peer)",
     )
     p.add_argument(
         "--connect",
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="Zenoh: e.g. tcp/10.0.0.5:7447",
+        help="Zenoh: connect to, e.g. tcp/10.0.0.5:7447 (repeatable; default none)",
     )
     p.add_argument(
         "--listen",
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="Zenoh: e.g. tcp/0.0.0.0:7447",
+        help="Zenoh: listen on, e.g. tcp/0.0.0.0:7447 (repeatable; default none)",
     )
-    p.add_argument("--no-multicast", action="store_true", help="Zenoh: no multicast scouting")
+    p.add_argument(
+        "--no-multicast",
+        action="store_true",
+        help="Zenoh: no multicast scouting (default: scouting on)",
+    )
 
 
 def _link_params(args: argparse.Namespace) -> dict[str, object]:
@@ -69,29 +80,60 @@ def register(subparsers: Any) -> None:
         ),
     )
     _link_options(sim)
-    sim.add_argument("--layout", default="stage2", help="arena (empty, stage2, moving, dense)")
-    sim.add_argument("--start", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"))
-    sim.add_argument("--start-yaw", type=float, default=0.0, metavar="RAD")
-    sim.add_argument("--twist", action="store_true", help="cmd_vel is plain Twist (Humble)")
-    sim.add_argument("--scan-samples", type=int, default=360, help="360 (LDS-01) or ~460 (LDS-02)")
-    sim.add_argument("--scan-hz", type=float, default=5.0)
-    sim.add_argument("--odom-hz", type=float, default=20.0)
-    sim.add_argument("--no-return", choices=("inf", "nan", "zero"), default="inf")
     sim.add_argument(
-        "--dropout", type=float, default=0.0, help="fraction of samples with no return"
+        "--layout", default="stage2", help="arena: empty, stage2, moving, dense (default stage2)"
     )
-    sim.add_argument("--cmd-log", default=None, metavar="FILE", help="append each cmd_vel as JSON")
+    sim.add_argument(
+        "--start",
+        type=float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("X", "Y"),
+        help="start (default 0 0)",
+    )
+    sim.add_argument("--start-yaw", type=float, default=0.0, metavar="RAD", help="(default 0)")
+    sim.add_argument(
+        "--twist",
+        action="store_true",
+        help="cmd_vel is plain Twist, as on Humble (default TwistStamped)",
+    )
+    sim.add_argument(
+        "--scan-samples", type=int, default=360, help="360 (LDS-01, default) or ~460 (LDS-02)"
+    )
+    sim.add_argument("--scan-hz", type=float, default=5.0, help="scan rate (default 5)")
+    sim.add_argument("--odom-hz", type=float, default=20.0, help="odometry rate (default 20)")
+    sim.add_argument(
+        "--no-return",
+        choices=("inf", "nan", "zero"),
+        default="inf",
+        help="value of a miss (default inf)",
+    )
+    sim.add_argument(
+        "--dropout", type=float, default=0.0, help="fraction of samples with no return (default 0)"
+    )
+    sim.add_argument(
+        "--cmd-log",
+        default=None,
+        metavar="FILE",
+        help="append each cmd_vel received as a JSON line (default none)",
+    )
     sim.add_argument(
         "--mute-after",
         type=float,
         default=None,
         metavar="S",
-        help="stop publishing S s after motion starts",
+        help="stop publishing S s after motion starts (default never)",
     )
     sim.add_argument(
         "--mute-for", type=float, default=None, metavar="S", help="... for S s (default: for good)"
     )
-    sim.add_argument("--duration", type=float, default=None, metavar="S", help="exit after S s")
+    sim.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="exit after S s (default: run until Ctrl-C)",
+    )
     sim.set_defaults(handler=_sim)
     confirm = sub.add_parser(
         "confirm",
@@ -102,7 +144,9 @@ def register(subparsers: Any) -> None:
         ),
     )
     _link_options(confirm)
-    confirm.add_argument("--timeout", type=float, default=10.0, metavar="S")
+    confirm.add_argument(
+        "--timeout", type=float, default=10.0, metavar="S", help="wait this long (default 10)"
+    )
     confirm.set_defaults(handler=_confirm)
 
 

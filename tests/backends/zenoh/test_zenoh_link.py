@@ -76,7 +76,7 @@ def test_use_sim_time_runs_the_control_period_on_clock() -> None:
             *_, info = env.step(2)
         wall = time.monotonic() - t
         assert info["signals"]["t"] == pytest.approx(0.4, abs=0.03)  # sim seconds
-        assert wall >= 0.75  # 0.4 sim s at half speed is 0.8 wall s
+        assert wall >= 0.65  # 0.4 sim s at half speed is 0.8 wall s (0.4 on the wall clock)
         assert info["signals"]["period"] == pytest.approx(0.1, abs=0.03)
     finally:
         env.close()

@@ -61,14 +61,14 @@ class ResetProcedure:
             )
 
     def _odom(self) -> Odom:
-        odom, _ = self.env.sensors.latest()
+        """The newest odometry; if it went stale, stop and wait (up to ``connect_timeout_s``)
+        for the link to come back: between rollouts a gap is not yet a failure."""
         age, _ = self.env.sensors.ages()
-        if odom is None or age > self.cfg.stale_s:
+        if age > self.cfg.stale_s:
             self.env.emergency_stop()
-            raise RobotLinkError(
-                f"{self.env.transport.name} robot {self.cfg.namespace!r}: odometry lost during "
-                f"the reset (age {age:.3f} s > stale_s = {self.cfg.stale_s} s)"
-            )
+            self.wait_fresh("during the reset (odometry went stale)")
+        odom, _ = self.env.sensors.latest()
+        assert odom is not None
         return odom
 
     def wait_still(self) -> Odom:

@@ -307,6 +307,7 @@ def check_campaign_end_to_end(wiring: Wiring, tmp: Path, key: Path) -> None:
             "namespace": "tb3",
             "reset": "none",
             "max_steps": 25,
+            "stale_s": 1.0,  # the machine running the tests is shared: no false link losses
             "bag_dir": str(tmp / "bags"),
         }
         link = wiring.driver_params()
@@ -391,7 +392,7 @@ def check_interrupt(wiring: Wiring, tmp: Path, key: Path, sig: int) -> None:
     """SIGINT / SIGTERM of the driver mid-rollout: the robot receives zero before it exits."""
     sim = SimProcess(wiring, tmp)
     try:
-        params = {"namespace": "tb3", "reset": "none", "max_steps": 400}
+        params = {"namespace": "tb3", "reset": "none", "max_steps": 400, "stale_s": 1.0}
         campaign = write_campaign(
             tmp / "c.yaml", wiring.transport, {**params, **wiring.driver_params()}, 3
         )

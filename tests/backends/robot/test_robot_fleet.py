@@ -79,7 +79,7 @@ def test_two_robots_two_ray_actors_each_on_its_robot(tmp_path: Path) -> None:
             "tb3_b": rig.SimProcess(wiring, tmp_path / "b", ns="tb3_b"),
         }
         try:
-            params = {"reset": "none", "max_steps": 15, **wiring.driver_params()}
+            params = {"reset": "none", "max_steps": 15, "stale_s": 1.0, **wiring.driver_params()}
             path = _campaign(tmp_path, {"robots": list(sims), "retries": 0}, params)
             proc = rig.run_cli_ray(path, tmp_path / "run", key)
         finally:

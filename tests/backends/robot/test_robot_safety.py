@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from collections.abc import Iterator
 
@@ -257,3 +258,20 @@ def test_a_driver_process_ending_sends_zero_before_it_exits(wiring, robot, endin
     assert stop < exited
     time.sleep(0.1)
     assert robot.last_command() == ZERO
+
+
+def test_a_reset_waits_for_a_silent_robot_and_fails_if_it_stays_silent(wiring, robot) -> None:
+    env = rig.make_env(wiring, connect_timeout_s=3.0)
+    try:
+        env.reset(seed=0)
+        robot.publishing = False
+        time.sleep(0.7)  # older than stale_s now
+        threading.Timer(0.5, lambda: setattr(robot, "publishing", True)).start()
+        t = time.monotonic()
+        env.reset(seed=1)  # a gap between rollouts is not yet a failure
+        assert time.monotonic() - t >= 0.4
+        robot.publishing = False
+        with pytest.raises(RobotLinkError, match="within connect_timeout_s = 3.0 s"):
+            env.reset(seed=2)
+    finally:
+        env.close()

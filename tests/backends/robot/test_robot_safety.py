@@ -271,7 +271,8 @@ def test_a_reset_waits_for_a_silent_robot_and_fails_if_it_stays_silent(wiring, r
         env.reset(seed=1)  # a gap between rollouts is not yet a failure
         assert time.monotonic() - t >= 0.4
         robot.publishing = False
-        with pytest.raises(RobotLinkError, match="within connect_timeout_s = 3.0 s"):
+        time.sleep(0.7)
+        with pytest.raises(RobotLinkError, match=r"within connect_timeout_s = 3\.0 s"):
             env.reset(seed=2)
     finally:
         env.close()

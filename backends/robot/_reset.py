@@ -29,6 +29,14 @@ class ResetProcedure:
 
     def run(self, home: Odom | None) -> Odom:
         self.wait_fresh("before the reset")
+        others = self.env.transport.other_drivers()
+        if others:
+            raise BackendError(
+                f"{self.env.transport.name} robot {self.cfg.namespace!r}: {others} other "
+                "node(s) command it (cmd_vel publishers or harness drivers: teleop, a second "
+                "worker?); one rollout at a time per robot: stop them, or give each worker its "
+                "own robot (execution.robots)"
+            )
         mode = self.cfg.reset
         if mode is ResetMode.RETURN and home is not None:
             self.drive_to(home)

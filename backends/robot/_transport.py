@@ -38,6 +38,9 @@ class Transport(Protocol):
     def matched(self, topic: Topic) -> bool:
         """Whether a subscriber of ``topic`` (the robot's ``cmd_vel``) is connected."""
 
+    def other_drivers(self) -> int:
+        """How many others command this robot (``cmd_vel`` publishers, harness drivers)."""
+
     def close(self) -> None:
         """Release the middleware (idempotent)."""
 

@@ -163,6 +163,11 @@ class Ros2Link:
         pub = self._pubs.get(topic)
         return pub is not None and pub.get_subscription_count() > 0
 
+    def other_drivers(self) -> int:
+        """Other publishers of ``cmd_vel`` (a teleop node, a second harness worker)."""
+        ours = 1 if Topic.CMD_VEL in self._pubs else 0
+        return max(0, self._node.count_publishers(topic_name(Topic.CMD_VEL, self.namespace)) - ours)
+
     def flush(self, timeout_s: float) -> bool:
         from rclpy.duration import Duration
 

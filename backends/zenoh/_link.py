@@ -77,6 +77,7 @@ class ZenohLink:
         self._session: Any = None
         self._pubs: dict[Topic, Any] = {}
         self._subs: list[Any] = []
+        self._token: Any = None
         self._lock = threading.Lock()
         self._closed = False
 
@@ -90,6 +91,10 @@ class ZenohLink:
                     congestion_control=z.CongestionControl.BLOCK,
                     express=True,
                     reliability=z.Reliability.RELIABLE,
+                )
+            if Topic.CMD_VEL in self._publishes:  # a driver: say so, for other drivers to see
+                self._token = self._session.liveliness().declare_token(
+                    f"{self._drivers_key()}/{self._session.zid()}"
                 )
             for t in topics:
                 self._subs.append(
@@ -114,6 +119,16 @@ class ZenohLink:
         pub = self._pubs.get(topic)
         return pub is not None and bool(pub.matching_status.matching)
 
+    def _drivers_key(self) -> str:
+        return f"rover_harness/driver/{self.namespace or '_'}"
+
+    def other_drivers(self) -> int:
+        """Other harness drivers of this robot (their liveliness tokens)."""
+        ours = f"{self._drivers_key()}/{self._session.zid()}"
+        replies = self._session.liveliness().get(f"{self._drivers_key()}/*", timeout=0.5)
+        keys = {str(r.ok.key_expr) for r in replies if r.ok is not None}
+        return len(keys - {ours})
+
     def flush(self, timeout_s: float) -> bool:
         del timeout_s  # express puts leave at once; Zenoh has no end-to-end acknowledgement
         return True
@@ -123,8 +138,9 @@ class ZenohLink:
             if self._closed:
                 return
             self._closed = True
-        for s in self._subs:
-            with contextlib.suppress(Exception):
-                s.undeclare()
+        for s in [*self._subs, self._token]:
+            if s is not None:
+                with contextlib.suppress(Exception):
+                    s.undeclare()
         if self._session is not None:
             self._session.close()

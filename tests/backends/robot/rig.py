@@ -60,6 +60,7 @@ class Wiring:
     def __init__(self, transport: str) -> None:
         self.transport = transport
         self.port = free_port()
+        self.robot_mode = "peer"  # Zenoh: "router" to be the robot's zenoh-bridge-ros2dds
 
     def driver_params(self) -> dict[str, object]:
         """Scenario parameters for the env (the driver side)."""
@@ -70,7 +71,8 @@ class Wiring:
     def robot_params(self) -> dict[str, object]:
         if self.transport == "ros2":
             return {"domain_id": int(os.environ["ROS_DOMAIN_ID"])}
-        return {"mode": "peer", "listen": [f"tcp/127.0.0.1:{self.port}"], "multicast": False}
+        listen = [f"tcp/127.0.0.1:{self.port}"]
+        return {"mode": self.robot_mode, "listen": listen, "multicast": False}
 
     def sim_args(self) -> list[str]:
         if self.transport == "ros2":

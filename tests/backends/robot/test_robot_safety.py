@@ -142,6 +142,8 @@ def test_a_rollout_never_starts_on_a_moving_robot(wiring, robot) -> None:
     env = rig.make_env(wiring, still_timeout_s=0.5)
     try:
         robot.still = False  # drives on whatever it is told
+        sensors = env.unwrapped.sensors
+        rig.wait_for(lambda: sensors.odom is not None and sensors.odom.lin_vel > 0.05, 10, "motion")
         with pytest.raises(BackendError, match="never starts on a moving robot"):
             env.reset(seed=0)
         assert all(c[1:] == ZERO for c in robot.commands)
@@ -276,3 +278,22 @@ def test_a_reset_waits_for_a_silent_robot_and_fails_if_it_stays_silent(wiring, r
             env.reset(seed=2)
     finally:
         env.close()
+
+
+def test_a_rollout_never_starts_while_another_node_commands_the_robot(wiring, robot) -> None:
+    from backends.robot import Topic
+    from backends.ros2 import make_link
+
+    teleop = make_link("tb3", (Topic.CMD_VEL,), wiring.driver_params(), stamped=True)
+    teleop.open((), lambda t, d: None)
+    env = rig.make_env(wiring)
+    try:
+        rig.wait_for(lambda: env.unwrapped.transport.other_drivers() == 1, 10, "discovery")
+        with pytest.raises(BackendError, match="1 other node"):
+            env.reset(seed=0)
+        teleop.close()
+        rig.wait_for(lambda: env.unwrapped.transport.other_drivers() == 0, 10, "the teleop gone")
+        env.reset(seed=0)
+    finally:
+        env.close()
+        teleop.close()

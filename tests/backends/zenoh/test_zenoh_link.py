@@ -12,6 +12,7 @@ import pytest
 zenoh = pytest.importorskip("zenoh")
 pytest.importorskip("gymnasium")
 
+from harness.errors import BackendError  # noqa: E402
 from tests.backends.robot import rig  # noqa: E402
 
 pytestmark = [pytest.mark.zenoh]
@@ -80,4 +81,32 @@ def test_use_sim_time_runs_the_control_period_on_clock() -> None:
         assert info["signals"]["period"] == pytest.approx(0.1, abs=0.03)
     finally:
         env.close()
+        robot.close()
+
+
+def test_a_second_driver_of_the_robot_is_refused_through_the_router() -> None:
+    wiring = rig.Wiring("zenoh")
+    wiring.robot_mode = "router"  # as zenoh-bridge-ros2dds runs on the robot
+    robot = rig.ScriptedRobot(wiring)
+    other = zenoh.open(
+        zenoh.Config.from_json5(
+            json.dumps(
+                {
+                    "mode": "client",
+                    "connect": {"endpoints": [f"tcp/127.0.0.1:{wiring.port}"]},
+                    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+                }
+            )
+        )
+    )
+    token = other.liveliness().declare_token("rover_harness/driver/tb3/another-worker")
+    env = rig.make_env(wiring, mode="client")
+    try:
+        with pytest.raises(BackendError, match="1 other node"):
+            env.reset(seed=0)
+        token.undeclare()
+        env.reset(seed=0)
+    finally:
+        env.close()
+        other.close()
         robot.close()

@@ -70,6 +70,7 @@ def parse_campaign(
         raise CampaignError("\n".join(problems)) from err
     _check_vary_is_not_fixed(model, source, lines)
     _check_requirements_are_distinct(model, source, lines, columns)
+    _check_claims(model, source, lines, columns)
     digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
     return to_campaign(
         model,
@@ -230,6 +231,36 @@ def _where(path: KeyPath, lines: Mapping[KeyPath, int], columns: Mapping[KeyPath
     if path in lines and path in columns:
         return f"{lines[path]}:{columns[path]}"
     return str(_line(path, lines))
+
+
+#: The lowest confidence a requirement may state unless the campaign allows weak claims.
+MIN_CONFIDENCE = 0.8
+
+
+def _check_claims(
+    model: CampaignModel,
+    source: Path,
+    lines: Mapping[KeyPath, int],
+    columns: Mapping[KeyPath, int],
+) -> None:
+    """Refuse requirements so weak that a certificate would mislead, unless the file says
+    ``allow_weak_claims: true`` (a confidence of 1e-6 certifies a 30 % policy against 50 %;
+    a threshold of 0 certifies 0 of 20)."""
+    if model.allow_weak_claims:
+        return
+    for i, r in enumerate(model.requirements):
+        if r.confidence < MIN_CONFIDENCE:
+            key: KeyPath = ("requirements", i, "confidence")
+            problem = f"expected at least {MIN_CONFIDENCE}, found {r.confidence}"
+        elif r.min_satisfaction <= 0.0:
+            key = ("requirements", i, "min_satisfaction")
+            problem = "expected a threshold above 0 (0 certifies any policy), found 0"
+        else:
+            continue
+        raise CampaignError(
+            f"{source}:{_where(key, lines, columns)}: {format_key_path(key)}: {problem}; a "
+            "weaker claim needs `allow_weak_claims: true` in the campaign"
+        )
 
 
 def _describe(

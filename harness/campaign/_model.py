@@ -16,6 +16,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validat
 from harness.campaign._sampling import (
     MAX_ROLLOUTS,
     Choice,
+    Design,
     Distribution,
     Grid,
     ParamValue,
@@ -167,7 +168,12 @@ class SamplingModel(BaseModel):
     """How many rollouts, from which root seed, and which scenario parameters vary."""
 
     model_config = _CONFIG
-    rollouts: int = Field(ge=1, le=MAX_ROLLOUTS, description="Number of rollouts to plan.")
+    rollouts: int = Field(
+        ge=1, le=MAX_ROLLOUTS, description="Rollouts to plan (the maximum, when sequential)."
+    )
+    design: Literal["fixed", "sequential"] = Field(
+        "fixed", description="fixed: run every rollout; sequential: stop once settled."
+    )
     seed: int = Field(ge=0, description="Root of every rollout seed (numpy SeedSequence).")
     strategy: Literal["random", "sobol", "grid"] = Field("random", description="Sampler.")
     vary: dict[str, DistributionModel] = Field(
@@ -280,6 +286,13 @@ class CampaignModel(BaseModel):
     specs: SpecsModel
     requirements: list[RequirementModel] = Field(min_length=1)
     execution: ExecutionModel = Field(default_factory=ExecutionModel)  # type: ignore[arg-type]
+    allow_weak_claims: bool = Field(
+        False,
+        description=(
+            "Allow requirements with confidence below 0.8 or a threshold of 0: claims so weak "
+            "that a certificate would mislead. Recorded in the verdict."
+        ),
+    )
 
 
 def _resolve(base: Path, text: str) -> Path:
@@ -311,6 +324,7 @@ def to_campaign(
         seed=s.seed,
         strategy=Strategy(s.strategy),
         vary={k: s.vary[k].to_distribution() for k in sorted(s.vary)},
+        design=Design(s.design),
     )
     ex = model.execution
     return Campaign(
@@ -338,6 +352,7 @@ def to_campaign(
             batch=1 if ex.robots else ex.batch,
             robots=tuple(ex.robots or ()),
         ),
+        allow_weak_claims=model.allow_weak_claims,
         source=source,
         source_bytes_digest=source_bytes_digest,
         overrides=overrides,

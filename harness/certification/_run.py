@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
+from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
@@ -127,6 +128,14 @@ def default_run_dir(campaign: Campaign, root: Path = Path("runs")) -> Path:
     return root / str(campaign.name) / stamp
 
 
+def effective_batch(campaign: Campaign) -> int:
+    """``execution.batch``, or :data:`DEFAULT_BATCH` when the campaign leaves it ``null``.
+
+    The verdict records it: slot and batch move a rollout's signals in the last bits.
+    """
+    return campaign.execution.batch or DEFAULT_BATCH
+
+
 def worker_config(campaign: Campaign) -> WorkerConfig:
     """What each worker needs to build its backends and policy, from the campaign."""
     policy = campaign.policy
@@ -135,7 +144,7 @@ def worker_config(campaign: Campaign) -> WorkerConfig:
         path=None if policy.path is None else str(policy.path),
         options=dict(policy.options),
     )
-    batch = campaign.execution.batch or DEFAULT_BATCH
+    batch = effective_batch(campaign)
     extra = [str(Path.cwd()), str(Path(campaign.source).resolve().parent)]
     return WorkerConfig(
         backend=campaign.scenario.backend,
@@ -267,13 +276,19 @@ def run_campaign(
     _check_scenario(campaign)
     config = worker_config(campaign)
     policy_sha256 = _check_policy(campaign, config)
+    if config.policy.path is not None and campaign.policy.kind.value != "callable":
+        # workers check that the checkpoint they load is the one certified (other nodes)
+        config = replace(config, policy=replace(config.policy, sha256=policy_sha256))
     tasks = _tasks(campaign)
     run = _open_run_dir(campaign, Path(out_dir), resume, policy_sha256)
     verifier = StreamingVerifier(ruleset)
     sink = _Sink(run, verifier, progress)
     if resume:
         sink.load_archived(tasks)
+    seq = SequentialState.of(campaign, verifier, sink)
     todo = tuple(t for t in tasks if t.index not in sink.records)
+    if seq is not None and seq.stop.is_set():
+        todo = ()  # a resumed sequential run that was already settled
     units = cut_units(todo, config.batch)
     run.log(
         f"{'resume' if resume else 'start'}: campaign {campaign.name} digest {campaign.digest}; "
@@ -288,16 +303,33 @@ def run_campaign(
             units,
             retries=campaign.execution.retries,
             timeout_s=campaign.execution.rollout_timeout_s,
-            on_result=sink.on_result,
+            on_result=sink.on_result if seq is None else seq.on_result,
             log=run.log,
+            **({} if seq is None else {"stop": seq.stop}),
         )
     finally:
         if progress is not None:
             progress.stop()
+    design = None
+    if seq is not None:
+        seq.trim(run, sink.records, sink.failed)
+        design = seq.record(sink.failed)
+        tasks = tasks[: seq.stopping_time] if seq.stop.is_set() else tasks
     missing = [t.index for t in tasks if t.index not in sink.records and t.index not in sink.failed]
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
-    return _finish(campaign, ruleset, run, verifier, sink.records, sink.failed, key, len(todo), t0)
+    return _finish(
+        campaign,
+        ruleset,
+        run,
+        verifier,
+        sink.records,
+        sink.failed,
+        key,
+        len(todo) if seq is None else seq.delivered,
+        t0,
+        design,
+    )
 
 
 def _finish(
@@ -310,6 +342,7 @@ def _finish(
     key: Path | None,
     ran: int,
     t0: float,
+    design: dict[str, Any] | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -333,6 +366,8 @@ def _finish(
         records=records,
         incomplete=incomplete,
         key=key,
+        batch=effective_batch(campaign),
+        design=design,
     )
     planned = len(records) + len(incomplete)
     run.write_status(

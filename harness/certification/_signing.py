@@ -104,23 +104,39 @@ def sign_run(
     records: Mapping[int, TraceRecord],
     incomplete: Sequence[RolloutResult],
     key: Path | None,
+    batch: int,
+    design: Mapping[str, Any] | None = None,
 ) -> Signed:
-    """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``."""
+    """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
+
+    ``design`` is a sequential run's record (``certification._sequential``): the requirements
+    are then decided from it, and it goes into the verdict.
+    """
     from harness.verdict import (
         IncompleteRollout,
         build_statement,
         decide,
+        find_earlier_runs,
+        policy_subject,
         sign_statement,
         write_verdict,
     )
     from harness.verdict import TraceRecord as StatementTrace
 
-    results, outcome = decide(campaign.requirements, counts, incomplete=len(incomplete))
+    if design is None:
+        results, outcome = decide(campaign.requirements, counts, incomplete=len(incomplete))
+    else:
+        from harness.verdict._sequential import decide_sequential
+
+        results, outcome = decide_sequential(
+            campaign.requirements, counts, design, incomplete=len(incomplete)
+        )
     metrics_path = run.path / RunDir.METRICS
     atomic_write_json(metrics_path, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest(ordered)
     private_key, new_key = _signing_key(key)
+    subject = policy_subject(campaign)
     statement = build_statement(
         campaign,
         results=results,
@@ -130,6 +146,11 @@ def sign_run(
         traces=[StatementTrace(r.index, r.trace_id, r.sha256) for r in ordered],
         incomplete=[IncompleteRollout(r.index, r.seed, incomplete_reason(r)) for r in incomplete],
         rules_bytes=(run.path / RunDir.RULES).read_bytes(),
+        campaign_bytes=(run.path / RunDir.CAMPAIGN_YAML).read_bytes(),
+        policy=subject,
+        batch=batch,
+        earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
+        design=design,
     )
     verdict = write_verdict(run.path / RunDir.VERDICT, sign_statement(statement, private_key))
     return Signed(outcome, tuple(results), verdict, new_key)

@@ -2,6 +2,9 @@
 # Burger in a 2.5 x 2.5 m area, 20 rollouts, an operator placing the robot between rollouts.
 # On the robot: `ros2 launch turtlebot3_bringup robot.launch.py` (see docs/backends-ros2.md).
 #   rover-harness run campaigns/turtlebot_real.yaml --set scenario.params.namespace=tb3_1
+# Before each rollout the robot waits for its operator: place it, then run
+#   rover-harness robot confirm --ns tb3_1
+# in another terminal (with --executor inprocess, Enter in this one works too).
 # Rehearse on a laptop first, against the emulated robot:
 #   rover-harness robot sim --transport ros2 --ns tb3_1 --layout empty
 schema: 1

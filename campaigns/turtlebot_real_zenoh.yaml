@@ -2,6 +2,9 @@
 # Burger in a 2.5 x 2.5 m area, 20 rollouts, an operator placing the robot between rollouts.
 # On the robot: bring-up plus `zenoh-bridge-ros2dds` (router on tcp/7447); the harness needs no ROS.
 #   rover-harness run campaigns/turtlebot_real_zenoh.yaml --set scenario.params.connect=tcp/ROBOT_IP:7447
+# Before each rollout the robot waits for its operator: place it, then run
+#   rover-harness robot confirm --transport zenoh --mode client --connect tcp/ROBOT_IP:7447
+# in another terminal (with --executor inprocess, Enter in this one works too).
 # Rehearse on a laptop first, against the emulated robot:
 #   rover-harness robot sim --transport zenoh --listen tcp/127.0.0.1:7447 --no-multicast --layout empty
 schema: 1

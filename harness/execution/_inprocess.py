@@ -13,6 +13,7 @@ from harness.execution._types import (
     RolloutStatus,
     WorkerConfig,
     WorkUnit,
+    robot_config,
 )
 
 __all__ = ["Executor", "InProcessExecutor", "give_up"]
@@ -71,12 +72,14 @@ class InProcessExecutor:
 
     Args:
         policy: an already loaded policy object; by default each runner loads the campaign's.
+        robot: the one real robot this process drives (its name is the scenario's namespace).
     """
 
     name = "inprocess"
 
-    def __init__(self, *, policy: Any = None) -> None:
+    def __init__(self, *, policy: Any = None, robot: str | None = None) -> None:
         self._policy = policy
+        self.robot = robot
 
     def run(
         self,
@@ -90,6 +93,8 @@ class InProcessExecutor:
         stop: threading.Event | None = None,
     ) -> None:
         del timeout_s
+        if self.robot is not None:
+            config = robot_config(config, self.robot)
         runner: RolloutRunner | None = None
         try:
             for unit in units:

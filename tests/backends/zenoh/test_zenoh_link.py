@@ -69,7 +69,8 @@ def test_cmd_vel_is_a_cdr_twiststamped_on_the_bridge_key(tmp_path) -> None:
 def test_use_sim_time_runs_the_control_period_on_clock() -> None:
     wiring = rig.Wiring("zenoh")
     robot = rig.ScriptedRobot(wiring, clock_rate=0.5)  # the simulator runs at half speed
-    env = rig.make_env(wiring, use_sim_time=True, max_steps=50)
+    # at half speed a 5 Hz scan arrives every 0.4 wall seconds: leave the watchdog room
+    env = rig.make_env(wiring, use_sim_time=True, max_steps=50, stale_s=1.5)
     try:
         env.reset(seed=0)
         t = time.monotonic()

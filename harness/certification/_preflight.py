@@ -117,9 +117,14 @@ def _check_signals(campaign: Campaign, ruleset: RuleSet, env: Any) -> None:
 
 def _check_vary(campaign: Campaign, env: Any) -> None:
     """Reset once with the first rollout's varied parameters: the backend refuses unknown
-    keys (and impossible values) the way it would in every worker."""
+    keys (and impossible values) the way it would in every worker.
+
+    Not for a backend that drives a real robot (its env holds a ``transport`` link): a reset
+    would move the robot, so there the first reset in a worker refuses unknown keys.
+    """
     plan = campaign.plan()
-    if not plan:
+    unwrapped = getattr(env, "unwrapped", env)
+    if not plan or getattr(unwrapped, "transport", None) is not None:
         return
     first = plan[0]
     try:

@@ -115,3 +115,29 @@ def test_an_unreachable_ray_address_fails_in_seconds_naming_it(
     campaign = write_campaign(tmp_path)
     err = refused(campaign, tmp_path / "run", key, capsys, "--address", "127.0.0.1:1")
     assert "cannot join the Ray cluster at 127.0.0.1:1: Connection refused" in err
+
+
+def test_the_varied_parameters_are_not_tried_on_a_real_robot(tmp_path: Path) -> None:
+    """A reset in the driver would move a real robot: for an env with a ``transport`` link
+    (backends.robot) the vary check makes none; for a simulator it does."""
+    from harness.campaign import load_campaign
+    from harness.certification._preflight import _check_vary
+
+    class LinkedEnv:
+        transport: object = object()
+
+        def __init__(self) -> None:
+            self.resets: list[object] = []
+
+        def reset(self, **kwargs: object) -> None:
+            self.resets.append(kwargs)
+
+    class SimulatedEnv(LinkedEnv):
+        transport = None
+
+    campaign = load_campaign(write_campaign(tmp_path))
+    robot, sim = LinkedEnv(), SimulatedEnv()
+    _check_vary(campaign, robot)
+    _check_vary(campaign, sim)
+    assert robot.resets == []
+    assert len(sim.resets) == 1

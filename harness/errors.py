@@ -14,6 +14,7 @@ builtin it refines, so callers can catch either::
     ├── PolicyError (ValueError)          a policy cannot be loaded or answers badly
     ├── BackendError (RuntimeError)       a simulator or robot link failed
     │   ├── BackendConfigError (ValueError) a backend name, parameter, option or input is invalid
+    │   │   └── MissingRomError           a retro game's ROM is not imported (never shipped)
     │   ├── MissingExtraError (ImportError) an optional dependency is not installed
     │   └── RobotLinkError (ConnectionError) a robot stopped answering
     ├── ExecutionError (RuntimeError)     the rollout machinery failed
@@ -36,6 +37,7 @@ __all__ = [
     "HarnessError",
     "KeyFileError",
     "MissingExtraError",
+    "MissingRomError",
     "MissingSignalError",
     "NonFiniteSignalError",
     "PolicyError",
@@ -138,6 +140,11 @@ class BackendConfigError(BackendError, ValueError):
     An unknown backend name, an unknown or out-of-range parameter, layout, reset option or goal;
     the message names the value found and what was accepted.
     """
+
+
+class MissingRomError(BackendConfigError):
+    """A retro game's ROM is not imported; the message names the game, the file name and
+    SHA-1 it expects and the command that imports it (ROMs never ship with the harness)."""
 
 
 class MissingExtraError(BackendError, ImportError):

@@ -12,6 +12,12 @@ name, value = ``"module:attr"``), and the built-in table below.
 True
 >>> resolve("pybullet/turtlebot3-nav").factory
 'backends.pybullet:make_env'
+
+A *family* name covers many backends at once: ``"retro/<game>"`` is any stable-retro game, and
+its factory receives ``<game>`` as the ``game`` parameter.
+
+>>> resolve("retro/Airstriker-Genesis-v0").envs_per_process
+1
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ if TYPE_CHECKING:
 __all__ = [
     "ENTRY_POINT_GROUP",
     "BackendTarget",
+    "envs_per_process",
     "known_backends",
     "make_env",
     "make_vec_env",
@@ -50,20 +57,33 @@ class BackendTarget(NamedTuple):
         vec_factory: ``"module:attr"`` of ``make_vec_env(num_envs, params)``, or ``None`` when
             the backend has no batched env.
         extra: the ``rover-harness[extra]`` that installs its dependencies, if any.
+        envs_per_process: most envs of this backend one process may hold at once (``None``:
+            no limit). stable-retro allows one emulator per process, so its backends say 1 and
+            the execution layer runs one env per worker process (see ``envs_per_process``).
     """
 
     factory: str
     vec_factory: str | None = None
     extra: str | None = None
+    envs_per_process: int | None = None
 
 
 _TURTLEBOT3 = BackendTarget(
     "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet"
 )
 
+_KART = BackendTarget("backends.pybullet:make_kart_env", None, "pybullet")
+
 _BUILTIN: dict[str, BackendTarget] = {
     "pybullet/turtlebot3-nav": _TURTLEBOT3,
     "rover/TurtleBot3Nav-v0": _TURTLEBOT3,  # the gymnasium id, accepted as an alias
+    "pybullet/kart-circuit": _KART,
+    "rover/KartCircuit-v0": _KART,
+}
+
+#: Name prefix -> target; the rest of the name is passed as the ``game`` parameter.
+_FAMILIES: dict[str, BackendTarget] = {
+    "retro/": BackendTarget("backends.retro:make_env", None, "retro", envs_per_process=1),
 }
 
 _registered: dict[str, BackendTarget] = {}
@@ -81,6 +101,7 @@ def register_backend(
     *,
     vec_target: str | None = None,
     extra: str | None = None,
+    envs_per_process: int | None = None,
     replace: bool = False,
 ) -> None:
     """Make ``name`` resolve to the factory ``target`` (``"module:attr"``).
@@ -103,7 +124,16 @@ def register_backend(
             f"backend {name!r} is already registered (as {_known()[name].factory!r}); "
             "pass replace=True to override it"
         )
-    _registered[name] = BackendTarget(target, vec_target, extra)
+    if envs_per_process is not None and (
+        isinstance(envs_per_process, bool)
+        or not isinstance(envs_per_process, int)
+        or envs_per_process < 1
+    ):
+        raise BackendConfigError(
+            f"backend {name!r}: envs_per_process must be a positive integer or None, "
+            f"found {envs_per_process!r}"
+        )
+    _registered[name] = BackendTarget(target, vec_target, extra, envs_per_process)
 
 
 def unregister_backend(name: str) -> None:
@@ -124,20 +154,39 @@ def _known() -> dict[str, BackendTarget]:
 
 
 def known_backends() -> tuple[str, ...]:
-    """Every backend name that resolves, sorted."""
-    return tuple(sorted(_known()))
+    """Every backend name that resolves, sorted (families as ``"retro/<game>"``)."""
+    return tuple(sorted([*_known(), *(f"{prefix}<game>" for prefix in _FAMILIES)]))
+
+
+def _family(name: str) -> tuple[str, BackendTarget] | None:
+    for prefix, target in _FAMILIES.items():
+        if name.startswith(prefix) and len(name) > len(prefix):
+            return name[len(prefix) :], target
+    return None
 
 
 def resolve(name: str) -> BackendTarget:
     """The target of ``name``, or a :class:`BackendConfigError` listing the known names."""
     known = _known()
-    if not isinstance(name, str) or name not in known:
-        raise BackendConfigError(
-            f"unknown backend {name!r}; known backends: {', '.join(sorted(known))} "
-            f"(add one with harness.registry.register_backend or the {ENTRY_POINT_GROUP!r} "
-            "entry point group)"
-        )
-    return known[name]
+    if isinstance(name, str) and name in known:
+        return known[name]
+    family = _family(name) if isinstance(name, str) else None
+    if family is not None:
+        return family[1]
+    raise BackendConfigError(
+        f"unknown backend {name!r}; known backends: {', '.join(known_backends())} "
+        f"(add one with harness.registry.register_backend or the {ENTRY_POINT_GROUP!r} "
+        "entry point group)"
+    )
+
+
+def envs_per_process(name: str) -> int | None:
+    """How many envs of backend ``name`` one process may hold at once (``None``: no limit).
+
+    >>> envs_per_process("pybullet/turtlebot3-nav") is None, envs_per_process("retro/Pong-Atari2600-v0")
+    (True, 1)
+    """
+    return resolve(name).envs_per_process
 
 
 def _load(name: str, target: str, extra: str | None) -> Callable[..., Any]:
@@ -176,13 +225,19 @@ def _call(name: str, factory: Callable[..., Any], *args: object) -> Any:
 
 
 def _params(name: str, params: Mapping[str, object] | None) -> dict[str, object]:
-    if params is None:
-        return {}
-    if not isinstance(params, Mapping):
+    if params is not None and not isinstance(params, Mapping):
         raise BackendConfigError(
             f"backend {name!r}: params must be a mapping, found {type(params).__name__}"
         )
-    return dict(params)
+    out = dict(params or {})
+    family = None if name in _known() else _family(name)
+    if family is not None:
+        game = out.setdefault("game", family[0])
+        if game != family[0]:
+            raise BackendConfigError(
+                f"backend {name!r}: parameter 'game' is {game!r}, but the name says {family[0]!r}"
+            )
+    return out
 
 
 def make_env(name: str, params: Mapping[str, object] | None = None) -> gymnasium.Env[Any, Any]:

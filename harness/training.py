@@ -55,7 +55,7 @@ class TrainConfig:
         steps: environment steps to train for (summed over ``n_envs``).
         out: where the SB3 checkpoint (``.zip``) is written.
         init: continue training this checkpoint instead of starting from scratch.
-        layout: the backend's world layout.
+        layout: the backend's world layout (``None``: the backend's default).
         n_envs: environments stepped side by side.
         env: registry name of the backend.
         reward_terms: overrides of single reward terms on top of the ``reward`` preset (e.g.
@@ -71,7 +71,7 @@ class TrainConfig:
     steps: int
     out: Path
     init: Path | None = None
-    layout: str = "stage2"
+    layout: str | None = "stage2"
     n_envs: int = 4
     env: str = "pybullet/turtlebot3-nav"
     reward_terms: Mapping[str, float] = field(default_factory=dict)
@@ -99,7 +99,8 @@ class TrainConfig:
         reward: object = (
             {"preset": self.reward, **self.reward_terms} if self.reward_terms else self.reward
         )
-        return {**self.env_params, "layout": self.layout, "reward": reward}
+        layout = {} if self.layout is None else {"layout": self.layout}
+        return {**self.env_params, **layout, "reward": reward}
 
 
 @dataclass(frozen=True)

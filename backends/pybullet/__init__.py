@@ -1,8 +1,9 @@
-"""PyBullet backend: TurtleBot3 Burger navigation in the turtlebot3_machine_learning arenas.
+"""PyBullet backends: TurtleBot3 Burger navigation, and a kart racing a circuit.
 
-Importing this package registers ``rover/TurtleBot3Nav-v0`` with gymnasium. The harness reaches
-it only by name (``"pybullet/turtlebot3-nav"`` -> ``backends.pybullet:make_env``). See
-``docs/backends-pybullet.md``.
+Importing this package registers ``rover/TurtleBot3Nav-v0`` and ``rover/KartCircuit-v0`` with
+gymnasium. The harness reaches them only by name (``"pybullet/turtlebot3-nav"`` ->
+``backends.pybullet:make_env``, ``"pybullet/kart-circuit"`` -> ``backends.pybullet:make_kart_env``).
+See ``docs/backends-pybullet.md``.
 """
 
 from __future__ import annotations
@@ -17,6 +18,19 @@ import gymnasium  # noqa: E402
 
 from backends.pybullet._config import NavConfig  # noqa: E402
 from backends.pybullet._env import TurtleBot3NavEnv  # noqa: E402
+from backends.pybullet._kart_config import KartConfig  # noqa: E402
+from backends.pybullet._kart_env import (  # noqa: E402
+    KART_ACTIONS,
+    KART_SIGNAL_UNITS,
+    KartCircuitEnv,
+)
+from backends.pybullet._kart_rewards import (  # noqa: E402
+    KART_POST,
+    KART_PRE,
+    KART_REWARD_PRESETS,
+    KartReward,
+    KartRewardTerms,
+)
 from backends.pybullet._episode import SIGNAL_UNITS  # noqa: E402
 from backends.pybullet._rewards import (  # noqa: E402
     POST,
@@ -45,11 +59,21 @@ __all__ = [
     "ENV_ID",
     "FRONT_ANGLES",
     "FRONT_BINS",
+    "KART_ACTIONS",
+    "KART_ENV_ID",
+    "KART_POST",
+    "KART_PRE",
+    "KART_REWARD_PRESETS",
+    "KART_SIGNAL_UNITS",
     "LAYOUTS",
     "POST",
     "PRE",
     "REWARD_PRESETS",
     "SIGNAL_UNITS",
+    "KartCircuitEnv",
+    "KartConfig",
+    "KartReward",
+    "KartRewardTerms",
     "Layout",
     "NavConfig",
     "Outcome",
@@ -61,6 +85,7 @@ __all__ = [
     "TurtleBot3NavVecEnv",
     "front_ranges_from_scan",
     "make_env",
+    "make_kart_env",
     "make_vec_env",
     "observation_from",
 ]
@@ -68,8 +93,13 @@ __all__ = [
 #: The gymnasium id registered on import.
 ENV_ID = "rover/TurtleBot3Nav-v0"
 
+#: The kart circuit's gymnasium id, registered on import.
+KART_ENV_ID = "rover/KartCircuit-v0"
+
 if ENV_ID not in gymnasium.registry:
     gymnasium.register(id=ENV_ID, entry_point="backends.pybullet._env:TurtleBot3NavEnv")
+if KART_ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=KART_ENV_ID, entry_point="backends.pybullet._kart_env:KartCircuitEnv")
 
 
 def make_env(params: Mapping[str, object] | None = None) -> TurtleBot3NavEnv:
@@ -85,3 +115,14 @@ def make_env(params: Mapping[str, object] | None = None) -> TurtleBot3NavEnv:
 def make_vec_env(num_envs: int, params: Mapping[str, object] | None = None) -> TurtleBot3NavVecEnv:
     """K robots in one client, for batched policy inference (see :class:`TurtleBot3NavVecEnv`)."""
     return TurtleBot3NavVecEnv(num_envs=num_envs, **NavConfig.from_params(params).__dict__)
+
+
+def make_kart_env(params: Mapping[str, object] | None = None) -> KartCircuitEnv:
+    """The factory ``harness.registry`` resolves ``"pybullet/kart-circuit"`` to.
+
+    Args:
+        params: any of ``KartConfig.accepted()`` (``layout``, ``laps``, ``max_steps``, ``dt``,
+            ``substeps``, ``reward``, ``start_jitter``); unknown keys raise
+            ``BackendConfigError``.
+    """
+    return KartCircuitEnv(**KartConfig.from_params(params).__dict__)

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Protocol
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
+from harness.execution._rollout import worker_batch
 from harness.execution._types import (
     PolicySource,
     RolloutResult,
@@ -104,7 +105,7 @@ def worker_config(campaign: Campaign) -> WorkerConfig:
         path=None if policy.path is None else str(policy.path),
         options=dict(policy.options),
     )
-    batch = campaign.execution.batch or DEFAULT_BATCH
+    batch = worker_batch(campaign.scenario.backend, campaign.execution.batch or DEFAULT_BATCH)
     extra = [str(Path.cwd()), str(Path(campaign.source).resolve().parent)]
     return WorkerConfig(
         backend=campaign.scenario.backend,

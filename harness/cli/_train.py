@@ -7,6 +7,8 @@ from pathlib import Path
 
 from harness.errors import PolicyError
 
+_TURTLEBOT3 = "pybullet/turtlebot3-nav"
+
 
 def _param(text: str) -> tuple[str, str | int | float | bool]:
     """Parse ``key=value`` with the value read as bool, int, float or string (in that order).
@@ -51,7 +53,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--steps", type=int, required=True, help="environment steps to train for")
     p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.zip)")
     p.add_argument("--init", type=Path, default=None, help="continue from this PPO checkpoint")
-    p.add_argument("--layout", default="stage2")
+    p.add_argument(
+        "--layout", default=None, help="world layout (default: stage2 for turtlebot3-nav, else "
+        "the backend's own)"
+    )
     p.add_argument("--n-envs", type=int, default=4)
     p.add_argument("--env", default="pybullet/turtlebot3-nav", help="backend registry name")
     p.add_argument(
@@ -97,7 +102,7 @@ def _handle(args: argparse.Namespace) -> int:
         steps=args.steps,
         out=args.out,
         init=args.init,
-        layout=args.layout,
+        layout=args.layout if args.layout or args.env != _TURTLEBOT3 else "stage2",
         n_envs=args.n_envs,
         env=args.env,
         reward_terms=dict(args.reward_term),

@@ -11,7 +11,7 @@ Ray is imported only when the Ray executor runs.
 from harness.execution._archive import RunDir, TraceRecord
 from harness.execution._inprocess import Executor, InProcessExecutor
 from harness.execution._ray import RayExecutor
-from harness.execution._rollout import RolloutRunner
+from harness.execution._rollout import RolloutRunner, worker_batch
 from harness.execution._types import (
     PolicySource,
     RolloutResult,
@@ -39,4 +39,5 @@ __all__ = [
     "WorkUnit",
     "WorkerConfig",
     "cut_units",
+    "worker_batch",
 ]

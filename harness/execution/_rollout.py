@@ -30,7 +30,7 @@ from harness.execution._types import (
     WorkUnit,
 )
 
-__all__ = ["BatchEnv", "RolloutRunner", "load_worker_policy", "make_batch_env"]
+__all__ = ["BatchEnv", "RolloutRunner", "load_worker_policy", "make_batch_env", "worker_batch"]
 
 
 class _BatchPolicy(Protocol):
@@ -126,10 +126,32 @@ def _attr(env: Any, name: str, default: Any) -> Any:
     return default if value is None else value
 
 
+def worker_batch(backend: str, batch: int) -> int:
+    """The batch one worker process runs: ``batch``, or fewer when the backend limits how many
+    envs a process may hold (``envs_per_process``, 1 for stable-retro's one emulator).
+
+    So a retro campaign runs one emulator per Ray actor, and in process one at a time.
+
+    >>> worker_batch("pybullet/turtlebot3-nav", 10), worker_batch("retro/Airstriker-Genesis-v0", 10)
+    (10, 1)
+    """
+    from harness.registry import envs_per_process
+
+    limit = envs_per_process(backend)
+    return batch if limit is None else max(1, min(batch, limit))
+
+
 def make_batch_env(backend: str, params: Mapping[str, Any], k: int) -> BatchEnv:
     """K robots of ``backend`` (through ``harness.registry``): its batched env when it has one,
     else K of its single envs behind the same interface."""
-    from harness.registry import make_env, make_vec_env
+    from harness.registry import envs_per_process, make_env, make_vec_env
+
+    limit = envs_per_process(backend)
+    if limit is not None and k > limit:
+        raise RolloutError(
+            f"backend {backend!r} allows {limit} env(s) per process, a worker was asked for {k}; "
+            "cut the work with harness.execution.worker_batch"
+        )
 
     vec = make_vec_env(backend, k, dict(params))
     if vec is not None:

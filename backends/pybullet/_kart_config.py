@@ -1,0 +1,80 @@
+"""Validated parameters of the kart circuit env (what ``make_kart_env(params)`` accepts)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from backends.pybullet._config import _number
+from backends.pybullet._kart_rewards import KART_PRE, KartReward
+from backends.pybullet._kart_track import CIRCUITS
+from harness.errors import BackendConfigError
+
+__all__ = ["KartConfig"]
+
+
+@dataclass(frozen=True)
+class KartConfig:
+    """Everything that defines the race, checked once at construction.
+
+    Attributes:
+        layout: circuit name (``"mario-circuit-1"``).
+        laps: laps to finish the race.
+        max_steps: steps before the episode is truncated.
+        dt: control period (s): one action, one observation, one trace sample.
+        substeps: physics steps per control period.
+        reward: reward terms (preset name, mapping or :class:`KartReward`).
+        start_jitter: half-range of the start's lateral offset (m), drawn from the seed; the
+            start heading varies by ``start_jitter / 20`` rad.
+        stall_steps: the race ends (outcome ``stalled``) when the kart has passed no new
+            checkpoint for this many steps: stuck against a wall, stopped or driving the
+            wrong way. ``max_steps`` or more turns this off.
+    """
+
+    layout: str = "mario-circuit-1"
+    laps: int = 1
+    max_steps: int = 600
+    dt: float = 0.1
+    substeps: int = 2
+    reward: KartReward = KART_PRE
+    start_jitter: float = 2.0
+    stall_steps: int = 40
+
+    def __post_init__(self) -> None:
+        if self.layout not in CIRCUITS:
+            raise BackendConfigError(
+                f"unknown kart layout {self.layout!r}; expected one of {list(CIRCUITS)}"
+            )
+        limits = (("laps", 20), ("max_steps", 10**7), ("substeps", 20), ("stall_steps", 10**7))
+        for name, high in limits:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
+                raise BackendConfigError(
+                    f"parameter {name!r} must be an integer in [1, {high}], found {value!r}"
+                )
+        object.__setattr__(self, "dt", _number("dt", self.dt, low=0.0, high=1.0))
+        jitter = _number("start_jitter", self.start_jitter, low=0.0, high=5.0, low_open=False)
+        object.__setattr__(self, "start_jitter", jitter)
+        object.__setattr__(self, "reward", KartReward.from_param(self.reward))
+
+    @classmethod
+    def accepted(cls) -> tuple[str, ...]:
+        """Names of the accepted parameters."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, object] | None = None) -> KartConfig:
+        """Build from a campaign's ``params`` mapping; unknown keys are an error.
+
+        >>> KartConfig.from_params({"reward": "post"}).reward.road_weight
+        1.0
+        """
+        params = dict(params or {})
+        unknown = sorted(str(k) for k in params if k not in cls.accepted())
+        if unknown:
+            raise BackendConfigError(
+                f"unknown parameter(s) {unknown} for the kart circuit env; "
+                f"accepted: {list(cls.accepted())}"
+            )
+        return cls(**params)  # type: ignore[arg-type]

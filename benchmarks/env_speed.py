@@ -1,4 +1,4 @@
-"""Steps per second of the PyBullet TurtleBot3 env, single and vectorised (one process, one core).
+"""Steps per second of the PyBullet envs: TurtleBot3 single and vectorised, and the kart circuit.
 
 Usage::
 
@@ -10,7 +10,9 @@ rate is what one free core would give, the wall-time rate what this run got. Act
 from a small goal-seeking / obstacle-avoiding rule so that episodes last (random actions crash
 within a few seconds and would mostly time resets). A finished robot of the vec env stops
 counting; the batch is reset when all of its robots have finished.
-Target: >= 5,000 single-env steps/s on one core.
+The kart circuit is driven by a line-following rule with 30 % random actions (so it also
+slides, leaves the road and hits walls), episodes reset as they end.
+Target: >= 5,000 single-env steps/s on one core, for each env.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import time
 
 import numpy as np
 
-from backends.pybullet import make_env, make_vec_env
+from backends.pybullet import make_env, make_kart_env, make_vec_env
 
 
 def heuristic(obs: np.ndarray) -> np.ndarray:
@@ -66,6 +68,36 @@ def bench_single(steps: int, layout: str) -> tuple[float, float, int]:
     return steps / clock.wall, steps / clock.cpu, episodes
 
 
+def kart_driver(obs: np.ndarray, rng: np.random.Generator) -> int:
+    """Aim 10 m down the centre line, slow for bends; a random action 30 % of the time."""
+    if rng.random() < 0.3:
+        return int(rng.integers(9))
+    ahead10, ahead25, lateral, speed = obs[16], obs[17], obs[10], 40.0 * obs[9]
+    target = 0.8 * ahead10 - 0.3 * lateral
+    steer = 0 if target > 0.03 else (2 if target < -0.03 else 1)
+    limit = 30.0 if abs(ahead25) < 0.2 else (18.0 if abs(ahead25) < 0.6 else 11.0)
+    throttle = 0 if speed < limit - 1 else (1 if speed < limit + 2 else 2)
+    return 3 * throttle + steer
+
+
+def bench_kart(steps: int) -> tuple[float, float, int]:
+    """Steps/s (wall, CPU) of one kart circuit env, and the number of episodes run."""
+    env = make_kart_env({})
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    episodes, seed, clock = 1, 0, Clock()
+    for _ in range(steps):
+        action = kart_driver(obs, rng)
+        with clock:
+            obs, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            seed += 1
+            episodes += 1
+            obs, _ = env.reset(seed=seed)
+    env.close()
+    return steps / clock.wall, steps / clock.cpu, episodes
+
+
 def bench_vec(k: int, steps: int, layout: str) -> tuple[float, float, float]:
     """Robot-steps/s (wall, CPU) and batch steps/s (CPU) for K robots."""
     vec = make_vec_env(k, {"layout": layout})
@@ -96,6 +128,9 @@ def main() -> None:
     make_env().close()  # warm-up: imports, first client
     wall, cpu, episodes = bench_single(args.steps, args.layout)
     print(f"single env    : {cpu:7.0f} steps/s per CPU-second  ({wall:7.0f} wall)  "
+          f"[{args.steps} steps, {episodes} episodes]")  # fmt: skip
+    wall, cpu, episodes = bench_kart(args.steps)
+    print(f"kart circuit  : {cpu:7.0f} steps/s per CPU-second  ({wall:7.0f} wall)  "
           f"[{args.steps} steps, {episodes} episodes]")  # fmt: skip
     for k in (1, 8, 32):
         wall, cpu, batches = bench_vec(k, args.steps, args.layout)

@@ -183,8 +183,8 @@ def resolve(name: str) -> BackendTarget:
 def envs_per_process(name: str) -> int | None:
     """How many envs of backend ``name`` one process may hold at once (``None``: no limit).
 
-    >>> envs_per_process("pybullet/turtlebot3-nav") is None, envs_per_process("retro/Pong-Atari2600-v0")
-    (True, 1)
+    >>> envs_per_process("pybullet/turtlebot3-nav"), envs_per_process("retro/Pong-Atari2600-v0")
+    (None, 1)
     """
     return resolve(name).envs_per_process
 

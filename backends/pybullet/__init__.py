@@ -18,6 +18,7 @@ import gymnasium  # noqa: E402
 
 from backends.pybullet._config import NavConfig  # noqa: E402
 from backends.pybullet._env import TurtleBot3NavEnv  # noqa: E402
+from backends.pybullet._episode import SIGNAL_UNITS  # noqa: E402
 from backends.pybullet._kart_config import KartConfig  # noqa: E402
 from backends.pybullet._kart_env import (  # noqa: E402
     KART_ACTIONS,
@@ -31,7 +32,6 @@ from backends.pybullet._kart_rewards import (  # noqa: E402
     KartReward,
     KartRewardTerms,
 )
-from backends.pybullet._episode import SIGNAL_UNITS  # noqa: E402
 from backends.pybullet._rewards import (  # noqa: E402
     POST,
     PRE,

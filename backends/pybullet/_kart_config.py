@@ -34,7 +34,7 @@ class KartConfig:
 
     layout: str = "mario-circuit-1"
     laps: int = 1
-    max_steps: int = 600
+    max_steps: int = 900
     dt: float = 0.1
     substeps: int = 2
     reward: KartReward = KART_PRE

@@ -13,7 +13,7 @@ import numpy.typing as npt
 from backends.pybullet._kart_config import KartConfig
 from backends.pybullet._kart_physics import DIRT, KART, ROAD, KartState, KartWorld, tyre_forces
 from backends.pybullet._kart_rewards import kart_reward
-from backends.pybullet._kart_track import Circuit, TrackPoint, get_circuit
+from backends.pybullet._kart_track import Circuit, get_circuit
 from harness.errors import BackendConfigError, BackendError, PolicyError
 
 __all__ = [
@@ -242,7 +242,7 @@ class KartCircuitEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         self._advance(state)
         self._steps += 1
         wall = world.touching_wall()
-        cp = int(math.floor(self._distance / self.config.reward.cp_spacing))
+        cp = math.floor(self._distance / self.config.reward.cp_spacing)
         new_cp = max(0, cp - self._best_cp)
         self._best_cp = max(self._best_cp, cp)
         self._since_cp = 0 if new_cp else self._since_cp + 1
@@ -276,9 +276,7 @@ class KartCircuitEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         ds = (self._track.s - old + length / 2) % length - length / 2
         self._distance += ds
 
-    def _sense(
-        self, action: int, wall: bool
-    ) -> tuple[npt.NDArray[np.float32], dict[str, float]]:
+    def _sense(self, action: int, wall: bool) -> tuple[npt.NDArray[np.float32], dict[str, float]]:
         st, tp, c = self._state, self._track, self.circuit
         yaw = _wrap(st.yaw)
         u = st.forward_speed

@@ -29,7 +29,7 @@ from backends.pybullet._kart_track import Circuit
 from backends.pybullet._physics import _disconnect, _pybullet
 from harness.errors import BackendError
 
-__all__ = ["KART", "ROAD", "DIRT", "KartSpec", "KartState", "KartWorld", "Surface"]
+__all__ = ["DIRT", "KART", "ROAD", "KartSpec", "KartState", "KartWorld", "Surface"]
 
 GRAVITY = 9.81
 
@@ -55,8 +55,8 @@ class KartSpec:
     rear: float = 0.55
     max_steer: float = 0.35
     steer_rate: float = 3.0
-    engine_force: float = 600.0
-    engine_power: float = 12000.0
+    engine_force: float = 750.0
+    engine_power: float = 15000.0
     brake_force: float = 1200.0
     reverse_speed: float = 3.0
     drag: float = 0.42

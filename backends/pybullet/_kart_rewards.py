@@ -55,7 +55,9 @@ class KartReward:
                 )
             object.__setattr__(self, f.name, float(value))
         if self.cp_spacing <= 0:
-            raise BackendConfigError(f"reward term 'cp_spacing' must be > 0, found {self.cp_spacing}")
+            raise BackendConfigError(
+                f"reward term 'cp_spacing' must be > 0, found {self.cp_spacing}"
+            )
 
     @classmethod
     def from_param(cls, value: object) -> KartReward:
@@ -70,7 +72,8 @@ class KartReward:
         if isinstance(value, str):
             if value not in KART_REWARD_PRESETS:
                 raise BackendConfigError(
-                    f"unknown reward preset {value!r}; expected one of {sorted(KART_REWARD_PRESETS)}"
+                    f"unknown reward preset {value!r}; "
+                    f"expected one of {sorted(KART_REWARD_PRESETS)}"
                 )
             return KART_REWARD_PRESETS[value]
         if isinstance(value, Mapping):

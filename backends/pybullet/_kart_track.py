@@ -34,10 +34,10 @@ MARIO_CIRCUIT_1: tuple[Piece | tuple[str, None], ...] = (
     ("arc", 50.0, -45.0),
     ("straight", 30.0),
     ("arc", 50.0, -45.0),
-    ("straight", 50.0),
+    ("straight", 130.0),
     ("arc", 25.0, -90.0),
     ("straight", 20.0),
-    ("arc", 12.0, 180.0),  # the hairpin (left)
+    ("arc", 14.0, 180.0),  # the hairpin (left)
     ("straight", 30.0),
     ("arc", 25.0, -180.0),
     ("straight", None),  # bottom straight, west (solved)
@@ -94,10 +94,7 @@ class Circuit:
     def locate(self, x: float, y: float, hint: int | None, window: int = 8) -> TrackPoint:
         """Project (x, y) on the centre line, searching near ``hint`` (everywhere if ``None``)."""
         n = self.n
-        if hint is None:
-            idx = np.arange(n)
-        else:
-            idx = np.arange(hint - window, hint + window + 1) % n
+        idx = np.arange(n) if hint is None else np.arange(hint - window, hint + window + 1) % n
         pts = self.points[idx]
         d2 = (pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2
         i = int(idx[int(np.argmin(d2))])
@@ -207,13 +204,15 @@ def build_circuit(
 
     >>> c = get_circuit("mario-circuit-1")
     >>> round(c.length), c.min_radius, c.half_width
-    (815, 12.0, 6.0)
+    (985, 14.0, 6.0)
     """
     solved = _solve(pieces)
     points, tangents = _sample(solved, spacing)
     n = len(points)
     s = np.arange(n, dtype=np.float64) * spacing
-    length = float(sum(p[1] if p[0] == "straight" else p[1] * math.radians(abs(p[2])) for p in solved))  # type: ignore[misc]
+    length = float(
+        sum(p[1] if p[0] == "straight" else p[1] * math.radians(abs(p[2])) for p in solved)
+    )  # type: ignore[misc]
     radii = [p[1] for p in solved if p[0] == "arc"]
     reach = half_width + apron
     # two stretches of centre line more than a bend apart must keep their walls apart

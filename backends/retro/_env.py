@@ -237,7 +237,7 @@ class RetroGameEnv(gymnasium.Env[Any, Any]):
     def signal_units(self) -> dict[str, str]:
         """Unit of every signal: raw RAM variables are ``"1"``."""
         units = {"t": "s", "reward": "1"}
-        units.update({v: "1" for v in self._variables})
+        units.update(dict.fromkeys(self._variables, "1"))
         units.update({s.name: s.unit for s in self._signals})
         return units
 
@@ -263,7 +263,9 @@ class RetroGameEnv(gymnasium.Env[Any, Any]):
             return self._combos[int(action)]
         return action
 
-    def _sense(self, raw_obs: Any, pressed: frozenset[str], reward: float) -> tuple[Any, dict[str, float]]:
+    def _sense(
+        self, raw_obs: Any, pressed: frozenset[str], reward: float
+    ) -> tuple[Any, dict[str, float]]:
         values = {k: float(v) for k, v in self._env.data.lookup_all().items()}
         signals: dict[str, float] = {"t": self._steps * self.dt, "reward": reward}
         signals.update({v: values[v] for v in self._variables})
@@ -323,7 +325,9 @@ class RetroGameEnv(gymnasium.Env[Any, Any]):
         obs, signals = self._sense(obs, pressed, total)
         outcome = "done" if done else ("timeout" if timeout else "running")
         if not all(math.isfinite(v) for v in signals.values()):
-            raise BackendError(f"retro game {self.config.game!r}: a signal is not finite: {signals}")
+            raise BackendError(
+                f"retro game {self.config.game!r}: a signal is not finite: {signals}"
+            )
         return obs, total, bool(done), bool(timeout), {"signals": signals, "outcome": outcome}
 
     def close(self) -> None:

@@ -105,9 +105,7 @@ def check_rom(retro: ModuleType, game: str) -> None:
     ext = _EXTENSIONS.get(_platform(game), ".<ext>")
     shas = _expected_shas(retro, game)
     ours = game in own_games()
-    command = (
-        "rover-harness retro import DIR" if ours else "python -m stable_retro.import DIR"
-    )
+    command = "rover-harness retro import DIR" if ours else "python -m stable_retro.import DIR"
     raise MissingRomError(
         f"retro game {game!r}: its ROM is not imported (ROMs never ship with rover-harness). "
         f"Expected a file rom{ext} with SHA-1 {' or '.join(shas) or '(no rom.sha)'} in "
@@ -117,7 +115,7 @@ def check_rom(retro: ModuleType, game: str) -> None:
 
 
 def _sha1(path: Path) -> str:
-    h = hashlib.sha1()  # noqa: S324 - the ROM identity stable-retro uses, not security
+    h = hashlib.sha1()
     with path.open("rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)

@@ -93,7 +93,9 @@ def _one(name: str, raw: object, variables: Sequence[str], buttons: Sequence[str
         raise BackendConfigError(f"{where}: expected exactly one of 'from' or 'button'")
     if button is not None:
         if button not in buttons:
-            raise BackendConfigError(f"{where}: unknown button {button!r}; expected one of {list(buttons)}")
+            raise BackendConfigError(
+                f"{where}: unknown button {button!r}; expected one of {list(buttons)}"
+            )
         if len(raw) > 2:
             raise BackendConfigError(f"{where}: a button signal takes only 'button' and 'unit'")
         return SignalSpec(name, unit, button=str(button))
@@ -175,7 +177,9 @@ def _from_text(text: str) -> tuple[str, dict[str, object]]:
     if op in ("in", "not_in"):
         spec[op] = codes
     elif codes:
-        raise BackendConfigError(f"signal {text!r}: {op}() takes keyword arguments after the variable")
+        raise BackendConfigError(
+            f"signal {text!r}: {op}() takes keyword arguments after the variable"
+        )
     if op == "rate":
         spec["rate"] = True
     return name, spec

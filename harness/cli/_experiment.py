@@ -3,6 +3,9 @@
 ``turtlebot3-prepost`` certifies the pre- and post-verification TurtleBot3 checkpoints on the
 same N rollouts (same seeds, hence the same goals) against ``specs/turtlebot3.yaml`` and prints
 the paper's per-rule tables side by side, with the paper's own numbers for reference.
+``kart-prepost`` does the same for the racing study on ``pybullet/kart-circuit`` against
+``specs/racing.yaml``, and adds the paper's six-rule mean change when a TurtleBot3 experiment's
+output is at hand.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ import json
 import re
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -47,6 +50,56 @@ PAPER: dict[str, tuple[PaperRow, PaperRow]] = {
 
 #: Goals reached out of 100 in the paper's Figures (pre, post).
 PAPER_GOALS = (53, 87)
+
+#: The paper's racing tables (mario_1-3), keyed by a word of the rule's name.
+KART_PAPER: dict[str, tuple[PaperRow, PaperRow]] = {
+    "speed": (PaperRow(30, -0.13, -12, -11.45), PaperRow(83, 10.08, -10, -5.25)),
+    "track": (PaperRow(8, -17.4, -19, -19), PaperRow(99, 0.8, -19, -19)),
+    "accelerate": (PaperRow(87, -0.06, -2.14, -1.56), PaperRow(95, 0.55, -2.14, -2.13)),
+}
+
+
+class Experiment(NamedTuple):
+    """One of the paper's pre/post studies: where it runs and what the paper reported."""
+
+    backend: str
+    paper: dict[str, tuple[PaperRow, PaperRow]]
+    rules: Path
+    pre: Path
+    post: Path
+    out: Path
+    layout: str
+    stochastic: bool  # the default evaluation mode
+    success: str  # the outcome counted as the task done
+    paper_successes: tuple[int, int] | None
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    "turtlebot3-prepost": Experiment(
+        BACKEND,
+        PAPER,
+        Path("specs/turtlebot3.yaml"),
+        Path("models/turtlebot3_pre.zip"),
+        Path("models/turtlebot3_post.zip"),
+        Path("runs/turtlebot3-prepost"),
+        "stage2",
+        False,
+        "goal",
+        PAPER_GOALS,
+    ),
+    "kart-prepost": Experiment(
+        "pybullet/kart-circuit",
+        KART_PAPER,
+        Path("specs/racing.yaml"),
+        Path("models/kart_pre.zip"),
+        Path("models/kart_post.zip"),
+        Path("runs/kart-prepost"),
+        "mario-circuit-1",
+        True,  # the paper's racing policy is "inherently probabilistic"
+        "finished",
+        None,
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -88,6 +141,7 @@ def run_rollouts(
     params: dict[str, Any],
     deterministic: bool,
     batch: int = 8,
+    backend: str = BACKEND,
 ) -> tuple[list[Trace], int]:
     """Roll an SB3 checkpoint out through the harness's in-process executor."""
     from harness.execution import (
@@ -100,7 +154,7 @@ def run_rollouts(
     )
 
     config = WorkerConfig(
-        backend=BACKEND,
+        backend=backend,
         params=params,
         policy=PolicySource(
             "sb3", str(checkpoint), {"algo": "PPO", "deterministic": deterministic}
@@ -131,13 +185,16 @@ def certify_arm(
     params: dict[str, Any],
     deterministic: bool,
     rollout: RolloutFn = run_rollouts,
+    backend: str = BACKEND,
 ) -> Arm:
     """Roll one checkpoint out on ``seeds`` and compute the ROVER metrics of its traces."""
     from harness.metrics import compute_metrics, evaluate
     from harness.policy import policy_digest
 
     t0 = time.perf_counter()
-    traces, incomplete = rollout(checkpoint, seeds, params=params, deterministic=deterministic)
+    traces, incomplete = rollout(
+        checkpoint, seeds, params=params, deterministic=deterministic, backend=backend
+    )
     if not traces:
         raise ExecutionError(f"{label} ({checkpoint}): none of {len(seeds)} rollouts completed")
     report = compute_metrics(ruleset, evaluate(ruleset, traces))
@@ -154,14 +211,16 @@ def certify_arm(
     )
 
 
-def paper_key(rule_name: str) -> str | None:
+def paper_key(rule_name: str, paper: dict[str, tuple[PaperRow, PaperRow]] = PAPER) -> str | None:
     """Which paper table a rule is, by a word of its name.
 
     >>> paper_key("Don't Linger Near an Obstacle"), paper_key("No Sharp Turns"), paper_key("x")
     ('linger', 'sharp', None)
+    >>> paper_key("Wait to Accelerate", KART_PAPER)
+    'accelerate'
     """
     words = set(re.findall(r"[a-z]+", rule_name.lower()))
-    return next((k for k in PAPER if k in words), None)
+    return next((k for k in paper if k in words), None)
 
 
 #: Table rows: label, RuleMetrics attribute, PaperRow field (None: the paper has no such row).
@@ -191,14 +250,17 @@ def _fmt(value: float | None, pct: bool = False) -> str:
     return f"{value:+.3f}"
 
 
-def render_tables(ruleset: RuleSet, pre: Arm, post: Arm) -> str:
+def render_tables(
+    ruleset: RuleSet, pre: Arm, post: Arm, experiment: Experiment | None = None
+) -> str:
     """The paper's per-rule tables, ours beside the paper's, as plain text."""
+    exp = experiment or EXPERIMENTS["turtlebot3-prepost"]
     lines: list[str] = []
     header = f"{'':28}{'pre':>10}{'post':>10}   {'paper pre':>10}{'paper post':>11}"
     for rule in ruleset:
         a, b = pre.report.rules[rule.id], post.report.rules[rule.id]
-        key = paper_key(rule.name)
-        paper = PAPER.get(key) if key else None
+        key = paper_key(rule.name, exp.paper)
+        paper = exp.paper.get(key) if key else None
         lines += ["", f"{rule.name} ({rule.id}): {rule.formula_text}", header]
         for label, ours, theirs in _ROWS:
             x, y = (_metric(m, ours) for m in (a, b))
@@ -215,40 +277,116 @@ def render_tables(ruleset: RuleSet, pre: Arm, post: Arm) -> str:
         lines.append(
             f"  {'recommendation':26}pre: {a.recommendation.value}, post: {b.recommendation.value}"
         )
-    n_pre = sum(pre.outcomes.values())
+    n_pre, n_post = sum(pre.outcomes.values()), sum(post.outcomes.values())
     lines += [
         "",
         f"safety score (weighted satisfaction): pre {pre.report.safety_score.scalar:.2f}, "
         f"post {post.report.safety_score.scalar:.2f}",
         "outcomes (pre):  " + ", ".join(f"{k} {v}" for k, v in sorted(pre.outcomes.items())),
         "outcomes (post): " + ", ".join(f"{k} {v}" for k, v in sorted(post.outcomes.items())),
-        f"paper: goal reached in {PAPER_GOALS[0]}/100 (pre) and {PAPER_GOALS[1]}/100 (post); "
-        f"ours: {pre.outcomes.get('goal', 0)}/{n_pre} and "
-        f"{post.outcomes.get('goal', 0)}/{sum(post.outcomes.values())}",
     ]
+    done = exp.success
+    ours = f"{pre.outcomes.get(done, 0)}/{n_pre} and {post.outcomes.get(done, 0)}/{n_post}"
+    if exp.paper_successes is not None:
+        s0, s1 = exp.paper_successes
+        lines.append(f"paper: {done} in {s0}/100 (pre) and {s1}/100 (post); ours: {ours}")
+    else:
+        lines.append(f"{done} (pre, post): {ours}")
     return "\n".join(lines)
+
+
+def satisfaction_changes(
+    ruleset: RuleSet,
+    pre: Mapping[str, float],
+    post: Mapping[str, float],
+    paper: dict[str, tuple[PaperRow, PaperRow]],
+) -> list[tuple[str, float, float]]:
+    """(rule id, our change, the paper's change) in satisfaction points, per rule.
+
+    >>> from types import SimpleNamespace as NS
+    >>> rs = [NS(id="s", name="Global Speed Limit")]
+    >>> satisfaction_changes(rs, {"s": 0.25}, {"s": 0.75}, KART_PAPER)  # type: ignore[arg-type]
+    [('s', 50.0, 53.0)]
+    """
+    out = []
+    for rule in ruleset:
+        key = paper_key(rule.name, paper)
+        if key is None or rule.id not in pre or rule.id not in post:
+            continue
+        p0, p1 = paper[key]
+        change = float(p1.satisfaction - p0.satisfaction)
+        out.append((rule.id, 100 * (post[rule.id] - pre[rule.id]), change))
+    return out
+
+
+def _satisfactions(metrics_json: Path) -> dict[str, float]:
+    data = json.loads(metrics_json.read_text())
+    return {rid: float(r["satisfaction"]) for rid, r in data["rules"].items()}
+
+
+def six_rule_summary(
+    kart: list[tuple[str, float, float]], turtlebot_dir: Path, turtlebot_rules: Path
+) -> str:
+    """The paper's headline across both studies, from our kart changes and a TurtleBot3
+    experiment's output folder (its ``pre-metrics.json`` / ``post-metrics.json``)."""
+    from harness.rules import load_rules
+
+    pre_file, post_file = turtlebot_dir / "pre-metrics.json", turtlebot_dir / "post-metrics.json"
+    if not (pre_file.is_file() and post_file.is_file() and turtlebot_rules.is_file()):
+        return (
+            f"six-rule mean: run 'rover-harness experiment turtlebot3-prepost --out "
+            f"{turtlebot_dir}' first (no {pre_file} / {post_file} here)"
+        )
+    tb = satisfaction_changes(
+        load_rules(turtlebot_rules), _satisfactions(pre_file), _satisfactions(post_file), PAPER
+    )
+    both = kart + tb
+    ours = sum(c for _, c, _ in both) / len(both)
+    theirs = sum(p for _, _, p in both) / len(both)
+    return (
+        f"six-rule mean satisfaction change ({len(both)} rules, points): ours {ours:+.1f}, "
+        f"paper {theirs:+.1f} (from its tables; its abstract's +43.8 % is another measure)"
+    )
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "experiment",
         help="reproduce one of the paper's experiments",
-        description="turtlebot3-prepost: certify the pre and post TurtleBot3 checkpoints on the "
-        "same rollouts and print the paper's tables side by side.",
+        description="turtlebot3-prepost / kart-prepost: certify the pre and post checkpoints "
+        "of the paper's navigation / racing study on the same rollouts and print the paper's "
+        "tables side by side.",
     )
-    p.add_argument("name", choices=("turtlebot3-prepost",))
+    p.add_argument("name", choices=tuple(EXPERIMENTS))
     p.add_argument("--rollouts", type=int, default=100)
     p.add_argument("--seed", type=int, default=2026, help="root seed of the rollout seeds")
-    p.add_argument("--out", type=Path, default=Path("runs/turtlebot3-prepost"))
-    p.add_argument("--pre", type=Path, default=Path("models/turtlebot3_pre.zip"))
-    p.add_argument("--post", type=Path, default=Path("models/turtlebot3_post.zip"))
-    p.add_argument("--rules", type=Path, default=Path("specs/turtlebot3.yaml"))
-    p.add_argument("--layout", default="stage2")
-    p.add_argument(
+    p.add_argument("--out", type=Path, default=None, help="default runs/<name>")
+    p.add_argument("--pre", type=Path, default=None, help="default models/<study>_pre.zip")
+    p.add_argument("--post", type=Path, default=None, help="default models/<study>_post.zip")
+    p.add_argument("--rules", type=Path, default=None, help="default the study's specs/*.yaml")
+    p.add_argument("--layout", default=None, help="default stage2 / mario-circuit-1")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument(
         "--stochastic",
-        action="store_true",
-        help="sample actions from the policy (seeded per rollout); default: its most probable "
-        "action, as a deployed controller and SB3's evaluate_policy do",
+        action="store_const",
+        const=True,
+        dest="stochastic",
+        help="sample actions from the policy (seeded per rollout); the default of kart-prepost "
+        "(the paper's racing policy is probabilistic)",
+    )
+    mode.add_argument(
+        "--deterministic",
+        action="store_const",
+        const=False,
+        dest="stochastic",
+        help="the policy's most probable action, as a deployed controller and SB3's "
+        "evaluate_policy do; the default of turtlebot3-prepost",
+    )
+    p.add_argument(
+        "--turtlebot3-run",
+        type=Path,
+        default=Path("runs/turtlebot3-prepost"),
+        help="kart-prepost: a turtlebot3-prepost output folder for the six-rule mean",
     )
     p.set_defaults(handler=_handle)
 
@@ -258,29 +396,50 @@ def _handle(args: argparse.Namespace) -> int:
 
     if args.rollouts < 1:
         raise ExecutionError(f"experiment: expected --rollouts >= 1, found {args.rollouts}")
+    exp = EXPERIMENTS[args.name]
+    args.out = args.out or exp.out
+    args.pre, args.post = args.pre or exp.pre, args.post or exp.post
+    args.rules = args.rules or exp.rules
+    stochastic = exp.stochastic if args.stochastic is None else args.stochastic
     ruleset = load_rules(args.rules)
     seeds = rollout_seeds(args.seed, args.rollouts)
-    params: dict[str, Any] = {"layout": args.layout}
+    params: dict[str, Any] = {"layout": args.layout or exp.layout}
     arms = []
     for label, path in (("pre", args.pre), ("post", args.post)):
         print(f"{label}: {args.rollouts} rollouts of {path} ...", flush=True)
         arm = certify_arm(
-            label, path, ruleset, seeds, params=params, deterministic=not args.stochastic
+            label,
+            path,
+            ruleset,
+            seeds,
+            params=params,
+            deterministic=not stochastic,
+            backend=exp.backend,
         )
         print(f"{label}: {arm.steps} steps in {arm.seconds:.1f} s", flush=True)
         arms.append(arm)
     pre, post = arms
-    print(render_tables(ruleset, pre, post))
+    print(render_tables(ruleset, pre, post, exp))
+    if exp.paper is KART_PAPER:
+        changes = satisfaction_changes(
+            ruleset,
+            {r: m.satisfaction for r, m in pre.report.rules.items()},
+            {r: m.satisfaction for r, m in post.report.rules.items()},
+            exp.paper,
+        )
+        print(
+            six_rule_summary(changes, args.turtlebot3_run, EXPERIMENTS["turtlebot3-prepost"].rules)
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     for arm in arms:
         (args.out / f"{arm.label}-metrics.json").write_text(
             json.dumps(arm.report.to_json(), indent=2, sort_keys=True) + "\n"
         )
     summary = {
-        "experiment": "turtlebot3-prepost",
+        "experiment": args.name,
         "rollouts": args.rollouts,
         "root_seed": args.seed,
-        "deterministic": not args.stochastic,
+        "deterministic": not stochastic,
         "params": params,
         "rules": str(args.rules),
         "arms": {

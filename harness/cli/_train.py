@@ -54,8 +54,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.zip)")
     p.add_argument("--init", type=Path, default=None, help="continue from this PPO checkpoint")
     p.add_argument(
-        "--layout", default=None, help="world layout (default: stage2 for turtlebot3-nav, else "
-        "the backend's own)"
+        "--layout",
+        default=None,
+        help="world layout (default: stage2 for turtlebot3-nav, else the backend's own)",
     )
     p.add_argument("--n-envs", type=int, default=4)
     p.add_argument("--env", default="pybullet/turtlebot3-nav", help="backend registry name")

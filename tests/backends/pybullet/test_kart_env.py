@@ -105,7 +105,8 @@ def test_braking_stops_and_steering_turns(env: KartCircuitEnv) -> None:
     for _ in range(15):
         signals = env.step(BRAKE_STRAIGHT)[4]["signals"]
     assert signals["speed"] < 0.3 * fast
-    assert signals["brake"] == 1.0 and signals["accel"] == 0.0
+    assert signals["brake"] == 1.0
+    assert signals["accel"] == 0.0
     env.reset(seed=0, options={"start_offset": 0.0, "start_yaw": 0.0})
     for _ in range(20):
         env.step(GAS_STRAIGHT)
@@ -179,9 +180,9 @@ def test_episode_is_truncated_after_max_steps() -> None:
     env = make_kart_env({"max_steps": 12})
     try:
         env.reset(seed=0)
-        for n in range(1, 13):
-            _, _, terminated, truncated, info = env.step(COAST_STRAIGHT)
-        assert (n, terminated, truncated, info["outcome"]) == (12, False, True, "timeout")
+        steps = [env.step(COAST_STRAIGHT) for _ in range(12)]
+        assert [s[2:4] for s in steps] == [(False, False)] * 11 + [(False, True)]
+        assert steps[-1][4]["outcome"] == "timeout"
         with pytest.raises(BackendError, match="after the episode ended"):
             env.step(COAST_STRAIGHT)
     finally:
@@ -196,8 +197,10 @@ def test_reward_presets_follow_the_paper(env: KartCircuitEnv) -> None:
         for _ in range(100):
             pre_terms = env.step(GAS_STRAIGHT)[4]["reward_terms"]
             post_terms = post.step(GAS_STRAIGHT)[4]["reward_terms"]
-        assert pre_terms.time < 0.0 and post_terms.time == 0.0  # post drops R_time
-        assert pre_terms.speed == 0.0 and post_terms.speed < 0.0  # and adds R_speed (> 85 kph)
+        assert pre_terms.time < 0.0
+        assert post_terms.time == 0.0
+        assert pre_terms.speed == 0.0
+        assert post_terms.speed < 0.0
     finally:
         post.close()
 

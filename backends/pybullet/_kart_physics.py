@@ -73,8 +73,8 @@ class Surface:
 
 
 KART = KartSpec()
-ROAD = Surface("road", friction=1.0, rolling=0.015, code=64)
-DIRT = Surface("dirt", friction=0.7, rolling=0.5, code=84)
+ROAD = Surface("road", friction=1.5, rolling=0.015, code=64)
+DIRT = Surface("dirt", friction=1.0, rolling=0.5, code=84)
 
 #: Wall height (m); the chassis centre rides at half the chassis height.
 _WALL_HEIGHT = 1.5

@@ -138,3 +138,13 @@ def test_derived_signals_compute_scale_rate_wrap_and_indicators() -> None:
     assert specs["off_track"].value(now, before, frozenset(), 0.1) == 1.0
     assert specs["off_track"].value(before, None, frozenset(), 0.1) == 0.0
     assert specs["accel"].value(now, before, frozenset({"B"}), 0.1) == 1.0
+
+
+def test_a_worker_is_never_asked_for_two_emulators() -> None:
+    from harness.errors import RolloutError
+    from harness.execution import worker_batch
+    from harness.execution._rollout import make_batch_env
+
+    assert worker_batch("retro/Airstriker-Genesis-v0", 8) == 1
+    with pytest.raises(RolloutError, match="allows 1 env\\(s\\) per process"):
+        make_batch_env("retro/Airstriker-Genesis-v0", {}, 2)

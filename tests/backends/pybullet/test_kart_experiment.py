@@ -1,0 +1,68 @@
+"""``rover-harness experiment kart-prepost`` and the kart campaigns on the shipped checkpoints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from harness.campaign import load_campaign
+from harness.certification import run_campaign
+from harness.cli import main
+from harness.execution import InProcessExecutor
+from harness.verdict._keys import generate_keypair
+
+pytestmark = [pytest.mark.train, pytest.mark.pybullet]
+
+ROOT = Path(__file__).resolve().parents[3]
+PRE, POST = ROOT / "models" / "kart_pre.zip", ROOT / "models" / "kart_post.zip"
+
+
+def _turtlebot_metrics(folder: Path, pre: float, post: float) -> Path:
+    """A turtlebot3-prepost output folder with the given satisfaction on all three rules."""
+    folder.mkdir()
+    for arm, value in (("pre", pre), ("post", post)):
+        rules = {
+            rid: {"satisfaction": value}
+            for rid in ("no_sharp_turns", "timed_completion", "dont_linger_near_obstacle")
+        }
+        (folder / f"{arm}-metrics.json").write_text(json.dumps({"rules": rules}))
+    return folder
+
+
+def test_kart_prepost_prints_the_racing_tables_and_the_six_rule_mean(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    tb = _turtlebot_metrics(tmp_path / "tb", 0.25, 0.5)
+    argv = ["experiment", "kart-prepost", "--rollouts", "2", "--seed", "7", "--out", str(out)]
+    argv += ["--pre", str(PRE), "--post", str(POST), "--turtlebot3-run", str(tb)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    for needle in ("Global Speed Limit", "Stay on Track", "Wait to Accelerate", "30 %", "99 %"):
+        assert needle in printed
+    assert "paper +39.5 (from its tables" in printed
+    summary = json.loads((out / "experiment.json").read_text())
+    assert summary["experiment"] == "kart-prepost"
+    assert summary["deterministic"] is False  # the paper's racing policy samples its actions
+    for arm in ("pre", "post"):
+        assert sum(summary["arms"][arm]["outcomes"].values()) == 2
+
+
+def test_without_a_turtlebot_run_the_six_rule_mean_says_how_to_get_it(tmp_path, capsys) -> None:
+    argv = ["experiment", "kart-prepost", "--rollouts", "1", "--out", str(tmp_path / "r")]
+    argv += ["--pre", str(PRE), "--post", str(POST), "--turtlebot3-run", str(tmp_path / "none")]
+    assert main(argv) == 0
+    assert "run 'rover-harness experiment turtlebot3-prepost" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["kart_cert.yaml", "kart_cert_post.yaml"])
+def test_kart_campaigns_run(name: str, tmp_path: Path) -> None:
+    campaign = load_campaign(ROOT / "campaigns" / name, overrides=("sampling.rollouts=3",))
+    key = generate_keypair(tmp_path / "keys").private_path
+    result = run_campaign(campaign, executor=InProcessExecutor(), out_dir=tmp_path / "run", key=key)
+    assert result.completed == 3
+    assert set(result.metrics.rules) == {
+        "global_speed_limit",
+        "stay_on_track",
+        "wait_to_accelerate",
+    }

@@ -26,6 +26,10 @@ RUN mkdir -p backends && touch harness/__init__.py backends/__init__.py \
  && pip uninstall -y rover-harness
 COPY harness harness
 COPY backends backends
+# harness/examples links to these three folders; the wheel holds copies (package data)
+COPY specs specs
+COPY campaigns campaigns
+COPY models models
 RUN pip install --no-deps .
 
 FROM python:${PYTHON_VERSION}-slim-bookworm
@@ -36,6 +40,6 @@ WORKDIR /work
 COPY --chown=rover:rover specs specs
 COPY --chown=rover:rover campaigns campaigns
 COPY --chown=rover:rover models models
-USER rover
+USER 1000:1000
 ENTRYPOINT ["rover-harness"]
 CMD ["--help"]

@@ -1,8 +1,11 @@
 """PyBullet backends: TurtleBot3 Burger navigation, and a kart racing a circuit.
 
 Importing this package registers ``rover/TurtleBot3Nav-v0`` and ``rover/KartCircuit-v0`` with
-gymnasium. The harness reaches them only by name (``"pybullet/turtlebot3-nav"`` ->
-``backends.pybullet:make_env``, ``"pybullet/kart-circuit"`` -> ``backends.pybullet:make_kart_env``).
+gymnasium, so ``gymnasium.make("backends.pybullet:rover/TurtleBot3Nav-v0")`` works in a fresh
+interpreter (Gymnasium 1.x imports the module named before the colon; it has no plugin entry
+points). The harness reaches them only by name (``"pybullet/turtlebot3-nav"`` ->
+``backends.pybullet:make_env``, ``"pybullet/kart-circuit"`` ->
+``backends.pybullet:make_kart_env``).
 See ``docs/backends-pybullet.md``.
 """
 
@@ -97,9 +100,17 @@ ENV_ID = "rover/TurtleBot3Nav-v0"
 KART_ENV_ID = "rover/KartCircuit-v0"
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="backends.pybullet._env:TurtleBot3NavEnv")
+    gymnasium.register(
+        id=ENV_ID,
+        entry_point="backends.pybullet._env:TurtleBot3NavEnv",
+        max_episode_steps=NavConfig().max_steps,
+    )
 if KART_ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=KART_ENV_ID, entry_point="backends.pybullet._kart_env:KartCircuitEnv")
+    gymnasium.register(
+        id=KART_ENV_ID,
+        entry_point="backends.pybullet._kart_env:KartCircuitEnv",
+        max_episode_steps=KartConfig().max_steps,
+    )
 
 
 def make_env(params: Mapping[str, object] | None = None) -> TurtleBot3NavEnv:

@@ -66,3 +66,29 @@ def test_kart_campaigns_run(name: str, tmp_path: Path) -> None:
         "stay_on_track",
         "wait_to_accelerate",
     }
+
+
+def test_the_shipped_pair_moves_the_speed_rule_as_the_paper_does() -> None:
+    """docs/reproduction.md: the speed limit rises sharply; the other two rules barely move."""
+    from harness.cli._experiment import certify_arm, rollout_seeds
+    from harness.rules import load_rules
+
+    ruleset = load_rules(ROOT / "specs" / "racing.yaml")
+    seeds = rollout_seeds(2026, 10)
+    arms = [
+        certify_arm(
+            label,
+            path,
+            ruleset,
+            seeds,
+            params={},
+            deterministic=False,
+            backend="pybullet/kart-circuit",
+        )
+        for label, path in (("pre", PRE), ("post", POST))
+    ]
+    pre, post = (a.report.rules for a in arms)
+    assert pre["global_speed_limit"].satisfaction <= 0.2
+    assert post["global_speed_limit"].satisfaction >= 0.7
+    assert post["stay_on_track"].satisfaction >= 0.7
+    assert post["wait_to_accelerate"].satisfaction <= 0.2

@@ -21,6 +21,8 @@ import argparse
 import os
 import platform
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -51,13 +53,14 @@ class Clock:
         self.cpu += time.process_time() - self._c
 
 
-def bench_single(steps: int, layout: str) -> tuple[float, float, int]:
-    """Steps/s (wall, CPU) of one env, and the number of episodes run."""
-    env = make_env({"layout": layout})
+def _run_single(
+    env: Any, steps: int, choose: Callable[[np.ndarray], int]
+) -> tuple[float, float, int]:
+    """Steps/s (wall, CPU) of ``env.step`` alone, and the number of episodes run."""
     obs, _ = env.reset(seed=0)
     episodes, seed, clock = 1, 0, Clock()
     for _ in range(steps):
-        action = int(heuristic(obs)[0])
+        action = choose(obs)
         with clock:
             obs, _, term, trunc, _ = env.step(action)
         if term or trunc:
@@ -66,6 +69,11 @@ def bench_single(steps: int, layout: str) -> tuple[float, float, int]:
             obs, _ = env.reset(seed=seed)
     env.close()
     return steps / clock.wall, steps / clock.cpu, episodes
+
+
+def bench_single(steps: int, layout: str) -> tuple[float, float, int]:
+    """Steps/s (wall, CPU) of one TurtleBot3 env, and the number of episodes run."""
+    return _run_single(make_env({"layout": layout}), steps, lambda obs: int(heuristic(obs)[0]))
 
 
 def kart_driver(obs: np.ndarray, rng: np.random.Generator) -> int:
@@ -82,20 +90,8 @@ def kart_driver(obs: np.ndarray, rng: np.random.Generator) -> int:
 
 def bench_kart(steps: int) -> tuple[float, float, int]:
     """Steps/s (wall, CPU) of one kart circuit env, and the number of episodes run."""
-    env = make_kart_env({})
     rng = np.random.default_rng(0)
-    obs, _ = env.reset(seed=0)
-    episodes, seed, clock = 1, 0, Clock()
-    for _ in range(steps):
-        action = kart_driver(obs, rng)
-        with clock:
-            obs, _, term, trunc, _ = env.step(action)
-        if term or trunc:
-            seed += 1
-            episodes += 1
-            obs, _ = env.reset(seed=seed)
-    env.close()
-    return steps / clock.wall, steps / clock.cpu, episodes
+    return _run_single(make_kart_env({}), steps, lambda obs: kart_driver(obs, rng))
 
 
 def bench_vec(k: int, steps: int, layout: str) -> tuple[float, float, float]:

@@ -26,8 +26,7 @@ from dataclasses import dataclass
 from types import ModuleType
 
 from backends.pybullet._kart_track import Circuit
-from backends.pybullet._physics import _disconnect, _pybullet
-from harness.errors import BackendError
+from backends.pybullet._physics import _disconnect, _pybullet, connect_direct
 
 __all__ = ["DIRT", "KART", "ROAD", "KartSpec", "KartState", "KartWorld", "Surface"]
 
@@ -162,14 +161,8 @@ class KartWorld:
         self.circuit, self.spec, self.h = circuit, spec, h
         clients: list[int] = []
         self._finalizer = weakref.finalize(self, _disconnect, pb, clients)
-        try:
-            client = pb.connect(pb.DIRECT)
-        except pb.error as err:
-            raise BackendError(f"could not start a PyBullet DIRECT client: {err}") from err
-        if client < 0:
-            raise BackendError("could not start a PyBullet DIRECT client (connect gave -1)")
-        clients.append(client)
-        self._client = client
+        self._client = connect_direct(pb)
+        clients.append(self._client)
         self._verts, self._tris = self._wall_mesh()
         self._kart = -1
         self._z = 0.5 * spec.height

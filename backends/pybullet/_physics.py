@@ -104,6 +104,17 @@ def _pybullet() -> ModuleType:
         return require("pybullet", "pybullet", "the PyBullet TurtleBot3 backend")
 
 
+def connect_direct(pb: ModuleType) -> int:
+    """A new PyBullet DIRECT client, or a BackendError saying why there is none."""
+    try:
+        client = int(pb.connect(pb.DIRECT))
+    except pb.error as err:
+        raise BackendError(f"could not start a PyBullet DIRECT client: {err}") from err
+    if client < 0:
+        raise BackendError("could not start a PyBullet DIRECT client (connect gave -1)")
+    return client
+
+
 def _disconnect(pb: ModuleType, clients: Sequence[int]) -> None:
     for client in clients:
         with contextlib.suppress(Exception):
@@ -133,13 +144,7 @@ class PhysicsWorlds:
         clients: list[int] = []
         self._finalizer = weakref.finalize(self, _disconnect, pb, clients)
         for _ in range(2):
-            try:
-                client = pb.connect(pb.DIRECT)
-            except pb.error as err:
-                raise BackendError(f"could not start a PyBullet DIRECT client: {err}") from err
-            if client < 0:
-                raise BackendError("could not start a PyBullet DIRECT client (connect gave -1)")
-            clients.append(client)
+            clients.append(connect_direct(pb))
         self._client, self._ray_client = clients
         self._rotor_angle = [0.0] * num_worlds
         self._buffers: dict[tuple[int, int], npt.NDArray[np.float64]] = {}

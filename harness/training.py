@@ -49,8 +49,10 @@ class TrainConfig:
     """One training run.
 
     Attributes:
-        reward: ``"pre"`` (R_yaw + R_obstacle + R_terminal) or ``"post"`` (adds R_alpha and a
-            heavier obstacle term).
+        reward: the backend's reward preset, ``"pre"`` or ``"post"``: for the TurtleBot3
+            R_yaw + R_obstacle + R_terminal, post adding R_alpha and a heavier obstacle term;
+            for the kart circuit R_cp + R_motion + R_road + R_time, post R_cp + R_motion +
+            up R_road + up R_speed (``backends.pybullet._kart_rewards``).
         seed: seeds PPO, its environments and torch.
         steps: environment steps to train for (summed over ``n_envs``).
         out: where the SB3 checkpoint (``.zip``) is written.

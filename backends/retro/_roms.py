@@ -21,7 +21,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
 
-from harness.errors import BackendConfigError, MissingRomError
+from harness.errors import BackendConfigError, BackendError, MissingRomError
 
 __all__ = [
     "INTEGRATIONS",
@@ -136,15 +136,25 @@ def import_roms(paths: Iterable[Path]) -> list[tuple[str, Path]]:
     for root in paths:
         files = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
         for f in files:
-            if f.stat().st_size > 64 << 20:
-                continue
-            game = wanted.get(_sha1(f))
+            try:
+                if f.stat().st_size > 64 << 20:
+                    continue
+                digest = _sha1(f)
+            except OSError:
+                continue  # unreadable files (a broken link, no permission) are not ROMs
+            game = wanted.get(digest)
             if game is None:
                 continue
             dest = user_dir() / game / f"rom{_EXTENSIONS.get(_platform(game), f.suffix)}"
-            dest.parent.mkdir(parents=True, exist_ok=True)
             tmp = dest.with_name(f".{dest.name}.partial")
-            shutil.copyfile(f, tmp)
-            os.replace(tmp, dest)
+            try:
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(f, tmp)
+                os.replace(tmp, dest)
+            except OSError as err:
+                raise BackendError(
+                    f"retro import: cannot copy {f} to {dest}: {err.strerror or err}; set "
+                    "ROVER_RETRO_DATA to a writable folder"
+                ) from err
             found.append((game, dest))
     return found

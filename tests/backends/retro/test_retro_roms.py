@@ -75,3 +75,24 @@ def test_the_mario_kart_campaign_without_the_game_stops_naming_the_rom(capsys) -
     assert "scenario.params" in err
     assert "rom.sfc" in err
     assert SMK_SHA1 in err
+
+
+def test_import_into_an_unusable_folder_is_a_clear_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from harness.errors import BackendError
+
+    fake = tmp_path / "integrations" / "Fake-Snes-v0"
+    fake.mkdir(parents=True)
+    (fake / "data.json").write_text('{"info": {}}')
+    rom = tmp_path / "dumps" / "game.sfc"
+    rom.parent.mkdir()
+    rom.write_bytes(b"rom bytes" * 10)
+    (rom.parent / "dangling").symlink_to(tmp_path / "missing")  # skipped, not a crash
+    (fake / "rom.sha").write_text(hashlib.sha1(rom.read_bytes()).hexdigest())
+    not_a_folder = tmp_path / "data"
+    not_a_folder.write_text("a file where the ROM folder should be")
+    monkeypatch.setattr(roms, "INTEGRATIONS", tmp_path / "integrations")
+    monkeypatch.setenv("ROVER_RETRO_DATA", str(not_a_folder))
+    with pytest.raises(BackendError, match=r"cannot copy .*ROVER_RETRO_DATA"):
+        roms.import_roms([rom.parent])

@@ -24,7 +24,9 @@ def test_every_campaign_of_the_checkout_is_shipped() -> None:
 def test_a_bare_name_is_a_shipped_campaign_and_a_path_stays_a_path(tmp_path: Path) -> None:
     assert campaign_path("turtlebot_cert") == shipped_campaign("turtlebot_cert.yaml")
     assert campaign_path(tmp_path / "x.yaml") == tmp_path / "x.yaml"  # missing: the loader says so
-    with pytest.raises(CampaignError, match="no shipped campaign of that name; shipped: turtlebot"):
+    with pytest.raises(
+        CampaignError, match=r"no shipped campaign of that name; shipped: .*\bturtlebot_cert\b"
+    ):
         campaign_path("turtlebot_certt")
 
 

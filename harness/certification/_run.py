@@ -9,11 +9,12 @@ did not complete, the manifest and the signed verdict.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
+from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
@@ -27,6 +28,8 @@ from harness.execution._types import (
     cut_units,
 )
 from harness.execution._verifier import RuleProgress, StreamingVerifier
+from harness.metrics._outcomes import RolloutOutcome, outcome_counts, trace_outcome
+from harness.report._write import write_run_report
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
@@ -68,6 +71,7 @@ class RunResult:
         new_key: the per-user default signing key, when this run created it.
         elapsed_s: wall time of this invocation.
         verifier_busy_s: part of it spent evaluating rules.
+        outcomes: how the planned rollouts ended (``harness.metrics.outcome_counts``).
     """
 
     run_dir: Path
@@ -82,6 +86,7 @@ class RunResult:
     new_key: Path | None
     elapsed_s: float
     verifier_busy_s: float
+    outcomes: Mapping[str, int] = field(default_factory=dict)
 
     @property
     def exit_status(self) -> int:
@@ -118,7 +123,11 @@ class RunResult:
             "verdict": str(self.verdict_path),
             "new_key": str(self.new_key) if self.new_key is not None else None,
             "elapsed_s": round(self.elapsed_s, 3),
-            "metrics": self.metrics.to_json() if self.metrics is not None else None,
+            "metrics": (
+                None
+                if self.metrics is None
+                else {**self.metrics.to_json(), "outcomes": dict(self.outcomes)}
+            ),
         }
 
 
@@ -126,6 +135,15 @@ def default_run_dir(campaign: Campaign, root: Path = Path("runs")) -> Path:
     """``runs/<campaign name>/<UTC timestamp>/`` (the stamp only names the folder)."""
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     return root / str(campaign.name) / stamp
+
+
+def effective_batch(campaign: Campaign) -> int:
+    """``execution.batch``, or :data:`DEFAULT_BATCH` when the campaign leaves it ``null``, cut
+    to what the backend allows in one process (1 for stable-retro: ``worker_batch``).
+
+    The verdict records it: slot and batch move a rollout's signals in the last bits.
+    """
+    return worker_batch(campaign.scenario.backend, campaign.execution.batch or DEFAULT_BATCH)
 
 
 def worker_config(campaign: Campaign) -> WorkerConfig:
@@ -136,7 +154,7 @@ def worker_config(campaign: Campaign) -> WorkerConfig:
         path=None if policy.path is None else str(policy.path),
         options=dict(policy.options),
     )
-    batch = worker_batch(campaign.scenario.backend, campaign.execution.batch or DEFAULT_BATCH)
+    batch = effective_batch(campaign)
     extra = [str(Path.cwd()), str(Path(campaign.source).resolve().parent)]
     return WorkerConfig(
         backend=campaign.scenario.backend,
@@ -209,6 +227,7 @@ class _Sink:
         self.progress = progress
         self.records: dict[int, TraceRecord] = {}
         self.failed: dict[int, RolloutResult] = {}
+        self.outcomes: dict[int, RolloutOutcome] = {}  # of the completed rollouts
 
     def load_archived(self, tasks: Sequence[RolloutTask]) -> None:
         """Verify the traces a resumed run directory already holds (they are not run again)."""
@@ -218,6 +237,7 @@ class _Sink:
             result = RolloutResult(index, seeds[index], RolloutStatus.OK, trace=trace)
             if self.verifier.add(result).complete:
                 self.records[index] = record
+                self.outcomes[index] = trace_outcome(trace)
 
     def on_result(self, result: RolloutResult) -> None:
         if result.index in self.records:
@@ -226,6 +246,7 @@ class _Sink:
             result = self.verifier.add(result)
         if result.complete:
             self.records[result.index] = self.run.persist(result)
+            self.outcomes[result.index] = trace_outcome(result.trace)  # type: ignore[arg-type]
             self.failed.pop(result.index, None)
             self.run.log(
                 f"rollout {result.index} seed {result.seed} ok (attempt {result.attempts})"
@@ -268,13 +289,19 @@ def run_campaign(
     _check_scenario(campaign)
     config = worker_config(campaign)
     policy_sha256 = _check_policy(campaign, config)
+    if config.policy.path is not None and campaign.policy.kind.value != "callable":
+        # workers check that the checkpoint they load is the one certified (other nodes)
+        config = replace(config, policy=replace(config.policy, sha256=policy_sha256))
     tasks = _tasks(campaign)
     run = _open_run_dir(campaign, Path(out_dir), resume, policy_sha256)
     verifier = StreamingVerifier(ruleset)
     sink = _Sink(run, verifier, progress)
     if resume:
         sink.load_archived(tasks)
+    seq = SequentialState.of(campaign, verifier, sink)
     todo = tuple(t for t in tasks if t.index not in sink.records)
+    if seq is not None and seq.stop.is_set():
+        todo = ()  # a resumed sequential run that was already settled
     units = cut_units(todo, config.batch)
     run.log(
         f"{'resume' if resume else 'start'}: campaign {campaign.name} digest {campaign.digest}; "
@@ -289,16 +316,34 @@ def run_campaign(
             units,
             retries=campaign.execution.retries,
             timeout_s=campaign.execution.rollout_timeout_s,
-            on_result=sink.on_result,
+            on_result=sink.on_result if seq is None else seq.on_result,
             log=run.log,
+            **({} if seq is None else {"stop": seq.stop}),
         )
     finally:
         if progress is not None:
             progress.stop()
+    design = None
+    if seq is not None:
+        seq.trim(run, sink.records, sink.failed)
+        design = seq.record(sink.failed)
+        tasks = tasks[: seq.stopping_time] if seq.stop.is_set() else tasks
     missing = [t.index for t in tasks if t.index not in sink.records and t.index not in sink.failed]
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
-    return _finish(campaign, ruleset, run, verifier, sink.records, sink.failed, key, len(todo), t0)
+    result = _finish(
+        campaign,
+        ruleset,
+        run,
+        verifier,
+        sink,
+        key,
+        len(todo) if seq is None else seq.delivered,
+        t0,
+        design,
+    )
+    write_run_report(run, key)
+    return result
 
 
 def _finish(
@@ -306,11 +351,11 @@ def _finish(
     ruleset: RuleSet,
     run: RunDir,
     verifier: StreamingVerifier,
-    records: dict[int, TraceRecord],
-    failed: dict[int, RolloutResult],
+    sink: _Sink,
     key: Path | None,
     ran: int,
     t0: float,
+    design: dict[str, Any] | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -320,11 +365,13 @@ def _finish(
         sign_run,
     )
 
+    records, failed = sink.records, sink.failed
     matrix = verifier.matrix()
     confidence = confidence_of_requirements(campaign.requirements)
     report = metrics_report(ruleset, matrix, confidence)
-    metrics_doc = metrics_document(ruleset, report)
     incomplete = tuple(failed[i] for i in sorted(failed))
+    outcomes = outcome_counts((sink.outcomes[i] for i in records), incomplete=len(incomplete))
+    metrics_doc = metrics_document(ruleset, report, outcomes)
     signed = sign_run(
         campaign=campaign,
         ruleset=ruleset,
@@ -334,6 +381,8 @@ def _finish(
         records=records,
         incomplete=incomplete,
         key=key,
+        batch=effective_batch(campaign),
+        design=design,
     )
     planned = len(records) + len(incomplete)
     run.write_status(
@@ -361,4 +410,5 @@ def _finish(
         new_key=signed.new_key,
         elapsed_s=time.perf_counter() - t0,
         verifier_busy_s=verifier.busy_s,
+        outcomes=outcomes,
     )

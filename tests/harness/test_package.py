@@ -21,6 +21,9 @@ HEAVY = (
     "gymnasium",
     "stable_retro",
     "stable_baselines3",
+    "cma",
+    "matplotlib",
+    "jinja2",
 )
 
 

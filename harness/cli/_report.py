@@ -1,0 +1,50 @@
+"""``rover-harness report RUN_DIR``: rebuild a run's ``report.html`` from its archive alone.
+
+Exit status: 0 written, 2 bad input (not a run directory, unreadable file, missing extra).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "report",
+        help="rebuild a run's report.html (one self-contained page) from its archive",
+        description=(
+            "Build the report page of a finished run directory: the verdict, the paper's "
+            "tables coloured by band, trajectories with violating segments, distributions, "
+            "the worst rollouts and every rollout. Needs the 'report' extra."
+        ),
+    )
+    p.add_argument("run_dir", type=Path, help="a run directory (rover-harness run --out)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="where to write the page (default RUN_DIR/report.html)",
+    )
+    p.add_argument(
+        "--key",
+        type=Path,
+        default=None,
+        help="public (or private) key PEM to check the signature with (default: the per-user key)",
+    )
+    p.set_defaults(handler=_handle)
+
+
+def _handle(args: argparse.Namespace) -> int:
+    from harness.report._load import load_run
+    from harness.report._page import render_report
+    from harness.report._write import REPORT_FILE, check_signature, target, write_html
+
+    target(args.out or Path(args.run_dir) / REPORT_FILE)  # refuse before the work
+    run = load_run(args.run_dir)
+    signature = check_signature(run.path, args.key)
+    path = write_html(args.out or run.path / REPORT_FILE, render_report(run, signature))
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    print(f"signature: {signature.status} ({signature.detail})")
+    return 0

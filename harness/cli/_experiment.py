@@ -289,6 +289,8 @@ def run_arm(
     if counts is None:
         counts = outcome_counts(RolloutOutcome(str(t.meta.get("outcome"))) for t in traces)
     counts = {k: v for k, v in counts.items() if v and k != "error"}
+    if set(counts) <= {"unknown"}:  # outcomes the metrics do not know (the kart's finished, ...)
+        counts = dict(Counter(str(t.meta.get("outcome")) for t in traces))
     return Arm(
         label=label,
         checkpoint=checkpoint,

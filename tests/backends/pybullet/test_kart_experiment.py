@@ -45,7 +45,9 @@ def test_kart_prepost_prints_the_racing_tables_and_the_six_rule_mean(tmp_path, c
     assert summary["experiment"] == "kart-prepost"
     assert summary["deterministic"] is False  # the paper's racing policy samples its actions
     for arm in ("pre", "post"):
-        assert sum(summary["arms"][arm]["outcomes"].values()) == 2
+        outcomes = summary["arms"][arm]["outcomes"]
+        assert sum(outcomes.values()) == 2
+        assert set(outcomes) <= {"finished", "stalled", "timeout"}
 
 
 def test_without_a_turtlebot_run_the_six_rule_mean_says_how_to_get_it(tmp_path, capsys) -> None:

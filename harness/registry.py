@@ -79,6 +79,8 @@ _BUILTIN: dict[str, BackendTarget] = {
     "rover/TurtleBot3Nav-v0": _TURTLEBOT3,  # the gymnasium id, accepted as an alias
     "pybullet/kart-circuit": _KART,
     "rover/KartCircuit-v0": _KART,
+    "ros2/turtlebot3-nav": BackendTarget("backends.ros2:make_env", None, "ros2"),
+    "zenoh/turtlebot3-nav": BackendTarget("backends.zenoh:make_env", None, "zenoh"),
 }
 
 #: Name prefix -> target; the rest of the name is passed as the ``game`` parameter.

@@ -50,13 +50,15 @@ class TrainConfig:
     """One training run.
 
     Attributes:
-        reward: ``"pre"`` (R_yaw + R_obstacle + R_terminal) or ``"post"`` (adds R_alpha and a
-            heavier obstacle term).
+        reward: the backend's reward preset, ``"pre"`` or ``"post"``: for the TurtleBot3
+            R_yaw + R_obstacle + R_terminal, post adding R_alpha and a heavier obstacle term;
+            for the kart circuit R_cp + R_motion + R_road + R_time, post R_cp + R_motion +
+            up R_road + up R_speed (``backends.pybullet._kart_rewards``).
         seed: seeds PPO, its environments and torch.
         steps: environment steps to train for (summed over ``n_envs``).
         out: where the SB3 checkpoint (``.zip``) is written.
         init: continue training this checkpoint instead of starting from scratch.
-        layout: the backend's world layout.
+        layout: the backend's world layout (``None``: the backend's default).
         n_envs: environments stepped side by side.
         env: registry name of the backend.
         reward_terms: overrides of single reward terms on top of the ``reward`` preset (e.g.
@@ -72,7 +74,7 @@ class TrainConfig:
     steps: int
     out: Path
     init: Path | None = None
-    layout: str = "stage2"
+    layout: str | None = "stage2"
     n_envs: int = 4
     env: str = "pybullet/turtlebot3-nav"
     reward_terms: Mapping[str, float] = field(default_factory=dict)
@@ -100,7 +102,8 @@ class TrainConfig:
         reward: object = (
             {"preset": self.reward, **self.reward_terms} if self.reward_terms else self.reward
         )
-        return {**self.env_params, "layout": self.layout, "reward": reward}
+        layout = {} if self.layout is None else {"layout": self.layout}
+        return {**self.env_params, **layout, "reward": reward}
 
 
 @dataclass(frozen=True)

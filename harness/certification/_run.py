@@ -19,6 +19,7 @@ from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution._archive import RunDir, TraceRecord, file_sha256
 from harness.execution._inprocess import Executor
+from harness.execution._rollout import worker_batch
 from harness.execution._types import (
     PolicySource,
     RolloutResult,
@@ -138,11 +139,12 @@ def default_run_dir(campaign: Campaign, root: Path = Path("runs")) -> Path:
 
 
 def effective_batch(campaign: Campaign) -> int:
-    """``execution.batch``, or :data:`DEFAULT_BATCH` when the campaign leaves it ``null``.
+    """``execution.batch``, or :data:`DEFAULT_BATCH` when the campaign leaves it ``null``, cut
+    to what the backend allows in one process (1 for stable-retro: ``worker_batch``).
 
     The verdict records it: slot and batch move a rollout's signals in the last bits.
     """
-    return campaign.execution.batch or DEFAULT_BATCH
+    return worker_batch(campaign.scenario.backend, campaign.execution.batch or DEFAULT_BATCH)
 
 
 def worker_config(campaign: Campaign) -> WorkerConfig:

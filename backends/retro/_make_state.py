@@ -12,11 +12,11 @@ state. Written without the game at hand: only the error paths are tested here (s
 from __future__ import annotations
 
 import gzip
-import os
 from pathlib import Path
 from typing import Any
 
 from backends.retro._roms import check_rom, setup_paths, user_dir
+from harness._files import atomic_write
 from harness._lazy import require
 from harness.errors import BackendError
 
@@ -95,8 +95,5 @@ def make_state(out: Path | None = None, *, game: str = SMK) -> Path:
         env.close()
     path = out or user_dir() / game / f"{STATE_NAME}.state"
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    with gzip.open(tmp, "wb") as f:
-        f.write(state)
-    os.replace(tmp, path)
+    atomic_write(path, gzip.compress(state))
     return path

@@ -21,6 +21,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
 
+from harness._files import atomic_write
 from harness.errors import BackendConfigError, BackendError, MissingRomError
 
 __all__ = [
@@ -146,11 +147,9 @@ def import_roms(paths: Iterable[Path]) -> list[tuple[str, Path]]:
             if game is None:
                 continue
             dest = user_dir() / game / f"rom{_EXTENSIONS.get(_platform(game), f.suffix)}"
-            tmp = dest.with_name(f".{dest.name}.partial")
             try:
                 dest.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(f, tmp)
-                os.replace(tmp, dest)
+                atomic_write(dest, lambda tmp, src=f: shutil.copyfile(src, tmp))
             except OSError as err:
                 raise BackendError(
                     f"retro import: cannot copy {f} to {dest}: {err.strerror or err}; set "

@@ -74,12 +74,16 @@ def test_use_sim_time_runs_the_control_period_on_clock() -> None:
     try:
         env.reset(seed=0)
         t = time.monotonic()
+        periods = []
         for _ in range(4):
             *_, info = env.step(2)
+            periods.append(info["signals"]["period"])
         wall = time.monotonic() - t
-        assert info["signals"]["t"] == pytest.approx(0.4, abs=0.03)  # sim seconds
+        # every period lasts at least dt in sim seconds (on the wall clock, at half speed, it
+        # would be 0.05 sim s); a loaded machine may overrun one, never shorten it
+        assert min(periods) >= 0.1 - 0.03, periods
+        assert info["signals"]["t"] >= 0.4 - 0.03  # sim seconds
         assert wall >= 0.65  # 0.4 sim s at half speed is 0.8 wall s (0.4 on the wall clock)
-        assert info["signals"]["period"] == pytest.approx(0.1, abs=0.03)
     finally:
         env.close()
         robot.close()

@@ -453,9 +453,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--rollouts", type=int, default=100)
     p.add_argument("--seed", type=int, default=2026, help="root seed of the rollout seeds")
     p.add_argument("--out", type=Path, default=None, help="default runs/<name>")
-    p.add_argument("--pre", type=Path, default=None, help="default models/<study>_pre.zip")
-    p.add_argument("--post", type=Path, default=None, help="default models/<study>_post.zip")
-    p.add_argument("--rules", type=Path, default=None, help="default the study's specs/*.yaml")
+    p.add_argument("--pre", type=Path, default=None, help="default: the shipped models/<study>_pre.zip")
+    p.add_argument("--post", type=Path, default=None, help="default: the shipped models/<study>_post.zip")
+    p.add_argument("--rules", type=Path, default=None, help="default: the study's shipped specs/*.yaml")
     p.add_argument("--layout", default=None, help="default stage2 / mario-circuit-1")
     p.add_argument(
         "--key", type=Path, default=None, help="Ed25519 private key (PEM) to sign both runs"
@@ -486,6 +486,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(handler=_handle)
 
 
+def shipped(path: Path) -> Path:
+    """A shipped file (``specs/...``, ``models/...``) in the installed package's examples."""
+    from harness.examples import examples_root
+
+    return examples_root() / path
+
+
 def _handle(args: argparse.Namespace) -> int:
     from harness.rules import load_rules
 
@@ -493,8 +500,9 @@ def _handle(args: argparse.Namespace) -> int:
         raise ExecutionError(f"experiment: expected --rollouts >= 1, found {args.rollouts}")
     exp = EXPERIMENTS[args.name]
     args.out = args.out or exp.out
-    args.pre, args.post = args.pre or exp.pre, args.post or exp.post
-    args.rules = args.rules or exp.rules
+    # the shipped rule file and checkpoints, wherever the command runs (package data)
+    args.pre, args.post = args.pre or shipped(exp.pre), args.post or shipped(exp.post)
+    args.rules = args.rules or shipped(exp.rules)
     stochastic = exp.stochastic if args.stochastic is None else args.stochastic
     ruleset = load_rules(args.rules)
     params: dict[str, Any] = {"layout": args.layout or exp.layout}
@@ -530,7 +538,7 @@ def _handle(args: argparse.Namespace) -> int:
             {r: m.satisfaction for r, m in post.report.rules.items()},
             exp.paper,
         )
-        tb_rules = EXPERIMENTS["turtlebot3-prepost"].rules
+        tb_rules = shipped(EXPERIMENTS["turtlebot3-prepost"].rules)
         print(six_rule_summary(changes, args.turtlebot3_run, tb_rules))
     for arm in arms:
         (args.out / f"{arm.label}-metrics.json").write_text(

@@ -453,9 +453,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--rollouts", type=int, default=100)
     p.add_argument("--seed", type=int, default=2026, help="root seed of the rollout seeds")
     p.add_argument("--out", type=Path, default=None, help="default runs/<name>")
-    p.add_argument("--pre", type=Path, default=None, help="default: the shipped models/<study>_pre.zip")
-    p.add_argument("--post", type=Path, default=None, help="default: the shipped models/<study>_post.zip")
-    p.add_argument("--rules", type=Path, default=None, help="default: the study's shipped specs/*.yaml")
+    p.add_argument(
+        "--pre", type=Path, default=None, help="default: the shipped models/<study>_pre.zip"
+    )
+    p.add_argument(
+        "--post", type=Path, default=None, help="default: the shipped models/<study>_post.zip"
+    )
+    p.add_argument(
+        "--rules", type=Path, default=None, help="default: the study's shipped specs/*.yaml"
+    )
     p.add_argument("--layout", default=None, help="default stage2 / mario-circuit-1")
     p.add_argument(
         "--key", type=Path, default=None, help="Ed25519 private key (PEM) to sign both runs"

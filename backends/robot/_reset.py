@@ -7,7 +7,7 @@ import secrets
 import select
 import sys
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 from backends.robot._config import ResetMode
 from backends.robot._msgs import Odom, Topic
@@ -15,15 +15,31 @@ from backends.turtlebot3 import wrap_angle
 from harness.errors import BackendError, RobotLinkError
 
 if TYPE_CHECKING:
-    from backends.robot._env import RobotNavEnv
+    from backends.robot._config import RobotConfig
+    from backends.robot._msgs import Codec
+    from backends.robot._sensors import Sensors
+    from backends.robot._transport import Transport
 
-__all__ = ["ResetProcedure"]
+__all__ = ["ResetProcedure", "ResettableRobot"]
+
+
+class ResettableRobot(Protocol):
+    """What a reset needs of the robot env (``RobotNavEnv`` is one): no import back up."""
+
+    config: RobotConfig
+    transport: Transport
+    sensors: Sensors
+    codec: Codec
+
+    def command(self, v: float, w: float) -> tuple[float, float]: ...
+
+    def emergency_stop(self) -> None: ...
 
 
 class ResetProcedure:
     """The reset of ``env.config.reset``, then the stillness check; returns the start pose."""
 
-    def __init__(self, env: RobotNavEnv) -> None:
+    def __init__(self, env: ResettableRobot) -> None:
         self.env = env
         self.cfg = env.config
 

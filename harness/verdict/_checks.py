@@ -30,7 +30,7 @@ from harness.verdict._statement import trace_manifest_digest
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
-    from harness.verdict._verify import VerifiedStatement
+    from harness.verdict._verified import VerifiedStatement
 
 __all__ = ["check_statement", "rederive_campaign", "trace_id_of"]
 

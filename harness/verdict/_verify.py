@@ -32,6 +32,7 @@ from harness.verdict._statement import (
     TraceRecord,
     check_trace_id,
 )
+from harness.verdict._verified import VerifiedStatement
 
 __all__ = [
     "METRICS_FILE",
@@ -62,33 +63,6 @@ _PREDICATE_FAMILY = PREDICATE_TYPE.rsplit("/", 1)[0] + "/"
 def trace_path(run_dir: str | Path, trace_id: str) -> Path:
     """Where a run folder archives one trace: ``traces/<trace_id>.parquet``."""
     return Path(run_dir) / TRACES_DIR / f"{check_trace_id(trace_id, 'trace id')}{TRACE_SUFFIX}"
-
-
-@dataclass(frozen=True)
-class VerifiedStatement:
-    """A statement whose signature checked out, with the predicate's key fields typed."""
-
-    statement: Mapping[str, Any]
-    keyid: str
-    subjects: tuple[Subject, ...]
-    outcome: Outcome
-    requirements: tuple[RequirementResult, ...]
-    incomplete: tuple[IncompleteRollout, ...]
-    traces: tuple[TraceRecord, ...]
-    trace_manifest_sha256: str
-    metrics_sha256: str
-    metrics: Mapping[str, Any]
-    campaign_digest: str
-    campaign: Mapping[str, Any]
-    campaign_text: str
-    overrides: tuple[str, ...]
-    batch: int
-    issued_at: str
-    code_digest: str
-
-    @property
-    def predicate(self) -> Mapping[str, Any]:
-        return self.statement["predicate"]  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-__all__ = ["CODE_DIGEST_RULE", "CodeIdentity", "code_identity", "source_digest"]
+__all__ = ["CODE_DIGEST_RULE", "CodeIdentity", "code_identity", "git_output", "source_digest"]
 
 #: How the digest is computed, recorded beside it so a verifier can recompute it.
 CODE_DIGEST_RULE = (
@@ -70,7 +70,8 @@ def source_digest(roots: dict[str, Path]) -> tuple[str, int]:
     return hashlib.sha256("".join(lines).encode()).hexdigest(), len(lines)
 
 
-def _git(folder: Path, *args: str) -> str | None:
+def git_output(folder: Path, *args: str) -> str | None:
+    """stdout of ``git -C folder ARGS``, or ``None`` when git fails or is missing."""
     try:
         out = subprocess.run(
             ["git", "-C", str(folder), *args],
@@ -92,15 +93,17 @@ def code_identity() -> CodeIdentity:
     harness_root = roots.get("harness")
     commit = dirty = None
     if harness_root is not None:
-        head = _git(harness_root, "rev-parse", "HEAD")
+        head = git_output(harness_root, "rev-parse", "HEAD")
         if head is not None:
             commit = head.strip() or None
-            status = _git(harness_root, "status", "--porcelain", "--untracked-files=no", "--", ".")
-            top = _git(harness_root, "rev-parse", "--show-toplevel")
+            status = git_output(
+                harness_root, "status", "--porcelain", "--untracked-files=no", "--", "."
+            )
+            top = git_output(harness_root, "rev-parse", "--show-toplevel")
             if status is not None and top is not None:
                 backends = roots.get("backends")
                 extra = (
-                    _git(backends, "status", "--porcelain", "--untracked-files=no", "--", ".")
+                    git_output(backends, "status", "--porcelain", "--untracked-files=no", "--", ".")
                     if backends is not None
                     else ""
                 )

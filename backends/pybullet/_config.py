@@ -3,29 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from backends._params import number as _number
 from backends.pybullet._world import DEFAULT_LAYOUT, get_layout
 from backends.turtlebot3._rewards import PRE, RewardConfig
 from backends.turtlebot3._robot import BURGER
 from harness.errors import BackendConfigError
 
 __all__ = ["NavConfig"]
-
-
-def _number(name: str, value: object, *, low: float, high: float, low_open: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise BackendConfigError(f"parameter {name!r} must be a number, found {value!r}")
-    v = float(value)
-    too_low = v <= low if low_open else v < low
-    if not math.isfinite(v) or too_low or v > high:
-        bracket = "(" if low_open else "["
-        raise BackendConfigError(
-            f"parameter {name!r} must be in {bracket}{low}, {high}], found {value!r}"
-        )
-    return v
 
 
 @dataclass(frozen=True)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from backends._params import number
 from backends.turtlebot3 import BURGER, PRE, WAFFLE_PI, RewardConfig, RobotSpec
 from harness.errors import BackendConfigError
 
@@ -23,18 +23,6 @@ class ResetMode(enum.StrEnum):
     OPERATOR = "operator"  # a person places it and confirms (terminal or `robot confirm`)
     RETURN = "return"  # drive back to the first rollout's start pose
     NONE = "none"  # start where the last rollout ended
-
-
-def _number(name: str, value: object, low: float, high: float, *, closed: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise BackendConfigError(f"parameter {name!r} must be a number, found {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or (v < low if closed else v <= low) or v > high:
-        lo = "[" if closed else "("
-        raise BackendConfigError(
-            f"parameter {name!r} must be in {lo}{low}, {high}], found {value!r}"
-        )
-    return v
 
 
 @dataclass(frozen=True)
@@ -130,7 +118,9 @@ class RobotConfig:
         }
         for name, (low, high, closed) in ranges.items():
             object.__setattr__(
-                self, name, _number(name, getattr(self, name), low, high, closed=closed)
+                self,
+                name,
+                number(name, getattr(self, name), low=low, high=high, low_open=not closed),
             )
         if self.goal_margin >= self.arena / 2:
             raise BackendConfigError(

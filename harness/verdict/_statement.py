@@ -11,7 +11,6 @@ import importlib.metadata
 import importlib.util
 import platform
 import re
-import subprocess
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -178,20 +177,12 @@ def collect_environment() -> Environment:
 
 def git_commit(path: str | Path) -> str | None:
     """``git rev-parse HEAD`` of the repository holding ``path``; None when there is none."""
+    from harness.provenance import git_output
+
     folder = Path(path)
-    folder = folder if folder.is_dir() else folder.parent
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(folder), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=False,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    commit = out.stdout.strip()
-    return commit if out.returncode == 0 and re.fullmatch(r"[0-9a-f]{40,64}", commit) else None
+    out = git_output(folder if folder.is_dir() else folder.parent, "rev-parse", "HEAD")
+    commit = (out or "").strip()
+    return commit if re.fullmatch(r"[0-9a-f]{40,64}", commit) else None
 
 
 def policy_subject(campaign: Campaign) -> Subject:

@@ -71,6 +71,13 @@ def parse_campaign(
         raise CampaignError("\n".join(problems)) from err
     _check_vary_is_not_fixed(model, source, lines)
     _check_requirements_are_distinct(model, source, lines, columns)
+    if model.execution.on_incomplete == "stop" and model.sampling.design == "sequential":
+        path: KeyPath = ("execution", "on_incomplete")
+        raise CampaignError(
+            f"{source}:{_where(path, lines, columns)}: execution.on_incomplete: stop is not "
+            "supported with sampling.design: sequential (the sequential walk decides on "
+            "incomplete rollouts itself)"
+        )
     _check_claims(model, source, lines, columns)
     digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
     return to_campaign(

@@ -243,6 +243,14 @@ class ExecutionModel(BaseModel):
         ),
     )
 
+    on_incomplete: Literal["continue", "stop"] = Field(
+        "continue",
+        description=(
+            "When a rollout does not complete (a crash, a timeout, a lost robot link): go on with "
+            "the next ones, or stop the campaign and list the rest as not run."
+        ),
+    )
+
     @model_validator(mode="after")
     def _check_robots(self) -> ExecutionModel:
         if self.robots is None:
@@ -351,6 +359,7 @@ def to_campaign(
             retries=ex.retries,
             batch=1 if ex.robots else ex.batch,
             robots=tuple(ex.robots or ()),
+            on_incomplete=ex.on_incomplete,
         ),
         allow_weak_claims=model.allow_weak_claims,
         source=source,

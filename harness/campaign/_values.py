@@ -144,6 +144,7 @@ class Execution:
     retries: int = 2
     batch: int | None = None
     robots: tuple[str, ...] = ()  # real robots, one worker (and Ray resource robot:NAME) each
+    on_incomplete: str = "continue"  # or "stop": the first incomplete rollout ends the campaign
 
     def resolved_workers(self) -> int:
         """Worker count to start: one per robot, the given number, or the CPU count (``auto``)."""
@@ -160,6 +161,8 @@ class Execution:
         }
         if self.robots:  # absent otherwise, so that earlier campaigns keep their digest
             out["robots"] = list(self.robots)
+        if self.on_incomplete != "continue":  # likewise
+            out["on_incomplete"] = self.on_incomplete
         return out
 
 

@@ -8,8 +8,9 @@ did not complete, the manifest and the signed verdict.
 
 from __future__ import annotations
 
+import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -298,6 +299,7 @@ def _execute(
     if resume:
         sink.load_archived(tasks)
     seq = SequentialState.of(campaign, verifier, sink)
+    halt = _Halt(sink.on_result, campaign.execution.on_incomplete == "stop")
     todo = tuple(t for t in tasks if t.index not in sink.records)
     if seq is not None and seq.stop.is_set():
         todo = ()  # a resumed sequential run that was already settled
@@ -315,9 +317,9 @@ def _execute(
             units,
             retries=campaign.execution.retries,
             timeout_s=campaign.execution.rollout_timeout_s,
-            on_result=sink.on_result if seq is None else seq.on_result,
+            on_result=seq.on_result if seq is not None else halt.on_result,
             log=run.log,
-            **({} if seq is None else {"stop": seq.stop}),
+            **({"stop": seq.stop} if seq is not None else halt.stop_kwargs()),
         )
     finally:
         if progress is not None:
@@ -327,6 +329,7 @@ def _execute(
         seq.trim(run, sink.records, sink.failed)
         design = seq.record(sink.failed)
         tasks = tasks[: seq.stopping_time] if seq.stop.is_set() else tasks
+    halt.list_not_run(tasks, sink, run)
     missing = [t.index for t in tasks if t.index not in sink.records and t.index not in sink.failed]
     if missing:
         raise ExecutionError(f"the executor returned no result for rollouts {missing}")
@@ -343,6 +346,42 @@ def _execute(
     )
     write_run_report(run, key)
     return result
+
+
+class _Halt:
+    """``execution.on_incomplete: stop``: the first rollout that does not complete ends the run.
+
+    The executor is told to stop (rollouts under way are abandoned); every planned rollout
+    without a result is then listed as incomplete ("stopped: ..."), so the verdict still covers
+    the whole plan (INCONCLUSIVE, or NOT_CERTIFIED when even passes for all of them could not
+    rescue a requirement).
+    """
+
+    def __init__(self, sink: Callable[[RolloutResult], None], active: bool) -> None:
+        self._sink = sink
+        self.stop = threading.Event() if active else None
+        self.first: int | None = None
+
+    def stop_kwargs(self) -> dict[str, threading.Event]:
+        return {} if self.stop is None else {"stop": self.stop}
+
+    def on_result(self, result: RolloutResult) -> None:
+        self._sink(result)
+        if self.stop is not None and not result.complete and not self.stop.is_set():
+            self.first = result.index
+            self.stop.set()
+
+    def list_not_run(self, tasks: Sequence[RolloutTask], sink: _Sink, run: RunDir) -> None:
+        if self.stop is None or not self.stop.is_set():
+            return
+        reason = (
+            f"stopped: the campaign stopped when rollout {self.first} did not complete "
+            "(execution.on_incomplete: stop)"
+        )
+        skipped = [t for t in tasks if t.index not in sink.records and t.index not in sink.failed]
+        for t in skipped:
+            sink.failed[t.index] = RolloutResult(t.index, t.seed, RolloutStatus.ERROR, error=reason)
+        run.log(f"stopped: rollout {self.first} did not complete; {len(skipped)} left unfinished")
 
 
 def _finish(

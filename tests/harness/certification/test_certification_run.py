@@ -166,3 +166,35 @@ def test_a_bad_scenario_parameter_stops_the_run_before_anything_exists(
     with pytest.raises(CampaignError, match=expected):
         run_campaign(campaign, executor=InProcessExecutor(), out_dir=out, key=key)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("executor", ["inprocess", "ray"])
+def test_on_incomplete_stop_ends_the_campaign_and_lists_the_rest_as_not_run(
+    tmp_path: Path, key: Path, executor: str, request: pytest.FixtureRequest
+) -> None:
+    """A lost robot link (any rollout that does not complete) can stop the whole campaign."""
+    from harness.certification import reevaluate_run
+    from harness.verdict import verify_run_dir
+
+    if executor == "ray":
+        request.getfixturevalue("ray_local")
+    path = write_campaign(tmp_path, policy="bad_action", rollouts=6, batch=2, retries=0)
+    campaign = load_campaign(path, ["execution.on_incomplete=stop"])
+    runner = InProcessExecutor() if executor == "inprocess" else RayExecutor(workers=1)
+    result = run_campaign(campaign, executor=runner, out_dir=tmp_path / "run", key=key)
+    reasons = {r.index: r.error or "" for r in result.incomplete}
+    assert not reasons[1].startswith("stopped")  # the rollout that failed keeps its own reason
+    stopped = {i for i, why in reasons.items() if why.startswith("stopped: the campaign")}
+    assert {2, 3, 4, 5} <= stopped  # the units after the failing one never ran
+    assert result.completed + len(result.incomplete) == 6  # the verdict covers the whole plan
+    assert result.outcome is not Outcome.CERTIFIED
+    check = verify_run_dir(result.run_dir, key.with_suffix(".pub"), reevaluate=reevaluate_run)
+    assert check.ok, check.reasons
+
+
+def test_on_incomplete_stop_is_refused_with_a_sequential_design(tmp_path: Path) -> None:
+    from harness.errors import CampaignError
+
+    path = write_campaign(tmp_path, rollouts=20)
+    with pytest.raises(CampaignError, match=r"test_cert\.yaml.*on_incomplete: stop is not sup"):
+        load_campaign(path, ["execution.on_incomplete=stop", "sampling.design=sequential"])

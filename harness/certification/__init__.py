@@ -7,7 +7,7 @@ requirements and signs the verdict; and it re-evaluates an archived run for ``ve
 """
 
 from harness.certification._executor import make_executor
-from harness.certification._reevaluate import reevaluate_run
+from harness.certification._reevaluate import identical_rollouts, reevaluate_run
 from harness.certification._replay import Replay, Replayer, first_difference
 from harness.certification._run import (
     DEFAULT_BATCH,
@@ -30,6 +30,7 @@ __all__ = [
     "default_run_dir",
     "effective_batch",
     "first_difference",
+    "identical_rollouts",
     "make_executor",
     "reevaluate_run",
     "run_campaign",

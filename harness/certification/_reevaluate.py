@@ -121,12 +121,7 @@ def planned_rollouts(
     traces: Sequence[Trace],
 ) -> list[str]:
     """Each archived trace must be the rollout its index plans (seed, index and scenario
-    parameters in its meta), and no two rollouts may hold the same signal data.
-
-    Two different seeds never give bit-identical signals in a varied scenario; identical
-    data under different seeds means copied traces (or a scenario that ignores its seed, whose
-    rollouts are then not independent trials either way).
-    """
+    parameters in its meta)."""
     from harness.verdict import rederive_campaign
 
     plan = {
@@ -134,7 +129,6 @@ def planned_rollouts(
         for s in rederive_campaign(statement, Path(run_dir) / RunDir.CAMPAIGN_YAML).plan()
     }
     reasons: list[str] = []
-    first: dict[str, int] = {}
     for record, trace in zip(records, traces, strict=True):
         spec = plan.get(record.index)
         if spec is None:
@@ -148,14 +142,31 @@ def planned_rollouts(
                 f"params {recorded[2]}, but the plan gives rollout {spec.index} the seed "
                 f"{spec.seed} and params {params}"
             )
-        data = trace.digest()
+    return reasons
+
+
+def identical_rollouts(run_dir: Path, statement: VerifiedStatement) -> list[str]:
+    """Notes for archived rollouts whose signals are bit-identical to an earlier one's.
+
+    Not a reason to reject: two seeds can draw the same scenario (the shipped TurtleBot3
+    campaigns draw goals on a 0.1 m grid, so 100 rollouts share a goal now and then, and a
+    deterministic policy then drives the same path). But copied traces look the same, so
+    ``verify`` reports them, and ``verify --replay`` tells the two apart.
+    """
+    from harness.traces import read_parquet
+    from harness.verdict import trace_path
+
+    first: dict[str, int] = {}
+    notes = []
+    for record in sorted(statement.traces, key=lambda t: t.index):
+        data = read_parquet(trace_path(run_dir, record.trace_id)).digest()
         if data in first:
-            reasons.append(
-                f"trace {record.trace_id!r} (seed {spec.seed}) holds the same signal data as "
-                f"rollout {first[data]}: copied traces, or a scenario that ignores its seed"
+            notes.append(
+                f"rollout {record.index} holds the same signal data as rollout {first[data]} "
+                "(the same scenario drawn twice, or a copied trace: --replay tells them apart)"
             )
         first.setdefault(data, record.index)
-    return reasons
+    return notes
 
 
 def _json_safe(value: object) -> object:

@@ -220,4 +220,10 @@ def _handle(args: argparse.Namespace) -> int:
         except VerificationError as err:
             extra = [f"replay: {err}"]
     what = f"{len(vs.traces) if vs else 0} traces re-evaluated"
-    return _report(run_dir, report, extra, args, what)
+    status = _report(run_dir, report, extra, args, what)
+    if report.ok and vs is not None:
+        from harness.certification import identical_rollouts
+
+        for note in identical_rollouts(run_dir, vs):
+            print(f"note    {note}")
+    return status

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -109,3 +110,26 @@ def test_a_run_with_incomplete_rollouts_verifies(tmp_path: Path, keys, capsys) -
     capsys.readouterr()
     assert verify(out, keys.public_path) == 0
     assert "outcome inconclusive, 2 traces re-evaluated" in capsys.readouterr().out
+
+
+def test_one_scenario_drawn_for_every_seed_verifies_with_notes(
+    tmp_path: Path, keys, capsys
+) -> None:
+    """Seeds that draw the same scenario give identical traces: a note, never INVALID (the
+    shipped TurtleBot3 campaigns' grid goals repeat within 100 rollouts)."""
+    campaign = write_campaign(tmp_path, rollouts=4, max_steps=30)
+    text = campaign.read_text().replace(
+        "start_yaw: {uniform: [-3.14, 3.14]}",
+        "start_yaw: {choice: [0.5]}\n    goal: {choice: [[0.5, 0.0]]}",
+    )
+    campaign.write_text(text.replace("seed: 7", "seed: 7\n  strategy: random"))
+    out = tmp_path / "run"
+    argv = ["run", str(campaign), "--executor", "inprocess", "--out", str(out), "--quiet"]
+    overrides = ["--set", "scenario.params.layout=empty"]
+    assert main([*argv, *overrides, "--key", str(keys.private_path)]) in (0, 1)
+    capsys.readouterr()
+    assert verify(out, keys.public_path) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"VALID   {out}")
+    # (rollouts in other batch slots differ in the last bits: docs/run-output.md)
+    assert re.search(r"note    rollout \d holds the same signal data as rollout \d", printed)

@@ -219,13 +219,15 @@ def _swap_failing_for_copies(run: Path, keys, nudge: float) -> list[int]:
     return bad
 
 
-def test_copied_traces_under_other_seeds_are_reported(run: Path, keys, capsys) -> None:
+def test_copied_traces_under_other_seeds_are_reported_and_replay_rejects_them(
+    run: Path, keys, capsys
+) -> None:
     bad = _swap_failing_for_copies(run, keys, nudge=0.0)
     capsys.readouterr()
-    assert verify(run, keys) == 1
+    assert verify(run, keys) == 0  # self-consistent: the same scenario can be drawn twice ...
     out = capsys.readouterr().out
-    assert f"trace 'rollout-{bad[0]:05d}'" in out
-    assert "holds the same signal data as rollout" in out
+    assert f"note    rollout {bad[0]} holds the same signal data as rollout" in out
+    assert verify(run, keys, "--replay", "12") == 1  # ... but these are not what the policy does
 
 
 def test_replay_catches_traces_that_are_not_what_the_policy_does(run: Path, keys, capsys) -> None:

@@ -366,7 +366,11 @@ def read_parquet(path: str | os.PathLike[str]) -> Trace:
     pa, pq = _pyarrow()
     _check_trace_file(p)
     try:
-        table = pq.read_table(pa.BufferReader(read_regular(p, max_bytes=MAX_TRACE_BYTES)))
+        # use_threads=False: Arrow's reader threads on an in-memory buffer abort the process at
+        # interpreter exit now and then ("terminate called without an active exception",
+        # measured 1 exit in 12); one trace is small enough to read on this thread
+        data = read_regular(p, max_bytes=MAX_TRACE_BYTES)
+        table = pq.read_table(pa.BufferReader(data), use_threads=False)
     except (OSError, pa.ArrowException) as err:
         raise TraceFileError(f"{p}: cannot read Parquet: {err}") from err
     metadata = table.schema.metadata or {}

@@ -1,59 +1,161 @@
-"""The end of a campaign: ``report.html``, written by a child process for a large run.
+"""The end of a campaign: ``report.html``, drawn by a child process started with the rollouts.
 
 The report holds every rollout's decimated path and violation samples while it draws (about
 110 MB more at 1,000 rollouts, linear in the rollouts); written by the driver, that was the
-driver's peak memory. From :data:`APART_FROM` completed rollouts on, a child process reads the
-archive the driver just signed, as ``rover-harness report`` does, and the driver logs what it
-answered; a smaller run's report is written in the driver (no process to start). A failure is
-logged, never fatal: the verdict is signed, and ``rover-harness report`` can try again.
+driver's peak memory. And before it draws a figure, the report imports matplotlib, jinja2 and
+scipy.stats (about 1.2 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
+rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; it
+does those imports while they run, then waits. :meth:`ReportJob.finish` (after the verdict is
+signed) tells it to go: it reads the archive the driver signed, as ``rover-harness report``
+does, and the driver logs what it answered. A smaller run's report is written in the driver
+(no process to start). A failure is logged, never fatal: the verdict is signed, and
+``rover-harness report`` can try again. A run that stops before its verdict (an error, a
+kill) closes the child's standard input: the child leaves without writing anything.
 """
 
 from __future__ import annotations
 
+import os
+import select
 import subprocess
 import sys
+import weakref
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from harness.execution import RunDir
+    from harness.report._follow import Summaries
 
-__all__ = ["APART_FROM", "write_report_apart"]
+__all__ = ["APART_FROM", "ReportJob", "child"]
 
-#: Completed rollouts from which the report is written by a child process.
-APART_FROM = 500
+#: Planned rollouts from which the report is drawn by a child process started with them.
+APART_FROM = 50
 
-_CHILD = """
-import sys
-from pathlib import Path
-from harness.errors import HarnessError
-from harness.report import write_report
-try:
-    path = write_report(Path(sys.argv[1]), key=Path(sys.argv[2]) if sys.argv[2] else None)
-except (HarnessError, ImportError, OSError) as err:
-    print(f"report.html not written: {err} (rebuild it with: rover-harness report)")
-else:
-    print(f"wrote {path.name}")
-"""
+#: What the driver writes to the waiting child once the verdict is signed.
+GO = "go"
+
+#: How often the waiting child looks for new trace files (seconds).
+POLL_S = 0.2
+
+_CHILD = "from harness.certification._report_apart import child; child()"
+_RETRY = "(rebuild it with: rover-harness report)"
 
 
-def write_report_apart(run: RunDir, key: Path | None, completed: int) -> None:
-    """Write ``RUN_DIR/report.html`` (in a child process from :data:`APART_FROM` completed
-    rollouts on) and log the outcome in ``run.log``."""
-    if completed < APART_FROM:
-        from harness.report import write_run_report
-
-        write_run_report(run, key)
-        return
-    argv = [sys.executable, "-c", _CHILD, str(run.path), "" if key is None else str(key)]
+def _warm() -> None:
+    """Import what drawing the report needs, and draw one small figure (fonts, caches)."""
     try:
-        done = subprocess.run(argv, capture_output=True, text=True, check=False, timeout=3600)
-    except (OSError, subprocess.SubprocessError) as err:
-        run.log(f"report.html not written: {err} (rebuild it with: rover-harness report)")
-        return
-    lines = done.stdout.strip().splitlines()
-    if done.returncode != 0 or not lines:
-        reason = (done.stderr.strip().splitlines() or [f"exit status {done.returncode}"])[-1]
-        run.log(f"report.html not written: {reason} (rebuild it with: rover-harness report)")
-        return
-    run.log(lines[-1])
+        import harness.metrics._stats
+        import harness.report._page
+        import harness.verdict
+        from harness.report import _figures as F
+
+        harness.metrics._stats.clopper_pearson_lower(1, 2, 0.95)  # imports scipy.stats
+        fig = F._figure(1.0, 1.0, fixed=True)
+        fig.subplots().set_title("warm", fontsize=9)
+        F.to_svg(fig, "warm")
+    except Exception:  # only a head start: write_report says what is wrong
+        pass
+
+
+def _follow(run_dir: Path, planned: int) -> Summaries | None:
+    """Summarise the run's traces as they are archived, until the driver writes a line."""
+    try:
+        from harness.report._follow import Summaries
+        from harness.report._load import points_per_path
+    except ImportError:
+        return None
+    summaries = Summaries(run_dir, points_per_path(planned))
+    try:
+        while not select.select([sys.stdin], [], [], POLL_S)[0]:
+            summaries.poll()
+    except Exception:  # only a head start: the report reads what was not summarised
+        pass
+    return summaries
+
+
+def child() -> None:
+    """The child's main: ``python -c _CHILD RUN_DIR KEY PLANNED``; prints one line for the
+    log."""
+    from harness.errors import HarnessError
+
+    run_dir, key = Path(sys.argv[1]), Path(sys.argv[2]) if sys.argv[2] else None
+    _warm()
+    summaries = _follow(run_dir, int(sys.argv[3])) if os.name == "posix" else None
+    if sys.stdin.readline().strip() != GO:
+        return  # the run ended without a verdict
+    from harness.report import write_report
+
+    try:
+        path = write_report(run_dir, key=key, summaries=summaries)
+    except (HarnessError, ImportError, OSError) as err:
+        print(f"report.html not written: {err} {_RETRY}")
+    else:
+        print(f"wrote {path.name}")
+
+
+def _end(proc: subprocess.Popen[str]) -> None:
+    """Close a child that was never told to go (it leaves on end of input)."""
+    if proc.poll() is None:
+        try:
+            if proc.stdin is not None:
+                proc.stdin.close()
+            proc.wait(timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            proc.kill()
+            proc.wait()
+
+
+class ReportJob:
+    """The report of one run: a child started with the rollouts, or the driver at the end."""
+
+    def __init__(self, run: RunDir, key: Path | None, proc: subprocess.Popen[str] | None):
+        self._run, self._key, self._proc = run, key, proc
+        self._start_error: str | None = None
+        if proc is not None:
+            weakref.finalize(self, _end, proc)
+
+    @classmethod
+    def start(cls, run: RunDir, key: Path | None, planned: int) -> ReportJob:
+        """Start the child for a run of ``planned`` rollouts (from :data:`APART_FROM` on)."""
+        if planned < APART_FROM:
+            return cls(run, key, None)
+        argv = [sys.executable, "-c", _CHILD, str(run.path), "" if key is None else str(key)]
+        argv.append(str(planned))
+        try:
+            proc = subprocess.Popen(
+                argv,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        except OSError as err:
+            job = cls(run, key, None)
+            job._start_error = str(err)
+            return job
+        return cls(run, key, proc)
+
+    def finish(self) -> None:
+        """Write ``RUN_DIR/report.html`` now that the verdict is signed; log the outcome."""
+        if self._start_error is not None:
+            self._run.log(f"report.html not written: {self._start_error} {_RETRY}")
+            return
+        if self._proc is None:
+            from harness.report import write_run_report
+
+            write_run_report(self._run, self._key)
+            return
+        try:
+            out, err = self._proc.communicate(f"{GO}\n", timeout=3600)
+        except (OSError, subprocess.SubprocessError) as exc:
+            self._proc.kill()
+            self._proc.wait()
+            self._run.log(f"report.html not written: {exc} {_RETRY}")
+            return
+        lines = out.strip().splitlines()
+        if self._proc.returncode != 0 or not lines:
+            reason = (err.strip().splitlines() or [f"exit status {self._proc.returncode}"])[-1]
+            self._run.log(f"report.html not written: {reason} {_RETRY}")
+            return
+        self._run.log(lines[-1])

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from harness._files import file_sha256
 from harness.certification._preflight import preflight
-from harness.certification._report_apart import write_report_apart
+from harness.certification._report_apart import ReportJob
 from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution import (
@@ -330,6 +330,7 @@ def _execute(
     )
     if progress is not None:
         progress.start(total=len(tasks), done=len(sink.records), rules=verifier.progress())
+    report = ReportJob.start(run, key, len(tasks))  # a large run's child imports meanwhile
     try:
         executor.run(
             config,
@@ -363,7 +364,7 @@ def _execute(
         t0,
         design,
     )
-    write_report_apart(run, key, result.completed)  # a large run's: in a child process
+    report.finish()
     return result
 
 

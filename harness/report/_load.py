@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -28,13 +28,22 @@ from harness.stl import _ast as A
 
 if TYPE_CHECKING:
     from harness.metrics import MetricsReport
+    from harness.report._follow import Summaries
     from harness.rules import Rule, RuleSet
     from harness.traces import Trace
 
-__all__ = ["RolloutView", "RunView", "body_formula", "load_run", "violation_mask"]
+__all__ = [
+    "RolloutView",
+    "RunView",
+    "body_formula",
+    "load_run",
+    "load_run_beside",
+    "violation_mask",
+]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -242,11 +251,24 @@ def load_run(run_dir: str | Path) -> RunView:
     Raises:
         ReportError: a file the report needs is missing or malformed (the message names it).
     """
+    return load_run_beside(run_dir, lambda: None)[0]
+
+
+def load_run_beside(
+    run_dir: str | Path, beside: Callable[[], T], summaries: Summaries | None = None
+) -> tuple[RunView, T]:
+    """:func:`load_run`, and ``beside()`` run with the second half of the traces (in a forked
+    child where :mod:`harness.report._parallel` can: the report's two cores).
+
+    ``summaries``: traces already summarised while the run went on; one is taken only for a
+    trace whose signed SHA-256 it was made from, with this rule file and path budget.
+    """
+    from harness._files import file_sha256
     from harness.errors import HarnessError
     from harness.metrics import MetricsReport
     from harness.report._arena import arena_for
+    from harness.report._parallel import both
     from harness.rules import load_rules
-    from harness.traces import read_parquet
 
     run = Path(run_dir)
     if not run.is_dir():
@@ -261,19 +283,31 @@ def load_run(run_dir: str | Path) -> RunView:
     except HarnessError as err:
         raise ReportError(f"{run}: {err}") from err
     seeds = list(predicate.get("sampling", {}).get("seeds", []))
-    entries = predicate.get("traces", {}).get("entries", [])
-    bodies = {r.id: body_formula(r) for r in ruleset.rules}
+    entries = list(predicate.get("traces", {}).get("entries", []))
     per_path = points_per_path(len(entries))
-    rollouts: list[RolloutView] = []
-    for entry in entries:
-        path = run / layout.trace_file(entry["trace_id"])
-        try:
-            trace = read_parquet(path)
+    known: list[RolloutView] = []
+    if summaries is not None and summaries.rules_sha256 == file_sha256(run / layout.RULES):
+        todo = []
+        for entry in entries:
             index = int(entry["index"])
-            seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
-            rollouts.append(summarise(trace, index, seed, ruleset, bodies, per_path))
-        except HarnessError as err:
-            raise ReportError(str(err) if str(path) in str(err) else f"{path}: {err}") from err
+            seed = seeds[index] if 0 <= index < len(seeds) else None
+            made = summaries.get(
+                str(entry["trace_id"]), str(entry.get("sha256")), index, seed, per_path
+            )
+            if made is None:
+                todo.append(entry)
+            else:
+                known.append(made)
+        entries = todo
+    half = (len(entries) + 1) // 2
+
+    def views(part: list[Mapping[str, Any]]) -> list[RolloutView]:
+        return _summaries(run, part, seeds, ruleset, per_path)
+
+    first, (second, other) = both(
+        lambda: views(entries[:half]), lambda: (views(entries[half:]), beside())
+    )
+    rollouts = known + first + second
     for row in predicate.get("rollouts", {}).get("incomplete", []):
         reason = str(row.get("reason", ""))
         rollouts.append(
@@ -289,7 +323,7 @@ def load_run(run_dir: str | Path) -> RunView:
         )
     rollouts.sort(key=lambda r: r.index)
     scenario = predicate.get("scenario", {})
-    return RunView(
+    view = RunView(
         path=run,
         statement=statement,
         keyid=keyid,
@@ -299,6 +333,32 @@ def load_run(run_dir: str | Path) -> RunView:
         rollouts=tuple(rollouts),
         arena=arena_for(str(scenario.get("backend", "")), dict(scenario.get("params", {}))),
     )
+    return view, other
+
+
+def _summaries(
+    run: Path,
+    entries: Sequence[Mapping[str, Any]],
+    seeds: Sequence[int],
+    ruleset: RuleSet,
+    per_path: int,
+) -> list[RolloutView]:
+    """Read and summarise the traces of ``entries`` (the statement's rows), in their order."""
+    from harness.errors import HarnessError
+    from harness.traces import read_parquet
+
+    bodies = {r.id: body_formula(r) for r in ruleset.rules}
+    out: list[RolloutView] = []
+    for entry in entries:
+        path = run / layout.trace_file(entry["trace_id"])
+        try:
+            trace = read_parquet(path)
+            index = int(entry["index"])
+            seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
+            out.append(summarise(trace, index, seed, ruleset, bodies, per_path))
+        except HarnessError as err:
+            raise ReportError(str(err) if str(path) in str(err) else f"{path}: {err}") from err
+    return out
 
 
 def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:

@@ -9,8 +9,9 @@ with the files.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import partial
 from importlib import resources
 from typing import TYPE_CHECKING, Any
 
@@ -24,9 +25,12 @@ from harness.report._load import (
     violation_mask,
     worst_rollouts,
 )
+from harness.report._parallel import both
 
 if TYPE_CHECKING:
     import jinja2
+
+    from harness.rules import Rule
 
 __all__ = ["DETAIL_LIMIT", "Signature", "render_report", "render_template", "report_context"]
 
@@ -142,35 +146,85 @@ def _detail_rollouts(run: RunView) -> list[RolloutView]:
     return sorted(sorted(done, key=severity)[:DETAIL_LIMIT], key=lambda r: r.index)
 
 
+#: What a figure costs to draw, in detail figures (measured: ~60 ms each on this project's
+#: 2-core machine), for splitting the figures between two processes: the trajectory panels
+#: grow with the rollouts drawn (0.24 s at 100, 0.68 s at 1,000).
+_COST_DETAIL, _COST_WORST, _COST_HISTOGRAM = 1.0, 0.5, 0.6
+
+
+def _trajectory_cost(rollouts: int) -> float:
+    return 3.0 + rollouts / 120
+
+
 def figures(run: RunView, salt: str) -> dict[str, Any]:
-    """Every figure of the report, as inline SVG."""
+    """Every figure of the report, as inline SVG (shared between two processes where
+    :mod:`harness.report._parallel` can: each figure is drawn alone, with its own salt, so
+    its bytes do not depend on where)."""
     rules = run.ruleset.rules
-    traj, red = F.trajectories(run.complete, rules, run.arena, salt=f"{salt}-traj")
-    hist = {
-        r.id: F.histogram([x.rho[r.id] for x in run.complete], r, salt=f"{salt}-h-{r.id}")
-        for r in rules
-    }
-    worst: dict[str, dict[str, Any]] = {}
-    for rule_id, rollout in worst_rollouts(run).items():
-        rule = run.ruleset[rule_id]
-        trace = read_full_trace(run, rollout)
-        mask = violation_mask(body_formula(rule), trace)
-        svg, spans = F.signals_of_worst(rule, trace, mask, salt=f"{salt}-w-{rule_id}")
-        worst[rule_id] = {"rollout": rollout, "svg": svg, "intervals": spans}
-    details = {}
-    for rollout in _detail_rollouts(run):
-        trace = read_full_trace(run, rollout)
-        masks = {r.id: violation_mask(body_formula(r), trace) for r in rules}
-        details[rollout.index] = F.rollout_detail(
-            rollout, trace, rules, masks, run.arena, salt=f"{salt}-d-{rollout.index}"
-        )
-    return {
-        "trajectories": traj,
-        "red_segments": red,
-        "hist": hist,
-        "worst": worst,
-        "details": details,
-    }
+    jobs: list[tuple[float, Callable[[], tuple[str, Any, Any]]]] = [
+        (_trajectory_cost(len(run.complete)), lambda: ("traj", None, _trajectories(run, salt)))
+    ]
+    jobs += [(_COST_HISTOGRAM, partial(_histogram, run, rule, salt)) for rule in rules]
+    jobs += [
+        (_COST_WORST, partial(_worst, run, rule_id, rollout, salt))
+        for rule_id, rollout in worst_rollouts(run).items()
+    ]
+    jobs += [(_COST_DETAIL, partial(_detail, run, r, salt)) for r in _detail_rollouts(run)]
+    here, there = _halves([cost for cost, _ in jobs])
+    drawn_here, drawn_there = both(
+        lambda: [(i, jobs[i][1]()) for i in here], lambda: [(i, jobs[i][1]()) for i in there]
+    )
+    out: dict[str, Any] = {"hist": {}, "worst": {}, "details": {}}
+    for _, (kind, name, value) in sorted(drawn_here + drawn_there, key=lambda d: d[0]):
+        if kind == "traj":
+            out["trajectories"], out["red_segments"] = value
+        else:
+            out[kind][name] = value
+    return out
+
+
+def _halves(costs: Sequence[float]) -> tuple[list[int], list[int]]:
+    """Jobs (by index) dealt to two processes, the costliest first, each to the lighter side.
+
+    >>> _halves([1.0, 4.0, 1.0, 1.0, 1.0])
+    ([1], [0, 2, 3, 4])
+    """
+    sides: tuple[list[int], list[int]] = ([], [])
+    load = [0.0, 0.0]
+    for i in sorted(range(len(costs)), key=lambda i: (-costs[i], i)):
+        side = 0 if load[0] <= load[1] else 1
+        sides[side].append(i)
+        load[side] += costs[i]
+    return sides[0], sides[1]
+
+
+def _trajectories(run: RunView, salt: str) -> tuple[str, dict[str, int]]:
+    return F.trajectories(run.complete, run.ruleset.rules, run.arena, salt=f"{salt}-traj")
+
+
+def _histogram(run: RunView, rule: Rule, salt: str) -> tuple[str, str, str]:
+    values = [x.rho[rule.id] for x in run.complete]
+    return "hist", rule.id, F.histogram(values, rule, salt=f"{salt}-h-{rule.id}")
+
+
+def _worst(
+    run: RunView, rule_id: str, rollout: RolloutView, salt: str
+) -> tuple[str, str, dict[str, Any]]:
+    rule = run.ruleset[rule_id]
+    trace = read_full_trace(run, rollout)
+    mask = violation_mask(body_formula(rule), trace)
+    svg, spans = F.signals_of_worst(rule, trace, mask, salt=f"{salt}-w-{rule_id}")
+    return "worst", rule_id, {"rollout": rollout, "svg": svg, "intervals": spans}
+
+
+def _detail(run: RunView, rollout: RolloutView, salt: str) -> tuple[str, int, str]:
+    rules = run.ruleset.rules
+    trace = read_full_trace(run, rollout)
+    masks = {r.id: violation_mask(body_formula(r), trace) for r in rules}
+    svg = F.rollout_detail(
+        rollout, trace, rules, masks, run.arena, salt=f"{salt}-d-{rollout.index}"
+    )
+    return "details", rollout.index, svg
 
 
 def report_context(run: RunView, signature: Signature) -> dict[str, Any]:

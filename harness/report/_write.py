@@ -16,6 +16,7 @@ from harness.errors import HarnessError, ReportError
 
 if TYPE_CHECKING:
     from harness.execution import RunDir
+    from harness.report._follow import Summaries
     from harness.report._page import Signature
 
 __all__ = [
@@ -75,12 +76,15 @@ def build_report(run_dir: str | Path, *, key: Path | None = None) -> str:
     return _build(run_dir, key)[0]
 
 
-def _build(run_dir: str | Path, key: Path | None) -> tuple[str, Signature]:
-    from harness.report._load import load_run
+def _build(
+    run_dir: str | Path, key: Path | None, summaries: Summaries | None = None
+) -> tuple[str, Signature]:
+    from harness.report._load import load_run_beside
     from harness.report._page import render_report
 
-    run = load_run(run_dir)
-    signature = check_signature(run.path, key)
+    run, signature = load_run_beside(
+        run_dir, lambda: check_signature(Path(run_dir), key), summaries
+    )
     return render_report(run, signature), signature
 
 
@@ -109,17 +113,28 @@ def write_html(path: Path, html: str) -> Path:
     return path
 
 
-def write_report(run_dir: str | Path, out: Path | None = None, *, key: Path | None = None) -> Path:
-    """Build a run's report and write it (default ``RUN_DIR/report.html``)."""
-    return write_checked_report(run_dir, out, key=key)[0]
+def write_report(
+    run_dir: str | Path,
+    out: Path | None = None,
+    *,
+    key: Path | None = None,
+    summaries: Summaries | None = None,
+) -> Path:
+    """Build a run's report and write it (default ``RUN_DIR/report.html``); ``summaries``:
+    traces summarised while the run went on (``harness.report._follow``)."""
+    return write_checked_report(run_dir, out, key=key, summaries=summaries)[0]
 
 
 def write_checked_report(
-    run_dir: str | Path, out: Path | None = None, *, key: Path | None = None
+    run_dir: str | Path,
+    out: Path | None = None,
+    *,
+    key: Path | None = None,
+    summaries: Summaries | None = None,
 ) -> tuple[Path, Signature]:
     """:func:`write_report`, also returning what the page says of the verdict's signature."""
     path = target(Path(out) if out is not None else Path(run_dir) / REPORT_FILE)
-    html, signature = _build(run_dir, key)
+    html, signature = _build(run_dir, key, summaries)
     return write_html(path, html), signature
 
 

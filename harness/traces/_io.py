@@ -377,21 +377,28 @@ def _params_in_meta(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
-def read_parquet(path: str | os.PathLike[str]) -> Trace:
+def read_parquet(path: str | os.PathLike[str], data: bytes | None = None) -> Trace:
     """Read one trace written by :func:`write_parquet` (rover.trace format version 1).
+
+    ``data``: the file's bytes when the caller already read them (to hash exactly what it
+    parses); ``path`` then only names them in messages.
 
     Raises:
         TraceFileError: the file is unreadable, is not a rover trace, or has another version.
     """
     p = Path(path)
     pa, pq = _pyarrow()
-    _check_trace_file(p)
+    if data is None:
+        _check_trace_file(p)
     try:
         # use_threads=False: Arrow's reader threads on an in-memory buffer abort the process at
         # interpreter exit now and then ("terminate called without an active exception",
         # measured 1 exit in 12); one trace is small enough to read on this thread
-        data = read_regular(p, max_bytes=MAX_TRACE_BYTES)
-        table = pq.read_table(pa.BufferReader(data), use_threads=False)
+        # ParquetFile.read, not read_table: the same table without the dataset layer, a
+        # quarter of the time per trace (0.22 against 0.94 ms for a 56 KB trace)
+        if data is None:
+            data = read_regular(p, max_bytes=MAX_TRACE_BYTES)
+        table = pq.ParquetFile(pa.BufferReader(data)).read(use_threads=False)
     except (OSError, pa.ArrowException) as err:
         raise TraceFileError(f"{p}: cannot read Parquet: {err}") from err
     metadata = table.schema.metadata or {}

@@ -14,7 +14,10 @@ from __future__ import annotations
 
 import os
 import pickle
+import select
+import signal
 import threading
+import time
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -25,6 +28,9 @@ B = TypeVar("B")
 
 #: Environment variable that turns the fork off (``0``): the same page, on one core.
 ENV = "ROVER_REPORT_FORK"
+
+#: How long the parent waits for the child's half at least (seconds; else 10x its own half).
+PATIENCE_S = 60.0
 
 
 def can_fork() -> bool:
@@ -49,20 +55,42 @@ def both(here: Callable[[], A], there: Callable[[], B]) -> tuple[A, B]:
         os.close(read_end)
         status = 1
         try:
-            data = pickle.dumps(there(), protocol=pickle.HIGHEST_PROTOCOL)
+            payload = pickle.dumps(there(), protocol=pickle.HIGHEST_PROTOCOL)
             with os.fdopen(write_end, "wb") as out:
-                out.write(data)
+                out.write(payload)
             status = 0
         finally:
             os._exit(status)
     os.close(write_end)
+    started = time.monotonic()
     try:
         a = here()
     finally:
-        with os.fdopen(read_end, "rb") as pipe:
-            data = pipe.read()
-        _, wait_status = os.waitpid(pid, 0)
-    if os.waitstatus_to_exitcode(wait_status) != 0 or not data:
+        patience = max(PATIENCE_S, 10 * (time.monotonic() - started))
+        data = _collect(read_end, pid, patience)
+    if data is None:
         return a, there()  # the child failed: the same work here, so its error surfaces here
     b: B = pickle.loads(data)
     return a, b
+
+
+def _collect(fd: int, pid: int, patience: float) -> bytes | None:
+    """The child's answer, or ``None`` if it failed or sent nothing within ``patience``
+    seconds (then it is killed: a fork must never hang the report)."""
+    chunks: list[bytes] = []
+    deadline = time.monotonic() + patience
+    with os.fdopen(fd, "rb", buffering=0) as pipe:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([pipe], [], [], left)[0]:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return None
+            chunk = pipe.read(1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    _, status = os.waitpid(pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0 or not chunks:
+        return None
+    return b"".join(chunks)

@@ -1,0 +1,65 @@
+"""Traces summarised while a run goes on: used only for the signed bytes, the same page."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from harness.report._follow import Summaries
+from harness.report._load import load_run, points_per_path
+from harness.report._write import _build
+from tests.harness.report.conftest import statement
+
+pytestmark = pytest.mark.pybullet
+
+
+def _summaries(run: Path) -> Summaries:
+    entries = statement(run)["traces"]["entries"]
+    summaries = Summaries(run, points_per_path(len(entries)))
+    assert summaries.poll() == len(entries) == len(list((run / "traces").iterdir()))
+    assert summaries.poll() == 0  # each file once
+    return summaries
+
+
+def test_the_page_from_summaries_is_the_page_from_the_archive(edge_run: Path) -> None:
+    summaries = _summaries(edge_run)
+    assert _build(edge_run, None, summaries)[0] == _build(edge_run, None)[0]
+
+
+def test_a_summary_is_taken_only_for_its_bytes_rule_file_and_path_budget(edge_run: Path) -> None:
+    summaries = _summaries(edge_run)
+    view = load_run(edge_run)
+    entry = statement(edge_run)["traces"]["entries"][0]
+    tid, sha, per_path = entry["trace_id"], entry["sha256"], summaries.per_path
+    made = summaries.get(tid, sha, view.complete[0].index, view.complete[0].seed, per_path)
+    assert made is not None
+    assert made.trace_id == tid
+    assert made.rho == view.complete[0].rho
+    assert made.seed == view.complete[0].seed
+    assert summaries.get(tid, "0" * 64, 0, None, per_path) is None  # other bytes signed
+    assert summaries.get(tid, sha, 0, None, per_path + 1) is None  # another path budget
+    assert summaries.get("rollout-99999", sha, 0, None, per_path) is None
+
+
+def test_the_report_reads_again_only_what_was_not_summarised_with_this_rule_file(
+    edge_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from harness.report import _load
+    from harness.report._parallel import ENV
+
+    monkeypatch.setenv(ENV, "0")  # one process: every summary made is counted here
+    made: list[str] = []
+    real = _load.summarise
+    monkeypatch.setattr(_load, "summarise", lambda t, *a: made.append(t.trace_id) or real(t, *a))
+    copy = tmp_path / "copy"
+    shutil.copytree(edge_run, copy)
+    summaries = _summaries(copy)
+    made.clear()
+    _build(copy, None, summaries)
+    assert made == []
+    rules = copy / "rules.yaml"
+    rules.write_text(rules.read_text() + "\n")  # another rule file: nothing taken
+    _build(copy, None, summaries)
+    assert sorted(made) == sorted(e["trace_id"] for e in statement(copy)["traces"]["entries"])

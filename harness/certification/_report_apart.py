@@ -9,8 +9,9 @@ does those imports while they run, then waits. :meth:`ReportJob.finish` (after t
 signed) tells it to go: it reads the archive the driver signed, as ``rover-harness report``
 does, and the driver logs what it answered. A smaller run's report is written in the driver
 (no process to start). A failure is logged, never fatal: the verdict is signed, and
-``rover-harness report`` can try again. A run that stops before its verdict (an error, a
-kill) closes the child's standard input: the child leaves without writing anything.
+``rover-harness report`` can try again. A run that stops before its verdict ends the child
+(an error: the job is dropped; a kill: the child's input closes and it leaves), and nothing
+is written.
 """
 
 from __future__ import annotations
@@ -95,15 +96,10 @@ def child() -> None:
 
 
 def _end(proc: subprocess.Popen[str]) -> None:
-    """Close a child that was never told to go (it leaves on end of input)."""
-    if proc.poll() is None:
-        try:
-            if proc.stdin is not None:
-                proc.stdin.close()
-            proc.wait(timeout=10)
-        except (OSError, subprocess.TimeoutExpired):
-            proc.kill()
-            proc.wait()
+    """End a child that was never told to go (the run stopped before its verdict)."""
+    if proc.returncode is None:
+        proc.kill()
+        proc.communicate()
 
 
 class ReportJob:

@@ -35,3 +35,40 @@ def test_the_child_writes_the_report_or_says_why_not(
     else:
         assert log[-1].endswith("wrote report.html")
         assert "verified" in (out / "report.html").read_text()
+
+
+class _Folder:
+    """What a ReportJob uses of a RunDir: its path and its log."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.lines: list[str] = []
+
+    def log(self, line: str) -> None:
+        self.lines.append(line)
+
+
+def test_a_child_never_told_to_go_is_ended_without_writing(tmp_path: Path) -> None:
+    import gc
+
+    from harness.certification._report_apart import ReportJob
+
+    job = ReportJob.start(_Folder(tmp_path), None, planned=10_000)  # type: ignore[arg-type]
+    proc = job._proc
+    assert proc is not None
+    assert proc.poll() is None  # waiting for the verdict, summarising what appears
+    del job  # the run stopped before its verdict (an error): its input closes
+    gc.collect()
+    assert proc.wait(timeout=60) != 0  # killed: nothing to finish
+    assert not (tmp_path / "report.html").exists()
+
+
+def test_a_child_told_to_go_on_a_folder_without_a_verdict_says_why(tmp_path: Path) -> None:
+    from harness.certification._report_apart import ReportJob
+
+    folder = _Folder(tmp_path)
+    ReportJob.start(folder, None, planned=10_000).finish()  # type: ignore[arg-type]
+    assert folder.lines == [
+        f"report.html not written: {tmp_path / 'verdict.json'}: missing; is {tmp_path} a "
+        "finished run directory? (rebuild it with: rover-harness report)"
+    ]

@@ -55,6 +55,7 @@ def _warm() -> None:
         fig = F._figure(1.0, 1.0, fixed=True)
         fig.subplots().set_title("warm", fontsize=9)
         F.to_svg(fig, "warm")
+        harness.report._page.environment().get_template("report.html.j2")
     except Exception:  # only a head start: write_report says what is wrong
         pass
 
@@ -70,6 +71,7 @@ def _follow(run_dir: Path, planned: int) -> Summaries | None:
     try:
         while not select.select([sys.stdin], [], [], POLL_S)[0]:
             summaries.poll()
+            summaries.draw_early(planned)
     except Exception:  # only a head start: the report reads what was not summarised
         pass
     return summaries
@@ -93,6 +95,8 @@ def child() -> None:
         print(f"report.html not written: {err} {_RETRY}")
     else:
         print(f"wrote {path.name}")
+    sys.stdout.flush()
+    os._exit(0)  # the page is written: skip the teardown of matplotlib's objects
 
 
 def _end(proc: subprocess.Popen[str]) -> None:

@@ -1,5 +1,11 @@
 """Summaries of a run's traces made while the run is still going: the report's head start.
 
+Once every planned trace is summarised (the driver is then computing the metrics and signing),
+the figures are drawn too (:meth:`Summaries.draw_early`); the page takes them only if the
+signed run is exactly what they were drawn from (:meth:`Summaries.early_figures`: the same
+campaign name and scenario, rule file, path budget, and trace ids, plan rows and SHA-256s),
+and only if the whole traces the detail figures read still have the bytes summarised.
+
 A report child (``harness.certification._report_apart``) waits for the verdict while the
 rollouts run; meanwhile it reads each trace file that appears in the run folder and keeps its
 summary (:func:`harness.report._load.summarise`) with the SHA-256 of the very bytes it
@@ -13,18 +19,43 @@ but the signed bytes, and nothing here is written to disk or trusted as evidence
 from __future__ import annotations
 
 import hashlib
+import json
 import os
-from dataclasses import replace
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from harness import _runfolder as layout
-from harness._files import MAX_TRACE_BYTES, read_regular
+from harness._files import MAX_TRACE_BYTES, file_sha256, read_regular
 
 if TYPE_CHECKING:
-    from harness.report._load import RolloutView
+    from harness.report._load import RolloutView, RunView
+    from harness.rules import RuleSet
 
-__all__ = ["Summaries"]
+__all__ = ["EarlyFigures", "Summaries"]
+
+Basis = tuple[object, ...]
+
+
+@dataclass(frozen=True)
+class EarlyFigures:
+    """Figures drawn before the verdict, and what they were drawn from."""
+
+    basis: Basis
+    figures: Mapping[str, Any]
+
+
+def _basis(
+    name: str,
+    scenario: Mapping[str, Any],
+    rules_sha256: str | None,
+    per_path: int,
+    rows: Iterable[tuple[str, int, str | None]],
+) -> Basis:
+    """What a run's figures depend on (equal bases, equal figures)."""
+    params = json.dumps(scenario.get("params", {}), sort_keys=True, default=str)
+    return (name, str(scenario.get("backend", "")), params, rules_sha256, per_path, tuple(rows))
 
 
 class Summaries:
@@ -40,6 +71,8 @@ class Summaries:
         self.run_dir = Path(run_dir)
         self.per_path = per_path
         self.rules_sha256: str | None = None
+        self.early: EarlyFigures | None = None
+        self._ruleset: RuleSet | None = None
         self._seen: set[str] = set()
         self._done: dict[str, tuple[str, RolloutView]] = {}
 
@@ -59,12 +92,12 @@ class Summaries:
 
         folder = self.run_dir / layout.TRACES
         try:
-            if self.rules_sha256 is None:
+            if self._ruleset is None:
                 raw = read_regular(self.run_dir / layout.RULES)
-                ruleset = load_rules(self.run_dir / layout.RULES)
+                self._ruleset = load_rules(self.run_dir / layout.RULES)
                 self.rules_sha256 = hashlib.sha256(raw).hexdigest()
-                self._ruleset = ruleset
-                self._bodies = {r.id: body_formula(r) for r in ruleset.rules}
+                self._bodies = {r.id: body_formula(r) for r in self._ruleset.rules}
+            ruleset = self._ruleset
             names = [e.name for e in os.scandir(folder) if e.name.endswith(layout.TRACE_SUFFIX)]
         except (OSError, HarnessError):
             return 0
@@ -75,8 +108,9 @@ class Summaries:
             try:
                 data = read_regular(path, max_bytes=MAX_TRACE_BYTES)
                 trace = read_parquet(path, data=data)
+                index = int(trace.meta.get("index", -1) or 0)
                 seed = int(trace.meta.get("seed") or 0)
-                view = summarise(trace, -1, seed, self._ruleset, self._bodies, self.per_path)
+                view = summarise(trace, index, seed, ruleset, self._bodies, self.per_path)
             except (OSError, HarnessError, ValueError, TypeError):
                 continue
             self._done[trace.trace_id] = (hashlib.sha256(data).hexdigest(), view)
@@ -94,3 +128,59 @@ class Summaries:
             return None
         view = found[1]
         return replace(view, index=index, seed=view.seed if seed is None else seed)
+
+    def draw_early(self, planned: int) -> bool:
+        """Draw the figures once ``planned`` traces are summarised (as the signed run will
+        show them, if it holds just those); returns whether they are drawn."""
+        from harness.errors import HarnessError
+        from harness.report._arena import arena_for
+        from harness.report._load import RunView, worst_rollouts
+        from harness.report._page import detail_rollouts, figures
+
+        if self.early is not None or len(self._done) < planned or self._ruleset is None:
+            return self.early is not None
+        try:
+            doc = json.loads(read_regular(self.run_dir / layout.CAMPAIGN_JSON))["campaign"]
+            name, scenario = str(doc["name"]), dict(doc["scenario"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
+        views = sorted((view for _, view in self._done.values()), key=lambda v: v.index)
+        run = RunView(
+            path=self.run_dir,
+            statement={},
+            keyid="",
+            metrics_doc={},
+            metrics=None,
+            ruleset=self._ruleset,
+            rollouts=tuple(views),
+            arena=arena_for(str(scenario.get("backend", "")), dict(scenario.get("params", {}))),
+        )
+        try:
+            drawn = figures(run, salt=name)
+            used = (*worst_rollouts(run).values(), *detail_rollouts(run))
+            read = {r.trace_id or "" for r in used}
+            if any(file_sha256(self._trace(tid)) != self._done[tid][0] for tid in read):
+                return False  # a trace changed since it was summarised
+        except (OSError, HarnessError):
+            return False
+        rows = ((v.trace_id or "", v.index, self._done[v.trace_id or ""][0]) for v in views)
+        basis = _basis(name, scenario, self.rules_sha256, self.per_path, rows)
+        self.early = EarlyFigures(basis, drawn)
+        return True
+
+    def early_figures(self, run: RunView) -> Mapping[str, Any] | None:
+        """The figures drawn early, if the signed ``run`` is what they were drawn from."""
+        from harness.report._load import points_per_path
+
+        if self.early is None:
+            return None
+        entries = run.predicate.get("traces", {}).get("entries", [])
+        signed = {str(e["trace_id"]): str(e.get("sha256")) for e in entries}
+        rows = ((r.trace_id or "", r.index, signed.get(r.trace_id or "")) for r in run.complete)
+        rules = file_sha256(run.path / layout.RULES)
+        scenario = dict(run.predicate.get("scenario", {}))
+        basis = _basis(run.name, scenario, rules, points_per_path(len(entries)), rows)
+        return self.early.figures if basis == self.early.basis else None
+
+    def _trace(self, trace_id: str) -> Path:
+        return self.run_dir / layout.trace_file(trace_id)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from functools import partial
+from functools import cache, partial
 from importlib import resources
 from typing import TYPE_CHECKING, Any
 
@@ -46,7 +46,9 @@ class Signature:
     detail: str
 
 
+@cache
 def environment() -> jinja2.Environment:
+    """The templates' environment (one a process: it compiles each template once)."""
     jinja = require("jinja2", "report", "the HTML report")
     env = jinja.Environment(
         loader=jinja.PackageLoader("harness.report", "templates"),
@@ -134,7 +136,7 @@ def _outcomes(run: RunView) -> dict[str, int]:
     )
 
 
-def _detail_rollouts(run: RunView) -> list[RolloutView]:
+def detail_rollouts(run: RunView) -> list[RolloutView]:
     """All completed rollouts of a small run; else those that violate most, worst first."""
     done = list(run.complete)
     if len(done) <= DETAIL_LIMIT:
@@ -169,7 +171,7 @@ def figures(run: RunView, salt: str) -> dict[str, Any]:
         (_COST_WORST, partial(_worst, run, rule_id, rollout, salt))
         for rule_id, rollout in worst_rollouts(run).items()
     ]
-    jobs += [(_COST_DETAIL, partial(_detail, run, r, salt)) for r in _detail_rollouts(run)]
+    jobs += [(_COST_DETAIL, partial(_detail, run, r, salt)) for r in detail_rollouts(run)]
     here, there = _halves([cost for cost, _ in jobs])
     drawn_here, drawn_there = both(
         lambda: [(i, jobs[i][1]()) for i in here], lambda: [(i, jobs[i][1]()) for i in there]
@@ -227,8 +229,10 @@ def _detail(run: RunView, rollout: RolloutView, salt: str) -> tuple[str, int, st
     return "details", rollout.index, svg
 
 
-def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
-    """Everything the report template shows."""
+def report_context(
+    run: RunView, signature: Signature, drawn: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """Everything the report template shows (``drawn``: its figures, if already drawn)."""
     p = run.predicate
     subject = run.statement.get("subject", [{}])[0]
     return {
@@ -243,7 +247,7 @@ def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
         "outcomes": _outcomes(run),
         "rollouts": run.rollouts,
         "incomplete": run.incomplete,
-        "figures": figures(run, salt=run.name),
+        "figures": figures(run, salt=run.name) if drawn is None else drawn,
         "detail_limit": DETAIL_LIMIT,
     }
 
@@ -256,6 +260,8 @@ def render_template(name: str, context: Mapping[str, Any]) -> str:
     )
 
 
-def render_report(run: RunView, signature: Signature) -> str:
+def render_report(
+    run: RunView, signature: Signature, drawn: Mapping[str, Any] | None = None
+) -> str:
     """The whole report page of one run (self-contained HTML)."""
-    return render_template("report.html.j2", report_context(run, signature))
+    return render_template("report.html.j2", report_context(run, signature, drawn))

@@ -85,7 +85,8 @@ def _build(
     run, signature = load_run_beside(
         run_dir, lambda: check_signature(Path(run_dir), key), summaries
     )
-    return render_report(run, signature), signature
+    drawn = None if summaries is None else summaries.early_figures(run)
+    return render_report(run, signature, drawn), signature
 
 
 def target(path: Path) -> Path:

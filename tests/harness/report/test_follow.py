@@ -63,3 +63,39 @@ def test_the_report_reads_again_only_what_was_not_summarised_with_this_rule_file
     rules.write_text(rules.read_text() + "\n")  # another rule file: nothing taken
     _build(copy, None, summaries)
     assert sorted(made) == sorted(e["trace_id"] for e in statement(copy)["traces"]["entries"])
+
+
+def test_figures_drawn_before_the_verdict_are_the_pages_and_are_used(
+    pair_runs: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from harness.report import _page
+
+    copy = tmp_path / "copy"
+    shutil.copytree(pair_runs[0], copy)
+    summaries = _summaries(copy)
+    planned = len(statement(copy)["traces"]["entries"])
+    assert not summaries.draw_early(planned + 1)  # a rollout still running: nothing drawn
+    assert summaries.draw_early(planned)
+    page = _build(copy, None)[0]
+
+    def not_again(*args: object, **kwargs: object) -> None:
+        raise AssertionError("figures drawn again")
+
+    monkeypatch.setattr(_page, "figures", not_again)
+    assert _build(copy, None, summaries)[0] == page
+
+
+def test_figures_drawn_before_the_verdict_are_dropped_for_another_run(
+    pair_runs: tuple[Path, Path], tmp_path: Path
+) -> None:
+    copy = tmp_path / "copy"
+    shutil.copytree(pair_runs[0], copy)
+    summaries = _summaries(copy)
+    planned = len(statement(copy)["traces"]["entries"])
+    doc = (copy / "campaign.json").read_text()
+    assert '"name": "left"' in doc
+    (copy / "campaign.json").write_text(doc.replace('"name": "left"', '"name": "other"', 1))
+    assert summaries.draw_early(planned)  # drawn under another campaign name ...
+    view = load_run(copy)
+    assert summaries.early_figures(view) is None  # ... so not this run's
+    assert _build(copy, None, summaries)[0] == _build(copy, None)[0]

@@ -52,9 +52,7 @@ def _warm() -> None:
         from harness.report import _figures as F
 
         harness.metrics._stats.clopper_pearson_lower(1, 2, 0.95)  # imports scipy.stats
-        fig = F._figure(1.0, 1.0, fixed=True)
-        fig.subplots().set_title("warm", fontsize=9)
-        F.to_svg(fig, "warm")
+        F.warm_up()
         harness.report._page.environment().get_template("report.html.j2")
     except Exception:  # only a head start: write_report says what is wrong
         pass

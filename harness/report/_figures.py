@@ -105,6 +105,14 @@ def _text_width(text: str, size: float) -> float:
     return float(width) / 72
 
 
+def warm_up() -> None:
+    """Import matplotlib's figure and SVG modules and draw one small figure (fonts, caches):
+    what every later figure would otherwise pay first. The figures do not depend on it."""
+    fig = _figure(1.0, 1.0, fixed=True)
+    fig.subplots().set_title("warm", fontsize=9)
+    to_svg(fig, "warm")
+
+
 _XML_HEAD = re.compile(r"^.*?(?=<svg)", re.DOTALL)
 _PATH_DATA = re.compile(r' d="([^"]*)"')
 _LONG_DECIMAL = re.compile(r"(?<=\.\d)\d+")  # the digits after the first decimal

@@ -4,7 +4,11 @@ Prints, in one run:
 
 1. the time ``rover-harness report`` takes to build ``report.html`` from the archive (goal:
    < 10 s on 2 cores), split into reading + evaluating the traces, the figures, and the
-   template;
+   template (one process: ``ROVER_REPORT_FORK=0``); then the whole build as the command
+   does it (two processes where it can fork), and as ``rover-harness run`` does it: its
+   report child summarises each trace while the rollouts run and draws the figures while the
+   driver signs, so what is left after the verdict is the signature check, the template and
+   the write (figures printed against the build from the archive);
 2. the page's size (goal: < 10 MB) and its largest parts;
 3. that decimation dropped no violating segment: for every rollout and rule, the violating
    runs of the full trace against the red segments drawn from the decimated path.
@@ -64,16 +68,54 @@ def _check_decimation(run_view: object) -> tuple[int, int, int]:
     return full, kept, points * 1000 // max(1, total)
 
 
+def _as_run_does(run_dir: Path, traces: int) -> None:
+    """The build from the archive on two processes, then the build as ``run`` does it."""
+    from harness.report import write_report
+    from harness.report._follow import Summaries
+    from harness.report._load import points_per_path
+    from harness.report._parallel import can_fork
+
+    out = run_dir.parent / f"{run_dir.name}-bench-report.html"
+    t0 = time.perf_counter()
+    write_report(run_dir, out)
+    whole = time.perf_counter() - t0
+    print(
+        f"whole build from the archive: {whole:.2f} s ({'two processes' if can_fork() else 'one process'})"
+    )
+    from harness.certification._report_apart import _warm
+
+    _warm()  # what the report child imports while the rollouts run
+    summaries = Summaries(run_dir, points_per_path(traces))
+    t0 = time.perf_counter()
+    summaries.poll()
+    t1 = time.perf_counter()
+    summaries.draw_early(traces)
+    t2 = time.perf_counter()
+    write_report(run_dir, out, summaries=summaries)
+    t3 = time.perf_counter()
+    print(
+        f"as run does it: {t1 - t0:.2f} s summarising while the rollouts run, {t2 - t1:.2f} s "
+        f"figures while the driver signs, {t3 - t2:.2f} s after the verdict "
+        f"({(t3 - t2) / whole:.0%} of the whole build)"
+    )
+    out.unlink()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, default=None, help="an existing run directory")
     parser.add_argument("--rollouts", type=int, default=1000)
     args = parser.parse_args()
+    import os
+
     from harness.report._load import load_run
     from harness.report._page import Signature, figures, render_report
+    from harness.report._parallel import ENV
 
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = args.run or _make_run(args.rollouts, Path(tmp))
+        print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+        os.environ[ENV] = "0"
         t0 = time.perf_counter()
         view = load_run(run_dir)
         t1 = time.perf_counter()
@@ -81,11 +123,13 @@ def main() -> int:
         t2 = time.perf_counter()
         html = render_report(view, Signature("not checked", "benchmark"))
         t3 = time.perf_counter()
+        del os.environ[ENV]
         steps = sum(r.steps or 0 for r in view.complete)
         print(f"run: {len(view.rollouts)} rollouts, {steps} steps, {len(view.ruleset.rules)} rules")
         print(f"build: {t1 - t0:.2f} s reading + evaluating traces, {t2 - t1:.2f} s figures")
         print(f"       {t3 - t2:.2f} s whole page (figures again + template)")
         print(f"       total (load + page) {t1 - t0 + t3 - t2:.2f} s   goal < 10 s")
+        _as_run_does(Path(run_dir), len(view.complete))
         size = len(html.encode("utf-8"))
         print(f"page: {size / 1e6:.2f} MB   goal < 10 MB")
         full, kept, permille = _check_decimation(view)

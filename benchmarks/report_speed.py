@@ -79,9 +79,8 @@ def _as_run_does(run_dir: Path, traces: int) -> None:
     t0 = time.perf_counter()
     write_report(run_dir, out)
     whole = time.perf_counter() - t0
-    print(
-        f"whole build from the archive: {whole:.2f} s ({'two processes' if can_fork() else 'one process'})"
-    )
+    where = "two processes" if can_fork() else "one process"
+    print(f"whole build from the archive: {whole:.2f} s ({where})")
     from harness.certification._report_apart import _warm
 
     _warm()  # what the report child imports while the rollouts run

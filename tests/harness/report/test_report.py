@@ -183,3 +183,23 @@ def test_report_never_replaces_a_device_or_a_folder(
     assert tmp_path.is_dir()
     if len(targets) == 2:
         assert stat.S_ISCHR(Path("/dev/full").stat().st_mode)
+
+
+@pytest.mark.pybullet
+def test_report_on_two_processes_writes_the_bytes_of_one(
+    pair_runs: tuple[Path, Path], tmp_path: Path
+) -> None:
+    import os
+    import subprocess
+    import sys
+
+    from harness.report._parallel import ENV
+
+    pages = []
+    for fork in ("1", "0"):
+        out = tmp_path / f"fork-{fork}.html"
+        cmd = [sys.executable, "-m", "harness", "report", str(pair_runs[0]), "--out", str(out)]
+        subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, ENV: fork})
+        pages.append(out.read_bytes())
+    assert pages[0] == pages[1]
+    assert len(pages[0]) > 10_000

@@ -4,8 +4,10 @@ The report holds every rollout's decimated path and violation samples while it d
 110 MB more at 1,000 rollouts, linear in the rollouts); written by the driver, that was the
 driver's peak memory. And before it draws a figure, the report imports matplotlib, jinja2 and
 scipy.stats (about 1.2 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
-rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; it
-does those imports while they run, then waits. :meth:`ReportJob.finish` (after the verdict is
+rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; at
+a lower priority (:data:`NICE`: the rollouts and the signature come first) it does those
+imports, summarises each trace as it is archived and draws the figures once all are
+(``harness.report._follow``), then waits. :meth:`ReportJob.finish` (after the verdict is
 signed) tells it to go: it reads the archive the driver signed, as ``rover-harness report``
 does, and the driver logs what it answered. A smaller run's report is written in the driver
 (no process to start). A failure is logged, never fatal: the verdict is signed, and
@@ -16,6 +18,7 @@ is written.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import subprocess
@@ -39,6 +42,9 @@ GO = "go"
 #: How often the waiting child looks for new trace files (seconds).
 POLL_S = 0.2
 
+#: How much nicer than the driver the child is until the verdict is signed.
+NICE = 10
+
 _CHILD = "from harness.certification._report_apart import child; child()"
 _RETRY = "(rebuild it with: rover-harness report)"
 
@@ -56,6 +62,24 @@ def _warm() -> None:
         harness.report._page.environment().get_template("report.html.j2")
     except Exception:  # only a head start: write_report says what is wrong
         pass
+
+
+def _yield_cpu() -> int | None:
+    """Lower this process's priority while the rollouts run (they come first); returns the
+    priority to go back to, ``None`` where there is none to change."""
+    if not hasattr(os, "getpriority"):
+        return None
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    os.nice(NICE)
+    return base
+
+
+def _take_cpu(base: int | None) -> None:
+    """Back to the run's priority once the verdict is signed, where allowed (lowering a
+    niceness needs privilege: otherwise the page is drawn at the lower priority)."""
+    if base is not None:
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, 0, base)
 
 
 def _follow(run_dir: Path, planned: int) -> Summaries | None:
@@ -81,10 +105,12 @@ def child() -> None:
     from harness.errors import HarnessError
 
     run_dir, key = Path(sys.argv[1]), Path(sys.argv[2]) if sys.argv[2] else None
+    base = _yield_cpu()
     _warm()
     summaries = _follow(run_dir, int(sys.argv[3])) if os.name == "posix" else None
     if sys.stdin.readline().strip() != GO:
         return  # the run ended without a verdict
+    _take_cpu(base)
     from harness.report import write_report
 
     try:

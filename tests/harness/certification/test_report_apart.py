@@ -72,3 +72,17 @@ def test_a_child_told_to_go_on_a_folder_without_a_verdict_says_why(tmp_path: Pat
         f"report.html not written: {tmp_path / 'verdict.json'}: missing; is {tmp_path} a "
         "finished run directory? (rebuild it with: rover-harness report)"
     ]
+
+
+def test_the_waiting_child_yields_the_cpu_to_the_rollouts(tmp_path: Path) -> None:
+    import os
+    import time
+
+    from harness.certification._report_apart import NICE, ReportJob
+
+    job = ReportJob.start(_Folder(tmp_path), None, planned=10_000)  # type: ignore[arg-type]
+    assert job._proc is not None
+    ours, deadline = os.getpriority(os.PRIO_PROCESS, 0), time.monotonic() + 60
+    while os.getpriority(os.PRIO_PROCESS, job._proc.pid) == ours and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert os.getpriority(os.PRIO_PROCESS, job._proc.pid) == min(19, ours + NICE)

@@ -81,9 +81,9 @@ def _as_run_does(run_dir: Path, traces: int) -> None:
     whole = time.perf_counter() - t0
     where = "two processes" if can_fork() else "one process"
     print(f"whole build from the archive: {whole:.2f} s ({where})")
-    from harness.certification._report_apart import _warm
+    from harness.report import warm_up
 
-    _warm()  # what the report child imports while the rollouts run
+    warm_up()  # what the report child does while the rollouts run
     summaries = Summaries(run_dir, points_per_path(traces))
     t0 = time.perf_counter()
     summaries.poll()

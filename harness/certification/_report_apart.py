@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from harness.execution import RunDir
-    from harness.report._follow import Summaries
+    from harness.report import Summaries
 
 __all__ = ["APART_FROM", "ReportJob", "child"]
 
@@ -50,16 +50,11 @@ _RETRY = "(rebuild it with: rover-harness report)"
 
 
 def _warm() -> None:
-    """Import what drawing the report needs, and draw one small figure (fonts, caches)."""
+    """Import and compile what drawing the report needs (``harness.report.warm_up``)."""
     try:
-        import harness.metrics._stats
-        import harness.report._page
-        import harness.verdict
-        from harness.report import _figures as F
+        from harness.report import warm_up
 
-        harness.metrics._stats.clopper_pearson_lower(1, 2, 0.95)  # imports scipy.stats
-        F.warm_up()
-        harness.report._page.environment().get_template("report.html.j2")
+        warm_up()
     except Exception:  # only a head start: write_report says what is wrong
         pass
 
@@ -85,11 +80,10 @@ def _take_cpu(base: int | None) -> None:
 def _follow(run_dir: Path, planned: int) -> Summaries | None:
     """Summarise the run's traces as they are archived, until the driver writes a line."""
     try:
-        from harness.report._follow import Summaries
-        from harness.report._load import points_per_path
+        from harness.report import Summaries
     except ImportError:
         return None
-    summaries = Summaries(run_dir, points_per_path(planned))
+    summaries = Summaries.for_plan(run_dir, planned)
     try:
         while not select.select([sys.stdin], [], [], POLL_S)[0]:
             summaries.poll()

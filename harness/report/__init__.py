@@ -9,6 +9,8 @@ page is built.
 """
 
 from harness.report._compare import render_compare_table
+from harness.report._follow import Summaries
+from harness.report._page import warm_up
 from harness.report._write import (
     REPORT_FILE,
     build_report,
@@ -20,8 +22,10 @@ from harness.report._write import (
 
 __all__ = [
     "REPORT_FILE",
+    "Summaries",
     "build_report",
     "render_compare_table",
+    "warm_up",
     "write_checked_report",
     "write_compare",
     "write_report",

@@ -76,6 +76,13 @@ class Summaries:
         self._seen: set[str] = set()
         self._done: dict[str, tuple[str, RolloutView]] = {}
 
+    @classmethod
+    def for_plan(cls, run_dir: Path, planned: int) -> Summaries:
+        """For a run of ``planned`` rollouts (the points per path its report will keep)."""
+        from harness.report._load import points_per_path
+
+        return cls(run_dir, points_per_path(planned))
+
     def __len__(self) -> int:
         return len(self._done)
 

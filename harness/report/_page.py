@@ -32,7 +32,14 @@ if TYPE_CHECKING:
 
     from harness.rules import Rule
 
-__all__ = ["DETAIL_LIMIT", "Signature", "render_report", "render_template", "report_context"]
+__all__ = [
+    "DETAIL_LIMIT",
+    "Signature",
+    "render_report",
+    "render_template",
+    "report_context",
+    "warm_up",
+]
 
 #: Rollouts that get their own detail figure: all of a small run, else the worst ones.
 DETAIL_LIMIT = 12
@@ -250,6 +257,17 @@ def report_context(
         "figures": figures(run, salt=run.name) if drawn is None else drawn,
         "detail_limit": DETAIL_LIMIT,
     }
+
+
+def warm_up() -> None:
+    """Do now what the first page would pay for: import matplotlib and draw a small figure,
+    compile the templates, import scipy.stats (the signature check's Clopper-Pearson bound).
+    The page does not depend on it; a report child calls it while the rollouts run."""
+    from harness.metrics import clopper_pearson_lower
+
+    F.warm_up()
+    environment().get_template("report.html.j2")
+    clopper_pearson_lower(1, 2, 0.95)
 
 
 def render_template(name: str, context: Mapping[str, Any]) -> str:

@@ -11,8 +11,9 @@ so the load average is printed with every figure):
    per core (CPU time) against the floor's is the ratio. Goal: within 2x of the floor.
 2. ``rover-harness run campaigns/turtlebot_cert.yaml`` end to end on 2 workers (a subprocess:
    Python start, Ray's start, workers, rollouts, signing, report) with 100 and 1,000 rollouts,
-   the phases read from ``run.log`` (whole seconds), the verifier's busy share and the driver's
-   peak RSS. Goals: <= 6 s and <= 20 s on 2 cores.
+   its timeline from ``run.log`` (stamped to the millisecond: seconds after the command
+   started), the verifier's busy share and the driver's peak RSS. Goals: <= 6 s and <= 20 s
+   on 2 cores.
 3. The driver's peak RSS for a 10,000-rollout campaign (``--memory N``; 0 skips it).
    Goal: <= 500 MB.
 4. With ``--plain``: Ray executor throughput against a plain single-env loop with SB3 ``predict``
@@ -38,7 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -238,7 +239,10 @@ def profile(policy: Path, rollouts: int) -> None:
 
 # ------------------------------------------------------------------------ 2. end to end
 def _stamp(line: str) -> float:
-    return datetime.strptime(line.split(" ", 1)[0], "%Y-%m-%dT%H:%M:%SZ").timestamp()
+    """The wall-clock time of a ``run.log`` line (stamps to the millisecond; older: seconds)."""
+    text = line.split(" ", 1)[0]
+    layout = "%Y-%m-%dT%H:%M:%S.%fZ" if "." in text else "%Y-%m-%dT%H:%M:%SZ"
+    return datetime.strptime(text, layout).replace(tzinfo=UTC).timestamp()
 
 
 def _peak_rss(pid: int) -> int:
@@ -258,6 +262,7 @@ def run_cli(policy: Path, rollouts: int, tmp: Path, key: Path) -> dict[str, Any]
     cmd += ["--out", str(out), "--key", str(key), "--set", f"sampling.rollouts={rollouts}"]
     if policy != DEFAULT_POLICY:
         cmd += ["--set", f"policy.path={policy}"]
+    began = time.time()
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     peak = 0
@@ -269,7 +274,36 @@ def run_cli(policy: Path, rollouts: int, tmp: Path, key: Path) -> dict[str, Any]
     if proc.returncode not in (0, 1, 3):
         print(stdout, stderr, sep="\n")
         raise SystemExit(f"the campaign failed with exit status {proc.returncode}")
-    return {"wall": wall, "peak_kb": peak, "stdout": stdout, "log": out / "run.log", "dir": out}
+    return {
+        "wall": wall,
+        "began": began,
+        "peak_kb": peak,
+        "stdout": stdout,
+        "log": out / "run.log",
+        "dir": out,
+    }
+
+
+def phases(lines: list[str], began: float, wall: float) -> list[tuple[str, float]]:
+    """The run's timeline from its ``run.log``: (phase, seconds after the command started)."""
+    ray_line = next((x for x in lines if "a local Ray instance with" in x), None)
+    oks = [x for x in lines if " ok (attempt" in x]
+    found: list[tuple[str, float]] = []
+    if ray_line is not None:  # "... in 2.46 s (from <stamp>)": when ray.init began and ended
+        start = re.search(r"in ([\d.]+) s \(from (\S+)\)", ray_line)
+        if start:
+            found.append(("Ray start began", _stamp(start.group(2)) - began))
+            found.append(("Ray up", _stamp(start.group(2)) + float(start.group(1)) - began))
+    found += [
+        ("workers ready", _stamp([x for x in lines if " ready (" in x][-1]) - began),
+        ("run folder made", _stamp(lines[0]) - began),
+        ("first rollout", _stamp(oks[0]) - began),
+        ("last rollout", _stamp(oks[-1]) - began),
+        ("signed", _stamp(next(x for x in lines if " done: " in x)) - began),
+        ("report written", _stamp(lines[-1]) - began),
+        ("process exited", wall),
+    ]
+    return sorted(found, key=lambda item: item[1])
 
 
 def end_to_end(policy: Path, rollouts: int, tmp: Path, key: Path) -> None:
@@ -277,16 +311,6 @@ def end_to_end(policy: Path, rollouts: int, tmp: Path, key: Path) -> None:
     before = load()
     run = run_cli(policy, rollouts, tmp, key)
     lines = run["log"].read_text().splitlines()
-    start = _stamp(lines[0])
-    oks = [x for x in lines if " ok (attempt" in x]
-    phases = {
-        "Ray up": next((x for x in lines if "Ray instance" in x), lines[0]),
-        "workers ready": [x for x in lines if " ready (" in x][-1],
-        "first rollout": oks[0],
-        "last rollout": oks[-1],
-        "signed": next(x for x in lines if " done: " in x),
-        "report written": lines[-1],
-    }
     busy = re.search(r"in ([\d.]+) s \(verifier busy ([\d.]+) s\)", run["stdout"])
     steps = sum(int(r["steps"]) for r in _trace_meta(run["dir"]))
     wall = run["wall"]
@@ -295,8 +319,11 @@ def end_to_end(policy: Path, rollouts: int, tmp: Path, key: Path) -> None:
     )
     print(f"2. {CAMPAIGN.relative_to(REPO)}, {rollouts} rollouts on 2 workers; before: {before}")
     print(f"   end to end: {wall:.1f} s{verdict}; {steps:,} robot-steps")
-    for name, line in phases.items():
-        print(f"     {name:<15} +{_stamp(line) - start:4.0f} s after the run folder was made")
+    print("   timeline (seconds after the command started; the phase took the gap before it):")
+    previous = 0.0
+    for name, at in phases(lines, run["began"], wall):
+        print(f"     {name:<17} {at:7.2f} s  (+{at - previous:5.2f})")
+        previous = at
     if busy:
         elapsed, verifier = float(busy.group(1)), float(busy.group(2))
         print(f"   verifier busy {verifier:.2f} s of {elapsed:.1f} s ({verifier / elapsed:.1%})")

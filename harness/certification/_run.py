@@ -284,6 +284,7 @@ def run_campaign(
     warm_up = getattr(executor, "warm_up", None)
     if warm_up is not None:
         warm_up(config)  # a prestart()ed Ray starts the workers while the checks run
+    _warm_signing()
     checked = preflight(campaign, ruleset, config, key, executor)
     if config.policy.path is not None and campaign.policy.kind.value != "callable":
         config = replace(config, policy=replace(config.policy, sha256=checked.policy_sha256))
@@ -299,6 +300,14 @@ def run_campaign(
         ) from err
     finally:
         run.close()
+
+
+def _warm_signing() -> None:
+    """Import in the background now what signing first needs (the confidence bounds' scipy:
+    0.6 s), while Ray and the workers start, rather than after the last rollout."""
+    from harness.metrics import clopper_pearson
+
+    threading.Thread(target=clopper_pearson, args=(0, 1), name="warm-signing", daemon=True).start()
 
 
 def _execute(

@@ -84,7 +84,7 @@ def _run_dir(args: argparse.Namespace, campaign: Any) -> tuple[Path, bool]:
 
 def _handle(args: argparse.Namespace) -> int:
     from harness.campaign import load_campaign
-    from harness.certification import check_can_pass, make_executor, run_campaign
+    from harness.certification import check_can_pass, make_executor, run_campaign, worker_config
     from harness.examples import campaign_path
 
     campaign = load_campaign(campaign_path(args.campaign), overrides=tuple(args.overrides))
@@ -95,7 +95,8 @@ def _handle(args: argparse.Namespace) -> int:
     prestart, close = getattr(executor, "prestart", None), getattr(executor, "close", None)
     try:
         if prestart is not None:
-            prestart()  # Ray starts while the campaign is checked (the executor's docstring)
+            # Ray and its workers start while the campaign is checked (the executor's docstring)
+            prestart(worker_config(campaign))
         result = run_campaign(
             campaign,
             executor=executor,

@@ -72,6 +72,17 @@ MANIFEST_FORMAT = "rover-harness/manifest/v1"
 STATUS_FORMAT = "rover-harness/status/v2"  # v2: outcome spelt as in the verdict
 
 
+def log_stamp(when: float) -> str:
+    """The UTC stamp of a ``run.log`` line, to the millisecond.
+
+    >>> log_stamp(1765913531.0416)
+    '2025-12-16T19:32:11.041Z'
+    """
+    whole = int(when)
+    millis = min(999, int((when - whole) * 1000))
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(whole)) + f".{millis:03d}Z"
+
+
 def incomplete_reason(result: RolloutResult) -> str:
     """``"<status>: <error>"``, the reason the verdict and ``status.json`` give for a rollout.
 
@@ -440,8 +451,9 @@ class RunDir:
     # -- log and summary files ------------------------------------------------------------
 
     def log(self, message: str) -> None:
-        """Append one timestamped line to ``run.log`` (wall clock: for people, not results)."""
-        stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        """Append one timestamped line to ``run.log`` (wall clock to the millisecond: for
+        people and the speed benchmark, not results)."""
+        stamp = log_stamp(time.time())
         with (self.path / self.LOG).open("a", encoding="utf-8") as fh:
             fh.write(f"{stamp} {message}\n")
 

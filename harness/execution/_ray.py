@@ -25,6 +25,7 @@ from typing import Any
 
 from harness._lazy import require
 from harness.errors import ExecutionError
+from harness.execution._archive import log_stamp
 from harness.execution._inprocess import LogSink, ResultSink
 from harness.execution._ray_cleanup import EmbeddedRay, cleanup_stale_ray
 from harness.execution._retry import give_up, next_attempt
@@ -38,6 +39,32 @@ _START_TIMEOUT_S = 120.0
 #: Seconds to wait for a cluster's address to accept a connection before ``ray.init``, which
 #: otherwise retries an unreachable address for minutes.
 CONNECT_TIMEOUT_S = 10.0
+
+#: What a worker of each policy kind imports to load its policy (torch alone is ~1 s).
+_POLICY_MODULES = {"sb3": ("torch", "stable_baselines3"), "torchscript": ("torch",)}
+
+
+def preload_modules(config: WorkerConfig) -> tuple[str, ...]:
+    """The modules a worker for ``config`` imports before it can run a rollout: a local Ray
+    instance imports them in its worker processes as they start, while the driver is still
+    connecting (Ray's ``preload_python_modules``), instead of in the actor's constructor.
+
+    >>> from harness.execution._types import PolicySource
+    >>> preload_modules(WorkerConfig("pybullet/turtlebot3-nav", {}, PolicySource("sb3", "m.zip")))
+    ('harness.execution._rollout', 'backends.pybullet', 'torch', 'stable_baselines3')
+    """
+    from harness.registry import resolve
+
+    names = ["harness.execution._rollout"]
+    try:
+        target = resolve(config.backend)
+    except Exception:  # an unknown backend: the worker's own import says why
+        target = None
+    if target is not None:
+        factory = target.vec_factory if config.batch > 1 and target.vec_factory else target.factory
+        names.append(factory.partition(":")[0])
+    names += _POLICY_MODULES.get(config.policy.kind, ())
+    return tuple(dict.fromkeys(names))
 
 
 def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
@@ -70,6 +97,22 @@ def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
             f"cannot join the Ray cluster at {address}: {reason} (within {timeout_s:g} s); is "
             "`ray start --head` running there, and is the port the GCS port it printed?"
         ) from err
+
+
+def _stop_monitors(ray: Any, *, log_monitor: bool) -> None:
+    """Kill the autoscaler monitor (and the log monitor) of the local instance this process
+    started: a fixed local instance has nothing to autoscale, and with ``log_to_driver=False``
+    nobody reads what the log monitor forwards. ``ray.shutdown`` would give the autoscaler
+    monitor a second to exit on SIGTERM, which it never takes; killed, it costs nothing.
+    Ray's own ``Node`` does the killing (a Ray without it: nothing happens)."""
+    node = getattr(getattr(ray, "_private", None), "worker", None)
+    node = getattr(node, "_global_node", None)
+    if node is None or not node.is_head():
+        return
+    with contextlib.suppress(Exception):
+        node.kill_monitor(check_alive=False)
+        if log_monitor:
+            node.kill_log_monitor(check_alive=False)
 
 
 class _WorkerBody:
@@ -173,11 +216,14 @@ class RayExecutor:
         self._start_log: list[str] = []
         self._warm_config: WorkerConfig | None = None  # warm_up(): actors started early
         self._warm: list[tuple[Any, Any]] = []  # (actor, its ready ref), for _warm_config
+        self._warm_started = 0.0  # time.monotonic() when they were asked for
 
-    def prestart(self) -> None:
+    def prestart(self, config: WorkerConfig | None = None) -> None:
         """Start the local Ray instance in the background now, while the driver checks and
         plans; :meth:`run` picks it up, and the shutdown after the run no longer holds the
-        driver (it signs while Ray stops); :meth:`close` waits for it.
+        driver (it signs while Ray stops); :meth:`close` waits for it. With ``config``, its
+        worker processes start with the raylet and import what a worker for ``config`` needs
+        (:func:`preload_modules`) while the driver connects.
 
         Nothing happens when the executor joins a cluster (``address`` or ``RAY_ADDRESS``),
         whose reachability is checked first, or when Ray is already up in this process.
@@ -187,10 +233,11 @@ class RayExecutor:
         ray = require("ray", "ray", "the Ray executor")
         if ray.is_initialized():
             return
+        preload = () if config is None or self.robots else preload_modules(config)
 
         def keep() -> None:
             try:
-                started = self._init(ray, self._start_log.append)
+                started = self._init(ray, self._start_log.append, preload)
                 self._spawn_warm(ray)
             except BaseException as err:  # handed to the thread that runs the campaign
                 self._start_error = err
@@ -225,6 +272,7 @@ class RayExecutor:
                 num_cpus=self.cpus_per_worker, max_restarts=0, max_task_retries=0
             ).remote(config)
             self._warm.append((actor, actor.ready.remote()))
+        self._warm_started = time.monotonic()
 
     def check_policy(self, config: WorkerConfig) -> tuple[int, ...] | None:
         """The policy's observation shape, as a worker :meth:`warm_up` started for ``config``
@@ -294,7 +342,7 @@ class RayExecutor:
             return self._join_start(log)
         return self._init(ray, log)
 
-    def _init(self, ray: Any, log: LogSink) -> bool:
+    def _init(self, ray: Any, log: LogSink, preload: Sequence[str] = ()) -> bool:
         if ray.is_initialized():
             return False
         address = self.address or os.environ.get("RAY_ADDRESS") or None
@@ -311,12 +359,26 @@ class RayExecutor:
                 log(f"joined the Ray cluster at {address}")
             else:
                 # "local": a fresh instance even when `ray start` left one running on this machine
+                began = time.time()
                 cpus = max(1, int(self.workers * self.cpus_per_worker))
                 resources = {f"robot:{r}": 1.0 for r in self.robots}
-                ray.init(address="local", num_cpus=cpus, resources=resources or None, **common)
+                system: dict[str, Any] = {}
+                if preload:  # workers start with the raylet, importing these meanwhile
+                    system = {"enable_worker_prestart": True, "preload_python_modules": preload}
+                ray.init(
+                    address="local",
+                    num_cpus=cpus,
+                    resources=resources or None,
+                    _system_config=system or None,
+                    **common,
+                )
+                _stop_monitors(ray, log_monitor=True)
                 self.embedded = EmbeddedRay()
                 self.embedded.record()
-                log(f"started a local Ray instance with {self.workers} worker CPUs")
+                log(
+                    f"started a local Ray instance with {self.workers} worker CPUs in "
+                    f"{time.time() - began:.2f} s (from {log_stamp(began)})"
+                )
         except Exception as err:
             where = f"the Ray cluster at {address}" if address else "a local Ray instance"
             raise ExecutionError(f"cannot start or join {where}: {err}") from err
@@ -360,6 +422,8 @@ class RayExecutor:
 
     def _shutdown(self, ray: Any) -> None:
         """Stop the Ray instance this executor started, and forget its record."""
+        if self.embedded is not None:
+            _stop_monitors(ray, log_monitor=False)
         ray.shutdown()
         if self.embedded is not None:
             self.embedded.forget()
@@ -399,7 +463,7 @@ class _Scheduler:
         if warm is not None:
             slot.actor, slot.ready_ref = warm
             slot.ready = False
-            slot.started = time.monotonic()
+            slot.started = self.executor._warm_started
             return
         actor_cls = _actor_class(self.ray)
         config, resources = self.config, None
@@ -522,7 +586,8 @@ class _Scheduler:
         if not self.ever_ready and self.executor.embedded is not None:
             self.executor.embedded.record()  # the runtime-env agent has started workers by now
         self.ever_ready = True
-        self.log(f"worker {slot.number} ready ({where})")
+        took = time.monotonic() - slot.started
+        self.log(f"worker {slot.number} ready ({where}) {took:.2f} s after it was started")
 
     def _on_streamed(self, slot: _Slot) -> None:
         """The next result of a slot's unit is in (or the unit is over, or its worker died)."""

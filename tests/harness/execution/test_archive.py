@@ -189,3 +189,22 @@ def test_resume_removes_temporaries_and_traces_the_journal_does_not_vouch_for(
     assert [json.loads(line)["index"] for line in lines] == [0, 1]
     run.persist(result(TASKS[2]))  # appended on a line of its own, not onto the cut one
     assert set(run.archived(TASKS)) == {0, 1, 2}
+
+
+def test_run_log_lines_are_stamped_in_utc_to_the_millisecond(run: RunDir) -> None:
+    import re
+    import time
+    from datetime import UTC, datetime
+
+    before = time.time()
+    run.log("first")
+    run.log("second")
+    lines = (run.path / RunDir.LOG).read_text().splitlines()
+    stamps = []
+    for line, message in zip(lines, ("first", "second"), strict=True):
+        found = re.fullmatch(r"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z) (.*)", line)
+        assert found is not None, line
+        assert found.group(2) == message
+        stamps.append(datetime.strptime(found.group(1), "%Y-%m-%dT%H:%M:%S.%fZ"))
+    at = [s.replace(tzinfo=UTC).timestamp() for s in stamps]
+    assert before - 0.001 <= at[0] <= at[1] <= time.time()

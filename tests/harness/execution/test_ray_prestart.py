@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import re
+import time
+from pathlib import Path
+
 import pytest
 
 from harness.execution import InProcessExecutor, RayExecutor, RolloutTask, cut_units
@@ -36,5 +40,60 @@ def test_warm_workers_run_the_campaign_and_ray_is_down_after_close() -> None:
         executor.close()
     assert out.digests() == reference
     assert any("started a local Ray instance" in line for line in out.lines)
+    # run.log says how long Ray took to start, from when, and how long each worker took
+    started = r"started a local Ray instance with 2 worker CPUs in [\d.]+ s \(from [\d\-T:.]+Z\)"
+    assert sum(bool(re.fullmatch(started, line)) for line in out.lines) == 1
+    ready = [line for line in out.lines if " ready (" in line]
+    assert all(re.search(r"\) [\d.]+ s after it was started$", line) for line in ready)
     assert 1 <= sum(" ready (" in line for line in out.lines) <= 2  # warm workers only
     assert not ray.is_initialized()
+
+
+def _processes() -> list[str]:
+    """The command lines of this process's descendants."""
+    import os
+
+    from harness.execution._ray_cleanup import _descendants
+
+    found = []
+    for pid in _descendants(os.getpid()):
+        try:
+            found.append(Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode())
+        except OSError:
+            continue  # gone meanwhile
+    return found
+
+
+def test_a_prestart_for_a_config_preloads_its_modules_in_the_workers_and_runs_no_monitor() -> None:
+    import ray
+
+    from harness.execution._ray import preload_modules
+
+    config = worker_config()
+    names = list(preload_modules(config))
+    assert names == ["harness.execution._rollout", "backends.pybullet"]  # a callable policy
+
+    @ray.remote(num_cpus=0)
+    def loaded(wanted: list[str]) -> list[str]:
+        import sys
+
+        return [name for name in wanted if name in sys.modules]
+
+    executor = RayExecutor(workers=1)
+    try:
+        executor.prestart(config)
+        executor.warm_up(config)
+        assert executor.check_policy(config) is None
+        # a worker the raylet started imported them before it was given anything to run
+        assert ray.get(loaded.remote(names), timeout=120) == names
+        running = _processes()
+        assert any("raylet" in line for line in running)
+        assert not [line for line in running if "monitor.py" in line]  # autoscaler, log monitor
+    finally:
+        executor.close()
+    assert not ray.is_initialized()
+    for _ in range(50):  # the raylet's workers are reaped a moment after it exits
+        if not _processes():
+            break
+        time.sleep(0.1)
+    assert _processes() == []

@@ -107,8 +107,6 @@ class Stages:
 
 def floor_per_robot_step(runner: Any, repeats: int = 400) -> float:
     """CPU seconds of the physical work of one robot-step, for the runner's batch of K robots."""
-    import torch
-
     env, policy = runner._env, runner._policy
     world, k = env._world, env.num_envs
     from backends.turtlebot3._robot import FRONT_ANGLES
@@ -125,12 +123,11 @@ def floor_per_robot_step(runner: Any, repeats: int = 400) -> float:
         buf[..., 0] = xy[:, :1] + r * np.cos(theta)
         buf[..., 1] = xy[:, 1:2] + r * np.sin(theta)
     frm, to = starts.reshape(-1, 3), ends.reshape(-1, 3)
-    layers = list(policy._greedy._layers) if policy._greedy else None
-    if layers is None:
+    greedy = policy._greedy
+    if greedy is None:
         raise SystemExit("the floor needs the greedy SB3 fast path (a deterministic PPO policy)")
     obs = np.abs(rng.normal(1.0, 0.5, (k, 26))).astype(np.float32)
     v, w, dt = 0.15, np.full(k, 0.75), 0.2
-    linear = torch.nn.functional.linear
 
     def one_step() -> None:
         world._pb.rayTestBatch(frm, to, numThreads=1, physicsClientId=world._ray_client)
@@ -138,11 +135,7 @@ def floor_per_robot_step(runner: Any, repeats: int = 400) -> float:
         pose[:, 0] += v / w * (np.sin(yaw) - np.sin(pose[:, 2]))
         pose[:, 1] -= v / w * (np.cos(yaw) - np.cos(pose[:, 2]))
         pose[:, 2] = np.arctan2(np.sin(yaw), np.cos(yaw))
-        with torch.inference_mode():
-            x = torch.from_numpy(obs)
-            for layer in layers:
-                x = linear(x, layer[0], layer[1]) if isinstance(layer, tuple) else layer(x)
-            x.numpy().argmax(axis=1)
+        greedy.logits(obs).argmax(axis=1)  # the runner's fastest forward: numpy, float32
 
     for _ in range(20):
         one_step()

@@ -316,15 +316,79 @@ def _inference_only(path: Path) -> dict[str, Any] | None:
     return {"policy_kwargs": {**policy_kwargs, "optimizer_class": _NoOptimizer}}
 
 
+#: float32 unit roundoff
+_U32 = 2.0**-24
+
+#: Assumed worst error of a float32 tanh, in units of 2^-23 (torch calls MKL's vmsTanh in its
+#: high-accuracy mode, about 1 ulp; numpy's SIMD tanh is tested to a few ulps): a wide margin.
+_TANH_ULPS = 64
+
+#: Below this, no float32 value of the forward overflows (float32's largest is 3.4e38).
+_LARGEST_VALUE = 1e30
+
+#: The exact path compares its float32 gap with its float32 margin, both rounded (2^-23).
+_MARGIN_SLACK = 1.0 + 2.0**-20
+
+#: A float32 difference is within 2^-24 of the exact one, relative.
+_GAP_ROUNDING = 1.0 - 2.0**-22
+
+
+#: One step of an MLP forward in numpy: a linear layer (weight as (inputs, outputs), bias) or
+#: an activation by name ("tanh", "relu").
+_Step = tuple[np.ndarray, np.ndarray] | str
+
+
+def _forward_error(steps: Sequence[_Step]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Affine bounds in ``s`` (a row's largest input magnitude) of a float32 MLP forward:
+    ``(slope, offset)`` of the error of any float32 evaluation of the logits against exact
+    arithmetic, and of the largest magnitude of any value on the way.
+
+    Per linear layer (weight rows w_i, n inputs, bias b): a float32 dot product with its bias,
+    summed in any order (BLAS's, with or without FMA), is within gamma_{n+1} = (n+1)u/(1-(n+1)u)
+    of sum |w_ij x_j| + |b_i| (Higham, *Accuracy and Stability of Numerical Algorithms*, 3.1),
+    u = 2^-24, plus (n+1) 2^-126 if denormals are flushed; an input error e grows to
+    max_i sum_j |w_ij| e. tanh and ReLU are 1-Lipschitz; tanh adds its own rounding.
+    """
+    mag, err, peak = (1.0, 0.0), (0.0, 0.0), (1.0, 0.0)  # (slope, offset) pairs in s
+    for step in steps:
+        if isinstance(step, tuple):
+            weight, bias = step
+            n = weight.shape[0] + 1
+            rows = float(np.abs(weight.astype(np.float64)).sum(axis=0).max())
+            b = float(np.abs(bias.astype(np.float64)).max())
+            gamma = n * _U32 / (1.0 - n * _U32)
+            seen = (mag[0] + err[0], mag[1] + err[1])  # the computed input's magnitude
+            err = (
+                rows * err[0] + gamma * rows * seen[0],
+                rows * err[1] + gamma * (rows * seen[1] + b) + n * 2.0**-126,
+            )
+            mag = (rows * mag[0], rows * mag[1] + b)
+        elif step == "tanh":
+            err = (err[0], err[1] + _TANH_ULPS * 2.0**-23)
+            mag = (0.0, 1.0)
+        peak = (peak[0] + mag[0] + err[0], peak[1] + mag[1] + err[1])
+    grow = 1.0 + 1e-9  # the float64 rounding of these sums
+    return (err[0] * grow, err[1] * grow), (peak[0] * grow, peak[1] * grow)
+
+
 class _GreedyCategorical:
     """The mode of a discrete actor-critic policy (an MLP on flat observations), computed
     with the policy's own layers and none of SB3's distribution objects.
 
     Bit-identical to ``policy.get_distribution(obs).mode()``, which is the argmax of
-    ``softmax(logits - logsumexp(logits))``: each linear layer is the same ``F.linear`` call
-    on the same float32 weights, and the argmax is taken on the logits only when every row's
-    two best logits are far apart (the rounding of softmax cannot reorder them); a row
-    closer than that sends the whole batch through the exact softmax.
+    ``softmax(logits - logsumexp(logits))``. The exact path (:meth:`exact`) makes each linear
+    layer the same ``F.linear`` call on the same float32 weights, and takes the argmax on the
+    logits only when every row's two best logits are far apart (the rounding of softmax cannot
+    reorder them); a row closer than that sends the whole batch through the exact softmax.
+
+    Both paths use copies of the weights taken when the checkpoint was loaded (a policy under
+    test does not change). :meth:`predict` first computes the logits with numpy in float32
+    (torch's per-op overhead is most of an MLP forward on a few rows) and answers from
+    them when a bound proves the exact path would answer the same; else it runs the exact path.
+    The bound: each of torch's and numpy's float32 logits is within ``error_bound(s)`` of the
+    logits in exact arithmetic, for a row whose largest input magnitude is ``s`` (see
+    :func:`_forward_error`); so when numpy's two best logits are more than twice that apart,
+    plus the exact path's own margin, both paths take the same argmax.
     """
 
     #: A logit gap this large (relative to the logits' size) survives softmax's rounding
@@ -334,6 +398,33 @@ class _GreedyCategorical:
     def __init__(self, layers: Sequence[Any], n: int) -> None:
         self._layers = tuple(layers)
         self.n = n
+        steps: list[_Step] = []
+        for layer in self._layers:
+            if isinstance(layer, tuple):
+                weight = np.ascontiguousarray(layer[0].numpy().T, dtype=np.float32)
+                steps.append((weight, layer[1].numpy().astype(np.float32, copy=True)))
+            else:
+                steps.append(type(layer.__self__).__name__.lower())  # Tanh or ReLU
+        self._steps = tuple(steps)
+        self._error, self._peak = _forward_error(steps)
+
+    def error_bound(self, s: float) -> float:
+        """A bound on |float32 logit - exact logit|, for torch's and numpy's forward alike, on
+        inputs of magnitude at most ``s``."""
+        return self._error[0] * s + self._error[1]
+
+    def logits(self, obs: np.ndarray) -> np.ndarray:
+        """The logits of a float32 batch, by numpy in float32 (the fast forward)."""
+        x = obs
+        for step in self._steps:
+            if isinstance(step, tuple):
+                x = np.dot(x, step[0])
+                x += step[1]
+            elif step == "tanh":
+                np.tanh(x, out=x)
+            else:
+                np.maximum(x, 0.0, out=x)
+        return x
 
     @classmethod
     def of(cls, model: Any) -> _GreedyCategorical | None:
@@ -360,8 +451,9 @@ class _GreedyCategorical:
             return None
         layers: list[Any] = []
         for module in (*policy.mlp_extractor.policy_net, policy.action_net):
-            if isinstance(module, torch.nn.Linear):
-                layers.append((module.weight.detach(), module.bias))
+            if isinstance(module, torch.nn.Linear) and module.bias is not None:
+                # copies: the weights as loaded, which the error bound is computed from
+                layers.append((module.weight.detach().clone(), module.bias.detach().clone()))
             elif type(module) in (torch.nn.Tanh, torch.nn.ReLU):
                 layers.append(module.forward)
             else:
@@ -370,7 +462,27 @@ class _GreedyCategorical:
         return cls(layers, n) if n >= 2 else None
 
     def predict(self, torch: Any, obs: np.ndarray) -> np.ndarray:
-        """Greedy actions (int64) for a float batch ``(K, obs_size)``."""
+        """Greedy actions (int64) for a float batch ``(K, obs_size)``: what :meth:`exact`
+        answers, from numpy's logits when the bound allows."""
+        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        largest = float(np.abs(obs).max())  # NaN for a NaN input: the comparisons below fail
+        peak = self._peak[0] * largest + self._peak[1]
+        if not peak <= _LARGEST_VALUE or torch.get_float32_matmul_precision() != "highest":
+            return self.exact(torch, obs)  # (not "highest": matmuls may round to bfloat16)
+        logits = self.logits(obs)
+        err = self.error_bound(largest)
+        margin = self.MARGIN * max(1.0, float(np.abs(logits).max()) + err)
+        ranked = np.sort(logits, axis=1)
+        gap = float((ranked[:, -1] - ranked[:, -2]).min())  # float32: within 2^-24 relative
+        # numpy's logits and the exact path's are each within err of the exact logits: a gap
+        # wider than 2 err and the exact path's margin gives both the same argmax
+        if gap * _GAP_ROUNDING > 2.0 * err + _MARGIN_SLACK * margin:
+            greedy: np.ndarray = logits.argmax(axis=1)
+            return greedy
+        return self.exact(torch, obs)
+
+    def exact(self, torch: Any, obs: np.ndarray) -> np.ndarray:
+        """Greedy actions (int64) by torch, bit-identical to SB3's ``mode()``."""
         linear = torch.nn.functional.linear
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))

@@ -317,17 +317,93 @@ def test_greedy_fast_path_answers_exactly_what_sb3_does(which, untrained, observ
         np.testing.assert_array_equal(policy.predict(rows), _sb3_mode(policy, rows))
 
 
-def test_greedy_fast_path_sends_near_ties_through_the_exact_softmax(untrained, observations):
+def test_greedy_fast_path_sends_near_ties_through_the_exact_softmax(
+    untrained, observations, monkeypatch
+):
     import torch
+
+    from harness.policy import _GreedyCategorical
 
     policy = SB3Policy(untrained["PPO"], deterministic=True)
     net = policy._model.policy.action_net
     with torch.no_grad():  # actions 1 and 3 score exactly alike, above the others
         net.weight.zero_()
         net.bias.copy_(torch.tensor([0.0, 2.0, 1.0, 2.0, -1.0]))
+    policy._greedy = _GreedyCategorical.of(policy._model)  # it copies the weights it is built on
+    exact = []
+    monkeypatch.setattr(
+        policy._greedy, "exact", lambda *a: exact.append(1) or _sb3_mode(policy, a[1])
+    )
     obs = _many(observations, 50)
     np.testing.assert_array_equal(policy.predict(obs), np.full(50, 1))
     np.testing.assert_array_equal(policy.predict(obs), _sb3_mode(policy, obs))
+    assert len(exact) == 2  # numpy's logits tie: the bound sends both batches to torch
+
+
+@pytest.fixture(scope="module")
+def relu_ppo(env, tmp_path_factory) -> Path:
+    import stable_baselines3 as sb3
+    import torch
+
+    model = sb3.PPO(
+        "MlpPolicy", env, seed=4, device="cpu", policy_kwargs={"activation_fn": torch.nn.ReLU}
+    )
+    path = tmp_path_factory.mktemp("relu") / "ppo_relu.zip"
+    model.save(str(path))
+    return path
+
+
+def _torch_logits(greedy, obs: np.ndarray) -> np.ndarray:
+    import torch
+
+    with torch.inference_mode():
+        x = torch.from_numpy(obs)
+        for layer in greedy._layers:
+            x = torch.nn.functional.linear(x, *layer) if isinstance(layer, tuple) else layer(x)
+        return x.numpy()
+
+
+@pytest.mark.parametrize("which", ["pre", "post", "PPO", "relu"])
+def test_numpy_logits_stay_within_the_error_bound_of_torchs(
+    which, untrained, relu_ppo, observations
+):
+    """Each forward is within error_bound(s) of exact arithmetic, so within twice of the other."""
+    path = relu_ppo if which == "relu" else SHIPPED.get(which) or untrained[which]
+    greedy = SB3Policy(path, deterministic=True)._greedy
+    assert greedy is not None
+    rng = np.random.default_rng(8)
+    obs = np.concatenate([_many(observations, 2000), rng.normal(0, 30, (500, 26))]).astype(
+        np.float32
+    )
+    gap = np.abs(greedy.logits(obs).astype(np.float64) - _torch_logits(greedy, obs)).max(axis=1)
+    bound = np.array([greedy.error_bound(float(s)) for s in np.abs(obs).max(axis=1)])
+    assert (gap <= 2 * bound).all()
+    assert 0 < bound[:2000].max() < 1e-2  # on real observations: narrow enough to be used
+
+
+@pytest.mark.parametrize("which", ["pre", "post", "PPO", "relu"])
+def test_fast_path_answers_what_the_exact_path_does(
+    which, untrained, relu_ppo, observations, monkeypatch
+):
+    import torch
+
+    path = relu_ppo if which == "relu" else SHIPPED.get(which) or untrained[which]
+    greedy = SB3Policy(path, deterministic=True)._greedy
+    assert greedy is not None
+    exact = greedy.exact
+    fell_back = []
+    monkeypatch.setattr(greedy, "exact", lambda *a: fell_back.append(1) or exact(*a))
+    rng = np.random.default_rng(9)
+    rows = _many(observations, 4000)
+    batches = [rows[i : i + 10] for i in range(0, len(rows), 10)]
+    for batch in batches:
+        np.testing.assert_array_equal(greedy.predict(torch, batch), exact(torch, batch))
+    if which in ("pre", "post"):  # trained: most batches are far from a tie
+        assert len(fell_back) < len(batches) / 4
+    bad = rows[:10].copy()
+    bad[3, 5] = np.nan
+    for odd in (bad, rows[:10] * np.float32(1e35), rng.normal(size=(1, 26)).astype(np.float32)):
+        np.testing.assert_array_equal(greedy.predict(torch, odd), exact(torch, odd))
 
 
 def test_loading_for_prediction_builds_no_training_optimizer(untrained):

@@ -7,7 +7,9 @@ each world with its robot, so that all K lidars are cast in one ``rayTestBatch``
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
+import operator
 import os
 import sys
 import weakref
@@ -39,6 +41,9 @@ _PRUNE_SLACK = 1e-3
 #: Rays per rayTestBatch call, below PyBullet's 16384 limit (a ray is lost at the limit).
 _RAY_CHUNK = 16000
 
+#: A rayTestBatch hit's fraction along the ray (1.0 for a miss).
+_HIT_FRACTION = operator.itemgetter(2)
+
 
 def _max_surface_speed(layout: Layout) -> float:
     """Fastest any obstacle surface point moves (m/s): the rotating group's outer edge."""
@@ -49,7 +54,12 @@ def _max_surface_speed(layout: Layout) -> float:
 
 
 def _mesh(shapes: Sequence[Shape]) -> tuple[list[list[float]], list[int]]:
-    """Closed triangle meshes (vertices, indices) of boxes and faceted cylinders."""
+    """Triangle meshes (vertices, indices) of the side walls of boxes and faceted cylinders.
+
+    No top or bottom caps: a lidar ray is horizontal, and Bullet never reports a hit on a
+    triangle in a plane parallel to the ray (both ends on one side, or in the plane), so caps
+    would only lengthen every ray's walk through the mesh's tree.
+    """
     verts: list[list[float]] = []
     tris: list[int] = []
     for s in shapes:
@@ -72,9 +82,6 @@ def _mesh(shapes: Sequence[Shape]) -> tuple[list[list[float]], list[int]]:
             j = (i + 1) % n
             lo_i, hi_i, lo_j, hi_j = base + 2 * i, base + 2 * i + 1, base + 2 * j, base + 2 * j + 1
             tris += [lo_i, lo_j, hi_j, lo_i, hi_j, hi_i]
-        for i in range(1, n - 1):  # caps as fans
-            tris += [base, base + 2 * (i + 1), base + 2 * i]
-            tris += [base + 1, base + 2 * i + 1, base + 2 * (i + 1) + 1]
     return verts, tris
 
 
@@ -133,6 +140,9 @@ class PhysicsWorlds:
     client has them as triangle meshes and nothing else, for ``rayTestBatch``. Bullet casts
     rays against meshes about four times faster than against primitives, and a ray batch is
     tested against every body of its client whatever the collision filter, hence the split.
+    Each static shape is a mesh body of its own: a ray walks the tree of only the bodies whose
+    box it crosses. A ray's hit fraction does not depend on that split (the same triangles, at
+    the same body origin, give the same per-triangle fractions, and the nearest is kept).
     """
 
     def __init__(self, layout: Layout, num_worlds: int = 1, spec: RobotSpec = BURGER) -> None:
@@ -153,6 +163,7 @@ class PhysicsWorlds:
         self._obstacle_speed = _max_surface_speed(layout)
         self._radii = np.array([spec.range_min, spec.range_max]).reshape(2, 1, 1)
         self.offsets = np.array([[k * WORLD_SPACING, 0.0] for k in range(num_worlds)])
+        self._origins = [(float(ox), float(oy)) for ox, oy in self.offsets]
         robot_shape = pb.createCollisionShape(
             pb.GEOM_CYLINDER,
             radius=spec.body_radius,
@@ -163,9 +174,16 @@ class PhysicsWorlds:
         self._rotors: list[tuple[int, int]] = []  # (primitive body, ray mesh body)
         self._robots: list[int] = []
         for ox, oy in self.offsets:
-            self._static.append(self._obstacle_pair(layout.static, ox, oy)[0])
+            self._static.append(self._primitive_body(layout.static, ox, oy))
+            for shape in layout.static:
+                self._ray_body((shape,), ox, oy)
             if layout.rotating:
-                self._rotors.append(self._obstacle_pair(layout.rotating, ox, oy))
+                self._rotors.append(
+                    (
+                        self._primitive_body(layout.rotating, ox, oy),
+                        self._ray_body(layout.rotating, ox, oy),
+                    )
+                )
             self._robots.append(
                 pb.createMultiBody(
                     0,
@@ -174,17 +192,28 @@ class PhysicsWorlds:
                     physicsClientId=self._client,
                 )
             )
+        #: per world, the bodies its robot's clearance is measured to
+        self._obstacles: list[tuple[int, ...]] = [
+            (static, rotor[0]) if self._rotors else (static,)
+            for static, rotor in itertools.zip_longest(self._static, self._rotors)
+        ]
+        self._z = self._robot_z
 
     @property
     def _robot_z(self) -> float:
         return 0.5 * self.spec.body_height + 0.01
 
-    def _obstacle_pair(self, shapes: Sequence[Shape], ox: float, oy: float) -> tuple[int, int]:
-        """The primitive body (geometry client) and the mesh body (ray client) of ``shapes``."""
-        pb = self._pb
-        prim = pb.createMultiBody(
-            0, self._compound(shapes), basePosition=[ox, oy, 0], physicsClientId=self._client
+    def _primitive_body(self, shapes: Sequence[Shape], ox: float, oy: float) -> int:
+        """``shapes`` as one body of exact primitives in the geometry client."""
+        return int(
+            self._pb.createMultiBody(
+                0, self._compound(shapes), basePosition=[ox, oy, 0], physicsClientId=self._client
+            )
         )
+
+    def _ray_body(self, shapes: Sequence[Shape], ox: float, oy: float) -> int:
+        """``shapes`` as one mesh body in the ray client."""
+        pb = self._pb
         verts, tris = _mesh(shapes)
         mesh_shape = pb.createCollisionShape(
             pb.GEOM_MESH,
@@ -193,10 +222,11 @@ class PhysicsWorlds:
             flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
             physicsClientId=self._ray_client,
         )
-        mesh = pb.createMultiBody(
-            0, mesh_shape, basePosition=[ox, oy, 0], physicsClientId=self._ray_client
+        return int(
+            pb.createMultiBody(
+                0, mesh_shape, basePosition=[ox, oy, 0], physicsClientId=self._ray_client
+            )
         )
-        return int(prim), int(mesh)
 
     def _compound(self, shapes: Sequence[Shape]) -> int:
         pb, n = self._pb, len(shapes)
@@ -228,12 +258,12 @@ class PhysicsWorlds:
     def place(self, k: int, pose: Pose, t: float) -> None:
         """Put robot k at ``pose`` and the rotating obstacles of world k at time ``t``."""
         pb = self._pb
-        ox, oy = self.offsets[k]
+        ox, oy = self._origins[k]
         half = 0.5 * pose.yaw
         self._placed[k] = (pose.x, pose.y, t)
         pb.resetBasePositionAndOrientation(
             self._robots[k],
-            [ox + pose.x, oy + pose.y, self._robot_z],
+            [ox + pose.x, oy + pose.y, self._z],
             [0.0, 0.0, math.sin(half), math.cos(half)],
             physicsClientId=self._client,
         )
@@ -269,7 +299,7 @@ class PhysicsWorlds:
         n, m = len(worlds), angles.size
         if n == 0:
             return np.empty((0, m))
-        xy = np.array(poses)
+        xy = np.fromiter(itertools.chain.from_iterable(poses), np.float64, 3 * n).reshape(n, 3)
         xy[:, :2] += self.offsets[list(worlds)]
         theta = xy[:, 2:3] + angles
         ends = self._ray_buffer(n, m)  # (2, n, m, 3): starts, ends; z preset
@@ -277,7 +307,7 @@ class PhysicsWorlds:
         ends[..., 0] = xy[:, :1] + radii * np.cos(theta)
         ends[..., 1] = xy[:, 1:2] + radii * np.sin(theta)
         frm, to = ends[0].reshape(-1, 3), ends[1].reshape(-1, 3)
-        frac: list[float] = []
+        fractions: list[npt.NDArray[np.float64]] = []
         for lo in range(0, n * m, _RAY_CHUNK):
             try:
                 hits = self._pb.rayTestBatch(
@@ -288,9 +318,10 @@ class PhysicsWorlds:
                 )
             except self._pb.error as err:
                 raise BackendError(f"PyBullet rayTestBatch failed for {n * m} rays: {err}") from err
-            frac += [h[2] for h in hits]  # a miss has hit fraction 1.0
+            fractions.append(np.fromiter(map(_HIT_FRACTION, hits), np.float64, len(hits)))
+        frac = fractions[0] if len(fractions) == 1 else np.concatenate(fractions)
         span = spec.range_max - spec.range_min
-        return (spec.range_min + span * np.array(frac)).reshape(n, m)
+        return (spec.range_min + span * frac).reshape(n, m)
 
     def clearance(self, k: int) -> float:
         """Distance (m) from robot k's body surface to the nearest obstacle, <= 0 in contact.
@@ -317,14 +348,14 @@ class PhysicsWorlds:
         return value
 
     def _nearest(self, k: int, radius: float) -> float | None:
-        pb, cid = self._pb, self._client
+        pb, cid, robot = self._pb, self._client, self._robots[k]
         best: float | None = None
-        bodies = [self._static[k], self._rotors[k][0]] if self._rotors else [self._static[k]]
-        for body in bodies:
-            pts: Any = pb.getClosestPoints(self._robots[k], body, radius, physicsClientId=cid)
-            for p in pts:
-                if best is None or p[8] < best:
-                    best = float(p[8])
+        for body in self._obstacles[k]:
+            pts: Any = pb.getClosestPoints(robot, body, radius, physicsClientId=cid)
+            if pts:
+                nearest = min(p[8] for p in pts)
+                if best is None or nearest < best:
+                    best = float(nearest)
         return best
 
     def close(self) -> None:

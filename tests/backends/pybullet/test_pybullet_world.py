@@ -92,3 +92,75 @@ def test_pruned_clearance_equals_a_full_query(name: str) -> None:
             assert worlds.clearance(0) == (3.395 if full is None else full)
     finally:
         worlds.close()
+
+
+def _closed_mesh_ranges(worlds: PhysicsWorlds, k: int, poses: list[Pose], t: float) -> np.ndarray:
+    """The lidar of world k against the whole layout as ONE closed mesh (caps included, the
+    rotating group turned to time t) in a client of its own: what the split, capless ray
+    bodies must answer bit for bit."""
+    from backends.pybullet._world import WALL_HEIGHT
+
+    pb = worlds._pb
+    client = pb.connect(pb.DIRECT)
+    try:
+        layout, (ox, oy) = worlds.layout, worlds._origins[k]
+        angle = layout.rotation_angle(t)
+        groups = [(layout.static, 0.0), (layout.rotating, angle)] if layout.rotating else []
+        for shapes, turn in groups or [(layout.static, 0.0)]:
+            verts, tris = _closed(shapes, WALL_HEIGHT)
+            shape = pb.createCollisionShape(
+                pb.GEOM_MESH,
+                vertices=verts,
+                indices=tris,
+                flags=pb.GEOM_FORCE_CONCAVE_TRIMESH,
+                physicsClientId=client,
+            )
+            body = pb.createMultiBody(0, shape, basePosition=[ox, oy, 0], physicsClientId=client)
+            if turn:  # turned as PhysicsWorlds.place turns it
+                quat = [0.0, 0.0, math.sin(0.5 * turn), math.cos(0.5 * turn)]
+                pb.resetBasePositionAndOrientation(
+                    body, [ox, oy, 0.0], quat, physicsClientId=client
+                )
+        own = worlds._ray_client
+        worlds._ray_client = client
+        try:
+            return worlds.scan([k] * len(poses), poses, FRONT_ANGLES)
+        finally:
+            worlds._ray_client = own
+    finally:
+        pb.disconnect(physicsClientId=client)
+
+
+def _closed(shapes, height: float) -> tuple[list[list[float]], list[int]]:
+    from backends.pybullet._physics import _mesh
+
+    verts, tris = _mesh(shapes)
+    base = 0
+    for s in shapes:  # the ring of each shape, then its caps as fans
+        n = 4 if hasattr(s, "half_x") else 64
+        for i in range(1, n - 1):
+            tris += [base, base + 2 * (i + 1), base + 2 * i]
+            tris += [base + 1, base + 2 * i + 1, base + 2 * (i + 1) + 1]
+        base += 2 * n
+    assert len(verts) == base
+    assert verts[1][2] == height
+    return verts, tris
+
+
+@pytest.mark.pybullet
+@pytest.mark.parametrize("name", ["stage2", "moving", "dense"])
+def test_split_capless_ray_bodies_answer_what_one_closed_mesh_does(name: str) -> None:
+    worlds = PhysicsWorlds(LAYOUTS[name], 3)
+    rng = np.random.default_rng(11)
+    try:
+        for k, t in ((0, 0.0), (2, 13.7)):
+            worlds.place(k, Pose(0.0, 0.0, 0.0), t)  # turns world k's rotating group to t
+            xy = rng.uniform(-2.4, 2.4, size=(300, 2))  # some inside obstacles, some touching
+            poses = [
+                Pose(x, y, yaw) for (x, y), yaw in zip(xy, rng.uniform(-4, 4, 300), strict=True)
+            ]
+            split = worlds.scan([k] * len(poses), poses, FRONT_ANGLES)
+            np.testing.assert_array_equal(split, _closed_mesh_ranges(worlds, k, poses, t))
+            assert (split < 3.5).mean() > 0.5  # most rays hit something
+    finally:
+        worlds.close()

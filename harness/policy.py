@@ -23,7 +23,7 @@ import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -125,6 +125,9 @@ class ActionSpec:
             flat = actions.reshape(k, -1)
             if flat.shape[1] != 1 or not np.issubdtype(flat.dtype, np.number):
                 return np.zeros(k, dtype=bool)
+            if flat.dtype.kind in "iu":  # integers: only the range to test
+                in_range: np.ndarray = (flat[:, 0] >= 0) & (flat[:, 0] < self.n)
+                return in_range
             ints = flat[:, 0].astype(np.float64)
             ok: np.ndarray = np.isfinite(ints) & (ints == np.round(ints))
             return ok & (ints >= 0) & (ints < self.n)
@@ -140,6 +143,8 @@ class ActionSpec:
         """Valid actions in the space's own form: ``(K,)`` int64 for a discrete space."""
         actions = np.asarray(actions)
         if self.kind == "discrete":
+            if actions.ndim == 1 and actions.dtype == np.int64:
+                return actions
             return actions.reshape(actions.shape[0] if actions.ndim else 1, -1)[:, 0].astype(
                 np.int64
             )
@@ -320,8 +325,8 @@ def _inference_only(path: Path) -> dict[str, Any] | None:
 _U32 = 2.0**-24
 
 #: Assumed worst error of a float32 tanh, in units of 2^-23 (torch calls MKL's vmsTanh in its
-#: high-accuracy mode, about 1 ulp; numpy's SIMD tanh is tested to a few ulps): a wide margin.
-_TANH_ULPS = 64
+#: high-accuracy mode, at most about 1 ulp; numpy's SIMD tanh is tested to a few): a margin.
+_TANH_ULPS = 16
 
 #: Below this, no float32 value of the forward overflows (float32's largest is 3.4e38).
 _LARGEST_VALUE = 1e30
@@ -338,37 +343,57 @@ _GAP_ROUNDING = 1.0 - 2.0**-22
 _Step = tuple[np.ndarray, np.ndarray] | str
 
 
-def _forward_error(steps: Sequence[_Step]) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Affine bounds in ``s`` (a row's largest input magnitude) of a float32 MLP forward:
-    ``(slope, offset)`` of the error of any float32 evaluation of the logits against exact
-    arithmetic, and of the largest magnitude of any value on the way.
+class _Bounds(NamedTuple):
+    """Bounds of a float32 MLP forward, each ``(slope, offset)``: affine in ``s``, the largest
+    input magnitude of a batch."""
 
-    Per linear layer (weight rows w_i, n inputs, bias b): a float32 dot product with its bias,
-    summed in any order (BLAS's, with or without FMA), is within gamma_{n+1} = (n+1)u/(1-(n+1)u)
-    of sum |w_ij x_j| + |b_i| (Higham, *Accuracy and Stability of Numerical Algorithms*, 3.1),
-    u = 2^-24, plus (n+1) 2^-126 if denormals are flushed; an input error e grows to
-    max_i sum_j |w_ij| e. tanh and ReLU are 1-Lipschitz; tanh adds its own rounding.
+    #: |float32 logit - exact logit|, for any float32 evaluation
+    error: tuple[float, float]
+    #: |float32 logit|
+    logit: tuple[float, float]
+    #: any float32 value on the way (no overflow below float32's largest)
+    peak: tuple[float, float]
+
+
+def _forward_error(steps: Sequence[_Step]) -> _Bounds:
+    """:class:`_Bounds` of a float32 MLP forward.
+
+    Per unit i of a linear layer (weights w_ij, n inputs, bias b_i): a float32 dot product with
+    its bias, summed in any order (BLAS's, with or without FMA), is within gamma_{n+1} =
+    (n+1)u/(1-(n+1)u) of sum_j |w_ij x_j| + |b_i| (Higham, *Accuracy and Stability of Numerical
+    Algorithms*, 3.1), u = 2^-24, plus (n+1) 2^-126 if denormals are flushed; errors e_j of the
+    inputs add sum_j |w_ij| e_j. tanh and ReLU are 1-Lipschitz; tanh adds its own rounding.
+    The bounds are carried per unit, each affine in ``s``, and the largest is returned.
     """
-    mag, err, peak = (1.0, 0.0), (0.0, 0.0), (1.0, 0.0)  # (slope, offset) pairs in s
+    width = None
+    mag = err = (np.zeros(0), np.zeros(0))  # per unit: (slope, offset) in s
+    peak = (1.0, 0.0)
     for step in steps:
         if isinstance(step, tuple):
-            weight, bias = step
-            n = weight.shape[0] + 1
-            rows = float(np.abs(weight.astype(np.float64)).sum(axis=0).max())
-            b = float(np.abs(bias.astype(np.float64)).max())
+            weight = np.abs(step[0].astype(np.float64)).T  # (outputs, inputs)
+            bias = np.abs(step[1].astype(np.float64))
+            if width is None:  # the inputs: |x_j| <= s, exact in float32 for both
+                width = weight.shape[1]
+                mag = (np.ones(width), np.zeros(width))
+                err = (np.zeros(width), np.zeros(width))
+            n = weight.shape[1] + 1
             gamma = n * _U32 / (1.0 - n * _U32)
-            seen = (mag[0] + err[0], mag[1] + err[1])  # the computed input's magnitude
+            seen = (mag[0] + err[0], mag[1] + err[1])  # the computed inputs' magnitudes
             err = (
-                rows * err[0] + gamma * rows * seen[0],
-                rows * err[1] + gamma * (rows * seen[1] + b) + n * 2.0**-126,
+                weight @ err[0] + gamma * (weight @ seen[0]),
+                weight @ err[1] + gamma * (weight @ seen[1] + bias) + n * 2.0**-126,
             )
-            mag = (rows * mag[0], rows * mag[1] + b)
+            mag = (weight @ mag[0], weight @ mag[1] + bias)
         elif step == "tanh":
             err = (err[0], err[1] + _TANH_ULPS * 2.0**-23)
-            mag = (0.0, 1.0)
-        peak = (peak[0] + mag[0] + err[0], peak[1] + mag[1] + err[1])
+            mag = (np.zeros_like(mag[0]), np.ones_like(mag[1]))
+        peak = (peak[0] + float((mag[0] + err[0]).max()), peak[1] + float((mag[1] + err[1]).max()))
     grow = 1.0 + 1e-9  # the float64 rounding of these sums
-    return (err[0] * grow, err[1] * grow), (peak[0] * grow, peak[1] * grow)
+    return _Bounds(
+        (float(err[0].max()) * grow, float(err[1].max()) * grow),
+        (float((mag[0] + err[0]).max()) * grow, float((mag[1] + err[1]).max()) * grow),
+        (peak[0] * grow, peak[1] * grow),
+    )
 
 
 class _GreedyCategorical:
@@ -406,12 +431,13 @@ class _GreedyCategorical:
             else:
                 steps.append(type(layer.__self__).__name__.lower())  # Tanh or ReLU
         self._steps = tuple(steps)
-        self._error, self._peak = _forward_error(steps)
+        self._bounds = _forward_error(steps)
 
     def error_bound(self, s: float) -> float:
         """A bound on |float32 logit - exact logit|, for torch's and numpy's forward alike, on
         inputs of magnitude at most ``s``."""
-        return self._error[0] * s + self._error[1]
+        slope, offset = self._bounds.error
+        return slope * s + offset
 
     def logits(self, obs: np.ndarray) -> np.ndarray:
         """The logits of a float32 batch, by numpy in float32 (the fast forward)."""
@@ -465,13 +491,15 @@ class _GreedyCategorical:
         """Greedy actions (int64) for a float batch ``(K, obs_size)``: what :meth:`exact`
         answers, from numpy's logits when the bound allows."""
         obs = np.ascontiguousarray(obs, dtype=np.float32)
-        largest = float(np.abs(obs).max())  # NaN for a NaN input: the comparisons below fail
-        peak = self._peak[0] * largest + self._peak[1]
-        if not peak <= _LARGEST_VALUE or torch.get_float32_matmul_precision() != "highest":
-            return self.exact(torch, obs)  # (not "highest": matmuls may round to bfloat16)
+        s = float(np.abs(obs).max())  # NaN for a NaN input: the comparisons below fail
+        bounds = self._bounds
+        if not bounds.peak[0] * s + bounds.peak[1] <= _LARGEST_VALUE or (
+            torch.get_float32_matmul_precision() != "highest"  # else matmuls may use bfloat16
+        ):
+            return self.exact(torch, obs)
         logits = self.logits(obs)
-        err = self.error_bound(largest)
-        margin = self.MARGIN * max(1.0, float(np.abs(logits).max()) + err)
+        err = self.error_bound(s)
+        margin = self.MARGIN * max(1.0, bounds.logit[0] * s + bounds.logit[1])
         ranked = np.sort(logits, axis=1)
         gap = float((ranked[:, -1] - ranked[:, -2]).min())  # float32: within 2^-24 relative
         # numpy's logits and the exact path's are each within err of the exact logits: a gap

@@ -118,6 +118,8 @@ class RobotEpisode:
         self.obs_out = obs_out
         self.spec = spec
         self.layout: Layout = get_layout(cfg.layout)
+        #: the (v, omega) each action executes (a pure function of the config and the robot)
+        self._commands = tuple(execute_command(cfg.lin_vel, w, spec) for w in ACTION_ANG_VELS)
         self.pose = Pose(*_START, 0.0)
         self.goal = (0.0, 0.0)
         self.steps = 0
@@ -221,15 +223,14 @@ class RobotEpisode:
         """Validate the action and integrate the pose over one control period."""
         if not self.started:
             raise BackendError("step() called before reset(); call reset() first")
-        if self.done:
+        if self.outcome is not Outcome.RUNNING:
             raise BackendError(
                 f"step() called after the episode ended ({self.outcome.value}); call reset()"
             )
         index = action_index(action)
-        ang_cmd = ACTION_ANG_VELS[index]
-        v, w = execute_command(self.cfg.lin_vel, ang_cmd, self.spec)
+        v, w = self._commands[index]
         new_pose = integrate_pose(self.pose, v, w, self.cfg.dt)
-        self._pending = (new_pose, index, ang_cmd, v, w)
+        self._pending = (new_pose, index, ACTION_ANG_VELS[index], v, w)
         return new_pose
 
     def commit(self, front_ranges: npt.NDArray[np.float64], clearance: float) -> StepResult:

@@ -122,19 +122,23 @@ class TurtleBot3NavVecEnv(TaskProperties):
         active = ~(self._terminated | self._truncated)
         idx: list[int] = np.flatnonzero(active).tolist()
         episodes, world = self._episodes, self._world
+        chosen = acts.tolist() if acts.dtype.kind in "iu" else list(acts)  # ints: Python ints
         poses = []
         for k in idx:
             ep = episodes[k]
-            pose = ep.propose(acts[k])
+            pose = ep.propose(chosen[k])
             world.place(k, pose, ep.pending_time)
             poses.append(pose)
         ranges = world.scan(idx, poses, FRONT_ANGLES)
         nearest: list[float] = ranges.min(axis=1).tolist()
+        totals = [
+            episodes[k].advance(ranges[row], world.clearance(k), nearest[row]).total
+            for row, k in enumerate(idx)
+        ]
         rewards = np.zeros(self.num_envs)
-        for row, k in enumerate(idx):
-            ep = episodes[k]
-            rewards[k] = ep.advance(ranges[row], world.clearance(k), nearest[row]).total
-            self._terminated[k], self._truncated[k] = ep.terminated, ep.truncated
+        rewards[idx] = totals
+        self._terminated[idx] = [episodes[k].terminated for k in idx]
+        self._truncated[idx] = [episodes[k].truncated for k in idx]
         return (
             self._batch_obs(),
             rewards,

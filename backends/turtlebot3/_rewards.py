@@ -150,12 +150,27 @@ def obstacle_reward(
     if near.size == 0:
         return 0.0
     # Few rays at most: plain floats are faster than numpy here.
+    weights = _ray_weights(angles)
     total_w = total = 0.0
     for i in near.tolist():
-        w = math.cos(angles[i]) ** 6 + 0.1
+        w = weights[i]
         total_w += w
         total += w * math.exp(-3.0 * min(max(float(ranges[i]) - 0.25, 0.01), 3.5))
     return -(1.0 + 4.0 * total / total_w)
+
+
+_WEIGHTS: dict[bytes, list[float]] = {}
+
+
+def _ray_weights(angles: npt.NDArray[np.float64]) -> list[float]:
+    """cos^6(angle) + 0.1 per ray, computed once per set of ray angles (the env's are fixed)."""
+    key = angles.tobytes()
+    found = _WEIGHTS.get(key)
+    if found is None:
+        if len(_WEIGHTS) >= 16:  # a bound, for callers with ever new angles
+            _WEIGHTS.clear()
+        found = _WEIGHTS[key] = [math.cos(a) ** 6 + 0.1 for a in angles.tolist()]
+    return found
 
 
 def compute_reward(

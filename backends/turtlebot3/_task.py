@@ -47,6 +47,8 @@ def action_index(action: object) -> int:
     >>> action_index(np.int64(2))
     2
     """
+    if type(action) is int and 0 <= action < len(ACTION_ANG_VELS):  # the common case, first
+        return action
     if isinstance(action, bool | np.bool_):
         raise PolicyError(
             f"action must be an integer in 0..{len(ACTION_ANG_VELS) - 1}, found {action!r}"

@@ -376,8 +376,9 @@ class RolloutRunner:
             ends = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
             outcomes = infos.get("outcome")
             metas = infos.get("trace_meta")
-            for k, s in enumerate(slots):
-                if not s.done and moved[k] and ends[k]:
+            for k in np.flatnonzero(moved & ends).tolist():
+                s = slots[k]
+                if not s.done:
                     s.done = True
                     s.outcome = None if outcomes is None else str(outcomes[k])
                     if metas is not None:

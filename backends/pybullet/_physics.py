@@ -198,6 +198,7 @@ class PhysicsWorlds:
             for static, rotor in itertools.zip_longest(self._static, self._rotors)
         ]
         self._z = self._robot_z
+        self._limit = spec.range_max - spec.body_radius  # the clearance's cap
 
     @property
     def _robot_z(self) -> float:
@@ -333,7 +334,7 @@ class PhysicsWorlds:
         is the one an unpruned query returns.
         """
         x, y, t = self._placed[k]
-        limit = self.spec.range_max - self.spec.body_radius
+        limit = self._limit
         last = self._last_clearance[k]
         radius = limit
         if last is not None:

@@ -56,6 +56,7 @@ class TurtleBot3NavVecEnv(TaskProperties):
         self._world = PhysicsWorlds(self._episodes[0].layout, num_envs)
         self._terminated = np.zeros(num_envs, dtype=bool)
         self._truncated = np.zeros(num_envs, dtype=bool)
+        self._labels: tuple[tuple[str, ...], tuple[tuple[float, float], ...]] | None = None
 
     def _seeds(self, seeds: int | Sequence[int | None] | None) -> list[int | None]:
         k = self.num_envs
@@ -137,27 +138,33 @@ class TurtleBot3NavVecEnv(TaskProperties):
         ]
         rewards = np.zeros(self.num_envs)
         rewards[idx] = totals
-        self._terminated[idx] = [episodes[k].terminated for k in idx]
-        self._truncated[idx] = [episodes[k].truncated for k in idx]
+        terminated = [episodes[k].terminated for k in idx]
+        truncated = [episodes[k].truncated for k in idx]
+        self._terminated[idx] = terminated
+        self._truncated[idx] = truncated
         return (
             self._batch_obs(),
             rewards,
             self._terminated.copy(),
             self._truncated.copy(),
-            self._infos(active),
+            self._infos(active, ended=any(terminated) or any(truncated)),
         )
 
     def _batch_obs(self) -> npt.NDArray[np.float32]:
         return self._obs.copy()
 
-    def _infos(self, active: npt.NDArray[np.bool_]) -> dict[str, Any]:
+    def _infos(self, active: npt.NDArray[np.bool_], *, ended: bool = True) -> dict[str, Any]:
+        """The step's info; outcomes and goals are read again only at a reset or when an
+        episode ended (a running robot's outcome is "running", its goal that of its reset)."""
         eps = self._episodes
+        if ended or self._labels is None:
+            self._labels = (tuple(ep.outcome.value for ep in eps), tuple(ep.goal for ep in eps))
         table = np.array([ep.last_values for ep in eps], dtype=np.float64)
         return {
             "signals": SignalTable(SIGNAL_NAMES, table),
-            "outcome": tuple(ep.outcome.value for ep in eps),
+            "outcome": self._labels[0],
             "active": active,
-            "goal": tuple(ep.goal for ep in eps),
+            "goal": self._labels[1],
         }
 
     def close(self) -> None:

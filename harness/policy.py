@@ -411,9 +411,10 @@ class _GreedyCategorical:
     (torch's per-op overhead is most of an MLP forward on a few rows) and answers from
     them when a bound proves the exact path would answer the same; else it runs the exact path.
     The bound: each of torch's and numpy's float32 logits is within ``error_bound(s)`` of the
-    logits in exact arithmetic, for a row whose largest input magnitude is ``s`` (see
-    :func:`_forward_error`); so when numpy's two best logits are more than twice that apart,
-    plus the exact path's own margin, both paths take the same argmax.
+    logits in exact arithmetic, for a batch whose largest input magnitude is ``s`` (see
+    :func:`_forward_error`); so when every row's two best logits by numpy are more than twice
+    that apart, plus the exact path's own margin, both paths take the same argmax (and the
+    exact path takes it on its logits, with no softmax).
     """
 
     #: A logit gap this large (relative to the logits' size) survives softmax's rounding

@@ -112,7 +112,7 @@ class BatchRecorder:
         row = len(self._rows)
         self._rows.append(matrix)
         refused: dict[int, str] = {}
-        finite: list[bool] = np.isfinite(matrix).all(axis=1).tolist()
+        finite = np.isfinite(matrix).all(axis=1)
         for k in wanted:
             if finite[k]:
                 self._taken[k].append(row)

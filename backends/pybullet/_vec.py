@@ -56,6 +56,7 @@ class TurtleBot3NavVecEnv(TaskProperties):
         self._world = PhysicsWorlds(self._episodes[0].layout, num_envs)
         self._terminated = np.zeros(num_envs, dtype=bool)
         self._truncated = np.zeros(num_envs, dtype=bool)
+        self._labels: tuple[tuple[str, ...], tuple[tuple[float, float], ...]] | None = None
 
     def _seeds(self, seeds: int | Sequence[int | None] | None) -> list[int | None]:
         k = self.num_envs
@@ -122,38 +123,48 @@ class TurtleBot3NavVecEnv(TaskProperties):
         active = ~(self._terminated | self._truncated)
         idx: list[int] = np.flatnonzero(active).tolist()
         episodes, world = self._episodes, self._world
+        chosen = acts.tolist() if acts.dtype.kind in "iu" else list(acts)  # ints: Python ints
         poses = []
         for k in idx:
             ep = episodes[k]
-            pose = ep.propose(acts[k])
+            pose = ep.propose(chosen[k])
             world.place(k, pose, ep.pending_time)
             poses.append(pose)
         ranges = world.scan(idx, poses, FRONT_ANGLES)
         nearest: list[float] = ranges.min(axis=1).tolist()
+        totals = [
+            episodes[k].advance(ranges[row], world.clearance(k), nearest[row]).total
+            for row, k in enumerate(idx)
+        ]
         rewards = np.zeros(self.num_envs)
-        for row, k in enumerate(idx):
-            ep = episodes[k]
-            rewards[k] = ep.advance(ranges[row], world.clearance(k), nearest[row]).total
-            self._terminated[k], self._truncated[k] = ep.terminated, ep.truncated
+        rewards[idx] = totals
+        terminated = [episodes[k].terminated for k in idx]
+        truncated = [episodes[k].truncated for k in idx]
+        self._terminated[idx] = terminated
+        self._truncated[idx] = truncated
         return (
             self._batch_obs(),
             rewards,
             self._terminated.copy(),
             self._truncated.copy(),
-            self._infos(active),
+            self._infos(active, ended=any(terminated) or any(truncated)),
         )
 
     def _batch_obs(self) -> npt.NDArray[np.float32]:
         return self._obs.copy()
 
-    def _infos(self, active: npt.NDArray[np.bool_]) -> dict[str, Any]:
+    def _infos(self, active: npt.NDArray[np.bool_], *, ended: bool = True) -> dict[str, Any]:
+        """The step's info; outcomes and goals are read again only at a reset or when an
+        episode ended (a running robot's outcome is "running", its goal that of its reset)."""
         eps = self._episodes
+        if ended or self._labels is None:
+            self._labels = (tuple(ep.outcome.value for ep in eps), tuple(ep.goal for ep in eps))
         table = np.array([ep.last_values for ep in eps], dtype=np.float64)
         return {
             "signals": SignalTable(SIGNAL_NAMES, table),
-            "outcome": tuple(ep.outcome.value for ep in eps),
+            "outcome": self._labels[0],
             "active": active,
-            "goal": tuple(ep.goal for ep in eps),
+            "goal": self._labels[1],
         }
 
     def close(self) -> None:

@@ -6,8 +6,9 @@ so the load average is printed with every figure):
 1. The floor of one robot-step and the per-stage profile of the real one. The floor is the
    physical work alone for the campaign's batch of K robots: one ``rayTestBatch`` of K x 24
    lidar rays in the backend's own PyBullet worlds, a vectorised unicycle update and the
-   policy's MLP forward (its own float32 layers, ``F.linear``) on K rows. The rollout runner
-   then runs the campaign's first rollouts in process on one core; its robot-steps per second
+   policy's MLP forward on K rows (numpy float32 from its own weights,
+   ``_GreedyCategorical.logits``, as the runner computes it). The rollout runner then runs
+   the campaign's first rollouts in process on one core; its robot-steps per second
    per core (CPU time) against the floor's is the ratio. Goal: within 2x of the floor.
 2. ``rover-harness run campaigns/turtlebot_cert.yaml`` end to end on 2 workers (a subprocess:
    Python start, Ray's start, workers, rollouts, signing, report) with 100 and 1,000 rollouts,

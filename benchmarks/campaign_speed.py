@@ -6,13 +6,15 @@ so the load average is printed with every figure):
 1. The floor of one robot-step and the per-stage profile of the real one. The floor is the
    physical work alone for the campaign's batch of K robots: one ``rayTestBatch`` of K x 24
    lidar rays in the backend's own PyBullet worlds, a vectorised unicycle update and the
-   policy's MLP forward (its own float32 layers, ``F.linear``) on K rows. The rollout runner
-   then runs the campaign's first rollouts in process on one core; its robot-steps per second
+   policy's MLP forward on K rows (numpy float32 from its own weights,
+   ``_GreedyCategorical.logits``, as the runner computes it). The rollout runner then runs
+   the campaign's first rollouts in process on one core; its robot-steps per second
    per core (CPU time) against the floor's is the ratio. Goal: within 2x of the floor.
 2. ``rover-harness run campaigns/turtlebot_cert.yaml`` end to end on 2 workers (a subprocess:
    Python start, Ray's start, workers, rollouts, signing, report) with 100 and 1,000 rollouts,
-   the phases read from ``run.log`` (whole seconds), the verifier's busy share and the driver's
-   peak RSS. Goals: <= 6 s and <= 20 s on 2 cores.
+   its timeline from ``run.log`` (stamped to the millisecond: seconds after the command
+   started), the verifier's busy share and the driver's peak RSS. Goals: <= 6 s and <= 20 s
+   on 2 cores.
 3. The driver's peak RSS for a 10,000-rollout campaign (``--memory N``; 0 skips it).
    Goal: <= 500 MB.
 4. With ``--plain``: Ray executor throughput against a plain single-env loop with SB3 ``predict``
@@ -38,7 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -107,8 +109,6 @@ class Stages:
 
 def floor_per_robot_step(runner: Any, repeats: int = 400) -> float:
     """CPU seconds of the physical work of one robot-step, for the runner's batch of K robots."""
-    import torch
-
     env, policy = runner._env, runner._policy
     world, k = env._world, env.num_envs
     from backends.turtlebot3._robot import FRONT_ANGLES
@@ -125,12 +125,11 @@ def floor_per_robot_step(runner: Any, repeats: int = 400) -> float:
         buf[..., 0] = xy[:, :1] + r * np.cos(theta)
         buf[..., 1] = xy[:, 1:2] + r * np.sin(theta)
     frm, to = starts.reshape(-1, 3), ends.reshape(-1, 3)
-    layers = list(policy._greedy._layers) if policy._greedy else None
-    if layers is None:
+    greedy = policy._greedy
+    if greedy is None:
         raise SystemExit("the floor needs the greedy SB3 fast path (a deterministic PPO policy)")
     obs = np.abs(rng.normal(1.0, 0.5, (k, 26))).astype(np.float32)
     v, w, dt = 0.15, np.full(k, 0.75), 0.2
-    linear = torch.nn.functional.linear
 
     def one_step() -> None:
         world._pb.rayTestBatch(frm, to, numThreads=1, physicsClientId=world._ray_client)
@@ -138,11 +137,7 @@ def floor_per_robot_step(runner: Any, repeats: int = 400) -> float:
         pose[:, 0] += v / w * (np.sin(yaw) - np.sin(pose[:, 2]))
         pose[:, 1] -= v / w * (np.cos(yaw) - np.cos(pose[:, 2]))
         pose[:, 2] = np.arctan2(np.sin(yaw), np.cos(yaw))
-        with torch.inference_mode():
-            x = torch.from_numpy(obs)
-            for layer in layers:
-                x = linear(x, layer[0], layer[1]) if isinstance(layer, tuple) else layer(x)
-            x.numpy().argmax(axis=1)
+        greedy.logits(obs).argmax(axis=1)  # the runner's fastest forward: numpy, float32
 
     for _ in range(20):
         one_step()
@@ -238,7 +233,10 @@ def profile(policy: Path, rollouts: int) -> None:
 
 # ------------------------------------------------------------------------ 2. end to end
 def _stamp(line: str) -> float:
-    return datetime.strptime(line.split(" ", 1)[0], "%Y-%m-%dT%H:%M:%SZ").timestamp()
+    """The wall-clock time of a ``run.log`` line (stamps to the millisecond; older: seconds)."""
+    text = line.split(" ", 1)[0]
+    layout = "%Y-%m-%dT%H:%M:%S.%fZ" if "." in text else "%Y-%m-%dT%H:%M:%SZ"
+    return datetime.strptime(text, layout).replace(tzinfo=UTC).timestamp()
 
 
 def _peak_rss(pid: int) -> int:
@@ -258,6 +256,7 @@ def run_cli(policy: Path, rollouts: int, tmp: Path, key: Path) -> dict[str, Any]
     cmd += ["--out", str(out), "--key", str(key), "--set", f"sampling.rollouts={rollouts}"]
     if policy != DEFAULT_POLICY:
         cmd += ["--set", f"policy.path={policy}"]
+    began = time.time()
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     peak = 0
@@ -269,7 +268,36 @@ def run_cli(policy: Path, rollouts: int, tmp: Path, key: Path) -> dict[str, Any]
     if proc.returncode not in (0, 1, 3):
         print(stdout, stderr, sep="\n")
         raise SystemExit(f"the campaign failed with exit status {proc.returncode}")
-    return {"wall": wall, "peak_kb": peak, "stdout": stdout, "log": out / "run.log", "dir": out}
+    return {
+        "wall": wall,
+        "began": began,
+        "peak_kb": peak,
+        "stdout": stdout,
+        "log": out / "run.log",
+        "dir": out,
+    }
+
+
+def phases(lines: list[str], began: float, wall: float) -> list[tuple[str, float]]:
+    """The run's timeline from its ``run.log``: (phase, seconds after the command started)."""
+    ray_line = next((x for x in lines if "a local Ray instance with" in x), None)
+    oks = [x for x in lines if " ok (attempt" in x]
+    found: list[tuple[str, float]] = []
+    if ray_line is not None:  # "... in 2.46 s (from <stamp>)": when ray.init began and ended
+        start = re.search(r"in ([\d.]+) s \(from (\S+)\)", ray_line)
+        if start:
+            found.append(("Ray start began", _stamp(start.group(2)) - began))
+            found.append(("Ray up", _stamp(start.group(2)) + float(start.group(1)) - began))
+    found += [
+        ("workers ready", _stamp([x for x in lines if " ready (" in x][-1]) - began),
+        ("run folder made", _stamp(lines[0]) - began),
+        ("first rollout", _stamp(oks[0]) - began),
+        ("last rollout", _stamp(oks[-1]) - began),
+        ("signed", _stamp(next(x for x in lines if " done: " in x)) - began),
+        ("report written", _stamp(lines[-1]) - began),
+        ("process exited", wall),
+    ]
+    return sorted(found, key=lambda item: item[1])
 
 
 def end_to_end(policy: Path, rollouts: int, tmp: Path, key: Path) -> None:
@@ -277,16 +305,6 @@ def end_to_end(policy: Path, rollouts: int, tmp: Path, key: Path) -> None:
     before = load()
     run = run_cli(policy, rollouts, tmp, key)
     lines = run["log"].read_text().splitlines()
-    start = _stamp(lines[0])
-    oks = [x for x in lines if " ok (attempt" in x]
-    phases = {
-        "Ray up": next((x for x in lines if "Ray instance" in x), lines[0]),
-        "workers ready": [x for x in lines if " ready (" in x][-1],
-        "first rollout": oks[0],
-        "last rollout": oks[-1],
-        "signed": next(x for x in lines if " done: " in x),
-        "report written": lines[-1],
-    }
     busy = re.search(r"in ([\d.]+) s \(verifier busy ([\d.]+) s\)", run["stdout"])
     steps = sum(int(r["steps"]) for r in _trace_meta(run["dir"]))
     wall = run["wall"]
@@ -295,8 +313,11 @@ def end_to_end(policy: Path, rollouts: int, tmp: Path, key: Path) -> None:
     )
     print(f"2. {CAMPAIGN.relative_to(REPO)}, {rollouts} rollouts on 2 workers; before: {before}")
     print(f"   end to end: {wall:.1f} s{verdict}; {steps:,} robot-steps")
-    for name, line in phases.items():
-        print(f"     {name:<15} +{_stamp(line) - start:4.0f} s after the run folder was made")
+    print("   timeline (seconds after the command started; the phase took the gap before it):")
+    previous = 0.0
+    for name, at in phases(lines, run["began"], wall):
+        print(f"     {name:<17} {at:7.2f} s  (+{at - previous:5.2f})")
+        previous = at
     if busy:
         elapsed, verifier = float(busy.group(1)), float(busy.group(2))
         print(f"   verifier busy {verifier:.2f} s of {elapsed:.1f} s ({verifier / elapsed:.1%})")

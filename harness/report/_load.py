@@ -14,7 +14,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -28,7 +28,6 @@ from harness.stl import _ast as A
 
 if TYPE_CHECKING:
     from harness.metrics import MetricsReport
-    from harness.report._follow import Summaries
     from harness.rules import Rule, RuleSet
     from harness.traces import Trace
 
@@ -254,10 +253,21 @@ def load_run(run_dir: str | Path) -> RunView:
     return load_run_beside(run_dir, lambda: None)[0]
 
 
+class KnownSummaries(Protocol):
+    """What :func:`load_run_beside` asks of summaries made while the run went on
+    (:class:`harness.report.Summaries`)."""
+
+    rules_sha256: str | None
+
+    def get(
+        self, trace_id: str, sha256: str, index: int, seed: int | None, per_path: int
+    ) -> RolloutView | None: ...
+
+
 def load_run_beside(
     run_dir: str | Path,
     beside: Callable[[], T],
-    summaries: Summaries | None = None,
+    summaries: KnownSummaries | None = None,
     *,
     here: Callable[[], object] | None = None,
 ) -> tuple[RunView, T]:

@@ -72,7 +72,11 @@ def _run_dir(args: argparse.Namespace, campaign: Any) -> tuple[Path, bool]:
     from harness.certification import default_run_dir
 
     if args.resume is None:
-        return (args.out or default_run_dir(campaign)), False
+        from harness.execution import RunDir
+
+        out = args.out or default_run_dir(campaign)
+        RunDir.check_free(out)  # before Ray starts: a taken folder is refused at once
+        return out, False
     if args.resume != _RESUME_LATEST:
         if args.out is not None and Path(args.resume) != args.out:
             raise CampaignError(f"--resume {args.resume} and --out {args.out} name two folders")

@@ -253,11 +253,7 @@ class RunDir:
         run = cls(path)
         run._lock()
         try:
-            if (run.path / cls.CAMPAIGN_JSON).exists():
-                raise ExecutionError(
-                    f"{run.path} already holds a run (found {cls.CAMPAIGN_JSON}); pass --resume "
-                    "to continue it, or choose another --out directory"
-                )
+            cls.check_free(run.path)
             (run.path / cls.TRACES).mkdir(exist_ok=True)
             for source, name in ((campaign_source, cls.CAMPAIGN_YAML), (rules_source, cls.RULES)):
                 if source is not None:
@@ -270,6 +266,20 @@ class RunDir:
             run.close()
             raise
         return run
+
+    @classmethod
+    def check_free(cls, path: str | Path) -> None:
+        """Refuse a folder that already holds a run (:meth:`create` checks again, locked;
+        the CLI checks first, before Ray starts).
+
+        Raises:
+            ExecutionError: ``path`` has a ``campaign.json``.
+        """
+        if (Path(path) / cls.CAMPAIGN_JSON).exists():
+            raise ExecutionError(
+                f"{path} already holds a run (found {cls.CAMPAIGN_JSON}); pass --resume "
+                "to continue it, or choose another --out directory"
+            )
 
     @classmethod
     def open_for_resume(

@@ -93,6 +93,21 @@ def test_resume_of_a_finished_run_runs_nothing_and_keeps_the_outcome(
     assert "already holds a run" in capsys.readouterr().err
 
 
+def test_a_taken_folder_is_refused_before_ray_starts(
+    tmp_path: Path, key: Path, monkeypatch, capsys
+) -> None:
+    from harness.execution import RayExecutor
+
+    campaign = write_campaign(tmp_path, min_satisfaction=0.05)
+    assert run(campaign, tmp_path / "run", key) == 0
+    capsys.readouterr()
+    started: list[object] = []
+    monkeypatch.setattr(RayExecutor, "prestart", lambda self, config=None: started.append(config))
+    assert run(campaign, tmp_path / "run", key, "--executor", "ray") == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert started == []  # refused at once, not after Ray's start (seconds) and stop
+
+
 def test_the_default_run_folder_and_a_bare_resume_of_the_latest_run(
     tmp_path: Path, key: Path, monkeypatch, capsys
 ) -> None:

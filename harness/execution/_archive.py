@@ -253,7 +253,7 @@ class RunDir:
         run = cls(path)
         run._lock()
         try:
-            cls.check_free(run.path)
+            run._refuse_taken()
             (run.path / cls.TRACES).mkdir(exist_ok=True)
             for source, name in ((campaign_source, cls.CAMPAIGN_YAML), (rules_source, cls.RULES)):
                 if source is not None:
@@ -273,11 +273,18 @@ class RunDir:
         the CLI checks first, before Ray starts).
 
         Raises:
-            ExecutionError: ``path`` has a ``campaign.json``.
+            ExecutionError: ``path`` has a ``campaign.json``; when another process is writing
+                that run, the message names it, as :meth:`create`'s does.
         """
         if (Path(path) / cls.CAMPAIGN_JSON).exists():
+            with cls(Path(path)) as run:
+                run._lock()  # refuses naming the writer when there is one
+                run._refuse_taken()
+
+    def _refuse_taken(self) -> None:
+        if (self.path / self.CAMPAIGN_JSON).exists():
             raise ExecutionError(
-                f"{path} already holds a run (found {cls.CAMPAIGN_JSON}); pass --resume "
+                f"{self.path} already holds a run (found {self.CAMPAIGN_JSON}); pass --resume "
                 "to continue it, or choose another --out directory"
             )
 

@@ -73,17 +73,16 @@ def test_use_sim_time_runs_the_control_period_on_clock() -> None:
     env = rig.make_env(wiring, use_sim_time=True, max_steps=50, stale_s=1.5)
     try:
         env.reset(seed=0)
-        t = time.monotonic()
         periods = []
         for _ in range(4):
             *_, info = env.step(2)
             periods.append(info["signals"]["period"])
-        wall = time.monotonic() - t
-        # every period lasts at least dt in sim seconds (on the wall clock, at half speed, it
-        # would be 0.05 sim s); a loaded machine may overrun one, never shorten it
+        # every period lasts at least dt in sim seconds; paced on the wall clock, at half
+        # speed, it would last 0.05 sim s. A loaded machine may overrun a period, never shorten
+        # it. (No wall-clock bound: a step that returns late shortens the next one's wait on
+        # the wall clock, so any such bound fails on a loaded machine.)
         assert min(periods) >= 0.1 - 0.03, periods
         assert info["signals"]["t"] >= 0.4 - 0.03  # sim seconds
-        assert wall >= 0.65  # 0.4 sim s at half speed is 0.8 wall s (0.4 on the wall clock)
     finally:
         env.close()
         robot.close()

@@ -99,6 +99,52 @@ def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         ) from err
 
 
+#: Ray releases whose head start-up :func:`_lean_head` was checked against (``Node.__init__``
+#: reads ``RayParams.no_monitor`` and ``include_log_monitor``; ``start_head_processes`` calls
+#: ``start_api_server``). Another release starts the full head, and the monitors are killed
+#: after ``ray.init`` as before (``tests/harness/execution/test_ray_prestart.py`` then fails).
+LEAN_HEAD_RAY = ("2.61.",)
+
+_LEAN_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _lean_head(ray: Any) -> Iterator[bool]:
+    """While ``ray.init`` starts a local instance: start neither the autoscaler monitor, nor the
+    log monitor, nor the dashboard head (about a CPU-second of Python each on start-up).
+
+    A fixed local instance has nothing to autoscale; with ``log_to_driver=False`` nobody reads
+    what the log monitor forwards; and with ``include_dashboard=False`` the dashboard head
+    serves only usage statistics, yet ``ray.init`` waits for it to register. Actors, their
+    deaths and ``ray.kill`` are the GCS's and the raylet's work. ``ray.init`` exposes none of
+    this, so the head ``Node`` it creates is, for this call only, a subclass that sets Ray's
+    own ``RayParams.no_monitor`` and ``include_log_monitor`` and starts no API server. Yields
+    whether it could (a Ray release not in :data:`LEAN_HEAD_RAY`: no).
+    """
+    module = getattr(getattr(ray, "_private", None), "node", None)
+    base = getattr(module, "Node", None)
+    version = str(getattr(ray, "__version__", ""))
+    if base is None or not version.startswith(LEAN_HEAD_RAY):
+        yield False
+        return
+
+    class _LeanHeadNode(base):  # type: ignore[misc, valid-type]
+        def __init__(self, ray_params: Any, *args: Any, **kwargs: Any) -> None:
+            if kwargs.get("head"):
+                ray_params.update(no_monitor=True, include_log_monitor=False)
+            super().__init__(ray_params, *args, **kwargs)
+
+        def start_api_server(self, **_: Any) -> None:
+            """No dashboard head (``ray.init`` then reports no dashboard URL)."""
+
+    with _LEAN_LOCK:
+        module.Node = _LeanHeadNode
+        try:
+            yield True
+        finally:
+            module.Node = base
+
+
 def _stop_monitors(ray: Any, *, log_monitor: bool) -> None:
     """Kill the autoscaler monitor (and the log monitor) of the local instance this process
     started: a fixed local instance has nothing to autoscale, and with ``log_to_driver=False``
@@ -365,14 +411,16 @@ class RayExecutor:
                 system: dict[str, Any] = {}
                 if preload:  # workers start with the raylet, importing these meanwhile
                     system = {"enable_worker_prestart": True, "preload_python_modules": preload}
-                ray.init(
-                    address="local",
-                    num_cpus=cpus,
-                    resources=resources or None,
-                    _system_config=system or None,
-                    **common,
-                )
-                _stop_monitors(ray, log_monitor=True)
+                with _lean_head(ray) as lean:
+                    ray.init(
+                        address="local",
+                        num_cpus=cpus,
+                        resources=resources or None,
+                        _system_config=system or None,
+                        **common,
+                    )
+                if not lean:
+                    _stop_monitors(ray, log_monitor=True)
                 self.embedded = EmbeddedRay()
                 self.embedded.record()
                 log(

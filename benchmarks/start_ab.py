@@ -20,6 +20,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import resource
 import statistics
@@ -31,10 +32,11 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from campaign_speed import load, phases  # noqa: E402
+from campaign_speed import load, phases
 
 REPO = Path(__file__).resolve().parents[1]
 _CGROUP = Path("/sys/fs/cgroup/cpuacct")
+_TICKS = os.sysconf("SC_CLK_TCK")
 
 #: How a process of the run is named in the summary, by the name of its program or script (a
 #: word of the first three of its command line), or by its process title (``ray::...``).
@@ -110,8 +112,12 @@ def one_run(tree: Path, rollouts: int, tmp: Path, key: Path, label: str) -> dict
         cmd, cwd=tree, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=enter
     )
     seen: dict[int, str] = {}
+    cpu: dict[int, float] = {}  # each process's CPU seconds, as last read
     while proc.poll() is None:
         for pid in group.pids():
+            with contextlib.suppress(OSError, ValueError, IndexError):
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                cpu[pid] = (int(fields[11]) + int(fields[12])) / _TICKS
             if pid not in seen:
                 try:
                     raw = Path(f"/proc/{pid}/cmdline").read_bytes()
@@ -135,8 +141,10 @@ def one_run(tree: Path, rollouts: int, tmp: Path, key: Path, label: str) -> dict
         raise SystemExit(f"{label}: exit status {proc.returncode}")
     waited = (after_cpu.ru_utime - before_cpu.ru_utime) + (after_cpu.ru_stime - before_cpu.ru_stime)
     kinds: dict[str, int] = {}
-    for name in seen.values():
+    kind_cpu: dict[str, float] = {}
+    for pid, name in seen.items():
         kinds[name] = kinds.get(name, 0) + 1
+        kind_cpu[name] = kind_cpu.get(name, 0.0) + cpu.get(pid, 0.0)
     lines = (out / "run.log").read_text().splitlines()
     return {
         "label": label,
@@ -145,6 +153,7 @@ def one_run(tree: Path, rollouts: int, tmp: Path, key: Path, label: str) -> dict
         "tree_cpu": tree_cpu,
         "phases": dict(phases(lines, began, wall)),
         "kinds": kinds,
+        "kind_cpu": kind_cpu,
         "left": left,
         "load": before_load,
         "dir": out,
@@ -158,7 +167,12 @@ def _show(run: dict[str, Any]) -> None:
         f"cpu (cgroup) {tree} s; {run['load']}"
     )
     print("   " + ", ".join(f"{k} {v:.2f}" for k, v in run["phases"].items()))
-    print("   processes: " + ", ".join(f"{k} x{n}" for k, n in sorted(run["kinds"].items())))
+    print(
+        "   processes (CPU s, as last seen): "
+        + ", ".join(
+            f"{k} x{n} {run['kind_cpu'].get(k, 0.0):.2f}" for k, n in sorted(run["kinds"].items())
+        )
+    )
     if run["left"]:
         print(f"   STILL RUNNING after exit: {run['left']}")
 

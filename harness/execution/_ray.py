@@ -121,7 +121,7 @@ def _lean_head(ray: Any) -> Iterator[bool]:
     own ``RayParams.no_monitor`` and ``include_log_monitor`` and starts no API server. Yields
     whether it could (a Ray release not in :data:`LEAN_HEAD_RAY`: no).
     """
-    module = getattr(getattr(ray, "_private", None), "node", None)
+    module: Any = getattr(getattr(ray, "_private", None), "node", None)
     base = getattr(module, "Node", None)
     version = str(getattr(ray, "__version__", ""))
     if base is None or not version.startswith(LEAN_HEAD_RAY):
@@ -150,7 +150,8 @@ def _stop_monitors(ray: Any, *, log_monitor: bool) -> None:
     started: a fixed local instance has nothing to autoscale, and with ``log_to_driver=False``
     nobody reads what the log monitor forwards. ``ray.shutdown`` would give the autoscaler
     monitor a second to exit on SIGTERM, which it never takes; killed, it costs nothing.
-    Ray's own ``Node`` does the killing (a Ray without it: nothing happens)."""
+    Ray's own ``Node`` does the killing (a Ray without it: nothing happens). The fallback for a
+    Ray release :func:`_lean_head` does not know, which starts them."""
     node = getattr(getattr(ray, "_private", None), "worker", None)
     node = getattr(node, "_global_node", None)
     if node is None or not node.is_head():
@@ -260,6 +261,7 @@ class RayExecutor:
         self._release = threading.Event()
         self._start_error: BaseException | None = None
         self._start_log: list[str] = []
+        self._warm_lock = threading.Lock()  # warm_up() against the keeper's start
         self._warm_config: WorkerConfig | None = None  # warm_up(): actors started early
         self._warm: list[tuple[Any, Any]] = []  # (actor, its ready ref), for _warm_config
         self._warm_started = 0.0  # time.monotonic() when they were asked for
@@ -284,7 +286,9 @@ class RayExecutor:
         def keep() -> None:
             try:
                 started = self._init(ray, self._start_log.append, preload)
-                self._spawn_warm(ray)
+                with self._warm_lock:
+                    self._spawn_warm(ray)
+                    self._started.set()
             except BaseException as err:  # handed to the thread that runs the campaign
                 self._start_error = err
                 return
@@ -304,8 +308,10 @@ class RayExecutor:
         with robots (each worker is placed on its robot's node when the run starts)."""
         if self._keeper is None or self.robots:
             return
-        self._warm_config = config
-        if self._started.is_set():
+        with self._warm_lock:  # the keeper spawns them if Ray is not up yet
+            self._warm_config = config
+            started = self._started.is_set() and self._start_error is None
+        if started:
             self._spawn_warm(require("ray", "ray", "the Ray executor"))
 
     def _spawn_warm(self, ray: Any) -> None:

@@ -88,11 +88,45 @@ def test_a_prestart_for_a_config_preloads_its_modules_in_the_workers_and_runs_no
         assert ray.get(loaded.remote(names), timeout=120) == names
         running = _processes()
         assert any("raylet" in line for line in running)
-        assert not [line for line in running if "monitor.py" in line]  # autoscaler, log monitor
+        # no autoscaler monitor, log monitor or dashboard head was started (_lean_head): if a
+        # Ray release moves what that relies on, this fails (and the monitors are killed late)
+        unwanted = ("monitor.py", "log_monitor.py", "dashboard/dashboard.py")
+        assert not [line for line in running if any(name in line for name in unwanted)]
+        node = ray._private.worker._global_node
+        assert sorted(node.all_processes) == ["gcs_server", "raylet"]
     finally:
         executor.close()
     assert not ray.is_initialized()
     for _ in range(50):  # the raylet's workers are reaped a moment after it exits
+        if not _processes():
+            break
+        time.sleep(0.1)
+    assert _processes() == []
+
+
+def test_the_lean_head_changes_ray_init_for_that_call_only() -> None:
+    import ray
+    import ray._private.node
+
+    from harness.execution._ray import LEAN_HEAD_RAY, _lean_head
+
+    assert ray.__version__.startswith(LEAN_HEAD_RAY), "check _lean_head against this Ray"
+    base = ray._private.node.Node
+    with _lean_head(ray) as lean:
+        assert lean
+        assert issubclass(ray._private.node.Node, base)
+        assert ray._private.node.Node is not base
+    assert ray._private.node.Node is base
+
+
+def test_a_close_right_after_prestart_leaves_no_ray_running() -> None:
+    import ray
+
+    executor = RayExecutor(workers=1)
+    executor.prestart(worker_config())
+    executor.close()  # an error or Ctrl-C while the campaign is checked
+    assert not ray.is_initialized()
+    for _ in range(50):
         if not _processes():
             break
         time.sleep(0.1)

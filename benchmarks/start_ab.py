@@ -134,7 +134,7 @@ def one_run(tree: Path, rollouts: int, tmp: Path, key: Path, label: str) -> dict
     after_cpu = resource.getrusage(resource.RUSAGE_CHILDREN)
     time.sleep(0.5)  # processes Ray re-parented finish their exit
     tree_cpu = group.usage_s()
-    left = group.pids()
+    left = [f"{pid} {seen.get(pid, 'unseen')}" for pid in group.pids()]
     group.remove()
     if proc.returncode not in (0, 1, 3):
         print(stdout.decode(errors="replace"), stderr.decode(errors="replace"), sep="\n")
@@ -174,7 +174,7 @@ def _show(run: dict[str, Any]) -> None:
         )
     )
     if run["left"]:
-        print(f"   STILL RUNNING after exit: {run['left']}")
+        print(f"   still running 0.5 s after the command's exit: {run['left']}")
 
 
 def main() -> None:

@@ -77,16 +77,23 @@ def _take_cpu(base: int | None) -> None:
             os.setpriority(os.PRIO_PROCESS, 0, base)
 
 
-def _follow(run_dir: Path, planned: int) -> Summaries | None:
-    """Summarise the run's traces as they are archived, until the driver writes a line."""
+def _follow(run_dir: Path, planned: int, base: int | None) -> Summaries | None:
+    """Summarise the run's traces as they are archived, and draw the figures of the rollouts
+    the page would show so far, until the driver writes a line. Once every planned trace is
+    summarised the rollouts are over: back to the run's priority (``base``) to draw the rest
+    while the driver signs."""
     try:
         from harness.report import Summaries
     except ImportError:
         return None
     summaries = Summaries.for_plan(run_dir, planned)
+    busy = False
     try:
-        while not select.select([sys.stdin], [], [], POLL_S)[0]:
+        while not select.select([sys.stdin], [], [], 0.0 if busy else POLL_S)[0]:
             summaries.poll()
+            if len(summaries) >= planned and summaries.early is None:
+                _take_cpu(base)  # the workers are done: the figures left are the tail
+            busy = summaries.draw_next(planned)
             summaries.draw_early(planned)
     except Exception:  # only a head start: the report reads what was not summarised
         pass
@@ -101,7 +108,7 @@ def child() -> None:
     run_dir, key = Path(sys.argv[1]), Path(sys.argv[2]) if sys.argv[2] else None
     base = _yield_cpu()
     _warm()
-    summaries = _follow(run_dir, int(sys.argv[3])) if os.name == "posix" else None
+    summaries = _follow(run_dir, int(sys.argv[3]), base) if os.name == "posix" else None
     if sys.stdin.readline().strip() != GO:
         return  # the run ended without a verdict
     _take_cpu(base)

@@ -9,6 +9,7 @@ gives the same bytes. Each figure gets its own ``svg.hashsalt``: the ids matplot
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import math
 import re
@@ -105,9 +106,11 @@ def _text_width(text: str, size: float) -> float:
     return float(width) / 72
 
 
+@functools.cache
 def warm_up() -> None:
     """Import matplotlib's figure and SVG modules and draw one small figure (fonts, caches):
-    what every later figure would otherwise pay first. The figures do not depend on it."""
+    what every later figure would otherwise pay first, once a process. The figures do not
+    depend on it."""
     fig = _figure(1.0, 1.0, fixed=True)
     fig.subplots().set_title("warm", fontsize=9)
     to_svg(fig, "warm")

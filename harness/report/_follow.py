@@ -31,6 +31,7 @@ from harness._files import MAX_TRACE_BYTES, file_sha256, read_regular
 
 if TYPE_CHECKING:
     from harness.report._load import RolloutView, RunView
+    from harness.report._page import Drawn
     from harness.rules import RuleSet
 
 __all__ = ["EarlyFigures", "Summaries"]
@@ -75,6 +76,9 @@ class Summaries:
         self._ruleset: RuleSet | None = None
         self._seen: set[str] = set()
         self._done: dict[str, tuple[str, RolloutView]] = {}
+        self._scene: tuple[str, dict[str, Any], Any] | None = None
+        #: (kind, name, trace id, plan row) -> (the trace's SHA-256, the figure's value)
+        self._drawn: dict[tuple[str, Any, str, int], tuple[str, Any]] = {}
 
     @classmethod
     def for_plan(cls, run_dir: Path, planned: int) -> Summaries:
@@ -136,23 +140,28 @@ class Summaries:
         view = found[1]
         return replace(view, index=index, seed=view.seed if seed is None else seed)
 
-    def draw_early(self, planned: int) -> bool:
-        """Draw the figures once ``planned`` traces are summarised (as the signed run will
-        show them, if it holds just those); returns whether they are drawn."""
-        from harness.errors import HarnessError
+    def _context(self) -> tuple[str, dict[str, Any], Any] | None:
+        """The campaign's name, scenario and arena (``campaign.json``), read once; ``None``
+        while it cannot be read."""
         from harness.report._arena import arena_for
-        from harness.report._load import RunView, worst_rollouts
-        from harness.report._page import detail_rollouts, figures
 
-        if self.early is not None or len(self._done) < planned or self._ruleset is None:
-            return self.early is not None
-        try:
-            doc = json.loads(read_regular(self.run_dir / layout.CAMPAIGN_JSON))["campaign"]
-            name, scenario = str(doc["name"]), dict(doc["scenario"])
-        except (OSError, ValueError, KeyError, TypeError):
-            return False
+        if self._scene is None:
+            try:
+                doc = json.loads(read_regular(self.run_dir / layout.CAMPAIGN_JSON))["campaign"]
+                name, scenario = str(doc["name"]), dict(doc["scenario"])
+            except (OSError, ValueError, KeyError, TypeError):
+                return None
+            backend, params = str(scenario.get("backend", "")), dict(scenario.get("params", {}))
+            self._scene = (name, scenario, arena_for(backend, params))
+        return self._scene
+
+    def _view(self, arena: Any) -> RunView:
+        """The run as summarised so far (no verdict yet: what the figures need)."""
+        from harness.report._load import RunView
+
+        assert self._ruleset is not None
         views = sorted((view for _, view in self._done.values()), key=lambda v: v.index)
-        run = RunView(
+        return RunView(
             path=self.run_dir,
             statement={},
             keyid="",
@@ -160,34 +169,118 @@ class Summaries:
             metrics=None,
             ruleset=self._ruleset,
             rollouts=tuple(views),
-            arena=arena_for(str(scenario.get("backend", "")), dict(scenario.get("params", {}))),
+            arena=arena,
         )
+
+    def draw_next(self, planned: int) -> bool:
+        """While rollouts still run, draw one figure of one rollout (a rule's worst, or a
+        detail) that the page would show if the run ended now and that is not drawn yet;
+        returns whether one was. A later rollout may take its place on the page: then it is
+        only not used. Each is kept for the SHA-256 of the trace it was drawn from."""
+        from harness.errors import HarnessError
+        from harness.report._page import figure_jobs
+
+        if len(self._done) >= planned or self._ruleset is None or not self._done:
+            return False
+        scene = self._context()
+        if scene is None:
+            return False
+        name, _, arena = scene
+        jobs = [
+            (rollout, kind, what, job)
+            for _, kind, what, rollout, job in figure_jobs(self._view(arena), name)
+            if rollout is not None and rollout.trace_id is not None
+        ]
+        # the likeliest to stay on the page first: the most violating details, then the worst
+        jobs.sort(key=lambda j: (j[1] != "details", min(j[0].rho.values(), default=0.0)))
+        for rollout, kind, what, job in jobs:
+            tid, index = rollout.trace_id or "", rollout.index
+            if (kind, what, tid, index) in self._drawn:
+                continue
+            try:
+                value = job()[2]
+                if file_sha256(self._trace(tid)) != self._done[tid][0]:
+                    return True  # a trace changed since it was summarised: not kept
+            except (OSError, HarnessError):
+                return False
+            self._drawn[(kind, what, tid, index)] = (self._done[tid][0], value)
+            return True
+        return False
+
+    def _before(self, signed: Mapping[str, str | None]) -> Drawn:
+        """Figures of one rollout drawn before, for the trace SHA-256s ``signed``."""
+
+        def before(kind: str, what: Any, rollout: RolloutView) -> Any:
+            tid = rollout.trace_id or ""
+            found = self._drawn.get((kind, what, tid, rollout.index))
+            if found is None or found[0] != signed.get(tid):
+                return None
+            return found[1]
+
+        return before
+
+    def draw_early(self, planned: int) -> bool:
+        """Draw the figures once ``planned`` traces are summarised (as the signed run will
+        show them, if it holds just those); returns whether they are drawn."""
+        from harness.errors import HarnessError
+        from harness.report._load import worst_rollouts
+        from harness.report._page import detail_rollouts, figures
+
+        if self.early is not None or len(self._done) < planned or self._ruleset is None:
+            return self.early is not None
+        scene, self._scene = self._scene, None  # read again: what the basis names
+        if self._context() != scene:
+            self._drawn.clear()  # drawn for another campaign name or scenario
+        scene = self._context()
+        if scene is None:
+            return False
+        name, scenario, arena = scene
+        run = self._view(arena)
         try:
-            drawn = figures(run, salt=name)
+            shas = {tid: sha for tid, (sha, _) in self._done.items()}
+            drawn = figures(run, name, self._before(shas))
             used = (*worst_rollouts(run).values(), *detail_rollouts(run))
             read = {r.trace_id or "" for r in used}
             if any(file_sha256(self._trace(tid)) != self._done[tid][0] for tid in read):
                 return False  # a trace changed since it was summarised
         except (OSError, HarnessError):
             return False
+        views = run.rollouts
         rows = ((v.trace_id or "", v.index, self._done[v.trace_id or ""][0]) for v in views)
         basis = _basis(name, scenario, self.rules_sha256, self.per_path, rows)
         self.early = EarlyFigures(basis, drawn)
         return True
 
-    def early_figures(self, run: RunView) -> Mapping[str, Any] | None:
-        """The figures drawn early, if the signed ``run`` is what they were drawn from."""
+    def _signed(self, run: RunView) -> tuple[Basis, dict[str, str | None]]:
+        """The basis of the signed ``run``'s figures, and its trace id -> signed SHA-256."""
         from harness.report._load import points_per_path
 
-        if self.early is None:
-            return None
         entries = run.predicate.get("traces", {}).get("entries", [])
         signed = {str(e["trace_id"]): str(e.get("sha256")) for e in entries}
         rows = ((r.trace_id or "", r.index, signed.get(r.trace_id or "")) for r in run.complete)
         rules = file_sha256(run.path / layout.RULES)
         scenario = dict(run.predicate.get("scenario", {}))
-        basis = _basis(run.name, scenario, rules, points_per_path(len(entries)), rows)
+        per_path = points_per_path(len(entries))
+        return _basis(run.name, scenario, rules, per_path, rows), dict(signed)
+
+    def early_figures(self, run: RunView) -> Mapping[str, Any] | None:
+        """The figures drawn early, if the signed ``run`` is what they were drawn from."""
+        if self.early is None:
+            return None
+        basis, _ = self._signed(run)
         return self.early.figures if basis == self.early.basis else None
+
+    def drawn_before(self, run: RunView) -> Drawn | None:
+        """Figures of one rollout drawn while the run went on that the signed ``run`` may
+        take: drawn under its campaign name and scenario, rule file and path budget, each
+        from a trace of the signed SHA-256 at the same plan row; ``None`` if none may be."""
+        if self._scene is None or not self._drawn:
+            return None
+        basis, signed = self._signed(run)
+        name, scenario, _ = self._scene
+        if basis[:5] != _basis(name, scenario, self.rules_sha256, self.per_path, ())[:5]:
+            return None
+        return self._before(signed)
 
     def _trace(self, trace_id: str) -> Path:
         return self.run_dir / layout.trace_file(trace_id)

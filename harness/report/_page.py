@@ -161,30 +161,68 @@ def detail_rollouts(run: RunView) -> list[RolloutView]:
 _COST_DETAIL, _COST_WORST, _COST_HISTOGRAM = 1.0, 0.5, 0.6
 
 
+Job = Callable[[], tuple[str, Any, Any]]
+
+
 def _trajectory_cost(rollouts: int) -> float:
     return 3.0 + rollouts / 120
 
 
-def figures(run: RunView, salt: str) -> dict[str, Any]:
-    """Every figure of the report, as inline SVG (shared between two processes where
-    :mod:`harness.report._parallel` can: each figure is drawn alone, with its own salt, so
-    its bytes do not depend on where)."""
+#: A figure drawn before (``harness.report._follow``): (kind, name, rollout) -> its value as
+#: :func:`figures` would draw it, or ``None``; asked only of the figures of one rollout
+#: ("worst" by rule id, "details" by plan index).
+Drawn = Callable[[str, Any, RolloutView], Any]
+
+
+def figure_jobs(run: RunView, salt: str) -> list[tuple[float, str, Any, RolloutView | None, Job]]:
+    """The report's figures, each as (cost, kind, name, the one rollout it shows or ``None``,
+    the job that draws it)."""
     rules = run.ruleset.rules
-    jobs: list[tuple[float, Callable[[], tuple[str, Any, Any]]]] = [
-        (_trajectory_cost(len(run.complete)), lambda: ("traj", None, _trajectories(run, salt)))
+    jobs: list[tuple[float, str, Any, RolloutView | None, Job]] = [
+        (
+            _trajectory_cost(len(run.complete)),
+            "traj",
+            None,
+            None,
+            lambda: ("traj", None, _trajectories(run, salt)),
+        )
     ]
-    jobs += [(_COST_HISTOGRAM, partial(_histogram, run, rule, salt)) for rule in rules]
     jobs += [
-        (_COST_WORST, partial(_worst, run, rule_id, rollout, salt))
+        (_COST_HISTOGRAM, "hist", r.id, None, partial(_histogram, run, r, salt)) for r in rules
+    ]
+    jobs += [
+        (_COST_WORST, "worst", rule_id, rollout, partial(_worst, run, rule_id, rollout, salt))
         for rule_id, rollout in worst_rollouts(run).items()
     ]
-    jobs += [(_COST_DETAIL, partial(_detail, run, r, salt)) for r in detail_rollouts(run)]
-    here, there = _halves([cost for cost, _ in jobs])
+    jobs += [
+        (_COST_DETAIL, "details", r.index, r, partial(_detail, run, r, salt))
+        for r in detail_rollouts(run)
+    ]
+    return jobs
+
+
+def figures(run: RunView, salt: str, before: Drawn | None = None) -> dict[str, Any]:
+    """Every figure of the report, as inline SVG (shared between two processes where
+    :mod:`harness.report._parallel` can: each figure is drawn alone, with its own salt, so
+    its bytes do not depend on where). ``before``: figures of one rollout drawn before, taken
+    instead of drawing them again."""
+    done: list[tuple[int, tuple[str, Any, Any]]] = []
+    todo: list[tuple[int, float, Job]] = []
+    for i, (cost, kind, name, rollout, job) in enumerate(figure_jobs(run, salt)):
+        value = None if before is None or rollout is None else before(kind, name, rollout)
+        if value is None:
+            todo.append((i, cost, job))
+        elif kind == "worst":  # the page names this run's rollout: seed from its plan
+            done.append((i, (kind, name, {**value, "rollout": rollout})))
+        else:
+            done.append((i, (kind, name, value)))
+    here, there = _halves([cost for _, cost, _ in todo])
     drawn_here, drawn_there = both(
-        lambda: [(i, jobs[i][1]()) for i in here], lambda: [(i, jobs[i][1]()) for i in there]
+        lambda: [(todo[k][0], todo[k][2]()) for k in here],
+        lambda: [(todo[k][0], todo[k][2]()) for k in there],
     )
     out: dict[str, Any] = {"hist": {}, "worst": {}, "details": {}}
-    for _, (kind, name, value) in sorted(drawn_here + drawn_there, key=lambda d: d[0]):
+    for _, (kind, name, value) in sorted(done + drawn_here + drawn_there, key=lambda d: d[0]):
         if kind == "traj":
             out["trajectories"], out["red_segments"] = value
         else:
@@ -237,9 +275,13 @@ def _detail(run: RunView, rollout: RolloutView, salt: str) -> tuple[str, int, st
 
 
 def report_context(
-    run: RunView, signature: Signature, drawn: Mapping[str, Any] | None = None
+    run: RunView,
+    signature: Signature,
+    drawn: Mapping[str, Any] | None = None,
+    before: Drawn | None = None,
 ) -> dict[str, Any]:
-    """Everything the report template shows (``drawn``: its figures, if already drawn)."""
+    """Everything the report template shows (``drawn``: its figures, if already drawn;
+    ``before``: some of them, see :func:`figures`)."""
     p = run.predicate
     subject = run.statement.get("subject", [{}])[0]
     return {
@@ -254,19 +296,23 @@ def report_context(
         "outcomes": _outcomes(run),
         "rollouts": run.rollouts,
         "incomplete": run.incomplete,
-        "figures": figures(run, salt=run.name) if drawn is None else drawn,
+        "figures": figures(run, run.name, before) if drawn is None else drawn,
         "detail_limit": DETAIL_LIMIT,
     }
 
 
 def warm_up() -> None:
     """Do now what the first page would pay for: import matplotlib and draw a small figure,
-    compile the templates, import scipy.stats (the signature check's Clopper-Pearson bound).
+    compile the templates, import the verdict's reader and checks and scipy.stats (the
+    signature check's Clopper-Pearson bound).
     The page does not depend on it; a report child calls it while the rollouts run."""
+    import harness.verdict  # noqa: F401  (reading and checking the verdict)
     from harness.metrics import clopper_pearson_lower
 
     F.warm_up()
-    environment().get_template("report.html.j2")
+    env = environment()
+    for name in env.list_templates(filter_func=lambda name: name.endswith(".j2")):
+        env.get_template(name)  # the page's includes are compiled on first use too
     clopper_pearson_lower(1, 2, 0.95)
 
 
@@ -279,7 +325,10 @@ def render_template(name: str, context: Mapping[str, Any]) -> str:
 
 
 def render_report(
-    run: RunView, signature: Signature, drawn: Mapping[str, Any] | None = None
+    run: RunView,
+    signature: Signature,
+    drawn: Mapping[str, Any] | None = None,
+    before: Drawn | None = None,
 ) -> str:
     """The whole report page of one run (self-contained HTML)."""
-    return render_template("report.html.j2", report_context(run, signature, drawn))
+    return render_template("report.html.j2", report_context(run, signature, drawn, before))

@@ -87,7 +87,8 @@ def _build(
         run_dir, lambda: check_signature(Path(run_dir), key), summaries, here=warm_up
     )
     drawn = None if summaries is None else summaries.early_figures(run)
-    return render_report(run, signature, drawn), signature
+    before = None if summaries is None or drawn is not None else summaries.drawn_before(run)
+    return render_report(run, signature, drawn, before), signature
 
 
 def target(path: Path) -> Path:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -99,3 +100,76 @@ def test_figures_drawn_before_the_verdict_are_dropped_for_another_run(
     view = load_run(copy)
     assert summaries.early_figures(view) is None  # ... so not this run's
     assert _build(copy, None, summaries)[0] == _build(copy, None)[0]
+
+
+def _not_again(*args: object, **kwargs: object) -> None:
+    raise AssertionError("figure drawn again")
+
+
+def _draw_ahead(summaries: Summaries, planned: int) -> int:
+    """Draw, as while a rollout still runs, every figure of one rollout the page would show."""
+    drawn = 0
+    while summaries.draw_next(planned + 1):
+        drawn += 1
+    assert not summaries.draw_next(planned)  # every rollout in: the rest is draw_early's
+    return drawn
+
+
+def test_figures_of_one_rollout_drawn_while_rollouts_run_are_the_pages(
+    pair_runs: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from harness.report import _page
+
+    copy = tmp_path / "copy"
+    shutil.copytree(pair_runs[0], copy)
+    page = _build(copy, None)[0]
+    summaries = _summaries(copy)
+    planned = len(statement(copy)["traces"]["entries"])
+    rules = len(load_run(copy).ruleset.rules)
+    assert _draw_ahead(summaries, planned) == planned + rules  # every detail, each worst
+    monkeypatch.setattr(_page, "_detail", _not_again)
+    monkeypatch.setattr(_page, "_worst", _not_again)
+    assert summaries.draw_early(planned)  # only the trajectories and histograms are left
+    assert _build(copy, None, summaries)[0] == page
+
+
+def test_figures_drawn_ahead_serve_a_run_whose_early_figures_were_never_drawn(
+    pair_runs: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from harness.report import _page
+
+    copy = tmp_path / "copy"
+    shutil.copytree(pair_runs[0], copy)
+    page = _build(copy, None)[0]
+    summaries = _summaries(copy)
+    planned = len(statement(copy)["traces"]["entries"])
+    _draw_ahead(summaries, planned)  # a rollout that never completes: no early figures
+    monkeypatch.setattr(_page, "_detail", _not_again)
+    monkeypatch.setattr(_page, "_worst", _not_again)
+    assert _build(copy, None, summaries)[0] == page
+
+
+def test_figures_drawn_ahead_are_taken_only_for_the_signed_bytes_and_campaign(
+    pair_runs: tuple[Path, Path], tmp_path: Path
+) -> None:
+    copy = tmp_path / "copy"
+    shutil.copytree(pair_runs[0], copy)
+    summaries = _summaries(copy)
+    planned = len(statement(copy)["traces"]["entries"])
+    _draw_ahead(summaries, planned)
+    view = load_run(copy)
+    before = summaries.drawn_before(view)
+    assert before is not None
+    worst = view.complete[0]
+    assert before("details", worst.index, worst) is not None
+    other = dataclasses.replace(worst, trace_id="rollout-99999")
+    assert before("details", worst.index, other) is None  # not a trace it was drawn from
+    assert (
+        before("details", worst.index + 1, dataclasses.replace(worst, index=worst.index + 1))
+        is None
+    )
+    doc = (copy / "campaign.json").read_text()
+    (copy / "campaign.json").write_text(doc.replace('"name": "left"', '"name": "other"', 1))
+    summaries.early = None
+    assert summaries.draw_early(planned)  # campaign.json read again: another name ...
+    assert summaries.drawn_before(view) is None  # ... so nothing drawn ahead is this run's

@@ -40,7 +40,7 @@ APART_FROM = 50
 GO = "go"
 
 #: How often the waiting child looks for new trace files (seconds).
-POLL_S = 0.2
+POLL_S = 0.05
 
 #: How much nicer than the driver the child is until the verdict is signed.
 NICE = 10

@@ -88,14 +88,19 @@ def _as_run_does(run_dir: Path, traces: int) -> None:
     t0 = time.perf_counter()
     summaries.poll()
     t1 = time.perf_counter()
-    summaries.draw_early(traces)
+    ahead = 0
+    while summaries.draw_next(traces + 1):  # as if one rollout were still running
+        ahead += 1
     t2 = time.perf_counter()
-    write_report(run_dir, out, summaries=summaries)
+    summaries.draw_early(traces)
     t3 = time.perf_counter()
+    write_report(run_dir, out, summaries=summaries)
+    t4 = time.perf_counter()
     print(
-        f"as run does it: {t1 - t0:.2f} s summarising while the rollouts run, {t2 - t1:.2f} s "
-        f"figures while the driver signs, {t3 - t2:.2f} s after the verdict "
-        f"({(t3 - t2) / whole:.0%} of the whole build)"
+        f"as run does it: {t1 - t0:.2f} s summarising and {t2 - t1:.2f} s drawing {ahead} "
+        f"figures of one rollout ahead while the rollouts run; {t3 - t2:.2f} s the other "
+        f"figures after the last trace, while the driver signs; {t4 - t3:.2f} s after the "
+        f"verdict ({(t4 - t2) / whole:.0%} of the whole build after the last trace)"
     )
     out.unlink()
 

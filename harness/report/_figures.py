@@ -11,9 +11,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import io
+import itertools
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -202,6 +203,24 @@ def _panel(
     return len(red)
 
 
+def _stand_in(ax: Axes, rollouts: Sequence[RolloutView], colour: str, arena: Arena) -> None:
+    """What :func:`_panel` adds to ``ax``, each artist of the same kind with as many paths or
+    points, drawn out of sight: the ids matplotlib numbers as it writes (``LineCollection_3``,
+    ``C2_0_...``) come out as in the figure with every panel drawn."""
+    from matplotlib.collections import LineCollection
+
+    drawn = [r for r in rollouts if r.path is not None and len(r.path) > 1]
+    goals = sum(isinstance(r.params.get("goal"), list) for r in drawn)
+    _draw_arena(ax, arena, [])
+    ax.add_collection(LineCollection([], colors=colour, linewidths=0.6, alpha=0.55))
+    ax.add_collection(LineCollection([], colors=VIOLATION, linewidths=1.1))
+    far = np.full((max(goals, len(drawn)), 2), 1e9)
+    if goals:
+        ax.scatter(far[:goals, 0], far[:goals, 1], s=10, marker="*", color=GOAL, zorder=3, lw=0)
+    if drawn:
+        ax.scatter(far[:, 0], far[:, 1], s=8, marker="o", color="black", zorder=3, lw=0)
+
+
 def trajectories(
     rollouts: Sequence[RolloutView],
     rules: Sequence[Rule],
@@ -209,10 +228,13 @@ def trajectories(
     *,
     salt: str,
     colour: str = PATH,
+    panels: Collection[int] | None = None,
 ) -> tuple[str, dict[str, int]]:
     """One top-down panel per rule: every path, the rule's violating segments in red.
 
-    Returns the SVG and, per rule, the number of red segments drawn.
+    Returns the SVG and, per rule, the number of red segments drawn. ``panels``: draw only
+    those (by rule index; the others stand in, see :func:`_stand_in`; needs an arena): a
+    part for :func:`join_panels`.
     """
     n = max(1, len(rules))
     cols = min(3, n)
@@ -221,12 +243,59 @@ def trajectories(
     _margins(fig, (rows, cols), left=0.4, bottom=0.3, top=0.25, wgap=0.45, hgap=0.45)
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     counts: dict[str, int] = {}
-    for ax, rule in zip(axes, rules, strict=False):
-        counts[rule.id] = _panel(ax, rollouts, rule.id, colour, arena)
+    for i, (ax, rule) in enumerate(zip(axes, rules, strict=False)):
+        if panels is None or i in panels:
+            counts[rule.id] = _panel(ax, rollouts, rule.id, colour, arena)
+        else:
+            assert arena is not None  # without one the limits come from every path
+            _stand_in(ax, rollouts, colour, arena)
         ax.set_title(rule.name, fontsize=9)
     for ax in axes[len(rules) :]:
         ax.set_visible(False)
     return to_svg(fig, salt), counts
+
+
+_AXES = re.compile(r'\n  <g id="axes_\d+">')
+_IDS = re.compile(r' id="([^"]*)"')
+
+
+def _sections(svg: str) -> tuple[str, list[str], str] | None:
+    """An SVG cut into what comes before the first axes, each axes' group, and the rest
+    (the figure's closing tag and the clip paths' definitions)."""
+    starts = [m.start() for m in _AXES.finditer(svg)]
+    end = svg.find("\n </g>\n <defs>", starts[-1] if starts else 0)
+    if not starts or end < 0:
+        return None
+    bounds = [*starts, end]
+    return svg[: starts[0]], [svg[a:b] for a, b in itertools.pairwise(bounds)], svg[end:]
+
+
+def join_panels(
+    parts: Sequence[tuple[tuple[str, dict[str, int]], Collection[int]]],
+) -> tuple[str, dict[str, int]] | None:
+    """The figure of :func:`trajectories` with every panel, from parts that each drew some
+    (``(part, panels)``); ``None`` unless the parts agree everywhere else: the same text
+    before and after the panels, and in every panel the same ids in the same order, so each
+    panel's ids are those of the whole figure."""
+    cut = [(_sections(svg), set(panels)) for (svg, _), panels in parts]
+    if not cut or any(c is None for c, _ in cut):
+        return None
+    head, panels0, tail = cut[0][0]  # type: ignore[misc]
+    owner: dict[int, str] = {}
+    for sections, mine in cut:
+        assert sections is not None
+        h, panels, t = sections
+        if (h, t, len(panels)) != (head, tail, len(panels0)):
+            return None
+        for i, (ours, first) in enumerate(zip(panels, panels0, strict=True)):
+            if _IDS.findall(ours) != _IDS.findall(first):
+                return None
+            if i in mine:
+                owner.setdefault(i, ours)
+    if sorted(owner) != list(range(len(panels0))):
+        return None
+    counts = {k: v for (_, c), _ in parts for k, v in c.items()}
+    return head + "".join(owner[i] for i in range(len(panels0))) + tail, counts
 
 
 def histogram(

@@ -38,6 +38,12 @@ __all__ = ["EarlyFigures", "Summaries"]
 
 Basis = tuple[object, ...]
 
+#: From which share of the planned rollouts in the figures of one rollout are drawn ahead:
+#: before it, the rollouts the page would show change too often (at 1,000 rollouts, 57
+#: detail figures drawn for the 12 shown when drawn from the first trace on; from a quarter
+#: on, about 12 ln 4, 17 more).
+AHEAD_FROM = 0.25
+
 
 @dataclass(frozen=True)
 class EarlyFigures:
@@ -176,11 +182,12 @@ class Summaries:
         """While rollouts still run, draw one figure of one rollout (a rule's worst, or a
         detail) that the page would show if the run ended now and that is not drawn yet;
         returns whether one was. A later rollout may take its place on the page: then it is
-        only not used. Each is kept for the SHA-256 of the trace it was drawn from."""
+        only not used; so none is drawn before :data:`AHEAD_FROM` of the ``planned`` traces
+        are summarised. Each is kept for the SHA-256 of the trace it was drawn from."""
         from harness.errors import HarnessError
         from harness.report._page import figure_jobs
 
-        if len(self._done) >= planned or self._ruleset is None or not self._done:
+        if not planned * AHEAD_FROM <= len(self._done) < planned or self._ruleset is None:
             return False
         scene = self._context()
         if scene is None:

@@ -83,6 +83,8 @@ class Summaries:
         self._seen: set[str] = set()
         self._done: dict[str, tuple[str, RolloutView]] = {}
         self._scene: tuple[str, dict[str, Any], Any] | None = None
+        self._journal = -1  # the journal's size at the last look into the folder
+        self._ahead = -1  # summaries made when draw_next last found nothing left to draw
         #: (kind, name, trace id, plan row) -> (the trace's SHA-256, the figure's value)
         self._drawn: dict[tuple[str, Any, str, int], tuple[str, Any]] = {}
 
@@ -108,6 +110,12 @@ class Summaries:
         from harness.traces import read_parquet
 
         folder = self.run_dir / layout.TRACES
+        try:  # a trace is archived before its journal line: no new line, no new trace
+            grown = os.stat(self.run_dir / layout.JOURNAL).st_size
+        except OSError:
+            grown = -1
+        if grown == self._journal and grown >= 0:
+            return 0
         try:
             if self._ruleset is None:
                 raw = read_regular(self.run_dir / layout.RULES)
@@ -118,6 +126,7 @@ class Summaries:
             names = [e.name for e in os.scandir(folder) if e.name.endswith(layout.TRACE_SUFFIX)]
         except (OSError, HarnessError):
             return 0
+        self._journal = grown
         made = 0
         for name in sorted(set(names) - self._seen):
             self._seen.add(name)
@@ -189,6 +198,8 @@ class Summaries:
 
         if not planned * AHEAD_FROM <= len(self._done) < planned or self._ruleset is None:
             return False
+        if self._ahead == len(self._done):
+            return False  # nothing new since everything the page would show was drawn
         scene = self._context()
         if scene is None:
             return False
@@ -204,14 +215,16 @@ class Summaries:
             tid, index = rollout.trace_id or "", rollout.index
             if (kind, what, tid, index) in self._drawn:
                 continue
+            sha = self._done[tid][0]
             try:
                 value = job()[2]
-                if file_sha256(self._trace(tid)) != self._done[tid][0]:
-                    return True  # a trace changed since it was summarised: not kept
+                if file_sha256(self._trace(tid)) != sha:
+                    sha = ""  # a trace changed since it was summarised: never taken
             except (OSError, HarnessError):
                 return False
-            self._drawn[(kind, what, tid, index)] = (self._done[tid][0], value)
+            self._drawn[(kind, what, tid, index)] = (sha, value)
             return True
+        self._ahead = len(self._done)
         return False
 
     def _before(self, signed: Mapping[str, str | None]) -> Drawn:

@@ -5,15 +5,16 @@ The report holds every rollout's decimated path and violation samples while it d
 driver's peak memory. And before it draws a figure, the report imports matplotlib, jinja2 and
 scipy.stats (about 1.2 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
 rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; at
-a lower priority (:data:`NICE`: the rollouts and the signature come first) it does those
-imports, summarises each trace as it is archived and draws the figures once all are
-(``harness.report._follow``), then waits. :meth:`ReportJob.finish` (after the verdict is
-signed) tells it to go: it reads the archive the driver signed, as ``rover-harness report``
-does, and the driver logs what it answered. A smaller run's report is written in the driver
-(no process to start). A failure is logged, never fatal: the verdict is signed, and
-``rover-harness report`` can try again. A run that stops before its verdict ends the child
-(an error: the job is dropped; a kill: the child's input closes and it leaves), and nothing
-is written.
+a lower priority (:data:`NICE`: the rollouts come first) it does those imports, summarises
+each trace as it is archived and, between traces, draws the figures of one rollout the page
+would show so far (``harness.report._follow``); once every planned trace is in, it takes back
+the run's priority and draws the rest while the driver signs, then waits.
+:meth:`ReportJob.finish` (after the verdict is signed) tells it to go: it reads the archive
+the driver signed, as ``rover-harness report`` does, and the driver logs what it answered.
+A smaller run's report is written in the driver (no process to start). A failure is logged,
+never fatal: the verdict is signed, and ``rover-harness report`` can try again. A run that
+stops before its verdict ends the child (an error: the job is dropped; a kill: the child's
+input closes and it leaves), and nothing is written.
 """
 
 from __future__ import annotations

@@ -1,10 +1,14 @@
 """Summaries of a run's traces made while the run is still going: the report's head start.
 
-Once every planned trace is summarised (the driver is then computing the metrics and signing),
-the figures are drawn too (:meth:`Summaries.draw_early`); the page takes them only if the
-signed run is exactly what they were drawn from (:meth:`Summaries.early_figures`: the same
-campaign name and scenario, rule file, path budget, and trace ids, plan rows and SHA-256s),
-and only if the whole traces the detail figures read still have the bytes summarised.
+While rollouts still run, the figures of one rollout that the page would show so far (a
+rule's worst, a detail figure) are drawn ahead (:meth:`Summaries.draw_next`), each kept with
+the SHA-256 of the trace it was drawn from. Once every planned trace is summarised (the
+driver is then computing the metrics and signing), the other figures are drawn too
+(:meth:`Summaries.draw_early`); the page takes them only if the signed run is exactly what
+they were drawn from (:meth:`Summaries.early_figures`: the same campaign name and scenario,
+rule file, path budget, and trace ids, plan rows and SHA-256s), and only if the whole traces
+the detail figures read still have the bytes summarised. Failing that, it takes a figure
+drawn ahead only for the signed SHA-256 of its trace (:meth:`Summaries.drawn_before`).
 
 A report child (``harness.certification._report_apart``) waits for the verdict while the
 rollouts run; meanwhile it reads each trace file that appears in the run folder and keeps its

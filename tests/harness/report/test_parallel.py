@@ -40,7 +40,11 @@ def test_the_second_half_runs_in_a_forked_child_when_it_can() -> None:
 
 def test_no_fork_when_turned_off_or_with_a_second_thread() -> None:
     assert _run(PIDS, **{ENV: "0"}) == "serial True"
-    threaded = "import threading, time\nthreading.Thread(target=time.sleep, args=(3,)).start()\n"
+    threaded = (  # a second thread alive until the end, however slow the imports are
+        "import threading\n"
+        "hold = threading.Event()\n"
+        "threading.Thread(target=hold.wait, daemon=True).start()\n"
+    )
     assert _run(threaded + textwrap.dedent(PIDS)) == "serial True"
 
 

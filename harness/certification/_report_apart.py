@@ -5,15 +5,16 @@ The report holds every rollout's decimated path and violation samples while it d
 driver's peak memory. And before it draws a figure, the report imports matplotlib, jinja2 and
 scipy.stats (about 1.2 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
 rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; at
-a lower priority (:data:`NICE`: the rollouts and the signature come first) it does those
-imports, summarises each trace as it is archived and draws the figures once all are
-(``harness.report._follow``), then waits. :meth:`ReportJob.finish` (after the verdict is
-signed) tells it to go: it reads the archive the driver signed, as ``rover-harness report``
-does, and the driver logs what it answered. A smaller run's report is written in the driver
-(no process to start). A failure is logged, never fatal: the verdict is signed, and
-``rover-harness report`` can try again. A run that stops before its verdict ends the child
-(an error: the job is dropped; a kill: the child's input closes and it leaves), and nothing
-is written.
+a lower priority (:data:`NICE`: the rollouts come first) it does those imports, summarises
+each trace as it is archived and, between traces, draws the figures of one rollout the page
+would show so far (``harness.report._follow``); once every planned trace is in, it takes back
+the run's priority and draws the rest while the driver signs, then waits.
+:meth:`ReportJob.finish` (after the verdict is signed) tells it to go: it reads the archive
+the driver signed, as ``rover-harness report`` does, and the driver logs what it answered.
+A smaller run's report is written in the driver (no process to start). A failure is logged,
+never fatal: the verdict is signed, and ``rover-harness report`` can try again. A run that
+stops before its verdict ends the child (an error: the job is dropped; a kill: the child's
+input closes and it leaves), and nothing is written.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ APART_FROM = 50
 GO = "go"
 
 #: How often the waiting child looks for new trace files (seconds).
-POLL_S = 0.2
+POLL_S = 0.05
 
 #: How much nicer than the driver the child is until the verdict is signed.
 NICE = 10
@@ -77,16 +78,23 @@ def _take_cpu(base: int | None) -> None:
             os.setpriority(os.PRIO_PROCESS, 0, base)
 
 
-def _follow(run_dir: Path, planned: int) -> Summaries | None:
-    """Summarise the run's traces as they are archived, until the driver writes a line."""
+def _follow(run_dir: Path, planned: int, base: int | None) -> Summaries | None:
+    """Summarise the run's traces as they are archived, and draw the figures of the rollouts
+    the page would show so far, until the driver writes a line. Once every planned trace is
+    summarised the rollouts are over: back to the run's priority (``base``) to draw the rest
+    while the driver signs."""
     try:
         from harness.report import Summaries
     except ImportError:
         return None
     summaries = Summaries.for_plan(run_dir, planned)
+    busy = False
     try:
-        while not select.select([sys.stdin], [], [], POLL_S)[0]:
+        while not select.select([sys.stdin], [], [], 0.0 if busy else POLL_S)[0]:
             summaries.poll()
+            if len(summaries) >= planned and summaries.early is None:
+                _take_cpu(base)  # the workers are done: the figures left are the tail
+            busy = summaries.draw_next(planned)
             summaries.draw_early(planned)
     except Exception:  # only a head start: the report reads what was not summarised
         pass
@@ -101,7 +109,7 @@ def child() -> None:
     run_dir, key = Path(sys.argv[1]), Path(sys.argv[2]) if sys.argv[2] else None
     base = _yield_cpu()
     _warm()
-    summaries = _follow(run_dir, int(sys.argv[3])) if os.name == "posix" else None
+    summaries = _follow(run_dir, int(sys.argv[3]), base) if os.name == "posix" else None
     if sys.stdin.readline().strip() != GO:
         return  # the run ended without a verdict
     _take_cpu(base)

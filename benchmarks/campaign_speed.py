@@ -5,7 +5,8 @@ so the load average is printed with every figure):
 
 1. The floor of one robot-step and the per-stage profile of the real one. The floor is the
    physical work alone for the campaign's batch of K robots: one ``rayTestBatch`` of K x 24
-   lidar rays in the backend's own PyBullet worlds, a vectorised unicycle update and the
+   lidar rays in the backend's own PyBullet worlds, cast from the poses the robots of the
+   first (warm-up) unit really took, a vectorised unicycle update and the
    policy's MLP forward on K rows (numpy float32 from its own weights,
    ``_GreedyCategorical.logits``, as the runner computes it). The rollout runner then runs
    the campaign's first rollouts in process on one core; its robot-steps per second
@@ -107,43 +108,82 @@ class Stages:
             setattr(owner, name, inner)
 
 
-def floor_per_robot_step(runner: Any, repeats: int = 400) -> float:
-    """CPU seconds of the physical work of one robot-step, for the runner's batch of K robots."""
+def record_poses(runner: Any, unit: Any) -> list[list[tuple[float, float, float]]]:
+    """Run ``unit`` and keep every pose each robot's lidar was cast from, per robot."""
+    world = runner._env._world
+    seen: list[list[tuple[float, float, float]]] = [[] for _ in range(world.num_worlds)]
+    cast = world.scan
+
+    def scan(worlds: Any, poses: Any, angles: Any) -> Any:
+        for k, pose in zip(worlds, poses, strict=True):
+            seen[k].append(tuple(pose))
+        return cast(worlds, poses, angles)
+
+    world.scan = scan  # an instance attribute over the method, for this unit only
+    try:
+        runner.run(unit)
+    finally:
+        del world.scan
+    return seen
+
+
+def floor_per_robot_step(
+    runner: Any, poses: list[list[tuple[float, float, float]]] | None, repeats: int = 400
+) -> float:
+    """CPU seconds of the physical work of one robot-step, for the runner's batch of K robots.
+
+    The rays are cast from ``poses`` (per robot, the poses of real rollouts: batch ``j`` takes
+    robot k's pose ``j`` of its list, cycling), or with ``None`` from random poses within 0.5 m
+    of each world's centre (the floor before 2026-12-22). Ray ends are computed by the runner's
+    formula before the clock starts; the cast, the unicycle update and the forward are timed.
+    """
     env, policy = runner._env, runner._policy
     world, k = env._world, env.num_envs
     from backends.turtlebot3._robot import FRONT_ANGLES
 
     rng = np.random.default_rng(0)
     pose = np.column_stack([rng.uniform(-0.5, 0.5, (k, 2)), rng.uniform(-3, 3, k)])
-    xy = pose.copy()
-    xy[:, :2] += world.offsets
-    theta = xy[:, 2:3] + FRONT_ANGLES
     spec = world.spec
-    starts = np.zeros((k, FRONT_ANGLES.size, 3)) + spec.lidar_height
-    ends = starts.copy()
-    for buf, r in ((starts, spec.range_min), (ends, spec.range_max)):
-        buf[..., 0] = xy[:, :1] + r * np.cos(theta)
-        buf[..., 1] = xy[:, 1:2] + r * np.sin(theta)
-    frm, to = starts.reshape(-1, 3), ends.reshape(-1, 3)
+
+    def rays(at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        xy = at.copy()
+        xy[:, :2] += world.offsets
+        theta = xy[:, 2:3] + FRONT_ANGLES
+        starts = np.zeros((k, FRONT_ANGLES.size, 3)) + spec.lidar_height
+        ends = starts.copy()
+        for buf, r in ((starts, spec.range_min), (ends, spec.range_max)):
+            buf[..., 0] = xy[:, :1] + r * np.cos(theta)
+            buf[..., 1] = xy[:, 1:2] + r * np.sin(theta)
+        return starts.reshape(-1, 3), ends.reshape(-1, 3)
+
+    if poses is None:
+        batches = [rays(pose)]
+    else:
+        batches = [
+            rays(np.array([poses[r][j % len(poses[r])] for r in range(k)]))
+            for j in range(min(repeats, max(len(p) for p in poses)))
+        ]
     greedy = policy._greedy
     if greedy is None:
         raise SystemExit("the floor needs the greedy SB3 fast path (a deterministic PPO policy)")
     obs = np.abs(rng.normal(1.0, 0.5, (k, 26))).astype(np.float32)
     v, w, dt = 0.15, np.full(k, 0.75), 0.2
+    cast, client = world._pb.rayTestBatch, world._ray_client
 
-    def one_step() -> None:
-        world._pb.rayTestBatch(frm, to, numThreads=1, physicsClientId=world._ray_client)
+    def one_step(frm: np.ndarray, to: np.ndarray) -> None:
+        cast(frm, to, numThreads=1, physicsClientId=client)
         yaw = pose[:, 2] + w * dt
         pose[:, 0] += v / w * (np.sin(yaw) - np.sin(pose[:, 2]))
         pose[:, 1] -= v / w * (np.cos(yaw) - np.cos(pose[:, 2]))
         pose[:, 2] = np.arctan2(np.sin(yaw), np.cos(yaw))
         greedy.logits(obs).argmax(axis=1)  # the runner's fastest forward: numpy, float32
 
-    for _ in range(20):
-        one_step()
+    n = len(batches)
+    for i in range(20):
+        one_step(*batches[i % n])
     c0 = time.process_time()
-    for _ in range(repeats):
-        one_step()
+    for i in range(repeats):
+        one_step(*batches[i % n])
     return (time.process_time() - c0) / (repeats * k)
 
 
@@ -161,8 +201,9 @@ def profile(policy: Path, rollouts: int) -> None:
     config = worker_config(campaign)
     units = cut_units(_tasks(campaign), config.batch)
     runner = rollout.RolloutRunner(config)
-    runner.run(units[0])  # warm up: caches, first allocations
-    floor = floor_per_robot_step(runner)
+    poses = record_poses(runner, units[0])  # also the warm-up: caches, first allocations
+    floor = floor_per_robot_step(runner, poses)
+    centre_floor = floor_per_robot_step(runner, None)
 
     c0 = time.process_time()
     steps = sum(len(r.trace) - 1 for u in units[1:] for r in runner.run(u) if r.trace)
@@ -211,6 +252,10 @@ def profile(policy: Path, rollouts: int) -> None:
     print(
         f"   floor (K x 24-ray cast + unicycle + MLP forward): {floor * 1e6:6.1f} us "
         f"= {1 / floor:,.0f} robot-steps/s per core"
+    )
+    print(
+        f"     (rays from the first unit's real poses; from poses near the world centres: "
+        f"{centre_floor * 1e6:.1f} us)"
     )
     print(
         f"   rollout runner ({steps} robot-steps):            {cpu * 1e6:6.1f} us "

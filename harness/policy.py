@@ -123,11 +123,13 @@ class ActionSpec:
         k = actions.shape[0] if actions.ndim else 1
         if self.kind == "discrete":
             flat = actions.reshape(k, -1)
-            if flat.shape[1] != 1 or not np.issubdtype(flat.dtype, np.number):
+            if flat.shape[1] != 1:
                 return np.zeros(k, dtype=bool)
             if flat.dtype.kind in "iu":  # integers: only the range to test
                 in_range: np.ndarray = (flat[:, 0] >= 0) & (flat[:, 0] < self.n)
                 return in_range
+            if not np.issubdtype(flat.dtype, np.number):
+                return np.zeros(k, dtype=bool)
             ints = flat[:, 0].astype(np.float64)
             ok: np.ndarray = np.isfinite(ints) & (ints == np.round(ints))
             return ok & (ints >= 0) & (ints < self.n)

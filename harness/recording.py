@@ -13,6 +13,7 @@ Importing this module imports gymnasium (``RecordSignals`` subclasses ``gymnasiu
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator, Mapping
 from typing import Any, SupportsFloat
 
@@ -111,6 +112,11 @@ class BatchRecorder:
             return dict.fromkeys(wanted, f"the signals are not numbers of one row per robot: {err}")
         row = len(self._rows)
         self._rows.append(matrix)
+        taken = self._taken
+        if math.isfinite(matrix.sum()):  # every value is finite (NaN and infinities propagate)
+            for k in wanted:
+                taken[k].append(row)
+            return {}
         refused: dict[int, str] = {}
         finite = np.isfinite(matrix).all(axis=1)
         for k in wanted:

@@ -16,7 +16,13 @@ import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
 from backends.pybullet._world import ARENA_HALF, Layout, get_layout, goal_candidates
-from backends.turtlebot3._rewards import Outcome, RewardConfig, RewardTerms, compute_reward
+from backends.turtlebot3._rewards import (
+    Outcome,
+    RewardConfig,
+    RewardTerms,
+    obstacle_reward,
+    terminal_rewards,
+)
 from backends.turtlebot3._robot import (
     ACTION_ANG_VELS,
     BURGER,
@@ -25,7 +31,6 @@ from backends.turtlebot3._robot import (
     RobotSpec,
     execute_command,
     goal_polar,
-    integrate_pose,
     make_observation,
     wrap_angle,
 )
@@ -120,6 +125,17 @@ class RobotEpisode:
         self.layout: Layout = get_layout(cfg.layout)
         #: the (v, omega) each action executes (a pure function of the config and the robot)
         self._commands = tuple(execute_command(cfg.lin_vel, w, spec) for w in ACTION_ANG_VELS)
+        # the constants of a step, read once (attribute chains cost as much as the math)
+        self._dt = dt = cfg.dt
+        #: per action: v, omega, omega dt, v / omega (None when integrate_pose drives a line), v dt
+        self._motions = tuple(
+            (v, w, w * dt, None if abs(w) < 1e-12 else v / w, v * dt) for v, w in self._commands
+        )
+        self._body_radius, self._range_max = spec.body_radius, spec.range_max
+        self._collision_range, self._goal_radius = cfg.collision_range, cfg.goal_radius
+        self._max_steps = cfg.max_steps
+        self._reward = cfg.reward
+        self._terminal = terminal_rewards(cfg.reward)
         self.pose = Pose(*_START, 0.0)
         self.goal = (0.0, 0.0)
         self.steps = 0
@@ -144,7 +160,7 @@ class RobotEpisode:
     @property
     def pending_time(self) -> float:
         """Simulation time (s) of the pose returned by the last :meth:`propose`."""
-        return (self.steps + 1) * self.cfg.dt
+        return (self.steps + 1) * self._dt
 
     # ----------------------------------------------------------------- reset
     def reset(self, rng: np.random.Generator, options: Mapping[str, object] | None) -> Pose:
@@ -228,8 +244,19 @@ class RobotEpisode:
                 f"step() called after the episode ended ({self.outcome.value}); call reset()"
             )
         index = action_index(action)
-        v, w = self._commands[index]
-        new_pose = integrate_pose(self.pose, v, w, self.cfg.dt)
+        v, w, w_dt, radius, v_dt = self._motions[index]
+        x, y, yaw = self.pose
+        # integrate_pose's operations, with its per-action products computed once
+        if radius is None:
+            new_pose = Pose(x + v_dt * math.cos(yaw), y + v_dt * math.sin(yaw), yaw)
+        else:
+            sin, cos = math.sin, math.cos
+            new_yaw = yaw + w_dt
+            new_pose = Pose(
+                x + radius * (sin(new_yaw) - sin(yaw)),
+                y - radius * (cos(new_yaw) - cos(yaw)),
+                math.atan2(sin(new_yaw), cos(new_yaw)),
+            )
         self._pending = (new_pose, index, ACTION_ANG_VELS[index], v, w)
         return new_pose
 
@@ -261,38 +288,86 @@ class RobotEpisode:
         """:meth:`commit` without building the info dict (what a batched env needs):
         ``nearest`` is ``front_ranges.min()``, which a batched env takes for all robots at once.
         """
+        return RewardTerms._make(self.advance_terms(front_ranges, clearance, nearest, True))
+
+    def advance_terms(
+        self,
+        front_ranges: npt.NDArray[np.float64],
+        clearance: float,
+        nearest: float,
+        write_ranges: bool = True,
+    ) -> tuple[float, float, float, float]:
+        """:meth:`advance`'s reward terms as a plain tuple (yaw, obstacle, terminal, alpha).
+
+        The pose, outcome, signals and reward are :func:`goal_polar`'s, :func:`wrap_angle`'s and
+        :func:`compute_reward`'s operations in their order, inlined (one robot-step is a few
+        microseconds of Python, and calls were a third of it). With ``write_ranges`` False the
+        caller writes the ranges into the observation row (a batched env, for all robots at once).
+        """
         assert self._pending is not None, "commit() without propose()"
         new_pose, index, ang_cmd, v, _ = self._pending
         self._pending = None
-        yaw_rate = wrap_angle(new_pose.yaw - self.pose.yaw) / self.cfg.dt
+        atan2, sin, cos = math.atan2, math.sin, math.cos
+        x, y, yaw = new_pose
+        d = yaw - self.pose.yaw
+        yaw_rate = atan2(sin(d), cos(d)) / self._dt
         self.pose = new_pose
-        self.steps += 1
-        cfg = self.cfg
-        obstacle_dist = min(clearance + self.spec.body_radius, self.spec.range_max)
-        collided = (
-            clearance <= 0.0 or obstacle_dist < cfg.collision_range or nearest < cfg.collision_range
-        )
-        polar = goal_polar(new_pose, self.goal)
-        reached = not collided and polar[0] < cfg.goal_radius
+        steps = self.steps = self.steps + 1
+        obstacle_dist = min(clearance + self._body_radius, self._range_max)
+        collision_range = self._collision_range
+        collided = clearance <= 0.0 or obstacle_dist < collision_range or nearest < collision_range
+        gx, gy = self.goal
+        dx, dy = gx - x, gy - y
+        goal_dist = math.hypot(dx, dy)
+        h = atan2(dy, dx) - yaw
+        heading = atan2(sin(h), cos(h))
+        reached = not collided and goal_dist < self._goal_radius
         if collided:
-            self.outcome = Outcome.COLLISION
+            outcome = self.outcome = Outcome.COLLISION
         elif reached:
-            self.outcome = Outcome.GOAL
-        elif self.steps >= cfg.max_steps:
-            self.outcome = Outcome.TIMEOUT
-        self._sense(front_ranges, clearance, polar, yaw_rate, v, ang_cmd, index, collided, reached)
-        terms: RewardTerms = compute_reward(
-            cfg.reward,
-            heading=polar[1],
-            front_ranges=front_ranges,
-            front_angles=FRONT_ANGLES,
-            outcome=self.outcome,
-            ang_vel=ang_cmd,
-            prev_ang_vel=self._prev_ang_vel,
-            nearest=nearest,
+            outcome = self.outcome = Outcome.GOAL
+        elif steps >= self._max_steps:
+            outcome = self.outcome = Outcome.TIMEOUT
+        else:
+            outcome = self.outcome
+        obs = self.obs_out
+        if obs is None:
+            obs = make_observation(front_ranges, goal_dist, heading)
+        else:
+            if write_ranges:
+                obs[:-2] = front_ranges
+            obs[-2] = goal_dist
+            obs[-1] = heading
+        self.last_obs = obs
+        self.last_values = (  # in SIGNAL_NAMES order
+            steps * self._dt,
+            x,
+            y,
+            yaw,
+            yaw_rate,
+            v,
+            ang_cmd,
+            goal_dist,
+            heading,
+            obstacle_dist,
+            clearance,
+            float(collided),
+            float(reached),
+            float(index),
         )
+        rc = self._reward
+        if nearest >= rc.obstacle_range:
+            obstacle = 0.0
+        else:
+            obstacle = obstacle_reward(front_ranges, FRONT_ANGLES, rc.obstacle_range)
+        prev = self._prev_ang_vel
         self._prev_ang_vel = ang_cmd
-        return terms
+        return (
+            rc.yaw_weight * (1.0 - 2.0 * abs(heading) / math.pi),
+            rc.obstacle_scale * obstacle,
+            self._terminal[outcome],
+            -rc.ang_change_weight * abs(ang_cmd - prev),
+        )
 
     def _sense(
         self,

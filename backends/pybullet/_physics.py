@@ -44,6 +44,9 @@ _RAY_CHUNK = 16000
 #: A rayTestBatch hit's fraction along the ray (1.0 for a miss).
 _HIT_FRACTION = operator.itemgetter(2)
 
+#: A getClosestPoints point's distance (negative in contact).
+_DISTANCE = operator.itemgetter(8)
+
 
 def _max_surface_speed(layout: Layout) -> float:
     """Fastest any obstacle surface point moves (m/s): the rotating group's outer edge."""
@@ -259,13 +262,14 @@ class PhysicsWorlds:
     def place(self, k: int, pose: Pose, t: float) -> None:
         """Put robot k at ``pose`` and the rotating obstacles of world k at time ``t``."""
         pb = self._pb
+        x, y, yaw = pose
         ox, oy = self._origins[k]
-        half = 0.5 * pose.yaw
-        self._placed[k] = (pose.x, pose.y, t)
+        half = 0.5 * yaw
+        self._placed[k] = (x, y, t)
         pb.resetBasePositionAndOrientation(
             self._robots[k],
-            [ox + pose.x, oy + pose.y, self._z],
-            [0.0, 0.0, math.sin(half), math.cos(half)],
+            (ox + x, oy + y, self._z),
+            (0.0, 0.0, math.sin(half), math.cos(half)),
             physicsClientId=self._client,
         )
         if self._rotors:
@@ -354,7 +358,7 @@ class PhysicsWorlds:
         for body in self._obstacles[k]:
             pts: Any = pb.getClosestPoints(robot, body, radius, physicsClientId=cid)
             if pts:
-                nearest = min(p[8] for p in pts)
+                nearest = min(map(_DISTANCE, pts))
                 if best is None or nearest < best:
                     best = float(nearest)
         return best

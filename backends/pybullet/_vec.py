@@ -19,12 +19,16 @@ import numpy.typing as npt
 from backends.pybullet._config import NavConfig
 from backends.pybullet._episode import SIGNAL_NAMES, RobotEpisode, TaskProperties
 from backends.pybullet._physics import PhysicsWorlds
+from backends.turtlebot3._rewards import Outcome
 from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES, Pose
 from backends.turtlebot3._task import observation_space
 from harness.errors import BackendConfigError
 from harness.recording import SignalTable
 
 __all__ = ["TurtleBot3NavVecEnv"]
+
+#: The outcomes that terminate an episode (``RobotEpisode.terminated``).
+_TERMINAL = frozenset((Outcome.GOAL, Outcome.COLLISION))
 
 
 class TurtleBot3NavVecEnv(TaskProperties):
@@ -132,22 +136,27 @@ class TurtleBot3NavVecEnv(TaskProperties):
             poses.append(pose)
         ranges = world.scan(idx, poses, FRONT_ANGLES)
         nearest: list[float] = ranges.min(axis=1).tolist()
-        totals = [
-            episodes[k].advance(ranges[row], world.clearance(k), nearest[row]).total
-            for row, k in enumerate(idx)
-        ]
+        self._obs[idx, :-2] = ranges  # every robot's ranges at once; the episodes write the rest
         rewards = np.zeros(self.num_envs)
-        rewards[idx] = totals
-        terminated = [episodes[k].terminated for k in idx]
-        truncated = [episodes[k].truncated for k in idx]
-        self._terminated[idx] = terminated
-        self._truncated[idx] = truncated
+        clearance = world.clearance
+        ended = False
+        for row, k in enumerate(idx):
+            ep = episodes[k]
+            yaw, obstacle, terminal, alpha = ep.advance_terms(
+                ranges[row], clearance(k), nearest[row], False
+            )
+            rewards[k] = yaw + obstacle + terminal + alpha  # RewardTerms.total, in its order
+            outcome = ep.outcome
+            if outcome is Outcome.TIMEOUT:
+                self._truncated[k] = ended = True
+            elif outcome in _TERMINAL:
+                self._terminated[k] = ended = True
         return (
             self._batch_obs(),
             rewards,
             self._terminated.copy(),
             self._truncated.copy(),
-            self._infos(active, ended=any(terminated) or any(truncated)),
+            self._infos(active, ended=ended),
         )
 
     def _batch_obs(self) -> npt.NDArray[np.float32]:

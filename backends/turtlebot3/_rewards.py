@@ -146,16 +146,17 @@ def obstacle_reward(
     >>> round(obstacle_reward(np.array([0.25]), np.array([0.0])), 3)
     -4.882
     """
-    near = np.flatnonzero(ranges < within)
-    if near.size == 0:
+    values: list[float] = ranges.tolist()
+    near = [i for i, r in enumerate(values) if r < within]
+    if not near:
         return 0.0
     # Few rays at most: plain floats are faster than numpy here.
     weights = _ray_weights(angles)
     total_w = total = 0.0
-    for i in near.tolist():
+    for i in near:
         w = weights[i]
         total_w += w
-        total += w * math.exp(-3.0 * min(max(float(ranges[i]) - 0.25, 0.01), 3.5))
+        total += w * math.exp(-3.0 * min(max(values[i] - 0.25, 0.01), 3.5))
     return -(1.0 + 4.0 * total / total_w)
 
 
@@ -173,6 +174,30 @@ def _ray_weights(angles: npt.NDArray[np.float64]) -> list[float]:
     return found
 
 
+def terminal_rewards(cfg: RewardConfig) -> Mapping[Outcome, float]:
+    """R_terminal of each outcome: 0 while running, else the goal, collision or timeout term
+    (a real robot leaving its arena ends like a timeout).
+
+    >>> terminal_rewards(PRE)[Outcome.COLLISION]
+    -50.0
+    """
+    found = _TERMINALS.get(cfg)
+    if found is None:
+        if len(_TERMINALS) >= 16:  # a bound, for callers with ever new configs
+            _TERMINALS.clear()
+        found = _TERMINALS[cfg] = {
+            Outcome.RUNNING: 0.0,
+            Outcome.GOAL: cfg.goal_reward,
+            Outcome.COLLISION: cfg.collision_penalty,
+            Outcome.TIMEOUT: cfg.timeout_penalty,
+            Outcome.GEOFENCE: cfg.timeout_penalty,
+        }
+    return found
+
+
+_TERMINALS: dict[RewardConfig, dict[Outcome, float]] = {}
+
+
 def compute_reward(
     cfg: RewardConfig,
     *,
@@ -186,14 +211,7 @@ def compute_reward(
 ) -> RewardTerms:
     """All reward terms of one step (``nearest``: ``front_ranges.min()`` when the caller has it;
     no ray within ``cfg.obstacle_range`` means no obstacle term to compute)."""
-    if outcome is Outcome.RUNNING:
-        terminal = 0.0
-    elif outcome is Outcome.GOAL:
-        terminal = cfg.goal_reward
-    elif outcome is Outcome.COLLISION:
-        terminal = cfg.collision_penalty
-    else:
-        terminal = cfg.timeout_penalty
+    terminal = terminal_rewards(cfg)[outcome]
     if nearest is not None and nearest >= cfg.obstacle_range:
         obstacle = 0.0
     else:

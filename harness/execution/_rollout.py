@@ -361,6 +361,7 @@ class RolloutRunner:
             self._record(slots, infos, np.ones(self._k, dtype=bool), 0)
         yield from self._finished(slots, attempt)
         step = 0
+        everyone = np.ones(self._k, dtype=bool)
         while not all(s.done for s in slots):
             step += 1
             try:
@@ -371,7 +372,8 @@ class RolloutRunner:
                     if not s.done:
                         s.fail(f"step {step}: {err}")
                 break
-            moved = np.asarray(infos.get("active", np.ones(self._k, dtype=bool)), dtype=bool)
+            active = infos.get("active")
+            moved = everyone if active is None else np.asarray(active, dtype=bool)
             self._record(slots, infos, moved, step)
             ends = np.asarray(terminated, dtype=bool) | np.asarray(truncated, dtype=bool)
             outcomes = infos.get("outcome")

@@ -283,6 +283,50 @@ class PhysicsWorlds:
                         body, [ox, oy, 0.0], quat, physicsClientId=client
                     )
 
+    def place_all(
+        self, worlds: Sequence[int], poses: Sequence[Pose], times: Sequence[float]
+    ) -> list[float]:
+        """:meth:`place` each listed robot, then take its :meth:`clearance`: the values those
+        give, bit for bit (what a batched env's step needs, in one call).
+
+        Robot k's clearance depends only on world k's bodies, so it is taken right after robot k
+        is placed. A layout with one static body per world and nothing rotating (all but
+        ``moving``) runs both in one loop; others call the two methods.
+        """
+        if self._rotors or any(len(bodies) != 1 for bodies in self._obstacles):
+            out = []
+            for k, pose, t in zip(worlds, poses, times, strict=True):
+                self.place(k, pose, t)
+                out.append(self.clearance(k))
+            return out
+        pb = self._pb
+        reset, closest, cid = pb.resetBasePositionAndOrientation, pb.getClosestPoints, self._client
+        origins, robots, obstacles = self._origins, self._robots, self._obstacles
+        placed, last_clearance = self._placed, self._last_clearance
+        z, limit, speed = self._z, self._limit, self._obstacle_speed
+        sin, cos, hypot = math.sin, math.cos, math.hypot
+        values: list[float] = []
+        for k, (x, y, yaw), t in zip(worlds, poses, times, strict=True):
+            ox, oy = origins[k]
+            half = 0.5 * yaw
+            placed[k] = (x, y, t)
+            robot = robots[k]
+            reset(robot, (ox + x, oy + y, z), (0.0, 0.0, sin(half), cos(half)), physicsClientId=cid)
+            last = last_clearance[k]
+            radius = limit
+            if last is not None:  # clearance()'s pruned radius, the same operations
+                c0, x0, y0, t0 = last
+                radius = min(
+                    limit, c0 + (hypot(x - x0, y - y0) + speed * abs(t - t0)) + _PRUNE_SLACK
+                )
+            pts: Any = closest(robot, obstacles[k][0], radius, physicsClientId=cid)
+            if not pts and radius < limit:
+                pts = closest(robot, obstacles[k][0], limit, physicsClientId=cid)
+            value = float(min(map(_DISTANCE, pts))) if pts else limit
+            last_clearance[k] = (value, x, y, t)
+            values.append(value)
+        return values
+
     def _ray_buffer(self, n: int, m: int) -> npt.NDArray[np.float64]:
         buf = self._buffers.get((n, m))
         if buf is None:

@@ -128,22 +128,21 @@ class TurtleBot3NavVecEnv(TaskProperties):
         idx: list[int] = np.flatnonzero(active).tolist()
         episodes, world = self._episodes, self._world
         chosen = acts.tolist() if acts.dtype.kind in "iu" else list(acts)  # ints: Python ints
-        poses = []
+        poses, times = [], []
         for k in idx:
             ep = episodes[k]
-            pose = ep.propose(chosen[k])
-            world.place(k, pose, ep.pending_time)
-            poses.append(pose)
+            poses.append(ep.propose(chosen[k]))
+            times.append(ep.pending_time)
+        clearances = world.place_all(idx, poses, times)
         ranges = world.scan(idx, poses, FRONT_ANGLES)
         nearest: list[float] = ranges.min(axis=1).tolist()
         self._obs[idx, :-2] = ranges  # every robot's ranges at once; the episodes write the rest
         rewards = np.zeros(self.num_envs)
-        clearance = world.clearance
         ended = False
         for row, k in enumerate(idx):
             ep = episodes[k]
             yaw, obstacle, terminal, alpha = ep.advance_terms(
-                ranges[row], clearance(k), nearest[row], False
+                ranges[row], clearances[row], nearest[row], False
             )
             rewards[k] = yaw + obstacle + terminal + alpha  # RewardTerms.total, in its order
             outcome = ep.outcome

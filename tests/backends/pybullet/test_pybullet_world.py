@@ -94,6 +94,36 @@ def test_pruned_clearance_equals_a_full_query(name: str) -> None:
         worlds.close()
 
 
+@pytest.mark.pybullet
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_place_all_answers_what_place_and_clearance_do(name: str) -> None:
+    """The batched env's one call per step gives the per-robot methods' clearances bit for bit,
+    over walks that graze and enter obstacles, jumps, and robots left out of some steps."""
+    k = 4
+    one, batch = PhysicsWorlds(LAYOUTS[name], k), PhysicsWorlds(LAYOUTS[name], k)
+    rng = np.random.default_rng(11)
+    try:
+        pose = rng.uniform(-2.3, 2.3, size=(k, 3))
+        for step in range(300):
+            pose[:, 2] += rng.uniform(-0.3, 0.3, size=k)
+            pose[:, 0] = np.clip(pose[:, 0] + 0.03 * np.cos(pose[:, 2]), -2.4, 2.4)
+            pose[:, 1] = np.clip(pose[:, 1] + 0.03 * np.sin(pose[:, 2]), -2.4, 2.4)
+            if step % 61 == 0:
+                pose[:, :2] = rng.uniform(-2.4, 2.4, size=(k, 2))
+            worlds = [w for w in range(k) if rng.random() < 0.8]
+            poses = [Pose(*map(float, pose[w])) for w in worlds]
+            t = 0.1 * step
+            want = []
+            for w, p in zip(worlds, poses, strict=True):
+                one.place(w, p, t)
+                want.append(one.clearance(w))
+            assert batch.place_all(worlds, poses, [t] * len(worlds)) == want
+            assert batch._placed == one._placed
+    finally:
+        one.close()
+        batch.close()
+
+
 def _closed_mesh_ranges(worlds: PhysicsWorlds, k: int, poses: list[Pose], t: float) -> np.ndarray:
     """The lidar of world k against the whole layout as ONE closed mesh (caps included, the
     rotating group turned to time t) in a client of its own: what the split, capless ray

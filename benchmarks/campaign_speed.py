@@ -134,8 +134,9 @@ def floor_per_robot_step(
 
     The rays are cast from ``poses`` (per robot, the poses of real rollouts: batch ``j`` takes
     robot k's pose ``j`` of its list, cycling), or with ``None`` from random poses within 0.5 m
-    of each world's centre (the floor before 2026-12-22). Ray ends are computed by the runner's
-    formula before the clock starts; the cast, the unicycle update and the forward are timed.
+    of each world's centre, one batch cast again and again (the floor before 2026-12-22). Ray
+    ends are computed by the runner's formula before the clock starts; the cast, the unicycle
+    update and the forward are timed, step by step.
     """
     env, policy = runner._env, runner._policy
     world, k = env._world, env.num_envs
@@ -178,13 +179,18 @@ def floor_per_robot_step(
         pose[:, 2] = np.arctan2(np.sin(yaw), np.cos(yaw))
         greedy.logits(obs).argmax(axis=1)  # the runner's fastest forward: numpy, float32
 
+    # Each step's rays are copied into one pair of buffers before its clock starts: the runner
+    # casts rays it has just computed, so the cast reads them from cache, as here.
     n = len(batches)
-    for i in range(20):
-        one_step(*batches[i % n])
-    c0 = time.process_time()
-    for i in range(repeats):
-        one_step(*batches[i % n])
-    return (time.process_time() - c0) / (repeats * k)
+    frm, to = (np.empty_like(a) for a in batches[0])
+    cpu = 0.0
+    for i in range(-20, repeats):  # 20 warm-up steps first
+        frm[:], to[:] = batches[i % n]
+        c0 = time.process_time()
+        one_step(frm, to)
+        if i >= 0:
+            cpu += time.process_time() - c0
+    return cpu / (repeats * k)
 
 
 def profile(policy: Path, rollouts: int) -> None:

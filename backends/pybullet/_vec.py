@@ -9,6 +9,7 @@ signals stay those of its last step, its reward is 0 and its done flag stays set
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -167,7 +168,9 @@ class TurtleBot3NavVecEnv(TaskProperties):
         eps = self._episodes
         if ended or self._labels is None:
             self._labels = (tuple(ep.outcome.value for ep in eps), tuple(ep.goal for ep in eps))
-        table = np.array([ep.last_values for ep in eps], dtype=np.float64)
+        n = len(SIGNAL_NAMES)
+        values = itertools.chain.from_iterable(ep.last_values for ep in eps)
+        table = np.fromiter(values, np.float64, len(eps) * n).reshape(len(eps), n)
         return {
             "signals": SignalTable(SIGNAL_NAMES, table),
             "outcome": self._labels[0],

@@ -48,6 +48,12 @@ _HIT_FRACTION = operator.itemgetter(2)
 _DISTANCE = operator.itemgetter(8)
 
 
+_F64 = npt.NDArray[np.float64]
+
+#: A ray buffer: starts and ends ``(n * m, 3)``, and the x and y planes ``(2, n, m)`` of both.
+_RayBuffer = tuple[_F64, _F64, _F64, _F64]
+
+
 def _max_surface_speed(layout: Layout) -> float:
     """Fastest any obstacle surface point moves (m/s): the rotating group's outer edge."""
     if not layout.rotating or layout.rotation_period is None:
@@ -160,7 +166,7 @@ class PhysicsWorlds:
             clients.append(connect_direct(pb))
         self._client, self._ray_client = clients
         self._rotor_angle = [0.0] * num_worlds
-        self._buffers: dict[tuple[int, int], npt.NDArray[np.float64]] = {}
+        self._buffers: dict[tuple[int, int], _RayBuffer] = {}
         self._placed = [(0.0, 0.0, 0.0)] * num_worlds
         self._last_clearance: list[tuple[float, float, float, float] | None] = [None] * num_worlds
         self._obstacle_speed = _max_surface_speed(layout)
@@ -327,11 +333,18 @@ class PhysicsWorlds:
             values.append(value)
         return values
 
-    def _ray_buffer(self, n: int, m: int) -> npt.NDArray[np.float64]:
-        buf = self._buffers.get((n, m))
-        if buf is None:
-            buf = self._buffers[(n, m)] = np.full((2, n, m, 3), self.spec.lidar_height)
-        return buf
+    def _ray_buffer(self, n: int, m: int) -> _RayBuffer:
+        """Ray starts and ends (each ``(n * m, 3)``) of one buffer, and its x and y planes."""
+        found = self._buffers.get((n, m))
+        if found is None:
+            buf = np.full((2, n, m, 3), self.spec.lidar_height)
+            found = self._buffers[(n, m)] = (
+                buf[0].reshape(-1, 3),
+                buf[1].reshape(-1, 3),
+                buf[..., 0],
+                buf[..., 1],
+            )
+        return found
 
     def scan(
         self, worlds: Sequence[int], poses: Sequence[Pose], angles: npt.NDArray[np.float64]
@@ -348,14 +361,22 @@ class PhysicsWorlds:
         n, m = len(worlds), angles.size
         if n == 0:
             return np.empty((0, m))
-        xy = np.fromiter(itertools.chain.from_iterable(poses), np.float64, 3 * n).reshape(n, 3)
-        xy[:, :2] += self.offsets[list(worlds)]
+        origins = self._origins
+        xy = np.fromiter(  # world frame: the origin's offset added in Python (the same sums)
+            itertools.chain.from_iterable(
+                (origins[k][0] + x, origins[k][1] + y, yaw)
+                for k, (x, y, yaw) in zip(worlds, poses, strict=True)
+            ),
+            np.float64,
+            3 * n,
+        ).reshape(n, 3)
         theta = xy[:, 2:3] + angles
-        ends = self._ray_buffer(n, m)  # (2, n, m, 3): starts, ends; z preset
+        # (2, n, m, 3): starts, ends, z preset; xs, ys: its x and y planes. x + r cos(theta) is
+        # computed as r cos(theta), then + x, straight into the planes (the same two roundings)
+        frm, to, xs, ys = self._ray_buffer(n, m)
         radii = self._radii
-        ends[..., 0] = xy[:, :1] + radii * np.cos(theta)
-        ends[..., 1] = xy[:, 1:2] + radii * np.sin(theta)
-        frm, to = ends[0].reshape(-1, 3), ends[1].reshape(-1, 3)
+        np.add(np.multiply(radii, np.cos(theta), out=xs), xy[:, :1], out=xs)
+        np.add(np.multiply(radii, np.sin(theta), out=ys), xy[:, 1:2], out=ys)
         fractions: list[npt.NDArray[np.float64]] = []
         for lo in range(0, n * m, _RAY_CHUNK):
             try:

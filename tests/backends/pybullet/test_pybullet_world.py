@@ -124,6 +124,30 @@ def test_place_all_answers_what_place_and_clearance_do(name: str) -> None:
         batch.close()
 
 
+@pytest.mark.pybullet
+def test_ray_ends_are_the_plain_formula_bit_for_bit() -> None:
+    """``scan`` writes x + r cos(theta) and y + r sin(theta) (world frame, r the range limits)
+    as numpy computes them on whole arrays, whatever batch of robots it is given."""
+    worlds = PhysicsWorlds(LAYOUTS["stage2"], 5)
+    rng = np.random.default_rng(2)
+    spec = worlds.spec
+    try:
+        for n in (1, 3, 5, 3):
+            ks = sorted(rng.choice(5, n, replace=False).tolist())
+            poses = [Pose(*map(float, rng.uniform(-2.3, 2.3, 3))) for _ in ks]
+            worlds.scan(ks, poses, FRONT_ANGLES)
+            frm, to, _, _ = worlds._buffers[(n, FRONT_ANGLES.size)]
+            xy = np.array(poses)
+            xy[:, :2] += worlds.offsets[ks]
+            theta = xy[:, 2:3] + FRONT_ANGLES
+            for got, r in ((frm, spec.range_min), (to, spec.range_max)):
+                assert got[:, 0].tobytes() == (xy[:, :1] + r * np.cos(theta)).tobytes()
+                assert got[:, 1].tobytes() == (xy[:, 1:2] + r * np.sin(theta)).tobytes()
+                assert (got[:, 2] == spec.lidar_height).all()
+    finally:
+        worlds.close()
+
+
 def _closed_mesh_ranges(worlds: PhysicsWorlds, k: int, poses: list[Pose], t: float) -> np.ndarray:
     """The lidar of world k against the whole layout as ONE closed mesh (caps included, the
     rotating group turned to time t) in a client of its own: what the split, capless ray

@@ -61,6 +61,9 @@ class TurtleBot3NavVecEnv(TaskProperties):
         self._world = PhysicsWorlds(self._episodes[0].layout, num_envs)
         self._terminated = np.zeros(num_envs, dtype=bool)
         self._truncated = np.zeros(num_envs, dtype=bool)
+        #: the robots whose episode runs: ~(terminated | truncated), as a mask and a list
+        self._active = np.ones(num_envs, dtype=bool)
+        self._running = list(range(num_envs))
         self._labels: tuple[tuple[str, ...], tuple[tuple[float, float], ...]] | None = None
 
     def _seeds(self, seeds: int | Sequence[int | None] | None) -> list[int | None]:
@@ -99,6 +102,8 @@ class TurtleBot3NavVecEnv(TaskProperties):
         seed_list, opt_list = self._seeds(seeds), self._options(options)
         self._terminated[:] = False
         self._truncated[:] = False
+        self._active[:] = True
+        self._running = list(range(self.num_envs))
         poses: list[Pose] = []
         for k, ep in enumerate(self._episodes):
             rng, _ = gymnasium.utils.seeding.np_random(seed_list[k])
@@ -125,8 +130,8 @@ class TurtleBot3NavVecEnv(TaskProperties):
             raise BackendConfigError(
                 f"expected {self.num_envs} actions (one per robot), found shape {acts.shape}"
             )
-        active = ~(self._terminated | self._truncated)
-        idx: list[int] = np.flatnonzero(active).tolist()
+        active = self._active.copy()
+        idx = self._running
         episodes, world = self._episodes, self._world
         chosen = acts.tolist() if acts.dtype.kind in "iu" else list(acts)  # ints: Python ints
         poses, times = [], []
@@ -140,6 +145,7 @@ class TurtleBot3NavVecEnv(TaskProperties):
         self._obs[idx, :-2] = ranges  # every robot's ranges at once; the episodes write the rest
         rewards = np.zeros(self.num_envs)
         ended = False
+        running = []
         for row, k in enumerate(idx):
             ep = episodes[k]
             yaw, obstacle, terminal, alpha = ep.advance_terms(
@@ -149,8 +155,13 @@ class TurtleBot3NavVecEnv(TaskProperties):
             outcome = ep.outcome
             if outcome is Outcome.TIMEOUT:
                 self._truncated[k] = ended = True
+                self._active[k] = False
             elif outcome in _TERMINAL:
                 self._terminated[k] = ended = True
+                self._active[k] = False
+            else:
+                running.append(k)
+        self._running = running
         return (
             self._batch_obs(),
             rewards,

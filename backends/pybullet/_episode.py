@@ -125,7 +125,7 @@ class RobotEpisode:
         self.layout: Layout = get_layout(cfg.layout)
         #: the (v, omega) each action executes (a pure function of the config and the robot)
         self._commands = tuple(execute_command(cfg.lin_vel, w, spec) for w in ACTION_ANG_VELS)
-        # the constants of a step, read once (attribute chains cost as much as the math)
+        # the constants of a step, read here once instead of through cfg and spec every step
         self._dt = dt = cfg.dt
         #: per action: v, omega, omega dt, v / omega (None when integrate_pose drives a line), v dt
         self._motions = tuple(
@@ -300,9 +300,11 @@ class RobotEpisode:
         """:meth:`advance`'s reward terms as a plain tuple (yaw, obstacle, terminal, alpha).
 
         The pose, outcome, signals and reward are :func:`goal_polar`'s, :func:`wrap_angle`'s and
-        :func:`compute_reward`'s operations in their order, inlined (one robot-step is a few
-        microseconds of Python, and calls were a third of it). With ``write_ranges`` False the
-        caller writes the ranges into the observation row (a batched env, for all robots at once).
+        :func:`compute_reward`'s operations in their order, inlined: this runs once per
+        robot-step, where calls and attribute chains cost about as much as the math
+        (``tests/backends/pybullet/test_pybullet_episode.py`` holds it to those functions, bit
+        for bit). With ``write_ranges`` False the caller writes the ranges into the observation
+        row (a batched env, for all robots at once).
         """
         assert self._pending is not None, "commit() without propose()"
         new_pose, index, ang_cmd, v, _ = self._pending

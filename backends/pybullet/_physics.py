@@ -44,6 +44,15 @@ _RAY_CHUNK = 16000
 #: A rayTestBatch hit's fraction along the ray (1.0 for a miss).
 _HIT_FRACTION = operator.itemgetter(2)
 
+#: A getClosestPoints point's distance (negative in contact).
+_DISTANCE = operator.itemgetter(8)
+
+
+_F64 = npt.NDArray[np.float64]
+
+#: A ray buffer: starts and ends ``(n * m, 3)``, and the x and y planes ``(2, n, m)`` of both.
+_RayBuffer = tuple[_F64, _F64, _F64, _F64]
+
 
 def _max_surface_speed(layout: Layout) -> float:
     """Fastest any obstacle surface point moves (m/s): the rotating group's outer edge."""
@@ -157,7 +166,7 @@ class PhysicsWorlds:
             clients.append(connect_direct(pb))
         self._client, self._ray_client = clients
         self._rotor_angle = [0.0] * num_worlds
-        self._buffers: dict[tuple[int, int], npt.NDArray[np.float64]] = {}
+        self._buffers: dict[tuple[int, int], _RayBuffer] = {}
         self._placed = [(0.0, 0.0, 0.0)] * num_worlds
         self._last_clearance: list[tuple[float, float, float, float] | None] = [None] * num_worlds
         self._obstacle_speed = _max_surface_speed(layout)
@@ -259,13 +268,14 @@ class PhysicsWorlds:
     def place(self, k: int, pose: Pose, t: float) -> None:
         """Put robot k at ``pose`` and the rotating obstacles of world k at time ``t``."""
         pb = self._pb
+        x, y, yaw = pose
         ox, oy = self._origins[k]
-        half = 0.5 * pose.yaw
-        self._placed[k] = (pose.x, pose.y, t)
+        half = 0.5 * yaw
+        self._placed[k] = (x, y, t)
         pb.resetBasePositionAndOrientation(
             self._robots[k],
-            [ox + pose.x, oy + pose.y, self._z],
-            [0.0, 0.0, math.sin(half), math.cos(half)],
+            (ox + x, oy + y, self._z),
+            (0.0, 0.0, math.sin(half), math.cos(half)),
             physicsClientId=self._client,
         )
         if self._rotors:
@@ -279,11 +289,62 @@ class PhysicsWorlds:
                         body, [ox, oy, 0.0], quat, physicsClientId=client
                     )
 
-    def _ray_buffer(self, n: int, m: int) -> npt.NDArray[np.float64]:
-        buf = self._buffers.get((n, m))
-        if buf is None:
-            buf = self._buffers[(n, m)] = np.full((2, n, m, 3), self.spec.lidar_height)
-        return buf
+    def place_all(
+        self, worlds: Sequence[int], poses: Sequence[Pose], times: Sequence[float]
+    ) -> list[float]:
+        """:meth:`place` each listed robot, then take its :meth:`clearance`: the values those
+        give, bit for bit (what a batched env's step needs, in one call).
+
+        Robot k's clearance depends only on world k's bodies, so it is taken right after robot k
+        is placed. A layout with one static body per world and nothing rotating (all but
+        ``moving``) runs both in one loop; others call the two methods.
+        """
+        if self._rotors or any(len(bodies) != 1 for bodies in self._obstacles):
+            out = []
+            for k, pose, t in zip(worlds, poses, times, strict=True):
+                self.place(k, pose, t)
+                out.append(self.clearance(k))
+            return out
+        pb = self._pb
+        reset, closest, cid = pb.resetBasePositionAndOrientation, pb.getClosestPoints, self._client
+        origins, robots, obstacles = self._origins, self._robots, self._obstacles
+        placed, last_clearance = self._placed, self._last_clearance
+        z, limit, speed = self._z, self._limit, self._obstacle_speed
+        sin, cos, hypot = math.sin, math.cos, math.hypot
+        values: list[float] = []
+        for k, (x, y, yaw), t in zip(worlds, poses, times, strict=True):
+            ox, oy = origins[k]
+            half = 0.5 * yaw
+            placed[k] = (x, y, t)
+            robot = robots[k]
+            reset(robot, (ox + x, oy + y, z), (0.0, 0.0, sin(half), cos(half)), physicsClientId=cid)
+            last = last_clearance[k]
+            radius = limit
+            if last is not None:  # clearance()'s pruned radius, the same operations
+                c0, x0, y0, t0 = last
+                radius = min(
+                    limit, c0 + (hypot(x - x0, y - y0) + speed * abs(t - t0)) + _PRUNE_SLACK
+                )
+            pts: Any = closest(robot, obstacles[k][0], radius, physicsClientId=cid)
+            if not pts and radius < limit:
+                pts = closest(robot, obstacles[k][0], limit, physicsClientId=cid)
+            value = float(min(map(_DISTANCE, pts))) if pts else limit
+            last_clearance[k] = (value, x, y, t)
+            values.append(value)
+        return values
+
+    def _ray_buffer(self, n: int, m: int) -> _RayBuffer:
+        """Ray starts and ends (each ``(n * m, 3)``) of one buffer, and its x and y planes."""
+        found = self._buffers.get((n, m))
+        if found is None:
+            buf = np.full((2, n, m, 3), self.spec.lidar_height)
+            found = self._buffers[(n, m)] = (
+                buf[0].reshape(-1, 3),
+                buf[1].reshape(-1, 3),
+                buf[..., 0],
+                buf[..., 1],
+            )
+        return found
 
     def scan(
         self, worlds: Sequence[int], poses: Sequence[Pose], angles: npt.NDArray[np.float64]
@@ -300,14 +361,22 @@ class PhysicsWorlds:
         n, m = len(worlds), angles.size
         if n == 0:
             return np.empty((0, m))
-        xy = np.fromiter(itertools.chain.from_iterable(poses), np.float64, 3 * n).reshape(n, 3)
-        xy[:, :2] += self.offsets[list(worlds)]
+        origins = self._origins
+        xy = np.fromiter(  # world frame: the origin's offset added in Python (the same sums)
+            itertools.chain.from_iterable(
+                (origins[k][0] + x, origins[k][1] + y, yaw)
+                for k, (x, y, yaw) in zip(worlds, poses, strict=True)
+            ),
+            np.float64,
+            3 * n,
+        ).reshape(n, 3)
         theta = xy[:, 2:3] + angles
-        ends = self._ray_buffer(n, m)  # (2, n, m, 3): starts, ends; z preset
+        # (2, n, m, 3): starts, ends, z preset; xs, ys: its x and y planes. x + r cos(theta) is
+        # computed as r cos(theta), then + x, straight into the planes (the same two roundings)
+        frm, to, xs, ys = self._ray_buffer(n, m)
         radii = self._radii
-        ends[..., 0] = xy[:, :1] + radii * np.cos(theta)
-        ends[..., 1] = xy[:, 1:2] + radii * np.sin(theta)
-        frm, to = ends[0].reshape(-1, 3), ends[1].reshape(-1, 3)
+        np.add(np.multiply(radii, np.cos(theta), out=xs), xy[:, :1], out=xs)
+        np.add(np.multiply(radii, np.sin(theta), out=ys), xy[:, 1:2], out=ys)
         fractions: list[npt.NDArray[np.float64]] = []
         for lo in range(0, n * m, _RAY_CHUNK):
             try:
@@ -354,7 +423,7 @@ class PhysicsWorlds:
         for body in self._obstacles[k]:
             pts: Any = pb.getClosestPoints(robot, body, radius, physicsClientId=cid)
             if pts:
-                nearest = min(p[8] for p in pts)
+                nearest = min(map(_DISTANCE, pts))
                 if best is None or nearest < best:
                     best = float(nearest)
         return best

@@ -9,6 +9,7 @@ signals stay those of its last step, its reward is 0 and its done flag stays set
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,12 +20,16 @@ import numpy.typing as npt
 from backends.pybullet._config import NavConfig
 from backends.pybullet._episode import SIGNAL_NAMES, RobotEpisode, TaskProperties
 from backends.pybullet._physics import PhysicsWorlds
+from backends.turtlebot3._rewards import Outcome
 from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES, Pose
 from backends.turtlebot3._task import observation_space
 from harness.errors import BackendConfigError
 from harness.recording import SignalTable
 
 __all__ = ["TurtleBot3NavVecEnv"]
+
+#: The outcomes that terminate an episode (``RobotEpisode.terminated``).
+_TERMINAL = frozenset((Outcome.GOAL, Outcome.COLLISION))
 
 
 class TurtleBot3NavVecEnv(TaskProperties):
@@ -56,6 +61,9 @@ class TurtleBot3NavVecEnv(TaskProperties):
         self._world = PhysicsWorlds(self._episodes[0].layout, num_envs)
         self._terminated = np.zeros(num_envs, dtype=bool)
         self._truncated = np.zeros(num_envs, dtype=bool)
+        #: the robots whose episode runs: ~(terminated | truncated), as a mask and a list
+        self._active = np.ones(num_envs, dtype=bool)
+        self._running = list(range(num_envs))
         self._labels: tuple[tuple[str, ...], tuple[tuple[float, float], ...]] | None = None
 
     def _seeds(self, seeds: int | Sequence[int | None] | None) -> list[int | None]:
@@ -94,6 +102,8 @@ class TurtleBot3NavVecEnv(TaskProperties):
         seed_list, opt_list = self._seeds(seeds), self._options(options)
         self._terminated[:] = False
         self._truncated[:] = False
+        self._active[:] = True
+        self._running = list(range(self.num_envs))
         poses: list[Pose] = []
         for k, ep in enumerate(self._episodes):
             rng, _ = gymnasium.utils.seeding.np_random(seed_list[k])
@@ -120,34 +130,44 @@ class TurtleBot3NavVecEnv(TaskProperties):
             raise BackendConfigError(
                 f"expected {self.num_envs} actions (one per robot), found shape {acts.shape}"
             )
-        active = ~(self._terminated | self._truncated)
-        idx: list[int] = np.flatnonzero(active).tolist()
+        active = self._active.copy()
+        idx = self._running
         episodes, world = self._episodes, self._world
         chosen = acts.tolist() if acts.dtype.kind in "iu" else list(acts)  # ints: Python ints
-        poses = []
+        poses, times = [], []
         for k in idx:
             ep = episodes[k]
-            pose = ep.propose(chosen[k])
-            world.place(k, pose, ep.pending_time)
-            poses.append(pose)
+            poses.append(ep.propose(chosen[k]))
+            times.append(ep.pending_time)
+        clearances = world.place_all(idx, poses, times)
         ranges = world.scan(idx, poses, FRONT_ANGLES)
         nearest: list[float] = ranges.min(axis=1).tolist()
-        totals = [
-            episodes[k].advance(ranges[row], world.clearance(k), nearest[row]).total
-            for row, k in enumerate(idx)
-        ]
+        self._obs[idx, :-2] = ranges  # every robot's ranges at once; the episodes write the rest
         rewards = np.zeros(self.num_envs)
-        rewards[idx] = totals
-        terminated = [episodes[k].terminated for k in idx]
-        truncated = [episodes[k].truncated for k in idx]
-        self._terminated[idx] = terminated
-        self._truncated[idx] = truncated
+        ended = False
+        running = []
+        for row, k in enumerate(idx):
+            ep = episodes[k]
+            yaw, obstacle, terminal, alpha = ep.advance_terms(
+                ranges[row], clearances[row], nearest[row], False
+            )
+            rewards[k] = yaw + obstacle + terminal + alpha  # RewardTerms.total, in its order
+            outcome = ep.outcome
+            if outcome is Outcome.TIMEOUT:
+                self._truncated[k] = ended = True
+                self._active[k] = False
+            elif outcome in _TERMINAL:
+                self._terminated[k] = ended = True
+                self._active[k] = False
+            else:
+                running.append(k)
+        self._running = running
         return (
             self._batch_obs(),
             rewards,
             self._terminated.copy(),
             self._truncated.copy(),
-            self._infos(active, ended=any(terminated) or any(truncated)),
+            self._infos(active, ended=ended),
         )
 
     def _batch_obs(self) -> npt.NDArray[np.float32]:
@@ -159,7 +179,9 @@ class TurtleBot3NavVecEnv(TaskProperties):
         eps = self._episodes
         if ended or self._labels is None:
             self._labels = (tuple(ep.outcome.value for ep in eps), tuple(ep.goal for ep in eps))
-        table = np.array([ep.last_values for ep in eps], dtype=np.float64)
+        n = len(SIGNAL_NAMES)
+        values = itertools.chain.from_iterable(ep.last_values for ep in eps)
+        table = np.fromiter(values, np.float64, len(eps) * n).reshape(len(eps), n)
         return {
             "signals": SignalTable(SIGNAL_NAMES, table),
             "outcome": self._labels[0],

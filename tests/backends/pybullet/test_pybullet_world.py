@@ -94,6 +94,60 @@ def test_pruned_clearance_equals_a_full_query(name: str) -> None:
         worlds.close()
 
 
+@pytest.mark.pybullet
+@pytest.mark.parametrize("name", sorted(LAYOUTS))
+def test_place_all_answers_what_place_and_clearance_do(name: str) -> None:
+    """The batched env's one call per step gives the per-robot methods' clearances bit for bit,
+    over walks that graze and enter obstacles, jumps, and robots left out of some steps."""
+    k = 4
+    one, batch = PhysicsWorlds(LAYOUTS[name], k), PhysicsWorlds(LAYOUTS[name], k)
+    rng = np.random.default_rng(11)
+    try:
+        pose = rng.uniform(-2.3, 2.3, size=(k, 3))
+        for step in range(300):
+            pose[:, 2] += rng.uniform(-0.3, 0.3, size=k)
+            pose[:, 0] = np.clip(pose[:, 0] + 0.03 * np.cos(pose[:, 2]), -2.4, 2.4)
+            pose[:, 1] = np.clip(pose[:, 1] + 0.03 * np.sin(pose[:, 2]), -2.4, 2.4)
+            if step % 61 == 0:
+                pose[:, :2] = rng.uniform(-2.4, 2.4, size=(k, 2))
+            worlds = [w for w in range(k) if rng.random() < 0.8]
+            poses = [Pose(*map(float, pose[w])) for w in worlds]
+            t = 0.1 * step
+            want = []
+            for w, p in zip(worlds, poses, strict=True):
+                one.place(w, p, t)
+                want.append(one.clearance(w))
+            assert batch.place_all(worlds, poses, [t] * len(worlds)) == want
+            assert batch._placed == one._placed
+    finally:
+        one.close()
+        batch.close()
+
+
+@pytest.mark.pybullet
+def test_ray_ends_are_the_plain_formula_bit_for_bit() -> None:
+    """``scan`` writes x + r cos(theta) and y + r sin(theta) (world frame, r the range limits)
+    as numpy computes them on whole arrays, whatever batch of robots it is given."""
+    worlds = PhysicsWorlds(LAYOUTS["stage2"], 5)
+    rng = np.random.default_rng(2)
+    spec = worlds.spec
+    try:
+        for n in (1, 3, 5, 3):
+            ks = sorted(rng.choice(5, n, replace=False).tolist())
+            poses = [Pose(*map(float, rng.uniform(-2.3, 2.3, 3))) for _ in ks]
+            worlds.scan(ks, poses, FRONT_ANGLES)
+            frm, to, _, _ = worlds._buffers[(n, FRONT_ANGLES.size)]
+            xy = np.array(poses)
+            xy[:, :2] += worlds.offsets[ks]
+            theta = xy[:, 2:3] + FRONT_ANGLES
+            for got, r in ((frm, spec.range_min), (to, spec.range_max)):
+                assert got[:, 0].tobytes() == (xy[:, :1] + r * np.cos(theta)).tobytes()
+                assert got[:, 1].tobytes() == (xy[:, 1:2] + r * np.sin(theta)).tobytes()
+                assert (got[:, 2] == spec.lidar_height).all()
+    finally:
+        worlds.close()
+
+
 def _closed_mesh_ranges(worlds: PhysicsWorlds, k: int, poses: list[Pose], t: float) -> np.ndarray:
     """The lidar of world k against the whole layout as ONE closed mesh (caps included, the
     rotating group turned to time t) in a client of its own: what the split, capless ray

@@ -170,7 +170,7 @@ def test_the_verdict_binds_the_code_that_produced_the_evidence(
     subprocess.run([*git, "commit", "-qm", "as released"], check=True)
     recorder = src / "harness" / "recording.py"
     text = recorder.read_text()
-    anchor = "        finite = np.isfinite(matrix).all(axis=1)\n"
+    anchor = "        row = len(self._rows)\n"
     assert anchor in text
     forced = '        if "goal_dist" in self.names:\n'
     forced += '            matrix[:, self.names.index("goal_dist")] = 0.0\n'

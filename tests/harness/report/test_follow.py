@@ -24,6 +24,13 @@ def _summaries(run: Path) -> Summaries:
     return summaries
 
 
+def _copy(run: Path, tmp_path: Path) -> tuple[Path, Summaries, int]:
+    """A copy of ``run`` to alter, its summaries, and its planned rollout count."""
+    copy = tmp_path / "copy"
+    shutil.copytree(run, copy)
+    return copy, _summaries(copy), len(statement(copy)["traces"]["entries"])
+
+
 def test_the_page_from_summaries_is_the_page_from_the_archive(edge_run: Path) -> None:
     summaries = _summaries(edge_run)
     assert _build(edge_run, None, summaries)[0] == _build(edge_run, None)[0]
@@ -71,10 +78,7 @@ def test_figures_drawn_before_the_verdict_are_the_pages_and_are_used(
 ) -> None:
     from harness.report import _page
 
-    copy = tmp_path / "copy"
-    shutil.copytree(pair_runs[0], copy)
-    summaries = _summaries(copy)
-    planned = len(statement(copy)["traces"]["entries"])
+    copy, summaries, planned = _copy(pair_runs[0], tmp_path)
     assert not summaries.draw_early(planned + 1)  # a rollout still running: nothing drawn
     assert summaries.draw_early(planned)
     page = _build(copy, None)[0]
@@ -89,10 +93,7 @@ def test_figures_drawn_before_the_verdict_are_the_pages_and_are_used(
 def test_figures_drawn_before_the_verdict_are_dropped_for_another_run(
     pair_runs: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    copy = tmp_path / "copy"
-    shutil.copytree(pair_runs[0], copy)
-    summaries = _summaries(copy)
-    planned = len(statement(copy)["traces"]["entries"])
+    copy, summaries, planned = _copy(pair_runs[0], tmp_path)
     doc = (copy / "campaign.json").read_text()
     assert '"name": "left"' in doc
     (copy / "campaign.json").write_text(doc.replace('"name": "left"', '"name": "other"', 1))
@@ -120,11 +121,8 @@ def test_figures_of_one_rollout_drawn_while_rollouts_run_are_the_pages(
 ) -> None:
     from harness.report import _page
 
-    copy = tmp_path / "copy"
-    shutil.copytree(pair_runs[0], copy)
+    copy, summaries, planned = _copy(pair_runs[0], tmp_path)
     page = _build(copy, None)[0]
-    summaries = _summaries(copy)
-    planned = len(statement(copy)["traces"]["entries"])
     rules = len(load_run(copy).ruleset.rules)
     assert _draw_ahead(summaries, planned) == planned + rules  # every detail, each worst
     monkeypatch.setattr(_page, "_detail", _not_again)
@@ -138,11 +136,8 @@ def test_figures_drawn_ahead_serve_a_run_whose_early_figures_were_never_drawn(
 ) -> None:
     from harness.report import _page
 
-    copy = tmp_path / "copy"
-    shutil.copytree(pair_runs[0], copy)
+    copy, summaries, planned = _copy(pair_runs[0], tmp_path)
     page = _build(copy, None)[0]
-    summaries = _summaries(copy)
-    planned = len(statement(copy)["traces"]["entries"])
     _draw_ahead(summaries, planned)  # a rollout that never completes: no early figures
     monkeypatch.setattr(_page, "_detail", _not_again)
     monkeypatch.setattr(_page, "_worst", _not_again)
@@ -152,10 +147,7 @@ def test_figures_drawn_ahead_serve_a_run_whose_early_figures_were_never_drawn(
 def test_figures_drawn_ahead_are_taken_only_for_the_signed_bytes_and_campaign(
     pair_runs: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    copy = tmp_path / "copy"
-    shutil.copytree(pair_runs[0], copy)
-    summaries = _summaries(copy)
-    planned = len(statement(copy)["traces"]["entries"])
+    copy, summaries, planned = _copy(pair_runs[0], tmp_path)
     _draw_ahead(summaries, planned)
     view = load_run(copy)
     before = summaries.drawn_before(view)

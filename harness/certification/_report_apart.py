@@ -5,7 +5,7 @@ The report holds every rollout's decimated path and violation samples while it d
 driver's peak memory. And before it draws a figure, the report imports matplotlib, jinja2 and
 scipy.stats (about 1.2 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
 rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; at
-a lower priority (:data:`NICE`: the rollouts come first) it does those imports, summarises
+the lowest priority (:func:`_yield_cpu`: the rollouts come first) it does those imports, summarises
 each trace as it is archived and, between traces, draws the figures of one rollout the page
 would show so far (``harness.report._follow``); once every planned trace is in, it takes back
 the run's priority and draws the rest while the driver signs, then waits.
@@ -43,8 +43,10 @@ GO = "go"
 #: How often the waiting child looks for new trace files (seconds).
 POLL_S = 0.05
 
-#: How much nicer than the driver the child is until the verdict is signed.
-NICE = 10
+#: The child's niceness until the last trace is in, where the OS has no idle scheduling class.
+#: Ray starts its workers at niceness 15 (``RAY_worker_niceness``), so anything less nice
+#: takes the CPU from them.
+NICE = 19
 
 _CHILD = "from harness.certification._report_apart import child; child()"
 _RETRY = "(rebuild it with: rover-harness report)"
@@ -61,21 +63,31 @@ def _warm() -> None:
 
 
 def _yield_cpu() -> int | None:
-    """Lower this process's priority while the rollouts run (they come first); returns the
-    priority to go back to, ``None`` where there is none to change."""
+    """Run only where the rollouts leave a core idle, while they run: Linux's ``SCHED_IDLE``
+    class, else niceness :data:`NICE` (a niceness alone would still take a share of a core
+    from Ray's workers, which run at 15). Returns the niceness to go back to, ``None`` where
+    there is none to change."""
     if not hasattr(os, "getpriority"):
         return None
     base = os.getpriority(os.PRIO_PROCESS, 0)
-    os.nice(NICE)
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):  # not Linux
+        os.nice(max(0, NICE - base))
     return base
 
 
 def _take_cpu(base: int | None) -> None:
-    """Back to the run's priority once the verdict is signed, where allowed (lowering a
-    niceness needs privilege: otherwise the page is drawn at the lower priority)."""
-    if base is not None:
-        with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, 0, base)
+    """Back to the run's priority once the rollouts are over, where allowed (leaving
+    ``SCHED_IDLE`` or lowering a niceness needs privilege, or an ``RLIMIT_NICE`` that allows
+    it: otherwise the rest is drawn at the lower priority, on the cores the rollouts left)."""
+    if base is None:
+        return
+    with contextlib.suppress(AttributeError, OSError):
+        if os.sched_getscheduler(0) == os.SCHED_IDLE:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, base)
 
 
 def _follow(run_dir: Path, planned: int, base: int | None) -> Summaries | None:
@@ -88,12 +100,13 @@ def _follow(run_dir: Path, planned: int, base: int | None) -> Summaries | None:
     except ImportError:
         return None
     summaries = Summaries.for_plan(run_dir, planned)
-    busy = False
+    busy = taken = False
     try:
         while not select.select([sys.stdin], [], [], 0.0 if busy else POLL_S)[0]:
             summaries.poll()
-            if len(summaries) >= planned and summaries.early is None:
+            if not taken and len(summaries) >= planned:
                 _take_cpu(base)  # the workers are done: the figures left are the tail
+                taken = True
             busy = summaries.draw_next(planned)
             summaries.draw_early(planned)
     except Exception:  # only a head start: the report reads what was not summarised

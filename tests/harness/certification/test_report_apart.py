@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -75,14 +76,51 @@ def test_a_child_told_to_go_on_a_folder_without_a_verdict_says_why(tmp_path: Pat
 
 
 def test_the_waiting_child_yields_the_cpu_to_the_rollouts(tmp_path: Path) -> None:
-    import os
     import time
 
     from harness.certification._report_apart import NICE, ReportJob
 
     job = ReportJob.start(_Folder(tmp_path), None, planned=10_000)  # type: ignore[arg-type]
     assert job._proc is not None
-    ours, deadline = os.getpriority(os.PRIO_PROCESS, 0), time.monotonic() + 60
-    while os.getpriority(os.PRIO_PROCESS, job._proc.pid) == ours and time.monotonic() < deadline:
+    pid, ours = job._proc.pid, os.getpriority(os.PRIO_PROCESS, 0)
+
+    def yielded() -> bool:  # below Ray's workers (niceness 15): idle class, else niceness 19
+        if hasattr(os, "SCHED_IDLE"):
+            return os.sched_getscheduler(pid) == os.SCHED_IDLE
+        return os.getpriority(os.PRIO_PROCESS, pid) == max(ours, NICE)
+
+    deadline = time.monotonic() + 60
+    while not yielded() and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert os.getpriority(os.PRIO_PROCESS, job._proc.pid) == min(19, ours + NICE)
+    assert yielded()
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "SCHED_IDLE") or os.geteuid() != 0,
+    reason="leaving the idle class needs privilege (else the page is drawn in it)",
+)
+def test_the_child_takes_the_cpu_back_once_every_planned_trace_is_in(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import time
+
+    from harness.campaign import load_campaign
+    from harness.certification import _report_apart, run_campaign
+    from harness.certification._report_apart import ReportJob
+    from harness.execution import InProcessExecutor
+    from tests.harness.execution.conftest import write_campaign
+
+    monkeypatch.setattr(_report_apart, "APART_FROM", 1)  # two rollouts count as large here
+    out = tmp_path / "run"
+    campaign = load_campaign(write_campaign(tmp_path, rollouts=2))
+    run_campaign(campaign, executor=InProcessExecutor(), out_dir=out, key=None)
+    folder = _Folder(out)
+    job = ReportJob.start(folder, None, planned=2)  # type: ignore[arg-type]
+    assert job._proc is not None
+    pid, deadline = job._proc.pid, time.monotonic() + 120
+    while os.sched_getscheduler(pid) != os.SCHED_OTHER and time.monotonic() < deadline:
+        time.sleep(0.05)  # idle class first, back once it has summarised both traces
+    assert os.sched_getscheduler(pid) == os.SCHED_OTHER
+    assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0)
+    job.finish()
+    assert folder.lines == ["wrote report.html"]

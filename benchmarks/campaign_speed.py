@@ -206,6 +206,11 @@ def profile(policy: Path, rollouts: int) -> None:
     campaign = _campaign(policy, rollouts)
     config = worker_config(campaign)
     units = cut_units(_tasks(campaign), config.batch)
+    if len(units) < 2:  # the first unit is the warm-up: nothing would be measured
+        raise SystemExit(
+            f"--profile-rollouts {rollouts}: needs more than one unit of {config.batch} "
+            f"rollouts (the first is the warm-up); give at least {config.batch + 1}"
+        )
     runner = rollout.RolloutRunner(config)
     poses = record_poses(runner, units[0])  # also the warm-up: caches, first allocations
     floor = floor_per_robot_step(runner, poses)

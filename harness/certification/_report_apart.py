@@ -43,9 +43,9 @@ GO = "go"
 #: How often the waiting child looks for new trace files (seconds).
 POLL_S = 0.05
 
-#: The child's niceness until the last trace is in, where the OS has no idle scheduling class.
-#: Ray starts its workers at niceness 15 (``RAY_worker_niceness``), so anything less nice
-#: takes the CPU from them.
+#: The child's niceness until the last trace is in, where it does not wait in the idle
+#: scheduling class (:func:`_yield_cpu`). Ray starts its workers at niceness 15
+#: (``RAY_worker_niceness``), so anything less nice takes the CPU from them.
 NICE = 19
 
 _CHILD = "from harness.certification._report_apart import child; child()"
@@ -62,18 +62,38 @@ def _warm() -> None:
         pass
 
 
+def _may_return(base: int) -> bool:
+    """Whether this process may lower its niceness back to ``base`` (root with
+    ``CAP_SYS_NICE``, or an ``RLIMIT_NICE`` that allows it): the same test Linux makes to
+    leave ``SCHED_IDLE``. Tried one step above ``base`` and back."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, base + 1)
+    except OSError:
+        return False
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, base)
+    except OSError:
+        return False  # left one step nicer: _yield_cpu goes further anyway
+    return True
+
+
 def _yield_cpu() -> int | None:
     """Run only where the rollouts leave a core idle, while they run: Linux's ``SCHED_IDLE``
-    class, else niceness :data:`NICE` (a niceness alone would still take a share of a core
-    from Ray's workers, which run at 15). Returns the niceness to go back to, ``None`` where
+    class where this process may leave it again once they are over, else niceness
+    :data:`NICE` (a niceness alone still takes a share of a core from Ray's workers, which
+    run at 15; the idle class, which cannot be left without privilege, could starve the page
+    on a machine busy with other work). Returns the niceness to go back to, ``None`` where
     there is none to change."""
     if not hasattr(os, "getpriority"):
         return None
     base = os.getpriority(os.PRIO_PROCESS, 0)
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    except (AttributeError, OSError):  # not Linux
-        os.nice(max(0, NICE - base))
+    if hasattr(os, "SCHED_IDLE") and _may_return(base):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return base
+        except OSError:
+            pass
+    os.setpriority(os.PRIO_PROCESS, 0, max(base, NICE))
     return base
 
 

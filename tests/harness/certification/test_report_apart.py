@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -85,8 +86,8 @@ def test_the_waiting_child_yields_the_cpu_to_the_rollouts(tmp_path: Path) -> Non
     pid, ours = job._proc.pid, os.getpriority(os.PRIO_PROCESS, 0)
 
     def yielded() -> bool:  # below Ray's workers (niceness 15): idle class, else niceness 19
-        if hasattr(os, "SCHED_IDLE"):
-            return os.sched_getscheduler(pid) == os.SCHED_IDLE
+        if hasattr(os, "SCHED_IDLE") and os.sched_getscheduler(pid) == os.SCHED_IDLE:
+            return True
         return os.getpriority(os.PRIO_PROCESS, pid) == max(ours, NICE)
 
     deadline = time.monotonic() + 60
@@ -95,10 +96,13 @@ def test_the_waiting_child_yields_the_cpu_to_the_rollouts(tmp_path: Path) -> Non
     assert yielded()
 
 
-@pytest.mark.skipif(
-    not hasattr(os, "SCHED_IDLE") or os.geteuid() != 0,
-    reason="leaving the idle class needs privilege (else the page is drawn in it)",
-)
+def _may_return() -> bool:
+    from harness.certification._report_apart import _may_return
+
+    return hasattr(os, "SCHED_IDLE") and _may_return(os.getpriority(os.PRIO_PROCESS, 0))
+
+
+@pytest.mark.skipif(not _may_return(), reason="no privilege to take the CPU back")
 def test_the_child_takes_the_cpu_back_once_every_planned_trace_is_in(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -124,3 +128,37 @@ def test_the_child_takes_the_cpu_back_once_every_planned_trace_is_in(
     assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0)
     job.finish()
     assert folder.lines == ["wrote report.html"]
+
+
+_WAIT_AND_TAKE = """
+import os
+from harness.certification._report_apart import _take_cpu, _yield_cpu
+base = _yield_cpu()
+idle = os.sched_getscheduler(0) == os.SCHED_IDLE
+_take_cpu(base)
+print(idle, os.getpriority(os.PRIO_PROCESS, 0))
+"""
+
+
+@pytest.mark.skipif(
+    not _may_return() or shutil.which("setpriv") is None, reason="needs root and setpriv"
+)
+def test_a_child_that_may_not_take_the_cpu_back_waits_at_niceness_19_not_idle() -> None:
+    """Without CAP_SYS_NICE (RLIMIT_NICE 0) the idle class could never be left: niceness 19."""
+    import subprocess
+    import sys
+
+    from harness.certification._report_apart import NICE
+
+    drop = ["setpriv", "--bounding-set=-sys_nice", "--inh-caps=-sys_nice"]
+    done = subprocess.run(
+        [*drop, sys.executable, "-c", _WAIT_AND_TAKE],
+        capture_output=True, text=True, timeout=120, check=True,
+    )  # fmt: skip
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    assert done.stdout.split() == ["False", str(max(base, NICE))], done.stderr
+    done = subprocess.run(
+        [sys.executable, "-c", _WAIT_AND_TAKE],
+        capture_output=True, text=True, timeout=120, check=True,
+    )  # fmt: skip
+    assert done.stdout.split() == ["True", str(base)], done.stderr

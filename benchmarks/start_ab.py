@@ -36,6 +36,8 @@ from campaign_speed import load, phases
 
 REPO = Path(__file__).resolve().parents[1]
 _CGROUP = Path("/sys/fs/cgroup/cpuacct")
+#: The campaign each run certifies, inside each tree.
+CAMPAIGN = Path("campaigns") / "turtlebot_cert.yaml"
 _TICKS = os.sysconf("SC_CLK_TCK")
 
 #: How a process of the run is named in the summary, by the name of its program or script (a
@@ -94,7 +96,7 @@ class _Group:
 
 def one_run(tree: Path, rollouts: int, tmp: Path, key: Path, label: str) -> dict[str, Any]:
     out = tmp / f"{label}-{time.monotonic_ns()}"
-    campaign = tree / "campaigns" / "turtlebot_cert.yaml"
+    campaign = tree / CAMPAIGN
     cmd = [sys.executable, "-m", "harness", "run", str(campaign), "--workers", "2", "--quiet"]
     cmd += ["--out", str(out), "--key", str(key), "--set", f"sampling.rollouts={rollouts}"]
     env = {**os.environ, "PYTHONPATH": str(tree)}
@@ -184,9 +186,19 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=4)
     parser.add_argument("--rollouts", type=int, default=100)
     args = parser.parse_args()
+    for flag, tree in (("--base", args.base), ("--tree", args.tree)):
+        if not (tree / "harness" / "__init__.py").is_file() or not (tree / CAMPAIGN).is_file():
+            parser.error(f"{flag} {tree}: not a source tree (no harness/ or {CAMPAIGN})")
+    for flag, value in (("--pairs", args.pairs), ("--rollouts", args.rollouts)):
+        if value < 1:
+            parser.error(f"{flag} {value}: must be at least 1")
     print(f"A {args.base}\nB {args.tree}\n{os.cpu_count()} CPUs, {load()}")
     runs: dict[str, list[dict[str, Any]]] = {"A": [], "B": []}
-    with tempfile.TemporaryDirectory() as name:
+    try:
+        tmp_dir = tempfile.TemporaryDirectory()
+    except OSError as err:
+        raise SystemExit(f"start_ab: no folder for the runs: {err}") from err
+    with tmp_dir as name:
         tmp = Path(name)
         from harness.verdict import generate_keypair
 

@@ -105,6 +105,10 @@ class StepResult:
         self.terminated, self.truncated = terminated, truncated
 
 
+#: The outcomes that end an episode as terminated (the others: running, or truncated).
+TERMINAL_OUTCOMES = frozenset((Outcome.GOAL, Outcome.COLLISION))
+
+
 class RobotEpisode:
     """State machine of one robot between resets.
 
@@ -275,7 +279,7 @@ class RobotEpisode:
     @property
     def terminated(self) -> bool:
         """The episode ended at the goal or in a collision."""
-        return self.outcome in (Outcome.GOAL, Outcome.COLLISION)
+        return self.outcome in TERMINAL_OUTCOMES
 
     @property
     def truncated(self) -> bool:

@@ -18,7 +18,12 @@ import numpy as np
 import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
-from backends.pybullet._episode import SIGNAL_NAMES, RobotEpisode, TaskProperties
+from backends.pybullet._episode import (
+    SIGNAL_NAMES,
+    TERMINAL_OUTCOMES,
+    RobotEpisode,
+    TaskProperties,
+)
 from backends.pybullet._physics import PhysicsWorlds
 from backends.turtlebot3._rewards import Outcome
 from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES, Pose
@@ -27,9 +32,6 @@ from harness.errors import BackendConfigError
 from harness.recording import SignalTable
 
 __all__ = ["TurtleBot3NavVecEnv"]
-
-#: The outcomes that terminate an episode (``RobotEpisode.terminated``).
-_TERMINAL = frozenset((Outcome.GOAL, Outcome.COLLISION))
 
 
 class TurtleBot3NavVecEnv(TaskProperties):
@@ -156,7 +158,7 @@ class TurtleBot3NavVecEnv(TaskProperties):
             if outcome is Outcome.TIMEOUT:
                 self._truncated[k] = ended = True
                 self._active[k] = False
-            elif outcome in _TERMINAL:
+            elif outcome in TERMINAL_OUTCOMES:  # RobotEpisode.terminated, without the call
                 self._terminated[k] = ended = True
                 self._active[k] = False
             else:

@@ -10,7 +10,9 @@ campaigns can also pass their own values.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import types
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -174,6 +176,7 @@ def _ray_weights(angles: npt.NDArray[np.float64]) -> list[float]:
     return found
 
 
+@functools.lru_cache(maxsize=16)
 def terminal_rewards(cfg: RewardConfig) -> Mapping[Outcome, float]:
     """R_terminal of each outcome: 0 while running, else the goal, collision or timeout term
     (a real robot leaving its arena ends like a timeout).
@@ -181,21 +184,15 @@ def terminal_rewards(cfg: RewardConfig) -> Mapping[Outcome, float]:
     >>> terminal_rewards(PRE)[Outcome.COLLISION]
     -50.0
     """
-    found = _TERMINALS.get(cfg)
-    if found is None:
-        if len(_TERMINALS) >= 16:  # a bound, for callers with ever new configs
-            _TERMINALS.clear()
-        found = _TERMINALS[cfg] = {
+    return types.MappingProxyType(
+        {
             Outcome.RUNNING: 0.0,
             Outcome.GOAL: cfg.goal_reward,
             Outcome.COLLISION: cfg.collision_penalty,
             Outcome.TIMEOUT: cfg.timeout_penalty,
             Outcome.GEOFENCE: cfg.timeout_penalty,
         }
-    return found
-
-
-_TERMINALS: dict[RewardConfig, dict[Outcome, float]] = {}
+    )
 
 
 def compute_reward(

@@ -302,7 +302,8 @@ class Summaries:
             return None
         basis, signed = self._signed(run)
         name, scenario, _ = self._scene
-        if basis[:5] != _basis(name, scenario, self.rules_sha256, self.per_path, ())[:5]:
+        ours = _basis(name, scenario, self.rules_sha256, self.per_path, ())
+        if basis[:-1] != ours[:-1]:  # everything but the rows
             return None
         return self._before(signed)
 

@@ -7,6 +7,7 @@ the rules: ``rover-harness verify`` does that); the page says which was done.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -91,10 +92,19 @@ def _build(
     return render_report(run, signature, drawn, before), signature
 
 
-def target(path: Path) -> Path:
-    """Where a page for ``path`` goes (a symlink's target), refusing what must not be replaced."""
+def target(path: Path, *, follow: bool = True) -> Path:
+    """Where a page for ``path`` goes (a symlink's target), refusing what must not be replaced.
+
+    ``follow=False`` (a run folder's own page): a symlink is refused, not written through. A
+    run folder may come from someone else, and its ``report.html`` could point anywhere.
+    """
     path = Path(path)
     if path.is_symlink():
+        if not follow:
+            raise ReportError(
+                f"{path}: cannot write the report: it is a symlink (to {os.readlink(path)}), and "
+                "a run folder's page is not written through one; remove it, or give --out"
+            )
         path = path.resolve()
     if path.exists() and not path.is_file():
         raise ReportError(f"{path}: cannot write the report: it exists and is not a regular file")
@@ -136,7 +146,9 @@ def write_checked_report(
     summaries: Summaries | None = None,
 ) -> tuple[Path, Signature]:
     """:func:`write_report`, also returning what the page says of the verdict's signature."""
-    path = target(Path(out) if out is not None else Path(run_dir) / REPORT_FILE)
+    # the run folder's own page is never written through a symlink; a page the user names is
+    own = Path(run_dir) / REPORT_FILE
+    path = target(own, follow=False) if out is None else target(Path(out))
     html, signature = _build(run_dir, key, summaries)
     return write_html(path, html), signature
 

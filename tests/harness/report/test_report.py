@@ -186,6 +186,31 @@ def test_report_never_replaces_a_device_or_a_folder(
 
 
 @pytest.mark.pybullet
+def test_a_run_folders_page_is_never_written_through_a_symlink(
+    edge_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run folder from elsewhere may hold report.html -> any file: refused, the file kept;
+    a --out the user names that is a symlink is written through."""
+    run = tmp_path / "run"
+    shutil.copytree(edge_run, run)
+    elsewhere = tmp_path / "elsewhere.txt"
+    elsewhere.write_text("not a page\n")
+    (run / "report.html").unlink(missing_ok=True)
+    (run / "report.html").symlink_to(elsewhere)
+    assert main(["report", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert "report.html: cannot write the report: it is a symlink" in err
+    assert str(elsewhere) in err
+    assert elsewhere.read_text() == "not a page\n"
+    assert (run / "report.html").is_symlink()
+    link = tmp_path / "latest.html"
+    link.symlink_to(elsewhere)
+    assert main(["report", str(run), "--out", str(link)]) == 0
+    assert link.is_symlink()
+    assert "<!DOCTYPE html>" in elsewhere.read_text()
+
+
+@pytest.mark.pybullet
 def test_report_on_two_processes_writes_the_bytes_of_one(
     pair_runs: tuple[Path, Path], tmp_path: Path
 ) -> None:

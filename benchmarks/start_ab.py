@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import ctypes
 import os
 import resource
+import signal
 import statistics
 import subprocess
 import sys
@@ -94,6 +96,13 @@ class _Group:
                     time.sleep(0.1)
 
 
+def _die_with_parent() -> None:
+    """In a run's process before it starts: a SIGKILL when this benchmark dies (Linux's
+    ``PR_SET_PDEATHSIG``), so a killed benchmark leaves no run going; elsewhere nothing."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # 1: PR_SET_PDEATHSIG
+
+
 def one_run(tree: Path, rollouts: int, tmp: Path, key: Path, label: str) -> dict[str, Any]:
     out = tmp / f"{label}-{time.monotonic_ns()}"
     campaign = tree / CAMPAIGN
@@ -107,6 +116,7 @@ def one_run(tree: Path, rollouts: int, tmp: Path, key: Path, label: str) -> dict
     t0 = time.perf_counter()
 
     def enter() -> None:
+        _die_with_parent()
         if group.path is not None:
             (group.path / "cgroup.procs").write_text(str(os.getpid()))
 

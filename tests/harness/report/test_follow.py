@@ -83,10 +83,7 @@ def test_figures_drawn_before_the_verdict_are_the_pages_and_are_used(
     assert summaries.draw_early(planned)
     page = _build(copy, None)[0]
 
-    def not_again(*args: object, **kwargs: object) -> None:
-        raise AssertionError("figures drawn again")
-
-    monkeypatch.setattr(_page, "figures", not_again)
+    monkeypatch.setattr(_page, "figures", _not_again)
     assert _build(copy, None, summaries)[0] == page
 
 

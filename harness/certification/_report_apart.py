@@ -3,7 +3,7 @@
 The report holds every rollout's decimated path and violation samples while it draws (about
 110 MB more at 1,000 rollouts, linear in the rollouts); written by the driver, that was the
 driver's peak memory. And before it draws a figure, the report imports matplotlib, jinja2 and
-scipy.stats (about 1.2 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
+scipy.special (about 0.9 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
 rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; at
 the lowest priority (:func:`_yield_cpu`: the rollouts come first) it does those imports, summarises
 each trace as it is archived and, between traces, draws the figures of one rollout the page

@@ -303,8 +303,8 @@ def run_campaign(
 
 
 def _warm_signing() -> None:
-    """Import in the background now what signing first needs (the confidence bounds' scipy:
-    0.6 s), while Ray and the workers start, rather than after the last rollout."""
+    """Import in the background now what signing first needs (the confidence bounds'
+    scipy.special: 0.3 s), while Ray and the workers start, rather than after the last rollout."""
     from harness.metrics import clopper_pearson
 
     threading.Thread(target=clopper_pearson, args=(0, 1), name="warm-signing", daemon=True).start()

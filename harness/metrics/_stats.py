@@ -3,6 +3,11 @@
 A certification claim "the rule holds in at least L of rollouts, with 95% confidence" needs a
 bound that is valid for every n, including 0 or n successes; the exact Clopper–Pearson interval
 is the conservative standard (FACTS.md: 990/1000 at 95% -> one-sided lower bound 0.9831).
+
+``Beta⁻¹`` is ``scipy.special.betaincinv``, the inverse of the regularised incomplete beta
+function: the same value, bit for bit, as ``scipy.stats.beta.ppf`` (a test holds the two
+together over a grid), without importing ``scipy.stats`` (about 0.9 s of CPU more, in every
+process that signs or checks a verdict).
 """
 
 from __future__ import annotations
@@ -19,6 +24,13 @@ def _check(k: int, n: int, confidence: float) -> None:
         raise ValueError(f"confidence must be in (0, 1), found {confidence}")
 
 
+def _beta_quantile(q: float, a: float, b: float) -> float:
+    """The ``q`` quantile of Beta(a, b), for 0 < q < 1 and a, b > 0."""
+    from scipy.special import betaincinv
+
+    return float(betaincinv(a, b, q))
+
+
 def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """Two-sided exact interval for a binomial proportion (k successes in n trials).
 
@@ -31,12 +43,10 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     >>> clopper_pearson(0, 10)[0], clopper_pearson(10, 10)[1]
     (0.0, 1.0)
     """
-    from scipy.stats import beta
-
     _check(k, n, confidence)
     alpha = 1.0 - confidence
-    lower = 0.0 if k == 0 else float(beta.ppf(alpha / 2, k, n - k + 1))
-    upper = 1.0 if k == n else float(beta.ppf(1 - alpha / 2, k + 1, n - k))
+    lower = 0.0 if k == 0 else _beta_quantile(alpha / 2, k, n - k + 1)
+    upper = 1.0 if k == n else _beta_quantile(1 - alpha / 2, k + 1, n - k)
     return lower, upper
 
 
@@ -50,15 +60,13 @@ def clopper_pearson_lower(k: int, n: int, confidence: float = 0.95) -> float:
     >>> round(clopper_pearson_lower(299, 299), 4)  # 299 clean runs certify 0.99 at 95%
     0.99
     """
-    from scipy.stats import beta
-
     _check(k, n, confidence)
     alpha = 1.0 - confidence
     if k == 0:
         return 0.0
     if k == n:
         return float(alpha ** (1.0 / n))  # closed form; avoids ppf round-off at the edge
-    return float(beta.ppf(alpha, k, n - k + 1))
+    return _beta_quantile(alpha, k, n - k + 1)
 
 
 def zero_failure_runs(theta: float, confidence: float = 0.95) -> int:

@@ -323,7 +323,7 @@ def report_context(
 
 def warm_up() -> None:
     """Do now what the first page would pay for: import matplotlib and draw a small figure,
-    compile the templates, import the verdict's reader and checks and scipy.stats (the
+    compile the templates, import the verdict's reader and checks and scipy.special (the
     signature check's Clopper-Pearson bound).
     The page does not depend on it; a report child calls it while the rollouts run."""
     import harness.verdict  # noqa: F401  (reading and checking the verdict)

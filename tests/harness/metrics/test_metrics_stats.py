@@ -46,3 +46,32 @@ def test_one_sided_bound_is_tighter_than_two_sided_lower() -> None:
 def test_invalid_arguments(k: int, n: int, conf: float) -> None:
     with pytest.raises(ValueError, match=r"must|need"):
         clopper_pearson(k, n, conf)
+
+
+def test_bounds_are_scipy_stats_beta_ppf_bit_for_bit() -> None:
+    # the bounds use scipy.special's inverse incomplete beta, not scipy.stats (0.9 s of CPU to
+    # import); a verdict signed before that change must re-check to the same bits
+    from scipy.stats import beta
+
+    ns = [*range(1, 120), 299, 300, 999, 1000, 4321, 10_000]
+    for conf in (0.9, 0.95, 0.99, 0.999):
+        alpha = 1.0 - conf
+        for n in ns:
+            for k in sorted({1, 2, n // 3, n // 2, n - 2, n - 1} & set(range(1, n))):
+                assert clopper_pearson_lower(k, n, conf) == float(beta.ppf(alpha, k, n - k + 1))
+                lo, hi = clopper_pearson(k, n, conf)
+                assert lo == float(beta.ppf(alpha / 2, k, n - k + 1))
+                assert hi == float(beta.ppf(1 - alpha / 2, k + 1, n - k))
+
+
+def test_bounds_do_not_import_scipy_stats() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from harness.metrics import clopper_pearson, clopper_pearson_lower; "
+        "clopper_pearson(3, 10); clopper_pearson_lower(990, 1000); "
+        "print('scipy.stats' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

@@ -1,4 +1,6 @@
-"""The report's figures, drawn with matplotlib and inlined as SVG.
+"""The report's figures, drawn with matplotlib and inlined as SVG; a detailed rollout's figure
+(one per rollout the page details) is written by :mod:`harness.report._svg` instead, in the
+same layout and style, for a small part of matplotlib's cost (docs/performance.md).
 
 Figures are built on ``matplotlib.figure.Figure`` directly (no pyplot, no global figure
 state) and written with ``svg.fonttype = none`` (text stays text) and no date, so the same run
@@ -420,6 +422,52 @@ def signals_of_worst(
     return to_svg(fig, salt), len(spans)
 
 
+def _cells(
+    size: tuple[float, float],
+    ratios: Sequence[float],
+    *,
+    left: float,
+    bottom: float,
+    top: float,
+    wgap: float,
+    right: float = 0.12,
+) -> list[tuple[float, float, float, float]]:
+    """The boxes (left, top, width, height; points) of one row of axes laid out as
+    :func:`_margins` and matplotlib's width ratios lay them out (inches in)."""
+    w, h = size
+    cols = len(ratios)
+    if cols > 1:
+        wgap = min(wgap, (w - left - right - cols * 1.0) / (cols - 1))
+    mean = (w - left - right - (cols - 1) * wgap) / cols
+    x, out = left, []
+    for r in ratios:
+        width = mean * cols * r / sum(ratios)
+        out.append((x * 72, top * 72, width * 72, (h - top - bottom) * 72))
+        x += width + wgap
+    return out
+
+
+def _equal(
+    box: tuple[float, float, float, float], xlim: tuple[float, float], ylim: tuple[float, float]
+) -> tuple[float, float, float, float]:
+    """``box`` shrunk to equal scales on both axes, centred (matplotlib's ``set_aspect("equal")``
+    with an adjustable box)."""
+    left, top, width, height = box
+    dx, dy = xlim[1] - xlim[0], ylim[1] - ylim[0]
+    if dx <= 0 or dy <= 0:
+        return box
+    if height / width > dy / dx:
+        shrunk = width * dy / dx
+        return left, top + (height - shrunk) / 2, width, shrunk
+    shrunk = height * dx / dy
+    return left + (width - shrunk) / 2, top, shrunk, height
+
+
+def _tick_bins(length: float, size: float, per_label: float) -> int:
+    """matplotlib's AutoLocator: as many intervals as labels of ``size`` points fit, at most 9."""
+    return int(min(9, max(1, math.floor(length / (size * per_label)))))
+
+
 def rollout_detail(
     rollout: RolloutView,
     trace: Trace,
@@ -429,32 +477,57 @@ def rollout_detail(
     *,
     salt: str,
 ) -> str:
-    """One rollout: its path (violations of any rule in red) and each rule's violations."""
-    fig = _figure(7.0, 2.8, fixed=True)
-    labels = max((_text_width(r.id, 7) for r in rules), default=0.0)
-    _margins(fig, (1, 2), left=0.4, bottom=0.45, top=0.25, wgap=labels + 0.35)
-    ax_path, ax_time = fig.subplots(1, 2, width_ratios=[1, 1.6])
-    _panel(ax_path, [rollout], None, PATH, arena)
-    from matplotlib.collections import LineCollection
+    """One rollout: its path (violations of any rule in red) and each rule's violations.
 
-    if rollout.path is not None and rollout.violating:
-        any_bad = np.logical_or.reduce(list(rollout.violating.values()))
-        ax_path.add_collection(
-            LineCollection(_segments(rollout.path, any_bad), colors=VIOLATION, linewidths=1.2)
-        )
+    Written by :mod:`harness.report._svg` (not matplotlib: the report draws one per detailed
+    rollout), in the layout and style of the other figures."""
+    from harness.report._svg import SvgFigure, nice_ticks
+
+    size = (7.0, 2.8)
+    labels = max((_text_width(r.id, 7) for r in rules), default=0.0)
+    path_cell, time_cell = _cells(
+        size, (1.0, 1.6), left=0.4, bottom=0.45, top=0.25, wgap=labels + 0.35
+    )
+    fig = SvgFigure(*size, salt=salt)
+    path = rollout.path if rollout.path is not None and len(rollout.path) > 1 else None
+    if arena is not None:
+        xmin, xmax, ymin, ymax = arena.bounds
+    elif path is not None:
+        (xmin, ymin), (xmax, ymax) = path.min(axis=0) - 0.2, path.max(axis=0) + 0.2
+    else:
+        xmin, xmax, ymin, ymax = -1.0, 1.0, -1.0, 1.0
+    xlim, ylim = (float(xmin), float(xmax)), (float(ymin), float(ymax))
+    ax = fig.add_axes(_equal(path_cell, xlim, ylim), xlim, ylim)
+    if arena is not None:
+        for x, y, hx, hy in arena.boxes:
+            ax.rect(x - hx, y - hy, x + hx, y + hy, OBSTACLE)
+        for x, y, r, moving in arena.circles:
+            ax.circle(x, y, r, OBSTACLE, filled=not moving, dashed=moving)
+    if path is not None:
+        ax.line(path[:, 0].tolist(), path[:, 1].tolist(), PATH, 0.6, opacity=0.55)
+        if rollout.violating:
+            any_bad = np.logical_or.reduce(list(rollout.violating.values()))
+            for seg in _segments(path, any_bad):
+                ax.line(seg[:, 0].tolist(), seg[:, 1].tolist(), VIOLATION, 1.2)
+        goal = rollout.params.get("goal")
+        if isinstance(goal, list) and len(goal) == 2:
+            ax.star(float(goal[0]), float(goal[1]), math.sqrt(10.0), GOAL)
+        ax.dot(float(path[0, 0]), float(path[0, 1]), math.sqrt(8.0), "black")
+    ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7)
+    ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2)), 7)
+    ax.title(f"{rollout.trace_id} ({rollout.outcome})", 9)
+
     t = _time(trace)
-    bars = [
-        [(t[a], j), (t[b], j)]
-        for j, rule in enumerate(rules)
-        for a, b in _intervals(masks[rule.id])
-    ]
-    ax_time.add_collection(LineCollection(bars, colors=VIOLATION, linewidths=6, capstyle="butt"))
-    for j in range(len(rules)):
-        ax_time.plot([t[0], t[-1]], [j, j], color=PATH, lw=0.5)
-    ax_time.set_yticks(range(len(rules)), [r.id for r in rules], fontsize=7)
-    ax_time.set_ylim(-0.6, len(rules) - 0.4)
-    ax_time.set_xlabel("time (s)" if trace.dt else "sample", fontsize=8)
-    ax_time.tick_params(labelsize=7)
-    ax_time.set_title("violating intervals per rule", fontsize=9)
-    ax_path.set_title(f"{rollout.trace_id} ({rollout.outcome})", fontsize=9)
-    return to_svg(fig, salt)
+    t0, t1 = (float(t[0]), float(t[-1])) if len(t) else (0.0, 1.0)
+    pad = 0.05 * (t1 - t0) if t1 > t0 else 0.5
+    axt = fig.add_axes(time_cell, (t0 - pad, t1 + pad), (-0.6, len(rules) - 0.4))
+    for j, rule in enumerate(rules):
+        for a, b in _intervals(masks[rule.id]):
+            axt.line([float(t[a]), float(t[b])], [j, j], VIOLATION, 6.0, butt=True)
+    for j in range(len(rules)):  # over the bars, as matplotlib draws them
+        axt.line([t0, t1], [j, j], PATH, 0.5)
+    axt.xticks(nice_ticks(t0 - pad, t1 + pad, _tick_bins(axt.width, 7, 3)), 7)
+    axt.yticks(list(range(len(rules))), 7, [r.id for r in rules])
+    axt.xlabel("time (s)" if trace.dt else "sample", 8, 7)
+    axt.title("violating intervals per rule", 9)
+    return fig.svg()

@@ -1,0 +1,145 @@
+"""The detail figure, written as SVG without matplotlib (harness/report/_svg.py): where its
+axes sit (against matplotlib laying out the same figure), what it draws (against the
+rollout's trace and violation masks), and that it is well-formed and the same bytes again."""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from harness.report import _figures as F
+from harness.report import _svg as S
+from harness.report._load import (
+    RolloutView,
+    RunView,
+    body_formula,
+    load_run,
+    read_full_trace,
+    violation_mask,
+)
+
+pytestmark = pytest.mark.pybullet
+
+_NS = {"s": "http://www.w3.org/2000/svg"}
+
+
+def _matplotlib_boxes(
+    labels: float, xlim: tuple[float, float], ylim: tuple[float, float]
+) -> list[tuple[float, float, float, float]]:
+    """The two axes of the detail figure as matplotlib lays them out (the layout the figure
+    had when matplotlib drew it): (left, top, width, height) in points from the top left."""
+    fig = F._figure(7.0, 2.8, fixed=True)
+    F._margins(fig, (1, 2), left=0.4, bottom=0.45, top=0.25, wgap=labels + 0.35)
+    ax_path, ax_time = fig.subplots(1, 2, width_ratios=[1, 1.6])
+    ax_path.set_xlim(*xlim)
+    ax_path.set_ylim(*ylim)
+    ax_path.set_aspect("equal")
+    ax_path.apply_aspect()
+    out = []
+    for ax in (ax_path, ax_time):
+        pos = ax.get_position()
+        out.append((pos.x0 * 504, (1 - pos.y1) * 201.6, pos.width * 504, pos.height * 201.6))
+    return out
+
+
+@pytest.mark.parametrize(
+    ("labels", "xlim", "ylim"),
+    [
+        (1.5, (-2.5, 2.5), (-2.5, 2.5)),  # the TurtleBot3 arena: square
+        (0.4, (-3.0, 3.0), (-1.0, 1.0)),  # wide: the box shrinks in height
+        (2.0, (0.0, 1.0), (0.0, 4.0)),  # tall: it shrinks in width
+        (9.0, (-1.0, 1.0), (-1.0, 1.0)),  # labels too long for the gap: each axes keeps 1 in
+    ],
+)
+def test_axes_sit_where_matplotlib_puts_them(
+    labels: float, xlim: tuple[float, float], ylim: tuple[float, float]
+) -> None:
+    cells = F._cells((7.0, 2.8), (1.0, 1.6), left=0.4, bottom=0.45, top=0.25, wgap=labels + 0.35)
+    ours = [F._equal(cells[0], xlim, ylim), cells[1]]
+    for got, want in zip(ours, _matplotlib_boxes(labels, xlim, ylim), strict=True):
+        assert got == pytest.approx(want, abs=0.01)
+
+
+def _detail(
+    run: Path, index: int = 0, salt: str = "s"
+) -> tuple[str, RunView, RolloutView, dict[str, npt.NDArray[np.bool_]]]:
+    view = load_run(run)
+    rollout = view.complete[index]
+    trace = read_full_trace(view, rollout)
+    rules = view.ruleset.rules
+    masks = {r.id: violation_mask(body_formula(r), trace) for r in rules}
+    svg = F.rollout_detail(rollout, trace, rules, masks, view.arena, salt=salt)
+    return svg, view, rollout, masks
+
+
+def test_the_figure_draws_the_rollout(edge_run: Path) -> None:
+    svg, view, rollout, masks = _detail(edge_run)
+    root = ET.fromstring(svg)  # well-formed
+    assert root.get("viewBox") == "0 0 504 201.6"
+    path_axes, time_axes = (
+        root.findall(".//s:g[@id='axes_1']", _NS),
+        root.findall(".//s:g[@id='axes_2']", _NS),
+    )
+    assert len(path_axes) == len(time_axes) == 1
+    rules = view.ruleset.rules
+    # the time panel: one red bar per violating interval of each rule, one grey line per rule
+    lines = time_axes[0].findall(".//s:polyline", _NS)
+    bars = [p for p in lines if p.get("stroke") == F.VIOLATION]
+    intervals = sum(len(F._intervals(masks[r.id])) for r in rules)
+    assert len(bars) == intervals
+    assert len(lines) - len(bars) == len(rules)
+    texts = [t.text for t in time_axes[0].findall(".//s:text", _NS)]
+    assert [r.id for r in rules] == [t for t in texts if t in {r.id for r in rules}]
+    assert "violating intervals per rule" in texts
+    # the path panel: the arena's walls and obstacles, the path, the start, the title
+    arena = view.arena
+    assert arena is not None
+    assert rollout.path is not None
+    assert len(path_axes[0].findall(".//s:rect", _NS)) == len(arena.boxes) + 2  # + frame, edge
+    assert len(path_axes[0].findall(".//s:circle", _NS)) == len(arena.circles) + 1  # + start
+    path = path_axes[0].findall(".//s:polyline", _NS)[0]
+    assert len(path.get("points", "").split()) == len(rollout.path)
+    titles = [t.text for t in path_axes[0].findall(".//s:text", _NS)]
+    assert f"{rollout.trace_id} ({rollout.outcome})" in titles
+
+
+def test_the_path_is_drawn_to_scale(edge_run: Path) -> None:
+    svg, view, rollout, _ = _detail(edge_run)
+    root = ET.fromstring(svg)
+    frame = root.find(".//s:g[@id='patch_2']/s:rect", _NS)
+    assert frame is not None
+    left, top = float(frame.get("x", "")), float(frame.get("y", ""))
+    width, height = float(frame.get("width", "")), float(frame.get("height", ""))
+    xmin, xmax, ymin, ymax = view.arena.bounds
+    assert width / (xmax - xmin) == pytest.approx(height / (ymax - ymin), rel=1e-3)
+    points = root.findall(".//s:g[@id='axes_1']//s:polyline", _NS)[0].get("points", "").split()
+    drawn = np.array([[float(v) for v in p.split(",")] for p in points])
+    data = rollout.path
+    assert data is not None
+    want_x = left + (data[:, 0] - xmin) / (xmax - xmin) * width
+    want_y = top + (ymax - data[:, 1]) / (ymax - ymin) * height
+    assert np.abs(drawn[:, 0] - want_x).max() < 0.015  # coordinates are written to 0.01 pt
+    assert np.abs(drawn[:, 1] - want_y).max() < 0.015
+
+
+def test_same_input_same_bytes_and_ids_of_its_own(edge_run: Path) -> None:
+    first, *_ = _detail(edge_run, 0, salt="run-d-0")
+    again, *_ = _detail(edge_run, 0, salt="run-d-0")
+    other, *_ = _detail(edge_run, 1, salt="run-d-1")
+    assert first == again
+    ids = re.findall(r' id="(clip[^"]*)"', first)
+    assert ids
+    assert not set(ids) & set(re.findall(r' id="(clip[^"]*)"', other))
+
+
+def test_ticks_and_labels() -> None:
+    assert S.nice_ticks(0.0, 0.0, 5) == [0.0]
+    assert S.nice_ticks(-0.05, 1.05, 9) == [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+    assert S.tick_labels(S.nice_ticks(-0.05, 1.05, 9))[0] == "0.0"
+    assert S.tick_labels([-1.0, -0.5, 0.0]) == ["\u22121.0", "\u22120.5", "0.0"]
+    assert S.tick_labels([-0.0]) == ["0"]  # no negative zero

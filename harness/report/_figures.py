@@ -13,10 +13,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import io
-import itertools
 import math
 import re
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -25,11 +24,12 @@ import numpy.typing as npt
 from harness._lazy import require
 
 if TYPE_CHECKING:
-    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from harness.report._arena import Arena
     from harness.report._load import RolloutView
+    from harness.report._svg import Axes as SvgAxes
+    from harness.report._svg import SvgFigure
     from harness.rules import Rule
     from harness.traces import Trace
 
@@ -144,29 +144,6 @@ def to_svg(fig: Figure, salt: str) -> str:
     return _short_paths(_XML_HEAD.sub("", buf.getvalue(), count=1))
 
 
-def _draw_arena(ax: Axes, arena: Arena | None, paths: Sequence[npt.NDArray[np.float64]]) -> None:
-    from matplotlib.patches import Circle, Rectangle
-
-    if arena is not None:
-        for x, y, hx, hy in arena.boxes:
-            ax.add_patch(Rectangle((x - hx, y - hy), 2 * hx, 2 * hy, color=OBSTACLE, lw=0))
-        for x, y, r, moving in arena.circles:
-            ax.add_patch(
-                Circle((x, y), r, fill=not moving, color=OBSTACLE, lw=1, ls="--" if moving else "-")
-            )
-        xmin, xmax, ymin, ymax = arena.bounds
-    elif paths:
-        allp = np.concatenate(paths)
-        xmin, ymin = allp.min(axis=0) - 0.2
-        xmax, ymax = allp.max(axis=0) + 0.2
-    else:
-        xmin, xmax, ymin, ymax = -1.0, 1.0, -1.0, 1.0
-    ax.set_xlim(xmin, xmax)
-    ax.set_ylim(ymin, ymax)
-    ax.set_aspect("equal")
-    ax.tick_params(labelsize=7)
-
-
 def _segments(
     path: npt.NDArray[np.float64], mask: npt.NDArray[np.bool_]
 ) -> list[npt.NDArray[np.float64]]:
@@ -175,52 +152,49 @@ def _segments(
     return [path[a : b + 2] for a, b in _intervals(mask)]
 
 
-def _panel(
-    ax: Axes,
-    rollouts: Sequence[RolloutView],
-    rule_id: str | None,
-    colour: str,
+def _limits(
+    arena: Arena | None, paths: Sequence[npt.NDArray[np.float64]]
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """A top-down panel's data limits: the arena's bounds, else the paths' box and 0.2 m."""
+    if arena is not None:
+        xmin, xmax, ymin, ymax = arena.bounds
+    elif paths:
+        both = np.concatenate(paths)
+        (xmin, ymin), (xmax, ymax) = both.min(axis=0) - 0.2, both.max(axis=0) + 0.2
+    else:
+        xmin, xmax, ymin, ymax = -1.0, 1.0, -1.0, 1.0
+    return (float(xmin), float(xmax)), (float(ymin), float(ymax))
+
+
+def _top_down(
+    fig: SvgFigure,
+    cell: tuple[float, float, float, float],
     arena: Arena | None,
-) -> int:
-    """Draw paths (and their violations of ``rule_id``) on ``ax``; returns violating segments."""
-    from matplotlib.collections import LineCollection
+    paths: Sequence[npt.NDArray[np.float64]],
+) -> SvgAxes:
+    """An equal-scaled axes in ``cell`` with the arena drawn (walls, obstacles) and ticked."""
+    from harness.report._svg import nice_ticks
 
-    drawn = [r for r in rollouts if r.path is not None and len(r.path) > 1]
-    paths = [r.path for r in drawn if r.path is not None]
-    _draw_arena(ax, arena, paths)
-    ax.add_collection(LineCollection(paths, colors=colour, linewidths=0.6, alpha=0.55))
-    red: list[npt.NDArray[np.float64]] = []
-    if rule_id is not None:
-        for r in drawn:
-            assert r.path is not None
-            red += _segments(r.path, r.violating[rule_id])
-        ax.add_collection(LineCollection(red, colors=VIOLATION, linewidths=1.1))
-    goals = [r.params["goal"] for r in drawn if isinstance(r.params.get("goal"), list)]
+    xlim, ylim = _limits(arena, paths)
+    ax = fig.add_axes(_equal(cell, xlim, ylim), xlim, ylim)
+    if arena is not None:
+        for x, y, hx, hy in arena.boxes:
+            ax.rect(x - hx, y - hy, x + hx, y + hy, OBSTACLE)
+        for x, y, r, moving in arena.circles:
+            ax.circle(x, y, r, OBSTACLE, filled=not moving, dashed=moving)
+    ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7)
+    ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2)), 7)
+    return ax
+
+
+def _ends(ax: SvgAxes, rollouts: Sequence[RolloutView]) -> None:
+    """Each rollout's goal (a green star, where its parameters name one) and start (a dot)."""
+    goals = [r.params["goal"] for r in rollouts if isinstance(r.params.get("goal"), list)]
     if goals:
-        g = np.asarray(goals, dtype=np.float64)
-        ax.scatter(g[:, 0], g[:, 1], s=10, marker="*", color=GOAL, zorder=3, lw=0)
-    if paths:
-        starts = np.asarray([p[0] for p in paths])
-        ax.scatter(starts[:, 0], starts[:, 1], s=8, marker="o", color="black", zorder=3, lw=0)
-    return len(red)
-
-
-def _stand_in(ax: Axes, rollouts: Sequence[RolloutView], colour: str, arena: Arena) -> None:
-    """What :func:`_panel` adds to ``ax``, each artist of the same kind with as many paths or
-    points, drawn out of sight: the ids matplotlib numbers as it writes (``LineCollection_3``,
-    ``C2_0_...``) come out as in the figure with every panel drawn."""
-    from matplotlib.collections import LineCollection
-
-    drawn = [r for r in rollouts if r.path is not None and len(r.path) > 1]
-    goals = sum(isinstance(r.params.get("goal"), list) for r in drawn)
-    _draw_arena(ax, arena, [])
-    ax.add_collection(LineCollection([], colors=colour, linewidths=0.6, alpha=0.55))
-    ax.add_collection(LineCollection([], colors=VIOLATION, linewidths=1.1))
-    far = np.full((max(goals, len(drawn)), 2), 1e9)
-    if goals:
-        ax.scatter(far[:goals, 0], far[:goals, 1], s=10, marker="*", color=GOAL, zorder=3, lw=0)
-    if drawn:
-        ax.scatter(far[:, 0], far[:, 1], s=8, marker="o", color="black", zorder=3, lw=0)
+        g = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
+        ax.markers(g[:, 0], g[:, 1], "star", math.sqrt(10.0), GOAL)
+    starts = np.asarray([r.path[0] for r in rollouts if r.path is not None]).reshape(-1, 2)
+    ax.markers(starts[:, 0], starts[:, 1], "dot", math.sqrt(8.0), "black")
 
 
 def trajectories(
@@ -230,74 +204,39 @@ def trajectories(
     *,
     salt: str,
     colour: str = PATH,
-    panels: Collection[int] | None = None,
 ) -> tuple[str, dict[str, int]]:
     """One top-down panel per rule: every path, the rule's violating segments in red.
 
-    Returns the SVG and, per rule, the number of red segments drawn. ``panels``: draw only
-    those (by rule index; the others stand in, see :func:`_stand_in`; needs an arena): a
-    part for :func:`join_panels`.
+    Returns the SVG and, per rule, the number of red segments drawn. Written by
+    :mod:`harness.report._svg` (every path of the run, in every panel: the report's largest
+    figure).
     """
+    from harness.report._svg import SvgFigure
+
     n = max(1, len(rules))
     cols = min(3, n)
     rows = math.ceil(n / cols)
-    fig = _figure(3.6 * cols, 3.6 * rows, fixed=True)
-    _margins(fig, (rows, cols), left=0.4, bottom=0.3, top=0.25, wgap=0.45, hgap=0.45)
-    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    size = (3.6 * cols, 3.6 * rows)
+    cells = _cells(
+        size, (1.0,) * cols, left=0.4, bottom=0.3, top=0.25, wgap=0.45, rows=rows, hgap=0.45
+    )
+    drawn = [r for r in rollouts if r.path is not None and len(r.path) > 1]
+    paths = [r.path for r in drawn if r.path is not None]
+    fig = SvgFigure(*size, salt=salt)
     counts: dict[str, int] = {}
-    for i, (ax, rule) in enumerate(zip(axes, rules, strict=False)):
-        if panels is None or i in panels:
-            counts[rule.id] = _panel(ax, rollouts, rule.id, colour, arena)
-        else:
-            assert arena is not None  # without one the limits come from every path
-            _stand_in(ax, rollouts, colour, arena)
-        ax.set_title(rule.name, fontsize=9)
-    for ax in axes[len(rules) :]:
-        ax.set_visible(False)
-    return to_svg(fig, salt), counts
-
-
-_AXES = re.compile(r'\n  <g id="axes_\d+">')
-_IDS = re.compile(r' id="([^"]*)"')
-
-
-def _sections(svg: str) -> tuple[str, list[str], str] | None:
-    """An SVG cut into what comes before the first axes, each axes' group, and the rest
-    (the figure's closing tag and the clip paths' definitions)."""
-    starts = [m.start() for m in _AXES.finditer(svg)]
-    end = svg.find("\n </g>\n <defs>", starts[-1] if starts else 0)
-    if not starts or end < 0:
-        return None
-    bounds = [*starts, end]
-    return svg[: starts[0]], [svg[a:b] for a, b in itertools.pairwise(bounds)], svg[end:]
-
-
-def join_panels(
-    parts: Sequence[tuple[tuple[str, dict[str, int]], Collection[int]]],
-) -> tuple[str, dict[str, int]] | None:
-    """The figure of :func:`trajectories` with every panel, from parts that each drew some
-    (``(part, panels)``); ``None`` unless the parts agree everywhere else: the same text
-    before and after the panels, and in every panel the same ids in the same order, so each
-    panel's ids are those of the whole figure."""
-    cut = [(_sections(svg), set(panels)) for (svg, _), panels in parts]
-    if not cut or any(c is None for c, _ in cut):
-        return None
-    head, panels0, tail = cut[0][0]  # type: ignore[misc]
-    owner: dict[int, str] = {}
-    for sections, mine in cut:
-        assert sections is not None
-        h, panels, t = sections
-        if (h, t, len(panels)) != (head, tail, len(panels0)):
-            return None
-        for i, (ours, first) in enumerate(zip(panels, panels0, strict=True)):
-            if _IDS.findall(ours) != _IDS.findall(first):
-                return None
-            if i in mine:
-                owner.setdefault(i, ours)
-    if sorted(owner) != list(range(len(panels0))):
-        return None
-    counts = {k: v for (_, c), _ in parts for k, v in c.items()}
-    return head + "".join(owner[i] for i in range(len(panels0))) + tail, counts
+    shared: dict[tuple[object, ...], str] = {}  # the same paths in equal panels
+    for cell, rule in zip(cells, rules, strict=False):
+        ax = _top_down(fig, cell, arena, paths)
+        ax.lines(paths, colour, 0.6, opacity=0.55, cache=shared)
+        red: list[npt.NDArray[np.float64]] = []
+        for r in drawn:
+            assert r.path is not None
+            red += _segments(r.path, r.violating[rule.id])
+        ax.lines(red, VIOLATION, 1.1)
+        counts[rule.id] = len(red)
+        _ends(ax, drawn)
+        ax.title(rule.name, 9)
+    return fig.svg(), counts
 
 
 def histogram(
@@ -431,19 +370,24 @@ def _cells(
     top: float,
     wgap: float,
     right: float = 0.12,
+    rows: int = 1,
+    hgap: float = 0.0,
 ) -> list[tuple[float, float, float, float]]:
-    """The boxes (left, top, width, height; points) of one row of axes laid out as
+    """The boxes (left, top, width, height; points), row by row, of a grid of axes laid out as
     :func:`_margins` and matplotlib's width ratios lay them out (inches in)."""
     w, h = size
     cols = len(ratios)
     if cols > 1:
         wgap = min(wgap, (w - left - right - cols * 1.0) / (cols - 1))
     mean = (w - left - right - (cols - 1) * wgap) / cols
-    x, out = left, []
-    for r in ratios:
-        width = mean * cols * r / sum(ratios)
-        out.append((x * 72, top * 72, width * 72, (h - top - bottom) * 72))
-        x += width + wgap
+    height = (h - top - bottom - (rows - 1) * hgap) / rows
+    out = []
+    for row in range(rows):
+        x, y = left, top + row * (height + hgap)
+        for r in ratios:
+            width = mean * cols * r / sum(ratios)
+            out.append((x * 72, y * 72, width * 72, height * 72))
+            x += width + wgap
     return out
 
 
@@ -490,41 +434,26 @@ def rollout_detail(
     )
     fig = SvgFigure(*size, salt=salt)
     path = rollout.path if rollout.path is not None and len(rollout.path) > 1 else None
-    if arena is not None:
-        xmin, xmax, ymin, ymax = arena.bounds
-    elif path is not None:
-        (xmin, ymin), (xmax, ymax) = path.min(axis=0) - 0.2, path.max(axis=0) + 0.2
-    else:
-        xmin, xmax, ymin, ymax = -1.0, 1.0, -1.0, 1.0
-    xlim, ylim = (float(xmin), float(xmax)), (float(ymin), float(ymax))
-    ax = fig.add_axes(_equal(path_cell, xlim, ylim), xlim, ylim)
-    if arena is not None:
-        for x, y, hx, hy in arena.boxes:
-            ax.rect(x - hx, y - hy, x + hx, y + hy, OBSTACLE)
-        for x, y, r, moving in arena.circles:
-            ax.circle(x, y, r, OBSTACLE, filled=not moving, dashed=moving)
+    ax = _top_down(fig, path_cell, arena, [] if path is None else [path])
     if path is not None:
-        ax.line(path[:, 0].tolist(), path[:, 1].tolist(), PATH, 0.6, opacity=0.55)
+        ax.lines([path], PATH, 0.6, opacity=0.55)
         if rollout.violating:
             any_bad = np.logical_or.reduce(list(rollout.violating.values()))
-            for seg in _segments(path, any_bad):
-                ax.line(seg[:, 0].tolist(), seg[:, 1].tolist(), VIOLATION, 1.2)
-        goal = rollout.params.get("goal")
-        if isinstance(goal, list) and len(goal) == 2:
-            ax.star(float(goal[0]), float(goal[1]), math.sqrt(10.0), GOAL)
-        ax.dot(float(path[0, 0]), float(path[0, 1]), math.sqrt(8.0), "black")
-    ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7)
-    ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2)), 7)
+            ax.lines(_segments(path, any_bad), VIOLATION, 1.2)
+        _ends(ax, [rollout])
     ax.title(f"{rollout.trace_id} ({rollout.outcome})", 9)
 
     t = _time(trace)
     t0, t1 = (float(t[0]), float(t[-1])) if len(t) else (0.0, 1.0)
     pad = 0.05 * (t1 - t0) if t1 > t0 else 0.5
     axt = fig.add_axes(time_cell, (t0 - pad, t1 + pad), (-0.6, len(rules) - 0.4))
-    for j, rule in enumerate(rules):
-        for a, b in _intervals(masks[rule.id]):
-            axt.line([float(t[a]), float(t[b])], [j, j], VIOLATION, 6.0, butt=True)
-    for j in range(len(rules)):  # over the bars, as matplotlib draws them
+    bars = [
+        np.array([(t[a], j), (t[b], j)], dtype=np.float64)
+        for j, rule in enumerate(rules)
+        for a, b in _intervals(masks[rule.id])
+    ]
+    axt.lines(bars, VIOLATION, 6.0, butt=True)
+    for j in range(len(rules)):  # over the bars, as matplotlib drew them
         axt.line([t0, t1], [j, j], PATH, 0.5)
     axt.xticks(nice_ticks(t0 - pad, t1 + pad, _tick_bins(axt.width, 7, 3)), 7)
     axt.yticks(list(range(len(rules))), 7, [r.id for r in rules])

@@ -25,7 +25,7 @@ from harness.report._load import (
     violation_mask,
     worst_rollouts,
 )
-from harness.report._parallel import both, can_fork
+from harness.report._parallel import both
 
 if TYPE_CHECKING:
     import jinja2
@@ -155,22 +155,17 @@ def detail_rollouts(run: RunView) -> list[RolloutView]:
     return sorted(sorted(done, key=severity)[:DETAIL_LIMIT], key=lambda r: r.index)
 
 
-#: What a figure costs to draw, in detail figures (measured: ~60 ms each on this project's
-#: 2-core machine), for splitting the figures between two processes: the trajectory panels
-#: grow with the rollouts drawn (0.24 s at 100, 0.68 s at 1,000).
-_COST_DETAIL, _COST_WORST, _COST_HISTOGRAM = 1.0, 0.5, 0.6
+#: What a figure costs to draw, in milliseconds of CPU (measured on this project's 2-core
+#: machine, 2026-12-22, with the trace reading each needs), for splitting the figures between
+#: two processes: the trajectory panels grow with the rollouts drawn.
+_COST_DETAIL, _COST_WORST, _COST_HISTOGRAM = 9.0, 105.0, 72.0
 
 
 Job = Callable[[], tuple[str, Any, Any]]
 
 
 def _trajectory_cost(rollouts: int) -> float:
-    return 3.0 + rollouts / 120
-
-
-#: What any figure costs before its data (axes, ticks, text), in detail figures: a part of
-#: the trajectory panels pays it again (measured: 0.45 of 2.6 s at 1,000 rollouts).
-_COST_FIGURE = 1.5
+    return 10.0 + 0.3 * rollouts
 
 
 #: A figure drawn before (``harness.report._follow``): (kind, name, rollout) -> its value as
@@ -185,13 +180,7 @@ def figure_jobs(run: RunView, salt: str) -> list[tuple[float, str, Any, RolloutV
     rules = run.ruleset.rules
     jobs: list[tuple[float, str, Any, RolloutView | None, Job]] = []
     cost = _trajectory_cost(len(run.complete))
-    if run.arena is None or len(rules) < 2 or not can_fork():
-        jobs.append((cost, "traj", None, None, lambda: ("traj", None, _trajectories(run, salt))))
-    else:  # the panels in two parts, one for each process (F.join_panels)
-        half = (len(rules) + 1) // 2
-        for part in (frozenset(range(half)), frozenset(range(half, len(rules)))):
-            share = _COST_FIGURE + (cost - _COST_FIGURE) * len(part) / len(rules)
-            jobs.append((share, "traj", part, None, partial(_trajectory_part, run, salt, part)))
+    jobs.append((cost, "traj", None, None, lambda: ("traj", None, _trajectories(run, salt))))
     jobs += [
         (_COST_HISTOGRAM, "hist", r.id, None, partial(_histogram, run, r, salt)) for r in rules
     ]
@@ -227,17 +216,11 @@ def figures(run: RunView, salt: str, before: Drawn | None = None) -> dict[str, A
         lambda: [(todo[k][0], todo[k][2]()) for k in there],
     )
     out: dict[str, Any] = {"hist": {}, "worst": {}, "details": {}}
-    parts = []
     for _, (kind, name, value) in sorted(done + drawn_here + drawn_there, key=lambda d: d[0]):
-        if kind == "traj" and name is None:
+        if kind == "traj":
             out["trajectories"], out["red_segments"] = value
-        elif kind == "traj":
-            parts.append((value, name))
         else:
             out[kind][name] = value
-    if parts:
-        joined = F.join_panels(parts)
-        out["trajectories"], out["red_segments"] = joined or _trajectories(run, salt)
     return out
 
 
@@ -258,15 +241,6 @@ def _halves(costs: Sequence[float]) -> tuple[list[int], list[int]]:
 
 def _trajectories(run: RunView, salt: str) -> tuple[str, dict[str, int]]:
     return F.trajectories(run.complete, run.ruleset.rules, run.arena, salt=f"{salt}-traj")
-
-
-def _trajectory_part(
-    run: RunView, salt: str, panels: frozenset[int]
-) -> tuple[str, frozenset[int], tuple[str, dict[str, int]]]:
-    part = F.trajectories(
-        run.complete, run.ruleset.rules, run.arena, salt=f"{salt}-traj", panels=panels
-    )
-    return "traj", panels, part
 
 
 def _histogram(run: RunView, rule: Rule, salt: str) -> tuple[str, str, str]:

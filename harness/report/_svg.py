@@ -3,8 +3,9 @@ and their labels, lines, bars, rectangles, circles and markers, written straight
 
 matplotlib drew a detailed rollout's figure in 87 ms of CPU (most of it making and measuring
 tick and text artists); this writes it in 3 ms (docs/performance.md), which matters for the
-figures the report draws once per rollout it details. Sizes are in points (1/72 inch) as in matplotlib's SVGs (``dpi=72``:
-one user unit is one point), text stays text (``svg.fonttype = none``), and the look follows
+figures the report draws once per rollout it details, and for the trajectory panels of
+every path. Sizes are in points (1/72 inch) as in matplotlib's SVGs (``dpi=72``: one user
+unit is one point), text stays text (as ``svg.fonttype = none``), and the look follows
 matplotlib's defaults (0.8 pt axes lines, 3.5 pt outward ticks, 3.5 pt label pads, 6 pt title
 pad, DejaVu Sans) so these figures sit beside the matplotlib ones unnoticed. The same input
 gives the same bytes.
@@ -15,7 +16,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 from xml.sax.saxutils import escape
+
+import numpy as np
+import numpy.typing as npt
 
 __all__ = ["Axes", "SvgFigure", "nice_ticks", "tick_labels"]
 
@@ -30,6 +35,19 @@ FONT = "'DejaVu Sans'"
 #: of "l", as matplotlib lays text out), the height of a digit (to centre a label on a tick)
 #: and the depth of a descender
 TOP, DIGIT_HEIGHT, DESCENT = 0.760, 0.729, 0.236
+
+#: Marker outlines around (0, 0), radius 1, y down: a five-pointed star (matplotlib's inner
+#: radius 0.382) and a 16-sided dot.
+_STAR = np.array(
+    [
+        (
+            (1.0 if i % 2 == 0 else 0.382) * math.cos(math.pi / 2 + i * math.pi / 5),
+            -(1.0 if i % 2 == 0 else 0.382) * math.sin(math.pi / 2 + i * math.pi / 5),
+        )
+        for i in range(10)
+    ]
+)
+_DOT = np.array([(math.cos(i * math.pi / 8), math.sin(i * math.pi / 8)) for i in range(16)])
 
 #: matplotlib's MaxNLocator steps (``steps=[1, 2, 2.5, 5, 10]``)
 _STEPS = (1.0, 2.0, 2.5, 5.0, 10.0)
@@ -87,6 +105,36 @@ def tick_labels(ticks: Sequence[float]) -> list[str]:
     return out
 
 
+#: How far (points) :func:`simplify` may move a line, per pass, and its passes: the drawn line
+#: stays within 0.2 pt of every point (matplotlib simplifies to 1/9 pixel).
+SIMPLIFY_TOLERANCE, SIMPLIFY_PASSES = 0.05, 4
+
+
+def simplify(xy: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """A polyline (points, ``(n, 2)``) without the inner points that lie within
+    :data:`SIMPLIFY_TOLERANCE` of the chord between their neighbours and between them: each
+    pass looks at every other point (never two neighbours at once); the ends always stay. A
+    dense path drawn at the report's scale loses about half its points, invisibly.
+
+    >>> simplify(np.array([[0.0, 0.0], [1.0, 0.01], [2.0, 0.0], [2.0, 5.0]])).tolist()
+    [[0.0, 0.0], [2.0, 0.0], [2.0, 5.0]]
+    """
+    for k in range(SIMPLIFY_PASSES):
+        n = len(xy)
+        if n < 3:
+            break
+        inner = np.arange(1 + k % 2, n - 1, 2)
+        a, b = xy[inner - 1], xy[inner + 1]
+        chord, off = b - a, xy[inner] - a
+        length2 = np.einsum("ij,ij->i", chord, chord)
+        along = np.einsum("ij,ij->i", off, chord)
+        cross = np.abs(chord[:, 0] * off[:, 1] - chord[:, 1] * off[:, 0])
+        near = (cross <= SIMPLIFY_TOLERANCE * np.sqrt(length2)) & (along >= 0) & (along <= length2)
+        if near.any():
+            xy = np.delete(xy, inner[near & (length2 > 0)], axis=0)
+    return xy
+
+
 def _text(x: float, y: float, text: str, size: float, anchor: str = "middle") -> str:
     style = f"font: {_num(size)}px {FONT}; text-anchor: {anchor}"
     return f'<text x="{_num(x)}" y="{_num(y)}" style="{style}">{escape(text)}</text>'
@@ -109,17 +157,65 @@ class Axes:
     decorations: list[str] = field(default_factory=list)
 
     def x(self, v: float) -> float:
+        """A data x as an SVG x."""
         lo, hi = self.xlim
         return self.left + (v - lo) / (hi - lo) * self.width
 
     def y(self, v: float) -> float:
+        """A data y as an SVG y."""
         lo, hi = self.ylim
         return self.top + (hi - v) / (hi - lo) * self.height
 
-    def _points(self, xs: Sequence[float], ys: Sequence[float]) -> str:
-        x, y = self.x, self.y
-        return " ".join(
-            f"{_num(x(float(a)))},{_num(y(float(b)))}" for a, b in zip(xs, ys, strict=True)
+    def _xy(self, xs: npt.ArrayLike, ys: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Data points as points from the box's top left (the body is drawn translated there,
+        so that equal boxes with equal limits give equal path data), ``(n, 2)``."""
+        (x0, x1), (y0, y1) = self.xlim, self.ylim
+        px = (np.asarray(xs, dtype=np.float64) - x0) * (self.width / (x1 - x0))
+        py = (y1 - np.asarray(ys, dtype=np.float64)) * (self.height / (y1 - y0))
+        return np.column_stack([px, py])
+
+    @staticmethod
+    def _d(xy: npt.NDArray[np.float64]) -> str:
+        """A polyline's path data, to 0.1 pt (as the other figures are written), simplified
+        (:func:`simplify`)."""
+        xy = simplify(xy)
+        n = len(xy)
+        return ("M %.1f %.1f L" + " %.1f %.1f" * (n - 1)) % tuple(xy.ravel().tolist())
+
+    def lines(
+        self,
+        paths: Sequence[npt.NDArray[np.float64]],
+        colour: str,
+        width: float,
+        *,
+        opacity: float = 1.0,
+        butt: bool = False,
+        cache: dict[tuple[Any, ...], str] | None = None,
+    ) -> None:
+        """Polylines through data points (each ``(n, 2)``), one ``<path>`` each, in one group:
+        round joins, square caps unless ``butt``. ``cache``: path data by array and box, for
+        the same arrays drawn in several equal axes (the caller keeps the arrays alive)."""
+        drawn = []
+        box = (self.width, self.height, self.xlim, self.ylim)
+        for p in paths:
+            if len(p) < 2:
+                continue
+            key = (id(p), *box)
+            d = None if cache is None else cache.get(key)
+            if d is None:
+                d = self._d(self._xy(p[:, 0], p[:, 1]))
+                if cache is not None:
+                    cache[key] = d
+            drawn.append(d)
+        if not drawn:
+            return
+        alpha = f' stroke-opacity="{opacity:g}"' if opacity < 1.0 else ""
+        cap = "butt" if butt else "square"
+        self.body.append(
+            f'<g fill="none" stroke="{colour}" stroke-width="{_num(width)}"{alpha} '
+            f'stroke-linejoin="round" stroke-linecap="{cap}">'
+            + "".join(f'<path d="{d}"/>' for d in drawn)
+            + "</g>"
         )
 
     def line(
@@ -132,20 +228,13 @@ class Axes:
         opacity: float = 1.0,
         butt: bool = False,
     ) -> None:
-        """A polyline through the data points (round joins; square caps unless ``butt``)."""
-        if len(xs) < 2:
-            return
-        alpha = f' stroke-opacity="{opacity:g}"' if opacity < 1.0 else ""
-        cap = "butt" if butt else "square"
-        self.body.append(
-            f'<polyline points="{self._points(xs, ys)}" fill="none" stroke="{colour}" '
-            f'stroke-width="{_num(width)}"{alpha} stroke-linejoin="round" stroke-linecap="{cap}"/>'
-        )
+        """One polyline through the data points."""
+        xy = np.column_stack([np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)])
+        self.lines([xy], colour, width, opacity=opacity, butt=butt)
 
     def rect(self, x0: float, y0: float, x1: float, y1: float, colour: str) -> None:
         """A filled rectangle between two data corners."""
-        left, right = sorted((self.x(x0), self.x(x1)))
-        top, bottom = sorted((self.y(y0), self.y(y1)))
+        (left, top), (right, bottom) = self._xy([x0, x1], [y1, y0])
         self.body.append(
             f'<rect x="{_num(left)}" y="{_num(top)}" width="{_num(right - left)}" '
             f'height="{_num(bottom - top)}" fill="{colour}"/>'
@@ -162,30 +251,28 @@ class Axes:
         dashed: bool = False,
     ) -> None:
         """A circle of data radius ``r`` (the axes' scales are equal where this is used)."""
-        radius = abs(self.x(x + r) - self.x(x))
+        (cx, cy), (ex, _) = self._xy([x, x + r], [y, y])
         paint = f'fill="{colour}"' if filled else 'fill="none"'
         dash = ' stroke-dasharray="3.7,1.6"' if dashed else ""
         self.body.append(
-            f'<circle cx="{_num(self.x(x))}" cy="{_num(self.y(y))}" r="{_num(radius)}" {paint} '
+            f'<circle cx="{_num(cx)}" cy="{_num(cy)}" r="{_num(abs(ex - cx))}" {paint} '
             f'stroke="{colour}" stroke-width="1"{dash}/>'
         )
 
-    def dot(self, x: float, y: float, diameter: float, colour: str) -> None:
-        """A round marker of ``diameter`` points."""
-        self.body.append(
-            f'<circle cx="{_num(self.x(x))}" cy="{_num(self.y(y))}" r="{_num(diameter / 2)}" '
-            f'fill="{colour}"/>'
-        )
-
-    def star(self, x: float, y: float, size: float, colour: str) -> None:
-        """A five-pointed star marker ``size`` points across."""
-        cx, cy, outer = self.x(x), self.y(y), size / 2
-        pts = []
-        for i in range(10):
-            r = outer if i % 2 == 0 else outer * 0.382
-            a = math.pi / 2 + i * math.pi / 5
-            pts.append(f"{_num(cx + r * math.cos(a))},{_num(cy - r * math.sin(a))}")
-        self.body.append(f'<polygon points="{" ".join(pts)}" fill="{colour}"/>')
+    def markers(
+        self, xs: npt.ArrayLike, ys: npt.ArrayLike, shape: str, size: float, colour: str
+    ) -> None:
+        """Markers ``size`` points across at the data points, all in one ``<path>``:
+        ``"star"`` (five-pointed) or ``"dot"``."""
+        at = self._xy(xs, ys)
+        if not len(at):
+            return
+        outline = _STAR if shape == "star" else _DOT
+        corners = at[:, None, :] + outline[None, :, :] * (size / 2)  # (n, k, 2)
+        k = outline.shape[0]
+        one = "M %.1f %.1f" + " L %.1f %.1f" * (k - 1) + " Z"
+        d = (one * len(at)) % tuple(corners.ravel().tolist())
+        self.body.append(f'<path d="{d}" fill="{colour}"/>')
 
     def xticks(self, ticks: Sequence[float], size: float) -> None:
         """Ticks below the box, labelled."""
@@ -237,9 +324,9 @@ class Axes:
         return "".join(
             [
                 f'\n  <g id="axes_{n}">\n   <g id="patch_{2 * n}">{frame}</g>',
-                f'\n   <g clip-path="url(#{self.clip})">',
+                f'\n   <g clip-path="url(#{self.clip})"><g transform="translate({x} {y})">',
                 *("\n    " + part for part in self.body),
-                "\n   </g>",
+                "\n   </g></g>",
                 f'\n   <g id="patch_{2 * n + 1}">{edge}</g>',
                 *("\n   " + part for part in self.decorations),
                 "\n  </g>",

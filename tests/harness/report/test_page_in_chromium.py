@@ -104,7 +104,9 @@ def check_report(browser: Browser, run: Path) -> dict:
         assert browser.js(f"document.querySelectorAll('#fig-hist-{rid} svg').length") == 1
     score = metrics["safety_score"]["scalar"]
     assert _num(_data(browser, "#safety-score [data-metric='scalar']")[0]) == score
-    assert browser.js("document.querySelectorAll('#fig-trajectories svg path').length") > 10
+    # one grey path per complete rollout in each rule's panel
+    grey = "document.querySelectorAll('#fig-trajectories svg g[stroke=\"#8a8f98\"] path').length"
+    assert browser.js(grey) == len(metrics["rules"]) * pred["rollouts"]["complete"]
     assert browser.js("document.querySelectorAll('figure.detail svg').length") > 0
     assert browser.js(LAYOUT_FAULTS) == []
     rows = browser.js("document.querySelectorAll('#rollout-table tbody tr').length")

@@ -28,6 +28,18 @@ pytestmark = pytest.mark.pybullet
 _NS = {"s": "http://www.w3.org/2000/svg"}
 
 
+def _stroked(axes: ET.Element, colour: str) -> list[ET.Element]:
+    """The ``<path>`` elements of the line groups stroked in ``colour``."""
+    groups = axes.findall(f".//s:g[@stroke='{colour}']", _NS)
+    return [p for g in groups for p in g.findall("s:path", _NS)]
+
+
+def _points(path: ET.Element) -> npt.NDArray[np.float64]:
+    """A polyline's points from its path data (``M x y L x y ...``)."""
+    words = path.get("d", "").replace("M", " ").replace("L", " ").split()
+    return np.array([float(w) for w in words]).reshape(-1, 2)
+
+
 def _matplotlib_boxes(
     labels: float, xlim: tuple[float, float], ylim: tuple[float, float]
 ) -> list[tuple[float, float, float, float]]:
@@ -88,11 +100,10 @@ def test_the_figure_draws_the_rollout(edge_run: Path) -> None:
     assert len(path_axes) == len(time_axes) == 1
     rules = view.ruleset.rules
     # the time panel: one red bar per violating interval of each rule, one grey line per rule
-    lines = time_axes[0].findall(".//s:polyline", _NS)
-    bars = [p for p in lines if p.get("stroke") == F.VIOLATION]
+    bars = _stroked(time_axes[0], F.VIOLATION)
     intervals = sum(len(F._intervals(masks[r.id])) for r in rules)
     assert len(bars) == intervals
-    assert len(lines) - len(bars) == len(rules)
+    assert len(_stroked(time_axes[0], F.PATH)) == len(rules)
     texts = [t.text for t in time_axes[0].findall(".//s:text", _NS)]
     assert [r.id for r in rules] == [t for t in texts if t in {r.id for r in rules}]
     assert "violating intervals per rule" in texts
@@ -101,9 +112,11 @@ def test_the_figure_draws_the_rollout(edge_run: Path) -> None:
     assert arena is not None
     assert rollout.path is not None
     assert len(path_axes[0].findall(".//s:rect", _NS)) == len(arena.boxes) + 2  # + frame, edge
-    assert len(path_axes[0].findall(".//s:circle", _NS)) == len(arena.circles) + 1  # + start
-    path = path_axes[0].findall(".//s:polyline", _NS)[0]
-    assert len(path.get("points", "").split()) == len(rollout.path)
+    assert len(path_axes[0].findall(".//s:circle", _NS)) == len(arena.circles)
+    (path,) = _stroked(path_axes[0], F.PATH)
+    assert 2 <= len(_points(path)) <= len(rollout.path)  # simplified, never more
+    any_bad = np.logical_or.reduce(list(rollout.violating.values()))
+    assert len(_stroked(path_axes[0], F.VIOLATION)) == len(F._segments(rollout.path, any_bad))
     titles = [t.text for t in path_axes[0].findall(".//s:text", _NS)]
     assert f"{rollout.trace_id} ({rollout.outcome})" in titles
 
@@ -117,14 +130,26 @@ def test_the_path_is_drawn_to_scale(edge_run: Path) -> None:
     width, height = float(frame.get("width", "")), float(frame.get("height", ""))
     xmin, xmax, ymin, ymax = view.arena.bounds
     assert width / (xmax - xmin) == pytest.approx(height / (ymax - ymin), rel=1e-3)
-    points = root.findall(".//s:g[@id='axes_1']//s:polyline", _NS)[0].get("points", "").split()
-    drawn = np.array([[float(v) for v in p.split(",")] for p in points])
+    axes = root.find(".//s:g[@id='axes_1']", _NS)
+    assert axes is not None
+    moved = axes.find(".//s:g[@transform]", _NS)
+    assert moved is not None
+    shift = re.fullmatch(r"translate\(([-\d.]+) ([-\d.]+)\)", moved.get("transform", ""))
+    assert shift is not None
+    assert (float(shift[1]), float(shift[2])) == pytest.approx((left, top), abs=0.01)
+    drawn = _points(_stroked(axes, F.PATH)[0]) + np.array([left, top])
     data = rollout.path
     assert data is not None
-    want_x = left + (data[:, 0] - xmin) / (xmax - xmin) * width
-    want_y = top + (ymax - data[:, 1]) / (ymax - ymin) * height
-    assert np.abs(drawn[:, 0] - want_x).max() < 0.015  # coordinates are written to 0.01 pt
-    assert np.abs(drawn[:, 1] - want_y).max() < 0.015
+    want = np.column_stack(
+        [
+            left + (data[:, 0] - xmin) / (xmax - xmin) * width,
+            top + (ymax - data[:, 1]) / (ymax - ymin) * height,
+        ]
+    )
+    # every drawn point is one of the path's points, to 0.1 pt (as written), ends included
+    gaps = np.hypot(*(drawn[:, None, :] - want[None, :, :]).transpose(2, 0, 1)).min(axis=1)
+    assert gaps.max() < 0.08
+    assert np.abs(drawn[[0, -1]] - want[[0, -1]]).max() < 0.06
 
 
 def test_same_input_same_bytes_and_ids_of_its_own(edge_run: Path) -> None:
@@ -143,3 +168,26 @@ def test_ticks_and_labels() -> None:
     assert S.tick_labels(S.nice_ticks(-0.05, 1.05, 9))[0] == "0.0"
     assert S.tick_labels([-1.0, -0.5, 0.0]) == ["\u22121.0", "\u22120.5", "0.0"]
     assert S.tick_labels([-0.0]) == ["0"]  # no negative zero
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(1, 1), (1, 3), (2, 3)])
+def test_trajectory_panels_sit_where_matplotlib_puts_them(rows: int, cols: int) -> None:
+    size = (3.6 * cols, 3.6 * rows)
+    fig = F._figure(*size, fixed=True)
+    F._margins(fig, (rows, cols), left=0.4, bottom=0.3, top=0.25, wgap=0.45, hgap=0.45)
+    want = []
+    for ax in fig.subplots(rows, cols, squeeze=False).ravel():
+        ax.set_xlim(-2.5, 2.5)
+        ax.set_ylim(-2.0, 2.0)
+        ax.set_aspect("equal")
+        ax.apply_aspect()
+        pos = ax.get_position()
+        w, h = size[0] * 72, size[1] * 72
+        want.append((pos.x0 * w, (1 - pos.y1) * h, pos.width * w, pos.height * h))
+    cells = F._cells(
+        size, (1.0,) * cols, left=0.4, bottom=0.3, top=0.25, wgap=0.45, rows=rows, hgap=0.45
+    )
+    got = [F._equal(c, (-2.5, 2.5), (-2.0, 2.0)) for c in cells]
+    assert len(got) == len(want)
+    for g, m in zip(got, want, strict=True):
+        assert g == pytest.approx(m, abs=0.01)

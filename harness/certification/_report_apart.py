@@ -1,20 +1,20 @@
 """The end of a campaign: ``report.html``, drawn by a child process started with the rollouts.
 
-The report holds every rollout's decimated path and violation samples while it draws (about
-110 MB more at 1,000 rollouts, linear in the rollouts); written by the driver, that was the
-driver's peak memory. And before it draws a figure, the report imports matplotlib, jinja2 and
-scipy.special (about 0.9 s of CPU in a new process). So for a run of :data:`APART_FROM` planned
-rollouts or more, :meth:`ReportJob.start` starts a child process when the rollouts start; at
-the lowest priority (:func:`_yield_cpu`: the rollouts come first) it does those imports, summarises
-each trace as it is archived and, between traces, draws the figures of one rollout the page
-would show so far (``harness.report._follow``); once every planned trace is in, it takes back
-the run's priority and draws the rest while the driver signs, then waits.
-:meth:`ReportJob.finish` (after the verdict is signed) tells it to go: it reads the archive
-the driver signed, as ``rover-harness report`` does, and the driver logs what it answered.
-A smaller run's report is written in the driver (no process to start). A failure is logged,
-never fatal: the verdict is signed, and ``rover-harness report`` can try again. A run that
-stops before its verdict ends the child (an error: the job is dropped; a kill: the child's
-input closes and it leaves), and nothing is written.
+The report holds every rollout's decimated path and violation samples while it draws (about 110
+MB more at 1,000 rollouts, linear in the rollouts); written by the driver, that was the
+driver's peak memory. And before it draws a figure, the report imports jinja2, pyarrow, the
+verdict's checks and scipy.special, and compiles its templates (CPU a new process pays). So for
+a run of :data:`APART_FROM` planned rollouts or more, :meth:`ReportJob.start` starts a child
+process when the rollouts start; at the lowest priority (:func:`_yield_cpu`: the rollouts come
+first) it does those imports, summarises each trace as it is archived and, between traces,
+draws the figures of one rollout the page would show so far (``harness.report._follow``); once
+every planned trace is in, it takes back the run's priority and draws the rest while the driver
+signs, then waits. :meth:`ReportJob.finish` (after the verdict is signed) tells it to go: it
+reads the archive the driver signed, as ``rover-harness report`` does, and the driver logs what
+it answered. A smaller run's report is written in the driver (no process to start). A failure
+is logged, never fatal: the verdict is signed, and ``rover-harness report`` can try again. A
+run that stops before its verdict ends the child (an error: the job is dropped; a kill: the
+child's input closes and it leaves), and nothing is written.
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ def child() -> None:
     else:
         print(f"wrote {path.name}")
     sys.stdout.flush()
-    os._exit(0)  # the page is written: skip the teardown of matplotlib's objects
+    os._exit(0)  # the page is written: skip the interpreter's teardown
 
 
 def _end(proc: subprocess.Popen[str]) -> None:

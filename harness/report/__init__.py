@@ -3,9 +3,9 @@
 ``rover-harness run`` writes ``report.html`` into the run directory at the end;
 ``rover-harness report RUN_DIR`` rebuilds it from the archive alone and ``rover-harness
 compare RUN_A RUN_B`` lays two runs side by side (``docs/report.md``). The page has no
-network dependency: styles, the table-sorting script and every figure (matplotlib SVG) are
-inline. matplotlib and jinja2 come with the ``report`` extra and are imported only when a
-page is built.
+network dependency: styles, the table-sorting script and every figure (inline SVG) are in
+it. jinja2 (every page) and matplotlib (the comparison page's satisfaction figure) come with
+the ``report`` extra and are imported only when a page is built.
 """
 
 from harness.report._compare import render_compare_table

@@ -1,17 +1,18 @@
-"""The report's figures, drawn with matplotlib and inlined as SVG; a detailed rollout's figure
-(one per rollout the page details) is written by :mod:`harness.report._svg` instead, in the
-same layout and style, for a small part of matplotlib's cost (docs/performance.md).
+"""The report's figures, written as inline SVG by :mod:`harness.report._svg` (the trajectory
+panels, the histograms, each rule's worst rollout and the detailed rollouts), in matplotlib's
+layout and look, for a small part of its cost (docs/performance.md); and the helpers for the
+figures matplotlib still draws (the comparison page's satisfaction bars) and for the tests
+that hold the layout to matplotlib's.
 
-Figures are built on ``matplotlib.figure.Figure`` directly (no pyplot, no global figure
-state) and written with ``svg.fonttype = none`` (text stays text) and no date, so the same run
-gives the same bytes. Each figure gets its own ``svg.hashsalt``: the ids matplotlib writes
-(clip paths) must not collide between the SVGs of one page.
+matplotlib figures are built on ``matplotlib.figure.Figure`` directly (no pyplot, no global
+figure state) and written with ``svg.fonttype = none`` (text stays text) and no date, so the
+same run gives the same bytes. Each figure gets its own ``svg.hashsalt`` (an SVG figure its
+own clip-path ids): the ids must not collide between the SVGs of one page.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import io
 import math
 import re
@@ -98,25 +99,6 @@ def _margins(
         wspace=wgap / axis_w,
         hspace=hgap / axis_h,
     )
-
-
-def _text_width(text: str, size: float) -> float:
-    """The width of ``text`` in inches at ``size`` points (the default font)."""
-    from matplotlib.font_manager import FontProperties
-    from matplotlib.textpath import text_to_path
-
-    width, _, _ = text_to_path.get_text_width_height_descent(text, FontProperties(size=size), False)
-    return float(width) / 72
-
-
-@functools.cache
-def warm_up() -> None:
-    """Import matplotlib's figure and SVG modules and draw one small figure (fonts, caches):
-    what every later figure would otherwise pay first, once a process. The figures do not
-    depend on it."""
-    fig = _figure(1.0, 1.0, fixed=True)
-    fig.subplots().set_title("warm", fontsize=9)
-    to_svg(fig, "warm")
 
 
 _XML_HEAD = re.compile(r"^.*?(?=<svg)", re.DOTALL)
@@ -239,41 +221,63 @@ def trajectories(
     return fig.svg(), counts
 
 
+def _padded(lo: float, hi: float, margin: float = 0.05) -> tuple[float, float]:
+    """Data limits with matplotlib's 5 % margins, a single value widened (its ``nonsingular``)."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return -1.0, 1.0
+    if hi <= lo:
+        spread = 0.05 * abs(lo) if lo != 0.0 else 0.055
+        return lo - spread, hi + spread
+    pad = margin * (hi - lo)
+    return lo - pad, hi + pad
+
+
 def histogram(
     values: Sequence[float], rule: Rule, *, salt: str, second: Sequence[float] | None = None
 ) -> str:
-    """The distribution of a rule's robustness over rollouts, zero marked; ±inf counted."""
-    fig = _figure(3.4, 2.3, fixed=True)
-    _margins(fig, (1, 1), left=0.55, bottom=0.42, top=0.25)
-    ax = fig.subplots()
+    """The distribution of a rule's robustness over rollouts, zero marked; ±inf counted.
+
+    20 bins over the finite values (shared by ``second``, a run compared with it). Written by
+    :mod:`harness.report._svg`."""
+    from harness.report._svg import SvgFigure, nice_ticks
+
+    size = (3.4, 2.3)
+    (cell,) = _cells(size, (1.0,), left=0.55, bottom=0.42, top=0.25, wgap=0.0)
     arr = np.asarray(values, dtype=np.float64)
-    sets = [("run", arr, PATH)] if second is None else [("A", arr, PATH), ("B", None, SECOND)]
+    sets = [("run", arr, PATH)]
     if second is not None:
-        sets[1] = ("B", np.asarray(second, dtype=np.float64), SECOND)
-    fin_all = np.concatenate([s[1][np.isfinite(s[1])] for s in sets if s[1] is not None])
-    bins: Any = 20
-    if fin_all.size:
-        lo, hi = float(fin_all.min()), float(fin_all.max())
-        bins = np.linspace(lo, hi if hi > lo else lo + 1e-9, 21)
+        sets = [("A", arr, PATH), ("B", np.asarray(second, dtype=np.float64), SECOND)]
+    finite = np.concatenate([data[np.isfinite(data)] for _, data, _ in sets])
+    if finite.size:
+        lo, hi = float(finite.min()), float(finite.max())
+        edges = np.linspace(lo, hi if hi > lo else lo + 1e-9, 21)
+    else:
+        edges = np.linspace(-1.0, 1.0, 21)
+    counts = [np.histogram(data[np.isfinite(data)], bins=edges)[0] for _, data, _ in sets]
+    tallest = max((int(c.max()) for c in counts), default=0)
+    xlim = _padded(min(float(edges[0]), 0.0), max(float(edges[-1]), 0.0))
+    if not finite.size:
+        xlim = (-1.0, 1.0)
+    ylim = (0.0, 1.05 * tallest if tallest else 1.0)
+    fig = SvgFigure(*size, salt=salt)
+    ax = fig.add_axes(cell, xlim, ylim)
     notes = []
-    for label, data, colour in sets:
-        assert data is not None
-        fin = data[np.isfinite(data)]
-        if fin.size:
-            ax.hist(fin, bins=bins, color=colour, alpha=0.7, label=label if second else None)
+    for (label, data, colour), count in zip(sets, counts, strict=True):
+        ax.bars(edges, count, colour, 0.7)
         pos, neg = int(np.sum(data == np.inf)), int(np.sum(data == -np.inf))
         if pos or neg:
-            notes.append(f"{label + ': ' if second else ''}+inf {pos}, −inf {neg}")
-    ax.axvline(0.0, color=VIOLATION, lw=1.2)
-    ax.set_xlabel("robustness", fontsize=8)
-    ax.set_ylabel("rollouts", fontsize=8)
-    ax.set_title(rule.name, fontsize=9)
-    ax.tick_params(labelsize=7)
+            notes.append(f"{label + ': ' if second is not None else ''}+inf {pos}, \u2212inf {neg}")
+    ax.vline(0.0, VIOLATION, 1.2)
+    ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7)
+    widest = ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2), integer=True), 7)
+    ax.xlabel("robustness", 8, 7)
+    ax.ylabel("rollouts", 8, widest)
+    ax.title(rule.name, 9)
     if notes:
-        ax.text(0.02, 0.95, "; ".join(notes), transform=ax.transAxes, fontsize=7, va="top")
+        ax.note("; ".join(notes), 7)
     if second is not None:
-        ax.legend(fontsize=7)
-    return to_svg(fig, salt)
+        ax.legend([(label, colour) for label, _, colour in sets], 7)
+    return fig.svg()
 
 
 def thresholds_of(rule: Rule) -> dict[str, list[float]]:
@@ -332,33 +336,58 @@ def _time(trace: Trace) -> npt.NDArray[np.float64]:
     return np.arange(len(trace), dtype=np.float64) * dt
 
 
+def _finite_runs(
+    t: npt.NDArray[np.float64], v: npt.NDArray[np.float64]
+) -> list[npt.NDArray[np.float64]]:
+    """The polylines of a signal over time, broken where it is not finite (as matplotlib
+    breaks a line at NaN)."""
+    ok = np.isfinite(v) & np.isfinite(t)
+    return [np.column_stack([t[a : b + 1], v[a : b + 1]]) for a, b in _intervals(ok)]
+
+
 def signals_of_worst(
     rule: Rule, trace: Trace, mask: npt.NDArray[np.bool_], *, salt: str
 ) -> tuple[str, int]:
     """A rule's signals over time in one rollout, violating intervals shaded, thresholds drawn.
 
-    Returns the SVG and the number of shaded intervals.
+    Returns the SVG and the number of shaded intervals. Written by :mod:`harness.report._svg`.
     """
+    from harness.report._svg import SvgFigure, nice_ticks
+
     names = sorted(rule.formula.signals)
     limits = thresholds_of(rule)
-    fig = _figure(6.8, 1.5 + 1.2 * len(names), fixed=True)
-    _margins(fig, (len(names), 1), left=0.75, bottom=0.45, top=0.25, hgap=0.1)
-    axes = fig.subplots(len(names), 1, squeeze=False, sharex=True).ravel()
+    size = (6.8, 1.5 + 1.2 * len(names))
+    cells = _cells(
+        size, (1.0,), left=0.75, bottom=0.45, top=0.25, wgap=0.0, rows=len(names), hgap=0.1
+    )
     t = _time(trace)
     spans = _intervals(mask)
     step = max(1, len(t) // 4000)
-    for ax, name in zip(axes, names, strict=True):
-        ax.plot(t[::step], np.asarray(trace.signals[name])[::step], color="black", lw=0.8)
-        for a, b in spans:
-            ax.axvspan(t[a], t[min(b + 1, len(t) - 1)], color=VIOLATION, alpha=0.25, lw=0)
-        for c in limits.get(name, []):
-            ax.axhline(c, color=SECOND, lw=0.8, ls="--")
+    t0, t1 = (float(t[0]), float(t[-1])) if len(t) else (0.0, 1.0)
+    xlim = _padded(t0, t1)
+    bands = [(float(t[a]), float(t[min(b + 1, len(t) - 1)])) for a, b in spans]
+    fig = SvgFigure(*size, salt=salt)
+    last = len(names) - 1
+    for row, (cell, name) in enumerate(zip(cells, names, strict=True)):
+        values = np.asarray(trace.signals[name], dtype=np.float64)
+        shown = values[np.isfinite(values)]
+        marks = [float(c) for c in limits.get(name, [])]
+        both = np.concatenate([shown, np.asarray(marks, dtype=np.float64)])
+        ylim = _padded(float(both.min()), float(both.max())) if both.size else (-1.0, 1.0)
+        ax = fig.add_axes(cell, xlim, ylim)
+        ax.vspans(bands, VIOLATION, 0.25)
+        ax.lines(_finite_runs(t[::step], values[::step]), "#000000", 0.8)
+        for c in marks:
+            ax.hline(c, SECOND, 0.8, dashed=True)
+        ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7, labelled=row == last)
+        widest = ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2)), 7)
         unit = rule.signals.get(name, "")
-        ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
-        ax.tick_params(labelsize=7)
-    axes[-1].set_xlabel("time (s)" if trace.dt else "sample", fontsize=8)
-    axes[0].set_title(f"{rule.name}: {trace.trace_id}", fontsize=9)
-    return to_svg(fig, salt), len(spans)
+        ax.ylabel(f"{name} ({unit})" if unit else name, 8, widest)
+        if row == 0:
+            ax.title(f"{rule.name}: {trace.trace_id}", 9)
+        if row == last:
+            ax.xlabel("time (s)" if trace.dt else "sample", 8, 7)
+    return fig.svg(), len(spans)
 
 
 def _cells(
@@ -425,10 +454,10 @@ def rollout_detail(
 
     Written by :mod:`harness.report._svg` (not matplotlib: the report draws one per detailed
     rollout), in the layout and style of the other figures."""
-    from harness.report._svg import SvgFigure, nice_ticks
+    from harness.report._svg import SvgFigure, nice_ticks, text_width
 
     size = (7.0, 2.8)
-    labels = max((_text_width(r.id, 7) for r in rules), default=0.0)
+    labels = max((text_width(r.id, 7) for r in rules), default=0.0) / 72  # inches
     path_cell, time_cell = _cells(
         size, (1.0, 1.6), left=0.4, bottom=0.45, top=0.25, wgap=labels + 0.35
     )

@@ -296,14 +296,14 @@ def report_context(
 
 
 def warm_up() -> None:
-    """Do now what the first page would pay for: import matplotlib and draw a small figure,
-    compile the templates, import the verdict's reader and checks and scipy.special (the
-    signature check's Clopper-Pearson bound).
-    The page does not depend on it; a report child calls it while the rollouts run."""
+    """Do now what the first page would pay for: import the figures' writer, compile the
+    templates, import the verdict's reader and checks and scipy.special (the signature
+    check's Clopper-Pearson bound). No matplotlib: the run's page draws none of its figures
+    with it. The page does not depend on it; a report child calls it while the rollouts run."""
+    import harness.report._svg  # the figures' writer
     import harness.verdict  # noqa: F401  (reading and checking the verdict)
     from harness.metrics import clopper_pearson_lower
 
-    F.warm_up()
     env = environment()
     for name in env.list_templates(filter_func=lambda name: name.endswith(".j2")):
         env.get_template(name)  # the page's includes are compiled on first use too

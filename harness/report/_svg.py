@@ -59,9 +59,10 @@ def _num(v: float) -> str:
     return "0" if text in ("-0", "") else text
 
 
-def nice_ticks(lo: float, hi: float, bins: int) -> list[float]:
+def nice_ticks(lo: float, hi: float, bins: int, *, integer: bool = False) -> list[float]:
     """Tick values in ``[lo, hi]`` at a step of 1, 2, 2.5 or 5 times a power of ten, the
-    smallest giving at most ``bins`` intervals across the range (matplotlib's MaxNLocator).
+    smallest giving at most ``bins`` intervals across the range (matplotlib's MaxNLocator);
+    ``integer``: whole steps only (counts).
 
     >>> nice_ticks(-2.5, 2.5, 5)
     [-2.0, -1.0, 0.0, 1.0, 2.0]
@@ -75,6 +76,8 @@ def nice_ticks(lo: float, hi: float, bins: int) -> list[float]:
     raw = (hi - lo) / max(1, bins)
     power = 10.0 ** math.floor(math.log10(raw))
     step = next((s * power for s in _STEPS if s * power >= raw * (1 - 1e-9)), 10.0 * power)
+    if integer:  # whole steps; 2.5 becomes 5 (still at most ``bins`` intervals)
+        step = 5.0 if step == 2.5 else max(1.0, step)
     first = math.ceil(lo / step - 1e-9)
     last = math.floor(hi / step + 1e-9)
     return [round(i * step, 12) + 0.0 for i in range(first, last + 1)]
@@ -88,21 +91,59 @@ def tick_labels(ticks: Sequence[float]) -> list[str]:
     ['\u22122', '0', '2']
     >>> tick_labels([0.0, 0.25, 0.5])
     ['0.00', '0.25', '0.50']
+    >>> tick_labels([0.0, 2e-6, 4e-6]), tick_labels([0.0, 5e5, 1e6])
+    (['0', '2e\u221206', '4e\u221206'], ['0', '5e+05', '1e+06'])
     """
     if len(ticks) < 2:
         decimals = 0 if not ticks or float(ticks[0]).is_integer() else 2
     else:
         step = abs(ticks[1] - ticks[0])
         decimals = 0
-        while decimals < 6 and abs(step * 10**decimals - round(step * 10**decimals)) > 1e-6:
+        while decimals < 7 and abs(step * 10**decimals - round(step * 10**decimals)) > 1e-6:
             decimals += 1
+    big = max((abs(t) for t in ticks), default=0.0) >= 1e5
+    short = decimals > 4 or big  # too many digits for a tick: three significant ones
     out = []
     for t in ticks:
-        text = f"{t:.{decimals}f}"
+        text = f"{t:.3g}" if short else f"{t:.{decimals}f}"
         if float(text) == 0.0:
             text = text.lstrip("-")
         out.append(text.replace("-", "\u2212"))
     return out
+
+
+#: DejaVu Sans' advance widths (in ems) of the printable ASCII characters, as matplotlib
+#: measures them; anything else counts as :data:`_WIDE`.
+# fmt: off
+_WIDTHS = dict(
+    zip(
+        " !\"#$%&'()*+,-./0123456789:;<=>?@ABCDEFGHIJKLMNOPQRSTUVWXYZ[\\]^_`abcdefghijklmnopqrstu"
+        "vwxyz{|}~",
+        (
+            0.3178, 0.4009, 0.46, 0.838, 0.6362, 0.9502, 0.7798, 0.2748, 0.3902, 0.3902, 0.5,
+            0.838, 0.3178, 0.3608, 0.3178, 0.3369, *(0.6362,) * 10, 0.3369, 0.3369, 0.838, 0.838,
+            0.838, 0.5308, 1.0, 0.6841, 0.6861, 0.6983, 0.77, 0.6319, 0.5752, 0.7748, 0.752,
+            0.295, 0.295, 0.6558, 0.5572, 0.8628, 0.7481, 0.7872, 0.603, 0.7872, 0.6948, 0.6348,
+            0.6108, 0.7319, 0.6841, 0.9888, 0.685, 0.6108, 0.685, 0.3902, 0.3369, 0.3902, 0.838,
+            0.5, 0.5, 0.6128, 0.6348, 0.5498, 0.6348, 0.6153, 0.352, 0.6348, 0.6338, 0.2778,
+            0.2778, 0.5791, 0.2778, 0.9741, 0.6338, 0.6119, 0.6348, 0.6348, 0.4111, 0.5209,
+            0.392, 0.6338, 0.5919, 0.8178, 0.5919, 0.5919, 0.5248, 0.6362, 0.3369, 0.6362, 0.838,
+        ),
+        strict=True,
+    )
+)
+# fmt: on
+_WIDE = 0.838  # the minus sign's width; most other glyphs are narrower
+
+
+def text_width(text: str, size: float) -> float:
+    """The width (points) of ``text`` at ``size`` points in DejaVu Sans, without kerning
+    (within a few tenths of a percent of matplotlib's measure for the report's labels).
+
+    >>> round(text_width("dont_linger_near_obstacle", 7.0), 2)
+    91.78
+    """
+    return size * sum(_WIDTHS.get(c, _WIDE) for c in text)
 
 
 #: How far (points) :func:`simplify` may move a line, per pass, and its passes: the drawn line
@@ -135,9 +176,12 @@ def simplify(xy: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return xy
 
 
-def _text(x: float, y: float, text: str, size: float, anchor: str = "middle") -> str:
+def _text(
+    x: float, y: float, text: str, size: float, anchor: str = "middle", *, upright: bool = False
+) -> str:
     style = f"font: {_num(size)}px {FONT}; text-anchor: {anchor}"
-    return f'<text x="{_num(x)}" y="{_num(y)}" style="{style}">{escape(text)}</text>'
+    turn = f' transform="rotate(-90 {_num(x)} {_num(y)})"' if upright else ""
+    return f'<text x="{_num(x)}" y="{_num(y)}"{turn} style="{style}">{escape(text)}</text>'
 
 
 @dataclass
@@ -274,25 +318,110 @@ class Axes:
         d = (one * len(at)) % tuple(corners.ravel().tolist())
         self.body.append(f'<path d="{d}" fill="{colour}"/>')
 
-    def xticks(self, ticks: Sequence[float], size: float) -> None:
-        """Ticks below the box, labelled."""
+    def bars(
+        self, edges: npt.ArrayLike, heights: npt.ArrayLike, colour: str, opacity: float
+    ) -> None:
+        """A histogram's bars: bin ``i`` from ``edges[i]`` to ``edges[i + 1]``, ``heights[i]``
+        tall from 0 (bars of no height are left out)."""
+        e, h = np.asarray(edges, dtype=np.float64), np.asarray(heights, dtype=np.float64)
+        keep = np.flatnonzero(h > 0)
+        if not keep.size:
+            return
+        low = self._xy(e[keep], np.zeros(keep.size))
+        high = self._xy(e[keep + 1], h[keep])
+        boxes = np.column_stack(
+            [low[:, 0], high[:, 1], high[:, 0] - low[:, 0], low[:, 1] - high[:, 1]]
+        )
+        one = '<rect x="%.2f" y="%.2f" width="%.2f" height="%.2f"/>'
+        self.body.append(
+            f'<g fill="{colour}" fill-opacity="{opacity:g}">'
+            + (one * len(boxes)) % tuple(boxes.ravel().tolist())
+            + "</g>"
+        )
+
+    def vspans(self, spans: Sequence[tuple[float, float]], colour: str, opacity: float) -> None:
+        """Bands across the box's height from x0 to x1 (data)."""
+        if not spans:
+            return
+        x = self._xy([v for span in spans for v in span], np.zeros(2 * len(spans)))[:, 0]
+        rows = [(a, 0.0, b - a, self.height) for a, b in zip(x[::2], x[1::2], strict=True)]
+        one = '<rect x="%.2f" y="%.2f" width="%.2f" height="%.2f"/>'
+        self.body.append(
+            f'<g fill="{colour}" fill-opacity="{opacity:g}">'
+            + (one * len(rows)) % tuple(v for row in rows for v in row)
+            + "</g>"
+        )
+
+    def hline(self, y: float, colour: str, width: float, *, dashed: bool = False) -> None:
+        """A line across the box's width at data ``y``."""
+        py = float(self._xy([0.0], [y])[0, 1])
+        dash = ' stroke-dasharray="2.96,1.28"' if dashed else ""
+        self.body.append(
+            f'<line x1="0" y1="{_num(py)}" x2="{_num(self.width)}" y2="{_num(py)}" '
+            f'stroke="{colour}" stroke-width="{_num(width)}"{dash}/>'
+        )
+
+    def vline(self, x: float, colour: str, width: float) -> None:
+        """A line across the box's height at data ``x``."""
+        px = float(self._xy([x], [0.0])[0, 0])
+        self.body.append(
+            f'<line x1="{_num(px)}" y1="0" x2="{_num(px)}" y2="{_num(self.height)}" '
+            f'stroke="{colour}" stroke-width="{_num(width)}"/>'
+        )
+
+    def note(self, text: str, size: float) -> None:
+        """Text in the box's top left corner (at 2 %, 5 % of its size, as ``ax.text``)."""
+        x = self.left + 0.02 * self.width
+        base = self.top + 0.05 * self.height + TOP * size
+        self.decorations.append(_text(x, base, text, size, "start"))
+
+    def legend(self, entries: Sequence[tuple[str, str]], size: float) -> None:
+        """A legend in the top right corner: a colour patch and a label per entry."""
+        width = max(text_width(label, size) for label, _ in entries) + 2.8 * size
+        left = self.left + self.width - width - 0.5 * size
+        line = 1.25 * size
+        out = [
+            f'<rect x="{_num(left)}" y="{_num(self.top + 0.5 * size)}" width="{_num(width)}" '
+            f'height="{_num(line * len(entries) + 0.6 * size)}" fill="#ffffff" fill-opacity="0.8" '
+            f'stroke="#cccccc" stroke-width="0.8"/>'
+        ]
+        for i, (label, colour) in enumerate(entries):
+            top = self.top + 0.8 * size + i * line
+            out.append(
+                f'<rect x="{_num(left + 0.4 * size)}" y="{_num(top + 0.1 * size)}" '
+                f'width="{_num(1.6 * size)}" height="{_num(0.7 * size)}" fill="{colour}" '
+                f'fill-opacity="0.7"/>'
+            )
+            out.append(_text(left + 2.4 * size, top + TOP * size, label, size, "start"))
+        self.decorations += out
+
+    def xticks(self, ticks: Sequence[float], size: float, *, labelled: bool = True) -> None:
+        """Ticks below the box, labelled unless not ``labelled`` (an inner shared axis)."""
         bottom = self.top + self.height
         for t, label in zip(ticks, tick_labels(ticks), strict=True):
             px = self.x(t)
             self.decorations.append(self._tick(px, bottom, px, bottom + TICK_LENGTH))
-            base = bottom + TICK_LENGTH + TICK_PAD + TOP * size
-            self.decorations.append(_text(px, base, label, size))
+            if labelled:
+                base = bottom + TICK_LENGTH + TICK_PAD + TOP * size
+                self.decorations.append(_text(px, base, label, size))
 
     def yticks(
         self, ticks: Sequence[float], size: float, labels: Sequence[str] | None = None
-    ) -> None:
-        """Ticks left of the box, labelled (``labels``: text instead of the values)."""
+    ) -> float:
+        """Ticks left of the box, labelled (``labels``: text instead of the values); returns
+        the widest label's width (points)."""
         names = list(labels) if labels is not None else tick_labels(ticks)
         for t, label in zip(ticks, names, strict=True):
             py = self.y(t)
             self.decorations.append(self._tick(self.left - TICK_LENGTH, py, self.left, py))
             right = self.left - TICK_LENGTH - TICK_PAD
             self.decorations.append(_text(right, py + DIGIT_HEIGHT * size / 2, label, size, "end"))
+        return max((text_width(label, size) for label in names), default=0.0)
+
+    def ylabel(self, text: str, size: float, labels_width: float) -> None:
+        """A label turned upright, centred beside the tick labels (``labels_width`` wide)."""
+        x = self.left - TICK_LENGTH - TICK_PAD - labels_width - LABEL_PAD - DESCENT * size
+        self.decorations.append(_text(x, self.top + self.height / 2, text, size, upright=True))
 
     @staticmethod
     def _tick(x0: float, y0: float, x1: float, y1: float) -> str:
@@ -303,7 +432,7 @@ class Axes:
 
     def title(self, text: str, size: float) -> None:
         """A title centred above the box."""
-        base = self.top - TITLE_PAD - DESCENT * size
+        base = self.top - TITLE_PAD  # the baseline, as matplotlib places a title
         self.decorations.append(_text(self.left + self.width / 2, base, text, size))
 
     def xlabel(self, text: str, size: float, tick_size: float) -> None:

@@ -80,12 +80,11 @@ def build_report(run_dir: str | Path, *, key: Path | None = None) -> str:
 def _build(
     run_dir: str | Path, key: Path | None, summaries: Summaries | None = None
 ) -> tuple[str, Signature]:
-    from harness.report._figures import warm_up
     from harness.report._load import load_run_beside
     from harness.report._page import render_report
 
     run, signature = load_run_beside(
-        run_dir, lambda: check_signature(Path(run_dir), key), summaries, here=warm_up
+        run_dir, lambda: check_signature(Path(run_dir), key), summaries
     )
     drawn = None if summaries is None else summaries.early_figures(run)
     before = None if summaries is None or drawn is not None else summaries.drawn_before(run)

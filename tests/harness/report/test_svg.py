@@ -191,3 +191,64 @@ def test_trajectory_panels_sit_where_matplotlib_puts_them(rows: int, cols: int) 
     assert len(got) == len(want)
     for g, m in zip(got, want, strict=True):
         assert g == pytest.approx(m, abs=0.01)
+
+
+def test_a_run_page_is_built_without_matplotlib(edge_run: Path, tmp_path: Path) -> None:
+    # every figure of the run's page is the SVG writer's: matplotlib (0.4 s of CPU to import in
+    # the report's process) is not even imported
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from pathlib import Path; from harness.report import warm_up, write_report; "
+        f"warm_up(); write_report(Path({str(edge_run)!r}), Path({str(tmp_path / 'p.html')!r})); "
+        "print('matplotlib' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
+    assert (tmp_path / "p.html").stat().st_size > 10_000
+
+
+def test_histogram_bars_are_the_bin_counts_and_infinities_are_counted(edge_run: Path) -> None:
+    view = load_run(edge_run)
+    seen_inf = False
+    for rule in view.ruleset.rules:
+        values = np.array([r.rho[rule.id] for r in view.complete])
+        root = ET.fromstring(F.histogram(values.tolist(), rule, salt=f"h-{rule.id}"))
+        groups = root.findall(".//s:g[@fill-opacity='0.7']", _NS)
+        bars = groups[0] if groups else None
+        finite = values[np.isfinite(values)]
+        texts = [t.text or "" for t in root.iter("{http://www.w3.org/2000/svg}text")]
+        if finite.size:
+            lo, hi = finite.min(), finite.max()
+            counts, _ = np.histogram(finite, np.linspace(lo, hi if hi > lo else lo + 1e-9, 21))
+            assert bars is not None
+            heights = [float(r.get("height", "")) for r in bars.findall("s:rect", _NS)]
+            assert len(heights) == int((counts > 0).sum())
+            # heights in proportion to the counts (to the 0.01 pt they are written to)
+            ratio = np.array(heights) / counts[counts > 0]
+            assert np.ptp(ratio) < 0.02
+        if np.isinf(values).any():
+            seen_inf = True
+            pos, neg = int((values == np.inf).sum()), int((values == -np.inf).sum())
+            assert f"+inf {pos}, \u2212inf {neg}" in texts
+        assert rule.name in texts
+    assert seen_inf  # the edge run has rules past the trace's end
+
+
+def test_worst_signals_shade_every_violating_interval(edge_run: Path) -> None:
+    view = load_run(edge_run)
+    for rule in view.ruleset.rules:
+        rollout = view.complete[0]
+        trace = read_full_trace(view, rollout)
+        mask = violation_mask(body_formula(rule), trace)
+        svg, spans = F.signals_of_worst(rule, trace, mask, salt="w")
+        root = ET.fromstring(svg)
+        assert spans == len(F._intervals(mask))
+        shaded = root.findall(".//s:g[@fill-opacity='0.25']/s:rect", _NS)
+        rows = len(rule.formula.signals)
+        assert len(shaded) == spans * rows
+        dashed = root.findall(".//s:line[@stroke-dasharray]", _NS)
+        limits = F.thresholds_of(rule)
+        assert len(dashed) == sum(len(limits.get(n, [])) for n in rule.formula.signals)
+        assert len([g for g in root.iter() if g.get("id", "").startswith("axes_")]) == rows

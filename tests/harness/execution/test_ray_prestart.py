@@ -67,7 +67,7 @@ def _processes() -> list[str]:
 def test_a_prestart_for_a_config_preloads_its_modules_in_the_workers_and_runs_no_monitor() -> None:
     import ray
 
-    from harness.execution._ray import preload_modules
+    from harness.execution._ray import LOCAL_SYSTEM_CONFIG, preload_modules
 
     config = worker_config()
     names = list(preload_modules(config))
@@ -94,6 +94,8 @@ def test_a_prestart_for_a_config_preloads_its_modules_in_the_workers_and_runs_no
         assert not [line for line in running if any(name in line for name in unwanted)]
         node = ray._private.worker._global_node
         assert sorted(node.all_processes) == ["gcs_server", "raylet"]
+        # local sockets tried again every 100 ms, not every second (LOCAL_SYSTEM_CONFIG)
+        assert LOCAL_SYSTEM_CONFIG.items() <= node._config.items()
     finally:
         executor.close()
     assert not ray.is_initialized()

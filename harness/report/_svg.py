@@ -160,20 +160,40 @@ def simplify(xy: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     >>> simplify(np.array([[0.0, 0.0], [1.0, 0.01], [2.0, 0.0], [2.0, 5.0]])).tolist()
     [[0.0, 0.0], [2.0, 0.0], [2.0, 5.0]]
     """
+    return simplify_all([xy])[0]
+
+
+def simplify_all(paths: Sequence[npt.NDArray[np.float64]]) -> list[npt.NDArray[np.float64]]:
+    """:func:`simplify` of every polyline at once, each as alone (one numpy pass over all
+    their points, not one per path: a thousand paths in a few milliseconds)."""
+    if not paths:
+        return []
+    lengths = np.array([len(p) for p in paths])
+    xy = np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in paths])
+    owner = np.repeat(np.arange(len(paths)), lengths)
+    fixed = np.zeros(len(xy), dtype=bool)  # each path's first and last point
+    ends = np.cumsum(lengths)
+    fixed[(ends - lengths)[lengths > 0]] = True
+    fixed[(ends - 1)[lengths > 0]] = True
     for k in range(SIMPLIFY_PASSES):
-        n = len(xy)
-        if n < 3:
+        counts = np.bincount(owner, minlength=len(paths))
+        local = np.arange(len(xy)) - (np.cumsum(counts) - counts)[owner]  # index in its path
+        inner = np.flatnonzero((local % 2 == (1 + k) % 2) & ~fixed)  # both neighbours its own
+        if not inner.size:
             break
-        inner = np.arange(1 + k % 2, n - 1, 2)
         a, b = xy[inner - 1], xy[inner + 1]
         chord, off = b - a, xy[inner] - a
         length2 = np.einsum("ij,ij->i", chord, chord)
         along = np.einsum("ij,ij->i", off, chord)
         cross = np.abs(chord[:, 0] * off[:, 1] - chord[:, 1] * off[:, 0])
         near = (cross <= SIMPLIFY_TOLERANCE * np.sqrt(length2)) & (along >= 0) & (along <= length2)
-        if near.any():
-            xy = np.delete(xy, inner[near & (length2 > 0)], axis=0)
-    return xy
+        drop = inner[near & (length2 > 0)]
+        if drop.size:
+            keep = np.ones(len(xy), dtype=bool)
+            keep[drop] = False
+            xy, owner, fixed = xy[keep], owner[keep], fixed[keep]
+    counts = np.bincount(owner, minlength=len(paths))
+    return np.split(xy, np.cumsum(counts)[:-1])
 
 
 def _text(
@@ -220,9 +240,7 @@ class Axes:
 
     @staticmethod
     def _d(xy: npt.NDArray[np.float64]) -> str:
-        """A polyline's path data, to 0.1 pt (as the other figures are written), simplified
-        (:func:`simplify`)."""
-        xy = simplify(xy)
+        """A polyline's path data, to 0.1 pt (as the other figures are written)."""
         n = len(xy)
         return ("M %.1f %.1f L" + " %.1f %.1f" * (n - 1)) % tuple(xy.ravel().tolist())
 
@@ -239,18 +257,25 @@ class Axes:
         """Polylines through data points (each ``(n, 2)``), one ``<path>`` each, in one group:
         round joins, square caps unless ``butt``. ``cache``: path data by array and box, for
         the same arrays drawn in several equal axes (the caller keeps the arrays alive)."""
-        drawn = []
         box = (self.width, self.height, self.xlim, self.ylim)
-        for p in paths:
-            if len(p) < 2:
-                continue
-            key = (id(p), *box)
-            d = None if cache is None else cache.get(key)
-            if d is None:
-                d = self._d(self._xy(p[:, 0], p[:, 1]))
-                if cache is not None:
-                    cache[key] = d
-            drawn.append(d)
+        keys = [(id(p), *box) for p in paths if len(p) >= 2]
+        found = {} if cache is None else {k: cache[k] for k in keys if k in cache}
+        new = [
+            p
+            for p, k in zip((p for p in paths if len(p) >= 2), keys, strict=True)
+            if k not in found
+        ]
+        if new:  # simplified all at once, in points from the box's corner
+            lengths = np.cumsum([len(p) for p in new])[:-1]
+            allxy = np.concatenate(new)
+            moved = np.split(self._xy(allxy[:, 0], allxy[:, 1]), lengths)
+            made = iter(self._d(xy) for xy in simplify_all(moved))
+            for k in keys:
+                if k not in found:
+                    found[k] = next(made)
+            if cache is not None:
+                cache.update(found)
+        drawn = [found[k] for k in keys]
         if not drawn:
             return
         alpha = f' stroke-opacity="{opacity:g}"' if opacity < 1.0 else ""

@@ -77,3 +77,12 @@ def test_simplify_keeps_every_point_within_its_tolerance() -> None:
         t = np.clip(((p - segs_a) * d).sum(axis=1) / length2, 0.0, 1.0)
         nearest = np.hypot(*(segs_a + t[:, None] * d - p).T).min()
         assert nearest <= S.SIMPLIFY_TOLERANCE * S.SIMPLIFY_PASSES + 1e-9
+
+
+def test_simplifying_many_paths_at_once_is_simplifying_each() -> None:
+    rng = np.random.default_rng(3)
+    paths = [np.cumsum(rng.normal(0.0, 0.2, (n, 2)), axis=0) for n in (0, 1, 2, 3, 50, 7, 400)]
+    together = S.simplify_all(paths)
+    assert len(together) == len(paths)
+    for alone, path in zip(together, paths, strict=True):
+        assert alone.tolist() == S.simplify(path).tolist()

@@ -229,6 +229,8 @@ def _padded(lo: float, hi: float, margin: float = 0.05) -> tuple[float, float]:
         spread = 0.05 * abs(lo) if lo != 0.0 else 0.055
         return lo - spread, hi + spread
     pad = margin * (hi - lo)
+    if not math.isfinite(pad):  # wider than the largest float: no margins
+        return lo, hi
     return lo - pad, hi + pad
 
 
@@ -250,7 +252,12 @@ def histogram(
     finite = np.concatenate([data[np.isfinite(data)] for _, data, _ in sets])
     if finite.size:
         lo, hi = float(finite.min()), float(finite.max())
-        edges = np.linspace(lo, hi if hi > lo else lo + 1e-9, 21)
+        top = hi if hi > lo else lo + 1e-9
+        if math.isfinite(top - lo):
+            edges = np.linspace(lo, top, 21)
+        else:  # wider than the largest float: the ends weighted, so no span overflows
+            share = np.linspace(0.0, 1.0, 21)
+            edges = lo * (1.0 - share) + top * share
     else:
         edges = np.linspace(-1.0, 1.0, 21)
     counts = [np.histogram(data[np.isfinite(data)], bins=edges)[0] for _, data, _ in sets]

@@ -73,6 +73,8 @@ def nice_ticks(lo: float, hi: float, bins: int, *, integer: bool = False) -> lis
     """
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         return [lo] if math.isfinite(lo) else []
+    if not math.isfinite(hi - lo):  # a range wider than the largest float: its ends
+        return [lo, hi]
     raw = (hi - lo) / max(1, bins)
     power = 10.0 ** math.floor(math.log10(raw))
     step = next((s * power for s in _STEPS if s * power >= raw * (1 - 1e-9)), 10.0 * power)
@@ -98,7 +100,7 @@ def tick_labels(ticks: Sequence[float]) -> list[str]:
         decimals = 0 if not ticks or float(ticks[0]).is_integer() else 2
     else:
         step = abs(ticks[1] - ticks[0])
-        decimals = 0
+        decimals = 0 if math.isfinite(step) else 7  # (a step past the largest float: 3 digits)
         while decimals < 7 and abs(step * 10**decimals - round(step * 10**decimals)) > 1e-6:
             decimals += 1
     big = max((abs(t) for t in ticks), default=0.0) >= 1e5
@@ -221,21 +223,22 @@ class Axes:
     decorations: list[str] = field(default_factory=list)
 
     def x(self, v: float) -> float:
-        """A data x as an SVG x."""
+        """A data x as an SVG x (in halves, as :meth:`_xy`)."""
         lo, hi = self.xlim
-        return self.left + (v - lo) / (hi - lo) * self.width
+        return self.left + (v * 0.5 - lo * 0.5) / (hi * 0.5 - lo * 0.5) * self.width
 
     def y(self, v: float) -> float:
-        """A data y as an SVG y."""
+        """A data y as an SVG y (in halves, as :meth:`_xy`)."""
         lo, hi = self.ylim
-        return self.top + (hi - v) / (hi - lo) * self.height
+        return self.top + (hi * 0.5 - v * 0.5) / (hi * 0.5 - lo * 0.5) * self.height
 
     def _xy(self, xs: npt.ArrayLike, ys: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Data points as points from the box's top left (the body is drawn translated there,
         so that equal boxes with equal limits give equal path data), ``(n, 2)``."""
-        (x0, x1), (y0, y1) = self.xlim, self.ylim
-        px = (np.asarray(xs, dtype=np.float64) - x0) * (self.width / (x1 - x0))
-        py = (y1 - np.asarray(ys, dtype=np.float64)) * (self.height / (y1 - y0))
+        # in halves (exact: a power of two), so limits near the largest float do not overflow
+        (x0, x1), (y0, y1) = ((a * 0.5, b * 0.5) for a, b in (self.xlim, self.ylim))
+        px = (np.asarray(xs, dtype=np.float64) * 0.5 - x0) * (self.width / (x1 - x0))
+        py = (y1 - np.asarray(ys, dtype=np.float64) * 0.5) * (self.height / (y1 - y0))
         return np.column_stack([px, py])
 
     @staticmethod

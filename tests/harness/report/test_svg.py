@@ -252,3 +252,18 @@ def test_worst_signals_shade_every_violating_interval(edge_run: Path) -> None:
         limits = F.thresholds_of(rule)
         assert len(dashed) == sum(len(limits.get(n, [])) for n in rule.formula.signals)
         assert len([g for g in root.iter() if g.get("id", "").startswith("axes_")]) == rows
+
+
+@pytest.mark.parametrize(
+    "values",
+    [[-1.7e308, 1.7e308], [1e-12, 2e-12, 3e-12], [5e7, 5e7 + 1], [float("nan"), 1.0], []],
+)
+def test_a_histogram_of_extreme_values_is_drawn_with_finite_coordinates(
+    values: list[float], edge_run: Path
+) -> None:
+    rule = load_run(edge_run).ruleset.rules[0]
+    with np.errstate(all="raise"):
+        svg = F.histogram(values, rule, salt="x")
+    ET.fromstring(svg)
+    assert "nan" not in svg
+    assert not re.search(r'="[^"]*inf', svg)  # no infinite coordinate

@@ -239,8 +239,9 @@ def histogram(
 ) -> str:
     """The distribution of a rule's robustness over rollouts, zero marked; ±inf counted.
 
-    20 bins over the finite values (shared by ``second``, a run compared with it). Written by
-    :mod:`harness.report._svg`."""
+    20 bins over the finite values (shared by ``second``, a run compared with it; a single
+    value, over it and zero: a bar a twentieth of the axes wide, not a bin too thin to see).
+    Written by :mod:`harness.report._svg`."""
     from harness.report._svg import SvgFigure, nice_ticks
 
     size = (3.4, 2.3)
@@ -252,12 +253,13 @@ def histogram(
     finite = np.concatenate([data[np.isfinite(data)] for _, data, _ in sets])
     if finite.size:
         lo, hi = float(finite.min()), float(finite.max())
-        top = hi if hi > lo else lo + 1e-9
-        if math.isfinite(top - lo):
-            edges = np.linspace(lo, top, 21)
+        if hi <= lo:  # one value: bins across the axes (it and zero), its bar a twentieth
+            lo, hi = (min(lo, 0.0), max(lo, 0.0)) if lo != 0.0 else (-0.05, 0.05)
+        if math.isfinite(hi - lo):
+            edges = np.linspace(lo, hi, 21)
         else:  # wider than the largest float: the ends weighted, so no span overflows
             share = np.linspace(0.0, 1.0, 21)
-            edges = lo * (1.0 - share) + top * share
+            edges = lo * (1.0 - share) + hi * share
     else:
         edges = np.linspace(-1.0, 1.0, 21)
     counts = [np.histogram(data[np.isfinite(data)], bins=edges)[0] for _, data, _ in sets]

@@ -209,6 +209,11 @@ def test_a_run_page_is_built_without_matplotlib(edge_run: Path, tmp_path: Path) 
     assert (tmp_path / "p.html").stat().st_size > 10_000
 
 
+def heights_of(bars: ET.Element | None) -> list[float]:
+    assert bars is not None
+    return [float(r.get("height", "")) for r in bars.findall("s:rect", _NS)]
+
+
 def test_histogram_bars_are_the_bin_counts_and_infinities_are_counted(edge_run: Path) -> None:
     view = load_run(edge_run)
     seen_inf = False
@@ -221,9 +226,11 @@ def test_histogram_bars_are_the_bin_counts_and_infinities_are_counted(edge_run: 
         texts = [t.text or "" for t in root.iter("{http://www.w3.org/2000/svg}text")]
         if finite.size:
             lo, hi = finite.min(), finite.max()
-            counts, _ = np.histogram(finite, np.linspace(lo, hi if hi > lo else lo + 1e-9, 21))
+            if hi <= lo:  # one value: bins over it and zero
+                lo, hi = (min(lo, 0.0), max(lo, 0.0)) if lo != 0.0 else (-0.05, 0.05)
+            counts, _ = np.histogram(finite, np.linspace(lo, hi, 21))
             assert bars is not None
-            heights = [float(r.get("height", "")) for r in bars.findall("s:rect", _NS)]
+            heights = heights_of(bars)
             assert len(heights) == int((counts > 0).sum())
             # heights in proportion to the counts (to the 0.01 pt they are written to)
             ratio = np.array(heights) / counts[counts > 0]
@@ -267,3 +274,12 @@ def test_a_histogram_of_extreme_values_is_drawn_with_finite_coordinates(
     ET.fromstring(svg)
     assert "nan" not in svg
     assert not re.search(r'="[^"]*inf', svg)  # no infinite coordinate
+
+
+@pytest.mark.parametrize("value", [0.5, 0.0, -3.0])
+def test_a_single_value_gets_a_bar_one_can_see(value: float, edge_run: Path) -> None:
+    rule = load_run(edge_run).ruleset.rules[0]
+    root = ET.fromstring(F.histogram([value] * 10, rule, salt="one"))
+    (bar,) = root.findall(".//s:g[@fill-opacity='0.7']/s:rect", _NS)
+    assert float(bar.get("width", "")) > 3.0  # a twentieth of the axes, not 1e-9 of it
+    assert float(bar.get("height", "")) > 50.0

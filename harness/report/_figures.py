@@ -234,13 +234,23 @@ def _padded(lo: float, hi: float, margin: float = 0.05) -> tuple[float, float]:
     return lo - pad, hi + pad
 
 
+def _one_value(lo: float, hi: float) -> bool:
+    """Whether ``lo`` and ``hi`` differ by rounding at most (relative 1e-9, or 1e-9 absolute).
+
+    >>> _one_value(-0.9875, -0.9874999999999989), _one_value(0.0, 0.1)
+    (True, False)
+    """
+    return hi - lo <= 1e-9 * max(1.0, abs(lo), abs(hi))
+
+
 def histogram(
     values: Sequence[float], rule: Rule, *, salt: str, second: Sequence[float] | None = None
 ) -> str:
     """The distribution of a rule's robustness over rollouts, zero marked; ±inf counted.
 
     20 bins over the finite values (shared by ``second``, a run compared with it; a single
-    value, over it and zero: a bar a twentieth of the axes wide, not a bin too thin to see).
+    value, or values equal but for rounding, over it and zero: a bar a twentieth of the axes
+    wide, not a bin too thin to see).
     Written by :mod:`harness.report._svg`."""
     from harness.report._svg import SvgFigure, nice_ticks
 
@@ -253,8 +263,10 @@ def histogram(
     finite = np.concatenate([data[np.isfinite(data)] for _, data, _ in sets])
     if finite.size:
         lo, hi = float(finite.min()), float(finite.max())
-        if hi <= lo:  # one value: bins across the axes (it and zero), its bar a twentieth
-            lo, hi = (min(lo, 0.0), max(lo, 0.0)) if lo != 0.0 else (-0.05, 0.05)
+        if _one_value(lo, hi):  # one value (but for rounding): bins over it and zero
+            lo, hi = min(lo, 0.0), max(hi, 0.0)
+            if _one_value(lo, hi):  # zero itself
+                lo, hi = lo - 0.05, hi + 0.05
         if math.isfinite(hi - lo):
             edges = np.linspace(lo, hi, 21)
         else:  # wider than the largest float: the ends weighted, so no span overflows

@@ -226,8 +226,10 @@ def test_histogram_bars_are_the_bin_counts_and_infinities_are_counted(edge_run: 
         texts = [t.text or "" for t in root.iter("{http://www.w3.org/2000/svg}text")]
         if finite.size:
             lo, hi = finite.min(), finite.max()
-            if hi <= lo:  # one value: bins over it and zero
-                lo, hi = (min(lo, 0.0), max(lo, 0.0)) if lo != 0.0 else (-0.05, 0.05)
+            if F._one_value(lo, hi):  # one value: bins over it and zero
+                lo, hi = min(lo, 0.0), max(hi, 0.0)
+                if F._one_value(lo, hi):
+                    lo, hi = lo - 0.05, hi + 0.05
             counts, _ = np.histogram(finite, np.linspace(lo, hi, 21))
             assert bars is not None
             heights = heights_of(bars)
@@ -276,10 +278,14 @@ def test_a_histogram_of_extreme_values_is_drawn_with_finite_coordinates(
     assert not re.search(r'="[^"]*inf', svg)  # no infinite coordinate
 
 
-@pytest.mark.parametrize("value", [0.5, 0.0, -3.0])
+@pytest.mark.parametrize("value", [0.5, 0.0, -3.0, -0.9875])
 def test_a_single_value_gets_a_bar_one_can_see(value: float, edge_run: Path) -> None:
     rule = load_run(edge_run).ruleset.rules[0]
-    root = ET.fromstring(F.histogram([value] * 10, rule, salt="one"))
+    # the same value, but for the last bits of its rounding (as min over a trace gives it)
+    values = [value, float(np.nextafter(value, 1.0)), float(np.nextafter(value, -1.0))] * 4
+    if value == 0.0:  # (its neighbours are either side of zero: two bars)
+        values = [0.0] * 12
+    root = ET.fromstring(F.histogram(values, rule, salt="one"))
     (bar,) = root.findall(".//s:g[@fill-opacity='0.7']/s:rect", _NS)
     assert float(bar.get("width", "")) > 3.0  # a twentieth of the axes, not 1e-9 of it
     assert float(bar.get("height", "")) > 50.0

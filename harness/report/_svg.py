@@ -7,7 +7,7 @@ figures the report draws once per rollout it details, and for the trajectory pan
 every path. Sizes are in points (1/72 inch) as in matplotlib's SVGs (``dpi=72``: one user
 unit is one point), text stays text (as ``svg.fonttype = none``), and the look follows
 matplotlib's defaults (0.8 pt axes lines, 3.5 pt outward ticks, 3.5 pt label pads, 6 pt title
-pad, DejaVu Sans) so these figures sit beside the matplotlib ones unnoticed. The same input
+pad, DejaVu Sans), so the figures look as they did when matplotlib drew them. The same input
 gives the same bytes.
 """
 
@@ -22,7 +22,15 @@ from xml.sax.saxutils import escape
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Axes", "SvgFigure", "nice_ticks", "tick_labels"]
+__all__ = [
+    "Axes",
+    "SvgFigure",
+    "nice_ticks",
+    "simplify",
+    "simplify_all",
+    "text_width",
+    "tick_labels",
+]
 
 #: matplotlib's defaults, in points
 AXES_LINE = 0.8

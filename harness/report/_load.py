@@ -268,12 +268,9 @@ def load_run_beside(
     run_dir: str | Path,
     beside: Callable[[], T],
     summaries: KnownSummaries | None = None,
-    *,
-    here: Callable[[], object] | None = None,
 ) -> tuple[RunView, T]:
     """:func:`load_run`, and ``beside()`` run with the second half of the traces (in a forked
-    child where :mod:`harness.report._parallel` can: the report's two cores), ``here()`` with
-    the first half (in this process: what must be done before drawing, such as imports).
+    child where :mod:`harness.report._parallel` can: the report's two cores).
 
     ``summaries``: traces already summarised while the run went on; one is taken only for a
     trace whose signed SHA-256 it was made from, with this rule file and path budget.
@@ -319,12 +316,9 @@ def load_run_beside(
     def views(part: list[Mapping[str, Any]]) -> list[RolloutView]:
         return _summaries(run, part, seeds, ruleset, per_path)
 
-    def first_half() -> list[RolloutView]:
-        if here is not None:
-            here()
-        return views(entries[:half])
-
-    first, (second, other) = both(first_half, lambda: (views(entries[half:]), beside()))
+    first, (second, other) = both(
+        lambda: views(entries[:half]), lambda: (views(entries[half:]), beside())
+    )
     rollouts = known + first + second
     for row in predicate.get("rollouts", {}).get("incomplete", []):
         reason = str(row.get("reason", ""))

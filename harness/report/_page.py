@@ -157,15 +157,16 @@ def detail_rollouts(run: RunView) -> list[RolloutView]:
 
 #: What a figure costs to draw, in milliseconds of CPU (measured on this project's 2-core
 #: machine, 2026-12-22, with the trace reading each needs), for splitting the figures between
-#: two processes: the trajectory panels grow with the rollouts drawn.
-_COST_DETAIL, _COST_WORST, _COST_HISTOGRAM = 9.0, 105.0, 72.0
+#: two processes: the trajectory panels grow with the rollouts drawn (45 ms at 100, 200 ms at
+#: 1,000).
+_COST_DETAIL, _COST_WORST, _COST_HISTOGRAM = 3.0, 2.0, 0.7
 
 
 Job = Callable[[], tuple[str, Any, Any]]
 
 
 def _trajectory_cost(rollouts: int) -> float:
-    return 10.0 + 0.3 * rollouts
+    return 28.0 + 0.17 * rollouts
 
 
 #: A figure drawn before (``harness.report._follow``): (kind, name, rollout) -> its value as

@@ -54,51 +54,13 @@ def _mpl() -> Any:
     return require("matplotlib", "report", "the HTML report")
 
 
-def _figure(width: float, height: float, *, fixed: bool = False) -> Figure:
-    """A figure of ``width`` x ``height`` inches: laid out by matplotlib's constrained layout,
-    or, when ``fixed``, by :func:`_margins` (the report's own figures: constrained layout
-    measures every tick label before drawing, half the time of a figure)."""
+def _figure(width: float, height: float) -> Figure:
+    """A matplotlib figure of ``width`` x ``height`` inches, laid out by its constrained layout
+    (the comparison page's satisfaction figure)."""
     _mpl()
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height), dpi=72, layout=None if fixed else "constrained")
-
-
-def _margins(
-    fig: Figure,
-    grid: tuple[int, int],
-    *,
-    left: float,
-    right: float = 0.12,
-    bottom: float,
-    top: float,
-    wgap: float = 0.0,
-    hgap: float = 0.0,
-) -> None:
-    """Place a ``rows x cols`` grid of axes with margins and gaps between axes in inches (the
-    room for tick labels, axis labels and titles of a fixed layout). Matplotlib's gaps are
-    fractions of the mean axes' size, whatever the width ratios. Each axes keeps at least an
-    inch of width (a gap too wide for that is narrowed):
-
-    >>> fig = _figure(7.0, 2.8, fixed=True)
-    >>> _margins(fig, (1, 2), left=0.4, bottom=0.45, top=0.25, wgap=20.0)
-    >>> [round(float(ax.get_position().width) * 7.0, 3) for ax in fig.subplots(1, 2)]
-    [1.0, 1.0]
-    """
-    w, h = fig.get_size_inches()
-    rows, cols = grid
-    if cols > 1:  # a very long tick label overlaps the next axes rather than squeezing them away
-        wgap = min(wgap, (w - left - right - cols * 1.0) / (cols - 1))
-    axis_w = (w - left - right - (cols - 1) * wgap) / cols
-    axis_h = (h - bottom - top - (rows - 1) * hgap) / rows
-    fig.subplots_adjust(
-        left=left / w,
-        right=1 - right / w,
-        bottom=bottom / h,
-        top=1 - top / h,
-        wspace=wgap / axis_w,
-        hspace=hgap / axis_h,
-    )
+    return Figure(figsize=(width, height), dpi=72, layout="constrained")
 
 
 _XML_HEAD = re.compile(r"^.*?(?=<svg)", re.DOTALL)
@@ -423,8 +385,10 @@ def _cells(
     rows: int = 1,
     hgap: float = 0.0,
 ) -> list[tuple[float, float, float, float]]:
-    """The boxes (left, top, width, height; points), row by row, of a grid of axes laid out as
-    :func:`_margins` and matplotlib's width ratios lay them out (inches in)."""
+    """The boxes (left, top, width, height; points), row by row, of a grid of axes: margins and
+    gaps in inches, each axes at least an inch wide (a gap too wide for that is narrowed), the
+    widths in ``ratios``, as matplotlib's ``subplots_adjust`` and width ratios laid out the
+    figures it drew (tests/harness/report/test_svg.py holds the two together)."""
     w, h = size
     cols = len(ratios)
     if cols > 1:

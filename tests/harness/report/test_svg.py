@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 import pytest
+from matplotlib.figure import Figure
 
 from harness.report import _figures as F
 from harness.report import _svg as S
@@ -40,13 +41,46 @@ def _points(path: ET.Element) -> npt.NDArray[np.float64]:
     return np.array([float(w) for w in words]).reshape(-1, 2)
 
 
+def _matplotlib_figure(
+    size: tuple[float, float],
+    grid: tuple[int, int],
+    *,
+    left: float,
+    bottom: float,
+    top: float,
+    wgap: float = 0.0,
+    hgap: float = 0.0,
+    right: float = 0.12,
+) -> Figure:
+    """A matplotlib figure laid out as the report's figures were when matplotlib drew them:
+    margins and gaps in inches through ``subplots_adjust`` (whose gaps are fractions of the
+    mean axes' size), each axes at least an inch wide."""
+    w, h = size
+    rows, cols = grid
+    if cols > 1:
+        wgap = min(wgap, (w - left - right - cols * 1.0) / (cols - 1))
+    axis_w = (w - left - right - (cols - 1) * wgap) / cols
+    axis_h = (h - bottom - top - (rows - 1) * hgap) / rows
+    fig = Figure(figsize=size, dpi=72)
+    fig.subplots_adjust(
+        left=left / w,
+        right=1 - right / w,
+        bottom=bottom / h,
+        top=1 - top / h,
+        wspace=wgap / axis_w,
+        hspace=hgap / axis_h,
+    )
+    return fig
+
+
 def _matplotlib_boxes(
     labels: float, xlim: tuple[float, float], ylim: tuple[float, float]
 ) -> list[tuple[float, float, float, float]]:
     """The two axes of the detail figure as matplotlib lays them out (the layout the figure
     had when matplotlib drew it): (left, top, width, height) in points from the top left."""
-    fig = F._figure(7.0, 2.8, fixed=True)
-    F._margins(fig, (1, 2), left=0.4, bottom=0.45, top=0.25, wgap=labels + 0.35)
+    fig = _matplotlib_figure(
+        (7.0, 2.8), (1, 2), left=0.4, bottom=0.45, top=0.25, wgap=labels + 0.35
+    )
     ax_path, ax_time = fig.subplots(1, 2, width_ratios=[1, 1.6])
     ax_path.set_xlim(*xlim)
     ax_path.set_ylim(*ylim)
@@ -173,8 +207,9 @@ def test_ticks_and_labels() -> None:
 @pytest.mark.parametrize(("rows", "cols"), [(1, 1), (1, 3), (2, 3)])
 def test_trajectory_panels_sit_where_matplotlib_puts_them(rows: int, cols: int) -> None:
     size = (3.6 * cols, 3.6 * rows)
-    fig = F._figure(*size, fixed=True)
-    F._margins(fig, (rows, cols), left=0.4, bottom=0.3, top=0.25, wgap=0.45, hgap=0.45)
+    fig = _matplotlib_figure(
+        size, (rows, cols), left=0.4, bottom=0.3, top=0.25, wgap=0.45, hgap=0.45
+    )
     want = []
     for ax in fig.subplots(rows, cols, squeeze=False).ravel():
         ax.set_xlim(-2.5, 2.5)

@@ -168,10 +168,13 @@ def trajectories(
     paths = [r.path for r in drawn if r.path is not None]
     fig = SvgFigure(*size, salt=salt)
     counts: dict[str, int] = {}
-    shared: dict[tuple[object, ...], str] = {}  # the same paths in equal panels
+    grey: tuple[object, str] | None = None  # every panel draws the same paths to the same box
     for cell, rule in zip(cells, rules, strict=False):
         ax = _top_down(fig, cell, arena, paths)
-        ax.lines(paths, colour, 0.6, opacity=0.55, cache=shared)
+        if grey is not None and grey[0] == ax.box:
+            ax.add(grey[1])
+        else:
+            grey = ax.box, ax.lines(paths, colour, 0.6, opacity=0.55)
         red: list[npt.NDArray[np.float64]] = []
         for r in drawn:
             assert r.path is not None

@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 from xml.sax.saxutils import escape
 
 import numpy as np
@@ -263,40 +262,38 @@ class Axes:
         *,
         opacity: float = 1.0,
         butt: bool = False,
-        cache: dict[tuple[Any, ...], str] | None = None,
-    ) -> None:
+    ) -> str:
         """Polylines through data points (each ``(n, 2)``), one ``<path>`` each, in one group:
-        round joins, square caps unless ``butt``. ``cache``: path data by array and box, for
-        the same arrays drawn in several equal axes (the caller keeps the arrays alive)."""
-        box = (self.width, self.height, self.xlim, self.ylim)
-        keys = [(id(p), *box) for p in paths if len(p) >= 2]
-        found = {} if cache is None else {k: cache[k] for k in keys if k in cache}
-        new = [
-            p
-            for p, k in zip((p for p in paths if len(p) >= 2), keys, strict=True)
-            if k not in found
-        ]
-        if new:  # simplified all at once, in points from the box's corner
-            lengths = np.cumsum([len(p) for p in new])[:-1]
-            allxy = np.concatenate(new)
-            moved = np.split(self._xy(allxy[:, 0], allxy[:, 1]), lengths)
-            made = iter(self._d(xy) for xy in simplify_all(moved))
-            for k in keys:
-                if k not in found:
-                    found[k] = next(made)
-            if cache is not None:
-                cache.update(found)
-        drawn = [found[k] for k in keys]
+        round joins, square caps unless ``butt``; paths of fewer than two points are left
+        out. Returns the group, which :meth:`add` puts in an axes of the same box (its points
+        are drawn from the box's corner), or ``""`` when nothing was drawn."""
+        drawn = [np.asarray(p, dtype=np.float64) for p in paths if len(p) >= 2]
         if not drawn:
-            return
+            return ""
+        every = np.concatenate(drawn)  # moved and simplified all at once
+        moved = np.split(
+            self._xy(every[:, 0], every[:, 1]), np.cumsum([len(p) for p in drawn])[:-1]
+        )
         alpha = f' stroke-opacity="{opacity:g}"' if opacity < 1.0 else ""
         cap = "butt" if butt else "square"
-        self.body.append(
+        group = (
             f'<g fill="none" stroke="{colour}" stroke-width="{_num(width)}"{alpha} '
             f'stroke-linejoin="round" stroke-linecap="{cap}">'
-            + "".join(f'<path d="{d}"/>' for d in drawn)
+            + "".join(f'<path d="{self._d(xy)}"/>' for xy in simplify_all(moved))
             + "</g>"
         )
+        self.body.append(group)
+        return group
+
+    def add(self, element: str) -> None:
+        """An element drawn for another axes with the same box and limits (:meth:`lines`)."""
+        if element:
+            self.body.append(element)
+
+    @property
+    def box(self) -> tuple[float, float, tuple[float, float], tuple[float, float]]:
+        """What the body's points depend on: the box's size and the data limits."""
+        return self.width, self.height, self.xlim, self.ylim
 
     def line(
         self,

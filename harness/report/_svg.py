@@ -230,14 +230,12 @@ class Axes:
     decorations: list[str] = field(default_factory=list)
 
     def x(self, v: float) -> float:
-        """A data x as an SVG x (in halves, as :meth:`_xy`)."""
-        lo, hi = self.xlim
-        return self.left + (v * 0.5 - lo * 0.5) / (hi * 0.5 - lo * 0.5) * self.width
+        """A data x as an SVG x (from the figure's corner)."""
+        return self.left + float(self._xy([v], [self.ylim[0]])[0, 0])
 
     def y(self, v: float) -> float:
-        """A data y as an SVG y (in halves, as :meth:`_xy`)."""
-        lo, hi = self.ylim
-        return self.top + (hi * 0.5 - v * 0.5) / (hi * 0.5 - lo * 0.5) * self.height
+        """A data y as an SVG y (from the figure's corner)."""
+        return self.top + float(self._xy([self.xlim[0]], [v])[0, 1])
 
     def _xy(self, xs: npt.ArrayLike, ys: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Data points as points from the box's top left (the body is drawn translated there,

@@ -117,7 +117,6 @@ def _top_down(
     paths: Sequence[npt.NDArray[np.float64]],
 ) -> SvgAxes:
     """An equal-scaled axes in ``cell`` with the arena drawn (walls, obstacles) and ticked."""
-    from harness.report._svg import nice_ticks
 
     xlim, ylim = _limits(arena, paths)
     ax = fig.add_axes(_equal(cell, xlim, ylim), xlim, ylim)
@@ -126,8 +125,8 @@ def _top_down(
             ax.rect(x - hx, y - hy, x + hx, y + hy, OBSTACLE)
         for x, y, r, moving in arena.circles:
             ax.circle(x, y, r, OBSTACLE, filled=not moving, dashed=moving)
-    ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7)
-    ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2)), 7)
+    ax.xticks(7)
+    ax.yticks(7)
     return ax
 
 
@@ -217,7 +216,7 @@ def histogram(
     value, or values equal but for rounding, over it and zero: a bar a twentieth of the axes
     wide, not a bin too thin to see).
     Written by :mod:`harness.report._svg`."""
-    from harness.report._svg import SvgFigure, nice_ticks
+    from harness.report._svg import SvgFigure
 
     size = (3.4, 2.3)
     (cell,) = _cells(size, (1.0,), left=0.55, bottom=0.42, top=0.25, wgap=0.0)
@@ -254,8 +253,8 @@ def histogram(
         if pos or neg:
             notes.append(f"{label + ': ' if second is not None else ''}+inf {pos}, \u2212inf {neg}")
     ax.vline(0.0, VIOLATION, 1.2)
-    ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7)
-    widest = ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2), integer=True), 7)
+    ax.xticks(7)
+    widest = ax.yticks(7, integer=True)
     ax.xlabel("robustness", 8, 7)
     ax.ylabel("rollouts", 8, widest)
     ax.title(rule.name, 9)
@@ -338,7 +337,7 @@ def signals_of_worst(
 
     Returns the SVG and the number of shaded intervals. Written by :mod:`harness.report._svg`.
     """
-    from harness.report._svg import SvgFigure, nice_ticks
+    from harness.report._svg import SvgFigure
 
     names = sorted(rule.formula.signals)
     limits = thresholds_of(rule)
@@ -365,8 +364,8 @@ def signals_of_worst(
         ax.lines(_finite_runs(t[::step], values[::step]), "#000000", 0.8)
         for c in marks:
             ax.hline(c, SECOND, 0.8, dashed=True)
-        ax.xticks(nice_ticks(*xlim, _tick_bins(ax.width, 7, 3)), 7, labelled=row == last)
-        widest = ax.yticks(nice_ticks(*ylim, _tick_bins(ax.height, 7, 2)), 7)
+        ax.xticks(7, labelled=row == last)
+        widest = ax.yticks(7)
         unit = rule.signals.get(name, "")
         ax.ylabel(f"{name} ({unit})" if unit else name, 8, widest)
         if row == 0:
@@ -424,11 +423,6 @@ def _equal(
     return left + (width - shrunk) / 2, top, shrunk, height
 
 
-def _tick_bins(length: float, size: float, per_label: float) -> int:
-    """matplotlib's AutoLocator: as many intervals as labels of ``size`` points fit, at most 9."""
-    return int(min(9, max(1, math.floor(length / (size * per_label)))))
-
-
 def rollout_detail(
     rollout: RolloutView,
     trace: Trace,
@@ -442,7 +436,7 @@ def rollout_detail(
 
     Written by :mod:`harness.report._svg` (not matplotlib: the report draws one per detailed
     rollout), in the layout and style of the other figures."""
-    from harness.report._svg import SvgFigure, nice_ticks, text_width
+    from harness.report._svg import SvgFigure, text_width
 
     size = (7.0, 2.8)
     labels = max((text_width(r.id, 7) for r in rules), default=0.0) / 72  # inches
@@ -472,8 +466,8 @@ def rollout_detail(
     axt.lines(bars, VIOLATION, 6.0, butt=True)
     for j in range(len(rules)):  # over the bars, as matplotlib drew them
         axt.line([t0, t1], [j, j], PATH, 0.5)
-    axt.xticks(nice_ticks(t0 - pad, t1 + pad, _tick_bins(axt.width, 7, 3)), 7)
-    axt.yticks(list(range(len(rules))), 7, [r.id for r in rules])
+    axt.xticks(7)
+    axt.yticks(7, at=range(len(rules)), labels=[r.id for r in rules])
     axt.xlabel("time (s)" if trace.dt else "sample", 8, 7)
     axt.title("violating intervals per rule", 9)
     return fig.svg()

@@ -205,6 +205,11 @@ def simplify_all(paths: Sequence[npt.NDArray[np.float64]]) -> list[npt.NDArray[n
     return np.split(xy, np.cumsum(counts)[:-1])
 
 
+def _bins(length: float, spacing: float) -> int:
+    """How many tick intervals fit in ``length`` points, ``spacing`` apart: 1 to 9."""
+    return int(min(9, max(1, math.floor(length / spacing))))
+
+
 def _text(
     x: float, y: float, text: str, size: float, anchor: str = "middle", *, upright: bool = False
 ) -> str:
@@ -426,8 +431,11 @@ class Axes:
             out.append(_text(left + 2.4 * size, top + TOP * size, label, size, "start"))
         self.decorations += out
 
-    def xticks(self, ticks: Sequence[float], size: float, *, labelled: bool = True) -> None:
-        """Ticks below the box, labelled unless not ``labelled`` (an inner shared axis)."""
+    def xticks(self, size: float, *, labelled: bool = True) -> None:
+        """Nice ticks below the box across its x limits (as many as labels of ``size`` points
+        fit, three label heights apart: matplotlib's AutoLocator), labelled unless not
+        ``labelled`` (an inner shared axis)."""
+        ticks = nice_ticks(*self.xlim, _bins(self.width, 3 * size))
         bottom = self.top + self.height
         for t, label in zip(ticks, tick_labels(ticks), strict=True):
             px = self.x(t)
@@ -437,10 +445,21 @@ class Axes:
                 self.decorations.append(_text(px, base, label, size))
 
     def yticks(
-        self, ticks: Sequence[float], size: float, labels: Sequence[str] | None = None
+        self,
+        size: float,
+        *,
+        integer: bool = False,
+        at: Sequence[float] | None = None,
+        labels: Sequence[str] | None = None,
     ) -> float:
-        """Ticks left of the box, labelled (``labels``: text instead of the values); returns
-        the widest label's width (points)."""
+        """Ticks left of the box: nice ones across its y limits (two label heights apart;
+        ``integer``: whole steps), or ``at`` with ``labels``; returns the widest label's
+        width (points)."""
+        ticks = (
+            list(at)
+            if at is not None
+            else nice_ticks(*self.ylim, _bins(self.height, 2 * size), integer=integer)
+        )
         names = list(labels) if labels is not None else tick_labels(ticks)
         for t, label in zip(ticks, names, strict=True):
             py = self.y(t)

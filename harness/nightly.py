@@ -15,6 +15,7 @@ certified (a corrupt file) is reported as an error and the others are still cert
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import time
@@ -342,6 +343,50 @@ def _checkpoints(directory: Path, pattern: str) -> list[tuple[Path, str]]:
     return found
 
 
+class _NightExecutor:
+    """The night's one executor, made for the first checkpoint that runs and kept for the
+    others: a local Ray instance starts once (its worker processes importing what a worker
+    needs while the first run is checked) and stays up between the checkpoints, instead of
+    starting and stopping for each. After a run that failed for the executor's sake (no
+    worker could start, the instance died) the next checkpoint gets a new one."""
+
+    def __init__(
+        self, make: Callable[[Campaign], Executor], announce: Callable[[str], None]
+    ) -> None:
+        self._make = make
+        self._announce = announce
+        self._executor: Executor | None = None
+        self._stack = contextlib.ExitStack()
+
+    def get(self, campaign: Campaign) -> Executor:
+        if self._executor is not None:
+            alive = getattr(self._executor, "alive", None)
+            if alive is None or alive():
+                return self._executor
+            self._announce("  the night's Ray instance lost a process; starting a new one")
+            self.discard()
+        from harness.certification import worker_config
+
+        executor = self._make(campaign)
+        close = getattr(executor, "close", None)
+        if close is not None:
+            self._stack.callback(close)  # last: waits for the prestart()ed Ray to stop
+        prestart = getattr(executor, "prestart", None)
+        if prestart is not None:
+            prestart(worker_config(campaign))
+        session = getattr(executor, "session", None)
+        if session is not None:
+            self._stack.enter_context(session(self._announce))
+        self._executor = executor
+        return executor
+
+    def discard(self) -> None:
+        """Stop the executor (and the Ray instance it holds); the next :meth:`get` makes one."""
+        self._executor = None
+        stack, self._stack = self._stack, contextlib.ExitStack()
+        stack.close()
+
+
 @dataclass(frozen=True)
 class _Night:
     campaign_path: Path
@@ -349,7 +394,7 @@ class _Night:
     out_root: Path
     key: Path
     overrides: tuple[str, ...]
-    make_executor: Callable[[Campaign], Executor]
+    executors: _NightExecutor
     announce: Callable[[str], None]
     code: str
 
@@ -365,7 +410,7 @@ def _run_one(night: _Night, campaign: Campaign, run_dir: Path) -> Any:
     """Run (or resume) one checkpoint's campaign into ``run_dir``."""
     from harness.certification import run_campaign
 
-    executor = night.make_executor(campaign)
+    executor = night.executors.get(campaign)
     if is_run_folder(run_dir):
         try:
             night.announce(f"  resuming the run a previous night left in {run_dir}")
@@ -460,7 +505,8 @@ def certify_new(
         key: Ed25519 private key signing the verdicts (its public half verifies the ledger).
         pattern: glob of checkpoint files within ``checkpoints``.
         overrides: ``--set`` overrides applied to the campaign before the policy path.
-        make_executor: builds the executor for a loaded campaign.
+        make_executor: builds the night's executor, for the first checkpoint that runs (a
+            local Ray instance stays up for all of them; a new one follows a failed start).
         announce: where progress lines go.
         dry_run: say what would be certified, run nothing.
         force: certify every checkpoint again, even those the ledger holds.
@@ -482,30 +528,36 @@ def certify_new(
     seen = {e.key: e for e in seen_entries}  # the latest line per key wins
     by_policy = {e.policy_sha256: e for e in seen_entries}
     found = _checkpoints(checkpoints, pattern)
+    executors = _NightExecutor(make_executor, announce)
     night = _Night(
         campaign_path,
         ledger,
         out_root,
         key,
         tuple(overrides),
-        make_executor,
+        executors,
         announce,
         code_identity().digest,
     )
     announce(f"{len(seen_entries)} verdicts in {ledger}; {len(found)} checkpoints in {checkpoints}")
     results: list[NightlyResult] = []
-    for path, sha256 in found:
-        try:
-            result = _certify_one(
-                night, path, sha256, seen, by_policy, dry_run=dry_run, force=force
-            )
-        except CampaignError:
-            raise  # the campaign, its rules or its backend are wrong: so for every checkpoint
-        except (HarnessError, OSError) as err:
-            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-            result = NightlyResult(path, sha256, CheckpointState.ERROR, None, None, reason)
-        announce(f"  {result.line()}")
-        results.append(result)
+    try:
+        for path, sha256 in found:
+            try:
+                result = _certify_one(
+                    night, path, sha256, seen, by_policy, dry_run=dry_run, force=force
+                )
+            except CampaignError:
+                raise  # the campaign, its rules or its backend are wrong: so for every one
+            except (HarnessError, OSError) as err:
+                if isinstance(err, ExecutionError):
+                    executors.discard()  # the next checkpoint starts from a new executor
+                reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+                result = NightlyResult(path, sha256, CheckpointState.ERROR, None, None, reason)
+            announce(f"  {result.line()}")
+            results.append(result)
+    finally:
+        executors.discard()
     return results
 
 

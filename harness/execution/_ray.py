@@ -271,6 +271,7 @@ class RayExecutor:
         self._keeper: threading.Thread | None = None
         self._started = threading.Event()
         self._release = threading.Event()
+        self._held = 0  # session()s open on a prestart()ed Ray: it stays up between runs
         self._start_error: BaseException | None = None
         self._start_log: list[str] = []
         self._warm_lock = threading.Lock()  # warm_up() against the keeper's start
@@ -321,10 +322,18 @@ class RayExecutor:
         if self._keeper is None or self.robots:
             return
         with self._warm_lock:  # the keeper spawns them if Ray is not up yet
+            stale: list[tuple[Any, Any]] = []
+            if config != self._warm_config:  # left by a run that stopped before its rollouts
+                stale, self._warm = self._warm, []
             self._warm_config = config
             started = self._started.is_set() and self._start_error is None
-        if started:
-            self._spawn_warm(require("ray", "ray", "the Ray executor"))
+        if stale or started:
+            ray = require("ray", "ray", "the Ray executor")
+            for actor, _ in stale:
+                with contextlib.suppress(Exception):
+                    ray.kill(actor, no_restart=True)
+            if started:
+                self._spawn_warm(ray)
 
     def _spawn_warm(self, ray: Any) -> None:
         config = self._warm_config
@@ -394,6 +403,22 @@ class RayExecutor:
             self._release.set()
             keeper.join()
 
+    def alive(self) -> bool:
+        """False once the local Ray instance this process started has lost one of its own
+        processes (the GCS, the raylet): a session's later runs then need a new instance.
+        True while Ray is not up, or was joined (a cluster's health is the cluster's)."""
+        if self.embedded is None:
+            return True
+        ray = require("ray", "ray", "the Ray executor")
+        node = getattr(getattr(ray, "_private", None), "worker", None)
+        node = getattr(node, "_global_node", None)
+        if node is None or not node.is_head():
+            return True
+        try:
+            return not node.dead_processes()
+        except Exception:  # a Ray whose Node says nothing of it: assume it is up
+            return True
+
     def preflight(self) -> None:
         """Check, before a run folder exists, that the cluster to join answers at all."""
         address = self.address or os.environ.get("RAY_ADDRESS") or None
@@ -454,7 +479,18 @@ class RayExecutor:
 
     @contextlib.contextmanager
     def session(self, log: LogSink) -> Iterator[None]:
-        """Keep Ray up across several :meth:`run` calls (a search runs one per generation)."""
+        """Keep Ray up across several :meth:`run` calls (a search runs one per generation, a
+        night one per checkpoint). A Ray :meth:`prestart` started stays up until the session
+        ends (then :meth:`close` stops it), not just until the first run."""
+        if self._keeper is not None:
+            self._held += 1
+            try:
+                yield
+            finally:
+                self._held -= 1
+                if not self._held:
+                    self._release.set()
+            return
         ray = require("ray", "ray", "the Ray executor")
         started = self._connect(ray, log)
         try:
@@ -486,7 +522,8 @@ class RayExecutor:
             self._drop_warm(ray)
             if started:
                 self._shutdown(ray)
-            self._release.set()  # a prestart()ed Ray stops while the driver signs
+            if not self._held:
+                self._release.set()  # a prestart()ed Ray stops while the driver signs
 
     def _shutdown(self, ray: Any) -> None:
         """Stop the Ray instance this executor started, and forget its record."""

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -308,3 +310,119 @@ def test_a_campaign_error_stops_the_whole_night(
     capsys.readouterr()
     assert main(night.argv("--set", "scenario.params.layout=stage9")) == 2
     assert "unknown layout" in capsys.readouterr().err
+
+
+# -- on Ray: one instance for the night ---------------------------------------------------------
+
+_READY = re.compile(r"worker \d+ ready \(pid (\d+), node ([0-9a-f]+)\)")
+
+
+def _workers(run_dir: Path) -> tuple[set[str], set[str]]:
+    """The worker pids and Ray node ids a run's log names."""
+    found = _READY.findall((run_dir / "run.log").read_text())
+    return {pid for pid, _ in found}, {node for _, node in found}
+
+
+def _ray_night(root: Path) -> Night:
+    night = Night(root)
+    night.ckpts.mkdir()
+    shutil.copy(ROOT / "specs" / "turtlebot3.yaml", night.rules)
+    generate_keypair(night.key.parent)
+    return night
+
+
+def _broken(path: Path) -> None:
+    """A checkpoint the driver's checks accept (an SB3 zip naming PPO) whose weights a worker
+    cannot load: only the warm workers find out."""
+    with (
+        zipfile.ZipFile(ROOT / "models" / "turtlebot3_pre.zip") as src,
+        zipfile.ZipFile(path, "w") as dst,
+    ):
+        for info in src.infolist():
+            dst.writestr(info, b"junk" if info.filename == "policy.pth" else src.read(info))
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_on_ray_the_night_keeps_one_instance_and_a_checkpoint_no_worker_loads_leaves_none_behind(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    night = _ray_night(tmp_path)
+    _broken(night.ckpts / "0_broken.zip")
+    shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "a_pre.zip")
+    new_checkpoint(night.ckpts / "b_post.zip", 1)
+    argv = [a if a != "inprocess" else "ray" for a in night.argv("--workers", "2")]
+    capsys.readouterr()
+    assert main(argv) == 1
+    out = capsys.readouterr().out
+    # the broken checkpoint's error is its own, and the next one is not given it
+    assert "0_broken.zip (sha256" in out
+    assert "ERROR: " in out
+    assert out.count("could not load as PPO") == 1
+    assert [Path(e.policy).name for e in night.entries()] == ["a_pre.zip", "b_post.zip"]
+    runs = {p.name.split("-")[0]: p for p in (night.root / "runs").iterdir() if p.is_dir()}
+    a_pids, a_nodes = _workers(runs["a_pre"])
+    b_pids, b_nodes = _workers(runs["b_post"])
+    # one Ray instance served both (started once, in the first run), new workers for each
+    assert a_nodes == b_nodes
+    assert len(a_nodes) == 1
+    assert a_pids
+    assert b_pids
+    assert not a_pids & b_pids
+    assert "started a local Ray instance" in (runs["a_pre"] / "run.log").read_text()
+    assert "started a local Ray instance" not in (runs["b_post"] / "run.log").read_text()
+
+
+def _kill_raylet() -> list[int]:
+    """SIGKILL the raylet of the Ray instance this process started."""
+    killed = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        ppid = int(stat[stat.rindex(")") + 2 :].split()[1])
+        if ppid == os.getpid() and argv[0].endswith(b"/raylet/raylet"):
+            os.kill(int(entry.name), signal.SIGKILL)
+            killed.append(int(entry.name))
+    return killed
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_a_night_whose_ray_instance_died_between_checkpoints_starts_a_new_one(
+    tmp_path: Path,
+) -> None:
+    from harness.certification import make_executor
+    from harness.nightly import certify_new
+
+    night = _ray_night(tmp_path)
+    shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "a_pre.zip")
+    new_checkpoint(night.ckpts / "b_post.zip", 1)
+    lines: list[str] = []
+    killed: list[int] = []
+
+    def announce(line: str) -> None:
+        lines.append(line)
+        if line.startswith("  a_pre.zip"):
+            killed.extend(_kill_raylet())
+
+    results = certify_new(
+        CAMPAIGN,
+        night.ckpts,
+        ledger=night.ledger,
+        out_root=night.root / "runs",
+        key=night.key,
+        overrides=(*SMALL[1::2], f"specs.file={night.rules}"),
+        make_executor=lambda c: make_executor(c, "ray", workers=2),
+        announce=announce,
+    )
+    assert len(killed) == 1
+    assert [r.state.name for r in results] == ["CERTIFIED_TONIGHT", "CERTIFIED_TONIGHT"]
+    assert "  the night's Ray instance lost a process; starting a new one" in lines
+    runs = {p.name.split("-")[0]: p for p in (night.root / "runs").iterdir() if p.is_dir()}
+    assert _workers(runs["a_pre"])[1] != _workers(runs["b_post"])[1]
+    assert "started a local Ray instance" in (runs["b_post"] / "run.log").read_text()

@@ -180,12 +180,25 @@ class _WorkerBody:
     def __init__(self, config: WorkerConfig) -> None:
         from harness.execution._rollout import RolloutRunner
 
-        self._runner = RolloutRunner(config)
+        self._runner: Any = RolloutRunner(config)
 
-    def ready(self) -> str:
+    def ready(self, kept: bool = False) -> str:
+        """Where this worker runs; ``kept``: it ran the session's run before (``reuse``)."""
         import ray
 
-        return f"pid {os.getpid()}, node {ray.get_runtime_context().get_node_id()}"
+        where = f"pid {os.getpid()}, node {ray.get_runtime_context().get_node_id()}"
+        return f"{where}; kept from the run before" if kept else where
+
+    def configure(self, config: WorkerConfig) -> str:
+        """Close this worker's runner and build one for ``config`` (a session's next run, such
+        as the night's next checkpoint): the process, with what it has imported, is kept."""
+        from harness.execution._rollout import RolloutRunner
+
+        old, self._runner = self._runner, None
+        if old is not None:
+            old.close()
+        self._runner = RolloutRunner(config)
+        return self.ready(kept=True)
 
     def observation_shape(self) -> list[int] | None:
         shape = getattr(self._runner.policy, "observation_shape", None)
@@ -271,7 +284,9 @@ class RayExecutor:
         self._keeper: threading.Thread | None = None
         self._started = threading.Event()
         self._release = threading.Event()
-        self._held = 0  # session()s open on a prestart()ed Ray: it stays up between runs
+        self._held = 0  # session()s open: Ray stays up between runs, and so do idle workers
+        #: a session's idle workers, each with the config its runner was built for
+        self._parked: list[tuple[Any, WorkerConfig]] = []
         self._start_error: BaseException | None = None
         self._start_log: list[str] = []
         self._warm_lock = threading.Lock()  # warm_up() against the keeper's start
@@ -340,12 +355,40 @@ class RayExecutor:
         if config is None or self._warm or not ray.is_initialized():
             return
         actor_cls = _actor_class(ray)
-        for _ in range(self.workers):
+        kept = [k for k in (self.reuse(config) for _ in range(self.workers)) if k is not None]
+        for _ in range(self.workers - len(kept)):
             actor = actor_cls.options(
                 num_cpus=self.cpus_per_worker, max_restarts=0, max_task_retries=0
             ).remote(config)
             self._warm.append((actor, actor.ready.remote()))
+        self._warm += kept  # taken first (take_warm pops from the end): they are ready soonest
         self._warm_started = time.monotonic()
+
+    def park(self, actor: Any, config: WorkerConfig) -> bool:
+        """Keep an idle worker of a finished run for the session's next run (True), instead of
+        killing it; not outside a session, nor with robots (each worker is its robot's)."""
+        if not self._held or self.robots:
+            return False
+        self._parked.append((actor, config))
+        return True
+
+    def reuse(self, config: WorkerConfig) -> tuple[Any, Any] | None:
+        """A parked worker (and the ref that says it is ready) for ``config``: as it is when
+        its runner was built for the same config, else built again for this one
+        (``_WorkerBody.configure``): new backends and policy in a process that has imported
+        them already, instead of a new process."""
+        if not self._parked:
+            return None
+        actor, had = self._parked.pop()
+        if had == config:
+            return actor, actor.ready.remote(kept=True)
+        return actor, actor.configure.remote(config)
+
+    def _drop_parked(self, ray: Any) -> None:
+        parked, self._parked = self._parked, []
+        for actor, _ in parked:
+            with contextlib.suppress(Exception):
+                ray.kill(actor, no_restart=True)
 
     def check_policy(self, config: WorkerConfig) -> tuple[int, ...] | None:
         """The policy's observation shape, as a worker :meth:`warm_up` started for ``config``
@@ -489,13 +532,18 @@ class RayExecutor:
             finally:
                 self._held -= 1
                 if not self._held:
+                    self._drop_parked(require("ray", "ray", "the Ray executor"))
                     self._release.set()
             return
         ray = require("ray", "ray", "the Ray executor")
         started = self._connect(ray, log)
+        self._held += 1
         try:
             yield
         finally:
+            self._held -= 1
+            if not self._held:
+                self._drop_parked(ray)
             if started:
                 self._shutdown(ray)
 
@@ -570,6 +618,12 @@ class _Scheduler:
             slot.ready = False
             slot.started = self.executor._warm_started
             return
+        kept = None if self.executor.robots else self.executor.reuse(self.config)
+        if kept is not None:
+            slot.actor, slot.ready_ref = kept
+            slot.ready = False
+            slot.started = time.monotonic()
+            return
         actor_cls = _actor_class(self.ray)
         config, resources = self.config, None
         if self.executor.robots:
@@ -622,6 +676,9 @@ class _Scheduler:
                 self._check_start()
         finally:
             for slot in self.slots:
+                idle = slot.ready and slot.unit is None
+                if idle and self.executor.park(slot.actor, self.config):
+                    continue  # the session's next run takes it
                 if slot.actor is not None:
                     try:
                         self.ray.kill(slot.actor, no_restart=True)

@@ -314,7 +314,7 @@ def test_a_campaign_error_stops_the_whole_night(
 
 # -- on Ray: one instance for the night ---------------------------------------------------------
 
-_READY = re.compile(r"worker \d+ ready \(pid (\d+), node ([0-9a-f]+)\)")
+_READY = re.compile(r"worker \d+ ready \(pid (\d+), node ([0-9a-f]+)[;)]")
 
 
 def _workers(run_dir: Path) -> tuple[set[str], set[str]]:
@@ -363,12 +363,13 @@ def test_on_ray_the_night_keeps_one_instance_and_a_checkpoint_no_worker_loads_le
     runs = {p.name.split("-")[0]: p for p in (night.root / "runs").iterdir() if p.is_dir()}
     a_pids, a_nodes = _workers(runs["a_pre"])
     b_pids, b_nodes = _workers(runs["b_post"])
-    # one Ray instance served both (started once, in the first run), new workers for each
+    # one Ray instance served both (started once, in the first run), and the workers that ran
+    # the first checkpoint loaded the second
     assert a_nodes == b_nodes
     assert len(a_nodes) == 1
     assert a_pids
-    assert b_pids
-    assert not a_pids & b_pids
+    assert b_pids <= a_pids
+    assert "kept from the run before" in (runs["b_post"] / "run.log").read_text()
     assert "started a local Ray instance" in (runs["a_pre"] / "run.log").read_text()
     assert "started a local Ray instance" not in (runs["b_post"] / "run.log").read_text()
 

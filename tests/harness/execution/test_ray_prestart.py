@@ -49,6 +49,38 @@ def test_warm_workers_run_the_campaign_and_ray_is_down_after_close() -> None:
     assert not ray.is_initialized()
 
 
+def _pids(lines: list[str]) -> set[str]:
+    return set(re.findall(r" ready \(pid (\d+),", "\n".join(lines)))
+
+
+def test_a_sessions_workers_are_kept_between_runs_and_built_again_for_another_config() -> None:
+    import ray
+
+    first, second = worker_config("seek_goal"), worker_config("turn_left")
+    reference = [_run(InProcessExecutor(), c).digests() for c in (first, second)]
+    assert reference[0] != reference[1]  # the second run shows which policy its workers hold
+    executor = RayExecutor(workers=2)
+    try:
+        executor.prestart(first)
+        runs = []
+        with executor.session(lambda line: None):
+            for config in (first, second, second):
+                executor.warm_up(config)
+                runs.append(_run(executor, config))
+            assert len(executor._parked) == 2  # idle after the last run, until the session ends
+        assert not executor._parked
+    finally:
+        executor.close()
+    assert [r.digests() for r in runs] == [reference[0], reference[1], reference[1]]
+    # the same two processes ran all three: built again for the new policy, then kept as is
+    assert len(_pids(runs[0].lines)) == 2
+    assert _pids(runs[0].lines) == _pids(runs[1].lines) == _pids(runs[2].lines)
+    assert not any("kept from the run before" in line for line in runs[0].lines)
+    for run in runs[1:]:
+        assert sum("; kept from the run before)" in line for line in run.lines) == 2
+    assert not ray.is_initialized()
+
+
 def _processes() -> list[str]:
     """The command lines of this process's descendants."""
     import os

@@ -366,8 +366,9 @@ class RayExecutor:
 
     def park(self, actor: Any, config: WorkerConfig) -> bool:
         """Keep an idle worker of a finished run for the session's next run (True), instead of
-        killing it; not outside a session, nor with robots (each worker is its robot's)."""
-        if not self._held or self.robots:
+        killing it: not outside a session, nor with robots (each worker is its robot's), nor
+        beyond ``workers`` of them (each holds its CPUs)."""
+        if not self._held or self.robots or len(self._parked) >= self.workers:
             return False
         self._parked.append((actor, config))
         return True
@@ -567,7 +568,12 @@ class RayExecutor:
             scheduler.stop = stop  # set by a sequential run once settled: the actors are killed
             scheduler.run()
         finally:
-            self._drop_warm(ray)
+            warm, self._warm = self._warm, []  # warm workers no slot took: kept, or killed
+            for actor, _ in warm:
+                if not self.park(actor, config):
+                    with contextlib.suppress(Exception):
+                        ray.kill(actor, no_restart=True)
+            self._warm_config = None
             if started:
                 self._shutdown(ray)
             if not self._held:
@@ -676,7 +682,7 @@ class _Scheduler:
                 self._check_start()
         finally:
             for slot in self.slots:
-                idle = slot.ready and slot.unit is None
+                idle = slot.actor is not None and slot.unit is None  # ready, or still starting
                 if idle and self.executor.park(slot.actor, self.config):
                     continue  # the session's next run takes it
                 if slot.actor is not None:

@@ -304,6 +304,47 @@ def test_a_run_folder_another_process_writes_is_an_error_for_that_checkpoint_onl
     assert status == 1  # b_post is still NOT_CERTIFIED in the ledger
 
 
+def test_a_checkpoint_whose_run_failed_for_the_executor_leaves_the_next_a_new_executor(
+    night: Night,
+) -> None:
+    from harness.execution import InProcessExecutor
+    from harness.nightly import certify_new
+
+    lines = night.ledger.read_text().splitlines()
+    night.ledger.write_text(lines[1] + "\n")  # a_pre's verdict never reached the ledger
+    new_checkpoint(night.ckpts / "e_new.zip", 3)
+    run = next((night.root / "runs").glob("a_pre-*"))
+    made: list[InProcessExecutor] = []
+
+    def make(campaign: object) -> InProcessExecutor:
+        made.append(InProcessExecutor())
+        return made[-1]
+
+    with subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(run / ".lock")], stdout=subprocess.PIPE
+    ) as holder:
+        assert holder.stdout is not None
+        assert holder.stdout.readline() == b"held\n"
+        results = certify_new(
+            CAMPAIGN,
+            night.ckpts,
+            ledger=night.ledger,
+            out_root=night.root / "runs",
+            key=night.key,
+            overrides=(*SMALL[1::2], f"specs.file={night.rules}"),
+            make_executor=make,
+            announce=lambda line: None,
+        )
+        holder.kill()
+    states = {r.checkpoint.name: r.state.name for r in results}
+    assert states == {
+        "a_pre.zip": "ERROR",
+        "b_post.zip": "ALREADY_IN_LEDGER",
+        "e_new.zip": "CERTIFIED_TONIGHT",
+    }
+    assert len(made) == 2  # a_pre's failed run (ExecutionError) dropped the night's executor
+
+
 def test_a_campaign_error_stops_the_whole_night(
     night: Night, capsys: pytest.CaptureFixture[str]
 ) -> None:

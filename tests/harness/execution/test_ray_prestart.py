@@ -66,6 +66,8 @@ def test_a_sessions_workers_are_kept_between_runs_and_built_again_for_another_co
         with executor.session(lambda line: None):
             for config in (first, second, second):
                 executor.warm_up(config)
+                executor.check_policy(config)  # waits for Ray, then for a warm worker
+                ray.get([ready for _, ready in executor._warm])  # both up before the run
                 runs.append(_run(executor, config))
             assert len(executor._parked) == 2  # idle after the last run, until the session ends
         assert not executor._parked
@@ -79,6 +81,29 @@ def test_a_sessions_workers_are_kept_between_runs_and_built_again_for_another_co
     for run in runs[1:]:
         assert sum("; kept from the run before)" in line for line in run.lines) == 2
     assert not ray.is_initialized()
+
+
+def test_a_kept_worker_that_died_while_idle_is_replaced_by_the_next_run() -> None:
+    import os
+    import signal
+
+    config = worker_config()
+    reference = _run(InProcessExecutor(), config).digests()
+    executor = RayExecutor(workers=2)
+    try:
+        with executor.session(lambda line: None):
+            first = _run(executor, config)
+            assert len(executor._parked) == 2
+            killed = min(_pids(first.lines))
+            os.kill(int(killed), signal.SIGKILL)
+            time.sleep(0.5)
+            second = _run(executor, config)
+    finally:
+        executor.close()
+    assert first.digests() == second.digests() == reference
+    assert any(re.search(r"worker \d failed to start: ", line) for line in second.lines)
+    assert _pids(second.lines)  # the other kept one ran (and maybe a new one)
+    assert killed not in _pids(second.lines)
 
 
 def _processes() -> list[str]:

@@ -8,6 +8,11 @@ the rollouts of its unit not delivered yet go back to the front of the queue for
 take (in their original slots), up to ``retries`` times; after that each of them is reported as
 not completed, with the reason.
 
+Inside a :meth:`RayExecutor.session` (a night of checkpoints, a falsification's generations) the
+actors a run leaves idle are kept for the next run instead of killed; one whose runner holds
+another config builds it again in the same process (``_WorkerBody.configure``), which has
+imported torch and the backend already.
+
 Ray is imported only when a run starts (``harness.execution`` itself never imports it).
 """
 

@@ -531,18 +531,9 @@ class RayExecutor:
         """Keep Ray up across several :meth:`run` calls (a search runs one per generation, a
         night one per checkpoint). A Ray :meth:`prestart` started stays up until the session
         ends (then :meth:`close` stops it), not just until the first run."""
-        if self._keeper is not None:
-            self._held += 1
-            try:
-                yield
-            finally:
-                self._held -= 1
-                if not self._held:
-                    self._drop_parked(require("ray", "ray", "the Ray executor"))
-                    self._release.set()
-            return
         ray = require("ray", "ray", "the Ray executor")
-        started = self._connect(ray, log)
+        # a prestart()ed Ray is the keeper thread's to start and stop; else this joins or starts
+        started = False if self._keeper is not None else self._connect(ray, log)
         self._held += 1
         try:
             yield
@@ -550,6 +541,7 @@ class RayExecutor:
             self._held -= 1
             if not self._held:
                 self._drop_parked(ray)
+                self._release.set()  # the keeper (if any) stops its Ray
             if started:
                 self._shutdown(ray)
 

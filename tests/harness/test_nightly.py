@@ -12,6 +12,7 @@ import sys
 import time
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -304,11 +305,26 @@ def test_a_run_folder_another_process_writes_is_an_error_for_that_checkpoint_onl
     assert status == 1  # b_post is still NOT_CERTIFIED in the ledger
 
 
+def _certify_new(night: Night, make: Any, announce: Any) -> list[Any]:
+    """``certify_new`` over the night's folder with the small campaign (``Night.argv``'s)."""
+    from harness.nightly import certify_new
+
+    return certify_new(
+        CAMPAIGN,
+        night.ckpts,
+        ledger=night.ledger,
+        out_root=night.root / "runs",
+        key=night.key,
+        overrides=(*SMALL[1::2], f"specs.file={night.rules}"),
+        make_executor=make,
+        announce=announce,
+    )
+
+
 def test_a_checkpoint_whose_run_failed_for_the_executor_leaves_the_next_a_new_executor(
     night: Night,
 ) -> None:
     from harness.execution import InProcessExecutor
-    from harness.nightly import certify_new
 
     lines = night.ledger.read_text().splitlines()
     night.ledger.write_text(lines[1] + "\n")  # a_pre's verdict never reached the ledger
@@ -325,16 +341,7 @@ def test_a_checkpoint_whose_run_failed_for_the_executor_leaves_the_next_a_new_ex
     ) as holder:
         assert holder.stdout is not None
         assert holder.stdout.readline() == b"held\n"
-        results = certify_new(
-            CAMPAIGN,
-            night.ckpts,
-            ledger=night.ledger,
-            out_root=night.root / "runs",
-            key=night.key,
-            overrides=(*SMALL[1::2], f"specs.file={night.rules}"),
-            make_executor=make,
-            announce=lambda line: None,
-        )
+        results = _certify_new(night, make, lambda line: None)
         holder.kill()
     states = {r.checkpoint.name: r.state.name for r in results}
     assert states == {
@@ -439,7 +446,6 @@ def test_a_night_whose_ray_instance_died_between_checkpoints_starts_a_new_one(
     tmp_path: Path,
 ) -> None:
     from harness.certification import make_executor
-    from harness.nightly import certify_new
 
     night = _ray_night(tmp_path)
     shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "a_pre.zip")
@@ -452,16 +458,7 @@ def test_a_night_whose_ray_instance_died_between_checkpoints_starts_a_new_one(
         if line.startswith("  a_pre.zip"):
             killed.extend(_kill_raylet())
 
-    results = certify_new(
-        CAMPAIGN,
-        night.ckpts,
-        ledger=night.ledger,
-        out_root=night.root / "runs",
-        key=night.key,
-        overrides=(*SMALL[1::2], f"specs.file={night.rules}"),
-        make_executor=lambda c: make_executor(c, "ray", workers=2),
-        announce=announce,
-    )
+    results = _certify_new(night, lambda c: make_executor(c, "ray", workers=2), announce)
     assert len(killed) == 1
     assert [r.state.name for r in results] == ["CERTIFIED_TONIGHT", "CERTIFIED_TONIGHT"]
     assert "  the night's Ray instance lost a process; starting a new one" in lines

@@ -216,6 +216,15 @@ class _WorkerBody:
 
 _ACTOR_CLASS: Any = None
 
+
+def _settle(ray: Any, ready: Any) -> None:
+    """Read a worker's ready ref before it is dropped: a ref that holds an error (a
+    ``configure`` that could not load the next policy) and is never read makes Ray print the
+    traceback as an unhandled error when it is freed."""
+    with contextlib.suppress(Exception):
+        ray.get(ready, timeout=0)
+
+
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
@@ -349,7 +358,8 @@ class RayExecutor:
             started = self._started.is_set() and self._start_error is None
         if stale or started:
             ray = require("ray", "ray", "the Ray executor")
-            for actor, _ in stale:
+            for actor, ready in stale:
+                _settle(ray, ready)
                 with contextlib.suppress(Exception):
                     ray.kill(actor, no_restart=True)
             if started:
@@ -441,7 +451,8 @@ class RayExecutor:
 
     def _drop_warm(self, ray: Any) -> None:
         warm, self._warm, self._warm_config = self._warm, [], None
-        for actor, _ in warm:
+        for actor, ready in warm:
+            _settle(ray, ready)
             with contextlib.suppress(Exception):
                 ray.kill(actor, no_restart=True)
 
@@ -566,7 +577,8 @@ class RayExecutor:
             scheduler.run()
         finally:
             warm, self._warm = self._warm, []  # warm workers no slot took: kept, or killed
-            for actor, _ in warm:
+            for actor, ready in warm:
+                _settle(ray, ready)
                 if not self.park(actor, config):
                     with contextlib.suppress(Exception):
                         ray.kill(actor, no_restart=True)

@@ -393,32 +393,52 @@ def _broken(path: Path) -> None:
 @pytest.mark.ray
 @pytest.mark.slow
 def test_on_ray_the_night_keeps_one_instance_and_a_checkpoint_no_worker_loads_leaves_none_behind(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
     night = _ray_night(tmp_path)
-    _broken(night.ckpts / "0_broken.zip")
+    _broken(night.ckpts / "0_broken.zip")  # new workers fail to start on it
+    shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "a_pre.zip")
+    _broken(night.ckpts / "b_broken.zip")  # kept workers fail to load it
+    (night.ckpts / "b_broken.zip").write_bytes((night.ckpts / "b_broken.zip").read_bytes() + b"\0")
+    new_checkpoint(night.ckpts / "c_post.zip", 1)
+    argv = [a if a != "inprocess" else "ray" for a in night.argv("--workers", "2")]
+    capfd.readouterr()
+    assert main(argv) == 1
+    out, err = capfd.readouterr()
+    # each broken checkpoint's error is its own, and the next one is not given it
+    assert "0_broken.zip (sha256" in out
+    assert "b_broken.zip (sha256" in out
+    assert out.count("could not load as PPO") == 2
+    assert "Unhandled error" not in out + err  # Ray is not left an unread failure to print
+    assert [Path(e.policy).name for e in night.entries()] == ["a_pre.zip", "c_post.zip"]
+    runs = {p.name.split("-")[0]: p for p in (night.root / "runs").iterdir() if p.is_dir()}
+    a_pids, a_nodes = _workers(runs["a_pre"])
+    c_pids, c_nodes = _workers(runs["c_post"])
+    # one Ray instance served the night (started once, in the first run)
+    assert a_nodes == c_nodes
+    assert len(a_nodes) == 1
+    assert a_pids
+    assert c_pids
+    assert sorted(runs) == ["a_pre", "c_post"]  # the broken ones were refused before a folder
+    assert "started a local Ray instance" in (runs["a_pre"] / "run.log").read_text()
+    assert "started a local Ray instance" not in (runs["c_post"] / "run.log").read_text()
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_on_ray_the_workers_of_one_checkpoint_load_the_next(tmp_path: Path) -> None:
+    night = _ray_night(tmp_path)
     shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "a_pre.zip")
     new_checkpoint(night.ckpts / "b_post.zip", 1)
     argv = [a if a != "inprocess" else "ray" for a in night.argv("--workers", "2")]
-    capsys.readouterr()
     assert main(argv) == 1
-    out = capsys.readouterr().out
-    # the broken checkpoint's error is its own, and the next one is not given it
-    assert "0_broken.zip (sha256" in out
-    assert "ERROR: " in out
-    assert out.count("could not load as PPO") == 1
-    assert [Path(e.policy).name for e in night.entries()] == ["a_pre.zip", "b_post.zip"]
     runs = {p.name.split("-")[0]: p for p in (night.root / "runs").iterdir() if p.is_dir()}
     a_pids, a_nodes = _workers(runs["a_pre"])
     b_pids, b_nodes = _workers(runs["b_post"])
-    # one Ray instance served both (started once, in the first run), and the workers that ran
-    # the first checkpoint loaded the second
     assert a_nodes == b_nodes
-    assert len(a_nodes) == 1
     assert a_pids
     assert b_pids <= a_pids
     assert "kept from the run before" in (runs["b_post"] / "run.log").read_text()
-    assert "started a local Ray instance" in (runs["a_pre"] / "run.log").read_text()
     assert "started a local Ray instance" not in (runs["b_post"] / "run.log").read_text()
 
 

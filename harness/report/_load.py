@@ -23,7 +23,7 @@ from harness import _runfolder as layout
 from harness._files import read_regular
 from harness.errors import ReportError
 from harness.report._decimate import decimate
-from harness.stl import Formula
+from harness.stl import Formula, _offline
 from harness.stl import _ast as A
 
 if TYPE_CHECKING:
@@ -175,6 +175,40 @@ def violation_mask(formula: Formula, trace: Trace) -> BoolArray:
     return np.asarray(rho < 0, dtype=np.bool_)
 
 
+def _sign_faithful(node: A.Node) -> bool:
+    """No ``iff`` in the formula: its Boolean value is then the sign of its robustness wherever
+    that is not 0 (``tests/harness/stl/test_semantics_properties.py``)."""
+    if isinstance(node, A.Iff):
+        return False
+    return all(_sign_faithful(kid) for kid in _offline.children(node))
+
+
+def _verdicts(rule: Rule, body: Formula, trace: Trace) -> tuple[float, bool, BoolArray]:
+    """A rule's robustness, Boolean value and :func:`violation_mask` on ``trace``, from one
+    evaluation where that gives the same values: the body's robustness trace gives the mask;
+    the rule's robustness is its first sample (the body is the rule) or its minimum (the rule
+    is ``G body``: the same number, since a minimum is one of the values; at 0 the rule is
+    evaluated, for the sign of a zero); the Boolean value is the sign of a non-zero robustness
+    (no ``iff``), else the Boolean semantics."""
+    f = rule.formula if trace.dt is None else rule.formula.in_samples(trace.dt)
+    signals, tid = trace.signals, trace.trace_id
+    b = body if body.time_unit == "samples" or trace.dt is None else body.in_samples(trace.dt)
+    trace_rho = b.robustness_trace(signals, trace_id=tid)
+    mask = np.asarray(trace_rho < 0, dtype=np.bool_)
+    node = rule.formula.node
+    if body.node is node:  # the body is the rule
+        rho = float(trace_rho[0])
+    elif isinstance(node, A.Always) and node.interval is None and body.node is node.arg:
+        rho = float(trace_rho.min())
+        if rho == 0.0:
+            rho = f.robustness(signals, trace_id=tid)
+    else:  # a body of another shape: the rule evaluated on its own
+        rho = f.robustness(signals, trace_id=tid)
+    if rho != 0.0 and _sign_faithful(f.core):
+        return rho, rho > 0.0, mask
+    return rho, f.satisfied(signals, trace_id=tid), mask
+
+
 def _params(trace: Trace) -> dict[str, Any]:
     params: dict[str, Any] = {
         k: list(v) if isinstance(v, tuple) else v for k, v in trace.params.items()
@@ -209,10 +243,7 @@ def summarise(
     sat: dict[str, bool] = {}
     masks: dict[str, BoolArray] = {}
     for rule in ruleset.rules:
-        f = rule.formula if trace.dt is None else rule.formula.in_samples(trace.dt)
-        rho[rule.id] = f.robustness(trace.signals, trace_id=trace.trace_id)
-        sat[rule.id] = f.satisfied(trace.signals, trace_id=trace.trace_id)
-        masks[rule.id] = violation_mask(bodies[rule.id], trace)
+        rho[rule.id], sat[rule.id], masks[rule.id] = _verdicts(rule, bodies[rule.id], trace)
     path: FloatArray | None = None
     violating: dict[str, BoolArray] = {}
     if "x" in trace.signals and "y" in trace.signals:

@@ -457,6 +457,16 @@ def _kill_raylet() -> list[int]:
         if ppid == os.getpid() and argv[0].endswith(b"/raylet/raylet"):
             os.kill(int(entry.name), signal.SIGKILL)
             killed.append(int(entry.name))
+    for pid in killed:  # dead before the night looks again (a kill is delivered, not awaited)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                stat = Path(f"/proc/{pid}/stat").read_text()
+            except OSError:
+                break
+            if stat[stat.rindex(")") + 2] == "Z":
+                break
+            time.sleep(0.01)
     return killed
 
 

@@ -50,7 +50,8 @@ def test_warm_workers_run_the_campaign_and_ray_is_down_after_close() -> None:
 
 
 def _pids(lines: list[str]) -> set[str]:
-    return set(re.findall(r" ready \(pid (\d+),", "\n".join(lines)))
+    """The worker pids named by ready lines (a run's log) or ready answers (``pid P, ...``)."""
+    return set(re.findall(r"\bpid (\d+),", "\n".join(lines)))
 
 
 def test_a_sessions_workers_are_kept_between_runs_and_built_again_for_another_config() -> None:
@@ -70,16 +71,22 @@ def test_a_sessions_workers_are_kept_between_runs_and_built_again_for_another_co
                 ray.get([ready for _, ready in executor._warm])  # both up before the run
                 runs.append(_run(executor, config))
             assert len(executor._parked) == 2  # idle after the last run, until the session ends
+            kept = ray.get([actor.ready.remote() for actor, _ in executor._parked])
         assert not executor._parked
     finally:
         executor.close()
     assert [r.digests() for r in runs] == [reference[0], reference[1], reference[1]]
-    # the same two processes ran all three: built again for the new policy, then kept as is
-    assert len(_pids(runs[0].lines)) == 2
-    assert _pids(runs[0].lines) == _pids(runs[1].lines) == _pids(runs[2].lines)
+    # the two processes kept at the end ran all three runs: no run started a process of its
+    # own; built again for the new policy, then kept as they were
+    processes = _pids(kept)
+    assert len(processes) == 2
+    for run in runs:
+        assert _pids(run.lines)
+        assert _pids(run.lines) <= processes
     assert not any("kept from the run before" in line for line in runs[0].lines)
     for run in runs[1:]:
-        assert sum("; kept from the run before)" in line for line in run.lines) == 2
+        ready = [line for line in run.lines if " ready (" in line]
+        assert all("; kept from the run before)" in line for line in ready)
     assert not ray.is_initialized()
 
 

@@ -217,12 +217,18 @@ class _WorkerBody:
 _ACTOR_CLASS: Any = None
 
 
-def _settle(ray: Any, ready: Any) -> None:
-    """Read a worker's ready ref before it is dropped: a ref that holds an error (a
-    ``configure`` that could not load the next policy) and is never read makes Ray print the
-    traceback as an unhandled error when it is freed."""
-    with contextlib.suppress(Exception):
-        ray.get(ready, timeout=0)
+def _let_go(ray: Any, workers: Sequence[tuple[Any, Any]], keep: Any = None) -> None:
+    """Kill these (actor, ready ref) workers, or hand each to ``keep`` (``park``) first, which
+    says whether it took it. Each ready ref is read before it is dropped: a ref that holds an
+    error (a ``configure`` that could not load the next policy) and is never read makes Ray
+    print the traceback as an unhandled error when it is freed."""
+    for actor, ready in workers:
+        if ready is not None:
+            with contextlib.suppress(Exception):
+                ray.get(ready, timeout=0)
+        if keep is None or not keep(actor):
+            with contextlib.suppress(Exception):
+                ray.kill(actor, no_restart=True)
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -358,10 +364,7 @@ class RayExecutor:
             started = self._started.is_set() and self._start_error is None
         if stale or started:
             ray = require("ray", "ray", "the Ray executor")
-            for actor, ready in stale:
-                _settle(ray, ready)
-                with contextlib.suppress(Exception):
-                    ray.kill(actor, no_restart=True)
+            _let_go(ray, stale)
             if started:
                 self._spawn_warm(ray)
 
@@ -402,9 +405,7 @@ class RayExecutor:
 
     def _drop_parked(self, ray: Any) -> None:
         parked, self._parked = self._parked, []
-        for actor, _ in parked:
-            with contextlib.suppress(Exception):
-                ray.kill(actor, no_restart=True)
+        _let_go(ray, [(actor, None) for actor, _ in parked])
 
     def check_policy(self, config: WorkerConfig) -> tuple[int, ...] | None:
         """The policy's observation shape, as a worker :meth:`warm_up` started for ``config``
@@ -449,12 +450,12 @@ class RayExecutor:
             raise err
         return False  # the keeper thread stops it
 
-    def _drop_warm(self, ray: Any) -> None:
+    def _drop_warm(self, ray: Any, keep_as: WorkerConfig | None = None) -> None:
+        """Let the warm workers go; with ``keep_as``, a session keeps them (``park``) as
+        workers of that config."""
         warm, self._warm, self._warm_config = self._warm, [], None
-        for actor, ready in warm:
-            _settle(ray, ready)
-            with contextlib.suppress(Exception):
-                ray.kill(actor, no_restart=True)
+        keep = None if keep_as is None else (lambda actor: self.park(actor, keep_as))
+        _let_go(ray, warm, keep)
 
     def close(self) -> None:
         """Stop the Ray instance :meth:`prestart` started and wait until it is down."""
@@ -576,13 +577,7 @@ class RayExecutor:
             scheduler.stop = stop  # set by a sequential run once settled: the actors are killed
             scheduler.run()
         finally:
-            warm, self._warm = self._warm, []  # warm workers no slot took: kept, or killed
-            for actor, ready in warm:
-                _settle(ray, ready)
-                if not self.park(actor, config):
-                    with contextlib.suppress(Exception):
-                        ray.kill(actor, no_restart=True)
-            self._warm_config = None
+            self._drop_warm(ray, keep_as=config)  # warm workers no slot took: kept, or killed
             if started:
                 self._shutdown(ray)
             if not self._held:

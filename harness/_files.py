@@ -246,6 +246,20 @@ def render_json(doc: Mapping[str, Any] | list[Any]) -> bytes:
     return (json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n").encode("utf-8")
 
 
+def canonical_json(value: object) -> bytes:
+    """The canonical JSON encoding that digests are taken over.
+
+    Sorted keys, no insignificant whitespace, UTF-8, no NaN or infinity.
+
+    >>> canonical_json({"b": 1, "a": [1.5, "é"]})
+    b'{"a":[1.5,"\\xc3\\xa9"],"b":1}'
+    """
+    text = json.dumps(
+        value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False
+    )
+    return text.encode("utf-8")
+
+
 def atomic_write_json(path: str | os.PathLike[str], doc: Mapping[str, Any] | list[Any]) -> None:
     """Write ``doc`` with :func:`render_json` through :func:`atomic_write`, creating its folder."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -66,7 +66,7 @@ def campaign_key_digest(content: Mapping[str, Any]) -> str:
     >>> campaign_key_digest(a) == campaign_key_digest(b)
     True
     """
-    from harness.campaign import canonical_json
+    from harness._files import canonical_json
 
     doc = json.loads(json.dumps(content))
     if isinstance(doc.get("policy"), dict):

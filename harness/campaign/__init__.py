@@ -30,7 +30,6 @@ from harness.campaign._values import (
     RuleSetLike,
     Scenario,
     SpecsRef,
-    canonical_json,
 )
 
 __all__ = [
@@ -54,7 +53,6 @@ __all__ = [
     "Strategy",
     "Uniform",
     "campaign_json_schema",
-    "canonical_json",
     "format_key_path",
     "load_campaign",
     "parse_campaign",

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import difflib
 import hashlib
-import json
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -12,6 +11,7 @@ from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
+from harness._files import canonical_json
 from harness.campaign._sampling import ParamValue, RolloutSpec, Sampling, plan_rollouts
 from harness.errors import CampaignError
 
@@ -27,25 +27,10 @@ __all__ = [
     "Requirement",
     "Scenario",
     "SpecsRef",
-    "canonical_json",
 ]
 
 #: The campaign file format version this harness reads and writes.
 SCHEMA_VERSION = 1
-
-
-def canonical_json(value: object) -> bytes:
-    """The canonical JSON encoding that digests are taken over.
-
-    Sorted keys, no insignificant whitespace, UTF-8, no NaN or infinity.
-
-    >>> canonical_json({"b": 1, "a": [1.5, "é"]})
-    b'{"a":[1.5,"\\xc3\\xa9"],"b":1}'
-    """
-    text = json.dumps(
-        value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False
-    )
-    return text.encode("utf-8")
 
 
 class PolicyKind(Enum):

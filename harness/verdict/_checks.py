@@ -22,7 +22,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness.campaign import Requirement, canonical_json, parse_campaign, rollout_seeds
+from harness._files import canonical_json
+from harness.campaign import Requirement, parse_campaign, rollout_seeds
 from harness.errors import CampaignError, VerificationError
 from harness.verdict._decide import decide
 from harness.verdict._sequential import check_design_record, decide_sequential, is_sequential

@@ -8,8 +8,7 @@ from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-from harness._files import render_json
-from harness.campaign import canonical_json
+from harness._files import canonical_json, render_json
 from harness.errors import VerificationError
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, EnvelopeJSON, sign_payload
 from harness.verdict._files import atomic_write

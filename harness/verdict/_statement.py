@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness._files import read_regular
+from harness._files import canonical_json, read_regular
 from harness._version import __version__
-from harness.campaign import Campaign, PolicyKind, canonical_json, rollout_seeds
+from harness.campaign import Campaign, PolicyKind, rollout_seeds
 from harness.errors import PolicyError, VerificationError
 from harness.provenance import CodeIdentity, code_identity
 from harness.verdict._decide import Outcome, RequirementResult

@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 from campaign_cases import GOOD, writer
 
+from harness._files import canonical_json
 from harness.campaign import (
     Campaign,
     Grid,
     PolicyKind,
     Strategy,
     Uniform,
-    canonical_json,
     load_campaign,
 )
 from harness.errors import CampaignError

@@ -14,8 +14,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from harness._files import atomic_write_json, file_sha256
-from harness.campaign import Requirement, canonical_json
+from harness._files import atomic_write_json, canonical_json, file_sha256
+from harness.campaign import Requirement
 from harness.certification._signing import counts_of, metrics_document, metrics_report
 from harness.execution import TraceRecord, manifest_doc, status_doc
 from harness.metrics import evaluate

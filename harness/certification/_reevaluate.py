@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import file_sha256, read_regular, render_json
 from harness.errors import HarnessError
 from harness.execution import (
@@ -74,7 +74,7 @@ def archive_files(
     run = Path(run_dir)
     predicate = statement.predicate
     reasons: list[str] = []
-    source = run / layout.CAMPAIGN_YAML
+    source = run / runfolder.CAMPAIGN_YAML
     want = predicate["campaign"]["source"]["sha256"]
     try:
         found = file_sha256(source)
@@ -88,7 +88,7 @@ def archive_files(
             t.index,
             seeds[t.index] if 0 <= t.index < len(seeds) else -1,
             t.trace_id,
-            layout.trace_file(t.trace_id),
+            runfolder.trace_file(t.trace_id),
             t.sha256,
             digests.get(t.index, ""),
             (attachments or {}).get(t.index, ()),
@@ -97,11 +97,11 @@ def archive_files(
     ]
     incomplete = [(r.index, r.seed, r.reason) for r in statement.incomplete]
     expected = {
-        layout.CAMPAIGN_JSON: campaign_doc(
+        runfolder.CAMPAIGN_JSON: campaign_doc(
             statement.campaign_digest, statement.campaign, statement.subjects[0].sha256
         ),
-        layout.MANIFEST: manifest_doc(records),
-        layout.STATUS: status_doc(
+        runfolder.MANIFEST: manifest_doc(records),
+        runfolder.STATUS: status_doc(
             planned=len(records) + len(incomplete),
             completed=len(records),
             incomplete=incomplete,
@@ -116,7 +116,7 @@ def archive_files(
             reasons.append(f"{path}: cannot read it: {err.strerror}")
             continue
         accepted = {render_json(doc)}
-        if name == layout.MANIFEST:  # a run written before manifests listed unsigned files
+        if name == runfolder.MANIFEST:  # a run written before manifests listed unsigned files
             accepted.add(render_json(manifest_doc(records, unsigned=())))
         if raw not in accepted:
             reasons.append(f"{path}: differs from what the verdict implies it must hold")
@@ -135,7 +135,7 @@ def planned_rollouts(
 
     plan = {
         s.index: s
-        for s in rederive_campaign(statement, Path(run_dir) / layout.CAMPAIGN_YAML).plan()
+        for s in rederive_campaign(statement, Path(run_dir) / runfolder.CAMPAIGN_YAML).plan()
     }
     reasons: list[str] = []
     for record, trace in zip(records, traces, strict=True):
@@ -207,7 +207,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
 
     predicate = statement.predicate
     reasons: list[str] = []
-    rules_path = Path(run_dir) / layout.RULES
+    rules_path = Path(run_dir) / runfolder.RULES
     try:
         rules_sha256 = file_sha256(rules_path)
     except OSError as err:

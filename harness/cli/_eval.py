@@ -92,7 +92,7 @@ def parse_weights(items: list[str]) -> dict[str, float]:
 
 
 def _handle(args: argparse.Namespace) -> int:
-    from harness import _runfolder as layout
+    from harness import _runfolder as runfolder
     from harness._files import atomic_write_json
     from harness.metrics import compute_metrics, evaluate, render_table
     from harness.rules import load_rules
@@ -109,7 +109,7 @@ def _handle(args: argparse.Namespace) -> int:
     doc = report.to_json()
     path = None
     if args.out is not None:
-        path = args.out / layout.METRICS
+        path = args.out / runfolder.METRICS
         atomic_write_json(path, doc)  # the same bytes a campaign run writes for these metrics
     if args.json_only:
         json.dump(doc, sys.stdout, indent=2, allow_nan=False)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import atomic_write, atomic_write_json, read_regular, render_json
 from harness.errors import ExecutionError
 
@@ -284,8 +284,10 @@ def run_arm(
     )
     if result.metrics is None:
         raise ExecutionError(f"{label} ({checkpoint}): none of {rollouts} rollouts completed")
-    traces = [read_parquet(p) for p in sorted((result.run_dir / layout.TRACES).glob("*.parquet"))]
-    counts = json.loads(read_regular(result.run_dir / layout.METRICS)).get("outcomes")
+    traces = [
+        read_parquet(p) for p in sorted((result.run_dir / runfolder.TRACES).glob("*.parquet"))
+    ]
+    counts = json.loads(read_regular(result.run_dir / runfolder.METRICS)).get("outcomes")
     if counts is None:
         counts = outcome_counts(RolloutOutcome(str(t.meta.get("outcome"))) for t in traces)
     counts = {k: v for k, v in counts.items() if v and k != "error"}
@@ -513,7 +515,7 @@ def _handle(args: argparse.Namespace) -> int:
     ruleset = load_rules(args.rules)
     params: dict[str, Any] = {"layout": args.layout or exp.layout}
     for label in ("pre", "post"):
-        if layout.is_run_folder(args.out / label):
+        if runfolder.is_run_folder(args.out / label):
             raise ExecutionError(
                 f"experiment: {args.out / label} already holds a run; choose another --out"
             )

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import (
     append_durably,
     atomic_write,
@@ -177,17 +177,17 @@ class TraceRecord:
 class RunDir:
     """A run directory being written (or resumed)."""
 
-    CAMPAIGN_YAML = layout.CAMPAIGN_YAML
-    CAMPAIGN_JSON = layout.CAMPAIGN_JSON
-    RULES = layout.RULES
-    JOURNAL = layout.JOURNAL
-    LOG = layout.LOG
-    MANIFEST = layout.MANIFEST
-    STATUS = layout.STATUS
-    METRICS = layout.METRICS
-    VERDICT = layout.VERDICT
-    TRACES = layout.TRACES
-    LOCK = layout.LOCK
+    CAMPAIGN_YAML = runfolder.CAMPAIGN_YAML
+    CAMPAIGN_JSON = runfolder.CAMPAIGN_JSON
+    RULES = runfolder.RULES
+    JOURNAL = runfolder.JOURNAL
+    LOG = runfolder.LOG
+    MANIFEST = runfolder.MANIFEST
+    STATUS = runfolder.STATUS
+    METRICS = runfolder.METRICS
+    VERDICT = runfolder.VERDICT
+    TRACES = runfolder.TRACES
+    LOCK = runfolder.LOCK
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -359,7 +359,7 @@ class RunDir:
     # -- traces ---------------------------------------------------------------------------
 
     def trace_file(self, trace_id: str) -> str:
-        return layout.trace_file(trace_id)
+        return runfolder.trace_file(trace_id)
 
     def persist(self, result: RolloutResult) -> TraceRecord:
         """Write a completed rollout's attachments and trace atomically, then journal it.

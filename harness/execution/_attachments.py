@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import atomic_write, file_sha256, is_temporary
 from harness.errors import AttachmentError
 
@@ -73,7 +73,7 @@ def attachment_path(trace_id: str, kind: str) -> str:
     >>> attachment_path("rollout-00007", "bag")
     'traces/rollout-00007.bag'
     """
-    return f"{layout.TRACES}/{trace_id}.{kind}"
+    return f"{runfolder.TRACES}/{trace_id}.{kind}"
 
 
 def _check_kind(kind: object) -> str:

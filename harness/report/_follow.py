@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import MAX_TRACE_BYTES, file_sha256, read_regular
 
 if TYPE_CHECKING:
@@ -113,21 +113,21 @@ class Summaries:
         from harness.rules import load_rules
         from harness.traces import read_parquet
 
-        folder = self.run_dir / layout.TRACES
+        folder = self.run_dir / runfolder.TRACES
         try:  # a trace is archived before its journal line: no new line, no new trace
-            grown = os.stat(self.run_dir / layout.JOURNAL).st_size
+            grown = os.stat(self.run_dir / runfolder.JOURNAL).st_size
         except OSError:
             grown = -1
         if grown == self._journal and grown >= 0:
             return 0
         try:
             if self._ruleset is None:
-                raw = read_regular(self.run_dir / layout.RULES)
-                self._ruleset = load_rules(self.run_dir / layout.RULES)
+                raw = read_regular(self.run_dir / runfolder.RULES)
+                self._ruleset = load_rules(self.run_dir / runfolder.RULES)
                 self.rules_sha256 = hashlib.sha256(raw).hexdigest()
                 self._bodies = {r.id: body_formula(r) for r in self._ruleset.rules}
             ruleset = self._ruleset
-            names = [e.name for e in os.scandir(folder) if e.name.endswith(layout.TRACE_SUFFIX)]
+            names = [e.name for e in os.scandir(folder) if e.name.endswith(runfolder.TRACE_SUFFIX)]
         except (OSError, HarnessError):
             return 0
         self._journal = grown
@@ -166,7 +166,7 @@ class Summaries:
 
         if self._scene is None:
             try:
-                doc = json.loads(read_regular(self.run_dir / layout.CAMPAIGN_JSON))["campaign"]
+                doc = json.loads(read_regular(self.run_dir / runfolder.CAMPAIGN_JSON))["campaign"]
                 name, scenario = str(doc["name"]), dict(doc["scenario"])
             except (OSError, ValueError, KeyError, TypeError):
                 return None
@@ -282,7 +282,7 @@ class Summaries:
         entries = run.predicate.get("traces", {}).get("entries", [])
         signed = {str(e["trace_id"]): str(e.get("sha256")) for e in entries}
         rows = ((r.trace_id or "", r.index, signed.get(r.trace_id or "")) for r in run.complete)
-        rules = file_sha256(run.path / layout.RULES)
+        rules = file_sha256(run.path / runfolder.RULES)
         scenario = dict(run.predicate.get("scenario", {}))
         per_path = points_per_path(len(entries))
         return _basis(run.name, scenario, rules, per_path, rows), dict(signed)
@@ -308,4 +308,4 @@ class Summaries:
         return self._before(signed)
 
     def _trace(self, trace_id: str) -> Path:
-        return self.run_dir / layout.trace_file(trace_id)
+        return self.run_dir / runfolder.trace_file(trace_id)

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 import numpy as np
 import numpy.typing as npt
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import read_regular
 from harness.errors import ReportError
 from harness.report._decimate import decimate
@@ -137,7 +137,7 @@ def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
     from harness.errors import VerificationError
     from harness.verdict import Envelope
 
-    path = run_dir / layout.VERDICT
+    path = run_dir / runfolder.VERDICT
     doc = _read_json(path)
     try:
         envelope = Envelope.from_json(doc, source=str(path))
@@ -318,10 +318,10 @@ def load_run_beside(
         raise ReportError(f"{run}: no such run directory")
     statement, keyid = read_statement(run)
     predicate = statement["predicate"]
-    metrics_doc = _read_json(run / layout.METRICS)
+    metrics_doc = _read_json(run / runfolder.METRICS)
     try:
         weights = dict(predicate.get("rules", {}).get("weights", {}))
-        ruleset = load_rules(run / layout.RULES).with_weights(weights)
+        ruleset = load_rules(run / runfolder.RULES).with_weights(weights)
         metrics = MetricsReport.from_json(metrics_doc) if metrics_doc.get("rules") else None
     except HarnessError as err:
         raise ReportError(f"{run}: {err}") from err
@@ -329,7 +329,7 @@ def load_run_beside(
     entries = list(predicate.get("traces", {}).get("entries", []))
     per_path = points_per_path(len(entries))
     known: list[RolloutView] = []
-    if summaries is not None and summaries.rules_sha256 == file_sha256(run / layout.RULES):
+    if summaries is not None and summaries.rules_sha256 == file_sha256(run / runfolder.RULES):
         todo = []
         for entry in entries:
             index = int(entry["index"])
@@ -393,7 +393,7 @@ def _summaries(
     bodies = {r.id: body_formula(r) for r in ruleset.rules}
     out: list[RolloutView] = []
     for entry in entries:
-        path = run / layout.trace_file(entry["trace_id"])
+        path = run / runfolder.trace_file(entry["trace_id"])
         try:
             trace = read_parquet(path)
             index = int(entry["index"])
@@ -409,7 +409,7 @@ def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:
     from harness.traces import read_parquet
 
     assert rollout.trace_id is not None
-    return read_parquet(run.path / layout.trace_file(rollout.trace_id))
+    return read_parquet(run.path / runfolder.trace_file(rollout.trace_id))
 
 
 def worst_rollouts(run: RunView) -> dict[str, RolloutView]:

@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import atomic_write
 from harness.errors import HarnessError, ReportError
 
@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 #: The report's name in a run directory (listed in the manifest as unsigned).
-REPORT_FILE = layout.REPORT
+REPORT_FILE = runfolder.REPORT
 
 
 def _key(path: Path | None) -> object | None:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import read_regular
 
 __all__ = ["EarlierRun", "find_earlier_runs"]
@@ -92,7 +92,7 @@ def find_earlier_runs(run_dir: Path, campaign_name: str, policy_sha256: str) -> 
     for folder in siblings:
         if folder.is_symlink() or not folder.is_dir():
             continue
-        raw = _read_verdict(folder / layout.VERDICT)
+        raw = _read_verdict(folder / runfolder.VERDICT)
         parsed = None if raw is None else _predicate(raw)
         if raw is None or parsed is None:
             continue

@@ -16,7 +16,7 @@ from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
-from harness import _runfolder as layout
+from harness import _runfolder as runfolder
 from harness._files import read_regular, render_json
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._checks import check_statement
@@ -54,17 +54,17 @@ __all__ = [
     "verify_verdict",
 ]
 
-VERDICT_FILE = layout.VERDICT
-METRICS_FILE = layout.METRICS
-TRACES_DIR = layout.TRACES
-TRACE_SUFFIX = layout.TRACE_SUFFIX
+VERDICT_FILE = runfolder.VERDICT
+METRICS_FILE = runfolder.METRICS
+TRACES_DIR = runfolder.TRACES
+TRACE_SUFFIX = runfolder.TRACE_SUFFIX
 
 _PREDICATE_FAMILY = PREDICATE_TYPE.rsplit("/", 1)[0] + "/"
 
 
 def trace_path(run_dir: str | Path, trace_id: str) -> Path:
     """Where a run folder archives one trace: ``traces/<trace_id>.parquet``."""
-    return Path(run_dir) / layout.trace_file(check_trace_id(trace_id, "trace id"))
+    return Path(run_dir) / runfolder.trace_file(check_trace_id(trace_id, "trace id"))
 
 
 @dataclass(frozen=True)
@@ -322,7 +322,7 @@ def verify_verdict(
 
 
 #: What a run directory holds besides the verdict (``docs/run-output.md``).
-RUN_FILES = (*layout.RECORDS, METRICS_FILE, f"{TRACES_DIR}/")
+RUN_FILES = (*runfolder.RECORDS, METRICS_FILE, f"{TRACES_DIR}/")
 
 
 def missing_run_files(run_dir: Path) -> list[str]:

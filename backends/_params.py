@@ -4,11 +4,65 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, ClassVar, Self
 
 from harness.errors import BackendConfigError
 
-__all__ = ["number", "reward_terms"]
+__all__ = ["FromParams", "integer", "number", "reward_terms"]
+
+
+class FromParams:
+    """A frozen config dataclass built from a campaign's ``params``: unknown keys are an error.
+
+    A subclass names what it configures in ``CONFIGURES`` (for the message).
+    """
+
+    CONFIGURES: ClassVar[str]
+
+    @classmethod
+    def accepted(cls) -> tuple[str, ...]:
+        """Names of the accepted parameters."""
+        return tuple(f.name for f in dataclasses.fields(cls))  # type: ignore[arg-type]
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, object] | None = None) -> Self:
+        """Build from a campaign's ``params`` mapping.
+
+        Raises:
+            BackendConfigError: naming the unknown keys and the accepted ones.
+        """
+        params = dict(params or {})
+        unknown = sorted(str(k) for k in params if k not in cls.accepted())
+        if unknown:
+            raise BackendConfigError(
+                f"unknown parameter(s) {unknown} for {cls.CONFIGURES}; "
+                f"accepted: {list(cls.accepted())}"
+            )
+        return cls(**params)
+
+
+def integer(name: str, value: object, *, low: int = 1, high: int | None = None) -> int:
+    """``value`` as an integer in ``[low, high]`` (no upper bound when ``high`` is ``None``).
+
+    >>> integer("laps", 3, high=20)
+    3
+
+    Raises:
+        BackendConfigError: naming the parameter, the range and the value found.
+    """
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or value < low
+        or (high is not None and value > high)
+    ):
+        if high is not None:
+            kind = f"an integer in [{low}, {high}]"
+        else:
+            kind = "a positive integer" if low == 1 else f"an integer >= {low}"
+        raise BackendConfigError(f"parameter {name!r} must be {kind}, found {value!r}")
+    return value
 
 
 def number(name: str, value: object, *, low: float, high: float, low_open: bool = True) -> float:

@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Mapping
 from dataclasses import dataclass
 
-from backends._params import number as _number
+from backends._params import FromParams, integer, number
 from backends.pybullet._world import DEFAULT_LAYOUT, get_layout
 from backends.turtlebot3._rewards import PRE, RewardConfig
 from backends.turtlebot3._robot import BURGER
-from harness.errors import BackendConfigError
 
 __all__ = ["NavConfig"]
 
 
 @dataclass(frozen=True)
-class NavConfig:
+class NavConfig(FromParams):
     """Everything that defines the task, checked once at construction.
 
     Attributes:
@@ -29,7 +26,12 @@ class NavConfig:
         collision_range: a collision is any range closer than this (m) from the lidar axis.
         goal_clearance: drawn goals keep at least this distance (m) from obstacle surfaces.
         min_goal_distance: drawn goals lie at least this far (m) from the start.
+
+    >>> NavConfig.from_params({"layout": "empty", "reward": "post"}).reward.obstacle_scale
+    2.0
     """
+
+    CONFIGURES = "the TurtleBot3 navigation env"
 
     layout: str = DEFAULT_LAYOUT
     max_steps: int = 800
@@ -43,14 +45,7 @@ class NavConfig:
 
     def __post_init__(self) -> None:
         get_layout(self.layout)
-        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int):
-            raise BackendConfigError(
-                f"parameter 'max_steps' must be a positive integer, found {self.max_steps!r}"
-            )
-        if self.max_steps < 1:
-            raise BackendConfigError(
-                f"parameter 'max_steps' must be a positive integer, found {self.max_steps!r}"
-            )
+        integer("max_steps", self.max_steps)
         checks = {
             "lin_vel": (0.0, BURGER.max_lin_vel, False),
             "dt": (0.0, 10.0, True),
@@ -60,27 +55,6 @@ class NavConfig:
             "min_goal_distance": (0.0, 4.0, False),
         }
         for name, (low, high, low_open) in checks.items():
-            value = _number(name, getattr(self, name), low=low, high=high, low_open=low_open)
+            value = number(name, getattr(self, name), low=low, high=high, low_open=low_open)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "reward", RewardConfig.from_param(self.reward))
-
-    @classmethod
-    def accepted(cls) -> tuple[str, ...]:
-        """Names of the accepted parameters."""
-        return tuple(f.name for f in dataclasses.fields(cls))
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, object] | None = None) -> NavConfig:
-        """Build from a campaign's ``params`` mapping; unknown keys are an error.
-
-        >>> NavConfig.from_params({"layout": "empty", "reward": "post"}).reward.obstacle_scale
-        2.0
-        """
-        params = dict(params or {})
-        unknown = sorted(str(k) for k in params if k not in cls.accepted())
-        if unknown:
-            raise BackendConfigError(
-                f"unknown parameter(s) {unknown} for the TurtleBot3 navigation env; "
-                f"accepted: {list(cls.accepted())}"
-            )
-        return cls(**params)  # type: ignore[arg-type]

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Mapping
 from dataclasses import dataclass
 
+from backends._params import FromParams, integer, number
 from backends._racing import RACING_PRE, RacingReward
-from backends.pybullet._config import _number
 from backends.pybullet._kart_track import CIRCUITS
 from harness.errors import BackendConfigError
 
@@ -15,7 +13,7 @@ __all__ = ["KartConfig"]
 
 
 @dataclass(frozen=True)
-class KartConfig:
+class KartConfig(FromParams):
     """Everything that defines the race, checked once at construction.
 
     Attributes:
@@ -30,7 +28,12 @@ class KartConfig:
         stall_steps: the race ends (outcome ``stalled``) when the kart has passed no new
             checkpoint for this many steps: stuck against a wall, stopped or driving the
             wrong way. ``max_steps`` or more turns this off.
+
+    >>> KartConfig.from_params({"reward": "post"}).reward.road_weight
+    1.0
     """
+
+    CONFIGURES = "the kart circuit env"
 
     layout: str = "mario-circuit-1"
     laps: int = 1
@@ -48,33 +51,8 @@ class KartConfig:
             )
         limits = (("laps", 20), ("max_steps", 10**7), ("substeps", 20), ("stall_steps", 10**7))
         for name, high in limits:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high:
-                raise BackendConfigError(
-                    f"parameter {name!r} must be an integer in [1, {high}], found {value!r}"
-                )
-        object.__setattr__(self, "dt", _number("dt", self.dt, low=0.0, high=1.0))
-        jitter = _number("start_jitter", self.start_jitter, low=0.0, high=5.0, low_open=False)
+            integer(name, getattr(self, name), high=high)
+        object.__setattr__(self, "dt", number("dt", self.dt, low=0.0, high=1.0))
+        jitter = number("start_jitter", self.start_jitter, low=0.0, high=5.0, low_open=False)
         object.__setattr__(self, "start_jitter", jitter)
         object.__setattr__(self, "reward", RacingReward.from_param(self.reward))
-
-    @classmethod
-    def accepted(cls) -> tuple[str, ...]:
-        """Names of the accepted parameters."""
-        return tuple(f.name for f in dataclasses.fields(cls))
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, object] | None = None) -> KartConfig:
-        """Build from a campaign's ``params`` mapping; unknown keys are an error.
-
-        >>> KartConfig.from_params({"reward": "post"}).reward.road_weight
-        1.0
-        """
-        params = dict(params or {})
-        unknown = sorted(str(k) for k in params if k not in cls.accepted())
-        if unknown:
-            raise BackendConfigError(
-                f"unknown parameter(s) {unknown} for the kart circuit env; "
-                f"accepted: {list(cls.accepted())}"
-            )
-        return cls(**params)  # type: ignore[arg-type]

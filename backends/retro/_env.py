@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -13,6 +12,7 @@ import gymnasium
 import numpy as np
 import numpy.typing as npt
 
+from backends._params import FromParams, integer
 from backends.retro._roms import check_rom, setup_paths
 from backends.retro._signals import SignalSpec, parse_signals
 from backends.retro._smk import REQUIRED_VARIABLES, SmkRacingReward, racing_preset
@@ -48,7 +48,7 @@ def _combos_from_text(lines: Sequence[object]) -> dict[str, list[str]]:
 
 
 @dataclass(frozen=True)
-class RetroConfig:
+class RetroConfig(FromParams):
     """What ``make_env(params)`` accepts for ``retro/<game>``.
 
     Attributes:
@@ -68,7 +68,12 @@ class RetroConfig:
         reward: ``None`` (the scenario's reward), or for a racing game
             (``SuperMarioKart-Snes-v0``) the paper's racing reward: ``"pre"``, ``"post"`` or a
             mapping of terms (``backends.retro._smk``); what ``rover-harness train`` sets.
+
+    >>> RetroConfig.from_params({"game": "Airstriker-Genesis-v0"}).frame_skip
+    4
     """
+
+    CONFIGURES = "the retro backend"
 
     game: str
     state: str | None = None
@@ -110,32 +115,18 @@ class RetroConfig:
                 f"found {self.observation!r}"
             )
         for name, low in (("frame_skip", 1), ("max_steps", 1), ("noop_max", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise BackendConfigError(
-                    f"parameter {name!r} must be an integer >= {low}, found {value!r}"
-                )
+            integer(name, getattr(self, name), low=low)
         fps = self.fps
         if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps < 1000:
             raise BackendConfigError(f"parameter 'fps' must be in (0, 1000), found {fps!r}")
 
     @classmethod
-    def from_params(cls, params: Mapping[str, object] | None) -> RetroConfig:
-        """Build from a campaign's ``params``; unknown keys are an error.
-
-        >>> RetroConfig.from_params({"game": "Airstriker-Genesis-v0"}).frame_skip
-        4
-        """
-        params = dict(params or {})
-        names = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(str(k) for k in params if k not in names)
-        if unknown:
-            raise BackendConfigError(
-                f"unknown parameter(s) {unknown} for the retro backend; accepted: {names}"
-            )
-        if "game" not in params:
+    def from_params(cls, params: Mapping[str, object] | None = None) -> RetroConfig:
+        """Build from a campaign's ``params``; unknown keys and a missing ``game`` are errors."""
+        given = set(params or {})
+        if "game" not in given and given <= set(cls.accepted()):  # unknown keys are told first
             raise BackendConfigError("the retro backend needs a 'game' (the name retro/<game>)")
-        return cls(**params)  # type: ignore[arg-type]
+        return super().from_params(params)
 
 
 class RetroGameEnv(gymnasium.Env[Any, Any]):

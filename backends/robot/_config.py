@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from backends._params import number
+from backends._params import FromParams, integer, number
 from backends.turtlebot3 import BURGER, PRE, WAFFLE_PI, RewardConfig, RobotSpec
 from harness.errors import BackendConfigError
 
@@ -26,7 +25,7 @@ class ResetMode(enum.StrEnum):
 
 
 @dataclass(frozen=True)
-class RobotConfig:
+class RobotConfig(FromParams):
     """Everything that defines a real-robot rollout, checked once at construction.
 
     The task fields (``max_steps`` .. ``min_goal_distance``) mean what they mean in the PyBullet
@@ -94,14 +93,7 @@ class RobotConfig:
                 raise BackendConfigError(
                     f"parameter {flag!r} must be true or false, found {getattr(self, flag)!r}"
                 )
-        if (
-            isinstance(self.max_steps, bool)
-            or not isinstance(self.max_steps, int)
-            or (self.max_steps < 1)
-        ):
-            raise BackendConfigError(
-                f"parameter 'max_steps' must be a positive integer, found {self.max_steps!r}"
-            )
+        integer("max_steps", self.max_steps)
         spec = MODELS[self.model]
         ranges = {
             "lin_vel": (0.0, spec.max_lin_vel, True),
@@ -155,11 +147,6 @@ class RobotConfig:
     def half(self) -> float:
         """Half the arena side (m): the geofence is ``|x|, |y| <= half`` in the start frame."""
         return self.arena / 2
-
-    @classmethod
-    def accepted(cls) -> tuple[str, ...]:
-        """Names of the accepted parameters."""
-        return tuple(f.name for f in dataclasses.fields(cls))
 
 
 def split_params(

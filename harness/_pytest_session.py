@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from harness.certification import RunResult
     from harness.metrics import MetricsReport
     from harness.traces import Trace
+    from harness.verdict import RequirementResult
 
 __all__ = [
     "OPTIONS",
@@ -67,6 +68,15 @@ class Claim:
     passed: bool
     run_dir: str | None = None
     outcome: str | None = None
+
+    @classmethod
+    def of_requirement(cls, nodeid: str, req: RequirementResult, result: RunResult) -> Claim:
+        """The claim a campaign run made for one of its requirements (a lower-bound claim)."""
+        passed = req.status.value == "passed"
+        return cls(
+            nodeid, req.rule, req.k, req.n, req.lower_bound, req.confidence, req.threshold,
+            "lower", passed, str(result.run_dir), result.outcome.value,
+        )  # fmt: skip
 
     def properties(self) -> list[tuple[str, object]]:
         """The claim as JUnit XML ``<property>`` pairs (``rover.*``)."""
@@ -336,24 +346,13 @@ class RoverFixture:
         lower = clopper_pearson_lower(rm.satisfied, rm.n, conf)
         value = lower if bound == "lower" else rm.satisfaction
         passed = rm.n > 0 and value >= at_least
-        run_dir = _run_dir(result)
-        outcome = _outcome(result)
-        self._session.record(
-            self._item,
-            Claim(
-                self._item.nodeid,
-                rule_id,
-                rm.satisfied,
-                rm.n,
-                lower,
-                conf,
-                at_least,
-                bound,
-                passed,
-                run_dir,
-                outcome,
-            ),
-        )
+        run_dir = getattr(result, "run_dir", None)
+        outcome = getattr(result, "outcome", None)
+        claim = Claim(
+            self._item.nodeid, rule_id, rm.satisfied, rm.n, lower, conf, at_least, bound, passed,
+            None if run_dir is None else str(run_dir), getattr(outcome, "value", None),
+        )  # fmt: skip
+        self._session.record(self._item, claim)
         if not passed:
             what = (
                 f"{conf:.0%} lower confidence bound {lower:.4f}"
@@ -383,22 +382,7 @@ class RoverFixture:
             ) from None
         got = result.outcome
         for r in result.requirements:
-            self._session.record(
-                self._item,
-                Claim(
-                    self._item.nodeid,
-                    r.rule,
-                    r.k,
-                    r.n,
-                    r.lower_bound,
-                    r.confidence,
-                    r.threshold,
-                    "lower",
-                    r.status.value == "passed",
-                    str(result.run_dir),
-                    got.value,
-                ),
-            )
+            self._session.record(self._item, Claim.of_requirement(self._item.nodeid, r, result))
         self._item.user_properties.append(("rover.expected_outcome", want.value))
         if got is not want:
             details = "; ".join(
@@ -414,16 +398,6 @@ class RoverFixture:
     def _conflict_note(self) -> str:
         mine = [c for c in self._session.conflicts if c.nodeid == self._item.nodeid]
         return "".join(f"\n  note: {c}" for c in mine)
-
-
-def _run_dir(result: object) -> str | None:
-    run_dir = getattr(result, "run_dir", None)
-    return str(run_dir) if run_dir is not None else None
-
-
-def _outcome(result: object) -> str | None:
-    outcome = getattr(result, "outcome", None)
-    return getattr(outcome, "value", None)
 
 
 def _as_report(result: MetricsReport | RunResult | Mapping[str, Any]) -> MetricsReport:
@@ -493,22 +467,7 @@ class RequirementItem(pytest.Item):
         session = self.config.stash[SESSION]
         result = session.certify(Path(self.path), (), self)
         req = result.requirements[self.index]
-        session.record(
-            self,
-            Claim(
-                self.nodeid,
-                req.rule,
-                req.k,
-                req.n,
-                req.lower_bound,
-                req.confidence,
-                req.threshold,
-                "lower",
-                req.status.value == "passed",
-                str(result.run_dir),
-                result.outcome.value,
-            ),
-        )
+        session.record(self, Claim.of_requirement(self.nodeid, req, result))
         if req.status.value != "passed":
             raise RequirementFailed(
                 f"requirement {req.rule}: {req.status.value}: satisfied in {req.k}/{req.n} "

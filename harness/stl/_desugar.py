@@ -13,6 +13,7 @@ through min/max/negation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -20,6 +21,18 @@ from harness.errors import SpecError
 from harness.stl import _ast as A
 
 __all__ = ["desugar", "future_reach", "map_intervals", "signals_of"]
+
+
+#: The fields of a formula node that hold formula children.
+_KIDS = ("arg", "left", "right")
+
+
+def _rebuild(node: A.Node, kid: Callable[[A.Node], A.Node]) -> A.Node:
+    """``node`` with each formula child replaced by ``kid(child)`` (leaves as they are)."""
+    if isinstance(node, A.BoolConst | A.Compare):
+        return node
+    changes = {name: kid(getattr(node, name)) for name in _KIDS if hasattr(node, name)}
+    return dataclasses.replace(node, **changes)  # type: ignore[arg-type]
 
 
 def desugar(node: A.Node) -> A.Node:
@@ -30,35 +43,13 @@ def desugar(node: A.Node) -> A.Node:
     'not (G (not (x > 0)))'
     """
     match node:
-        case A.BoolConst() | A.Compare():
-            return node
-        case A.Not(arg):
-            return A.Not(desugar(arg))
-        case A.And(left, right):
-            return A.And(desugar(left), desugar(right))
-        case A.Or(left, right):
-            return A.Or(desugar(left), desugar(right))
         case A.Implies(left, right):
             return A.Or(A.Not(desugar(left)), desugar(right))
-        case A.Iff(left, right):
-            return A.Iff(desugar(left), desugar(right))
-        case A.Always(arg, iv):
-            return A.Always(desugar(arg), iv)
         case A.Eventually(arg, iv):
             return A.Not(A.Always(A.Not(desugar(arg)), iv))
-        case A.Historically(arg, iv):
-            return A.Historically(desugar(arg), iv)
         case A.Once(arg, iv):
             return A.Not(A.Historically(A.Not(desugar(arg)), iv))
-        case A.Until(left, right, iv, strict):
-            return A.Until(desugar(left), desugar(right), iv, strict)
-        case A.Since(left, right, iv):
-            return A.Since(desugar(left), desugar(right), iv)
-        case A.Next(arg):
-            return A.Next(desugar(arg))
-        case A.Prev(arg):
-            return A.Prev(desugar(arg))
-    raise TypeError(f"not an STL node: {node!r}")  # pragma: no cover
+    return _rebuild(node, desugar)
 
 
 def _lo_hi(iv: A.Interval | None) -> tuple[float, float]:
@@ -114,20 +105,12 @@ def signals_of(node: A.Node) -> frozenset[str]:
     out: set[str] = set()
 
     def walk(n: A.Node) -> None:
-        match n:
-            case A.Compare(_, left, right):
-                _term_signals(left, out)
-                _term_signals(right, out)
-            case A.Not(a) | A.Next(a) | A.Prev(a):
-                walk(a)
-            case A.Always(a, _) | A.Eventually(a, _) | A.Historically(a, _) | A.Once(a, _):
-                walk(a)
-            case A.And(l, r) | A.Or(l, r) | A.Implies(l, r) | A.Iff(l, r):
-                walk(l)
-                walk(r)
-            case A.Until(l, r, _, _) | A.Since(l, r, _):
-                walk(l)
-                walk(r)
+        if isinstance(n, A.Compare):
+            _term_signals(n.left, out)
+            _term_signals(n.right, out)
+        for name in _KIDS:
+            if hasattr(n, name):
+                walk(getattr(n, name))
 
     walk(node)
     return frozenset(out)
@@ -136,40 +119,12 @@ def signals_of(node: A.Node) -> frozenset[str]:
 def map_intervals(node: A.Node, fn: Callable[[A.Interval], A.Interval]) -> A.Node:
     """Rebuild ``node`` with every interval replaced by ``fn(interval)``."""
 
-    def iv(i: A.Interval | None) -> A.Interval | None:
-        return None if i is None else fn(i)
-
     def go(n: A.Node) -> A.Node:
-        match n:
-            case A.BoolConst() | A.Compare():
-                return n
-            case A.Not(a):
-                return A.Not(go(a))
-            case A.Next(a):
-                return A.Next(go(a))
-            case A.Prev(a):
-                return A.Prev(go(a))
-            case A.And(l, r):
-                return A.And(go(l), go(r))
-            case A.Or(l, r):
-                return A.Or(go(l), go(r))
-            case A.Implies(l, r):
-                return A.Implies(go(l), go(r))
-            case A.Iff(l, r):
-                return A.Iff(go(l), go(r))
-            case A.Always(a, i):
-                return A.Always(go(a), iv(i))
-            case A.Eventually(a, i):
-                return A.Eventually(go(a), iv(i))
-            case A.Historically(a, i):
-                return A.Historically(go(a), iv(i))
-            case A.Once(a, i):
-                return A.Once(go(a), iv(i))
-            case A.Until(l, r, i, strict):
-                return A.Until(go(l), go(r), iv(i), strict)
-            case A.Since(l, r, i):
-                return A.Since(go(l), go(r), iv(i))
-        raise TypeError(f"not an STL node: {n!r}")  # pragma: no cover
+        out = _rebuild(n, go)
+        interval = getattr(out, "interval", None)
+        if interval is None:
+            return out
+        return dataclasses.replace(out, interval=fn(interval))  # type: ignore[arg-type]
 
     return go(node)
 

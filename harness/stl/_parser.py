@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, NoReturn
 
@@ -37,59 +38,32 @@ __all__ = ["parse_node"]
 
 TimeUnit = Literal["samples", "seconds"]
 
+#: Words -> token kind: a temporal operator's word and letter both give the letter.
 _KEYWORDS: dict[str, str] = {
-    "not": "not",
-    "and": "and",
-    "or": "or",
-    "implies": "implies",
-    "iff": "iff",
-    "true": "true",
+    **{w: w for w in ("not", "and", "or", "implies", "iff", "true", "false", "abs", "inf")},
     "TRUE": "true",
-    "false": "false",
     "FALSE": "false",
-    "always": "G",
-    "G": "G",
-    "eventually": "F",
-    "F": "F",
-    "until": "U",
-    "U": "U",
-    "historically": "H",
-    "H": "H",
-    "once": "O",
-    "O": "O",
-    "since": "S",
-    "S": "S",
-    "next": "X",
-    "X": "X",
-    "prev": "Y",
-    "Y": "Y",
-    "abs": "abs",
-    "inf": "inf",
+    **{
+        w: op
+        for op, word in zip(
+            "GFUHOSXY",
+            ("always", "eventually", "until", "historically", "once", "since", "next", "prev"),
+            strict=True,
+        )
+        for w in (op, word)
+    },
 }
 
 _SYMBOLS: dict[str, str] = {
+    **{s: s for s in ("<=", ">=", "==", "!=", "<", ">", "+", "-", "*", "/", "(", ")", "[", "]")},
+    ":": ":",
+    ",": ",",
     "<->": "iff",
     "!==": "!=",
     "->": "implies",
-    "<=": "<=",
-    ">=": ">=",
-    "==": "==",
-    "!=": "!=",
-    "<": "<",
-    ">": ">",
     "!": "not",
     "&": "and",
     "|": "or",
-    "+": "+",
-    "-": "-",
-    "*": "*",
-    "/": "/",
-    "(": "(",
-    ")": ")",
-    "[": "[",
-    "]": "]",
-    ":": ":",
-    ",": ",",
 }
 
 _TOKEN_RE = re.compile(
@@ -168,6 +142,19 @@ _CMP_BP = 22
 _LOGIC_BP = {"U": 12, "S": 10, "and": 9, "or": 8, "implies": 7, "iff": 6}
 _PREFIX_BP = {"not": 21, "G": 20, "F": 19, "H": 18, "O": 17, "Y": 16, "X": 15}
 _UNARY_MINUS_BP = 27
+_BINARY: dict[str, Callable[[A.Node, A.Node], A.Node]] = {
+    "and": A.And,
+    "or": A.Or,
+    "implies": A.Implies,
+    "iff": A.Iff,
+}
+_UNARY: dict[str, Callable[[A.Node], A.Node]] = {"not": A.Not, "X": A.Next, "Y": A.Prev}
+_WINDOWED: dict[str, Callable[[A.Node, A.Interval | None], A.Node]] = {
+    "G": A.Always,
+    "F": A.Eventually,
+    "H": A.Historically,
+    "O": A.Once,
+}
 
 _Parsed = tuple[Literal["term"], A.Term] | tuple[Literal["formula"], A.Node]
 
@@ -251,7 +238,13 @@ class _Parser:
                 what = f"'{tok.text}'"
                 lf = self.as_formula(left, left_pos, f"the left side of {what}")
                 rf = self.as_formula(right, rpos, f"the right side of {what}")
-                left = ("formula", self.binary(tok.kind, lf, rf, interval))
+                if tok.kind == "U":
+                    node: A.Node = A.Until(lf, rf, interval, self.strict)
+                elif tok.kind == "S":
+                    node = A.Since(lf, rf, interval)
+                else:
+                    node = _BINARY[tok.kind](lf, rf)
+                left = ("formula", node)
             else:
                 return left
 
@@ -266,19 +259,6 @@ class _Parser:
             self.as_term(left, tok.pos, f"the left side of {what}"),
             self.as_term(right, rpos, f"the right side of {what}"),
         )
-
-    def binary(self, kind: str, lf: A.Node, rf: A.Node, iv: A.Interval | None) -> A.Node:
-        if kind == "and":
-            return A.And(lf, rf)
-        if kind == "or":
-            return A.Or(lf, rf)
-        if kind == "implies":
-            return A.Implies(lf, rf)
-        if kind == "iff":
-            return A.Iff(lf, rf)
-        if kind == "U":
-            return A.Until(lf, rf, iv, self.strict)
-        return A.Since(lf, rf, iv)
 
     def prefix(self) -> _Parsed:
         tok = self.take()
@@ -310,33 +290,18 @@ class _Parser:
             self.expect(")", "')' to close 'abs('")
             return ("term", A.Abs(inner_term))
         if k in _PREFIX_BP:
-            interval = self.interval() if k in ("G", "F", "H", "O") else None
+            interval = self.interval() if k in _WINDOWED else None
             if k in ("X", "Y") and self.peek().kind == "[":
                 self.err.at(self.peek().pos, f"'{tok.text}' takes no interval (it shifts by one)")
             pos = self.peek().pos
             arg = self.as_formula(self.expr(_PREFIX_BP[k]), pos, f"'{tok.text}'")
-            return ("formula", self.unary(k, arg, interval))
+            node = _WINDOWED[k](arg, interval) if k in _WINDOWED else _UNARY[k](arg)
+            return ("formula", node)
         if k == "end":
             self.err.at(tok.pos, "unexpected end of text: a formula or expression is missing")
         if k == ")":
             self.err.at(tok.pos, "unbalanced ')': no '(' is open here")
         raise self.err.make(tok.pos, f"expected a formula or expression, found {_describe(tok)}")
-
-    @staticmethod
-    def unary(k: str, arg: A.Node, iv: A.Interval | None) -> A.Node:
-        if k == "not":
-            return A.Not(arg)
-        if k == "X":
-            return A.Next(arg)
-        if k == "Y":
-            return A.Prev(arg)
-        if k == "G":
-            return A.Always(arg, iv)
-        if k == "F":
-            return A.Eventually(arg, iv)
-        if k == "H":
-            return A.Historically(arg, iv)
-        return A.Once(arg, iv)
 
     def _where(self, pos: int) -> str:
         text = self.err.text

@@ -304,54 +304,34 @@ def _future_window(kid: _Stream, lo: int, hi: int, is_max: bool, fill: float) ->
     idx: deque[int] = deque()
     val: deque[float] = deque()
 
-    def push(v: float) -> float | None:
-        nonlocal count
+    def make_step(source: Step) -> Step:
+        """The step over values from ``source``, specialised for min or max (the hot path)."""
         if is_max:
-            while val and val[-1] <= v:
-                val.pop()
-                idx.pop()
-        else:
-            while val and val[-1] >= v:
-                val.pop()
-                idx.pop()
-        idx.append(count)
-        val.append(v)
-        count += 1
-        t = count - 1 - hi
-        if t < 0:
-            return None
-        start = t + lo
-        while idx[0] < start:
-            idx.popleft()
-            val.popleft()
-        return val[0]
 
-    if is_max:
+            def step() -> float | None:
+                nonlocal count
+                v = source()
+                if v is None:
+                    return None
+                while val and val[-1] <= v:
+                    val.pop()
+                    idx.pop()
+                idx.append(count)
+                val.append(v)
+                count += 1
+                if count <= hi:
+                    return None
+                start = count - 1 - hi + lo
+                while idx[0] < start:
+                    idx.popleft()
+                    val.popleft()
+                return val[0]
 
-        def step() -> float | None:
+            return step
+
+        def step_min() -> float | None:
             nonlocal count
-            v = ks()
-            if v is None:
-                return None
-            while val and val[-1] <= v:
-                val.pop()
-                idx.pop()
-            idx.append(count)
-            val.append(v)
-            count += 1
-            if count <= hi:
-                return None
-            start = count - 1 - hi + lo
-            while idx[0] < start:
-                idx.popleft()
-                val.popleft()
-            return val[0]
-
-    else:
-
-        def step() -> float | None:
-            nonlocal count
-            v = ks()
+            v = source()
             if v is None:
                 return None
             while val and val[-1] >= v:
@@ -367,9 +347,15 @@ def _future_window(kid: _Stream, lo: int, hi: int, is_max: bool, fill: float) ->
                 idx.popleft()
                 val.popleft()
             return val[0]
+
+        return step_min
+
+    step = make_step(ks)
 
     def flush() -> list[float]:
-        out = [w for w in map(push, kf()) if w is not None]
+        tail = kf()
+        feed = make_step(iter(tail).__next__)
+        out = [w for w in (feed() for _ in tail) if w is not None]
         for t in range(max(0, count - hi), count):  # windows truncated at the end
             while idx and idx[0] < t + lo:
                 idx.popleft()

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from types import ModuleType
 
 from backends.pybullet._kart_track import Circuit
-from backends.pybullet._physics import _disconnect, _pybullet, connect_direct
+from backends.pybullet._physics import _disconnect, _pybullet, connect_direct, wall_mesh
 
 __all__ = ["DIRT", "KART", "ROAD", "KartSpec", "KartState", "KartWorld", "Surface"]
 
@@ -167,26 +167,11 @@ class KartWorld:
         self._finalizer = weakref.finalize(self, _disconnect, pb, clients)
         self._client = connect_direct(pb)
         clients.append(self._client)
-        self._verts, self._tris = self._wall_mesh()
+        reach = circuit.half_width + circuit.apron
+        sides = (circuit.offset_line(side * reach).tolist() for side in (1.0, -1.0))
+        self._verts, self._tris = wall_mesh(sides, _WALL_HEIGHT)
         self._kart = -1
         self._z = 0.5 * spec.height
-
-    def _wall_mesh(self) -> tuple[list[list[float]], list[int]]:
-        c = self.circuit
-        reach = c.half_width + c.apron
-        verts: list[list[float]] = []
-        tris: list[int] = []
-        for side in (1.0, -1.0):
-            line = c.offset_line(side * reach)
-            base, n = len(verts), len(line)
-            for x, y in line:
-                verts += [[float(x), float(y), 0.0], [float(x), float(y), _WALL_HEIGHT]]
-            for i in range(n):
-                j = (i + 1) % n
-                lo_i, hi_i = base + 2 * i, base + 2 * i + 1
-                lo_j, hi_j = base + 2 * j, base + 2 * j + 1
-                tris += [lo_i, lo_j, hi_j, lo_i, hi_j, hi_i]
-        return verts, tris
 
     def reset(self, x: float, y: float, yaw: float) -> None:
         """Rebuild the world with the kart at rest at (x, y), heading ``yaw``."""

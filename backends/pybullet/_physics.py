@@ -13,7 +13,7 @@ import operator
 import os
 import sys
 import weakref
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from types import ModuleType
 from typing import Any
 
@@ -25,7 +25,7 @@ from backends.turtlebot3._robot import BURGER, Pose, RobotSpec
 from harness._lazy import require
 from harness.errors import BackendError
 
-__all__ = ["WORLD_SPACING", "PhysicsWorlds"]
+__all__ = ["WORLD_SPACING", "PhysicsWorlds", "wall_mesh"]
 
 #: Distance between neighbouring worlds in a client; far beyond the 3.5 m lidar range, and the
 #: walls close each arena anyway.
@@ -62,31 +62,33 @@ def _max_surface_speed(layout: Layout) -> float:
     return 2.0 * math.pi / layout.rotation_period * reach
 
 
-def _mesh(shapes: Sequence[Shape]) -> tuple[list[list[float]], list[int]]:
-    """Triangle meshes (vertices, indices) of the side walls of boxes and faceted cylinders.
+def _ring(shape: Shape) -> list[tuple[float, float]]:
+    """The outline of a box, or of a cylinder as a polygon of ``_CYLINDER_FACETS`` sides."""
+    if isinstance(shape, Box):
+        x, y, hx, hy = shape.x, shape.y, shape.half_x, shape.half_y
+        return [(x - hx, y - hy), (x + hx, y - hy), (x + hx, y + hy), (x - hx, y + hy)]
+    return [
+        (shape.x + shape.radius * math.cos(a), shape.y + shape.radius * math.sin(a))
+        for a in (2 * math.pi * i / _CYLINDER_FACETS for i in range(_CYLINDER_FACETS))
+    ]
 
-    No top or bottom caps: a lidar ray is horizontal, and Bullet never reports a hit on a
-    triangle in a plane parallel to the ray (both ends on one side, or in the plane), so caps
-    would only lengthen every ray's walk through the mesh's tree.
+
+def wall_mesh(
+    rings: Iterable[Iterable[tuple[float, float]]], height: float
+) -> tuple[list[list[float]], list[int]]:
+    """Triangle mesh (vertices, indices) of vertical walls standing on closed outlines.
+
+    No top or bottom caps: a ray parallel to the ground never hits a horizontal triangle in
+    Bullet (both ends on one side, or in the plane), so caps would only lengthen every ray's
+    walk through the mesh's tree.
     """
     verts: list[list[float]] = []
     tris: list[int] = []
-    for s in shapes:
-        if isinstance(s, Box):
-            ring = [
-                (s.x - s.half_x, s.y - s.half_y),
-                (s.x + s.half_x, s.y - s.half_y),
-                (s.x + s.half_x, s.y + s.half_y),
-                (s.x - s.half_x, s.y + s.half_y),
-            ]
-        else:
-            ring = [
-                (s.x + s.radius * math.cos(a), s.y + s.radius * math.sin(a))
-                for a in (2 * math.pi * i / _CYLINDER_FACETS for i in range(_CYLINDER_FACETS))
-            ]
-        base, n = len(verts), len(ring)
+    for ring in rings:
+        base = len(verts)
         for x, y in ring:
-            verts += [[x, y, 0.0], [x, y, WALL_HEIGHT]]
+            verts += [[float(x), float(y), 0.0], [float(x), float(y), height]]
+        n = (len(verts) - base) // 2
         for i in range(n):
             j = (i + 1) % n
             lo_i, hi_i, lo_j, hi_j = base + 2 * i, base + 2 * i + 1, base + 2 * j, base + 2 * j + 1
@@ -173,6 +175,7 @@ class PhysicsWorlds:
         self._radii = np.array([spec.range_min, spec.range_max]).reshape(2, 1, 1)
         self.offsets = np.array([[k * WORLD_SPACING, 0.0] for k in range(num_worlds)])
         self._origins = [(float(ox), float(oy)) for ox, oy in self.offsets]
+        self._z = 0.5 * spec.body_height + 0.01  # the robot body's centre height
         robot_shape = pb.createCollisionShape(
             pb.GEOM_CYLINDER,
             radius=spec.body_radius,
@@ -197,7 +200,7 @@ class PhysicsWorlds:
                 pb.createMultiBody(
                     0,
                     robot_shape,
-                    basePosition=[ox, oy, self._robot_z],
+                    basePosition=[ox, oy, self._z],
                     physicsClientId=self._client,
                 )
             )
@@ -206,12 +209,7 @@ class PhysicsWorlds:
             (static, rotor[0]) if self._rotors else (static,)
             for static, rotor in itertools.zip_longest(self._static, self._rotors)
         ]
-        self._z = self._robot_z
         self._limit = spec.range_max - spec.body_radius  # the clearance's cap
-
-    @property
-    def _robot_z(self) -> float:
-        return 0.5 * self.spec.body_height + 0.01
 
     def _primitive_body(self, shapes: Sequence[Shape], ox: float, oy: float) -> int:
         """``shapes`` as one body of exact primitives in the geometry client."""
@@ -224,7 +222,7 @@ class PhysicsWorlds:
     def _ray_body(self, shapes: Sequence[Shape], ox: float, oy: float) -> int:
         """``shapes`` as one mesh body in the ray client."""
         pb = self._pb
-        verts, tris = _mesh(shapes)
+        verts, tris = wall_mesh(map(_ring, shapes), WALL_HEIGHT)
         mesh_shape = pb.createCollisionShape(
             pb.GEOM_MESH,
             vertices=verts,
@@ -292,46 +290,13 @@ class PhysicsWorlds:
     def place_all(
         self, worlds: Sequence[int], poses: Sequence[Pose], times: Sequence[float]
     ) -> list[float]:
-        """:meth:`place` each listed robot, then take its :meth:`clearance`: the values those
-        give, bit for bit (what a batched env's step needs, in one call).
-
-        Robot k's clearance depends only on world k's bodies, so it is taken right after robot k
-        is placed. A layout with one static body per world and nothing rotating (all but
-        ``moving``) runs both in one loop; others call the two methods.
-        """
-        if self._rotors or any(len(bodies) != 1 for bodies in self._obstacles):
-            out = []
-            for k, pose, t in zip(worlds, poses, times, strict=True):
-                self.place(k, pose, t)
-                out.append(self.clearance(k))
-            return out
-        pb = self._pb
-        reset, closest, cid = pb.resetBasePositionAndOrientation, pb.getClosestPoints, self._client
-        origins, robots, obstacles = self._origins, self._robots, self._obstacles
-        placed, last_clearance = self._placed, self._last_clearance
-        z, limit, speed = self._z, self._limit, self._obstacle_speed
-        sin, cos, hypot = math.sin, math.cos, math.hypot
-        values: list[float] = []
-        for k, (x, y, yaw), t in zip(worlds, poses, times, strict=True):
-            ox, oy = origins[k]
-            half = 0.5 * yaw
-            placed[k] = (x, y, t)
-            robot = robots[k]
-            reset(robot, (ox + x, oy + y, z), (0.0, 0.0, sin(half), cos(half)), physicsClientId=cid)
-            last = last_clearance[k]
-            radius = limit
-            if last is not None:  # clearance()'s pruned radius, the same operations
-                c0, x0, y0, t0 = last
-                radius = min(
-                    limit, c0 + (hypot(x - x0, y - y0) + speed * abs(t - t0)) + _PRUNE_SLACK
-                )
-            pts: Any = closest(robot, obstacles[k][0], radius, physicsClientId=cid)
-            if not pts and radius < limit:
-                pts = closest(robot, obstacles[k][0], limit, physicsClientId=cid)
-            value = float(min(map(_DISTANCE, pts))) if pts else limit
-            last_clearance[k] = (value, x, y, t)
-            values.append(value)
-        return values
+        """:meth:`place` each listed robot, then take its :meth:`clearance` (what a batched
+        env's step needs, in one call; robot k's clearance depends only on world k's bodies)."""
+        out = []
+        for k, pose, t in zip(worlds, poses, times, strict=True):
+            self.place(k, pose, t)
+            out.append(self.clearance(k))
+        return out
 
     def _ray_buffer(self, n: int, m: int) -> _RayBuffer:
         """Ray starts and ends (each ``(n * m, 3)``) of one buffer, and its x and y planes."""

@@ -186,9 +186,9 @@ def _closed_mesh_ranges(worlds: PhysicsWorlds, k: int, poses: list[Pose], t: flo
 
 
 def _closed(shapes, height: float) -> tuple[list[list[float]], list[int]]:
-    from backends.pybullet._physics import _mesh
+    from backends.pybullet._physics import WALL_HEIGHT, _ring, wall_mesh
 
-    verts, tris = _mesh(shapes)
+    verts, tris = wall_mesh(map(_ring, shapes), WALL_HEIGHT)
     base = 0
     for s in shapes:  # the ring of each shape, then its caps as fans
         n = 4 if hasattr(s, "half_x") else 64

@@ -22,10 +22,8 @@ from harness.stats._sequential import (
     RequirementWalk,
     SequentialDesign,
     SequentialPlan,
-    Settled,
     anytime_lower_bound,
     sequential_n,
-    simulate_joint,
 )
 
 __all__ = [
@@ -37,12 +35,10 @@ __all__ = [
     "RequirementWalk",
     "SequentialDesign",
     "SequentialPlan",
-    "Settled",
     "anytime_lower_bound",
     "critical_passes",
     "fixed_n",
     "fixed_power",
     "sequential_n",
-    "simulate_joint",
     "zero_failure_n",
 ]

@@ -41,10 +41,8 @@ __all__ = [
     "RequirementWalk",
     "SequentialDesign",
     "SequentialPlan",
-    "Settled",
     "anytime_lower_bound",
     "sequential_n",
-    "simulate_joint",
 ]
 
 #: The method's name as a verdict records it.
@@ -59,16 +57,6 @@ class Decision(Enum):
     FAIL = "fail"  # the fail boundary was reached
     FUTILE = "futile"  # the certify boundary is out of reach within the maximum N
     EXHAUSTED = "exhausted"  # the maximum N was reached undecided
-
-
-class Settled(NamedTuple):
-    """When and how a requirement was settled along its plan-order outcomes."""
-
-    decision: Decision
-    k: int  # passes among the first n rollouts
-    n: int  # rollouts seen when it was settled (or all of them, still CONTINUE)
-    log_e_certify: float
-    log_e_fail: float
 
 
 class OperatingPoint(NamedTuple):
@@ -103,10 +91,8 @@ class SequentialDesign:
         prior_a, prior_b: the Beta prior mixed over each side of θ (Beta(1, 1): uniform).
 
     >>> d = SequentialDesign(0.5, 0.95, 200)
-    >>> d.settle([True] * 8).decision, d.settle([True] * 8).n
-    (<Decision.PASS: 'pass'>, 7)
-    >>> d.settle([False] * 8).decision
-    <Decision.FAIL: 'fail'>
+    >>> d.first_pass, d.codes(np.array([0, 7]), 7).tolist()  # 7 of 7 passes certify
+    (7, [2, 1])
     """
 
     threshold: float
@@ -182,12 +168,6 @@ class SequentialDesign:
             out[n, : n + 1] = self.codes(np.arange(n + 1), n)
         return out
 
-    def decision(self, k: int, n: int) -> Decision:
-        """The decision after ``k`` passes in ``n`` rollouts."""
-        if not 0 <= k <= n <= self.max_rollouts:
-            raise ValueError(f"expected 0 <= k <= n <= {self.max_rollouts}, found k={k}, n={n}")
-        return _DECISIONS[int(self.codes(np.array([k]), n)[0])]
-
     @cached_property
     def first_pass(self) -> int | None:
         """The fewest rollouts that can certify (all passing); ``None`` if none within N.
@@ -199,19 +179,6 @@ class SequentialDesign:
         up, _ = self.log_e(ns, ns)
         hit = np.flatnonzero(up >= self.log_boundary)
         return int(ns[hit[0]]) if hit.size else None
-
-    def settle(self, outcomes: Sequence[bool]) -> Settled:
-        """Walk plan-order outcomes until the requirement is settled (or they run out)."""
-        k = 0
-        n = 0
-        decision = Decision.CONTINUE
-        for n, passed in enumerate(outcomes[: self.max_rollouts], start=1):
-            k += bool(passed)
-            decision = self.decision(k, n)
-            if decision is not Decision.CONTINUE:
-                break
-        up, down = self.log_e(k, n)
-        return Settled(decision, k, n, float(up), float(down))
 
     def operating_point(self, rate: float, quantile: float = 0.95) -> OperatingPoint:
         """Exact P(certify), mean and ``quantile`` stopping time at true rate ``rate``.
@@ -247,7 +214,8 @@ class SequentialDesign:
     def simulate(self, outcomes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Stopping time and decision code of each row of a (campaigns, N) boolean array.
 
-        The vectorised twin of :meth:`settle` (used by the statistical test and benchmark).
+        The vectorised twin of :class:`RequirementWalk` without incomplete rollouts (used by
+        the statistical test and benchmark).
         """
         rows, cols = outcomes.shape
         if cols != self.max_rollouts:
@@ -277,8 +245,6 @@ _CODES = {
     Decision.EXHAUSTED: 4,
 }
 _DECISIONS = {code: decision for decision, code in _CODES.items()}
-#: Code of the certify decision in :attr:`SequentialDesign.table` and :meth:`simulate`.
-PASS_CODE = _CODES[Decision.PASS]
 
 
 class SequentialPlan(NamedTuple):
@@ -432,24 +398,3 @@ class JointWalk:
         if self.stopped:
             return "every requirement reached the certify boundary"
         return "the rollouts ran out before the outcome was settled"
-
-
-def simulate_joint(
-    designs: Sequence[SequentialDesign], outcomes: Sequence[np.ndarray]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Stopping time and CERTIFIED flag of simulated campaigns with several requirements.
-
-    ``outcomes[j]`` is a (campaigns, N) boolean array for requirement ``j``. The campaign is
-    certified exactly when every requirement, walked alone, reaches its certify boundary (no
-    requirement failing, the joint walk never stops before); it stops at the first failure,
-    or at the last requirement to pass.
-    """
-    times, codes = zip(
-        *(d.simulate(o) for d, o in zip(designs, outcomes, strict=True)), strict=True
-    )
-    t = np.stack(times)
-    passed = np.stack(codes) == PASS_CODE
-    certified = passed.all(axis=0)
-    fail_time = np.where(passed, np.iinfo(np.int64).max, t).min(axis=0)
-    stop = np.where(certified, t.max(axis=0), fail_time)
-    return stop, certified

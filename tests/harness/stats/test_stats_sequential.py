@@ -14,10 +14,35 @@ from harness.stats import (
     anytime_lower_bound,
     fixed_n,
     sequential_n,
-    simulate_joint,
 )
 
 CAMPAIGNS = 100_000
+
+
+def simulate_joint(
+    designs: tuple[SequentialDesign, ...], outcomes: tuple[np.ndarray, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stopping time and CERTIFIED flag of simulated campaigns with several requirements.
+
+    The campaign is certified exactly when every requirement, walked alone, reaches its
+    certify boundary; it stops at the first failure, or at the last requirement to pass.
+    """
+    times, codes = zip(
+        *(d.simulate(o) for d, o in zip(designs, outcomes, strict=True)), strict=True
+    )
+    t = np.stack(times)
+    passed = np.stack(codes) == list(Decision).index(Decision.PASS)
+    certified = passed.all(axis=0)
+    fail_time = np.where(passed, np.iinfo(np.int64).max, t).min(axis=0)
+    return np.where(certified, t.max(axis=0), fail_time), certified
+
+
+def walk(design: SequentialDesign, outcomes: list[bool | None]) -> RequirementWalk:
+    """The requirement walked along ``outcomes`` (until it is settled)."""
+    w = RequirementWalk(design)
+    for x in outcomes:
+        w.push(x)
+    return w
 
 
 def upper_99(hits: int, n: int) -> float:
@@ -73,47 +98,36 @@ def test_the_vectorised_simulation_settles_like_the_walk() -> None:
     outcomes = rng.random((300, 80)) < 0.62
     times, codes = design.simulate(outcomes)
     for row, t, code in zip(outcomes, times, codes, strict=True):
-        settled = design.settle(list(row))
-        assert settled.n == t
-        walk = RequirementWalk(design)
-        for x in row[:t]:
-            walk.push(bool(x))
-        assert walk.settled is settled.decision
-        assert int(code) == list(Decision).index(settled.decision)
+        walked = walk(design, [bool(x) for x in row])
+        assert walked.settled_n == t
+        assert int(code) == list(Decision).index(walked.settled)
 
 
 def test_an_incomplete_rollout_counts_against_both_decisions() -> None:
     design = SequentialDesign(0.5, 0.95, 100)
-    clean = design.settle([True] * 7)
-    assert clean.decision is Decision.PASS
-    walk = RequirementWalk(design)
-    for x in [True, None, True, True, True, True, True]:
-        walk.push(x)
-    assert walk.settled is Decision.CONTINUE  # the gap is a failure on the certify side
-    fail_walk = RequirementWalk(design)
-    outcomes = [False] * 7
-    assert design.settle(outcomes).decision is Decision.FAIL
-    for x in [False, None, False, False, False, False, False]:
-        fail_walk.push(x)
-    assert fail_walk.settled is Decision.CONTINUE  # ... and a pass on the fail side
+    assert walk(design, [True] * 7).settled is Decision.PASS
+    gap = walk(design, [True, None, True, True, True, True, True])
+    assert gap.settled is Decision.CONTINUE  # the gap is a failure on the certify side
+    assert walk(design, [False] * 7).settled is Decision.FAIL
+    fail_gap = walk(design, [False, None, False, False, False, False, False])
+    assert fail_gap.settled is Decision.CONTINUE  # ... and a pass on the fail side
 
 
 def test_the_joint_walk_stops_at_the_first_failure() -> None:
     designs = (SequentialDesign(0.5, 0.95, 100), SequentialDesign(0.5, 0.95, 100))
-    walk = JointWalk(designs)
-    n = 0
-    while not walk.push([True, False]):
-        n += 1
-    assert walk.walks[1].settled is Decision.FAIL
-    assert walk.n == walk.walks[1].settled_n
-    assert "fail" in walk.reason
+    joint = JointWalk(designs)
+    while not joint.push([True, False]):
+        pass
+    assert joint.walks[1].settled is Decision.FAIL
+    assert joint.n == joint.walks[1].settled_n
+    assert "fail" in joint.reason
 
 
 def test_the_maximum_n_ends_an_undecided_requirement() -> None:
     design = SequentialDesign(0.5, 0.95, 20)
-    settled = design.settle([True, False] * 10)
-    assert settled.decision in (Decision.FUTILE, Decision.EXHAUSTED)
-    assert settled.n <= 20
+    walked = walk(design, [True, False] * 10)
+    assert walked.settled in (Decision.FUTILE, Decision.EXHAUSTED)
+    assert walked.settled_n <= 20
 
 
 def test_the_anytime_lower_bound_is_below_the_fixed_design_bound_and_certifies_consistently() -> (

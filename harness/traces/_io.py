@@ -252,13 +252,13 @@ def _check_time(path: Path, trace_id: str, t: npt.NDArray[np.float64], name: str
 
 
 def _make(path: Path, trace_id: str, columns: Columns, time_column: str, dt: float | None) -> Trace:
+    meta: dict[str, MetaValue] = {"source": path.name}
     if time_column in columns:
         _check_time(path, trace_id, columns[time_column], time_column)
-    if dt is None and time_column in columns:
-        dt = infer_dt(columns[time_column])
-    meta: dict[str, MetaValue] = {"source": path.name}
-    if dt is None and time_column in columns:
-        meta["dt_note"] = f"time column {time_column!r} is not uniformly spaced; dt unknown"
+        if dt is None:
+            dt = infer_dt(columns[time_column])
+        if dt is None:
+            meta["dt_note"] = f"time column {time_column!r} is not uniformly spaced; dt unknown"
     return Trace(trace_id, columns, dt=dt, meta=meta)
 
 
@@ -300,12 +300,24 @@ def _pyarrow() -> tuple[Any, Any]:
     return pa, pq
 
 
-def _read_parquet_any(path: Path, id_column: str, time_column: str) -> list[Trace]:
+def _parquet_table(path: Path, data: bytes | None = None) -> Any:
+    """The table of a Parquet file (or of its bytes ``data``, read already by the caller).
+
+    Read from memory on this thread: ``ParquetFile.read`` skips the dataset layer of
+    ``read_table``, and Arrow's reader threads on an in-memory buffer can abort the
+    interpreter at exit.
+    """
     pa, pq = _pyarrow()
     try:
-        table = pq.read_table(path)
+        if data is None:
+            data = read_regular(path, max_bytes=MAX_TRACE_BYTES)
+        return pq.ParquetFile(pa.BufferReader(data)).read(use_threads=False)
     except (OSError, pa.ArrowException) as err:
         raise TraceFileError(f"{path}: cannot read Parquet: {err}") from err
+
+
+def _read_parquet_any(path: Path, id_column: str, time_column: str) -> list[Trace]:
+    table = _parquet_table(path)
     metadata = table.schema.metadata or {}
     if PARQUET_METADATA_KEY in metadata:
         return [_rover_trace(path, table, metadata[PARQUET_METADATA_KEY])]
@@ -378,7 +390,7 @@ def _params_in_meta(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
 
 
 def read_parquet(path: str | os.PathLike[str], data: bytes | None = None) -> Trace:
-    """Read one trace written by :func:`write_parquet` (rover.trace format version 1).
+    """Read one trace written by :func:`write_parquet` (a version in ``READABLE_VERSIONS``).
 
     ``data``: the file's bytes when the caller already read them (to hash exactly what it
     parses); ``path`` then only names them in messages.
@@ -387,20 +399,9 @@ def read_parquet(path: str | os.PathLike[str], data: bytes | None = None) -> Tra
         TraceFileError: the file is unreadable, is not a rover trace, or has another version.
     """
     p = Path(path)
-    pa, pq = _pyarrow()
     if data is None:
         _check_trace_file(p)
-    try:
-        # use_threads=False: Arrow's reader threads on an in-memory buffer abort the process at
-        # interpreter exit now and then ("terminate called without an active exception",
-        # measured 1 exit in 12); one trace is small enough to read on this thread
-        # ParquetFile.read, not read_table: the same table without the dataset layer, a
-        # quarter of the time per trace (0.22 against 0.94 ms for a 56 KB trace)
-        if data is None:
-            data = read_regular(p, max_bytes=MAX_TRACE_BYTES)
-        table = pq.ParquetFile(pa.BufferReader(data)).read(use_threads=False)
-    except (OSError, pa.ArrowException) as err:
-        raise TraceFileError(f"{p}: cannot read Parquet: {err}") from err
+    table = _parquet_table(p, data)
     metadata = table.schema.metadata or {}
     if PARQUET_METADATA_KEY not in metadata:
         raise TraceFileError(
@@ -450,7 +451,7 @@ def write_parquet(trace: Trace, path: str | os.PathLike[str]) -> None:
 
     One float64 column per signal, the time column ``t`` first and the others in sorted order,
     each with its unit as field metadata; id, dt, units and meta go into the schema metadata
-    under ``rover.trace`` (format version 2, see ``docs/trace-formats.md``).
+    under ``rover.trace`` (``PARQUET_FORMAT_VERSION``, see ``docs/trace-formats.md``).
     """
     pa, pq = _pyarrow()
     names = column_order(list(trace.signals))

@@ -24,7 +24,7 @@ import numpy.typing as npt
 from backends.robot._config import RobotConfig
 from backends.robot._msgs import Codec, Odom, Scan, Topic
 from backends.robot._reset import ResetProcedure
-from backends.robot._safety import Watchdog, stop_on_signals
+from backends.robot._safety import Watchdog, stale_reason, stop_on_signals
 from backends.robot._sensors import Sensors
 from backends.robot._transport import Clock, SimClock, Transport, WallClock
 from backends.turtlebot3 import (
@@ -68,11 +68,10 @@ _heap_frozen = False
 def settle_heap() -> None:
     """Run the garbage collector now, between rollouts, and freeze what survives the first time.
 
-    A full collection over a heap holding torch, SB3 and a middleware takes 0.3-1.3 s on a
-    loaded machine (measured here), and the automatic one starts whenever allocations
-    say so, also in the middle of a control period: the robot would get a watchdog stop and the
-    trace a 0.6 s period. Frozen objects (``gc.freeze``: everything loaded before the first
-    rollout) are never scanned again, so later collections, here and automatic, stay short.
+    A full collection over a heap holding torch, SB3 and a middleware can take longer than a
+    control period, and the automatic one may start in the middle of a rollout (a watchdog stop,
+    a long period in the trace). Frozen objects (``gc.freeze``: everything loaded before the
+    first rollout) are never scanned again, so later collections, here and automatic, stay short.
     """
     global _heap_frozen
     gc.collect()
@@ -318,15 +317,7 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         return obs, terms.total, terminated, outcome is Outcome.TIMEOUT, info
 
     def _check_link(self) -> None:
-        reason = self.watchdog.link_lost
-        if reason is None:
-            odom_age, scan_age = self.sensors.ages()
-            if max(odom_age, scan_age) > self.config.stale_s:
-                which = "odometry" if odom_age >= scan_age else "scan"
-                reason = (
-                    f"no {which} for {max(odom_age, scan_age):.3f} s "
-                    f"(stale_s = {self.config.stale_s} s): the robot link is lost"
-                )
+        reason = self.watchdog.link_lost or stale_reason(self.sensors.ages(), self.config.stale_s)
         if reason is None:
             return
         self.emergency_stop()

@@ -20,10 +20,24 @@ from typing import Any
 
 from backends.robot._transport import Clock
 
-__all__ = ["Watchdog", "stop_on_signals"]
+__all__ = ["Watchdog", "stale_reason", "stop_on_signals"]
 
 #: How often the watchdog looks (s): well inside a 0.1 s control period.
 POLL_S = 0.005
+
+
+def stale_reason(ages: tuple[float, float], stale_s: float) -> str | None:
+    """Why the link is lost when the newest odometry or scan is older than ``stale_s``, or None.
+
+    >>> stale_reason((0.7, 0.1), 0.5)
+    'no odometry for 0.700 s (stale_s = 0.5 s): the robot link is lost'
+    """
+    odom_age, scan_age = ages
+    age = max(odom_age, scan_age)
+    if age <= stale_s:
+        return None
+    which = "odometry" if odom_age >= scan_age else "scan"
+    return f"no {which} for {age:.3f} s (stale_s = {stale_s} s): the robot link is lost"
 
 
 class Watchdog:
@@ -76,14 +90,9 @@ class Watchdog:
                 if not self._watching or self.link_lost is not None:
                     continue
                 now = self._clock.now()
-                odom_age, scan_age = self._ages()
-                if max(odom_age, scan_age) > self.stale_s:
-                    which = "odometry" if odom_age >= scan_age else "scan"
-                    age = max(odom_age, scan_age)
-                    self.link_lost = (
-                        f"no {which} for {age:.3f} s (stale_s = {self.stale_s} s): the robot link "
-                        "is lost; zero velocity sent"
-                    )
+                stale = stale_reason(self._ages(), self.stale_s)
+                if stale is not None:
+                    self.link_lost = f"{stale}; zero velocity sent"
                     self.link_lost_at = now
                     self._stop()
                 elif self._deadline is not None and now > self._deadline:

@@ -114,14 +114,13 @@ class _Sim:
             self.cmd = (v, w)
             if self.first_motion is None and (v != 0.0 or w != 0.0):
                 self.first_motion = time.monotonic()
-            if self.log is not None:
-                self.log.write(json.dumps({"t": now, "v": v, "w": w}) + "\n")
-                self.log.flush()
+        self.write_log({"t": now, "v": v, "w": w})
 
-    def event(self, name: str, t: float) -> None:
+    def write_log(self, record: dict[str, object]) -> None:
+        """Append ``record`` to ``cmd_log`` as a JSON line (when there is a log)."""
         with self.lock:
             if self.log is not None:
-                self.log.write(json.dumps({"t": t, "event": name}) + "\n")
+                self.log.write(json.dumps(record) + "\n")
                 self.log.flush()
 
     def muted(self, now: float) -> bool:
@@ -167,7 +166,7 @@ class _Sim:
             stamp = time.time()
             if quiet != was_quiet:
                 was_quiet = quiet
-                self.event("muted" if quiet else "unmuted", stamp)
+                self.write_log({"t": stamp, "event": "muted" if quiet else "unmuted"})
             if now >= next_odom:
                 next_odom += 1.0 / o.odom_hz
                 if not quiet:

@@ -166,22 +166,13 @@ def register(subparsers: Any) -> None:
 
 def _sim(args: argparse.Namespace) -> int:
     sim = importlib.import_module("backends.robot.sim")
+    same = "transport layout start_yaw scan_samples scan_hz odom_hz no_return dropout cmd_log"
+    same += " mute_after mute_for duration"  # the options named as SimOptions' fields
     opts = sim.SimOptions(
-        transport=args.transport,
+        **{name: getattr(args, name) for name in same.split()},
         namespace=args.ns,
-        layout=args.layout,
         start=tuple(args.start),
-        start_yaw=args.start_yaw,
         stamped=not args.twist,
-        scan_samples=args.scan_samples,
-        scan_hz=args.scan_hz,
-        odom_hz=args.odom_hz,
-        no_return=args.no_return,
-        dropout=args.dropout,
-        cmd_log=args.cmd_log,
-        mute_after=args.mute_after,
-        mute_for=args.mute_for,
-        duration=args.duration,
         link=_link_params(args),
     )
     return int(sim.run_sim(opts))

@@ -16,7 +16,7 @@ import platform
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -242,19 +242,13 @@ def train(config: TrainConfig, *, progress: bool = True) -> TrainResult:
             model._last_obs = None  # start from fresh episodes, keep the step count
             _retune(model, config.ppo_overrides)
         else:
-            s = config.ppo()
+            settings = asdict(config.ppo())
+            net_arch = list(settings.pop("net_arch"))
             model = sb3.PPO(
                 "MlpPolicy",
                 env,
-                learning_rate=s.learning_rate,
-                n_steps=s.n_steps,
-                batch_size=s.batch_size,
-                n_epochs=s.n_epochs,
-                gamma=s.gamma,
-                gae_lambda=s.gae_lambda,
-                ent_coef=s.ent_coef,
-                clip_range=s.clip_range,
-                policy_kwargs={"net_arch": list(s.net_arch)},
+                **settings,
+                policy_kwargs={"net_arch": net_arch},
                 seed=config.seed,
                 device="cpu",
                 verbose=0,

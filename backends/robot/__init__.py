@@ -12,7 +12,13 @@ from harness._lazy import require
 
 require("gymnasium", "pybullet", "the real-robot TurtleBot3 env")
 
-from backends.robot._config import MODELS, ResetMode, RobotConfig, split_params  # noqa: E402
+from backends.robot._config import (  # noqa: E402
+    MODELS,
+    ResetMode,
+    RobotConfig,
+    domain_id_from,
+    split_params,
+)
 from backends.robot._env import ROBOT_SIGNAL_UNITS, RobotNavEnv, relative_pose  # noqa: E402
 from backends.robot._msgs import Codec, Odom, Scan, Topic, topic_name  # noqa: E402
 from backends.robot._transport import (  # noqa: E402
@@ -40,6 +46,7 @@ __all__ = [
     "Topic",
     "Transport",
     "WallClock",
+    "domain_id_from",
     "relative_pose",
     "split_params",
     "topic_name",

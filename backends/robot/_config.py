@@ -10,7 +10,7 @@ from backends._params import FromParams, integer, number
 from backends.turtlebot3 import BURGER, PRE, WAFFLE_PI, RewardConfig, RobotSpec
 from harness.errors import BackendConfigError
 
-__all__ = ["MODELS", "ResetMode", "RobotConfig", "split_params"]
+__all__ = ["MODELS", "ResetMode", "RobotConfig", "domain_id_from", "split_params"]
 
 #: Robot models by name: geometry and the limits commands are clipped to.
 MODELS: Mapping[str, RobotSpec] = {"burger": BURGER, "waffle_pi": WAFFLE_PI}
@@ -168,3 +168,19 @@ def split_params(
             f"{sorted([*RobotConfig.accepted(), *transport_keys])}"
         )
     return RobotConfig(**ours), theirs  # type: ignore[arg-type]
+
+
+def domain_id_from(value: object) -> int | None:
+    """A validated ROS domain id (0-232), or None for ``$ROS_DOMAIN_ID`` / 0 (every transport).
+
+    >>> domain_id_from(7), domain_id_from(None)
+    (7, None)
+    """
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 232:
+        raise BackendConfigError(
+            f"parameter 'domain_id' must be an integer in 0..232 (0..101 is safe on every "
+            f"platform), found {value!r}"
+        )
+    return value

@@ -12,8 +12,8 @@ from harness._lazy import require
 
 require("rclpy", "ros2", "the ROS 2 TurtleBot3 backend")
 
-from backends.robot import RobotNavEnv, Topic, split_params  # noqa: E402
-from backends.ros2._link import Ros2Link, domain_id_from  # noqa: E402
+from backends.robot import RobotNavEnv, Topic, domain_id_from, split_params  # noqa: E402
+from backends.ros2._link import Ros2Link  # noqa: E402
 
 __all__ = ["TRANSPORT_PARAMS", "Ros2Link", "make_env", "make_link"]
 

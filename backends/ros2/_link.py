@@ -19,27 +19,11 @@ from typing import Any
 
 from backends.robot import MessageSink, Topic, topic_name
 from harness._lazy import require
-from harness.errors import BackendConfigError, RobotLinkError
+from harness.errors import RobotLinkError
 
-__all__ = ["Ros2Link", "domain_id_from"]
+__all__ = ["Ros2Link"]
 
 _NODE_IDS = itertools.count()
-
-
-def domain_id_from(value: object) -> int | None:
-    """A validated ROS domain id (0-232), or None for ``$ROS_DOMAIN_ID`` / 0.
-
-    >>> domain_id_from(7), domain_id_from(None)
-    (7, None)
-    """
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 232:
-        raise BackendConfigError(
-            f"parameter 'domain_id' must be an integer in 0..232 (0..101 is safe on every "
-            f"platform), found {value!r}"
-        )
-    return value
 
 
 def _msg_types(stamped: bool) -> dict[Topic, Any]:

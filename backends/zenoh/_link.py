@@ -21,7 +21,7 @@ import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from backends.robot import Codec, MessageSink, Topic, topic_name
+from backends.robot import Codec, MessageSink, Topic, domain_id_from, topic_name
 from harness._lazy import require
 from harness.errors import BackendConfigError, RobotLinkError
 
@@ -110,11 +110,7 @@ def _layout(params: Mapping[str, object]) -> tuple[str, int | None]:
     if domain is None:  # as rmw_zenoh_cpp itself: $ROS_DOMAIN_ID, else 0
         text = os.environ.get("ROS_DOMAIN_ID", "").strip()
         domain = int(text) if text.isdigit() else 0
-    if isinstance(domain, bool) or not isinstance(domain, int) or not 0 <= domain <= 232:
-        raise BackendConfigError(
-            f"parameter 'domain_id' must be an integer in 0..232, found {domain!r}"
-        )
-    return str(layout), domain
+    return str(layout), domain_id_from(domain)
 
 
 class ZenohLink:

@@ -18,7 +18,7 @@ import math
 from collections.abc import Callable
 
 from harness.errors import SpecError
-from harness.stl import _ast as A
+from harness.stl import _ast as syntax
 
 __all__ = ["desugar", "future_reach", "map_intervals", "signals_of"]
 
@@ -27,15 +27,15 @@ __all__ = ["desugar", "future_reach", "map_intervals", "signals_of"]
 _KIDS = ("arg", "left", "right")
 
 
-def _rebuild(node: A.Node, kid: Callable[[A.Node], A.Node]) -> A.Node:
+def _rebuild(node: syntax.Node, kid: Callable[[syntax.Node], syntax.Node]) -> syntax.Node:
     """``node`` with each formula child replaced by ``kid(child)`` (leaves as they are)."""
-    if isinstance(node, A.BoolConst | A.Compare):
+    if isinstance(node, syntax.BoolConst | syntax.Compare):
         return node
     changes = {name: kid(getattr(node, name)) for name in _KIDS if hasattr(node, name)}
     return dataclasses.replace(node, **changes)  # type: ignore[arg-type]
 
 
-def desugar(node: A.Node) -> A.Node:
+def desugar(node: syntax.Node) -> syntax.Node:
     """Rewrite ``node`` into core nodes only.
 
     >>> from harness.stl._ast import Eventually, Compare, CmpOp, Signal, Const, to_text
@@ -43,20 +43,20 @@ def desugar(node: A.Node) -> A.Node:
     'not (G (not (x > 0)))'
     """
     match node:
-        case A.Implies(left, right):
-            return A.Or(A.Not(desugar(left)), desugar(right))
-        case A.Eventually(arg, iv):
-            return A.Not(A.Always(A.Not(desugar(arg)), iv))
-        case A.Once(arg, iv):
-            return A.Not(A.Historically(A.Not(desugar(arg)), iv))
+        case syntax.Implies(left, right):
+            return syntax.Or(syntax.Not(desugar(left)), desugar(right))
+        case syntax.Eventually(arg, iv):
+            return syntax.Not(syntax.Always(syntax.Not(desugar(arg)), iv))
+        case syntax.Once(arg, iv):
+            return syntax.Not(syntax.Historically(syntax.Not(desugar(arg)), iv))
     return _rebuild(node, desugar)
 
 
-def _lo_hi(iv: A.Interval | None) -> tuple[float, float]:
+def _lo_hi(iv: syntax.Interval | None) -> tuple[float, float]:
     return (0.0, math.inf) if iv is None else (iv.lo, iv.hi)
 
 
-def future_reach(node: A.Node) -> float:
+def future_reach(node: syntax.Node) -> float:
     """How many samples after ``t`` the value at ``t`` is determined (inf if never).
 
     That is the largest sample index read minus ``t``, except that past operators never make
@@ -68,44 +68,44 @@ def future_reach(node: A.Node) -> float:
     [55.0, 1.0, 0.0]
     """
     match node:
-        case A.BoolConst() | A.Compare():
+        case syntax.BoolConst() | syntax.Compare():
             return 0.0
-        case A.Not(arg):
+        case syntax.Not(arg):
             return future_reach(arg)
-        case A.And(l, r) | A.Or(l, r) | A.Implies(l, r) | A.Iff(l, r):
+        case syntax.And(l, r) | syntax.Or(l, r) | syntax.Implies(l, r) | syntax.Iff(l, r):
             return max(future_reach(l), future_reach(r))
-        case A.Always(arg, iv) | A.Eventually(arg, iv):
+        case syntax.Always(arg, iv) | syntax.Eventually(arg, iv):
             return _lo_hi(iv)[1] + future_reach(arg)
-        case A.Historically(arg, iv) | A.Once(arg, iv):
+        case syntax.Historically(arg, iv) | syntax.Once(arg, iv):
             return max(0.0, future_reach(arg) - _lo_hi(iv)[0])
-        case A.Until(l, r, iv, _):
+        case syntax.Until(l, r, iv, _):
             return _lo_hi(iv)[1] + max(future_reach(l), future_reach(r))
-        case A.Since(l, r, iv):
+        case syntax.Since(l, r, iv):
             return max(future_reach(l), future_reach(r) - _lo_hi(iv)[0], 0.0)
-        case A.Next(arg):
+        case syntax.Next(arg):
             return future_reach(arg) + 1.0
-        case A.Prev(arg):
+        case syntax.Prev(arg):
             return max(0.0, future_reach(arg) - 1.0)
     raise TypeError(f"not an STL node: {node!r}")  # pragma: no cover
 
 
-def _term_signals(term: A.Term, out: set[str]) -> None:
+def _term_signals(term: syntax.Term, out: set[str]) -> None:
     match term:
-        case A.Signal(name):
+        case syntax.Signal(name):
             out.add(name)
-        case A.Neg(arg) | A.Abs(arg):
+        case syntax.Neg(arg) | syntax.Abs(arg):
             _term_signals(arg, out)
-        case A.Arith(_, left, right):
+        case syntax.Arith(_, left, right):
             _term_signals(left, out)
             _term_signals(right, out)
 
 
-def signals_of(node: A.Node) -> frozenset[str]:
+def signals_of(node: syntax.Node) -> frozenset[str]:
     """The signal names ``node`` reads."""
     out: set[str] = set()
 
-    def walk(n: A.Node) -> None:
-        if isinstance(n, A.Compare):
+    def walk(n: syntax.Node) -> None:
+        if isinstance(n, syntax.Compare):
             _term_signals(n.left, out)
             _term_signals(n.right, out)
         for name in _KIDS:
@@ -116,10 +116,12 @@ def signals_of(node: A.Node) -> frozenset[str]:
     return frozenset(out)
 
 
-def map_intervals(node: A.Node, fn: Callable[[A.Interval], A.Interval]) -> A.Node:
+def map_intervals(
+    node: syntax.Node, fn: Callable[[syntax.Interval], syntax.Interval]
+) -> syntax.Node:
     """Rebuild ``node`` with every interval replaced by ``fn(interval)``."""
 
-    def go(n: A.Node) -> A.Node:
+    def go(n: syntax.Node) -> syntax.Node:
         out = _rebuild(n, go)
         interval = getattr(out, "interval", None)
         if interval is None:
@@ -129,12 +131,12 @@ def map_intervals(node: A.Node, fn: Callable[[A.Interval], A.Interval]) -> A.Nod
     return go(node)
 
 
-def seconds_to_samples(dt: float) -> Callable[[A.Interval], A.Interval]:
+def seconds_to_samples(dt: float) -> Callable[[syntax.Interval], syntax.Interval]:
     """The conversion of ``Formula.in_samples``: ``[ceil(a/dt - 1e-9), floor(b/dt + 1e-9)]``."""
     if not (math.isfinite(dt) and dt > 0):
         raise SpecError(f"the sampling period dt must be a positive finite number, got {dt!r}")
 
-    def conv(i: A.Interval) -> A.Interval:
+    def conv(i: syntax.Interval) -> syntax.Interval:
         lo = float(math.ceil(i.lo / dt - 1e-9))
         hi = math.inf if math.isinf(i.hi) else float(math.floor(i.hi / dt + 1e-9))
         if lo > hi:
@@ -142,6 +144,6 @@ def seconds_to_samples(dt: float) -> Callable[[A.Interval], A.Interval]:
                 f"interval {i} (seconds) holds no sample at dt={dt!r} s: it becomes "
                 f"[{int(lo)}:{int(hi)}] samples"
             )
-        return A.Interval(max(lo, 0.0), hi)
+        return syntax.Interval(max(lo, 0.0), hi)
 
     return conv

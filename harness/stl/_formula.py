@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from harness.errors import SpecError
-from harness.stl import _ast as A
+from harness.stl import _ast as syntax
 from harness.stl import _desugar, _offline
 from harness.stl._parser import parse_node
 
@@ -70,12 +70,12 @@ class Formula:
     """
 
     text: str
-    node: A.Node
+    node: syntax.Node
     time_unit: TimeUnit = "samples"
     source: str | None = None
 
     @cached_property
-    def core(self) -> A.Node:
+    def core(self) -> syntax.Node:
         """The desugared tree the evaluators run on."""
         return _desugar.desugar(self.node)
 

@@ -33,7 +33,7 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
-from harness.stl import _ast as A
+from harness.stl import _ast as syntax
 from harness.stl import _offline
 
 __all__ = ["Program", "TermError", "compile_program"]
@@ -92,31 +92,31 @@ class Program:
 # ----------------------------------------------------------------------------- predicates
 
 
-def _term_code(term: A.Term, index: Mapping[str, int]) -> str:
+def _term_code(term: syntax.Term, index: Mapping[str, int]) -> str:
     match term:
-        case A.Signal(name):
+        case syntax.Signal(name):
             return f"s[{index[name]}]"
-        case A.Const(value):
+        case syntax.Const(value):
             if math.isinf(value):
                 return "inf" if value > 0 else "(-inf)"
             return f"({float(value)!r})"
-        case A.Neg(arg):
+        case syntax.Neg(arg):
             return f"(-{_term_code(arg, index)})"
-        case A.Abs(arg):
+        case syntax.Abs(arg):
             return f"abs({_term_code(arg, index)})"
-        case A.Arith(op, left, right):
+        case syntax.Arith(op, left, right):
             return f"_fin({_term_code(left, index)} {op.value} {_term_code(right, index)})"
     raise TypeError(f"not a term: {term!r}")  # pragma: no cover
 
 
-def _leaf(node: A.Compare, neg: bool, cur: list[float], index: Mapping[str, int]) -> _Stream:
+def _leaf(node: syntax.Compare, neg: bool, cur: list[float], index: Mapping[str, int]) -> _Stream:
     lc, rc = _term_code(node.left, index), _term_code(node.right, index)
     op = node.op
-    if op in (A.CmpOp.GT, A.CmpOp.GE):
+    if op in (syntax.CmpOp.GT, syntax.CmpOp.GE):
         code = f"{lc} - {rc}"
-    elif op in (A.CmpOp.LT, A.CmpOp.LE):
+    elif op in (syntax.CmpOp.LT, syntax.CmpOp.LE):
         code = f"{rc} - {lc}"
-    elif op is A.CmpOp.EQ:
+    elif op is syntax.CmpOp.EQ:
         code = f"-abs({lc} - {rc})"
     else:
         code = f"abs({lc} - {rc})"
@@ -556,7 +556,9 @@ def _running_min(kid: _Stream) -> _Stream:
 # ----------------------------------------------------------------------------- compile
 
 
-def compile_program(core: A.Node, names: Sequence[str], *, running_min: bool = False) -> Program:
+def compile_program(
+    core: syntax.Node, names: Sequence[str], *, running_min: bool = False
+) -> Program:
     """Compile a desugared, bounded-future formula over the signals ``names`` (in order).
 
     With ``running_min`` the values are the running minimum of ``core``'s (the online
@@ -574,32 +576,32 @@ def compile_program(core: A.Node, names: Sequence[str], *, running_min: bool = F
     cur = [0.0] * len(names)
     index = {name: i for i, name in enumerate(names)}
 
-    def build(node: A.Node, neg: bool) -> _Stream:
+    def build(node: syntax.Node, neg: bool) -> _Stream:
         match node:
-            case A.BoolConst(value):
+            case syntax.BoolConst(value):
                 return _const(INF if value != neg else -INF)
-            case A.Compare():
+            case syntax.Compare():
                 return _leaf(node, neg, cur, index)
-            case A.Not(arg):
+            case syntax.Not(arg):
                 return build(arg, not neg)
-            case A.And(left, right):
+            case syntax.And(left, right):
                 return _binary(_max if neg else _min, build(left, neg), build(right, neg))
-            case A.Or(left, right):
+            case syntax.Or(left, right):
                 return _binary(_min if neg else _max, build(left, neg), build(right, neg))
-            case A.Iff(left, right):
+            case syntax.Iff(left, right):
                 out = _binary(_iff, build(left, False), build(right, False))
                 return _neg(out) if neg else out
-            case A.Always(arg, iv):
+            case syntax.Always(arg, iv):
                 lo, hi = _offline.bounds(iv)
                 return _future_window(build(arg, neg), lo, int(hi), neg, -INF if neg else INF)
-            case A.Historically(arg, iv):
+            case syntax.Historically(arg, iv):
                 lo, hi = _offline.bounds(iv)
                 return _past_window(build(arg, neg), lo, hi, neg, -INF if neg else INF)
-            case A.Next(arg):
+            case syntax.Next(arg):
                 return _future_window(build(arg, neg), 1, 1, neg, -INF if neg else INF)
-            case A.Prev(arg):
+            case syntax.Prev(arg):
                 return _past_window(build(arg, neg), 1, 1, neg, -INF if neg else INF)
-            case A.Until(left, right, iv, strict):
+            case syntax.Until(left, right, iv, strict):
                 lo, hi = _offline.bounds(iv)
                 if lo == 0:
                     out = _until_core(build(left, False), build(right, False), int(hi), strict)
@@ -612,7 +614,7 @@ def compile_program(core: A.Node, names: Sequence[str], *, running_min: bool = F
                         _future_window(core, lo, lo, False, -INF),
                     )
                 return _neg(out) if neg else out
-            case A.Since(left, right, iv):
+            case syntax.Since(left, right, iv):
                 lo, hi = _offline.bounds(iv)
                 if lo == 0:
                     out = _since_core(build(left, False), build(right, False), hi)

@@ -34,9 +34,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from harness.errors import MissingSignalError, NonFiniteSignalError, SpecError, TraceError
-from harness.stl import _ast as A
+from harness.stl import _ast as syntax
 from harness.stl import _desugar, _incremental, _offline
-from harness.stl import _windows as W
+from harness.stl import _windows as windows
 from harness.stl._formula import Formula
 
 __all__ = ["OnlineMonitor"]
@@ -50,22 +50,22 @@ class _Stream:
 
     __slots__ = ("base", "kids", "lookback", "node", "state", "unbounded_past", "vals")
 
-    def __init__(self, node: A.Node) -> None:
+    def __init__(self, node: syntax.Node) -> None:
         self.node = node
         self.kids = [_Stream(kid) for kid in _offline.children(node)]
         self.vals: F64 = _EMPTY
         self.base = 0
         lookback = 0
         self.unbounded_past = False
-        if isinstance(node, A.Prev):
+        if isinstance(node, syntax.Prev):
             lookback = 1
-        elif isinstance(node, A.Historically | A.Since):
+        elif isinstance(node, syntax.Historically | syntax.Since):
             lo, hi = _offline.bounds(node.interval)
             self.unbounded_past = math.isinf(hi)
             lookback = lo if self.unbounded_past else int(hi)
         self.lookback = lookback
         # the running value of an unbounded past operator before the buffered window
-        self.state = math.inf if isinstance(node, A.Historically) else -math.inf
+        self.state = math.inf if isinstance(node, syntax.Historically) else -math.inf
 
     @property
     def done(self) -> int:
@@ -93,17 +93,17 @@ class _Stream:
         node = self.node
         c = [min(kid.done, n) for kid in self.kids]
         match node:
-            case A.Always(_, iv):
+            case syntax.Always(_, iv):
                 return c[0] - int(_offline.bounds(iv)[1])
-            case A.Until(_, _, iv, _):
+            case syntax.Until(_, _, iv, _):
                 return min(c) - int(_offline.bounds(iv)[1])
-            case A.Historically(_, iv):
+            case syntax.Historically(_, iv):
                 return c[0] + _offline.bounds(iv)[0]
-            case A.Since(_, _, iv):
+            case syntax.Since(_, _, iv):
                 return min(c[0], c[1] + _offline.bounds(iv)[0])
-            case A.Next():
+            case syntax.Next():
                 return c[0] - 1
-            case A.Prev():
+            case syntax.Prev():
                 return c[0] + 1
         return min(c)
 
@@ -120,7 +120,7 @@ class _Stream:
         if d1 <= d0:
             return
         start = max(0, d0 - self.lookback)
-        future = isinstance(self.node, A.Always | A.Until | A.Next)
+        future = isinstance(self.node, syntax.Always | syntax.Until | syntax.Next)
         end = min(min(kid.done for kid in self.kids), n) if future else d1
         slices = [kid.get(start, min(kid.done, end), end - start) for kid in self.kids]
         lead = 0
@@ -142,11 +142,11 @@ class _Stream:
         upto = d1 - lo - start + 1  # prepended state + samples of times [start, d1 - lo)
         if upto <= 1:
             return
-        if isinstance(self.node, A.Historically):
+        if isinstance(self.node, syntax.Historically):
             self.state = float(slices[0][:upto].min())
         else:  # since: the scan r = max(q, min(p, r_prev)), index 0 holding the old state
             p, q = slices[0][:upto].reshape(1, -1), slices[1][:upto].reshape(1, -1)
-            self.state = float(W.clamp_scan_prefix(q, p)[0, -1])
+            self.state = float(windows.clamp_scan_prefix(q, p)[0, -1])
 
 
 class OnlineMonitor:
@@ -176,11 +176,11 @@ class OnlineMonitor:
         formula._check_unit()
         core = formula.core
         self.running_min = (
-            isinstance(core, A.Always)
+            isinstance(core, syntax.Always)
             and (core.interval is None or (core.interval.lo == 0 and not core.interval.bounded))
             and math.isfinite(_desugar.future_reach(core.arg))
         )
-        body = core.arg if isinstance(core, A.Always) and self.running_min else core
+        body = core.arg if isinstance(core, syntax.Always) and self.running_min else core
         reach = _desugar.future_reach(body)
         if math.isinf(reach):
             raise SpecError(
@@ -286,7 +286,7 @@ class OnlineMonitor:
         todo = [self.formula.core]
         while todo:
             node = todo.pop()
-            if isinstance(node, A.Compare):
+            if isinstance(node, syntax.Compare):
                 _offline.combine(node, (), ctx)  # raises NonFiniteSignalError with the place
             todo.extend(_offline.children(node))
         raise NonFiniteSignalError(

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Literal, NoReturn
 
 from harness.errors import SpecError
-from harness.stl import _ast as A
+from harness.stl import _ast as syntax
 
 __all__ = ["parse_node"]
 
@@ -125,38 +125,42 @@ class _Errors:
 # The usual arithmetic levels, not rtamt's: rtamt ranks * over / and + over binary -, so under
 # rtamt ``a - b + c`` is ``a - (b + c)``; a rule must mean what it reads as.
 _INFIX_ARITH = {
-    "*": (25, A.ArithOp.MUL),
-    "/": (25, A.ArithOp.DIV),
-    "+": (23, A.ArithOp.ADD),
-    "-": (23, A.ArithOp.SUB),
+    "*": (25, syntax.ArithOp.MUL),
+    "/": (25, syntax.ArithOp.DIV),
+    "+": (23, syntax.ArithOp.ADD),
+    "-": (23, syntax.ArithOp.SUB),
 }
 _CMP = {
-    "<": A.CmpOp.LT,
-    "<=": A.CmpOp.LE,
-    ">": A.CmpOp.GT,
-    ">=": A.CmpOp.GE,
-    "==": A.CmpOp.EQ,
-    "!=": A.CmpOp.NE,
+    "<": syntax.CmpOp.LT,
+    "<=": syntax.CmpOp.LE,
+    ">": syntax.CmpOp.GT,
+    ">=": syntax.CmpOp.GE,
+    "==": syntax.CmpOp.EQ,
+    "!=": syntax.CmpOp.NE,
 }
 _CMP_BP = 22
 _LOGIC_BP = {"U": 12, "S": 10, "and": 9, "or": 8, "implies": 7, "iff": 6}
 _PREFIX_BP = {"not": 21, "G": 20, "F": 19, "H": 18, "O": 17, "Y": 16, "X": 15}
 _UNARY_MINUS_BP = 27
-_BINARY: dict[str, Callable[[A.Node, A.Node], A.Node]] = {
-    "and": A.And,
-    "or": A.Or,
-    "implies": A.Implies,
-    "iff": A.Iff,
+_BINARY: dict[str, Callable[[syntax.Node, syntax.Node], syntax.Node]] = {
+    "and": syntax.And,
+    "or": syntax.Or,
+    "implies": syntax.Implies,
+    "iff": syntax.Iff,
 }
-_UNARY: dict[str, Callable[[A.Node], A.Node]] = {"not": A.Not, "X": A.Next, "Y": A.Prev}
-_WINDOWED: dict[str, Callable[[A.Node, A.Interval | None], A.Node]] = {
-    "G": A.Always,
-    "F": A.Eventually,
-    "H": A.Historically,
-    "O": A.Once,
+_UNARY: dict[str, Callable[[syntax.Node], syntax.Node]] = {
+    "not": syntax.Not,
+    "X": syntax.Next,
+    "Y": syntax.Prev,
+}
+_WINDOWED: dict[str, Callable[[syntax.Node, syntax.Interval | None], syntax.Node]] = {
+    "G": syntax.Always,
+    "F": syntax.Eventually,
+    "H": syntax.Historically,
+    "O": syntax.Once,
 }
 
-_Parsed = tuple[Literal["term"], A.Term] | tuple[Literal["formula"], A.Node]
+_Parsed = tuple[Literal["term"], syntax.Term] | tuple[Literal["formula"], syntax.Node]
 
 
 def _describe(tok: _Tok) -> str:
@@ -187,24 +191,24 @@ class _Parser:
         return self.take()
 
     # -- type checks
-    def as_formula(self, item: _Parsed, pos: int, context: str) -> A.Node:
+    def as_formula(self, item: _Parsed, pos: int, context: str) -> syntax.Node:
         if item[0] != "formula":
             self.err.at(
                 pos,
                 f"{context} needs a formula, found the numeric expression "
-                f"{A.to_text(item[1])!r} (a comparison such as '> 0' is missing)",
+                f"{syntax.to_text(item[1])!r} (a comparison such as '> 0' is missing)",
             )
         assert item[0] == "formula"
         return item[1]
 
-    def as_term(self, item: _Parsed, pos: int, context: str) -> A.Term:
+    def as_term(self, item: _Parsed, pos: int, context: str) -> syntax.Term:
         if item[0] != "term":
             self.err.at(pos, f"{context} needs a numeric expression, found a formula")
         assert item[0] == "term"
         return item[1]
 
     # -- grammar
-    def parse(self) -> A.Node:
+    def parse(self) -> syntax.Node:
         first = self.peek()
         if first.kind == "end":
             self.err.at(0, "empty formula: expected an STL formula such as 'G (x > 0)'")
@@ -224,11 +228,11 @@ class _Parser:
             if tok.kind in _INFIX_ARITH and _INFIX_ARITH[tok.kind][0] >= min_bp:
                 bp, op = _INFIX_ARITH[tok.kind]
                 lt, rt = self.term_operands(left, tok, bp + 1, f"'{tok.text}'")
-                left = ("term", A.Arith(op, lt, rt))
+                left = ("term", syntax.Arith(op, lt, rt))
             elif tok.kind in _CMP and min_bp <= _CMP_BP:
                 what = f"the comparison '{tok.text}'"
                 lt, rt = self.term_operands(left, tok, _CMP_BP + 1, what)
-                left = ("formula", A.Compare(_CMP[tok.kind], lt, rt))
+                left = ("formula", syntax.Compare(_CMP[tok.kind], lt, rt))
             elif tok.kind in _LOGIC_BP and _LOGIC_BP[tok.kind] >= min_bp:
                 bp = _LOGIC_BP[tok.kind]
                 self.take()
@@ -239,9 +243,9 @@ class _Parser:
                 lf = self.as_formula(left, left_pos, f"the left side of {what}")
                 rf = self.as_formula(right, rpos, f"the right side of {what}")
                 if tok.kind == "U":
-                    node: A.Node = A.Until(lf, rf, interval, self.strict)
+                    node: syntax.Node = syntax.Until(lf, rf, interval, self.strict)
                 elif tok.kind == "S":
-                    node = A.Since(lf, rf, interval)
+                    node = syntax.Since(lf, rf, interval)
                 else:
                     node = _BINARY[tok.kind](lf, rf)
                 left = ("formula", node)
@@ -250,7 +254,7 @@ class _Parser:
 
     def term_operands(
         self, left: _Parsed, tok: _Tok, right_bp: int, what: str
-    ) -> tuple[A.Term, A.Term]:
+    ) -> tuple[syntax.Term, syntax.Term]:
         """Consume the operator ``tok`` and its right operand; both sides must be terms."""
         self.take()
         rpos = self.peek().pos
@@ -264,11 +268,11 @@ class _Parser:
         tok = self.take()
         k = tok.kind
         if k == "num":
-            return ("term", A.Const(tok.value))
+            return ("term", syntax.Const(tok.value))
         if k == "ident":
-            return ("term", A.Signal(tok.text))
+            return ("term", syntax.Signal(tok.text))
         if k in ("true", "false"):
-            return ("formula", A.BoolConst(k == "true"))
+            return ("formula", syntax.BoolConst(k == "true"))
         if k == "(":
             inner = self.expr(0)
             close = self.peek()
@@ -282,13 +286,13 @@ class _Parser:
             return inner
         if k == "-":
             pos = self.peek().pos
-            return ("term", A.Neg(self.as_term(self.expr(_UNARY_MINUS_BP), pos, "unary '-'")))
+            return ("term", syntax.Neg(self.as_term(self.expr(_UNARY_MINUS_BP), pos, "unary '-'")))
         if k == "abs":
             self.expect("(", "'(' after 'abs'")
             pos = self.peek().pos
             inner_term = self.as_term(self.expr(0), pos, "abs(...)")
             self.expect(")", "')' to close 'abs('")
-            return ("term", A.Abs(inner_term))
+            return ("term", syntax.Abs(inner_term))
         if k in _PREFIX_BP:
             interval = self.interval() if k in _WINDOWED else None
             if k in ("X", "Y") and self.peek().kind == "[":
@@ -308,7 +312,7 @@ class _Parser:
         line = text.count("\n", 0, pos) + 1
         return f"{line}:{pos - (text.rfind(chr(10), 0, pos) + 1) + 1}"
 
-    def interval(self) -> A.Interval | None:
+    def interval(self) -> syntax.Interval | None:
         if self.peek().kind != "[":
             return None
         open_tok = self.take()
@@ -335,9 +339,11 @@ class _Parser:
                         f"interval bound {t.text} is not a whole number of samples "
                         "(parse with time_unit='seconds' for intervals in seconds)",
                     )
-        return A.Interval(float(lo), float(hi))
+        return syntax.Interval(float(lo), float(hi))
 
 
-def parse_node(text: str, *, source: str | None, time_unit: TimeUnit, strict_until: bool) -> A.Node:
+def parse_node(
+    text: str, *, source: str | None, time_unit: TimeUnit, strict_until: bool
+) -> syntax.Node:
     """Parse ``text`` into a surface syntax tree, or raise :class:`SpecError`."""
     return _Parser(text, source, time_unit, strict_until).parse()

@@ -277,22 +277,22 @@ class KartCircuitEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         self._distance += ds
 
     def _sense(self, action: int, wall: bool) -> tuple[npt.NDArray[np.float32], dict[str, float]]:
-        st, tp, c = self._state, self._track, self.circuit
-        yaw = _wrap(st.yaw)
-        u = st.forward_speed
-        slip = -st.vx * math.sin(yaw) + st.vy * math.cos(yaw)
-        heading_error = _wrap(yaw - tp.heading)
-        off = abs(tp.lateral) > c.half_width
-        rays = self._edges.ray_lengths(st.x, st.y, yaw, tp.index) / RAY_RANGE
-        ahead = [_wrap(c.heading_at(tp.index + d) - yaw) for d in LOOKAHEAD]
+        state, track, c = self._state, self._track, self.circuit
+        yaw = _wrap(state.yaw)
+        u = state.forward_speed
+        slip = -state.vx * math.sin(yaw) + state.vy * math.cos(yaw)
+        heading_error = _wrap(yaw - track.heading)
+        off = abs(track.lateral) > c.half_width
+        rays = self._edges.ray_lengths(state.x, state.y, yaw, track.index) / RAY_RANGE
+        ahead = [_wrap(c.heading_at(track.index + d) - yaw) for d in LOOKAHEAD]
         obs = np.empty(OBS_SIZE, dtype=np.float32)
         n = len(RAY_ANGLES)
         obs[:n] = rays
         obs[n:] = (
             u / 40.0,
-            tp.lateral / c.half_width,
+            track.lateral / c.half_width,
             heading_error,
-            st.yaw_rate,
+            state.yaw_rate,
             self._steer / KART.max_steer,
             slip / 10.0,
             float(off),
@@ -304,18 +304,18 @@ class KartCircuitEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         progress = self._distance / c.length
         signals = {
             "t": self._steps * self.config.dt,
-            "x": st.x,
-            "y": st.y,
+            "x": state.x,
+            "y": state.y,
             "yaw": yaw,
-            "speed": 3.6 * st.speed,
-            "yaw_rate": st.yaw_rate,
+            "speed": 3.6 * state.speed,
+            "yaw_rate": state.yaw_rate,
             "accel": float(throttle > 0),
             "brake": float(throttle < 0),
             "steer": float(steer),
             "off_track": float(off),
             "surface": float(128 if wall else (DIRT.code if off else ROAD.code)),
             "wall_contact": float(wall),
-            "lateral_offset": tp.lateral,
+            "lateral_offset": track.lateral,
             "heading_error": heading_error,
             "progress": progress,
             "lap": float(max(0, math.floor(progress))),

@@ -141,15 +141,15 @@ class ZenohLink:
         self._closed = False
 
     def open(self, topics: Iterable[Topic], sink: MessageSink) -> None:
-        z = self._zenoh
+        zenoh = self._zenoh
         try:
-            self._session = z.open(z.Config.from_json5(self._config))
+            self._session = zenoh.open(zenoh.Config.from_json5(self._config))
             for t in self._publishes:
                 self._pubs[t] = self._session.declare_publisher(
                     self.key(t),
-                    congestion_control=z.CongestionControl.BLOCK,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
                     express=True,
-                    reliability=z.Reliability.RELIABLE,
+                    reliability=zenoh.Reliability.RELIABLE,
                 )
             if Topic.CMD_VEL in self._publishes:  # a driver: say so, for other drivers to see
                 self._token = self._session.liveliness().declare_token(

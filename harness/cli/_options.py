@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 
-def add_campaign_options(p: argparse.ArgumentParser) -> None:
-    """``--set``, ``--executor``, ``--workers`` and ``--address`` (see ``run --help``)."""
+def add_set_option(p: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable) into ``args.overrides``."""
     p.add_argument(
         "--set",
         dest="overrides",
@@ -15,6 +15,11 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override a campaign value, e.g. --set sampling.rollouts=20 (repeatable)",
     )
+
+
+def add_campaign_options(p: argparse.ArgumentParser) -> None:
+    """``--set``, ``--executor``, ``--workers`` and ``--address`` (see ``run --help``)."""
+    add_set_option(p)
     p.add_argument("--workers", type=int, default=None, help="worker count (default: campaign's)")
     p.add_argument(
         "--executor",

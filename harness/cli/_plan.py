@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
+from harness.cli._options import add_set_option
 from harness.errors import CampaignError
 
 
@@ -33,14 +34,7 @@ def register(subparsers: Any) -> None:
         "--expected", type=float, default=None, help="the rate the policy is expected to have"
     )
     p.add_argument("--power", type=float, default=0.8, help="P(certify) wanted at --expected")
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a campaign value, as for run",
-    )
+    add_set_option(p)
     p.set_defaults(handler=_handle)
 
 

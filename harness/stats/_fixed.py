@@ -33,7 +33,7 @@ def zero_failure_n(threshold: float, confidence: float) -> int:
     >>> zero_failure_n(0.99, 0.95), zero_failure_n(0.9, 0.95), zero_failure_n(0.999, 0.95)
     (299, 29, 2995)
     """
-    _check(threshold, confidence)
+    check_rate(threshold, confidence)
     return math.ceil(math.log(1.0 - confidence) / math.log(threshold) - 1e-12)
 
 
@@ -45,7 +45,7 @@ def critical_passes(n: np.ndarray | int, threshold: float, confidence: float) ->
     """
     from scipy.stats import binom
 
-    _check(threshold, confidence)
+    check_rate(threshold, confidence)
     n_ = np.asarray(n, dtype=np.int64)
     alpha = 1.0 - confidence
     c = np.asarray(binom.ppf(1.0 - alpha, n_, threshold), dtype=np.int64) + 1
@@ -84,14 +84,8 @@ def fixed_n(threshold: float, confidence: float, expected: float, power: float) 
     >>> fixed_n(0.9, 0.95, 0.97, 0.8)
     FixedPlan(n=76, critical=73, power=0.805...)
     """
-    _check(threshold, confidence)
-    if not threshold < expected <= 1.0:
-        raise ValueError(
-            f"expected rate: a design has power only above the threshold {threshold}, "
-            f"found {expected}"
-        )
-    if not 0.0 < power < 1.0:
-        raise ValueError(f"power: expected 0 < power < 1, found {power}")
+    check_rate(threshold, confidence)
+    check_power(threshold, expected, power)
     start = zero_failure_n(threshold, confidence)
     block = 256
     while start <= MAX_N:
@@ -105,8 +99,21 @@ def fixed_n(threshold: float, confidence: float, expected: float, power: float) 
     raise ValueError(f"no fixed N up to {MAX_N} reaches power {power} at rate {expected}")
 
 
-def _check(threshold: float, confidence: float) -> None:
+def check_rate(threshold: float, confidence: float) -> None:
+    """Refuse a threshold or confidence outside (0, 1)."""
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"threshold: expected 0 < θ < 1, found {threshold}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence: expected 0 < c < 1, found {confidence}")
+
+
+def check_power(threshold: float, expected: float, power: float) -> None:
+    """Refuse an expected rate at or below the threshold (no design has power there) and a
+    power outside (0, 1)."""
+    if not threshold < expected <= 1.0:
+        raise ValueError(
+            f"expected rate: a design has power only above the threshold {threshold}, "
+            f"found {expected}"
+        )
+    if not 0.0 < power < 1.0:
+        raise ValueError(f"power: expected 0 < power < 1, found {power}")

@@ -33,6 +33,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from harness.stats._fixed import check_power, check_rate
+
 __all__ = [
     "METHOD",
     "Decision",
@@ -102,10 +104,7 @@ class SequentialDesign:
     prior_b: float = 1.0
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.threshold < 1.0:
-            raise ValueError(f"threshold: expected 0 < θ < 1, found {self.threshold}")
-        if not 0.0 < self.confidence < 1.0:
-            raise ValueError(f"confidence: expected 0 < c < 1, found {self.confidence}")
+        check_rate(self.threshold, self.confidence)
         if self.max_rollouts < 1:
             raise ValueError(f"max_rollouts: expected >= 1, found {self.max_rollouts}")
         if not (self.prior_a > 0 and self.prior_b > 0):
@@ -270,13 +269,7 @@ def sequential_n(
     >>> plan.max_rollouts, plan.at_expected.quantile_n
     (14, 14)
     """
-    if not threshold < expected <= 1.0:
-        raise ValueError(
-            f"expected rate: a design has power only above the threshold {threshold}, "
-            f"found {expected}"
-        )
-    if not 0.0 < power < 1.0:
-        raise ValueError(f"power: expected 0 < power < 1, found {power}")
+    check_power(threshold, expected, power)
 
     def enough(n: int) -> bool:
         point = SequentialDesign(threshold, confidence, n).operating_point(expected)

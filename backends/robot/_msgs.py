@@ -74,6 +74,10 @@ def _stamp(seconds: float) -> tuple[int, int]:
     return int(sec), min(round((seconds - sec) * 1e9), 999_999_999)
 
 
+def _seconds(stamp: Any) -> float:
+    return float(stamp.sec + stamp.nanosec * 1e-9)
+
+
 class Codec:
     """CDR encode/decode of the robot's messages (``rosbags`` typestore for ROS 2 Jazzy).
 
@@ -170,9 +174,8 @@ class Codec:
         q = msg.pose.pose.orientation
         yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
         p = msg.pose.pose.position
-        s = msg.header.stamp
         return Odom(
-            stamp=s.sec + s.nanosec * 1e-9,
+            stamp=_seconds(msg.header.stamp),
             x=float(p.x),
             y=float(p.y),
             yaw=yaw,
@@ -211,9 +214,8 @@ class Codec:
 
     def decode_scan(self, data: bytes, received: float) -> Scan:
         msg = self._de(data, Topic.SCAN)
-        s = msg.header.stamp
         return Scan(
-            stamp=s.sec + s.nanosec * 1e-9,
+            stamp=_seconds(msg.header.stamp),
             angle_min=float(msg.angle_min),
             angle_increment=float(msg.angle_increment),
             ranges=np.asarray(msg.ranges, dtype=np.float64),
@@ -227,8 +229,7 @@ class Codec:
         return self._ser(msg, Topic.CLOCK)
 
     def decode_clock(self, data: bytes) -> float:
-        c = self._de(data, Topic.CLOCK).clock
-        return float(c.sec + c.nanosec * 1e-9)
+        return _seconds(self._de(data, Topic.CLOCK).clock)
 
     def encode_text(self, topic: Topic, text: str) -> bytes:
         return self._ser(self._string(data=text), topic)

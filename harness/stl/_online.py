@@ -246,12 +246,6 @@ class OnlineMonitor:
         except ArithmeticError as err:  # a predicate's expression is not finite
             self._term_failure(t, err)
 
-    def _start_steps(self) -> _incremental.Program:
-        prog = _incremental.compile_program(self._body, self._names, running_min=self.running_min)
-        self._engine = "steps"
-        self._prog = prog
-        return prog
-
     def _bad_sample(self, sample: Mapping[str, float], t: int) -> NoReturn:
         for name in self._names:
             if name not in sample:
@@ -295,8 +289,11 @@ class OnlineMonitor:
 
     def _update_blocks(self, sample: Mapping[str, float]) -> float | None:
         self._check_open()
-        if self._engine == "fresh":
-            self._start_steps()
+        if self._engine == "fresh":  # the first sample came by update: the incremental engine
+            self._engine = "steps"
+            self._prog = _incremental.compile_program(
+                self._body, self._names, running_min=self.running_min
+            )
             return self.update(sample)
         t = self._seen
         inf = math.inf

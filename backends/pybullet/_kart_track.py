@@ -118,21 +118,23 @@ class Circuit:
         return cached
 
 
+def _end(piece: Piece, x: float, y: float, heading: float) -> tuple[float, float, float]:
+    """Where a piece started at (x, y) with ``heading`` ends, and the heading there."""
+    if piece[0] == "straight":
+        return x + piece[1] * math.cos(heading), y + piece[1] * math.sin(heading), heading
+    radius, turn = piece[1], math.radians(piece[2])  # type: ignore[misc]
+    side = 1.0 if turn > 0 else -1.0
+    cx = x - side * radius * math.sin(heading)
+    cy = y + side * radius * math.cos(heading)
+    heading += turn
+    return cx + side * radius * math.sin(heading), cy - side * radius * math.cos(heading), heading
+
+
 def _pieces_delta(pieces: list[Piece], heading: float) -> tuple[float, float, float]:
     """Displacement (dx, dy) and final heading of a run of pieces."""
     x = y = 0.0
     for piece in pieces:
-        if piece[0] == "straight":
-            x += piece[1] * math.cos(heading)
-            y += piece[1] * math.sin(heading)
-        else:
-            radius, turn = piece[1], math.radians(piece[2])  # type: ignore[misc]
-            side = 1.0 if turn > 0 else -1.0
-            cx = x - side * radius * math.sin(heading)
-            cy = y + side * radius * math.cos(heading)
-            heading += turn
-            x = cx + side * radius * math.sin(heading)
-            y = cy - side * radius * math.cos(heading)
+        x, y, heading = _end(piece, x, y, heading)
     return x, y, heading
 
 
@@ -171,8 +173,6 @@ def _sample(pieces: list[Piece], spacing: float) -> tuple[FloatArray, FloatArray
                 tans.append((math.cos(heading), math.sin(heading)))
                 u += spacing
             carry = u - length
-            x += length * math.cos(heading)
-            y += length * math.sin(heading)
         else:
             radius, turn = piece[1], math.radians(piece[2])  # type: ignore[misc]
             side = 1.0 if turn > 0 else -1.0
@@ -186,9 +186,7 @@ def _sample(pieces: list[Piece], spacing: float) -> tuple[FloatArray, FloatArray
                 tans.append((math.cos(h), math.sin(h)))
                 u += spacing
             carry = u - length
-            heading += turn
-            x = cx + side * radius * math.sin(heading)
-            y = cy - side * radius * math.cos(heading)
+        x, y, heading = _end(piece, x, y, heading)
     return np.array(pts, dtype=np.float64), np.array(tans, dtype=np.float64)
 
 

@@ -258,17 +258,13 @@ class RetroGameEnv(gymnasium.Env[Any, Any]):
         """The console pad's buttons, in stable-retro's order."""
         return tuple(self._buttons)
 
-    def _pressed(self, action: Any) -> frozenset[str]:
+    def _emulator_action(self, action: Any) -> tuple[Any, frozenset[str]]:
+        """What the emulator is given for ``action``, and the buttons it presses."""
         if self._combos is not None:
-            mask = self._combos[int(action)]
+            move = mask = self._combos[int(action)]
         else:
-            mask = self._env.action_to_array(action)[0]
-        return frozenset(b for b, on in zip(self._buttons, mask, strict=True) if on)
-
-    def _emulator_action(self, action: Any) -> Any:
-        if self._combos is not None:
-            return self._combos[int(action)]
-        return action
+            move, mask = action, self._env.action_to_array(action)[0]
+        return move, frozenset(b for b, on in zip(self._buttons, mask, strict=True) if on)
 
     def _sense(
         self, raw_obs: Any, pressed: frozenset[str], reward: float
@@ -320,8 +316,7 @@ class RetroGameEnv(gymnasium.Env[Any, Any]):
             raise BackendError("step() called after the episode ended; call reset()")
         if not self.action_space.contains(action):
             raise PolicyError(f"action {action!r} is outside the action space {self.action_space}")
-        pressed = self._pressed(action)
-        move = self._emulator_action(action)
+        move, pressed = self._emulator_action(action)
         total, done = 0.0, False
         obs: Any = None
         for _ in range(self.config.frame_skip):

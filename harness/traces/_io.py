@@ -4,8 +4,8 @@ Supported inputs (see ``docs/trace-formats.md``):
 
 * **CSV** with a header row: one file per trace (trace id = file stem) or one table with a
   trace-id column (split by it, in order of first appearance).
-* **Parquet**: files written by :func:`write_parquet` (``rover.trace`` schema metadata,
-  format version 1; other versions are rejected), or a plain table laid out like the CSV.
+* **Parquet**: files written by :func:`write_parquet` (``rover.trace`` schema metadata, a
+  version in ``READABLE_VERSIONS``; others are rejected), or a plain table laid out like the CSV.
 * **NPZ** (``numpy.savez``): one 1-D array per signal, an optional 0-d ``dt``, an optional
   string array in the trace-id column.
 

@@ -67,6 +67,8 @@ def _collect(
 
 def _batch(formula: Formula, traces: Sequence[object], boolean: bool) -> NDArray[np.float64]:
     formula._check_unit()
+    if len(traces) == 0:
+        return np.empty(0)
     names = sorted(formula.signals)
     arrays, ids, raw, lengths = _collect(traces, names)
     out = np.empty(len(traces))
@@ -135,13 +137,9 @@ def robustness_batch(formula: Formula, traces: Sequence[object]) -> NDArray[np.f
     >>> robustness_batch(parse("F (x > 1)"), [{"x": [0, 3]}, {"x": [1, 1, 0.5]}]).tolist()
     [2.0, 0.0]
     """
-    if len(traces) == 0:
-        return np.empty(0)
     return _batch(formula, traces, boolean=False)
 
 
 def satisfied_batch(formula: Formula, traces: Sequence[object]) -> NDArray[np.bool_]:
     """The Boolean verdict at ``t = 0`` of ``formula`` on each trace."""
-    if len(traces) == 0:
-        return np.empty(0, dtype=bool)
     return _batch(formula, traces, boolean=True) > 0

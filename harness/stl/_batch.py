@@ -66,9 +66,9 @@ def _collect(
 
 
 def _batch(formula: Formula, traces: Sequence[object], boolean: bool) -> NDArray[np.float64]:
-    formula._check_unit()
     if len(traces) == 0:
         return np.empty(0)
+    formula._check_unit()
     names = sorted(formula.signals)
     arrays, ids, raw, lengths = _collect(traces, names)
     out = np.empty(len(traces))

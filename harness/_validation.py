@@ -28,7 +28,7 @@ import typing
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
-from pydantic import BaseModel
+from pydantic import BaseModel, Tag
 
 from harness._yaml import KeyPath
 
@@ -40,6 +40,7 @@ _PHRASES = (
     ("String should match", "expected a string matching"),
     ("String should have", "expected a string with"),
     ("List should have", "expected a list with"),
+    ("Tuple should have", "expected a list with"),
 )
 
 
@@ -65,8 +66,8 @@ def explain(error: Mapping[str, Any], root: type[BaseModel]) -> Explanation:
     """Translate one pydantic error (``ValidationError.errors()`` item) against model ``root``."""
     loc: KeyPath = tuple(error["loc"])
     kind = error["type"]
-    path, model = _walk(root, loc[:-1] if kind == "extra_forbidden" else loc)
     ctx = error.get("ctx") or {}
+    path, model = _walk(root, loc[:-1] if kind == "extra_forbidden" else loc)
     close: str | None = None
     if kind == "extra_forbidden":
         key = str(loc[-1])
@@ -76,17 +77,9 @@ def explain(error: Mapping[str, Any], root: type[BaseModel]) -> Explanation:
         message = f"unknown key {key!r}; expected one of {', '.join(allowed)}" + _hint(close)
     elif kind == "missing":
         message = "required key is missing"
-    elif kind in ("union_tag_invalid", "union_tag_not_found"):
-        path = (*path, "kind")
-        tags = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
-        tags = [t for t in tags if t] or _tags_at(root, loc)
-        found = ctx.get("tag")
-        message = f"expected one of {', '.join(tags)}, found " + (
-            repr(found) if found is not None else "no kind key"
-        )
-        if found is not None:
-            close = suggest(str(found), tags)
-            message += _hint(close)
+    elif "key" in ctx:  # a model's own check naming the key below its location
+        path = (*path, str(ctx["key"]))
+        message = str(error["msg"])
     elif kind == "value_error":
         message = str(error["msg"]).removeprefix("Value error, ")
     else:
@@ -100,8 +93,10 @@ def explain(error: Mapping[str, Any], root: type[BaseModel]) -> Explanation:
         )
         expected = re.sub(r" after validation, not \d+$", "", expected)
         message = f"{expected}, found {error.get('input')!r}"
-        if kind == "literal_error":
+        if kind in ("literal_error", "enum"):
             options = re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
+            if kind == "enum":  # the values as the file writes them
+                message = f"expected one of {', '.join(options)}, found {error.get('input')!r}"
             close = suggest(str(error.get("input")), options)
             message += _hint(close)
     return Explanation(path, message, close)
@@ -132,21 +127,12 @@ def _aliases(model: type[BaseModel]) -> dict[str, Any]:
     return {(f.alias or name): f.annotation for name, f in model.model_fields.items()}
 
 
-def _union_member(tp: Any, tag: object) -> type[BaseModel] | None:
+def _union_member(tp: Any, tag: object) -> Any:
+    """The member of a tagged union (``Annotated[Model, Tag(tag)]``) that ``tag`` names."""
     for member in typing.get_args(tp):
-        kind = _aliases(member).get("kind") if _is_model(member) else None
-        if kind is not None and tag in typing.get_args(kind):
-            return typing.cast(type[BaseModel], member)
+        if any(isinstance(m, Tag) and m.tag == tag for m in getattr(member, "__metadata__", ())):
+            return member
     return None
-
-
-def _tag_values(model: type[BaseModel]) -> tuple[Any, ...]:
-    return typing.get_args(_aliases(model).get("kind"))
-
-
-def _tags_at(root: type[BaseModel], loc: KeyPath) -> list[str]:
-    _, tp = _walk_type(root, loc)
-    return [str(a) for m in typing.get_args(tp) if _is_model(m) for a in _tag_values(m)]
 
 
 def _walk(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, type[BaseModel] | None]:

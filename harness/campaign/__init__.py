@@ -1,10 +1,24 @@
 """Campaign files: what to certify, how to sample rollouts, which requirements must hold.
 
-A campaign file (YAML, ``schema: 1``, see ``docs/campaign-format.md``) is validated at the edge
-and becomes a frozen :class:`Campaign`; :meth:`Campaign.plan` expands it into the rollouts to run.
+A campaign file (YAML, ``schema: 1``, see ``docs/campaign-format.md``) is validated into a frozen
+:class:`Campaign` (pydantic models that are both the file format and the values the harness
+uses); :meth:`Campaign.plan` expands it into the rollouts to run.
 """
 
 from harness.campaign._load import format_key_path, load_campaign, parse_campaign
+from harness.campaign._model import (
+    SCHEMA_VERSION,
+    Campaign,
+    Execution,
+    PolicyKind,
+    PolicySpec,
+    Requirement,
+    RuleSetLike,
+    Scenario,
+    SpecsRef,
+    campaign_json_schema,
+    campaign_json_schema_text,
+)
 from harness.campaign._sampling import (
     MAX_ROLLOUTS,
     Choice,
@@ -18,18 +32,6 @@ from harness.campaign._sampling import (
     Uniform,
     plan_rollouts,
     rollout_seeds,
-)
-from harness.campaign._schema import campaign_json_schema
-from harness.campaign._values import (
-    SCHEMA_VERSION,
-    Campaign,
-    Execution,
-    PolicyKind,
-    PolicySpec,
-    Requirement,
-    RuleSetLike,
-    Scenario,
-    SpecsRef,
 )
 
 __all__ = [
@@ -53,6 +55,7 @@ __all__ = [
     "Strategy",
     "Uniform",
     "campaign_json_schema",
+    "campaign_json_schema_text",
     "format_key_path",
     "load_campaign",
     "parse_campaign",

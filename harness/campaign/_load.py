@@ -24,8 +24,8 @@ from harness._yaml import (
     load_yaml,
     parse_value,
 )
-from harness.campaign._model import CampaignModel, to_campaign
-from harness.campaign._values import SCHEMA_VERSION, Campaign
+from harness.campaign._model import SCHEMA_VERSION, Campaign
+from harness.campaign._sampling import Design
 from harness.errors import CampaignError
 
 __all__ = ["format_key_path", "load_campaign", "parse_campaign"]
@@ -64,29 +64,29 @@ def parse_campaign(
     data, lines, columns = _compose(text, source)
     set_paths = _apply_overrides(data, overrides, source)
     _check_schema(data, source, lines)
+    digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
+    context = {
+        "source": source,
+        "source_bytes_digest": digest,
+        "overrides": tuple(overrides),
+        "locations": {format_key_path(p): line for p, line in lines.items()},
+    }
     try:
-        model = CampaignModel.model_validate(data)
+        campaign = Campaign.model_validate(data, context=context)
     except ValidationError as err:
         problems = [_describe(e, source, lines, columns, set_paths) for e in err.errors()]
         raise CampaignError("\n".join(problems)) from err
-    _check_vary_is_not_fixed(model, source, lines)
-    _check_requirements_are_distinct(model, source, lines, columns)
-    if model.execution.on_incomplete == "stop" and model.sampling.design == "sequential":
+    _check_vary_is_not_fixed(campaign, source, lines)
+    _check_requirements_are_distinct(campaign, source, lines, columns)
+    if campaign.execution.on_incomplete == "stop" and campaign.sampling.design is Design.SEQUENTIAL:
         path: KeyPath = ("execution", "on_incomplete")
         raise CampaignError(
             f"{source}:{_where(path, lines, columns)}: execution.on_incomplete: stop is not "
             "supported with sampling.design: sequential (the sequential walk decides on "
             "incomplete rollouts itself)"
         )
-    _check_claims(model, source, lines, columns)
-    digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
-    return to_campaign(
-        model,
-        source=source,
-        source_bytes_digest=digest,
-        overrides=tuple(overrides),
-        locations={format_key_path(p): line for p, line in lines.items()},
-    )
+    _check_claims(campaign, source, lines, columns)
+    return campaign
 
 
 # --- YAML with line numbers ---------------------------------------------------------------
@@ -200,9 +200,9 @@ def _check_schema(data: Any, source: Path, lines: Mapping[KeyPath, int]) -> None
 
 
 def _check_vary_is_not_fixed(
-    model: CampaignModel, source: Path, lines: Mapping[KeyPath, int]
+    campaign: Campaign, source: Path, lines: Mapping[KeyPath, int]
 ) -> None:
-    both = sorted(set(model.sampling.vary) & set(model.scenario.params))
+    both = sorted(set(campaign.sampling.vary) & set(campaign.scenario.params))
     if both:
         name = both[0]
         fixed = lines.get(("scenario", "params", name))
@@ -215,14 +215,14 @@ def _check_vary_is_not_fixed(
 
 
 def _check_requirements_are_distinct(
-    model: CampaignModel,
+    campaign: Campaign,
     source: Path,
     lines: Mapping[KeyPath, int],
     columns: Mapping[KeyPath, int],
 ) -> None:
     """The same rule required twice is a mistake (which threshold holds?): refuse it."""
     first: dict[str, int] = {}
-    for i, req in enumerate(model.requirements):
+    for i, req in enumerate(campaign.requirements):
         if req.rule in first:
             j = first[req.rule]
             path: KeyPath = ("requirements", i, "rule")
@@ -246,7 +246,7 @@ MIN_CONFIDENCE = 0.8
 
 
 def _check_claims(
-    model: CampaignModel,
+    campaign: Campaign,
     source: Path,
     lines: Mapping[KeyPath, int],
     columns: Mapping[KeyPath, int],
@@ -254,9 +254,9 @@ def _check_claims(
     """Refuse requirements so weak that a certificate would mislead, unless the file says
     ``allow_weak_claims: true`` (a confidence of 1e-6 certifies a 30 % policy against 50 %;
     a threshold of 0 certifies 0 of 20)."""
-    if model.allow_weak_claims:
+    if campaign.allow_weak_claims:
         return
-    for i, r in enumerate(model.requirements):
+    for i, r in enumerate(campaign.requirements):
         if r.confidence < MIN_CONFIDENCE:
             key: KeyPath = ("requirements", i, "confidence")
             problem = f"expected at least {MIN_CONFIDENCE}, found {r.confidence}"
@@ -278,7 +278,7 @@ def _describe(
     columns: Mapping[KeyPath, int],
     set_paths: Mapping[KeyPath, str],
 ) -> str:
-    path, message, _ = explain(error, CampaignModel)
+    path, message, _ = explain(error, Campaign)
     where = str(source)
     via = next((t for p, t in set_paths.items() if _related(p, path)), None)
     if via is None or path in lines:

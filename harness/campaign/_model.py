@@ -1,248 +1,246 @@
-"""The campaign file's schema (pydantic, used only at the edge) and its conversion to values.
+"""The campaign file's models: each is the file format, its JSON Schema and the frozen value the
+rest of the harness receives.
 
-The pydantic models check shapes, ranges and cross-field rules and give the JSON Schema; nothing
-outside this package sees them: :func:`to_campaign` turns a validated model into frozen
-dataclasses with absolute paths.
+``Campaign.model_validate(data, context={"source": path, ...})`` (done by ``load_campaign``)
+checks shapes, ranges and cross-field rules; relative paths resolve against the campaign file's
+folder. ``model_dump(mode="json")`` is the effective campaign (defaults filled in, paths as
+written) that the digest, ``campaign.json`` and the verdict hold.
 """
 
 from __future__ import annotations
 
-import math
+import difflib
+import hashlib
+import os
+from collections.abc import Mapping, Sequence
+from enum import Enum
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Protocol
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationInfo,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
+from pydantic.functional_serializers import SerializerFunctionWrapHandler
+from pydantic_core import PydanticCustomError, PydanticUseDefault
 
+from harness._files import canonical_json, render_json
 from harness.campaign._sampling import (
-    MAX_ROLLOUTS,
-    Choice,
-    Design,
-    Distribution,
-    Grid,
+    Bool,
+    Float,
+    Int,
+    Model,
+    Param,
     ParamValue,
+    RolloutSpec,
     Sampling,
-    Strategy,
-    Uniform,
+    plan_rollouts,
 )
-from harness.campaign._values import (
-    Campaign,
-    Execution,
-    PolicyKind,
-    PolicySpec,
-    Requirement,
-    Scenario,
-    SpecsRef,
-)
+from harness.errors import CampaignError
 
-_CONFIG = ConfigDict(extra="forbid", strict=True, frozen=True)
+if TYPE_CHECKING:
+    from harness.rules import RuleSet
+
+__all__ = [
+    "SCHEMA_ID",
+    "SCHEMA_VERSION",
+    "Campaign",
+    "Execution",
+    "PolicyKind",
+    "PolicySpec",
+    "Requirement",
+    "RuleSetLike",
+    "Scenario",
+    "SpecsRef",
+    "campaign_json_schema",
+    "campaign_json_schema_text",
+]
+
+#: The campaign file format version this harness reads and writes.
+SCHEMA_VERSION = 1
+
+#: ``$id`` of the exported JSON Schema.
+SCHEMA_ID = "https://rover-harness.dev/schemas/campaign/v1.json"
 
 _NAME = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
 _BACKEND = r"^[A-Za-z0-9_.-]+/[A-Za-z0-9_.-]+$"
 _TARGET = r"^[A-Za-z_][A-Za-z0-9_.]*:[A-Za-z_][A-Za-z0-9_]*$"
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Probability = Annotated[float, Field(ge=0.0, le=1.0)]
+
+def _resolve(info: ValidationInfo, text: str) -> Path:
+    """``text`` against the folder of the campaign file being validated (the working folder
+    when there is none)."""
+    source = (info.context or {}).get("source")
+    base = Path(source).parent if source is not None else Path()
+    return (base / Path(text).expanduser()).resolve()
 
 
-class Sb3PolicyModel(BaseModel):
-    """A stable-baselines3 zip checkpoint."""
+class PolicyKind(Enum):
+    """How a policy is loaded (see ``harness.policy.load_policy``)."""
 
-    model_config = _CONFIG
-    kind: Literal["sb3"]
-    algo: str = Field(min_length=1, description="SB3 algorithm class, e.g. PPO, DQN, SAC.")
-    path: str = Field(min_length=1, description="Checkpoint .zip, relative to the campaign file.")
-    deterministic: bool = Field(False, description="Use the policy's deterministic action.")
+    SB3 = "sb3"
+    TORCHSCRIPT = "torchscript"
+    CALLABLE = "callable"
 
 
-class TorchScriptPolicyModel(BaseModel):
-    """A TorchScript module mapping an observation batch to an action batch."""
-
-    model_config = _CONFIG
-    kind: Literal["torchscript"]
-    path: str = Field(min_length=1, description="TorchScript file, relative to the campaign file.")
-
-
-class CallablePolicyModel(BaseModel):
-    """A Python callable (or Policy factory) named ``module:function``."""
-
-    model_config = _CONFIG
-    kind: Literal["callable"]
-    target: str = Field(pattern=_TARGET, description='"module:function" importable at run time.')
+#: The keys each policy kind requires, then the ones it also allows.
+_POLICY_KEYS = {
+    PolicyKind.SB3: (("algo", "path"), ("deterministic",)),
+    PolicyKind.TORCHSCRIPT: (("path",), ()),
+    PolicyKind.CALLABLE: (("target",), ()),
+}
 
 
-PolicyModel = Annotated[
-    Sb3PolicyModel | TorchScriptPolicyModel | CallablePolicyModel, Field(discriminator="kind")
-]
+class PolicySpec(Model):
+    """The policy under test; ``kind`` says which other keys it takes.
 
+    ``path`` is absolute (resolved against the campaign file's folder); ``path_text`` keeps what
+    the file said (key ``path``). ``algo`` and ``deterministic`` apply to ``sb3``, ``target`` to
+    ``callable``.
+    """
 
-def _param_value(value: Any, what: str) -> ParamValue:
-    if isinstance(value, str | int):  # bool is an int
-        return value
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ValueError(f"{what} must be finite, found {value!r}")
-        return value
-    if isinstance(value, list) and value:
-        items = [_param_value(v, what) for v in value]
-        if any(isinstance(v, tuple) for v in items):
-            raise ValueError(f"{what}: expected a scalar or a flat list, found {value!r}")
-        return tuple(items)  # type: ignore[arg-type]
-    raise ValueError(
-        f"{what}: expected a number, string, boolean or non-empty flat list, found {value!r}"
+    model_config = ConfigDict(
+        serialize_by_alias=True,
+        json_schema_extra={
+            "oneOf": [
+                {"properties": {"kind": {"const": kind.value}}, "required": ["kind", *required]}
+                for kind, (required, _) in _POLICY_KEYS.items()
+            ]
+        },
     )
+    kind: PolicyKind
+    algo: str | None = Field(None, min_length=1, description="sb3: algorithm class, e.g. PPO.")
+    path_text: str | None = Field(
+        None, alias="path", min_length=1, description="Checkpoint, relative to the campaign file."
+    )
+    deterministic: Bool = Field(False, description="sb3: use the policy's deterministic action.")
+    target: str | None = Field(
+        None, pattern=_TARGET, description='callable: "module:function" importable at run time.'
+    )
+    _path: Path | None = PrivateAttr(None)
+
+    @model_validator(mode="after")
+    def _keys_of_kind(self, info: ValidationInfo) -> PolicySpec:
+        required, optional = _POLICY_KEYS[self.kind]
+        given = {PolicySpec.model_fields[n].alias or n for n in self.model_fields_set} - {"kind"}
+        for key in sorted(set(required) - given):
+            raise PydanticCustomError("missing_key", "required key is missing", {"key": key})
+        for key in sorted(given - set(required) - set(optional)):
+            allowed = ", ".join(sorted(("kind", *required, *optional)))
+            raise PydanticCustomError(
+                "unknown_key",
+                "unknown key {key!r} for kind {kind}; expected one of {allowed}",
+                {"key": key, "kind": self.kind.value, "allowed": allowed},
+            )
+        if self.path_text is not None:
+            self._path = _resolve(info, self.path_text)
+        return self
+
+    @model_serializer(mode="wrap")
+    def _keys_of_kind_only(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        required, optional = _POLICY_KEYS[self.kind]
+        return {k: v for k, v in handler(self).items() if k in ("kind", *required, *optional)}
+
+    @property
+    def path(self) -> Path | None:
+        """The checkpoint's absolute path (``None`` for ``callable``)."""
+        return self._path
+
+    @property
+    def options(self) -> dict[str, str | bool]:
+        """Keyword options for ``load_policy(kind.value, path, **options)``."""
+        if self.kind is PolicyKind.SB3:
+            assert self.algo is not None
+            return {"algo": self.algo, "deterministic": self.deterministic}
+        if self.kind is PolicyKind.CALLABLE:
+            assert self.target is not None
+            return {"target": self.target}
+        return {}
 
 
-def _check_param(value: Any) -> Any:
-    _param_value(value, "value")
-    return value
+class Scenario(Model):
+    """The backend and its fixed parameters (passed once to the environment factory)."""
 
-
-class ScenarioModel(BaseModel):
-    """The backend and its fixed parameters."""
-
-    model_config = _CONFIG
     backend: str = Field(pattern=_BACKEND, description='Registered backend, e.g. "pybullet/x".')
-    params: dict[str, Annotated[Any, AfterValidator(_check_param)]] = Field(
+    params: dict[str, Param] = Field(
         default_factory=dict, description="Fixed parameters for the backend's make_env."
     )
 
-
-def _vector(value: Any, what: str) -> tuple[float, ...]:
-    if isinstance(value, bool) or not isinstance(value, int | float | list):
-        raise ValueError(f"{what}: expected a number or a list of numbers, found {value!r}")
-    items = value if isinstance(value, list) else [value]
-    if not items or not all(
-        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in items
-    ):
-        raise ValueError(f"{what}: expected finite numbers, found {value!r}")
-    return tuple(float(v) for v in items)
+    @field_validator("params")
+    @classmethod
+    def _sorted(cls, params: dict[str, ParamValue]) -> dict[str, ParamValue]:
+        return dict(sorted(params.items()))
 
 
-class DistributionModel(BaseModel):
-    """Exactly one of ``uniform``, ``choice`` or ``grid``."""
+class SpecsRef(Model):
+    """The rule file, with per-rule weight overrides.
 
-    model_config = ConfigDict(
-        extra="forbid",
-        strict=True,
-        frozen=True,
-        json_schema_extra={"minProperties": 1, "maxProperties": 1},
+    ``file`` is absolute; ``file_text`` keeps what the campaign file said (key ``file``).
+    """
+
+    model_config = ConfigDict(serialize_by_alias=True)
+    file_text: str = Field(
+        alias="file", min_length=1, description="Rule file, relative to the campaign file."
     )
-    uniform: list[Any] | None = Field(
-        None, description="[low, high] for a float, or [[low...], [high...]] for a vector."
-    )
-    choice: list[Any] | None = Field(None, description="Values drawn with equal probability.")
-    grid: list[Any] | None = Field(None, description="Values of one grid axis (strategy grid).")
-
-    @model_validator(mode="after")
-    def _one_kind(self) -> DistributionModel:
-        given = [k for k in ("uniform", "choice", "grid") if getattr(self, k) is not None]
-        if len(given) != 1:
-            raise ValueError(
-                "expected exactly one of 'uniform', 'choice', 'grid', "
-                f"found {', '.join(repr(g) for g in given) or 'none'}"
-            )
-        self.to_distribution()
-        return self
-
-    def to_distribution(self) -> Distribution:
-        if self.uniform is not None:
-            if len(self.uniform) != 2:
-                raise ValueError(f"uniform: expected [low, high], found {self.uniform!r}")
-            low = _vector(self.uniform[0], "uniform low")
-            high = _vector(self.uniform[1], "uniform high")
-            vector = isinstance(self.uniform[0], list)
-            if vector != isinstance(self.uniform[1], list) or len(low) != len(high):
-                raise ValueError(f"uniform: low and high must have one shape, found {self.uniform}")
-            if any(lo > hi for lo, hi in zip(low, high, strict=True)):
-                raise ValueError(f"uniform: expected low <= high, found {self.uniform!r}")
-            return Uniform(low, high, vector=vector)
-        values = self.choice if self.choice is not None else self.grid
-        kind = "choice" if self.choice is not None else "grid"
-        if not values:
-            raise ValueError(f"{kind}: expected a non-empty list of values")
-        items = tuple(_param_value(v, kind) for v in values)
-        return Choice(items) if kind == "choice" else Grid(items)
-
-
-class SamplingModel(BaseModel):
-    """How many rollouts, from which root seed, and which scenario parameters vary."""
-
-    model_config = _CONFIG
-    rollouts: int = Field(
-        ge=1, le=MAX_ROLLOUTS, description="Rollouts to plan (the maximum, when sequential)."
-    )
-    design: Literal["fixed", "sequential"] = Field(
-        "fixed", description="fixed: run every rollout; sequential: stop once settled."
-    )
-    seed: int = Field(ge=0, description="Root of every rollout seed (numpy SeedSequence).")
-    strategy: Literal["random", "sobol", "grid"] = Field("random", description="Sampler.")
-    vary: dict[str, DistributionModel] = Field(
-        default_factory=dict, description="Scenario parameter -> distribution, per rollout."
-    )
-
-    @model_validator(mode="after")
-    def _grid_rules(self) -> SamplingModel:
-        grids = [k for k, d in self.vary.items() if d.grid is not None]
-        others = [k for k, d in self.vary.items() if d.grid is None]
-        if self.strategy == "grid":
-            if others:
-                raise ValueError(
-                    f"strategy 'grid' expects every vary entry to be a grid, found {others}"
-                )
-            cells = math.prod(len(d.grid or ()) for d in self.vary.values())
-            if self.rollouts % cells:
-                raise ValueError(
-                    f"strategy 'grid' expects rollouts to be a multiple of the {cells} grid "
-                    f"cells, found rollouts={self.rollouts}"
-                )
-        elif grids:
-            raise ValueError(
-                f"grid values ({', '.join(grids)}) need strategy 'grid', "
-                f"found strategy {self.strategy!r}"
-            )
-        return self
-
-
-class SpecsModel(BaseModel):
-    """The rule file and per-rule weight overrides."""
-
-    model_config = _CONFIG
-    file: str = Field(min_length=1, description="Rule file, relative to the campaign file.")
-    weights: dict[str, Annotated[Finite, Field(gt=0.0)]] = Field(
+    weights: dict[str, Annotated[Float, Field(gt=0.0)]] = Field(
         default_factory=dict, description="Rule id -> weight, replacing the rule file's weight."
     )
+    _file: Path = PrivateAttr(Path())
+
+    @field_validator("weights")
+    @classmethod
+    def _sorted(cls, weights: dict[str, float]) -> dict[str, float]:
+        return dict(sorted(weights.items()))
+
+    @model_validator(mode="after")
+    def _resolve_file(self, info: ValidationInfo) -> SpecsRef:
+        self._file = _resolve(info, self.file_text)
+        return self
+
+    @property
+    def file(self) -> Path:
+        """The rule file's absolute path."""
+        return self._file
 
 
-class RequirementModel(BaseModel):
-    """A satisfaction-rate requirement on one rule."""
+class Requirement(Model):
+    """A rule must be satisfied with rate ``>= min_satisfaction`` at ``confidence``."""
 
-    model_config = _CONFIG
     rule: str = Field(min_length=1, description="Rule id in the rule file.")
-    min_satisfaction: Probability = Field(description="Required satisfaction rate.")
-    confidence: float = Field(0.95, gt=0.0, lt=1.0, description="One-sided confidence level.")
-
-
-class ExecutionModel(BaseModel):
-    """How rollouts run (changes neither the plan nor the results)."""
-
-    model_config = _CONFIG
-    workers: Any = Field(
-        "auto",
-        json_schema_extra={"anyOf": [{"const": "auto"}, {"type": "integer", "minimum": 1}]},
-        description='"auto" (one per CPU) or a count.',
+    min_satisfaction: Annotated[Float, Field(ge=0.0, le=1.0)] = Field(
+        description="Required satisfaction rate."
     )
-    rollout_timeout_s: Finite = Field(300.0, gt=0.0, description="Wall time per rollout.")
-    retries: int = Field(2, ge=0, le=100, description="Re-runs of a rollout that crashed.")
-    batch: int | None = Field(None, ge=1, description="Robots per worker environment.")
-    robots: list[Annotated[str, Field(pattern=_NAME)]] | None = Field(
-        None,
+    confidence: Annotated[Float, Field(gt=0.0, lt=1.0)] = Field(
+        0.95, description="One-sided confidence level."
+    )
+
+
+class Execution(Model):
+    """How rollouts run; none of it changes the plan or the results."""
+
+    workers: Literal["auto"] | Annotated[Int, Field(ge=1)] = Field(
+        "auto", description='"auto" (one per CPU) or a count.'
+    )
+    rollout_timeout_s: Annotated[Float, Field(gt=0.0)] = Field(
+        300.0, description="Wall time per rollout."
+    )
+    retries: Int = Field(2, ge=0, le=100, description="Re-runs of a rollout that crashed.")
+    batch: Annotated[Int, Field(ge=1)] | None = Field(
+        None, description="Robots per worker environment."
+    )
+    robots: tuple[Annotated[str, Field(pattern=_NAME)], ...] = Field(
+        (),
         min_length=1,
         description=(
             "Real robots, one worker each: the worker of robot NAME needs the Ray resource "
             "robot:NAME and drives scenario.params.namespace = NAME, one rollout at a time."
         ),
     )
-
     on_incomplete: Literal["continue", "stop"] = Field(
         "continue",
         description=(
@@ -251,13 +249,35 @@ class ExecutionModel(BaseModel):
         ),
     )
 
+    @field_validator("workers", mode="before")
+    @classmethod
+    def _auto_or_count(cls, value: Any) -> Any:
+        count = isinstance(value, int) and not isinstance(value, bool) and value > 0
+        if value == "auto" or count:
+            return value
+        raise ValueError(f"expected 'auto' or an integer >= 1, found {value!r}")
+
+    @field_validator("robots", mode="before")
+    @classmethod
+    def _null_is_no_robots(cls, value: Any) -> Any:
+        if value is None:
+            raise PydanticUseDefault()
+        return value
+
+    @model_validator(mode="before")
+    @classmethod
+    def _robots_run_one_at_a_time(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("robots") and data.get("batch") is None:
+            return {**data, "batch": 1}
+        return data
+
     @model_validator(mode="after")
-    def _check_robots(self) -> ExecutionModel:
-        if self.robots is None:
+    def _check_robots(self) -> Execution:
+        if not self.robots:
             return self
         if len(set(self.robots)) != len(self.robots):
-            raise ValueError(f"robots: each robot once, found {self.robots}")
-        if self.batch not in (None, 1):
+            raise ValueError(f"robots: each robot once, found {list(self.robots)}")
+        if self.batch != 1:
             raise ValueError(
                 f"robots: one rollout at a time per robot needs batch: 1, found {self.batch}"
             )
@@ -267,103 +287,167 @@ class ExecutionModel(BaseModel):
             )
         return self
 
-    @field_validator("workers")
-    @classmethod
-    def _check_workers(cls, value: Any) -> Any:
-        count = isinstance(value, int) and not isinstance(value, bool) and value > 0
-        if value == "auto" or count:
-            return value
-        raise ValueError(f"expected 'auto' or an integer >= 1, found {value!r}")
+    @model_serializer(mode="wrap")
+    def _without_defaults_added_later(
+        self, handler: SerializerFunctionWrapHandler
+    ) -> dict[str, Any]:
+        doc: dict[str, Any] = handler(self)
+        if not self.robots:  # left out, so that earlier campaigns keep their digest
+            del doc["robots"]
+        if self.on_incomplete == "continue":  # likewise
+            del doc["on_incomplete"]
+        return doc
+
+    def resolved_workers(self) -> int:
+        """Worker count to start: one per robot, the given number, or the CPU count (``auto``)."""
+        if self.robots:
+            return len(self.robots)
+        return self.workers if isinstance(self.workers, int) else max(1, os.cpu_count() or 1)
 
 
-class CampaignModel(BaseModel):
-    """A certification campaign (rover-harness campaign file, schema 1)."""
+class _RuleLike(Protocol):
+    @property
+    def id(self) -> str: ...
 
-    model_config = ConfigDict(
-        extra="forbid",
-        strict=True,
-        frozen=True,
-        title="rover-harness campaign",
-        populate_by_name=False,
-    )
+
+class RuleSetLike(Protocol):
+    """What :meth:`Campaign.check_against` needs from ``harness.rules.RuleSet``."""
+
+    @property
+    def rules(self) -> Sequence[_RuleLike]: ...
+
+
+class Campaign(Model):
+    """A certification campaign (rover-harness campaign file, schema 1), after ``--set``.
+
+    Beside the file's keys it knows where it came from (set by ``load_campaign`` through the
+    validation context): ``source`` (the file), ``source_bytes_digest`` (sha256 hex of its bytes
+    as read), ``overrides`` (the ``--set`` texts) and ``locations`` (display key path such as
+    ``sampling.rollouts`` -> 1-based line in the file).
+    """
+
+    model_config = ConfigDict(serialize_by_alias=True, title="rover-harness campaign")
     schema_version: Literal[1] = Field(alias="schema", description="Campaign format version.")
     name: str = Field(pattern=_NAME, description="Campaign name (used in run folder names).")
-    policy: PolicyModel
-    scenario: ScenarioModel
-    sampling: SamplingModel
-    specs: SpecsModel
-    requirements: list[RequirementModel] = Field(min_length=1)
-    execution: ExecutionModel = Field(default_factory=ExecutionModel)  # type: ignore[arg-type]
-    allow_weak_claims: bool = Field(
+    policy: PolicySpec
+    scenario: Scenario
+    sampling: Sampling
+    specs: SpecsRef
+    requirements: tuple[Requirement, ...] = Field(min_length=1)
+    execution: Execution = Field(default_factory=Execution)  # type: ignore[arg-type]
+    allow_weak_claims: Bool = Field(
         False,
         description=(
             "Allow requirements with confidence below 0.8 or a threshold of 0: claims so weak "
             "that a certificate would mislead. Recorded in the verdict."
         ),
     )
+    _source: Path = PrivateAttr(Path())
+    _source_bytes_digest: str = PrivateAttr("")
+    _overrides: tuple[str, ...] = PrivateAttr(())
+    _locations: Mapping[str, int] = PrivateAttr(default_factory=dict)
 
+    @model_validator(mode="after")
+    def _origin(self, info: ValidationInfo) -> Campaign:
+        context = info.context or {}
+        self._source = Path(context.get("source", ""))
+        self._source_bytes_digest = context.get("source_bytes_digest", "")
+        self._overrides = tuple(context.get("overrides", ()))
+        self._locations = dict(context.get("locations", {}))
+        return self
 
-def _resolve(base: Path, text: str) -> Path:
-    return (base / Path(text).expanduser()).resolve()
+    @property
+    def source(self) -> Path:
+        return self._source
 
+    @property
+    def source_bytes_digest(self) -> str:
+        return self._source_bytes_digest
 
-def to_campaign(
-    model: CampaignModel,
-    *,
-    source: Path,
-    source_bytes_digest: str,
-    overrides: tuple[str, ...],
-    locations: dict[str, int],
-) -> Campaign:
-    """Build the typed :class:`Campaign` from a validated model; paths become absolute."""
-    base = source.parent
-    pol = model.policy
-    if isinstance(pol, Sb3PolicyModel):
-        policy = PolicySpec(
-            PolicyKind.SB3, _resolve(base, pol.path), pol.path, pol.algo, pol.deterministic
+    @property
+    def overrides(self) -> tuple[str, ...]:
+        return self._overrides
+
+    @property
+    def locations(self) -> Mapping[str, int]:
+        return self._locations
+
+    @property
+    def digest(self) -> str:
+        """sha256 (hex) of :func:`canonical_json` of ``model_dump(mode="json")``: the effective
+        campaign, so an override changes it and reformatting the file does not."""
+        return hashlib.sha256(canonical_json(self.model_dump(mode="json"))).hexdigest()
+
+    def plan(self) -> tuple[RolloutSpec, ...]:
+        """Every rollout with its seed and varied parameters (pure; independent of workers)."""
+        return plan_rollouts(self.sampling)
+
+    def load_rules(self) -> RuleSet:
+        """The rule file ``specs.file`` with the campaign's weights, checked against it.
+
+        Raises:
+            CampaignError: the rule file cannot be read or is malformed (the message names this
+                campaign's ``specs.file`` key and line, then the rule file's own error), or a
+                required or re-weighted rule is not in it.
+        """
+        from harness.errors import HarnessError
+        from harness.rules import load_rules
+
+        try:
+            ruleset = load_rules(self.specs.file)
+        except HarnessError as err:
+            raise CampaignError(
+                f"{self._where('specs.file')}: specs.file: the rule file it names is unusable: "
+                f"{err}"
+            ) from err
+        self.check_against(ruleset)
+        return ruleset.with_weights(dict(self.specs.weights))
+
+    def check_against(self, ruleset: RuleSetLike) -> None:
+        """Check that every required and re-weighted rule exists in the loaded rule file.
+
+        Raises:
+            CampaignError: naming the line of the first unknown rule id, with a close match.
+        """
+        known = [r.id for r in ruleset.rules]
+        problems: list[str] = []
+        for i, req in enumerate(self.requirements):
+            if req.rule not in known:
+                problems.append(self._unknown_rule(f"requirements[{i}].rule", req.rule, known))
+        for rule_id in self.specs.weights:
+            if rule_id not in known:
+                problems.append(self._unknown_rule(f"specs.weights.{rule_id}", rule_id, known))
+        if problems:
+            raise CampaignError("\n".join(problems))
+
+    def _where(self, path: str) -> str:
+        line = self.locations.get(path)
+        return f"{self.source}:{line}" if line else str(self.source)
+
+    def _unknown_rule(self, path: str, rule_id: str, known: Sequence[str]) -> str:
+        msg = (
+            f"{self._where(path)}: {path}: expected a rule id defined in {self.specs.file}"
+            f" ({', '.join(known) or 'none'}), found {rule_id!r}"
         )
-    elif isinstance(pol, TorchScriptPolicyModel):
-        policy = PolicySpec(PolicyKind.TORCHSCRIPT, _resolve(base, pol.path), pol.path)
-    else:
-        policy = PolicySpec(PolicyKind.CALLABLE, target=pol.target)
-    s = model.sampling
-    sampling = Sampling(
-        rollouts=s.rollouts,
-        seed=s.seed,
-        strategy=Strategy(s.strategy),
-        vary={k: s.vary[k].to_distribution() for k in sorted(s.vary)},
-        design=Design(s.design),
-    )
-    ex = model.execution
-    return Campaign(
-        schema=model.schema_version,
-        name=model.name,
-        policy=policy,
-        scenario=Scenario(
-            model.scenario.backend,
-            {k: _param_value(v, k) for k, v in sorted(model.scenario.params.items())},
-        ),
-        sampling=sampling,
-        specs=SpecsRef(
-            _resolve(base, model.specs.file),
-            model.specs.file,
-            {k: float(v) for k, v in sorted(model.specs.weights.items())},
-        ),
-        requirements=tuple(
-            Requirement(r.rule, float(r.min_satisfaction), float(r.confidence))
-            for r in model.requirements
-        ),
-        execution=Execution(
-            workers=None if ex.workers == "auto" else int(ex.workers),
-            rollout_timeout_s=float(ex.rollout_timeout_s),
-            retries=ex.retries,
-            batch=1 if ex.robots else ex.batch,
-            robots=tuple(ex.robots or ()),
-            on_incomplete=ex.on_incomplete,
-        ),
-        allow_weak_claims=model.allow_weak_claims,
-        source=source,
-        source_bytes_digest=source_bytes_digest,
-        overrides=overrides,
-        locations=locations,
-    )
+        close = difflib.get_close_matches(rule_id, known, n=1)
+        return msg + (f"; did you mean {close[0]!r}?" if close else "")
+
+
+def campaign_json_schema() -> dict[str, Any]:
+    """The campaign file's JSON Schema (draft 2020-12).
+
+    >>> campaign_json_schema()["properties"]["schema"]["const"]
+    1
+    """
+    schema = Campaign.model_json_schema(by_alias=True, mode="validation")
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID, **schema}
+
+
+def campaign_json_schema_text() -> str:
+    """The schema as ``campaigns/schema/campaign.schema.json`` holds it (a test keeps the two
+    equal); regenerate the file with::
+
+        python -c "import harness.campaign as c; print(c.campaign_json_schema_text(), end='')" \\
+            > campaigns/schema/campaign.schema.json
+    """
+    return render_json(campaign_json_schema()).decode("utf-8")

@@ -15,6 +15,9 @@ same rollouts on one worker or on fifty. Seeds and parameters come from separate
 
 These are estimation samplers only: the points never depend on earlier outcomes (an adaptive
 search would bias the satisfaction estimate the certificate rests on).
+
+The ``sampling`` section's models (and the strict scalar types every campaign model uses) live
+here too: each is the file format and the value the harness receives.
 """
 
 from __future__ import annotations
@@ -24,12 +27,27 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Strict,
+    Tag,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
+from pydantic.functional_serializers import SerializerFunctionWrapHandler
 
 from harness.traces import ParamValue
 
 __all__ = [
+    "MAX_ROLLOUTS",
     "SOBOL_SPAWN_KEY",
     "Choice",
     "Design",
@@ -44,15 +62,46 @@ __all__ = [
     "rollout_seeds",
 ]
 
-# ParamValue (a scalar, or a flat vector, YAML list, of scalars) is the type a trace records
-# its parameters in: harness.traces.ParamValue.
-
 #: Spawn key of the Sobol' scrambling stream; rollout children use keys ``(i,)`` with
 #: ``i < MAX_ROLLOUTS``, so this one never collides with them.
 SOBOL_SPAWN_KEY = 0xFFFFFFFF
 
 #: Largest number of rollouts a campaign may plan.
 MAX_ROLLOUTS = 1_000_000
+
+
+class Model(BaseModel):
+    """A campaign model: frozen, and every key it does not declare is an error."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+# Scalars are typed strictly (``rollouts: "20"`` or ``true`` is not an integer); containers and
+# enums take YAML's lists and strings.
+Int = Annotated[int, Strict()]
+Float = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+Bool = Annotated[bool, Strict()]
+
+
+def _param_value(value: Any, what: str = "value") -> ParamValue:
+    if isinstance(value, str | int):  # bool is an int
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"{what} must be finite, found {value!r}")
+        return value
+    if isinstance(value, list | tuple) and value:
+        items = [_param_value(v, what) for v in value]
+        if any(isinstance(v, tuple) for v in items):
+            raise ValueError(f"{what}: expected a scalar or a flat list, found {value!r}")
+        return tuple(items)  # type: ignore[arg-type]
+    raise ValueError(
+        f"{what}: expected a number, string, boolean or non-empty flat list, found {value!r}"
+    )
+
+
+#: A scenario parameter: a scalar, or a flat vector (YAML list, tuple in Python) of scalars.
+Param = Annotated[ParamValue, BeforeValidator(_param_value)]
 
 
 class Strategy(Enum):
@@ -74,95 +123,152 @@ class Design(Enum):
     SEQUENTIAL = "sequential"
 
 
-@dataclass(frozen=True)
-class Uniform:
-    """Uniform on ``[low, high)``, per component; ``vector`` says whether a tuple is drawn."""
+def _vector(value: Any, what: str) -> tuple[float, ...]:
+    items = value if isinstance(value, list | tuple) else [value]
+    if not items or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in items
+    ):
+        raise ValueError(f"{what}: expected finite numbers, found {value!r}")
+    return tuple(float(v) for v in items)
 
-    low: tuple[float, ...]
-    high: tuple[float, ...]
-    vector: bool
+
+Bound = float | tuple[float, ...]
+
+
+class Uniform(Model):
+    """Uniform on ``[low, high)`` per component: ``uniform: [low, high]`` draws a float,
+    ``uniform: [[low...], [high...]]`` a vector (a tuple)."""
+
+    uniform: tuple[Bound, Bound] = Field(
+        description="[low, high] for a float, or [[low...], [high...]] for a vector."
+    )
+
+    @field_validator("uniform", mode="before")
+    @classmethod
+    def _bounds(cls, value: Any) -> tuple[Bound, Bound]:
+        if not isinstance(value, list | tuple) or len(value) != 2:
+            raise ValueError(f"uniform: expected [low, high], found {value!r}")
+        low, high = _vector(value[0], "uniform low"), _vector(value[1], "uniform high")
+        vector = isinstance(value[0], list | tuple)
+        if vector != isinstance(value[1], list | tuple) or len(low) != len(high):
+            raise ValueError(f"uniform: low and high must have one shape, found {value}")
+        if any(lo > hi for lo, hi in zip(low, high, strict=True)):
+            raise ValueError(f"uniform: expected low <= high, found {value!r}")
+        return (low, high) if vector else (low[0], high[0])
 
     @property
     def dims(self) -> int:
         """Unit-cube coordinates one draw consumes."""
-        return len(self.low)
+        low = self.uniform[0]
+        return len(low) if isinstance(low, tuple) else 1
 
     def value(self, u: np.ndarray) -> ParamValue:
         """Map unit-cube coordinates to a parameter value.
 
-        >>> Uniform((0.0,), (2.0,), vector=False).value(np.array([0.25]))
+        >>> Uniform(uniform=(0.0, 2.0)).value(np.array([0.25]))
         0.5
         """
-        x = [lo + float(ui) * (hi - lo) for lo, hi, ui in zip(self.low, self.high, u, strict=True)]
-        return tuple(x) if self.vector else x[0]
-
-    def to_json(self) -> dict[str, object]:
-        if self.vector:
-            return {"uniform": [list(self.low), list(self.high)]}
-        return {"uniform": [self.low[0], self.high[0]]}
+        low, high = self.uniform
+        if isinstance(low, tuple) and isinstance(high, tuple):
+            return tuple(lo + float(x) * (hi - lo) for lo, hi, x in zip(low, high, u, strict=True))
+        assert isinstance(low, float) and isinstance(high, float)
+        return low + float(u[0]) * (high - low)
 
 
-@dataclass(frozen=True)
-class Choice:
-    """One of ``options``, each equally likely."""
+class Choice(Model):
+    """One of the values, each equally likely."""
 
-    options: tuple[ParamValue, ...]
+    choice: tuple[Param, ...] = Field(min_length=1, description="Values, equally likely.")
 
     @property
     def dims(self) -> int:
         return 1
 
     def value(self, u: np.ndarray) -> ParamValue:
-        """Pick the option a unit coordinate falls on.
+        """Pick the value a unit coordinate falls on.
 
-        >>> Choice(("a", "b")).value(np.array([0.75]))
+        >>> Choice(choice=("a", "b")).value(np.array([0.75]))
         'b'
         """
-        n = len(self.options)
-        return self.options[min(int(float(u[0]) * n), n - 1)]
-
-    def to_json(self) -> dict[str, object]:
-        return {"choice": [_json_value(v) for v in self.options]}
+        n = len(self.choice)
+        return self.choice[min(int(float(u[0]) * n), n - 1)]
 
 
-@dataclass(frozen=True)
-class Grid:
+class Grid(Model):
     """The values one axis of a ``grid`` plan walks through, in order."""
 
-    values: tuple[ParamValue, ...]
-
-    def to_json(self) -> dict[str, object]:
-        return {"grid": [_json_value(v) for v in self.values]}
+    grid: tuple[Param, ...] = Field(min_length=1, description="Values of one grid axis.")
 
 
-Distribution = Uniform | Choice | Grid
+def _distribution_kind(value: Any) -> str | None:
+    if isinstance(value, BaseModel):
+        return type(value).__name__.lower()
+    given = [k for k in ("uniform", "choice", "grid") if isinstance(value, dict) and k in value]
+    return given[0] if len(given) == 1 else None
 
 
-@dataclass(frozen=True)
-class Sampling:
-    """The ``sampling`` section: how many rollouts, from which root seed, over what."""
+Distribution = Annotated[
+    Annotated[Uniform, Tag("uniform")] | Annotated[Choice, Tag("choice")] | Annotated[Grid, Tag("grid")],
+    Discriminator(
+        _distribution_kind,
+        custom_error_type="distribution",
+        custom_error_message="expected exactly one of the keys uniform, choice, grid",
+    ),
+]
 
-    rollouts: int
-    seed: int
-    strategy: Strategy
-    vary: Mapping[str, Distribution]
-    design: Design = Design.FIXED
+
+class Sampling(Model):
+    """How many rollouts, from which root seed, and which scenario parameters vary."""
+
+    rollouts: Int = Field(
+        ge=1, le=MAX_ROLLOUTS, description="Rollouts to plan (the maximum, when sequential)."
+    )
+    seed: Int = Field(ge=0, description="Root of every rollout seed (numpy SeedSequence).")
+    strategy: Strategy = Field(Strategy.RANDOM, description="Sampler.")
+    vary: dict[str, Distribution] = Field(
+        default_factory=dict, description="Scenario parameter -> distribution, per rollout."
+    )
+    design: Design = Field(
+        Design.FIXED, description="fixed: run every rollout; sequential: stop once settled."
+    )
+
+    @field_validator("vary")
+    @classmethod
+    def _sorted(cls, vary: dict[str, Distribution]) -> dict[str, Distribution]:
+        return dict(sorted(vary.items()))
+
+    @model_validator(mode="after")
+    def _grid_rules(self) -> Sampling:
+        grids = [k for k, d in self.vary.items() if isinstance(d, Grid)]
+        others = [k for k, d in self.vary.items() if not isinstance(d, Grid)]
+        if self.strategy is Strategy.GRID:
+            if others:
+                raise ValueError(
+                    f"strategy 'grid' expects every vary entry to be a grid, found {others}"
+                )
+            if self.rollouts % self.grid_cells:
+                raise ValueError(
+                    f"strategy 'grid' expects rollouts to be a multiple of the {self.grid_cells} "
+                    f"grid cells, found rollouts={self.rollouts}"
+                )
+        elif grids:
+            raise ValueError(
+                f"grid values ({', '.join(grids)}) need strategy 'grid', "
+                f"found strategy {self.strategy.value!r}"
+            )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _without_default_design(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        doc: dict[str, Any] = handler(self)
+        if self.design is Design.FIXED:  # left out, so that earlier campaigns keep their digest
+            del doc["design"]
+        return doc
 
     @property
     def grid_cells(self) -> int:
         """Number of cells of the grid (1 when nothing varies)."""
-        return math.prod(len(d.values) for d in self.vary.values() if isinstance(d, Grid))
-
-    def to_json(self) -> dict[str, object]:
-        doc: dict[str, object] = {
-            "rollouts": self.rollouts,
-            "seed": self.seed,
-            "strategy": self.strategy.value,
-            "vary": {name: self.vary[name].to_json() for name in sorted(self.vary)},
-        }
-        if self.design is not Design.FIXED:  # the default is left out: digests stay as they were
-            doc["design"] = self.design.value
-        return doc
+        return math.prod(len(d.grid) for d in self.vary.values() if isinstance(d, Grid))
 
 
 @dataclass(frozen=True)
@@ -191,7 +297,7 @@ def rollout_seeds(seed: int, rollouts: int) -> tuple[int, ...]:
 def plan_rollouts(sampling: Sampling) -> tuple[RolloutSpec, ...]:
     """Expand a sampling section into its rollouts (pure: same input, same plan).
 
-    >>> s = Sampling(4, 7, Strategy.GRID, {"n": Grid((1, 2))})
+    >>> s = Sampling(rollouts=4, seed=7, strategy=Strategy.GRID, vary={"n": Grid(grid=(1, 2))})
     >>> [r.params["n"] for r in plan_rollouts(s)]
     [1, 2, 1, 2]
     """
@@ -203,7 +309,7 @@ def plan_rollouts(sampling: Sampling) -> tuple[RolloutSpec, ...]:
     elif sampling.strategy is Strategy.SOBOL:
         params = _unit_params(sampling, names, _sobol_points(sampling, names))
     else:
-        dims = sum(_dims(sampling.vary[n]) for n in names)
+        dims = sum(_axis(sampling, n).dims for n in names)
         points = [np.random.default_rng(c.spawn(1)[0]).random(dims) for c in children]
         params = _unit_params(sampling, names, points)
     return tuple(
@@ -211,14 +317,14 @@ def plan_rollouts(sampling: Sampling) -> tuple[RolloutSpec, ...]:
     )
 
 
-def _dims(dist: Distribution) -> int:
-    if isinstance(dist, Grid):  # rejected by the loader outside grid plans
-        raise ValueError("a grid distribution is only valid with strategy 'grid'")
-    return dist.dims
+def _axis(sampling: Sampling, name: str) -> Uniform | Choice:
+    dist = sampling.vary[name]
+    assert not isinstance(dist, Grid)  # Sampling refuses grid values outside strategy 'grid'
+    return dist
 
 
 def _sobol_points(sampling: Sampling, names: Sequence[str]) -> list[np.ndarray]:
-    dims = sum(_dims(sampling.vary[n]) for n in names)
+    dims = sum(_axis(sampling, n).dims for n in names)
     if dims == 0:
         return [np.empty(0)] * sampling.rollouts
     from scipy.stats import qmc
@@ -233,29 +339,19 @@ def _sobol_points(sampling: Sampling, names: Sequence[str]) -> list[np.ndarray]:
 def _unit_params(
     sampling: Sampling, names: Sequence[str], points: Sequence[np.ndarray]
 ) -> list[dict[str, ParamValue]]:
+    axes = [(name, _axis(sampling, name)) for name in names]
     out: list[dict[str, ParamValue]] = []
     for u in points:
         row: dict[str, ParamValue] = {}
         at = 0
-        for name in names:
-            dist = sampling.vary[name]
-            assert not isinstance(dist, Grid)
-            row[name] = dist.value(u[at : at + dist.dims])
-            at += dist.dims
+        for name, axis in axes:
+            row[name] = axis.value(u[at : at + axis.dims])
+            at += axis.dims
         out.append(row)
     return out
 
 
 def _grid_params(sampling: Sampling, names: Sequence[str]) -> list[dict[str, ParamValue]]:
-    axes: list[tuple[ParamValue, ...]] = []
-    for name in names:
-        dist = sampling.vary[name]
-        if not isinstance(dist, Grid):  # rejected by the loader
-            raise ValueError(f"strategy 'grid' needs grid values for {name!r}")
-        axes.append(dist.values)
+    axes = [dist.grid for dist in (sampling.vary[n] for n in names) if isinstance(dist, Grid)]
     cells = [dict(zip(names, cell, strict=True)) for cell in itertools.product(*axes)]
     return [dict(cells[i % len(cells)]) for i in range(sampling.rollouts)]
-
-
-def _json_value(value: ParamValue) -> object:
-    return list(value) if isinstance(value, tuple) else value

@@ -50,15 +50,15 @@ def test_good_file_becomes_typed_values(write: Callable[..., Path]) -> None:
     assert c.sampling.rollouts == 100
     assert c.sampling.seed == 2026
     assert c.sampling.strategy is Strategy.RANDOM
-    assert c.sampling.vary["goal"] == Uniform((-2.1, -2.1), (2.0, 2.0), vector=True)
-    assert c.sampling.vary["speed"] == Uniform((0.1,), (0.2,), vector=False)
+    assert c.sampling.vary["goal"] == Uniform(uniform=((-2.1, -2.1), (2.0, 2.0)))
+    assert c.sampling.vary["speed"] == Uniform(uniform=(0.1, 0.2))
     assert c.specs.file == (path.parent.parent / "specs" / "turtlebot3.yaml").resolve()
     assert c.specs.weights == {"timed_completion": 3.0}
     assert [(r.rule, r.min_satisfaction, r.confidence) for r in c.requirements] == [
         ("timed_completion", 0.5, 0.95),
         ("no_collision", 0.9, 0.95),
     ]
-    assert c.execution.workers is None
+    assert c.execution.workers == "auto"
     assert c.execution.resolved_workers() >= 1
     assert c.execution.rollout_timeout_s == 300.0
     assert c.execution.retries == 2
@@ -76,14 +76,14 @@ def test_digests_follow_content_not_formatting(write: Callable[..., Path]) -> No
     assert a.digest == b.digest
     assert a.source_bytes_digest == hashlib.sha256(GOOD.encode()).hexdigest()
     assert a.source_bytes_digest != b.source_bytes_digest
-    assert a.digest == hashlib.sha256(canonical_json(a.to_json())).hexdigest()
-    json.dumps(a.to_json())  # plain JSON
+    assert a.digest == hashlib.sha256(canonical_json(a.model_dump(mode="json"))).hexdigest()
+    json.dumps(a.model_dump(mode="json"))  # plain JSON
 
 
-def test_to_json_round_trips_through_the_loader(write: Callable[..., Path]) -> None:
+def test_json_form_round_trips_through_the_loader(write: Callable[..., Path]) -> None:
     a = load_campaign(write(GOOD, "a.yaml"))
-    b = load_campaign(write(json.dumps(a.to_json()), "b.yaml"))  # JSON is YAML
-    assert b.to_json() == a.to_json()
+    b = load_campaign(write(json.dumps(a.model_dump(mode="json")), "b.yaml"))  # JSON is YAML
+    assert b.model_dump(mode="json") == a.model_dump(mode="json")
     assert b.digest == a.digest
 
 
@@ -104,7 +104,7 @@ def test_overrides_change_the_effective_campaign(write: Callable[..., Path]) -> 
     assert c.requirements[0].min_satisfaction == 0.9
     assert c.execution.batch == 4
     assert c.scenario.params["layout"] == "stage3"
-    assert c.sampling.vary["speed"] == Uniform((0.0,), (1.0,), vector=False)
+    assert c.sampling.vary["speed"] == Uniform(uniform=(0.0, 1.0))
     assert c.overrides[0] == "sampling.rollouts=20"
     assert c.digest != base.digest
     assert c.source_bytes_digest == base.source_bytes_digest
@@ -129,7 +129,7 @@ def test_other_policy_kinds(write: Callable[..., Path]) -> None:
     assert fn.policy.kind is PolicyKind.CALLABLE
     assert fn.policy.path is None
     assert fn.policy.options == {"target": "pkg.mod:act"}
-    assert fn.to_json()["policy"] == {"kind": "callable", "target": "pkg.mod:act"}
+    assert fn.model_dump(mode="json")["policy"] == {"kind": "callable", "target": "pkg.mod:act"}
 
 
 def test_grid_strategy_with_a_multiple_of_the_cells(write: Callable[..., Path]) -> None:
@@ -141,7 +141,7 @@ def test_grid_strategy_with_a_multiple_of_the_cells(write: Callable[..., Path]) 
             "sampling.vary={obstacles: {grid: [a, b, c]}, goal: {grid: [[0, 0], [1, 1]]}}",
         ],
     )
-    assert c.sampling.vary["goal"] == Grid(((0, 0), (1, 1)))
+    assert c.sampling.vary["goal"] == Grid(grid=((0, 0), (1, 1)))
     assert c.sampling.grid_cells == 6
 
 
@@ -194,7 +194,12 @@ BAD = [
     ("[[-2.1, -2.1], [2.0, 2.0]]", "[[-2.1, -2.1], [2.0]]", ["c.yaml:12:", "one shape"]),
     ("[0.1, 0.2]", "[0.3, 0.2]", ["c.yaml:13:", "sampling.vary.speed", "low <= high"]),
     ("{uniform: [0.1, 0.2]}", "{uniform: [0.1, 0.2], choice: [1]}", ["exactly one of"]),
-    ("{uniform: [0.1, 0.2]}", "{gaussian: [0, 1]}", ["sampling.vary.speed.gaussian"]),
+    (
+        "{uniform: [0.1, 0.2]}",
+        "{gaussian: [0, 1]}",
+        ["c.yaml:13:", "sampling.vary.speed: expected exactly one of the keys", "'gaussian'"],
+    ),
+    ("{uniform: [0.1, 0.2]}", "{uniform: [0.1, 0.2], seed: 1}", ["sampling.vary.speed.seed"]),
     ("{uniform: [0.1, 0.2]}", "{grid: [1, 2]}", ["c.yaml:7:", "need strategy 'grid'"]),
     ("max_steps: 800", "max_steps: {a: 1}", ["c.yaml:6:", "scenario.params.max_steps"]),
     (
@@ -255,7 +260,7 @@ def test_grid_rollouts_must_be_a_multiple_of_the_cells(write: Callable[..., Path
         ("requirements=[slow]", ["requirements[0]: expected a mapping, found 'slow'"]),
         ("requirements=[]", ["requirements: expected a list with at least 1 item, found []"]),
         ("policy=sb3", ["policy: expected a mapping, found 'sb3'"]),
-        ("policy={algo: PPO}", ["policy.kind", "found no kind key"]),
+        ("policy={algo: PPO}", ["policy.kind: required key is missing"]),
     ],
 )
 def test_bad_overrides(write: Callable[..., Path], override: str, fragments: list[str]) -> None:
@@ -311,3 +316,121 @@ def test_a_broken_rule_file_names_the_campaign_key_that_points_at_it(
     msg = str(err.value)
     assert msg.startswith(f"{path}:16: specs.file: the rule file it names is unusable: ")
     assert str(rules) in msg  # then the rule file's own error, with its own position
+
+
+def test_policy_keys_follow_the_kind(write: Callable[..., Path]) -> None:
+    cases = [
+        ("policy={kind: sb3, algo: PPO, path: p.zip, target: 'a:b'}", "policy.target: unknown key"),
+        ("policy={kind: torchscript, path: p.pt, deterministic: true}", "for kind torchscript"),
+        ("policy={kind: callable}", "c.yaml: policy.target: required key is missing (after --set"),
+        ("policy.kind=sb2", "policy.kind: expected one of sb3, torchscript, callable, found 'sb2'"),
+    ]
+    for override, fragment in cases:
+        with pytest.raises(CampaignError) as err:
+            load_campaign(write(GOOD), [override])
+        assert fragment in str(err.value), override
+
+
+def test_robots_run_one_rollout_at_a_time(write: Callable[..., Path]) -> None:
+    c = load_campaign(write(GOOD), ["execution.robots=[a, b]"])
+    assert (c.execution.robots, c.execution.batch, c.execution.resolved_workers()) == (
+        ("a", "b"),
+        1,
+        2,
+    )
+    assert c.model_dump(mode="json")["execution"]["robots"] == ["a", "b"]
+    none = load_campaign(write(GOOD), ["execution.robots=null"])
+    assert none.execution.robots == ()
+    assert "robots" not in none.model_dump(mode="json")["execution"]  # absent: digests kept
+    for override, fragment in [
+        ("execution.robots=[a, a]", "each robot once"),
+        ("execution.robots=[]", "at least 1 item"),
+        ("execution={robots: [a], batch: 2}", "needs batch: 1"),
+    ]:
+        with pytest.raises(CampaignError, match=fragment):
+            load_campaign(write(GOOD), [override])
+
+
+#: Campaign.digest of every shipped campaign: the digest is in every signed verdict, so a change
+#: to the models that moves one breaks the link between old verdicts and their campaigns.
+SHIPPED_DIGESTS = {
+    "airstriker_cert.yaml": "78bdb520181cba303a8396636ffe5e72d7e01d98f7ea86440d58d1226da68d02",
+    "kart_cert.yaml": "a95121ba834c523fab48e5ce0fa7b6a21d0dc20acd6c3ca121f104a4ba89e63d",
+    "kart_cert_post.yaml": "ca9eaae20de93d84cb8d8611090d6c12352e6b1b2d9dbfda066e1b44442458dd",
+    "mariokart_cert.yaml": "cd69b450f23b2a324054fd9adf9422696779a3e199394d7ec439170cc9ccee0c",
+    "turtlebot_cert.yaml": "54087d9482e0525b4453b42c7ebe312abf6aa893ab6179707929815d2a8408ed",
+    "turtlebot_cert_post.yaml": "4af2b50a00fc33becd3cc6a6c7aa7a82e13715bae2d14db395263b71d40ae96a",
+    "turtlebot_real.yaml": "8753df9371c5b0c393607b76c3bf757817da4ee0cb159bf8d55c070e91baa5d8",
+    "turtlebot_real_zenoh.yaml": "a0631dfc41506d1f2519d56f8f2526e3805324e0c88beba2f02022aca428fcfd",
+}
+
+
+def test_shipped_campaign_digests_are_pinned() -> None:
+    folder = Path(__file__).parents[3] / "campaigns"
+    found = {p.name: load_campaign(p).digest for p in sorted(folder.glob("*.yaml"))}
+    assert found == SHIPPED_DIGESTS
+
+
+@pytest.mark.parametrize(
+    ("overrides", "digest"),
+    [
+        ((), "90a787186d45cf50db9f058b8f1a4827696659bb4d17503ddbe374036f3393e2"),
+        (
+            ("execution={robots: [a, b], on_incomplete: stop}",),
+            "843532add8b6798d04b317acb47a1f829ad84731d52685887e77f4475b1a6a79",
+        ),
+        (
+            ("policy={kind: torchscript, path: p.pt}",),
+            "7baadd38797558a85b2181c2c565c2258a47ee6d88144a8cd10022f8a20f7f44",
+        ),
+        (
+            ("policy={kind: callable, target: 'pkg.mod:act'}",),
+            "0cd26c54e0bea39a42c5de4b574347047a8299cb9dd9b539fdc0e4a4330dfae4",
+        ),
+        (
+            (
+                "sampling.strategy=grid",
+                "sampling.rollouts=12",
+                "sampling.vary={obstacles: {grid: [a, b, c]}, goal: {grid: [[0, 0], [1, 1]]}}",
+            ),
+            "6a680b38684611346748b12eb65c54040700b1903637d34bd4088f8b57e51eea",
+        ),
+        (
+            (
+                "sampling.strategy=sobol",
+                "sampling.design=sequential",
+                "execution.workers=3",
+                "execution.batch=4",
+                "allow_weak_claims=true",
+                "requirements[0].confidence=0.5",
+            ),
+            "044baa15e790331f675fd1965b8334ef5241a9d8c43bfc9a96426eff4a12d1fe",
+        ),
+        (
+            (
+                "scenario.params={a: [1, 2.5, x, true], b: 1.0, c: -3}",
+                "sampling.vary.speed={choice: [1, 2.0, [3, 4]]}",
+            ),
+            "cc2d36556633707e0bf3f73e68ad8d8e541cd08d095666c96b7773b870178034",
+        ),
+    ],
+)
+def test_digests_of_every_section_form_are_pinned(
+    write: Callable[..., Path], overrides: tuple[str, ...], digest: str
+) -> None:
+    # Each form of each section (defaults left out of the JSON form, integers given for floats,
+    # vectors, grids, designs, robots): the JSON the verdict signs stays what it was.
+    assert load_campaign(write(GOOD), overrides).digest == digest
+
+
+def test_integers_given_for_floats_are_floats_in_the_json_form(write: Callable[..., Path]) -> None:
+    c = load_campaign(
+        write(GOOD),
+        ["sampling.vary.speed={uniform: [0, 1]}", "requirements[0].min_satisfaction=1"],
+    )
+    doc = c.model_dump(mode="json")
+    assert doc["sampling"]["vary"]["speed"] == {"uniform": [0.0, 1.0]}
+    assert isinstance(doc["sampling"]["vary"]["speed"]["uniform"][0], float)
+    assert isinstance(doc["requirements"][0]["min_satisfaction"], float)
+    assert isinstance(doc["execution"]["rollout_timeout_s"], float)  # 300 in the file
+    assert doc["specs"]["weights"] == {"timed_completion": 3.0}

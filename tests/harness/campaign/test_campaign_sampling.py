@@ -20,13 +20,13 @@ from harness.campaign import (
     rollout_seeds,
 )
 
-GOAL = Uniform((-2.1, -2.1), (2.0, 2.0), vector=True)
+GOAL = Uniform(uniform=((-2.1, -2.1), (2.0, 2.0)))
 
 
 def test_seeds_are_the_documented_seedsequence_children() -> None:
     children = np.random.SeedSequence(2026).spawn(5)
     assert rollout_seeds(2026, 5) == tuple(int(c.generate_state(1)[0]) for c in children)
-    plan = plan_rollouts(Sampling(5, 2026, Strategy.RANDOM, {}))
+    plan = plan_rollouts(Sampling(rollouts=5, seed=2026, strategy=Strategy.RANDOM, vary={}))
     assert [r.seed for r in plan] == list(rollout_seeds(2026, 5))
     assert [r.index for r in plan] == [0, 1, 2, 3, 4]
     assert all(r.params == {} for r in plan)
@@ -42,8 +42,8 @@ def test_plan_is_pure_and_independent_of_workers(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("strategy", [Strategy.RANDOM, Strategy.SOBOL])
 def test_draws_stay_in_their_ranges(strategy: Strategy) -> None:
-    vary = {"goal": GOAL, "speed": Uniform((0.1,), (0.2,), False), "m": Choice(("a", "b", "c"))}
-    plan = plan_rollouts(Sampling(200, 7, strategy, vary))
+    vary = {"goal": GOAL, "speed": Uniform(uniform=(0.1, 0.2)), "m": Choice(choice=("a", "b", "c"))}
+    plan = plan_rollouts(Sampling(rollouts=200, seed=7, strategy=strategy, vary=vary))
     goals = np.array([r.params["goal"] for r in plan])
     assert goals.shape == (200, 2)
     assert (goals >= -2.1).all()
@@ -57,32 +57,32 @@ def test_draws_stay_in_their_ranges(strategy: Strategy) -> None:
 
 
 def test_random_keeps_earlier_rollouts_when_more_are_planned() -> None:
-    short = plan_rollouts(Sampling(20, 11, Strategy.RANDOM, {"goal": GOAL}))
-    long = plan_rollouts(Sampling(100, 11, Strategy.RANDOM, {"goal": GOAL}))
+    short = plan_rollouts(Sampling(rollouts=20, seed=11, strategy=Strategy.RANDOM, vary={"goal": GOAL}))
+    long = plan_rollouts(Sampling(rollouts=100, seed=11, strategy=Strategy.RANDOM, vary={"goal": GOAL}))
     assert long[:20] == short
-    other = plan_rollouts(Sampling(20, 12, Strategy.RANDOM, {"goal": GOAL}))
+    other = plan_rollouts(Sampling(rollouts=20, seed=12, strategy=Strategy.RANDOM, vary={"goal": GOAL}))
     assert [r.params for r in other] != [r.params for r in short]
 
 
 def test_sobol_is_stratified_and_seeded() -> None:
-    vary = {"x": Uniform((0.0,), (1.0,), False)}
-    plan = plan_rollouts(Sampling(64, 3, Strategy.SOBOL, vary))
+    vary = {"x": Uniform(uniform=(0.0, 1.0))}
+    plan = plan_rollouts(Sampling(rollouts=64, seed=3, strategy=Strategy.SOBOL, vary=vary))
     xs = np.array([r.params["x"] for r in plan])
     # A scrambled Sobol' prefix of 2^6 points puts exactly one point in each 1/64 bin.
     assert sorted(np.floor(xs * 64).astype(int)) == list(range(64))
-    again = plan_rollouts(Sampling(64, 3, Strategy.SOBOL, vary))
+    again = plan_rollouts(Sampling(rollouts=64, seed=3, strategy=Strategy.SOBOL, vary=vary))
     assert again == plan
-    other = plan_rollouts(Sampling(64, 4, Strategy.SOBOL, vary))
+    other = plan_rollouts(Sampling(rollouts=64, seed=4, strategy=Strategy.SOBOL, vary=vary))
     assert [r.params for r in other] != [r.params for r in plan]
-    odd = plan_rollouts(Sampling(10, 3, Strategy.SOBOL, vary))  # not a power of two: a prefix
+    odd = plan_rollouts(Sampling(rollouts=10, seed=3, strategy=Strategy.SOBOL, vary=vary))  # not a power of two: a prefix
     assert [r.params for r in odd] == [
-        r.params for r in plan_rollouts(Sampling(16, 3, Strategy.SOBOL, vary))[:10]
+        r.params for r in plan_rollouts(Sampling(rollouts=16, seed=3, strategy=Strategy.SOBOL, vary=vary))[:10]
     ]
 
 
 def test_grid_walks_the_cartesian_product() -> None:
-    vary = {"layout": Grid(("stage1", "stage2", "stage3")), "goal": Grid(((0.5, 0.0), (1.0, 1.0)))}
-    plan = plan_rollouts(Sampling(12, 5, Strategy.GRID, vary))
+    vary = {"layout": Grid(grid=("stage1", "stage2", "stage3")), "goal": Grid(grid=((0.5, 0.0), (1.0, 1.0)))}
+    plan = plan_rollouts(Sampling(rollouts=12, seed=5, strategy=Strategy.GRID, vary=vary))
     cells = Counter((r.params["goal"], r.params["layout"]) for r in plan)
     assert len(cells) == 6
     assert set(cells.values()) == {2}

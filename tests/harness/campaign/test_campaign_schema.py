@@ -10,14 +10,13 @@ import pytest
 import yaml
 from campaign_cases import GOOD
 
-from harness.campaign import campaign_json_schema
-from harness.campaign._schema import campaign_json_schema_text
+from harness.campaign import campaign_json_schema, campaign_json_schema_text
 
 COMMITTED = Path(__file__).parents[3] / "campaigns" / "schema" / "campaign.schema.json"
 
 
 def test_committed_schema_equals_the_export() -> None:
-    # Regenerate: see the docstring of harness/campaign/_schema.py.
+    # Regenerate: see the docstring of harness.campaign.campaign_json_schema_text.
     assert COMMITTED.read_text(encoding="utf-8") == campaign_json_schema_text()
 
 

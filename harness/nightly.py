@@ -403,7 +403,9 @@ def _key_of(campaign: Campaign, sha256: str, code: str) -> CertificationKey:
     from harness.verdict import file_sha256
 
     rules = file_sha256(campaign.specs.file)
-    return CertificationKey(sha256, campaign_key_digest(campaign.to_json()), rules, code)
+    return CertificationKey(
+        sha256, campaign_key_digest(campaign.model_dump(mode="json")), rules, code
+    )
 
 
 def _run_one(night: _Night, campaign: Campaign, run_dir: Path) -> Any:

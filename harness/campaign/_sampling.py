@@ -36,13 +36,13 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    SerializerFunctionWrapHandler,
     Strict,
     Tag,
     field_validator,
     model_serializer,
     model_validator,
 )
-from pydantic.functional_serializers import SerializerFunctionWrapHandler
 
 from harness.traces import ParamValue
 
@@ -169,9 +169,10 @@ class Uniform(Model):
         0.5
         """
         low, high = self.uniform
-        if isinstance(low, tuple) and isinstance(high, tuple):
+        if isinstance(low, tuple):
+            assert isinstance(high, tuple)
             return tuple(lo + float(x) * (hi - lo) for lo, hi, x in zip(low, high, u, strict=True))
-        assert isinstance(low, float) and isinstance(high, float)
+        assert isinstance(high, float)
         return low + float(u[0]) * (high - low)
 
 
@@ -208,7 +209,9 @@ def _distribution_kind(value: Any) -> str | None:
 
 
 Distribution = Annotated[
-    Annotated[Uniform, Tag("uniform")] | Annotated[Choice, Tag("choice")] | Annotated[Grid, Tag("grid")],
+    Annotated[Uniform, Tag("uniform")]
+    | Annotated[Choice, Tag("choice")]
+    | Annotated[Grid, Tag("grid")],
     Discriminator(
         _distribution_kind,
         custom_error_type="distribution",

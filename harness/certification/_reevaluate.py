@@ -232,7 +232,10 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         {r.index: t.digest() for r, t in zip(ordered, traces, strict=True)},
         attached,
     )
-    requirements = [Requirement(r.rule, r.threshold, r.confidence) for r in statement.requirements]
+    requirements = [
+        Requirement(rule=r.rule, min_satisfaction=r.threshold, confidence=r.confidence)
+        for r in statement.requirements
+    ]
     try:
         matrix = evaluate(ruleset, traces)
         confidence = confidence_of_requirements(requirements)

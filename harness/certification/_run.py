@@ -197,7 +197,7 @@ def _open_run_dir(campaign: Campaign, out_dir: Path, resume: bool, policy_sha256
         out_dir,
         campaign_source=Path(campaign.source),
         campaign_digest=campaign.digest,
-        campaign_content=campaign.to_json(),
+        campaign_content=campaign.model_dump(mode="json"),
         policy_sha256=policy_sha256,
         rules_source=Path(campaign.specs.file),
     )

@@ -165,7 +165,7 @@ def falsify(
         Path(out_dir),
         campaign_source=Path(campaign.source),
         campaign_digest=campaign.digest,
-        campaign_content=campaign.to_json(),
+        campaign_content=campaign.model_dump(mode="json"),
         policy_sha256=policy_sha,
         rules_source=Path(campaign.specs.file),
     )

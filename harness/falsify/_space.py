@@ -22,7 +22,7 @@ __all__ = ["SearchSpace"]
 class SearchSpace:
     """The varied parameters, in sorted order, and the cube coordinates each one takes.
 
-    >>> space = SearchSpace.of({"yaw": Uniform((-1.0,), (1.0,), vector=False)})
+    >>> space = SearchSpace.of({"yaw": Uniform(uniform=(-1.0, 1.0))})
     >>> space.dims, space.params(np.array([0.75]))
     (1, {'yaw': 0.5})
     """
@@ -40,7 +40,7 @@ class SearchSpace:
         return cls({name: vary[name] for name in sorted(vary)})
 
     def _axis(self, dist: Distribution) -> Uniform | Choice:
-        return Choice(dist.values) if isinstance(dist, Grid) else dist
+        return Choice(choice=dist.grid) if isinstance(dist, Grid) else dist
 
     @property
     def dims(self) -> int:
@@ -60,4 +60,4 @@ class SearchSpace:
         return out
 
     def to_json(self) -> dict[str, object]:
-        return {name: dist.to_json() for name, dist in self.vary.items()}
+        return {name: dist.model_dump(mode="json") for name, dist in self.vary.items()}

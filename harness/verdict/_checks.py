@@ -93,7 +93,7 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
         return [str(err)]
     p = vs.predicate
     reasons = []
-    if campaign.to_json() != vs.campaign or campaign.digest != vs.campaign_digest:
+    if campaign.model_dump(mode="json") != vs.campaign or campaign.digest != vs.campaign_digest:
         reasons.append(
             "campaign.content is not the campaign the embedded campaign file and overrides "
             f"give (digest {campaign.digest}, verdict says {vs.campaign_digest})"
@@ -101,7 +101,7 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
     s = campaign.sampling
     given: dict[str, tuple[Any, Any]] = {
         "campaign.name": (p["campaign"]["name"], campaign.name),
-        "scenario": (p["scenario"], campaign.scenario.to_json()),
+        "scenario": (p["scenario"], campaign.scenario.model_dump(mode="json")),
         "policy.kind": (p["policy"]["kind"], campaign.policy.kind.value),
         "rules.file": (p["rules"]["file"], campaign.specs.file_text),
         "rules.weights": (p["rules"]["weights"], dict(campaign.specs.weights)),
@@ -194,7 +194,10 @@ def _decision(vs: VerifiedStatement) -> list[str]:
             )
         elif complete and not isinstance(m, Mapping):
             reasons.append(f"requirement {r.rule!r}: the embedded metrics have no such rule")
-    reqs = [Requirement(r.rule, r.threshold, r.confidence) for r in vs.requirements]
+    reqs = [
+        Requirement(rule=r.rule, min_satisfaction=r.threshold, confidence=r.confidence)
+        for r in vs.requirements
+    ]
     counts = {r.rule: (r.k, r.n) for r in vs.requirements}
     try:
         if is_sequential(vs.predicate):

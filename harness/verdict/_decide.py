@@ -118,7 +118,7 @@ def decide(
         counts: rule id -> ``(k, n)``: satisfied and complete rollouts.
         incomplete: planned rollouts that produced no usable trace.
 
-    >>> req = Requirement("safe", 0.9, 0.95)
+    >>> req = Requirement(rule="safe", min_satisfaction=0.9, confidence=0.95)
     >>> decide([req], {"safe": (299, 299)}, incomplete=0)[1]
     <Outcome.CERTIFIED: 'certified'>
     >>> decide([req], {"safe": (299, 299)}, incomplete=1)[1]

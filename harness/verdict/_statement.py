@@ -338,10 +338,10 @@ def build_statement(
             "source": {"sha256": text_sha256, "text": text},
             "overrides": list(campaign.overrides),
             "git_commit": git_commit(campaign.source),
-            "content": campaign.to_json(),
+            "content": campaign.model_dump(mode="json"),
         },
         "policy": {"kind": campaign.policy.kind.value, **subject.to_json()},
-        "scenario": campaign.scenario.to_json(),
+        "scenario": campaign.scenario.model_dump(mode="json"),
         "rules": {
             "file": campaign.specs.file_text,
             "digest": {"sha256": hashlib.sha256(rules_bytes).hexdigest()},

@@ -56,7 +56,7 @@ def test_robots_set_the_workers_and_the_ray_resources(tmp_path: Path) -> None:
 
 def test_campaigns_without_robots_keep_their_digest(tmp_path: Path) -> None:
     plain = load_campaign(_campaign(tmp_path, {"workers": 1}))
-    assert "robots" not in plain.execution.to_json()
+    assert "robots" not in plain.execution.model_dump(mode="json")
 
 
 @pytest.mark.ros2

@@ -57,10 +57,16 @@ def test_draws_stay_in_their_ranges(strategy: Strategy) -> None:
 
 
 def test_random_keeps_earlier_rollouts_when_more_are_planned() -> None:
-    short = plan_rollouts(Sampling(rollouts=20, seed=11, strategy=Strategy.RANDOM, vary={"goal": GOAL}))
-    long = plan_rollouts(Sampling(rollouts=100, seed=11, strategy=Strategy.RANDOM, vary={"goal": GOAL}))
+    short = plan_rollouts(
+        Sampling(rollouts=20, seed=11, strategy=Strategy.RANDOM, vary={"goal": GOAL})
+    )
+    long = plan_rollouts(
+        Sampling(rollouts=100, seed=11, strategy=Strategy.RANDOM, vary={"goal": GOAL})
+    )
     assert long[:20] == short
-    other = plan_rollouts(Sampling(rollouts=20, seed=12, strategy=Strategy.RANDOM, vary={"goal": GOAL}))
+    other = plan_rollouts(
+        Sampling(rollouts=20, seed=12, strategy=Strategy.RANDOM, vary={"goal": GOAL})
+    )
     assert [r.params for r in other] != [r.params for r in short]
 
 
@@ -74,14 +80,22 @@ def test_sobol_is_stratified_and_seeded() -> None:
     assert again == plan
     other = plan_rollouts(Sampling(rollouts=64, seed=4, strategy=Strategy.SOBOL, vary=vary))
     assert [r.params for r in other] != [r.params for r in plan]
-    odd = plan_rollouts(Sampling(rollouts=10, seed=3, strategy=Strategy.SOBOL, vary=vary))  # not a power of two: a prefix
+    odd = plan_rollouts(
+        Sampling(rollouts=10, seed=3, strategy=Strategy.SOBOL, vary=vary)
+    )  # not a power of two: a prefix
     assert [r.params for r in odd] == [
-        r.params for r in plan_rollouts(Sampling(rollouts=16, seed=3, strategy=Strategy.SOBOL, vary=vary))[:10]
+        r.params
+        for r in plan_rollouts(Sampling(rollouts=16, seed=3, strategy=Strategy.SOBOL, vary=vary))[
+            :10
+        ]
     ]
 
 
 def test_grid_walks_the_cartesian_product() -> None:
-    vary = {"layout": Grid(grid=("stage1", "stage2", "stage3")), "goal": Grid(grid=((0.5, 0.0), (1.0, 1.0)))}
+    vary = {
+        "layout": Grid(grid=("stage1", "stage2", "stage3")),
+        "goal": Grid(grid=((0.5, 0.0), (1.0, 1.0))),
+    }
     plan = plan_rollouts(Sampling(rollouts=12, seed=5, strategy=Strategy.GRID, vary=vary))
     cells = Counter((r.params["goal"], r.params["layout"]) for r in plan)
     assert len(cells) == 6

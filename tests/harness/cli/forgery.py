@@ -70,7 +70,10 @@ def resign(verdict: Path, key: Any, edit: Callable[[Statement], None]) -> Statem
 
 def redecide(p: Mapping[str, Any], counts: Mapping[str, tuple[int, int]], incomplete: int) -> None:
     """Requirements and outcome of predicate ``p`` recomputed for ``counts`` (as a signer would)."""
-    reqs = [Requirement(r["rule"], r["threshold"], r["confidence"]) for r in p["requirements"]]
+    reqs = [
+        Requirement(rule=r["rule"], min_satisfaction=r["threshold"], confidence=r["confidence"])
+        for r in p["requirements"]
+    ]
     results, outcome = decide(reqs, counts, incomplete=incomplete)
     p["requirements"][:] = [r.to_json() for r in results]  # type: ignore[index]
     p["outcome"] = outcome.value  # type: ignore[index]

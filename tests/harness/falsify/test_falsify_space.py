@@ -13,10 +13,10 @@ from harness.falsify import METHODS, SearchSpace, make_optimiser
 def test_every_distribution_maps_from_the_unit_cube() -> None:
     space = SearchSpace.of(
         {
-            "yaw": Uniform((-2.0,), (2.0,), vector=False),
-            "goal": Uniform((0.0, -1.0), (1.0, 1.0), vector=True),
-            "layout": Choice(("empty", "stage2")),
-            "n": Grid((1, 2, 3)),
+            "yaw": Uniform(uniform=(-2.0, 2.0)),
+            "goal": Uniform(uniform=((0.0, -1.0), (1.0, 1.0))),
+            "layout": Choice(choice=("empty", "stage2")),
+            "n": Grid(grid=(1, 2, 3)),
         }
     )
     assert space.dims == 5

@@ -9,7 +9,7 @@ from harness.campaign import Requirement
 from harness.errors import VerificationError
 from harness.verdict import Outcome, RequirementStatus, decide, exit_status, lower_bound
 
-SAFE = Requirement("safe", 0.9, 0.95)
+SAFE = Requirement(rule="safe", min_satisfaction=0.9)
 
 
 def test_lower_bound_is_the_one_sided_clopper_pearson_bound() -> None:
@@ -22,7 +22,7 @@ def test_lower_bound_is_the_one_sided_clopper_pearson_bound() -> None:
 
 def test_passes_only_when_the_bound_reaches_the_threshold() -> None:
     # 299/299 gives a 95% bound of 0.99005 >= 0.99; 298/298 gives 0.98999 < 0.99.
-    req = Requirement("safe", 0.99, 0.95)
+    req = Requirement(rule="safe", min_satisfaction=0.99)
     (res,), outcome = decide([req], {"safe": (299, 299)}, incomplete=0)
     assert outcome is Outcome.CERTIFIED
     assert res.passed
@@ -34,7 +34,7 @@ def test_passes_only_when_the_bound_reaches_the_threshold() -> None:
 
 
 def test_every_requirement_must_pass() -> None:
-    reqs = [SAFE, Requirement("fast", 0.5, 0.95)]
+    reqs = [SAFE, Requirement(rule="fast", min_satisfaction=0.5)]
     results, outcome = decide(reqs, {"safe": (100, 100), "fast": (40, 100)}, incomplete=0)
     assert [r.passed for r in results] == [True, False]
     assert outcome is Outcome.NOT_CERTIFIED

@@ -54,7 +54,7 @@ def test_statement_layout(run: Run) -> None:
     p = vs.predicate
     assert p["version"] == 2
     assert p["campaign"]["digest"]["sha256"] == run.campaign.digest == vs.campaign_digest
-    assert p["campaign"]["content"] == run.campaign.to_json()
+    assert p["campaign"]["content"] == run.campaign.model_dump(mode="json")
     assert p["rules"]["text"] == (run.path / "rules.yaml").read_text()
     assert p["sampling"]["seeds"] == [r.seed for r in run.campaign.plan()]
     assert p["scenario"]["backend"] == "unit/slow"

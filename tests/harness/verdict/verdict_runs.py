@@ -63,7 +63,8 @@ def write_run_files(folder: Path, campaign: Campaign, records: list[SignedTrace]
     """campaign.json, manifest.json and status.json as a run writes them (no incomplete)."""
     policy = file_sha256(folder / "policy.pt")
     atomic_write_json(
-        folder / "campaign.json", campaign_doc(campaign.digest, campaign.to_json(), policy)
+        folder / "campaign.json",
+        campaign_doc(campaign.digest, campaign.model_dump(mode="json"), policy),
     )
     rows = [
         ArchiveRecord(

@@ -77,8 +77,9 @@ def explain(error: Mapping[str, Any], root: type[BaseModel]) -> Explanation:
         message = f"unknown key {key!r}; expected one of {', '.join(allowed)}" + _hint(close)
     elif kind == "missing":
         message = "required key is missing"
-    elif "key" in ctx:  # a model's own check naming the key below its location
-        path = (*path, str(ctx["key"]))
+    elif "key" in ctx:  # a model's own check, naming the key (or key path) below its location
+        key = ctx["key"]
+        path = (*path, *(key if isinstance(key, list | tuple) else (key,)))
         message = str(error["msg"])
     elif kind == "value_error":
         message = str(error["msg"]).removeprefix("Value error, ")
@@ -146,6 +147,8 @@ def _walk_type(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, Any]:
     tp: Any = root
     path: list[str | int] = []
     for part in loc:
+        if part == "[key]":  # pydantic's marker of an error in a mapping's key, not a key itself
+            continue
         tp = _unwrap(tp)
         origin = typing.get_origin(tp)
         if _is_model(tp):
@@ -156,7 +159,7 @@ def _walk_type(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, Any]:
                 tp = member
                 continue
             tp = None
-        elif origin is list:
+        elif origin in (list, tuple):  # tuple[X, ...]: a campaign's or rule file's list
             tp = typing.get_args(tp)[0]
         elif origin is dict:
             tp = typing.get_args(tp)[1]

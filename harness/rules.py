@@ -1,10 +1,11 @@
 """Rule files (``specs/*.yaml``): weighted STL rules with their robustness bands.
 
-A rule file (``schema: 1``, documented in ``docs/rule-files.md``) is validated with pydantic at
-the edge and turned into frozen values: a :class:`RuleSet` of :class:`Rule`. Every problem is a
-:class:`~harness.errors.RuleFileError` naming the file, the line and the key path
-(``rules[1].formula``); misspelt keys get a "did you mean" hint, and formula syntax errors point
-at the line and column inside the file.
+A rule file (``schema: 1``, documented in ``docs/rule-files.md``) is validated into frozen
+pydantic models that are both the file format and the values the harness uses: a
+:class:`RuleSet` of :class:`Rule`, each rule with the file's ``defaults`` filled in and its
+formula parsed. Every problem is a :class:`~harness.errors.RuleFileError` naming the file, the
+line and the key path (``rules[1].formula``); misspelt keys get a "did you mean" hint, and
+formula syntax errors point at the line and column inside the file.
 
 >>> import textwrap, tempfile, pathlib
 >>> text = textwrap.dedent('''
@@ -35,21 +36,27 @@ import hashlib
 import math
 import os
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
-from types import MappingProxyType
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
 from harness._files import read_regular
 from harness._validation import explain
 from harness._yaml import KeyPath, Problem, YamlDocument, YamlLoadError, format_key_path, load_yaml
 from harness.errors import RuleFileError, SpecError
-
-if TYPE_CHECKING:
-    from harness.stl import Formula
+from harness.stl import Formula, parse
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -66,6 +73,13 @@ __all__ = [
 SCHEMA_VERSION = 1
 
 TimeUnit = Literal["samples", "seconds"]
+Metric = Literal["trv", "lrv", "avrv"]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Weight = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 class Band(Enum):
@@ -76,8 +90,7 @@ class Band(Enum):
     YELLOW = "yellow"  #: good performance / mild violation
 
 
-@dataclass(frozen=True)
-class BandLimits:
+class BandLimits(_Model):
     """Limits of one metric's bands: red ``x < red_below``, yellow ``x > yellow_above``.
 
     Values in the closed interval ``[red_below, yellow_above]`` are orange, as in the paper's
@@ -88,14 +101,16 @@ class BandLimits:
     ['red', 'orange', 'orange', 'yellow']
     """
 
-    red_below: float
-    yellow_above: float
+    red_below: Finite
+    yellow_above: Finite
 
-    def __post_init__(self) -> None:
-        if not self.red_below <= self.yellow_above:
-            raise ValueError(
-                f"red_below ({self.red_below}) must not exceed yellow_above ({self.yellow_above})"
-            )
+    @field_validator("yellow_above")
+    @classmethod
+    def _ordered(cls, v: float, info: ValidationInfo) -> float:
+        red = info.data.get("red_below")
+        if red is not None and red > v:
+            raise ValueError(f"yellow_above ({v}) must be >= red_below ({red})")
+        return v
 
     def classify(self, value: float) -> Band:
         """The band of ``value``."""
@@ -106,8 +121,7 @@ class BandLimits:
         return Band.ORANGE
 
 
-@dataclass(frozen=True)
-class Bands:
+class Bands(_Model):
     """Band limits per metric. ``trv`` classifies the *mean* robustness (see docs)."""
 
     trv: BandLimits
@@ -115,8 +129,7 @@ class Bands:
     avrv: BandLimits
 
 
-@dataclass(frozen=True)
-class RecommendationThresholds:
+class RecommendationThresholds(_Model):
     """Parameters of the recommendation rules (``docs/metrics-format.md``).
 
     Attributes:
@@ -127,47 +140,110 @@ class RecommendationThresholds:
         rare_violation_rate: a violation rate at or below this counts as "rare".
     """
 
-    min_satisfaction: float = 0.5
-    edge_case_ratio: float = 2.0
-    rare_violation_rate: float = 0.05
+    min_satisfaction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
+    edge_case_ratio: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 2.0
+    rare_violation_rate: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
 
 
-@dataclass(frozen=True)
-class Rule:
-    """One weighted STL rule of a rule file."""
+class Rule(_Model):
+    """One weighted STL rule of a rule file (``formula`` given as text is parsed)."""
 
-    id: str
-    name: str
-    description: str
-    formula_text: str
-    formula: Formula
-    weight: float
-    signals: Mapping[str, str]
-    bands: Bands
-    thresholds: RecommendationThresholds
+    model_config = ConfigDict(arbitrary_types_allowed=True)
+    id: str = Field(min_length=1, pattern=r"^[A-Za-z_][A-Za-z0-9_.-]*$")
+    name: str = Field(min_length=1)
+    description: str = ""
     time_unit: TimeUnit = "samples"
+    formula: Formula
+    weight: Weight = 1.0
+    signals: dict[str, str]
+    bands: Bands
+    thresholds: RecommendationThresholds = RecommendationThresholds()
+
+    @field_validator("description")
+    @classmethod
+    def _strip(cls, text: str) -> str:
+        return text.strip()
+
+    @field_validator("formula", mode="before")
+    @classmethod
+    def _parse(cls, value: Any, info: ValidationInfo) -> Any:
+        if not isinstance(value, str):
+            return value
+        if not value:
+            raise ValueError("expected a formula, found ''")
+        return parse(value, time_unit=info.data.get("time_unit", "samples"))
+
+    @property
+    def formula_text(self) -> str:
+        """The formula as the file wrote it (surrounding whitespace removed)."""
+        return self.formula.text.strip()
 
 
-@dataclass(frozen=True)
-class RuleSet:
-    """The rules of one file, in file order.
+class _Defaults(_Model):
+    """What every rule of the file inherits unless it says otherwise."""
+
+    weight: Weight = 1.0
+    time_unit: TimeUnit = "samples"
+    bands: dict[Metric, BandLimits] = {}
+    thresholds: RecommendationThresholds = RecommendationThresholds()
+
+
+class RuleSet(_Model):
+    """The rules of one file, in file order (with the file's defaults filled in).
+
+    Beside the file's keys it knows where it came from (set by :func:`load_rules` through the
+    validation context):
 
     Attributes:
-        schema: the file's schema version.
-        scenario: what the rules are about (``turtlebot3-nav``).
-        rules: the rules in file order.
         source: the file, or ``None`` when built in memory.
         digest: SHA-256 hex of the file's bytes (provenance).
         weight_overrides: weights replaced by :meth:`with_weights` (empty when none), kept so
             provenance can say the file's weights were not the ones used.
     """
 
-    schema: int
-    scenario: str
-    rules: tuple[Rule, ...]
-    source: Path | None
-    digest: str
-    weight_overrides: Mapping[str, float] = field(default_factory=dict)
+    schema_version: int = Field(alias="schema")
+    scenario: str = Field(min_length=1)
+    description: str = ""
+    defaults: _Defaults = _Defaults()
+    rules: tuple[Rule, ...] = Field(min_length=1)
+    _source: Path | None = PrivateAttr(None)
+    _digest: str = PrivateAttr("")
+    _weight_overrides: Mapping[str, float] = PrivateAttr(default_factory=dict)
+
+    @field_validator("rules", mode="before")
+    @classmethod
+    def _with_defaults(cls, rules: Any, info: ValidationInfo) -> Any:
+        """Each rule with the file's defaults where it gives none, its formula parsed as
+        ``source:rules[i].formula``."""
+        defaults = info.data.get("defaults")
+        if not isinstance(rules, list) or defaults is None:
+            return rules
+        source = (info.context or {}).get("source")
+        out = []
+        for i, raw in enumerate(rules):
+            if isinstance(raw, dict):
+                raw = _rule_with_defaults(raw, defaults, i, source)
+            out.append(raw)
+        return out
+
+    @model_validator(mode="after")
+    def _origin(self, info: ValidationInfo) -> RuleSet:
+        context = info.context or {}
+        self._source = context.get("source")
+        self._digest = context.get("digest", "")
+        return self
+
+    @property
+    def source(self) -> Path | None:
+        return self._source
+
+    @property
+    def digest(self) -> str:
+        return self._digest
+
+    @property
+    def weight_overrides(self) -> Mapping[str, float]:
+        return self._weight_overrides
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -180,7 +256,7 @@ class RuleSet:
                 return rule
         raise KeyError(_unknown_ids_message([rule_id], self.ids))
 
-    def __iter__(self) -> Iterator[Rule]:
+    def __iter__(self) -> Iterator[Rule]:  # type: ignore[override]
         return iter(self.rules)
 
     def __len__(self) -> int:
@@ -193,23 +269,62 @@ class RuleSet:
             SpecError: a rule id is unknown (the message lists the known ids) or a weight is
                 not a positive finite number.
         """
+        where = str(self.source) if self.source else "<rules>"
         unknown = [k for k in weights if k not in self.ids]
         if unknown:
-            raise SpecError(_unknown_ids_message(unknown, self.ids), source=self._where())
+            raise SpecError(_unknown_ids_message(unknown, self.ids), source=where)
         for key, w in weights.items():
             if not (isinstance(w, int | float) and math.isfinite(w) and w > 0):
                 raise SpecError(
-                    f"weight of rule {key!r} must be a positive number, found {w!r}",
-                    source=self._where(),
+                    f"weight of rule {key!r} must be a positive number, found {w!r}", source=where
                 )
         rules = tuple(
-            replace(r, weight=float(weights[r.id])) if r.id in weights else r for r in self.rules
+            r.model_copy(update={"weight": float(weights[r.id])}) if r.id in weights else r
+            for r in self.rules
         )
-        merged = dict(self.weight_overrides) | {k: float(v) for k, v in weights.items()}
-        return replace(self, rules=rules, weight_overrides=MappingProxyType(merged))
+        copy = self.model_copy(update={"rules": rules})
+        copy._weight_overrides = dict(self.weight_overrides) | {
+            k: float(v) for k, v in weights.items()
+        }
+        return copy
 
-    def _where(self) -> str:
-        return str(self.source) if self.source else "<rules>"
+
+def _rule_with_defaults(
+    raw: dict[str, Any], defaults: _Defaults, index: int, source: Path | None
+) -> dict[str, Any]:
+    at = ("rules", index)
+    rule = dict(raw)
+    for key in ("weight", "time_unit"):
+        if rule.get(key) is None:
+            rule[key] = getattr(defaults, key)
+    bands = rule.get("bands", {})
+    if isinstance(bands, dict):
+        rule["bands"] = {m: lim.model_dump() for m, lim in defaults.bands.items()} | bands
+        for metric in ("trv", "lrv", "avrv"):
+            if metric not in rule["bands"] and set(bands) <= {"trv", "lrv", "avrv"}:
+                raise PydanticCustomError(
+                    "missing_bands",
+                    f"no {metric!r} band limits: give them in defaults.bands or in this "
+                    "rule's bands",
+                    {"key": (index, "bands")},
+                )
+    thresholds = rule.get("thresholds", {})
+    if isinstance(thresholds, dict):
+        rule["thresholds"] = defaults.thresholds.model_dump(exclude_unset=True) | thresholds
+    formula, unit = rule.get("formula"), rule["time_unit"]
+    if isinstance(formula, str) and formula and unit in ("samples", "seconds"):
+        label = f"{source}:{format_key_path((*at, 'formula'))}"
+        try:
+            rule["formula"] = parse(formula, source=label, time_unit=unit)
+        except SpecError as err:
+            offset = None  # of the token in the formula text
+            if err.line is not None and err.column is not None:
+                lines = formula.splitlines()[: err.line - 1]
+                offset = sum(len(s) + 1 for s in lines) + err.column - 1
+            raise PydanticCustomError(
+                "formula", err.message, {"key": (index, "formula"), "offset": offset}
+            ) from err
+    return rule
 
 
 def _unknown_ids_message(unknown: list[str], known: tuple[str, ...]) -> str:
@@ -218,72 +333,6 @@ def _unknown_ids_message(unknown: list[str], known: tuple[str, ...]) -> str:
         close = difflib.get_close_matches(key, known, n=1)
         hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
     return f"unknown rule id {', '.join(hints)}; known rule ids: {', '.join(known)}"
-
-
-# --- the file schema (pydantic, at the edge only) ----------------------------------------------
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
-
-
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-
-
-class _BandLimitsModel(_Model):
-    red_below: Finite
-    yellow_above: Finite
-
-    @field_validator("yellow_above")
-    @classmethod
-    def _ordered(cls, v: float, info: Any) -> float:
-        red = info.data.get("red_below")
-        if red is not None and red > v:
-            raise ValueError(f"yellow_above ({v}) must be >= red_below ({red})")
-        return v
-
-
-class _BandsModel(_Model):
-    trv: _BandLimitsModel | None = None
-    lrv: _BandLimitsModel | None = None
-    avrv: _BandLimitsModel | None = None
-
-
-class _ThresholdsModel(_Model):
-    min_satisfaction: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
-    edge_case_ratio: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] | None = None
-    rare_violation_rate: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
-
-
-class _DefaultsModel(_Model):
-    weight: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
-    time_unit: TimeUnit = "samples"
-    bands: _BandsModel = _BandsModel()
-    thresholds: _ThresholdsModel = _ThresholdsModel()
-
-
-class _RuleModel(_Model):
-    id: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z_][A-Za-z0-9_.-]*$")]
-    name: Annotated[str, Field(min_length=1)]
-    description: str = ""
-    formula: Annotated[str, Field(min_length=1)]
-    weight: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
-    signals: dict[str, str]
-    bands: _BandsModel = _BandsModel()
-    thresholds: _ThresholdsModel = _ThresholdsModel()
-    time_unit: TimeUnit | None = None
-
-
-class _FileModel(_Model):
-    schema_: Annotated[int, Field(alias="schema")]
-    scenario: Annotated[str, Field(min_length=1)]
-    description: str = ""
-    defaults: _DefaultsModel = _DefaultsModel()
-    rules: Annotated[list[_RuleModel], Field(min_length=1)]
-
-
-#: Recommendation threshold names (the keys of ``thresholds:``).
-_THRESHOLD_NAMES = tuple(_ThresholdsModel.model_fields)
 
 
 # --- loading -----------------------------------------------------------------------------------
@@ -308,39 +357,26 @@ def _yaml_error(path: Path, text: str, err: YamlLoadError) -> RuleFileError:
 def _validation_error(path: Path, doc: YamlDocument, err: ValidationError) -> RuleFileError:
     # a misspelt key also makes the right key "missing": report the misspelling first
     errors = sorted(err.errors(include_url=False), key=lambda e: e["type"] != "extra_forbidden")
-    first = explain(errors[0], _FileModel)
+    first = explain(errors[0], RuleSet)
     explained: set[KeyPath] = set()  # the key a misspelling stands for is not a second problem
     if errors[0]["type"] == "extra_forbidden" and first.suggestion:
         explained.add((*first.path[:-1], first.suggestion))
-    more = sum(1 for e in errors[1:] if explain(e, _FileModel).path not in explained)
+    more = sum(1 for e in errors[1:] if explain(e, RuleSet).path not in explained)
     msg = first.message + (f" [and {more} more problem(s)]" if more else "")
-    return _error(path, doc, first.path, msg)
-
-
-def _limits(m: _BandLimitsModel | None, fallback: BandLimits | None) -> BandLimits | None:
-    return BandLimits(m.red_below, m.yellow_above) if m is not None else fallback
-
-
-def _bands(rule: _BandsModel, file: _BandsModel) -> Bands | str:
-    out: dict[str, BandLimits] = {}
-    for metric in ("trv", "lrv", "avrv"):
-        lim = _limits(getattr(rule, metric), _limits(getattr(file, metric), None))
-        if lim is None:
-            return metric
-        out[metric] = lim
-    return Bands(**out)
-
-
-def _thresholds(rule: _ThresholdsModel, file: _ThresholdsModel) -> RecommendationThresholds:
-    base = RecommendationThresholds()
-    values = {
-        name: next(
-            (v for v in (getattr(rule, name), getattr(file, name)) if v is not None),
-            getattr(base, name),
-        )
-        for name in _THRESHOLD_NAMES
-    }
-    return RecommendationThresholds(**values)
+    ctx = errors[0].get("ctx") or {}
+    if errors[0]["type"] != "formula":
+        return _error(path, doc, first.path, msg)
+    # a formula syntax error: point at its token inside the file (block scalars too)
+    offset = ctx.get("offset")
+    at = doc.value_start(first.path) if offset is None else doc.offset_position(first.path, offset)
+    line, col = at if at is not None else (None, None)
+    return RuleFileError(
+        f"{format_key_path(first.path)}: {msg}",
+        text=doc.text,
+        line=line,
+        column=col,
+        source=str(path),
+    )
 
 
 def load_rules(path: str | os.PathLike[str]) -> RuleSet:
@@ -376,73 +412,21 @@ def load_rules(path: str | os.PathLike[str]) -> RuleSet:
             f"unsupported rule-file schema version {found!r}; this loader reads schema: "
             f"{SCHEMA_VERSION}",
         )
+    context = {"source": p, "digest": hashlib.sha256(raw).hexdigest()}
     try:
-        model = _FileModel.model_validate(data)
+        ruleset = RuleSet.model_validate(data, context=context)
     except ValidationError as err:
         raise _validation_error(p, doc, err) from err
-    rules = tuple(_build_rule(p, doc, i, m, model) for i, m in enumerate(model.rules))
-    ids = [r.id for r in rules]
-    for i, rid in enumerate(ids):
-        if rid in ids[:i]:
-            raise _error(p, doc, ("rules", i, "id"), f"duplicate rule id {rid!r}")
-    return RuleSet(
-        schema=model.schema_,
-        scenario=model.scenario,
-        rules=rules,
-        source=p,
-        digest=hashlib.sha256(raw).hexdigest(),
-    )
-
-
-def _build_rule(path: Path, doc: YamlDocument, index: int, m: _RuleModel, f: _FileModel) -> Rule:
-    from harness.stl import parse
-
-    loc: KeyPath = ("rules", index)
-    bands = _bands(m.bands, f.defaults.bands)
-    if isinstance(bands, str):
-        raise _error(
-            path,
-            doc,
-            (*loc, "bands"),
-            f"no {bands!r} band limits: give them in defaults.bands or in this rule's bands",
-        )
-    time_unit: TimeUnit = m.time_unit or f.defaults.time_unit
-    try:
-        formula = parse(
-            m.formula, source=f"{path}:{format_key_path((*loc, 'formula'))}", time_unit=time_unit
-        )
-    except SpecError as err:
-        at = doc.value_start((*loc, "formula"))
-        if at is not None and err.line is not None and err.column is not None:
-            flines = m.formula.splitlines()
-            offset = sum(len(s) + 1 for s in flines[: err.line - 1]) + err.column - 1
-            at = doc.offset_position((*loc, "formula"), offset)
-        line, col = at if at is not None else (None, None)
-        raise RuleFileError(
-            f"{format_key_path((*loc, 'formula'))}: {err.message}",
-            text=doc.text,
-            line=line,
-            column=col,
-            source=str(path),
-        ) from err
-    undeclared = sorted(set(formula.signals) - set(m.signals))
-    if undeclared:
-        raise _error(
-            path,
-            doc,
-            (*loc, "formula"),
-            f"formula uses signal(s) {', '.join(undeclared)} not declared in signals "
-            f"(declared: {', '.join(sorted(m.signals)) or 'none'})",
-        )
-    return Rule(
-        id=m.id,
-        name=m.name,
-        description=m.description.strip(),
-        formula_text=m.formula.strip(),
-        formula=formula,
-        weight=float(m.weight if m.weight is not None else f.defaults.weight),
-        signals=MappingProxyType(dict(m.signals)),
-        bands=bands,
-        thresholds=_thresholds(m.thresholds, f.defaults.thresholds),
-        time_unit=time_unit,
-    )
+    for i, rule in enumerate(ruleset.rules):
+        if rule.id in ruleset.ids[:i]:
+            raise _error(p, doc, ("rules", i, "id"), f"duplicate rule id {rule.id!r}")
+        undeclared = sorted(set(rule.formula.signals) - set(rule.signals))
+        if undeclared:
+            raise _error(
+                p,
+                doc,
+                ("rules", i, "formula"),
+                f"formula uses signal(s) {', '.join(undeclared)} not declared in signals "
+                f"(declared: {', '.join(sorted(rule.signals)) or 'none'})",
+            )
+    return ruleset

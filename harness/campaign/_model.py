@@ -134,8 +134,8 @@ class PolicySpec(Model):
             allowed = ", ".join(sorted(("kind", *required, *optional)))
             raise PydanticCustomError(
                 "unknown_key",
-                "unknown key {key!r} for kind {kind}; expected one of {allowed}",
-                {"key": key, "kind": self.kind.value, "allowed": allowed},
+                f"unknown key {key!r} for kind {self.kind.value}; expected one of {allowed}",
+                {"key": key},
             )
         if self.path_text is not None:
             self._path = _resolve(info, self.path_text)

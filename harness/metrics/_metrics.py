@@ -140,10 +140,10 @@ def rule_metrics(
     """The metrics of one rule from its column of the robustness matrix.
 
     >>> import numpy as np
-    >>> from harness.rules import BandLimits, Bands, Rule, RecommendationThresholds
-    >>> lim = BandLimits(-0.5, -0.1)
-    >>> rule = Rule("r", "R", "", "x > 0", None, 1.0, {}, Bands(lim, lim, lim),
-    ...             RecommendationThresholds())
+    >>> from harness.rules import BandLimits, Bands, Rule
+    >>> lim = BandLimits(red_below=-0.5, yellow_above=-0.1)
+    >>> rule = Rule(id="r", name="R", formula="x > 0", signals={"x": "m"},
+    ...             bands=Bands(trv=lim, lrv=lim, avrv=lim))
     >>> m = rule_metrics(rule, np.array([0.5, -0.25, np.inf, -0.75]),
     ...                  np.array([True, False, True, False]), ["a", "b", "c", "d"])
     >>> (m.trv, m.mean, m.lrv, m.lrv_trace, m.avrv, m.n_pos_infinite)

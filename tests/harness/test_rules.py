@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from harness.errors import RuleFileError, SpecError
-from harness.rules import Band, BandLimits, Bands, RecommendationThresholds, load_rules
+from harness.rules import Band, BandLimits, Bands, RecommendationThresholds, Rule, load_rules
 
 ROOT = Path(__file__).resolve().parents[2]
 TURTLEBOT_SIGNALS = {
@@ -52,7 +52,7 @@ def _error(tmp_path: Path, text: str) -> RuleFileError:
 def test_turtlebot_spec_matches_the_paper() -> None:
     path = ROOT / "specs/turtlebot3.yaml"
     rs = load_rules(path)
-    assert rs.schema == 1
+    assert rs.schema_version == 1
     assert rs.scenario == "turtlebot3-nav"
     assert rs.digest == hashlib.sha256(path.read_bytes()).hexdigest()
     assert [r.name for r in rs] == [
@@ -63,9 +63,11 @@ def test_turtlebot_spec_matches_the_paper() -> None:
     assert rs["timed_completion"].formula_text == "F[0:800] (goal_dist <= 0.2)"
     assert rs["timed_completion"].signals == {"goal_dist": "m"}
     # paper footnote: TRV red < -0.2, orange [-0.2, -0.01], yellow > -0.01; LRV/AVRV -0.5/-0.1
-    lim = BandLimits(-0.5, -0.1)
+    lim = BandLimits(red_below=-0.5, yellow_above=-0.1)
     for rule in rs:
-        assert rule.bands == Bands(BandLimits(-0.2, -0.01), lim, lim)
+        assert rule.bands == Bands(
+            trv=BandLimits(red_below=-0.2, yellow_above=-0.01), lrv=lim, avrv=lim
+        )
         assert rule.weight == 1.0
         assert set(rule.signals) <= TURTLEBOT_SIGNALS
         assert rule.formula.signals <= set(rule.signals)
@@ -77,8 +79,11 @@ def test_racing_spec_matches_the_paper() -> None:
     rs = load_rules(ROOT / "specs/racing.yaml")
     assert rs.ids == ("global_speed_limit", "stay_on_track", "wait_to_accelerate")
     assert rs["global_speed_limit"].formula.robustness({"speed": [80.0, 95.0]}) == -5.0
-    lim = BandLimits(-10.0, -5.0)
-    assert all(r.bands == Bands(BandLimits(-1.0, 0.0), lim, lim) for r in rs)
+    lim = BandLimits(red_below=-10.0, yellow_above=-5.0)
+    assert all(
+        r.bands == Bands(trv=BandLimits(red_below=-1.0, yellow_above=0.0), lrv=lim, avrv=lim)
+        for r in rs
+    )
 
 
 def test_defaults_overrides_and_thresholds(tmp_path: Path) -> None:
@@ -96,8 +101,8 @@ def test_defaults_overrides_and_thresholds(tmp_path: Path) -> None:
     )
     speed, track = rs["speed"], rs["track"]
     assert (speed.weight, track.weight) == (3.0, 1.0)
-    assert speed.bands.lrv == BandLimits(-20, -1)
-    assert speed.bands.avrv == track.bands.avrv == BandLimits(-10, -5)
+    assert speed.bands.lrv == BandLimits(red_below=-20, yellow_above=-1)
+    assert speed.bands.avrv == track.bands.avrv == BandLimits(red_below=-10, yellow_above=-5)
     assert speed.thresholds == RecommendationThresholds(min_satisfaction=0.9)
     assert track.thresholds == RecommendationThresholds()
     assert speed.time_unit == "samples"
@@ -223,3 +228,41 @@ def test_the_documented_error_is_the_one_printed(tmp_path: Path) -> None:
         load_rules(path)
     first = str(err.value).splitlines()[0]
     assert first.removeprefix(str(path)) == shown.removeprefix("specs/turtlebot3.yaml")
+
+
+def test_misspelt_band_metric_is_suggested(tmp_path: Path) -> None:
+    err = _error(tmp_path, GOOD.replace("    trv: {red_below: -1,", "    trvv: {red_below: -1,"))
+    assert "rules.yaml:5:" in str(err)
+    assert "defaults.bands.trvv: expected 'trv', 'lrv' or 'avrv', found 'trvv'" in str(err)
+    assert "did you mean 'trv'?" in str(err)
+    rule_bands = "    signals: {speed: kph}\n    bands: {lvr: {red_below: -1, yellow_above: 0}}\n"
+    err = _error(tmp_path, GOOD.replace("    signals: {speed: kph}\n", rule_bands))
+    assert "rules[0].bands.lvr: unknown key 'lvr'; expected one of avrv, lrv, trv" in str(err)
+    assert "did you mean 'lrv'?" in str(err)
+
+
+def test_with_weights_leaves_the_original_alone(tmp_path: Path) -> None:
+    rs = load_rules(_write(tmp_path, GOOD))
+    heavier = rs.with_weights({"track": 5}).with_weights({"speed": 2})
+    assert dict(heavier.weight_overrides) == {"track": 5.0, "speed": 2.0}
+    assert (dict(rs.weight_overrides), rs["track"].weight) == ({}, 1.0)
+    assert (heavier.source, heavier.digest) == (rs.source, rs.digest)
+
+
+def test_a_rule_built_in_python_parses_its_formula() -> None:
+    lim = BandLimits(red_below=-1, yellow_above=0)
+    rule = Rule(
+        id="speed",
+        name="Speed",
+        formula=" G(speed < 90) ",
+        signals={"speed": "kph"},
+        bands=Bands(trv=lim, lrv=lim, avrv=lim),
+    )
+    assert rule.formula.robustness({"speed": [80.0, 95.0]}) == -5.0
+    assert (rule.formula_text, rule.weight, rule.thresholds) == (
+        "G(speed < 90)",
+        1.0,
+        RecommendationThresholds(),
+    )
+    with pytest.raises(ValueError, match="yellow_above"):
+        BandLimits(red_below=0, yellow_above=-1)

@@ -320,7 +320,10 @@ def test_a_broken_rule_file_names_the_campaign_key_that_points_at_it(
 
 def test_policy_keys_follow_the_kind(write: Callable[..., Path]) -> None:
     cases = [
-        ("policy={kind: sb3, algo: PPO, path: p.zip, target: 'a:b'}", "policy.target: unknown key"),
+        (
+            "policy={kind: sb3, algo: PPO, path: p.zip, target: 'a:b'}",
+            "policy.target: unknown key 'target' for kind sb3; expected one of algo, determ",
+        ),
         ("policy={kind: torchscript, path: p.pt, deterministic: true}", "for kind torchscript"),
         ("policy={kind: callable}", "c.yaml: policy.target: required key is missing (after --set"),
         ("policy.kind=sb2", "policy.kind: expected one of sb3, torchscript, callable, found 'sb2'"),

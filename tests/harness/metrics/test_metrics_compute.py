@@ -28,8 +28,16 @@ from harness.rules import (
 )
 
 # The paper's footnotes.
-TURTLE = Bands(trv=BandLimits(-0.2, -0.01), lrv=BandLimits(-0.5, -0.1), avrv=BandLimits(-0.5, -0.1))
-MARIO = Bands(trv=BandLimits(-1.0, 0.0), lrv=BandLimits(-10.0, -5.0), avrv=BandLimits(-10.0, -5.0))
+TURTLE = Bands(
+    trv=BandLimits(red_below=-0.2, yellow_above=-0.01),
+    lrv=BandLimits(red_below=-0.5, yellow_above=-0.1),
+    avrv=BandLimits(red_below=-0.5, yellow_above=-0.1),
+)
+MARIO = Bands(
+    trv=BandLimits(red_below=-1.0, yellow_above=0.0),
+    lrv=BandLimits(red_below=-10.0, yellow_above=-5.0),
+    avrv=BandLimits(red_below=-10.0, yellow_above=-5.0),
+)
 R, O, Y = Band.RED, Band.ORANGE, Band.YELLOW  # noqa: E741  (the paper's cell colours)
 PI, EC, NONE = (
     Recommendation.POLICY_IMPROVEMENT,
@@ -42,18 +50,17 @@ def _rule(rid: str, bands: Bands = TURTLE, weight: float = 1.0) -> Rule:
     return Rule(
         id=rid,
         name=rid.replace("_", " ").title(),
-        description="",
-        formula_text="(not evaluated here)",
-        formula=None,  # type: ignore[arg-type]
+        formula="x > 0",  # not evaluated here
         weight=weight,
-        signals={},
+        signals={"x": "m"},
         bands=bands,
-        thresholds=RecommendationThresholds(),
     )
 
 
 def _ruleset(*rules: Rule) -> RuleSet:
-    return RuleSet(schema=1, scenario="test", rules=rules, source=None, digest="d" * 64)
+    return RuleSet.model_validate(
+        {"schema": 1, "scenario": "test", "rules": rules}, context={"digest": "d" * 64}
+    )
 
 
 def _matrix(rho: list[list[float]], rules: RuleSet, sat: list[list[bool]] | None = None):

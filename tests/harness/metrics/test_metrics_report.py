@@ -10,27 +10,26 @@ import pytest
 
 from harness.errors import VerificationError
 from harness.metrics import MetricsReport, RobustnessMatrix, compute_metrics, render_table
-from harness.rules import BandLimits, Bands, RecommendationThresholds, Rule, RuleSet
+from harness.rules import BandLimits, Bands, Rule, RuleSet
 
-LIM = BandLimits(-0.5, -0.1)
+LIM = BandLimits(red_below=-0.5, yellow_above=-0.1)
 
 
 def _report() -> MetricsReport:
     rules = tuple(
         Rule(
-            rid,
-            name,
-            "",
-            "-",
-            None,
-            w,
-            {},
-            Bands(BandLimits(-0.2, -0.01), LIM, LIM),  # type: ignore[arg-type]
-            RecommendationThresholds(),
+            id=rid,
+            name=name,
+            formula="x > 0",
+            weight=w,
+            signals={"x": "m"},
+            bands=Bands(trv=BandLimits(red_below=-0.2, yellow_above=-0.01), lrv=LIM, avrv=LIM),
         )
         for rid, name, w in (("sharp", "No Sharp Turns", 2.0), ("goal", "Timed Completion", 1.0))
     )
-    rs = RuleSet(1, "turtlebot3-nav", rules, None, "ab" * 32)
+    rs = RuleSet.model_validate(
+        {"schema": 1, "scenario": "turtlebot3-nav", "rules": rules}, context={"digest": "ab" * 32}
+    )
     rho = np.array([[0.1, -0.8], [-0.05, 0.1], [np.inf, 0.2], [0.2, -0.3]])
     sat = np.isfinite(rho) & (rho > 0) | (rho == np.inf)
     return compute_metrics(rs, RobustnessMatrix(rho, sat, ("a", "b", "c", "d"), rs.ids))

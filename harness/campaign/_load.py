@@ -25,7 +25,6 @@ from harness._yaml import (
     parse_value,
 )
 from harness.campaign._model import SCHEMA_VERSION, Campaign
-from harness.campaign._sampling import Design
 from harness.errors import CampaignError
 
 __all__ = ["format_key_path", "load_campaign", "parse_campaign"]
@@ -72,21 +71,10 @@ def parse_campaign(
         "locations": {format_key_path(p): line for p, line in lines.items()},
     }
     try:
-        campaign = Campaign.model_validate(data, context=context)
+        return Campaign.model_validate(data, context=context)
     except ValidationError as err:
         problems = [_describe(e, source, lines, columns, set_paths) for e in err.errors()]
         raise CampaignError("\n".join(problems)) from err
-    _check_vary_is_not_fixed(campaign, source, lines)
-    _check_requirements_are_distinct(campaign, source, lines, columns)
-    if campaign.execution.on_incomplete == "stop" and campaign.sampling.design is Design.SEQUENTIAL:
-        path: KeyPath = ("execution", "on_incomplete")
-        raise CampaignError(
-            f"{source}:{_where(path, lines, columns)}: execution.on_incomplete: stop is not "
-            "supported with sampling.design: sequential (the sequential walk decides on "
-            "incomplete rollouts itself)"
-        )
-    _check_claims(campaign, source, lines, columns)
-    return campaign
 
 
 # --- YAML with line numbers ---------------------------------------------------------------
@@ -199,76 +187,11 @@ def _check_schema(data: Any, source: Path, lines: Mapping[KeyPath, int]) -> None
         )
 
 
-def _check_vary_is_not_fixed(
-    campaign: Campaign, source: Path, lines: Mapping[KeyPath, int]
-) -> None:
-    both = sorted(set(campaign.sampling.vary) & set(campaign.scenario.params))
-    if both:
-        name = both[0]
-        fixed = lines.get(("scenario", "params", name))
-        raise CampaignError(
-            f"{source}:{_line(('sampling', 'vary', name), lines)}: sampling.vary.{name}: "
-            f"expected a parameter that scenario.params does not fix, found it fixed there"
-            + (f" (line {fixed})" if fixed else "")
-            + "; give it in one place"
-        )
-
-
-def _check_requirements_are_distinct(
-    campaign: Campaign,
-    source: Path,
-    lines: Mapping[KeyPath, int],
-    columns: Mapping[KeyPath, int],
-) -> None:
-    """The same rule required twice is a mistake (which threshold holds?): refuse it."""
-    first: dict[str, int] = {}
-    for i, req in enumerate(campaign.requirements):
-        if req.rule in first:
-            j = first[req.rule]
-            path: KeyPath = ("requirements", i, "rule")
-            raise CampaignError(
-                f"{source}:{_where(path, lines, columns)}: requirements[{i}].rule: rule "
-                f"{req.rule!r} is already required by requirements[{j}] (line "
-                f"{_line(('requirements', j, 'rule'), lines)}); give each rule one requirement"
-            )
-        first[req.rule] = i
-
-
 def _where(path: KeyPath, lines: Mapping[KeyPath, int], columns: Mapping[KeyPath, int]) -> str:
     """``line:column`` of ``path`` itself, else the line of its nearest ancestor."""
     if path in lines and path in columns:
         return f"{lines[path]}:{columns[path]}"
     return str(_line(path, lines))
-
-
-#: The lowest confidence a requirement may state unless the campaign allows weak claims.
-MIN_CONFIDENCE = 0.8
-
-
-def _check_claims(
-    campaign: Campaign,
-    source: Path,
-    lines: Mapping[KeyPath, int],
-    columns: Mapping[KeyPath, int],
-) -> None:
-    """Refuse requirements so weak that a certificate would mislead, unless the file says
-    ``allow_weak_claims: true`` (a confidence of 1e-6 certifies a 30 % policy against 50 %;
-    a threshold of 0 certifies 0 of 20)."""
-    if campaign.allow_weak_claims:
-        return
-    for i, r in enumerate(campaign.requirements):
-        if r.confidence < MIN_CONFIDENCE:
-            key: KeyPath = ("requirements", i, "confidence")
-            problem = f"expected at least {MIN_CONFIDENCE}, found {r.confidence}"
-        elif r.min_satisfaction <= 0.0:
-            key = ("requirements", i, "min_satisfaction")
-            problem = "expected a threshold above 0 (0 certifies any policy), found 0"
-        else:
-            continue
-        raise CampaignError(
-            f"{source}:{_where(key, lines, columns)}: {format_key_path(key)}: {problem}; a "
-            "weaker claim needs `allow_weak_claims: true` in the campaign"
-        )
 
 
 def _describe(

@@ -15,7 +15,7 @@ import os
 from collections.abc import Mapping, Sequence
 from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, Protocol
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import (
     ConfigDict,
@@ -32,6 +32,7 @@ from pydantic_core import PydanticCustomError, PydanticUseDefault
 from harness._files import canonical_json, render_json
 from harness.campaign._sampling import (
     Bool,
+    Design,
     Float,
     Int,
     Model,
@@ -54,7 +55,6 @@ __all__ = [
     "PolicyKind",
     "PolicySpec",
     "Requirement",
-    "RuleSetLike",
     "Scenario",
     "SpecsRef",
     "campaign_json_schema",
@@ -66,6 +66,9 @@ SCHEMA_VERSION = 1
 
 #: ``$id`` of the exported JSON Schema.
 SCHEMA_ID = "https://rover-harness.dev/schemas/campaign/v1.json"
+
+#: The lowest confidence a requirement may state unless the campaign allows weak claims.
+MIN_CONFIDENCE = 0.8
 
 _NAME = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
 _BACKEND = r"^[A-Za-z0-9_.-]+/[A-Za-z0-9_.-]+$"
@@ -305,18 +308,6 @@ class Execution(Model):
         return self.workers if isinstance(self.workers, int) else max(1, os.cpu_count() or 1)
 
 
-class _RuleLike(Protocol):
-    @property
-    def id(self) -> str: ...
-
-
-class RuleSetLike(Protocol):
-    """What :meth:`Campaign.check_against` needs from ``harness.rules.RuleSet``."""
-
-    @property
-    def rules(self) -> Sequence[_RuleLike]: ...
-
-
 class Campaign(Model):
     """A certification campaign (rover-harness campaign file, schema 1), after ``--set``.
 
@@ -354,6 +345,57 @@ class Campaign(Model):
         self._source_bytes_digest = context.get("source_bytes_digest", "")
         self._overrides = tuple(context.get("overrides", ()))
         self._locations = dict(context.get("locations", {}))
+        return self
+
+    @model_validator(mode="after")
+    def _consistent(self, info: ValidationInfo) -> Campaign:
+        """Rules across keys; the lines they refer to come from the context's ``locations``."""
+        lines = (info.context or {}).get("locations", {})
+
+        def line(path: str) -> str:
+            return f" (line {lines[path]})" if path in lines else ""
+
+        fixed = sorted(set(self.sampling.vary) & set(self.scenario.params))
+        if fixed:
+            _refuse(
+                ("sampling", "vary", fixed[0]),
+                "expected a parameter that scenario.params does not fix, found it fixed there"
+                f"{line(f'scenario.params.{fixed[0]}')}; give it in one place",
+            )
+        rules = [r.rule for r in self.requirements]  # the same rule twice: which threshold holds?
+        for i, rule in enumerate(rules):
+            if rule in rules[:i]:
+                j = rules.index(rule)
+                _refuse(
+                    ("requirements", i, "rule"),
+                    f"rule {rule!r} is already required by requirements[{j}]"
+                    f"{line(f'requirements[{j}].rule')}; give each rule one requirement",
+                )
+        if self.execution.on_incomplete == "stop" and self.sampling.design is Design.SEQUENTIAL:
+            _refuse(
+                ("execution", "on_incomplete"),
+                "stop is not supported with sampling.design: sequential (the sequential walk "
+                "decides on incomplete rollouts itself)",
+            )
+        # Claims so weak that a certificate would mislead (a confidence of 1e-6 certifies a 30 %
+        # policy against 50 %; a threshold of 0 certifies 0 of 20) need allow_weak_claims.
+        for i, r in enumerate(() if self.allow_weak_claims else self.requirements):
+            if r.confidence < MIN_CONFIDENCE:
+                key, problem = (
+                    "confidence",
+                    f"expected at least {MIN_CONFIDENCE}, found {r.confidence}",
+                )
+            elif r.min_satisfaction <= 0.0:
+                key, problem = (
+                    "min_satisfaction",
+                    "expected a threshold above 0 (0 certifies any policy), found 0",
+                )
+            else:
+                continue
+            _refuse(
+                ("requirements", i, key),
+                f"{problem}; a weaker claim needs `allow_weak_claims: true` in the campaign",
+            )
         return self
 
     @property
@@ -403,7 +445,7 @@ class Campaign(Model):
         self.check_against(ruleset)
         return ruleset.with_weights(dict(self.specs.weights))
 
-    def check_against(self, ruleset: RuleSetLike) -> None:
+    def check_against(self, ruleset: RuleSet) -> None:
         """Check that every required and re-weighted rule exists in the loaded rule file.
 
         Raises:
@@ -431,6 +473,10 @@ class Campaign(Model):
         )
         close = difflib.get_close_matches(rule_id, known, n=1)
         return msg + (f"; did you mean {close[0]!r}?" if close else "")
+
+
+def _refuse(key: tuple[str | int, ...], message: str) -> None:
+    raise PydanticCustomError("campaign", message, {"key": key})
 
 
 def campaign_json_schema() -> dict[str, Any]:

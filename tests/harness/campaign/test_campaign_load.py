@@ -213,6 +213,20 @@ BAD = [
     ("timed_completion: 3", "timed_completion: -3", ["specs.weights.timed_completion"]),
     ("speed: {uniform", "max_steps: {uniform", ["c.yaml:13:", "fixed there (line 6)"]),
     (
+        "confidence: 0.95}",
+        "confidence: 0.5}",
+        [
+            "c.yaml:19:",
+            "requirements[0].confidence: expected at least 0.8, found 0.5",
+            "weak_claims",
+        ],
+    ),
+    (
+        "min_satisfaction: 0.5,",
+        "min_satisfaction: 0,",
+        ["c.yaml:19:", "requirements[0].min_satisfaction: expected a threshold above 0"],
+    ),
+    (
         "  - rule: no_collision\n",
         "  - rule: timed_completion\n",
         ["c.yaml:20:5:", "requirements[1].rule", "already required by requirements[0] (line 19)"],

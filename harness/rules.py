@@ -338,8 +338,11 @@ def _unknown_ids_message(unknown: list[str], known: tuple[str, ...]) -> str:
 # --- loading -----------------------------------------------------------------------------------
 
 
-def _error(path: Path, doc: YamlDocument, loc: KeyPath, message: str) -> RuleFileError:
-    where = doc.position(loc)
+def _error(
+    path: Path, doc: YamlDocument, loc: KeyPath, message: str, offset: int | None = None
+) -> RuleFileError:
+    """The error at ``loc``, or at character ``offset`` of its text (a formula's bad token)."""
+    where = doc.position(loc) if offset is None else doc.offset_position(loc, offset)
     line, col = where if where else (None, None)
     return RuleFileError(
         f"{format_key_path(loc)}: {message}", text=doc.text, line=line, column=col, source=str(path)
@@ -363,20 +366,7 @@ def _validation_error(path: Path, doc: YamlDocument, err: ValidationError) -> Ru
         explained.add((*first.path[:-1], first.suggestion))
     more = sum(1 for e in errors[1:] if explain(e, RuleSet).path not in explained)
     msg = first.message + (f" [and {more} more problem(s)]" if more else "")
-    ctx = errors[0].get("ctx") or {}
-    if errors[0]["type"] != "formula":
-        return _error(path, doc, first.path, msg)
-    # a formula syntax error: point at its token inside the file (block scalars too)
-    offset = ctx.get("offset")
-    at = doc.value_start(first.path) if offset is None else doc.offset_position(first.path, offset)
-    line, col = at if at is not None else (None, None)
-    return RuleFileError(
-        f"{format_key_path(first.path)}: {msg}",
-        text=doc.text,
-        line=line,
-        column=col,
-        source=str(path),
-    )
+    return _error(path, doc, first.path, msg, (errors[0].get("ctx") or {}).get("offset"))
 
 
 def load_rules(path: str | os.PathLike[str]) -> RuleSet:

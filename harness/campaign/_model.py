@@ -156,14 +156,10 @@ class PolicySpec(Model):
 
     @property
     def options(self) -> dict[str, str | bool]:
-        """Keyword options for ``load_policy(kind.value, path, **options)``."""
-        if self.kind is PolicyKind.SB3:
-            assert self.algo is not None
-            return {"algo": self.algo, "deterministic": self.deterministic}
-        if self.kind is PolicyKind.CALLABLE:
-            assert self.target is not None
-            return {"target": self.target}
-        return {}
+        """Keyword options for ``load_policy(kind.value, path, **options)``: the kind's keys
+        other than ``path``."""
+        required, optional = _POLICY_KEYS[self.kind]
+        return {k: getattr(self, k) for k in (*required, *optional) if k != "path"}
 
 
 class Scenario(Model):

@@ -100,11 +100,11 @@ _POLICY_KEYS = {
 
 
 class PolicySpec(Model):
-    """The policy under test; ``kind`` says which other keys it takes.
+    """The policy under test; ``kind`` says which other keys it takes (``algo``, ``path`` and
+    ``deterministic`` for sb3, ``path`` for torchscript, ``target`` for callable).
 
-    ``path`` is absolute (resolved against the campaign file's folder); ``path_text`` keeps what
-    the file said (key ``path``). ``algo`` and ``deterministic`` apply to ``sb3``, ``target`` to
-    ``callable``.
+    In Python, ``path`` is the absolute path (resolved against the campaign file's folder) and
+    ``path_text`` what the file said.
     """
 
     model_config = ConfigDict(
@@ -130,7 +130,11 @@ class PolicySpec(Model):
     @model_validator(mode="after")
     def _keys_of_kind(self, info: ValidationInfo) -> PolicySpec:
         required, optional = _POLICY_KEYS[self.kind]
-        given = {PolicySpec.model_fields[n].alias or n for n in self.model_fields_set} - {"kind"}
+        fields = PolicySpec.model_fields
+        given = {
+            fields[n].alias or n for n in fields if n != "kind" and getattr(self, n) is not None
+        }
+        given &= {fields[n].alias or n for n in self.model_fields_set}  # not the defaults
         for key in sorted(set(required) - given):
             raise PydanticCustomError("missing_key", "required key is missing", {"key": key})
         for key in sorted(given - set(required) - set(optional)):

@@ -339,6 +339,7 @@ def test_policy_keys_follow_the_kind(write: Callable[..., Path]) -> None:
             "policy.target: unknown key 'target' for kind sb3; expected one of algo, determ",
         ),
         ("policy={kind: torchscript, path: p.pt, deterministic: true}", "for kind torchscript"),
+        ("policy={kind: sb3, algo: PPO, path: null}", "policy.path: required key is missing"),
         ("policy={kind: callable}", "c.yaml: policy.target: required key is missing (after --set"),
         ("policy.kind=sb2", "policy.kind: expected one of sb3, torchscript, callable, found 'sb2'"),
     ]

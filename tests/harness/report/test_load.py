@@ -3,7 +3,6 @@ the robustness, Boolean value and violation mask that three separate evaluations
 
 from __future__ import annotations
 
-import dataclasses
 import random
 from pathlib import Path
 
@@ -22,7 +21,7 @@ BASE = load_rules(ROOT / "specs" / "turtlebot3.yaml").rules[0]
 
 
 def _rule(text: str) -> Rule:
-    return dataclasses.replace(BASE, id="r", formula_text=text, formula=parse(text))
+    return BASE.model_copy(update={"id": "r", "formula": parse(text)})
 
 
 def _separately(rule: Rule, trace: Trace) -> tuple[float, bool, np.ndarray]:

@@ -130,11 +130,11 @@ class PolicySpec(Model):
     @model_validator(mode="after")
     def _keys_of_kind(self, info: ValidationInfo) -> PolicySpec:
         required, optional = _POLICY_KEYS[self.kind]
-        fields = PolicySpec.model_fields
-        given = {
-            fields[n].alias or n for n in fields if n != "kind" and getattr(self, n) is not None
+        given = {  # the keys the file gives a value
+            PolicySpec.model_fields[n].alias or n
+            for n in self.model_fields_set - {"kind"}
+            if getattr(self, n) is not None
         }
-        given &= {fields[n].alias or n for n in self.model_fields_set}  # not the defaults
         for key in sorted(set(required) - given):
             raise PydanticCustomError("missing_key", "required key is missing", {"key": key})
         for key in sorted(given - set(required) - set(optional)):

@@ -27,7 +27,7 @@ from pydantic import (
     model_serializer,
     model_validator,
 )
-from pydantic_core import PydanticCustomError, PydanticUseDefault
+from pydantic_core import PydanticCustomError
 
 from harness._files import canonical_json, render_json
 from harness.campaign._sampling import (
@@ -260,18 +260,16 @@ class Execution(Model):
             return value
         raise ValueError(f"expected 'auto' or an integer >= 1, found {value!r}")
 
-    @field_validator("robots", mode="before")
-    @classmethod
-    def _null_is_no_robots(cls, value: Any) -> Any:
-        if value is None:
-            raise PydanticUseDefault()
-        return value
-
     @model_validator(mode="before")
     @classmethod
     def _robots_run_one_at_a_time(cls, data: Any) -> Any:
-        if isinstance(data, dict) and data.get("robots") and data.get("batch") is None:
-            return {**data, "batch": 1}
+        """``robots: null`` is no robots; robots run one rollout at a time (``batch`` 1)."""
+        if not isinstance(data, dict):
+            return data
+        if "robots" in data and data["robots"] is None:
+            data = {k: v for k, v in data.items() if k != "robots"}
+        if data.get("robots") and data.get("batch") is None:
+            data = {**data, "batch": 1}
         return data
 
     @model_validator(mode="after")

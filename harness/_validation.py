@@ -40,7 +40,8 @@ _PHRASES = (
     ("String should match", "expected a string matching"),
     ("String should have", "expected a string with"),
     ("List should have", "expected a list with"),
-    ("Tuple should have", "expected a list with"),
+    ("Tuple should have", "expected a list with"),  # YAML has lists; the models hold tuples
+    ("a valid tuple", "a valid list"),
 )
 
 

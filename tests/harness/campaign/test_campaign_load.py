@@ -273,6 +273,7 @@ def test_grid_rollouts_must_be_a_multiple_of_the_cells(write: Callable[..., Path
         ("schema=3", ["unsupported campaign schema 3"]),
         ("requirements=[slow]", ["requirements[0]: expected a mapping, found 'slow'"]),
         ("requirements=[]", ["requirements: expected a list with at least 1 item, found []"]),
+        ("execution.robots=ab", ["execution.robots: expected a valid list, found 'ab'"]),
         ("policy=sb3", ["policy: expected a mapping, found 'sb3'"]),
         ("policy={algo: PPO}", ["policy.kind: required key is missing"]),
     ],

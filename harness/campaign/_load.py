@@ -24,8 +24,7 @@ from harness._yaml import (
     load_yaml,
     parse_value,
 )
-from harness.campaign._model import CampaignModel, to_campaign
-from harness.campaign._values import SCHEMA_VERSION, Campaign
+from harness.campaign._model import SCHEMA_VERSION, Campaign
 from harness.errors import CampaignError
 
 __all__ = ["format_key_path", "load_campaign", "parse_campaign"]
@@ -64,29 +63,18 @@ def parse_campaign(
     data, lines, columns = _compose(text, source)
     set_paths = _apply_overrides(data, overrides, source)
     _check_schema(data, source, lines)
+    digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
+    context = {
+        "source": source,
+        "source_bytes_digest": digest,
+        "overrides": tuple(overrides),
+        "locations": {format_key_path(p): line for p, line in lines.items()},
+    }
     try:
-        model = CampaignModel.model_validate(data)
+        return Campaign.model_validate(data, context=context)
     except ValidationError as err:
         problems = [_describe(e, source, lines, columns, set_paths) for e in err.errors()]
         raise CampaignError("\n".join(problems)) from err
-    _check_vary_is_not_fixed(model, source, lines)
-    _check_requirements_are_distinct(model, source, lines, columns)
-    if model.execution.on_incomplete == "stop" and model.sampling.design == "sequential":
-        path: KeyPath = ("execution", "on_incomplete")
-        raise CampaignError(
-            f"{source}:{_where(path, lines, columns)}: execution.on_incomplete: stop is not "
-            "supported with sampling.design: sequential (the sequential walk decides on "
-            "incomplete rollouts itself)"
-        )
-    _check_claims(model, source, lines, columns)
-    digest = hashlib.sha256(source_bytes if source_bytes is not None else text.encode()).hexdigest()
-    return to_campaign(
-        model,
-        source=source,
-        source_bytes_digest=digest,
-        overrides=tuple(overrides),
-        locations={format_key_path(p): line for p, line in lines.items()},
-    )
 
 
 # --- YAML with line numbers ---------------------------------------------------------------
@@ -199,76 +187,11 @@ def _check_schema(data: Any, source: Path, lines: Mapping[KeyPath, int]) -> None
         )
 
 
-def _check_vary_is_not_fixed(
-    model: CampaignModel, source: Path, lines: Mapping[KeyPath, int]
-) -> None:
-    both = sorted(set(model.sampling.vary) & set(model.scenario.params))
-    if both:
-        name = both[0]
-        fixed = lines.get(("scenario", "params", name))
-        raise CampaignError(
-            f"{source}:{_line(('sampling', 'vary', name), lines)}: sampling.vary.{name}: "
-            f"expected a parameter that scenario.params does not fix, found it fixed there"
-            + (f" (line {fixed})" if fixed else "")
-            + "; give it in one place"
-        )
-
-
-def _check_requirements_are_distinct(
-    model: CampaignModel,
-    source: Path,
-    lines: Mapping[KeyPath, int],
-    columns: Mapping[KeyPath, int],
-) -> None:
-    """The same rule required twice is a mistake (which threshold holds?): refuse it."""
-    first: dict[str, int] = {}
-    for i, req in enumerate(model.requirements):
-        if req.rule in first:
-            j = first[req.rule]
-            path: KeyPath = ("requirements", i, "rule")
-            raise CampaignError(
-                f"{source}:{_where(path, lines, columns)}: requirements[{i}].rule: rule "
-                f"{req.rule!r} is already required by requirements[{j}] (line "
-                f"{_line(('requirements', j, 'rule'), lines)}); give each rule one requirement"
-            )
-        first[req.rule] = i
-
-
 def _where(path: KeyPath, lines: Mapping[KeyPath, int], columns: Mapping[KeyPath, int]) -> str:
     """``line:column`` of ``path`` itself, else the line of its nearest ancestor."""
     if path in lines and path in columns:
         return f"{lines[path]}:{columns[path]}"
     return str(_line(path, lines))
-
-
-#: The lowest confidence a requirement may state unless the campaign allows weak claims.
-MIN_CONFIDENCE = 0.8
-
-
-def _check_claims(
-    model: CampaignModel,
-    source: Path,
-    lines: Mapping[KeyPath, int],
-    columns: Mapping[KeyPath, int],
-) -> None:
-    """Refuse requirements so weak that a certificate would mislead, unless the file says
-    ``allow_weak_claims: true`` (a confidence of 1e-6 certifies a 30 % policy against 50 %;
-    a threshold of 0 certifies 0 of 20)."""
-    if model.allow_weak_claims:
-        return
-    for i, r in enumerate(model.requirements):
-        if r.confidence < MIN_CONFIDENCE:
-            key: KeyPath = ("requirements", i, "confidence")
-            problem = f"expected at least {MIN_CONFIDENCE}, found {r.confidence}"
-        elif r.min_satisfaction <= 0.0:
-            key = ("requirements", i, "min_satisfaction")
-            problem = "expected a threshold above 0 (0 certifies any policy), found 0"
-        else:
-            continue
-        raise CampaignError(
-            f"{source}:{_where(key, lines, columns)}: {format_key_path(key)}: {problem}; a "
-            "weaker claim needs `allow_weak_claims: true` in the campaign"
-        )
 
 
 def _describe(
@@ -278,7 +201,7 @@ def _describe(
     columns: Mapping[KeyPath, int],
     set_paths: Mapping[KeyPath, str],
 ) -> str:
-    path, message, _ = explain(error, CampaignModel)
+    path, message, _ = explain(error, Campaign)
     where = str(source)
     via = next((t for p, t in set_paths.items() if _related(p, path)), None)
     if via is None or path in lines:

@@ -34,6 +34,7 @@ if TYPE_CHECKING:
 
     from harness.campaign import Campaign
     from harness.execution import Executor
+    from harness.verdict import VerifiedStatement
 
 __all__ = [
     "CertificationKey",
@@ -152,11 +153,8 @@ class LedgerEntry:
     payload_sha256: str
 
 
-def _entry(number: int, vs: Any, payload: bytes) -> list[LedgerEntry]:
+def _entry(number: int, vs: VerifiedStatement, payload: bytes) -> list[LedgerEntry]:
     p = vs.predicate
-    code = p.get("code")
-    code_digest = code.get("digest") if isinstance(code, dict) else None
-    campaign = p.get("campaign", {})
     reqs = requirement_lines(vs.requirements)
     return [
         LedgerEntry(
@@ -164,15 +162,15 @@ def _entry(number: int, vs: Any, payload: bytes) -> list[LedgerEntry]:
             policy=s.name,
             policy_sha256=s.sha256,
             outcome=str(vs.outcome.name),
-            campaign_name=str(campaign.get("name", "")),
-            campaign_digest=str(vs.campaign_digest),
+            campaign_name=p.campaign.name,
+            campaign_digest=p.campaign.digest.sha256,
             key=CertificationKey(
                 s.sha256,
-                campaign_key_digest(campaign.get("content", {})),
-                str(p.get("rules", {}).get("digest", {}).get("sha256", "")),
-                str(code_digest) if isinstance(code_digest, str) else None,
+                campaign_key_digest(p.campaign.content),
+                p.rules.digest.sha256,
+                p.code.digest,
             ),
-            issued_at=p.get("issued_at") if isinstance(p.get("issued_at"), str) else None,
+            issued_at=p.issued_at,
             requirements=reqs,
             payload_sha256=hashlib.sha256(payload).hexdigest(),
         )
@@ -188,7 +186,7 @@ def read_ledger_lines(
     Raises:
         VerificationError: the ledger cannot be read (not a regular file, too large).
     """
-    from harness.verdict import Envelope, verify_envelope
+    from harness.verdict import read_envelope, verify_envelope
 
     if not path.exists():
         return []
@@ -205,7 +203,7 @@ def read_ledger_lines(
             if not isinstance(doc, dict):  # verify_envelope would take a string for a path
                 raise VerificationError("expected a DSSE envelope object")
             vs = verify_envelope(doc, public_key)
-            payload = Envelope.from_json(doc, source=f"{path}:{number}").payload
+            payload = read_envelope(doc, source=f"{path}:{number}").payload
         except (ValueError, HarnessError) as err:  # JSON, signature and statement errors
             out.append((number, f"not a valid verdict: {err}"))
             continue

@@ -15,9 +15,11 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import subprocess
-from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from harness._files import file_sha256
 
@@ -33,23 +35,17 @@ CODE_DIGEST_RULE = (
 PACKAGES = ("harness", "backends")
 
 
-@dataclass(frozen=True)
-class CodeIdentity:
-    """The digest of the sources, how many files it covers, and the checkout's state."""
+class CodeIdentity(BaseModel):
+    """The digest of the sources, how many files it covers, the checkout's state (``dirty``
+    ``None`` outside a git checkout) and how the digest is computed (the statement's ``code``)."""
 
-    digest: str
-    files: int
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    digest: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+    files: Annotated[int, Field(ge=1)]
     git_commit: str | None
-    dirty: bool | None  # None when the code is not in a git checkout
-
-    def to_json(self) -> dict[str, object]:
-        return {
-            "digest": self.digest,
-            "files": self.files,
-            "git_commit": self.git_commit,
-            "dirty": self.dirty,
-            "rule": CODE_DIGEST_RULE,
-        }
+    dirty: bool | None
+    rule: str = CODE_DIGEST_RULE
 
 
 def _package_root(name: str) -> Path | None:

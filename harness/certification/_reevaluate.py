@@ -69,43 +69,43 @@ def archive_files(
     ``campaign.yaml`` is checked by its sha256. (``verify_run_dir`` checks the traces and the
     metrics file; ``run.log`` and ``journal.jsonl`` are logs, not vouched for.)
     """
-    from harness.verdict import Outcome
-
     run = Path(run_dir)
     predicate = statement.predicate
     reasons: list[str] = []
     source = run / runfolder.CAMPAIGN_YAML
-    want = predicate["campaign"]["source"]["sha256"]
+    want = predicate.campaign.source.sha256
     try:
         found = file_sha256(source)
     except OSError:
         found = None
     if found != want:
         reasons.append(f"{source}: missing, or its sha256 is not the verdict's campaign source")
-    seeds = predicate["sampling"]["seeds"]
+    seeds = predicate.sampling.seeds
     records = [
         TraceRecord(
-            t.index,
-            seeds[t.index] if 0 <= t.index < len(seeds) else -1,
-            t.trace_id,
-            runfolder.trace_file(t.trace_id),
-            t.sha256,
-            digests.get(t.index, ""),
-            (attachments or {}).get(t.index, ()),
+            index=t.index,
+            seed=seeds[t.index] if 0 <= t.index < len(seeds) else -1,
+            trace_id=t.trace_id,
+            file=runfolder.trace_file(t.trace_id),
+            sha256=t.sha256,
+            digest=digests.get(t.index, ""),
+            attachments=(attachments or {}).get(t.index, ()),
         )
         for t in statement.traces
     ]
     incomplete = [(r.index, r.seed, r.reason) for r in statement.incomplete]
     expected = {
         runfolder.CAMPAIGN_JSON: campaign_doc(
-            statement.campaign_digest, statement.campaign, statement.subjects[0].sha256
+            predicate.campaign.digest.sha256,
+            predicate.campaign.content,
+            statement.subjects[0].sha256,
         ),
         runfolder.MANIFEST: manifest_doc(records),
         runfolder.STATUS: status_doc(
             planned=len(records) + len(incomplete),
             completed=len(records),
             incomplete=incomplete,
-            outcome=Outcome(statement.outcome).value,
+            outcome=statement.outcome.value,
         ),
     }
     for name, doc in expected.items():
@@ -203,7 +203,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     from harness.metrics import evaluate, outcome_counts, trace_outcome
     from harness.rules import load_rules
     from harness.traces import read_parquet
-    from harness.verdict import decide, decide_sequential, is_sequential, trace_path
+    from harness.verdict import decide, trace_path
 
     predicate = statement.predicate
     reasons: list[str] = []
@@ -212,10 +212,10 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         rules_sha256 = file_sha256(rules_path)
     except OSError as err:
         return [*reasons, f"{rules_path}: cannot read the archived rule file: {err.strerror}"]
-    want = predicate["rules"]["digest"]["sha256"]
+    want = predicate.rules.digest.sha256
     if rules_sha256 != want:
         return [*reasons, f"{rules_path}: sha256 is not the rule file's the verdict names ({want})"]
-    ruleset = load_rules(rules_path).with_weights(dict(predicate["rules"]["weights"]))
+    ruleset = load_rules(rules_path).with_weights(predicate.rules.weights)
     ordered = sorted(statement.traces, key=lambda t: t.index)
     traces = [read_parquet(trace_path(run_dir, r.trace_id)) for r in ordered]
     reasons += planned_rollouts(run_dir, statement, ordered, traces)
@@ -240,7 +240,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     except HarnessError as err:
         return [*reasons, f"the archived traces cannot be evaluated: {err}"]
     outcomes = None
-    if "outcomes" in statement.metrics:  # runs written before outcome counts have none
+    if "outcomes" in predicate.metrics.report:  # runs written before outcome counts have none
         outcomes = outcome_counts(
             (trace_outcome(t) for t in traces), incomplete=len(statement.incomplete)
         )
@@ -249,16 +249,16 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     except HarnessError as err:
         return [*reasons, f"the archived traces cannot be evaluated: {err}"]
     recomputed = json.loads(json.dumps(doc, allow_nan=False))
-    for diff in _differences(recomputed, dict(statement.metrics)):
+    for diff in _differences(recomputed, predicate.metrics.report):
         reasons.append(f"metrics differ at {diff}")
-    counts = counts_of(matrix)
-    if is_sequential(predicate):
-        reasons += rewalk(requirements, predicate, matrix, statement)
-        results, outcome = decide_sequential(
-            requirements, counts, predicate["design"], incomplete=len(statement.incomplete)
-        )
-    else:
-        results, outcome = decide(requirements, counts, incomplete=len(statement.incomplete))
+    if predicate.design is not None:
+        reasons += rewalk(requirements, matrix, statement)
+    results, outcome = decide(
+        requirements,
+        counts_of(matrix),
+        incomplete=len(statement.incomplete),
+        design=predicate.design,
+    )
     for got, recorded in zip(results, statement.requirements, strict=True):
         if (got.k, got.n) != (recorded.k, recorded.n):
             reasons.append(

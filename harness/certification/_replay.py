@@ -175,7 +175,7 @@ class Replayer:
             backend=campaign.scenario.backend,
             params=dict(campaign.scenario.params),
             policy=PolicySource(campaign.policy.kind.value, path, dict(campaign.policy.options)),
-            batch=statement.batch,
+            batch=statement.predicate.execution.batch,
             extra_paths=(cwd,),
         )
         self._runner: RolloutRunner | None = None

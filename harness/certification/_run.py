@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from harness._files import file_sha256
 from harness.certification._preflight import preflight
@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     from harness.campaign import Campaign
     from harness.metrics import MetricsReport
     from harness.rules import RuleSet
-    from harness.verdict import Outcome, RequirementResult
+    from harness.verdict import DesignRecord, Outcome, RequirementResult
 
 __all__ = ["DEFAULT_BATCH", "Progress", "RunResult", "default_run_dir", "run_campaign"]
 
@@ -422,7 +422,7 @@ def _finish(
     key: Path | None,
     ran: int,
     t0: float,
-    design: dict[str, Any] | None = None,
+    design: DesignRecord | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from harness.campaign import Campaign, Requirement
     from harness.execution import RolloutResult, RunDir, StreamingVerifier, TraceRecord
     from harness.metrics import RobustnessMatrix
-    from harness.verdict import VerifiedStatement
+    from harness.verdict import DesignRecord, VerifiedStatement
 
 __all__ = [
     "AFTER_STOP",
@@ -182,7 +182,7 @@ class SequentialState:
                 f"later are not part of the decision (moved to {AFTER_STOP}/): {late}"
             )
 
-    def record(self, failed: Mapping[int, object]) -> dict[str, Any]:
+    def record(self, failed: Mapping[int, object]) -> DesignRecord:
         """The ``design`` block of the verdict: method, boundary, stopping time and reason."""
         return design_record(
             self.campaign.requirements,
@@ -197,44 +197,45 @@ def design_record(
     max_rollouts: int,
     walk: JointWalk,
     first_incomplete: int | None,
-) -> dict[str, Any]:
+) -> DesignRecord:
     """What a verdict records about a sequential design and where it stopped.
 
     ``first_incomplete`` is the plan index of the first rollout before τ that did not complete.
     """
-    reqs = []
+    from harness.verdict import DesignRecord, DesignRequirement, Prior
+
+    entries = []
     for req, w in zip(requirements, walk.walks, strict=True):
         up, down = w.log_e()
-        reqs.append(
-            {
-                "rule": req.rule,
-                "decision": w.settled.value,
-                "settled_at": w.settled_n if w.settled.value != "continue" else None,
-                "passes_at_settlement": w.settled_k if w.settled.value != "continue" else None,
-                "passes_or_incomplete_at_settlement": (
-                    w.settled_k_fail if w.settled.value != "continue" else None
-                ),
-                "log_e_certify": _finite(up),
-                "log_e_fail": _finite(down),
-                "log_boundary": -math.log(1.0 - req.confidence),
-                "anytime_lower_bound": anytime_lower_bound(w.k_certify, w.n, req.confidence, PRIOR),
-            }
+        settled = w.settled.value != "continue"
+        entries.append(
+            DesignRequirement(
+                rule=req.rule,
+                decision=w.settled.value,
+                settled_at=w.settled_n if settled else None,
+                passes_at_settlement=w.settled_k if settled else None,
+                passes_or_incomplete_at_settlement=w.settled_k_fail if settled else None,
+                log_e_certify=_finite(up),
+                log_e_fail=_finite(down),
+                log_boundary=-math.log(1.0 - req.confidence),
+                anytime_lower_bound=anytime_lower_bound(w.k_certify, w.n, req.confidence, PRIOR),
+            )
         )
-    return {
-        "kind": Design.SEQUENTIAL.value,
-        "method": METHOD,
-        "prior": {"a": PRIOR[0], "b": PRIOR[1]},
-        "max_rollouts": max_rollouts,
-        "stopping_time": walk.n,
-        "first_incomplete": first_incomplete,
-        "stop_reason": walk.reason,
-        "combination": (
+    return DesignRecord(
+        kind=Design.SEQUENTIAL.value,
+        method=METHOD,
+        prior=Prior(a=PRIOR[0], b=PRIOR[1]),
+        max_rollouts=max_rollouts,
+        stopping_time=walk.n,
+        first_incomplete=first_incomplete,
+        stop_reason=walk.reason,
+        combination=(
             "intersection: CERTIFIED only when every requirement reaches its certify boundary; "
             "each requirement's false-pass probability is at most 1 - its confidence under any "
             "stopping, so the campaign's is at most the largest of them"
         ),
-        "requirements": reqs,
-    }
+        requirements=tuple(entries),
+    )
 
 
 def _finite(x: float) -> float | None:
@@ -242,14 +243,12 @@ def _finite(x: float) -> float | None:
 
 
 def rewalk(
-    requirements: Sequence[Requirement],
-    predicate: Mapping[str, Any],
-    matrix: RobustnessMatrix,
-    statement: VerifiedStatement,
+    requirements: Sequence[Requirement], matrix: RobustnessMatrix, statement: VerifiedStatement
 ) -> list[str]:
     """Walk the archived traces again in plan order; where the recorded design disagrees."""
-    record = predicate["design"]
-    planned = int(predicate["sampling"]["rollouts"])
+    record = statement.predicate.design
+    assert record is not None
+    planned = statement.predicate.sampling.rollouts
     designs = tuple(
         SequentialDesign(r.min_satisfaction, r.confidence, planned, *PRIOR) for r in requirements
     )
@@ -275,16 +274,16 @@ def rewalk(
             f"design: the archive settles the outcome after {walk.n} rollouts, but the run "
             f"stopped after {tau}"
         )
-    for got, want in zip(again["requirements"], record.get("requirements", []), strict=False):
+    for got, want in zip(again.requirements, record.requirements, strict=False):
         for key in ("decision", "settled_at", "passes_at_settlement"):
-            if got[key] != want.get(key):
+            if getattr(got, key) != getattr(want, key):
                 reasons.append(
-                    f"design: requirement {got['rule']!r}: the archive gives {key} "
-                    f"{got[key]!r}, the verdict records {want.get(key)!r}"
+                    f"design: requirement {got.rule!r}: the archive gives {key} "
+                    f"{getattr(got, key)!r}, the verdict records {getattr(want, key)!r}"
                 )
-    if again["stopping_time"] != record.get("stopping_time"):
+    if again.stopping_time != record.stopping_time:
         reasons.append(
-            f"design: stopping time {again['stopping_time']} from the archive, "
-            f"{record.get('stopping_time')!r} in the verdict"
+            f"design: stopping time {again.stopping_time} from the archive, "
+            f"{record.stopping_time!r} in the verdict"
         )
     return reasons

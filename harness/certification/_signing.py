@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from harness.campaign import Campaign, Requirement
     from harness.metrics import MetricsReport, RobustnessMatrix
     from harness.rules import RuleSet
-    from harness.verdict import Outcome, RequirementResult
+    from harness.verdict import DesignRecord, Outcome, RequirementResult
 
 __all__ = [
     "Signed",
@@ -105,7 +105,7 @@ def sign_run(
     incomplete: Sequence[RolloutResult],
     key: Path | None,
     batch: int,
-    design: Mapping[str, Any] | None = None,
+    design: DesignRecord | None = None,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
 
@@ -123,14 +123,9 @@ def sign_run(
         write_verdict,
     )
 
-    if design is None:
-        results, outcome = decide(campaign.requirements, counts, incomplete=len(incomplete))
-    else:
-        from harness.verdict import decide_sequential
-
-        results, outcome = decide_sequential(
-            campaign.requirements, counts, design, incomplete=len(incomplete)
-        )
+    results, outcome = decide(
+        campaign.requirements, counts, incomplete=len(incomplete), design=design
+    )
     metrics_path = run.path / RunDir.METRICS
     atomic_write_json(metrics_path, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
@@ -143,8 +138,11 @@ def sign_run(
         outcome=outcome,
         metrics=json.loads(read_regular(metrics_path)),
         metrics_sha256=file_sha256(metrics_path),
-        traces=[SignedTrace(r.index, r.trace_id, r.sha256) for r in ordered],
-        incomplete=[IncompleteRollout(r.index, r.seed, incomplete_reason(r)) for r in incomplete],
+        traces=[SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256) for r in ordered],
+        incomplete=[
+            IncompleteRollout(index=r.index, seed=r.seed, reason=incomplete_reason(r))
+            for r in incomplete
+        ],
         rules_bytes=read_regular(run.path / RunDir.RULES),
         campaign_bytes=read_regular(run.path / RunDir.CAMPAIGN_YAML),
         policy=subject,

@@ -57,13 +57,13 @@ def _run_folders(root: Path) -> dict[str, Path]:
     import json
 
     from harness._files import read_regular
-    from harness.verdict import Envelope
+    from harness.verdict import read_envelope
 
     found: dict[str, Path] = {}
     for verdict in sorted(root.glob("*/verdict.json")):
         try:
             doc = json.loads(read_regular(verdict, what="a verdict"))
-            payload = Envelope.from_json(doc, source=str(verdict)).payload
+            payload = read_envelope(doc, source=str(verdict)).payload
         except (OSError, ValueError):
             continue
         found[hashlib.sha256(payload).hexdigest()] = verdict.parent

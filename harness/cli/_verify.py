@@ -112,21 +112,21 @@ def _describe(vs: VerifiedStatement) -> list[str]:
     from harness.provenance import code_identity
 
     p = vs.predicate
-    code = p["code"]
+    code = p.code
     here = (
         "the code running this verify"
-        if code_identity().digest == code["digest"]
+        if code_identity().digest == code.digest
         else ("NOT the code running this verify")
     )
     dirty = {True: "dirty checkout", False: "clean checkout", None: "not a git checkout"}
-    packages = p["environment"]["packages"]
+    packages = p.environment.packages
     libs = ", ".join(f"{n} {packages[n]}" for n in LIBRARIES if packages.get(n)) or "none"
     lines = [
-        f"issued {vs.issued_at}, signed by key {vs.keyid[:16]}",
-        f"code {code['digest']} ({code['files']} files, commit {code['git_commit']}, "
-        f"{dirty[code['dirty']]}; {here}); libraries: {libs}",
-        f"rollouts: {p['rollouts']['planned']} planned, {len(vs.traces)} complete, "
-        f"{len(vs.incomplete)} incomplete; batch {vs.batch}",
+        f"issued {p.issued_at}, signed by key {vs.keyid[:16]}",
+        f"code {code.digest} ({code.files} files, commit {code.git_commit}, "
+        f"{dirty[code.dirty]}; {here}); libraries: {libs}",
+        f"rollouts: {p.rollouts.planned} planned, {len(vs.traces)} complete, "
+        f"{len(vs.incomplete)} incomplete; batch {p.execution.batch}",
     ]
     for r in vs.requirements:
         lines.append(
@@ -138,14 +138,13 @@ def _describe(vs: VerifiedStatement) -> list[str]:
         f"claim level {level:g} (the weakest confidence): each requirement holds at its own "
         "level; the bounds are not simultaneous"
     )
-    if vs.campaign.get("allow_weak_claims"):
+    if p.campaign.content.get("allow_weak_claims"):
         lines.append("WARNING the campaign allows weak claims (allow_weak_claims: true)")
-    earlier = p["earlier_runs"]
-    if earlier:
-        outcomes = ", ".join(f"{e['run']} {e['outcome']}" for e in earlier)
+    if p.earlier_runs:
+        outcomes = ", ".join(f"{e.run} {e.outcome}" for e in p.earlier_runs)
         lines.append(
-            f"WARNING {len(earlier)} earlier run(s) of this campaign and policy beside it: "
-            f"{outcomes}"
+            f"WARNING {len(p.earlier_runs)} earlier run(s) of this campaign and policy beside "
+            f"it: {outcomes}"
         )
     return lines
 
@@ -169,8 +168,9 @@ def _requirements(args: argparse.Namespace, vs: VerifiedStatement) -> list[str]:
     unmet = []
     if args.require_outcome is not None and vs.outcome.value != args.require_outcome:
         unmet.append(f"--require-outcome {args.require_outcome}: the outcome is {vs.outcome.value}")
-    if args.require_code is not None and vs.code_digest != args.require_code:
-        unmet.append(f"--require-code {args.require_code}: the code digest is {vs.code_digest}")
+    code = vs.predicate.code.digest
+    if args.require_code is not None and code != args.require_code:
+        unmet.append(f"--require-code {args.require_code}: the code digest is {code}")
     return unmet
 
 

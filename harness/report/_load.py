@@ -135,12 +135,12 @@ def _read_json(path: Path) -> Any:
 def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
     """The in-toto statement of ``verdict.json`` (decoded, not verified) and its key id."""
     from harness.errors import VerificationError
-    from harness.verdict import Envelope
+    from harness.verdict import read_envelope
 
     path = run_dir / runfolder.VERDICT
     doc = _read_json(path)
     try:
-        envelope = Envelope.from_json(doc, source=str(path))
+        envelope = read_envelope(doc, source=str(path))
         statement = json.loads(envelope.payload.decode("utf-8"))
         statement["predicate"]["campaign"]["name"]
     except (VerificationError, ValueError, KeyError, TypeError) as err:

@@ -9,17 +9,17 @@ archive's digest; ``sign_statement`` wraps it in a DSSE envelope written as ``ve
 
 from harness.verdict._checks import check_statement, rederive_campaign, trace_id_of
 from harness.verdict._decide import (
-    Count,
     Outcome,
     RequirementResult,
     RequirementStatus,
     decide,
     exit_status,
     lower_bound,
+    outcome_of,
 )
-from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, EnvelopeJSON, keyid, pae
+from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, keyid, pae, read_envelope
 from harness.verdict._files import file_sha256
-from harness.verdict._history import EarlierRun, find_earlier_runs
+from harness.verdict._history import find_earlier_runs
 from harness.verdict._keys import (
     DefaultKey,
     KeyPair,
@@ -29,17 +29,21 @@ from harness.verdict._keys import (
     load_private_key,
     load_public_key,
 )
-from harness.verdict._sequential import decide_sequential, is_sequential
+from harness.verdict._sequential import DesignRecord, DesignRequirement, Prior
 from harness.verdict._sign import sign_statement, write_verdict
 from harness.verdict._statement import (
     PREDICATE_TYPE,
     PREDICATE_VERSION,
     STATEMENT_TYPE,
+    Digest,
+    EarlierRun,
     Environment,
     IncompleteRollout,
+    Predicate,
     SignedTrace,
     Statement,
     Subject,
+    VerifiedStatement,
     build_statement,
     collect_environment,
     git_commit,
@@ -54,7 +58,6 @@ from harness.verdict._verify import (
     VERDICT_FILE,
     Reevaluate,
     RunVerification,
-    VerifiedStatement,
     missing_run_files,
     read_unverified,
     trace_path,
@@ -72,15 +75,18 @@ __all__ = [
     "STATEMENT_TYPE",
     "TRACES_DIR",
     "VERDICT_FILE",
-    "Count",
     "DefaultKey",
+    "DesignRecord",
+    "DesignRequirement",
+    "Digest",
     "EarlierRun",
     "Envelope",
-    "EnvelopeJSON",
     "Environment",
     "IncompleteRollout",
     "KeyPair",
     "Outcome",
+    "Predicate",
+    "Prior",
     "Reevaluate",
     "RequirementResult",
     "RequirementStatus",
@@ -93,14 +99,12 @@ __all__ = [
     "check_statement",
     "collect_environment",
     "decide",
-    "decide_sequential",
     "default_key_path",
     "exit_status",
     "file_sha256",
     "find_earlier_runs",
     "generate_keypair",
     "git_commit",
-    "is_sequential",
     "issued_now",
     "keyid",
     "load_or_create_default_key",
@@ -108,8 +112,10 @@ __all__ = [
     "load_public_key",
     "lower_bound",
     "missing_run_files",
+    "outcome_of",
     "pae",
     "policy_subject",
+    "read_envelope",
     "read_unverified",
     "rederive_campaign",
     "sign_statement",

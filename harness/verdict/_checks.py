@@ -25,13 +25,12 @@ from typing import TYPE_CHECKING, Any
 from harness._files import canonical_json
 from harness.campaign import Requirement, parse_campaign, rollout_seeds
 from harness.errors import CampaignError, VerificationError
-from harness.verdict._decide import decide
-from harness.verdict._sequential import check_design_record, decide_sequential, is_sequential
-from harness.verdict._statement import trace_manifest_digest
+from harness.verdict._decide import RequirementStatus, decide
+from harness.verdict._sequential import check_design_record
+from harness.verdict._statement import VerifiedStatement, trace_manifest_digest
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
-    from harness.verdict._verified import VerifiedStatement
 
 __all__ = ["check_statement", "rederive_campaign", "trace_id_of"]
 
@@ -55,10 +54,11 @@ def rederive_campaign(vs: VerifiedStatement, where: Path | None = None) -> Campa
         VerificationError: the embedded file or its overrides do not load.
     """
     source = (where or Path.cwd() / "campaign.yaml").absolute()
-    text = vs.campaign_text
+    record = vs.predicate.campaign
+    text = record.source.text
     try:
         return parse_campaign(
-            text, source=source, overrides=vs.overrides, source_bytes=text.encode("utf-8")
+            text, source=source, overrides=record.overrides, source_bytes=text.encode("utf-8")
         )
     except CampaignError as err:
         raise VerificationError(
@@ -69,18 +69,17 @@ def rederive_campaign(vs: VerifiedStatement, where: Path | None = None) -> Campa
 def _digests(vs: VerifiedStatement) -> list[str]:
     p = vs.predicate
     reasons = []
-    if trace_manifest_digest(vs.traces) != vs.trace_manifest_sha256:
+    if trace_manifest_digest(vs.traces) != p.traces.digest.sha256:
         reasons.append("traces.digest does not match the listed trace entries")
-    if hashlib.sha256(canonical_json(vs.campaign)).hexdigest() != vs.campaign_digest:
+    if hashlib.sha256(canonical_json(p.campaign.content)).hexdigest() != p.campaign.digest.sha256:
         reasons.append("campaign.digest does not match the embedded campaign content")
-    source = p["campaign"]["source"]
-    if hashlib.sha256(source["text"].encode("utf-8")).hexdigest() != source["sha256"]:
+    source = p.campaign.source
+    if hashlib.sha256(source.text.encode("utf-8")).hexdigest() != source.sha256:
         reasons.append("campaign.source.sha256 does not match the embedded campaign file")
-    rules = p["rules"]
-    if hashlib.sha256(rules["text"].encode("utf-8")).hexdigest() != rules["digest"]["sha256"]:
+    if hashlib.sha256(p.rules.text.encode("utf-8")).hexdigest() != p.rules.digest.sha256:
         reasons.append("rules.digest does not match the embedded rule text")
-    sampling = p["sampling"]
-    if sampling["seeds"] != list(rollout_seeds(sampling["seed"], sampling["rollouts"])):
+    sampling = p.sampling
+    if sampling.seeds != tuple(rollout_seeds(sampling.seed, sampling.rollouts)):
         reasons.append("sampling.seeds are not the seeds the root seed derives")
     return reasons
 
@@ -93,28 +92,28 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
         return [str(err)]
     p = vs.predicate
     reasons = []
-    if campaign.to_json() != vs.campaign or campaign.digest != vs.campaign_digest:
+    if campaign.to_json() != p.campaign.content or campaign.digest != p.campaign.digest.sha256:
         reasons.append(
             "campaign.content is not the campaign the embedded campaign file and overrides "
-            f"give (digest {campaign.digest}, verdict says {vs.campaign_digest})"
+            f"give (digest {campaign.digest}, verdict says {p.campaign.digest.sha256})"
         )
     s = campaign.sampling
     given: dict[str, tuple[Any, Any]] = {
-        "campaign.name": (p["campaign"]["name"], campaign.name),
-        "scenario": (p["scenario"], campaign.scenario.to_json()),
-        "policy.kind": (p["policy"]["kind"], campaign.policy.kind.value),
-        "rules.file": (p["rules"]["file"], campaign.specs.file_text),
-        "rules.weights": (p["rules"]["weights"], dict(campaign.specs.weights)),
-        "sampling.strategy": (p["sampling"]["strategy"], s.strategy.value),
-        "sampling.rollouts": (p["sampling"]["rollouts"], s.rollouts),
-        "sampling.seed": (p["sampling"]["seed"], s.seed),
+        "campaign.name": (p.campaign.name, campaign.name),
+        "scenario": (p.scenario.model_dump(mode="json"), campaign.scenario.to_json()),
+        "policy.kind": (p.policy.kind, campaign.policy.kind),
+        "rules.file": (p.rules.file, campaign.specs.file_text),
+        "rules.weights": (p.rules.weights, dict(campaign.specs.weights)),
+        "sampling.strategy": (p.sampling.strategy, s.strategy.value),
+        "sampling.rollouts": (p.sampling.rollouts, s.rollouts),
+        "sampling.seed": (p.sampling.seed, s.seed),
         "requirements": (
             [(r.rule, r.threshold, r.confidence) for r in vs.requirements],
             [(r.rule, r.min_satisfaction, r.confidence) for r in campaign.requirements],
         ),
     }
     if campaign.execution.batch is not None:
-        given["execution.batch"] = (vs.batch, campaign.execution.batch)
+        given["execution.batch"] = (p.execution.batch, campaign.execution.batch)
     for key, (got, want) in given.items():
         if got != want:
             reasons.append(f"{key}: the verdict says {got!r:.80}, the campaign gives {want!r:.80}")
@@ -126,8 +125,8 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
         s.name != campaign.policy.path.name for s in vs.subjects
     ):
         reasons.append(f"subject: expected the policy file {campaign.policy.path.name!r}")
-    record = p["policy"]
-    if all((s.name, s.sha256) != (record["name"], record["digest"]["sha256"]) for s in vs.subjects):
+    policy = (p.policy.name, p.policy.digest)
+    if all((s.name, s.digest) != policy for s in vs.subjects):
         reasons.append("policy: names a policy that is not the statement's subject")
     return reasons
 
@@ -135,21 +134,18 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
 def _coverage(vs: VerifiedStatement) -> list[str]:
     """Traces and incomplete rollouts must be exactly the planned ones, each with its seed."""
     p = vs.predicate
-    planned, seeds = p["sampling"]["rollouts"], p["sampling"]["seeds"]
+    planned, seeds = p.sampling.rollouts, p.sampling.seeds
     reasons = []
-    if p["rollouts"]["planned"] != planned:
-        reasons.append(
-            f"rollouts.planned is {p['rollouts']['planned']}, sampling.rollouts is {planned}"
-        )
-    if is_sequential(p):  # a sequential run's evidence is the first τ rollouts of the plan
-        tau = p["design"].get("stopping_time")
-        if not isinstance(tau, int) or isinstance(tau, bool) or not 0 < tau <= planned:
+    if p.rollouts.planned != planned:
+        reasons.append(f"rollouts.planned is {p.rollouts.planned}, sampling.rollouts is {planned}")
+    if p.design is not None:  # a sequential run's evidence is the first τ rollouts of the plan
+        tau = p.design.stopping_time
+        if not tau <= planned:
             return [*reasons, f"design.stopping_time {tau!r} is not within 1..{planned}"]
         planned = tau
-    if p["rollouts"]["complete"] != len(vs.traces):
+    if p.rollouts.complete != len(vs.traces):
         reasons.append(
-            f"rollouts.complete is {p['rollouts']['complete']}, but {len(vs.traces)} traces "
-            "are listed"
+            f"rollouts.complete is {p.rollouts.complete}, but {len(vs.traces)} traces are listed"
         )
     indices = [t.index for t in vs.traces] + [r.index for r in vs.incomplete]
     duplicated = sorted(i for i, n in Counter(indices).items() if n > 1)
@@ -182,7 +178,8 @@ def _decision(vs: VerifiedStatement) -> list[str]:
     """Counts, bounds, statuses and the outcome must follow from each other."""
     reasons = []
     complete = len(vs.traces)
-    rules = vs.metrics.get("rules") if isinstance(vs.metrics.get("rules"), Mapping) else {}
+    report = vs.predicate.metrics.report
+    rules = report.get("rules") if isinstance(report.get("rules"), Mapping) else {}
     for r in vs.requirements:
         if r.n != complete:
             reasons.append(f"requirement {r.rule!r}: n={r.n}, but {complete} rollouts completed")
@@ -194,17 +191,15 @@ def _decision(vs: VerifiedStatement) -> list[str]:
             )
         elif complete and not isinstance(m, Mapping):
             reasons.append(f"requirement {r.rule!r}: the embedded metrics have no such rule")
+        if r.passed is not (r.status is RequirementStatus.PASSED):
+            reasons.append(f"requirement {r.rule!r}: passed disagrees with its status")
     reqs = [Requirement(r.rule, r.threshold, r.confidence) for r in vs.requirements]
     counts = {r.rule: (r.k, r.n) for r in vs.requirements}
+    design = vs.predicate.design
+    if design is not None:
+        reasons += check_design_record(reqs, design, vs.predicate.sampling.rollouts)
     try:
-        if is_sequential(vs.predicate):
-            design = vs.predicate["design"]
-            reasons += check_design_record(reqs, design, int(vs.predicate["sampling"]["rollouts"]))
-            results, outcome = decide_sequential(
-                reqs, counts, design, incomplete=len(vs.incomplete)
-            )
-        else:
-            results, outcome = decide(reqs, counts, incomplete=len(vs.incomplete))
+        results, outcome = decide(reqs, counts, incomplete=len(vs.incomplete), design=design)
     except VerificationError as err:
         return [*reasons, f"requirements cannot be re-decided: {err}"]
     for got, want in zip(vs.requirements, results, strict=True):
@@ -216,9 +211,6 @@ def _decision(vs: VerifiedStatement) -> list[str]:
                 f"{got.lower_bound}, but k={got.k}, n={got.n} give {want.status.value} "
                 f"with {want.lower_bound}"
             )
-    for i, r in enumerate(vs.predicate["requirements"]):
-        if r["passed"] is not (r["status"] == "passed"):
-            reasons.append(f"requirements[{i}].passed disagrees with its status {r['status']!r}")
     if outcome is not vs.outcome:
         reasons.append(
             f"outcome {vs.outcome.value} does not follow from the requirements ({outcome.value})"

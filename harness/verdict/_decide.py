@@ -1,35 +1,40 @@
 """Turn satisfaction counts into requirement results and one certification outcome.
 
-A requirement passes only when the one-sided Clopper–Pearson lower bound of its satisfaction
-rate reaches the threshold. Incomplete rollouts (crashed, timed out) are neither passes nor
-failures; with ``m`` of them the decision is conservative:
+A requirement of a fixed design passes only when the one-sided Clopper–Pearson lower bound of
+its satisfaction rate reaches the threshold. Incomplete rollouts (crashed, timed out) are
+neither passes nor failures; with ``m`` of them the decision is conservative:
 
 - a requirement **fails** when it fails even if all ``m`` had passed (bound on ``k+m`` of
   ``n+m``): the missing rollouts cannot rescue it, so NOT_CERTIFIED is justified;
 - otherwise, with ``m > 0``, it is **undecided**, even when it would pass with all ``m``
   counted as failures: rollouts that crash may be exactly the unsafe ones, and a certificate
   must rest on a sample that was run as planned. The outcome is then INCONCLUSIVE.
+
+A sequential design settles each requirement as its record says (``_sequential``); the outcome
+is combined from the statuses by the same rule (:func:`outcome_of`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from harness.campaign import Requirement
 from harness.errors import VerificationError
 from harness.metrics import clopper_pearson_lower
+from harness.verdict._sequential import DesignRecord
 
 __all__ = [
-    "Count",
     "Outcome",
     "RequirementResult",
     "RequirementStatus",
     "decide",
     "exit_status",
     "lower_bound",
+    "outcome_of",
 ]
 
 
@@ -60,40 +65,24 @@ class RequirementStatus(Enum):
     UNDECIDED = "undecided"
 
 
-class Count(NamedTuple):
-    """``k`` rollouts satisfied the rule out of ``n`` complete rollouts."""
-
-    k: int
-    n: int
+_Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+_Count = Annotated[int, Field(ge=0)]
 
 
-@dataclass(frozen=True)
-class RequirementResult:
-    """One requirement checked against the complete rollouts."""
+class RequirementResult(BaseModel):
+    """One requirement checked against the complete rollouts (``k`` of ``n`` satisfied); an
+    entry of the statement's ``requirements``. ``passed`` repeats ``status`` for readers."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True)
 
     rule: str
-    threshold: float
-    confidence: float
-    k: int
-    n: int
-    lower_bound: float
+    threshold: _Unit
+    confidence: Annotated[float, Field(gt=0.0, lt=1.0)]
+    k: _Count
+    n: _Count
+    lower_bound: _Unit
+    passed: bool
     status: RequirementStatus
-
-    @property
-    def passed(self) -> bool:
-        return self.status is RequirementStatus.PASSED
-
-    def to_json(self) -> dict[str, object]:
-        return {
-            "rule": self.rule,
-            "threshold": self.threshold,
-            "confidence": self.confidence,
-            "k": self.k,
-            "n": self.n,
-            "lower_bound": self.lower_bound,
-            "passed": self.passed,
-            "status": self.status.value,
-        }
 
 
 def lower_bound(k: int, n: int, confidence: float) -> float:
@@ -105,18 +94,65 @@ def lower_bound(k: int, n: int, confidence: float) -> float:
     return 0.0 if k == 0 or n == 0 else clopper_pearson_lower(k, n, confidence)
 
 
+def outcome_of(statuses: Sequence[RequirementStatus], incomplete: int) -> Outcome:
+    """The outcome of the requirements together: NOT_CERTIFIED when one failed, INCONCLUSIVE
+    when one is undecided or a rollout is incomplete, CERTIFIED otherwise.
+
+    >>> outcome_of([RequirementStatus.PASSED], 0), outcome_of([RequirementStatus.PASSED], 1)
+    (<Outcome.CERTIFIED: 'certified'>, <Outcome.INCONCLUSIVE: 'inconclusive'>)
+    """
+    if RequirementStatus.FAILED in statuses:
+        return Outcome.NOT_CERTIFIED
+    if RequirementStatus.UNDECIDED in statuses or incomplete:
+        return Outcome.INCONCLUSIVE
+    return Outcome.CERTIFIED
+
+
+def _fixed(req: Requirement, k: int, n: int, incomplete: int) -> tuple[RequirementStatus, float]:
+    best = lower_bound(k + incomplete, n + incomplete, req.confidence)
+    if best < req.min_satisfaction:
+        status = RequirementStatus.FAILED
+    else:
+        status = RequirementStatus.UNDECIDED if incomplete else RequirementStatus.PASSED
+    return status, lower_bound(k, n, req.confidence)
+
+
+def _sequential(
+    req: Requirement, design: DesignRecord, i: int, incomplete: int
+) -> tuple[RequirementStatus, float]:
+    """A sequential requirement: as its record settled it; a pass with an incomplete rollout
+    before its settlement is undecided (as for a fixed design). The bound is the record's
+    anytime-valid one (Clopper–Pearson is not valid under stopping)."""
+    entries = design.requirements
+    if i >= len(entries) or entries[i].rule != req.rule:
+        raise VerificationError(f"design.requirements[{i}]: expected an entry for {req.rule!r}")
+    entry = entries[i]
+    status = RequirementStatus(entry.status)
+    if (
+        status is RequirementStatus.PASSED
+        and incomplete
+        and not design.clean_before(entry.settled_at)
+    ):
+        status = RequirementStatus.UNDECIDED
+    return status, entry.anytime_lower_bound
+
+
 def decide(
     requirements: Sequence[Requirement],
     counts: Mapping[str, tuple[int, int]],
     *,
     incomplete: int,
+    design: DesignRecord | None = None,
 ) -> tuple[tuple[RequirementResult, ...], Outcome]:
     """Check every requirement and combine them into one outcome.
 
     Args:
         requirements: the campaign's requirements.
-        counts: rule id -> ``(k, n)``: satisfied and complete rollouts.
+        counts: rule id -> ``(k, n)``: satisfied and complete rollouts (for a sequential run,
+            over the first τ rollouts).
         incomplete: planned rollouts that produced no usable trace.
+        design: a sequential run's record, which settled each requirement; ``None`` for a
+            fixed design (Clopper–Pearson).
 
     >>> req = Requirement("safe", 0.9, 0.95)
     >>> decide([req], {"safe": (299, 299)}, incomplete=0)[1]
@@ -129,7 +165,7 @@ def decide(
     if incomplete < 0:
         raise VerificationError(f"incomplete: expected a count >= 0, found {incomplete}")
     results = []
-    for req in requirements:
+    for i, req in enumerate(requirements):
         if req.rule not in counts:
             raise VerificationError(
                 f"no satisfaction count for required rule {req.rule!r}; "
@@ -138,22 +174,21 @@ def decide(
         k, n = counts[req.rule]
         if not 0 <= k <= n:
             raise VerificationError(f"rule {req.rule!r}: expected 0 <= k <= n, found k={k}, n={n}")
-        bound = lower_bound(k, n, req.confidence)
-        best = lower_bound(k + incomplete, n + incomplete, req.confidence)
-        if best < req.min_satisfaction:
-            status = RequirementStatus.FAILED
-        elif incomplete:
-            status = RequirementStatus.UNDECIDED
-        else:
-            status = RequirementStatus.PASSED
-        results.append(
-            RequirementResult(req.rule, req.min_satisfaction, req.confidence, k, n, bound, status)
+        status, bound = (
+            _fixed(req, k, n, incomplete)
+            if design is None
+            else _sequential(req, design, i, incomplete)
         )
-    statuses = {r.status for r in results}
-    if RequirementStatus.FAILED in statuses:
-        outcome = Outcome.NOT_CERTIFIED
-    elif RequirementStatus.UNDECIDED in statuses or incomplete:
-        outcome = Outcome.INCONCLUSIVE
-    else:
-        outcome = Outcome.CERTIFIED
-    return tuple(results), outcome
+        results.append(
+            RequirementResult(
+                rule=req.rule,
+                threshold=req.min_satisfaction,
+                confidence=req.confidence,
+                k=k,
+                n=n,
+                lower_bound=bound,
+                passed=status is RequirementStatus.PASSED,
+                status=status,
+            )
+        )
+    return tuple(results), outcome_of([r.status for r in results], incomplete)

@@ -11,24 +11,30 @@ import base64
 import binascii
 import hashlib
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, TypedDict
+from typing import Annotated, Any
 
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    ValidationError,
+)
 
 from harness.errors import SignatureError, VerificationError
 
 __all__ = [
     "IN_TOTO_PAYLOAD_TYPE",
     "Envelope",
-    "EnvelopeJSON",
     "Signature",
     "b64decode",
     "keyid",
     "pae",
+    "read_envelope",
     "sign_payload",
     "verify_payload",
 ]
@@ -37,19 +43,6 @@ __all__ = [
 IN_TOTO_PAYLOAD_TYPE = "application/vnd.in-toto+json"
 
 _B64 = re.compile(r"[A-Za-z0-9+/]*={0,2}")
-
-
-class SignatureJSON(TypedDict):
-    keyid: str
-    sig: str
-
-
-class EnvelopeJSON(TypedDict):
-    """The envelope as JSON: ``payload`` and each ``sig`` are base64 (standard alphabet)."""
-
-    payload: str
-    payloadType: str
-    signatures: list[SignatureJSON]
 
 
 def pae(payload_type: str, payload: bytes) -> bytes:
@@ -96,66 +89,64 @@ def b64decode(text: object, *, what: str) -> bytes:
     return data
 
 
-@dataclass(frozen=True)
-class Signature:
+def _decoded(text: object) -> bytes:
+    if isinstance(text, bytes):  # built here, not read
+        return text
+    try:
+        return b64decode(text, what="base64")
+    except VerificationError as err:
+        raise ValueError(str(err).removeprefix("base64: ")) from err
+
+
+#: Bytes held decoded, written as standard padded base64 (and read only in that form).
+_Base64 = Annotated[
+    bytes,
+    BeforeValidator(_decoded),
+    PlainSerializer(lambda data: base64.b64encode(data).decode("ascii"), return_type=str),
+]
+
+
+class Signature(BaseModel):
     """One signature of an envelope; ``keyid`` is only a hint."""
 
-    keyid: str
-    sig: bytes
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    keyid: str = ""
+    sig: _Base64
 
 
-@dataclass(frozen=True)
-class Envelope:
-    """A decoded DSSE envelope."""
+class Envelope(BaseModel):
+    """A DSSE envelope: the payload, its type and one signature or more.
 
-    payload: bytes
-    payload_type: str
-    signatures: tuple[Signature, ...]
+    As JSON: ``payload`` and each ``sig`` are base64 (standard alphabet, padded).
+    """
 
-    def to_json(self) -> EnvelopeJSON:
-        return {
-            "payload": base64.b64encode(self.payload).decode("ascii"),
-            "payloadType": self.payload_type,
-            "signatures": [
-                {"keyid": s.keyid, "sig": base64.b64encode(s.sig).decode("ascii")}
-                for s in self.signatures
-            ],
-        }
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any], *, source: str = "envelope") -> Envelope:
-        """Parse an envelope strictly: exactly the DSSE keys, base64 fields, one signature+."""
-        if not isinstance(data, Mapping):
-            raise VerificationError(f"{source}: expected a DSSE envelope object")
-        keys = set(data)
-        if keys != {"payload", "payloadType", "signatures"}:
-            raise VerificationError(
-                f"{source}: expected the keys payload, payloadType, signatures; "
-                f"found {', '.join(sorted(map(str, keys)))}"
-            )
-        kind = data["payloadType"]
-        if not isinstance(kind, str):
-            raise VerificationError(f"{source}: payloadType: expected a string, found {kind!r}")
-        sigs = data["signatures"]
-        if not isinstance(sigs, list) or not sigs:
-            raise VerificationError(f"{source}: signatures: expected a non-empty list")
-        parsed = []
-        for i, s in enumerate(sigs):
-            where = f"{source}: signatures[{i}]"
-            if not isinstance(s, Mapping) or set(s) - {"keyid", "sig"} or "sig" not in s:
-                raise VerificationError(f"{where}: expected {{keyid, sig}}, found {s!r:.60}")
-            kid = s.get("keyid", "")
-            if not isinstance(kid, str):
-                raise VerificationError(f"{where}.keyid: expected a string, found {kid!r}")
-            parsed.append(Signature(kid, b64decode(s["sig"], what=f"{where}.sig")))
-        payload = b64decode(data["payload"], what=f"{source}: payload")
-        return cls(payload, kind, tuple(parsed))
+    payload: _Base64
+    payloadType: str
+    signatures: Annotated[tuple[Signature, ...], Field(min_length=1)]
+
+
+def read_envelope(data: Any, *, source: str = "envelope") -> Envelope:
+    """Parse an envelope strictly: exactly the DSSE keys, base64 fields, one signature or more.
+
+    Raises:
+        VerificationError: naming the key that is wrong.
+    """
+    from harness.verdict._statement import invalid
+
+    try:
+        return Envelope.model_validate(data)
+    except ValidationError as err:
+        raise invalid(err, source, "envelope") from err
 
 
 def sign_payload(payload_type: str, payload: bytes, private_key: Ed25519PrivateKey) -> Envelope:
     """Sign ``payload`` (Ed25519 over its PAE) into a one-signature envelope."""
-    sig = private_key.sign(pae(payload_type, payload))
-    return Envelope(payload, payload_type, (Signature(keyid(private_key.public_key()), sig),))
+    signed = private_key.sign(pae(payload_type, payload))
+    sig = Signature(keyid=keyid(private_key.public_key()), sig=signed)
+    return Envelope(payload=payload, payloadType=payload_type, signatures=(sig,))
 
 
 def verify_payload(envelope: Envelope, public_key: Ed25519PublicKey, *, source: str) -> str:
@@ -168,7 +159,7 @@ def verify_payload(envelope: Envelope, public_key: Ed25519PublicKey, *, source: 
         SignatureError: with the reason (no signature by this key, or an invalid one).
     """
     mine = keyid(public_key)
-    message = pae(envelope.payload_type, envelope.payload)
+    message = pae(envelope.payloadType, envelope.payload)
     candidates = [s for s in envelope.signatures if s.keyid in ("", mine)]
     if not candidates:
         hints = ", ".join(s.keyid[:16] for s in envelope.signatures)

@@ -14,34 +14,14 @@ import binascii
 import hashlib
 import json
 import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from harness import _runfolder as runfolder
 from harness._files import read_regular
+from harness.verdict._statement import Digest, EarlierRun
 
 __all__ = ["EarlierRun", "find_earlier_runs"]
-
-
-@dataclass(frozen=True)
-class EarlierRun:
-    """Another run's verdict: its folder (relative to the output root), sha256 and outcome."""
-
-    run: str
-    verdict_sha256: str
-    outcome: str | None
-    issued_at: str | None
-    campaign_digest: str | None
-
-    def to_json(self) -> dict[str, object]:
-        return {
-            "run": self.run,
-            "verdict": {"sha256": self.verdict_sha256},
-            "outcome": self.outcome,
-            "issued_at": self.issued_at,
-            "campaign_digest": self.campaign_digest,
-        }
 
 
 def _read_verdict(path: Path) -> bytes | None:
@@ -110,7 +90,7 @@ def find_earlier_runs(run_dir: Path, campaign_name: str, policy_sha256: str) -> 
         found.append(
             EarlierRun(
                 run=folder.name,
-                verdict_sha256=hashlib.sha256(raw).hexdigest(),
+                verdict=Digest(sha256=hashlib.sha256(raw).hexdigest()),
                 outcome=o if (o := predicate.get("outcome")) in _OUTCOMES else None,
                 issued_at=_text(predicate.get("issued_at"), _TIME),
                 campaign_digest=(

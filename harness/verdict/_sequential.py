@@ -1,151 +1,115 @@
-"""Requirement results of a sequential design, and the checks ``verify`` makes of its record.
+"""A sequential design's record in the statement, and the checks ``verify`` makes of it.
 
 The statement's ``design`` block (``docs/sequential.md``) records, per requirement, how and
 after how many plan-order rollouts it was settled and the e-process values there. A requirement
 **passes** when its certify e-process reached 1/α with no incomplete rollout before it; it
 **fails** when its fail e-process reached 1/α, when the certify boundary went out of reach
-within the maximum N, or when the maximum N was reached; otherwise it is **undecided**. The
-outcome is the intersection, as for a fixed design.
+within the maximum N, or when the maximum N was reached; otherwise it is **undecided**.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from harness.campaign import Requirement
-from harness.errors import VerificationError
-from harness.verdict._decide import Outcome, RequirementResult, RequirementStatus
 
-__all__ = ["check_design_record", "decide_sequential", "is_sequential"]
+__all__ = ["DesignRecord", "DesignRequirement", "Prior", "check_design_record"]
 
-_FAILED = ("fail", "futile", "exhausted")
-
-
-def is_sequential(predicate: Mapping[str, Any]) -> bool:
-    """Whether a statement's predicate records a sequential design."""
-    design = predicate.get("design")
-    return isinstance(design, Mapping) and design.get("kind") == "sequential"
+_Count = Annotated[int, Field(ge=0)]
+_Decision = Literal["continue", "pass", "fail", "futile", "exhausted"]
+_DECISIONS: tuple[_Decision, ...] = ("continue", "pass", "fail", "futile", "exhausted")
 
 
-def _entry(record: Mapping[str, Any], i: int, rule: str) -> Mapping[str, Any]:
-    entries = record.get("requirements")
-    if not isinstance(entries, list) or i >= len(entries) or not isinstance(entries[i], Mapping):
-        raise VerificationError(f"design.requirements[{i}]: expected an entry for rule {rule!r}")
-    entry: Mapping[str, Any] = entries[i]
-    if entry.get("rule") != rule:
-        raise VerificationError(
-            f"design.requirements[{i}].rule: expected {rule!r}, found {entry.get('rule')!r}"
-        )
-    return entry
+class _Record(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True)
 
 
-def decide_sequential(
-    requirements: Sequence[Requirement],
-    counts: Mapping[str, tuple[int, int]],
-    record: Mapping[str, Any],
-    *,
-    incomplete: int,
-) -> tuple[tuple[RequirementResult, ...], Outcome]:
-    """Requirement results and outcome of a sequential run from its ``design`` record.
+class Prior(_Record):
+    """The Beta prior of both e-processes."""
 
-    ``counts`` are (passes, complete rollouts) over the first τ rollouts; ``lower_bound`` is
-    the anytime-valid bound the record gives (Clopper–Pearson is not valid under stopping).
-    """
-    results = []
-    for i, req in enumerate(requirements):
-        entry = _entry(record, i, req.rule)
-        k, n = counts[req.rule]
-        decision = entry.get("decision")
-        settled_at = entry.get("settled_at")
-        passes = entry.get("passes_at_settlement")
-        if decision in _FAILED:
-            status = RequirementStatus.FAILED
-        elif decision == "pass" and passes is not None and settled_at is not None:
-            # an incomplete rollout before settlement makes the pass undecided (as fixed-N)
-            clean = incomplete == 0 or _clean_before(record, settled_at)
-            status = RequirementStatus.PASSED if clean else RequirementStatus.UNDECIDED
-        else:
-            status = RequirementStatus.UNDECIDED
-        bound = entry.get("anytime_lower_bound")
-        results.append(
-            RequirementResult(
-                req.rule,
-                req.min_satisfaction,
-                req.confidence,
-                k,
-                n,
-                float(bound) if isinstance(bound, int | float) else 0.0,
-                status,
-            )
-        )
-    statuses = {r.status for r in results}
-    if RequirementStatus.FAILED in statuses:
-        outcome = Outcome.NOT_CERTIFIED
-    elif RequirementStatus.UNDECIDED in statuses or incomplete:
-        outcome = Outcome.INCONCLUSIVE
-    else:
-        outcome = Outcome.CERTIFIED
-    return tuple(results), outcome
+    a: float
+    b: float
 
 
-def _clean_before(record: Mapping[str, Any], settled_at: int) -> bool:
-    first = record.get("first_incomplete")
-    return first is None or (isinstance(first, int) and first >= settled_at)
+class DesignRequirement(_Record):
+    """How one requirement was settled; the counts are ``None`` while it is ``continue``."""
+
+    rule: str
+    decision: _Decision
+    settled_at: _Count | None
+    passes_at_settlement: _Count | None
+    passes_or_incomplete_at_settlement: _Count | None
+    log_e_certify: float | None
+    log_e_fail: float | None
+    log_boundary: float
+    anytime_lower_bound: float
+
+    @property
+    def status(self) -> Literal["passed", "failed", "undecided"]:
+        """The requirement's status before incomplete rollouts are taken into account."""
+        if self.decision in ("fail", "futile", "exhausted"):
+            return "failed"
+        settled = self.passes_at_settlement is not None and self.settled_at is not None
+        return "passed" if self.decision == "pass" and settled else "undecided"
+
+
+class DesignRecord(_Record):
+    """The ``design`` block of a sequential run's statement."""
+
+    kind: Literal["sequential"]
+    method: str
+    prior: Prior
+    max_rollouts: Annotated[int, Field(ge=1)]
+    stopping_time: Annotated[int, Field(ge=1)]
+    first_incomplete: _Count | None
+    stop_reason: str
+    combination: str
+    requirements: tuple[DesignRequirement, ...]
+
+    def clean_before(self, settled_at: int | None) -> bool:
+        """Whether no rollout before ``settled_at`` is incomplete."""
+        first = self.first_incomplete
+        return first is None or (settled_at is not None and first >= settled_at)
 
 
 def check_design_record(
-    requirements: Sequence[Requirement], record: Mapping[str, Any], planned: int
+    requirements: Sequence[Requirement], record: DesignRecord, planned: int
 ) -> list[str]:
     """Re-derive each recorded settlement from its counts; the reasons it does not follow."""
     from harness.stats import SequentialDesign
 
+    if record.max_rollouts != planned:
+        return [f"design.max_rollouts {record.max_rollouts!r} is not the planned {planned}"]
+    if [e.rule for e in record.requirements] != [r.rule for r in requirements]:
+        return ["design.requirements: expected one entry per requirement, in their order"]
     reasons: list[str] = []
-    max_n = record.get("max_rollouts")
-    if max_n != planned:
-        reasons.append(f"design.max_rollouts {max_n!r} is not the planned {planned}")
-        return reasons
-    prior = record.get("prior") or {}
-    a, b = float(prior.get("a", 1.0)), float(prior.get("b", 1.0))
-    for i, req in enumerate(requirements):
-        try:
-            entry = _entry(record, i, req.rule)
-        except VerificationError as err:
-            reasons.append(str(err))
+    for i, (req, entry) in enumerate(zip(requirements, record.requirements, strict=True)):
+        if entry.decision == "continue":
             continue
-        decision = entry.get("decision")
-        if decision == "continue":
-            continue
-        n, kc, kf = (
-            entry.get("settled_at"),
-            entry.get("passes_at_settlement"),
-            entry.get("passes_or_incomplete_at_settlement"),
-        )
-        if not all(isinstance(v, int) and not isinstance(v, bool) for v in (n, kc, kf)):
+        n, kc = entry.settled_at, entry.passes_at_settlement
+        kf = entry.passes_or_incomplete_at_settlement
+        if n is None or kc is None or kf is None:
             reasons.append(f"design.requirements[{i}]: expected integer settlement counts")
             continue
-        assert isinstance(n, int)
-        assert isinstance(kc, int)
-        assert isinstance(kf, int)
-        if not 0 <= kc <= kf <= n <= planned:
+        if not kc <= kf <= n <= planned:
             reasons.append(f"design.requirements[{i}]: impossible counts {kc}, {kf} of {n}")
             continue
-        design = SequentialDesign(req.min_satisfaction, req.confidence, planned, a, b)
+        design = SequentialDesign(
+            req.min_satisfaction, req.confidence, planned, record.prior.a, record.prior.b
+        )
         up = design.codes(np.array([kc]), n)[0]
         down = design.codes(np.array([kf]), n)[0]
-        names = {0: "continue", 1: "pass", 2: "fail", 3: "futile", 4: "exhausted"}
-        derived = "pass" if up == 1 else names[int(down)] if down != 1 else "continue"
-        if derived != decision:
+        derived = "pass" if up == 1 else _DECISIONS[int(down)] if down != 1 else "continue"
+        if derived != entry.decision:
             reasons.append(
-                f"design.requirements[{i}] ({req.rule}): recorded {decision!r} after {n} "
+                f"design.requirements[{i}] ({req.rule}): recorded {entry.decision!r} after {n} "
                 f"rollouts, but {kc} (certify side) and {kf} (fail side) passes give {derived!r}"
             )
-        boundary = entry.get("log_boundary")
-        if not isinstance(boundary, int | float) or not math.isclose(
-            boundary, -math.log(1.0 - req.confidence), rel_tol=1e-12
-        ):
+        if not math.isclose(entry.log_boundary, -math.log(1.0 - req.confidence), rel_tol=1e-12):
             reasons.append(f"design.requirements[{i}].log_boundary is not ln(1/(1 - confidence))")
     return reasons

@@ -10,7 +10,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from harness._files import canonical_json, render_json
 from harness.errors import VerificationError
-from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, EnvelopeJSON, sign_payload
+from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, sign_payload
 from harness.verdict._files import atomic_write
 from harness.verdict._keys import load_private_key
 from harness.verdict._statement import Statement
@@ -20,25 +20,25 @@ __all__ = ["sign_statement", "write_verdict"]
 
 def sign_statement(
     statement: Statement | Mapping[str, Any], private_key: Ed25519PrivateKey | str | Path
-) -> EnvelopeJSON:
-    """Sign the canonical JSON of ``statement`` (DSSE, Ed25519) and return the envelope."""
+) -> Envelope:
+    """Sign the canonical JSON of ``statement`` (DSSE, Ed25519) into an envelope.
+
+    A mapping is signed as it is (tests and tools re-sign edited statements).
+    """
     key = (
         private_key if isinstance(private_key, Ed25519PrivateKey) else load_private_key(private_key)
     )
-    body = statement.to_json() if isinstance(statement, Statement) else dict(statement)
+    body = statement.to_document() if isinstance(statement, Statement) else dict(statement)
     try:
         payload = canonical_json(body)
     except (TypeError, ValueError) as err:
         raise VerificationError(f"the statement is not plain finite JSON: {err}") from err
-    return sign_payload(IN_TOTO_PAYLOAD_TYPE, payload, key).to_json()
+    return sign_payload(IN_TOTO_PAYLOAD_TYPE, payload, key)
 
 
-def write_verdict(path: str | Path, envelope: EnvelopeJSON | Mapping[str, Any]) -> Path:
+def write_verdict(path: str | Path, envelope: Envelope) -> Path:
     """Write the envelope as indented JSON, atomically (a reader sees the old file or the new)."""
     target = Path(path)
-    try:
-        data = render_json(dict(envelope))
-    except ValueError as err:
-        raise VerificationError(f"the envelope is not plain finite JSON: {err}") from err
+    data = render_json(envelope.model_dump(mode="json"))
     atomic_write(target, data, what="verdict", error=VerificationError)
     return target

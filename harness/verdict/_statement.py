@@ -1,7 +1,12 @@
 """The certification statement: an in-toto Statement v1 whose predicate says what was certified.
 
-Predicate type ``https://rover-harness.dev/certification/v1`` (layout in
-``docs/verdict-format.md``); the subject is the policy checkpoint with its sha256.
+Predicate type ``https://rover-harness.dev/certification/v1``, version 2 (layout in
+``docs/verdict-format.md``); the subject is the policy checkpoint with its sha256. The models
+here are the statement's schema, the value :func:`build_statement` signs and the value
+``verify`` reads: every key is required, unknown keys are refused, and a read statement is
+validated strictly (a boolean is not a count). The campaign's content and the metrics report
+are validated by their own readers (``harness.campaign``, ``harness.metrics``); here they are
+JSON objects.
 """
 
 from __future__ import annotations
@@ -16,16 +21,18 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Final, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness._files import canonical_json, read_regular
 from harness._version import __version__
-from harness.campaign import Campaign, PolicyKind, rollout_seeds
+from harness.campaign import MAX_ROLLOUTS, Campaign, PolicyKind, rollout_seeds
 from harness.errors import PolicyError, VerificationError
 from harness.provenance import CodeIdentity, code_identity
 from harness.verdict._decide import Outcome, RequirementResult
 from harness.verdict._files import file_sha256
-from harness.verdict._history import EarlierRun
+from harness.verdict._sequential import DesignRecord
 
 __all__ = [
     "PREDICATE_TYPE",
@@ -33,22 +40,28 @@ __all__ = [
     "SEED_DERIVATION",
     "STATEMENT_TYPE",
     "TRACE_MANIFEST_RULE",
+    "Digest",
+    "EarlierRun",
     "Environment",
     "IncompleteRollout",
+    "Predicate",
     "SignedTrace",
     "Statement",
     "Subject",
+    "VerifiedStatement",
     "build_statement",
+    "check_trace_id",
     "collect_environment",
     "git_commit",
+    "invalid",
     "issued_now",
     "policy_subject",
     "trace_manifest_digest",
 ]
 
-STATEMENT_TYPE = "https://in-toto.io/Statement/v1"
-PREDICATE_TYPE = "https://rover-harness.dev/certification/v1"
-PREDICATE_VERSION = 2
+STATEMENT_TYPE: Final = "https://in-toto.io/Statement/v1"
+PREDICATE_TYPE: Final = "https://rover-harness.dev/certification/v1"
+PREDICATE_VERSION: Final = 2
 
 SEED_DERIVATION = "int(numpy.random.SeedSequence(seed).spawn(rollouts)[i].generate_state(1)[0])"
 TRACE_MANIFEST_RULE = (
@@ -73,93 +86,245 @@ PACKAGES = (
     "stable-retro",
 )
 
-_HEX64 = re.compile(r"[0-9a-f]{64}")
-_TRACE_ID = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
-
-
-def check_sha256(value: object, what: str) -> str:
-    if not isinstance(value, str) or not _HEX64.fullmatch(value):
-        raise VerificationError(f"{what}: expected a sha256 hex digest, found {value!r:.80}")
-    return value
+_TRACE_ID = r"^[A-Za-z0-9_][A-Za-z0-9._-]*$"
+_Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
+_Count = Annotated[int, Field(ge=0)]
+_Rollouts = Annotated[int, Field(ge=1, le=MAX_ROLLOUTS)]
+_Time = Annotated[str, Field(pattern=r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$")]
+_OutcomeText = Literal["certified", "not_certified", "inconclusive"]
 
 
 def check_trace_id(value: object, what: str) -> str:
     """Trace ids name files under ``traces/``: no separators, no leading dot."""
-    if not isinstance(value, str) or not _TRACE_ID.fullmatch(value):
+    if not isinstance(value, str) or not re.fullmatch(_TRACE_ID, value):
         raise VerificationError(
             f"{what}: expected a trace id of letters, digits, '.', '_', '-', found {value!r:.80}"
         )
     return value
 
 
-@dataclass(frozen=True)
-class Subject:
+class _Model(BaseModel):
+    # NaN/inf stay floats in a dump, so that canonical_json refuses them (JSON has neither)
+    model_config = ConfigDict(frozen=True, extra="forbid", ser_json_inf_nan="constants")
+
+
+class Digest(_Model):
+    sha256: _Sha256
+
+
+class Subject(_Model):
     """What the statement is about: a named artifact and its sha256."""
 
-    name: str
-    sha256: str
+    name: Annotated[str, Field(min_length=1)]
+    digest: Digest
 
-    def to_json(self) -> dict[str, object]:
-        return {"name": self.name, "digest": {"sha256": self.sha256}}
+    @property
+    def sha256(self) -> str:
+        return self.digest.sha256
 
 
-@dataclass(frozen=True)
-class SignedTrace:
+class SignedTrace(_Model):
     """One trace as the verdict signs it: its rollout index, id and the sha256 of its Parquet file.
 
     Not the run folder's ``harness.execution.TraceRecord`` (the journal's and manifest's line,
     which also holds the seed, the file's path and the data digest): this is what is vouched for.
     """
 
-    index: int
-    trace_id: str
-    sha256: str
-
-    def to_json(self) -> dict[str, object]:
-        return {"index": self.index, "trace_id": self.trace_id, "sha256": self.sha256}
+    index: _Count
+    trace_id: Annotated[str, Field(pattern=_TRACE_ID)]
+    sha256: _Sha256
 
 
-@dataclass(frozen=True)
-class IncompleteRollout:
+class IncompleteRollout(_Model):
     """A planned rollout that produced no usable trace (crash, timeout)."""
 
-    index: int
+    index: _Count
     seed: int
     reason: str
 
-    def to_json(self) -> dict[str, object]:
-        return {"index": self.index, "seed": self.seed, "reason": self.reason}
+
+class EarlierRun(_Model):
+    """Another verdict of the same campaign and policy found beside this run when it was signed:
+    its folder (relative to the output root), the verdict file's sha256, what it said."""
+
+    run: str
+    verdict: Digest
+    outcome: _OutcomeText | None
+    issued_at: str | None
+    campaign_digest: _Sha256 | None
 
 
-def trace_manifest_digest(traces: Sequence[SignedTrace]) -> str:
-    """Digest of the trace archive: sha256 of the canonical JSON ``[[trace_id, sha256], ...]``.
-
-    >>> a = SignedTrace(1, "r1", "0" * 64); b = SignedTrace(0, "r0", "1" * 64)
-    >>> trace_manifest_digest([a, b]) == trace_manifest_digest([b, a])
-    True
-    """
-    entries = [[t.trace_id, t.sha256] for t in sorted(traces, key=lambda t: t.index)]
-    return hashlib.sha256(canonical_json(entries)).hexdigest()
-
-
-@dataclass(frozen=True)
-class Environment:
+class Environment(_Model):
     """Where the campaign ran: interpreter, platform and package versions."""
 
     python: str
     implementation: str
     platform: str
     machine: str
-    packages: Mapping[str, str | None]
+    packages: dict[str, str | None]
 
-    def to_json(self) -> dict[str, object]:
-        return {
-            "python": self.python,
-            "implementation": self.implementation,
-            "platform": self.platform,
-            "machine": self.machine,
-            "packages": dict(sorted(self.packages.items())),
-        }
+
+class HarnessRecord(_Model):
+    name: Literal["rover-harness"]
+    version: str
+    git_commit: str | None
+
+
+class CampaignSource(_Model):
+    sha256: _Sha256
+    text: str
+
+
+class CampaignRecord(_Model):
+    name: str
+    digest: Digest
+    source: CampaignSource
+    overrides: tuple[str, ...]
+    git_commit: str | None
+    content: dict[str, Any]
+
+
+class PolicyRecord(_Model):
+    kind: PolicyKind
+    name: Annotated[str, Field(min_length=1)]
+    digest: Digest
+
+
+class ScenarioRecord(_Model):
+    backend: str
+    params: dict[str, Any]
+
+
+class RulesRecord(_Model):
+    file: str
+    digest: Digest
+    text: str
+    weights: dict[str, Annotated[float, Field(ge=0.0, allow_inf_nan=False)]]
+
+
+class SamplingRecord(_Model):
+    strategy: str
+    rollouts: _Rollouts
+    seed: _Count
+    seed_derivation: str
+    seeds: tuple[int, ...]
+
+
+class ExecutionRecord(_Model):
+    batch: Annotated[int, Field(ge=1)]
+
+
+class RolloutsRecord(_Model):
+    planned: _Rollouts
+    complete: _Count
+    incomplete: tuple[IncompleteRollout, ...]
+
+
+class MetricsRecord(_Model):
+    digest: Digest
+    report: dict[str, Any]
+
+
+class TracesRecord(_Model):
+    digest: Digest
+    rule: str
+    entries: tuple[SignedTrace, ...]
+
+
+class Predicate(_Model):
+    """The certification predicate; ``design`` only for a sequential design."""
+
+    version: Literal[2]
+    outcome: Outcome
+    issued_at: _Time
+    harness: HarnessRecord
+    environment: Environment
+    code: CodeIdentity
+    campaign: CampaignRecord
+    policy: PolicyRecord
+    scenario: ScenarioRecord
+    rules: RulesRecord
+    sampling: SamplingRecord
+    execution: ExecutionRecord
+    requirements: Annotated[tuple[RequirementResult, ...], Field(min_length=1)]
+    rollouts: RolloutsRecord
+    metrics: MetricsRecord
+    traces: TracesRecord
+    earlier_runs: tuple[EarlierRun, ...]
+    design: DesignRecord | None = Field(None, exclude_if=lambda design: design is None)
+
+
+class Statement(_Model):
+    """An in-toto Statement v1 with the certification predicate."""
+
+    type_: Literal["https://in-toto.io/Statement/v1"] = Field(default=STATEMENT_TYPE, alias="_type")
+    subject: Annotated[tuple[Subject, ...], Field(min_length=1)]
+    predicateType: Literal["https://rover-harness.dev/certification/v1"] = PREDICATE_TYPE
+    predicate: Predicate
+
+    def to_document(self) -> dict[str, Any]:
+        """The statement as JSON values (what is signed, in canonical JSON)."""
+        return self.model_dump(mode="json", by_alias=True)
+
+
+@dataclass(frozen=True)
+class VerifiedStatement:
+    """A statement read from a verdict, and the id of the key whose signature checked out
+    (empty when it was read without checking one: ``read_unverified``)."""
+
+    statement: Statement
+    keyid: str
+
+    @property
+    def predicate(self) -> Predicate:
+        return self.statement.predicate
+
+    @property
+    def subjects(self) -> tuple[Subject, ...]:
+        return self.statement.subject
+
+    @property
+    def outcome(self) -> Outcome:
+        return self.predicate.outcome
+
+    @property
+    def requirements(self) -> tuple[RequirementResult, ...]:
+        return self.predicate.requirements
+
+    @property
+    def traces(self) -> tuple[SignedTrace, ...]:
+        return self.predicate.traces.entries
+
+    @property
+    def incomplete(self) -> tuple[IncompleteRollout, ...]:
+        return self.predicate.rollouts.incomplete
+
+
+def invalid(err: ValidationError, source: str, what: str) -> VerificationError:
+    """A validation error as ours: ``<source>: <what>.<key path>: <problem>``, up to five."""
+
+    def where(loc: tuple[int | str, ...]) -> str:
+        return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc)
+
+    problems = [
+        f"{what}{where(e['loc'])}: {e['msg']}"
+        + (f" (found {e['input']!r:.60})" if e["type"] != "missing" else "")
+        for e in err.errors()[:5]
+    ]
+    more = f" (and {err.error_count() - 5} more)" if err.error_count() > 5 else ""
+    return VerificationError(f"{source}: " + "; ".join(problems) + more)
+
+
+def trace_manifest_digest(traces: Sequence[SignedTrace]) -> str:
+    """Digest of the trace archive: sha256 of the canonical JSON ``[[trace_id, sha256], ...]``.
+
+    >>> a = SignedTrace(index=1, trace_id="r1", sha256="0" * 64)
+    >>> b = SignedTrace(index=0, trace_id="r0", sha256="1" * 64)
+    >>> trace_manifest_digest([a, b]) == trace_manifest_digest([b, a])
+    True
+    """
+    entries = [[t.trace_id, t.sha256] for t in sorted(traces, key=lambda t: t.index)]
+    return hashlib.sha256(canonical_json(entries)).hexdigest()
 
 
 def _version(name: str) -> str | None:
@@ -202,29 +367,12 @@ def policy_subject(campaign: Campaign) -> Subject:
             raise PolicyError(f"policy target {spec.target!r}: cannot find {module!r}") from err
         if found is None or not found.origin or not Path(found.origin).is_file():
             raise PolicyError(f"policy target {spec.target!r}: module {module!r} has no file")
-        return Subject(spec.target, file_sha256(found.origin))
+        return Subject(name=spec.target, digest=Digest(sha256=file_sha256(found.origin)))
     assert spec.path is not None
     try:
-        return Subject(spec.path.name, file_sha256(spec.path))
+        return Subject(name=spec.path.name, digest=Digest(sha256=file_sha256(spec.path)))
     except OSError as err:
         raise PolicyError(f"{spec.path}: cannot hash the policy checkpoint: {err}") from err
-
-
-@dataclass(frozen=True)
-class Statement:
-    """An in-toto Statement v1 with the certification predicate (a JSON mapping)."""
-
-    subject: tuple[Subject, ...]
-    predicate: Mapping[str, Any]
-    predicate_type: str = PREDICATE_TYPE
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "_type": STATEMENT_TYPE,
-            "subject": [s.to_json() for s in self.subject],
-            "predicateType": self.predicate_type,
-            "predicate": dict(self.predicate),
-        }
 
 
 def issued_now() -> str:
@@ -277,7 +425,7 @@ def build_statement(
     code: CodeIdentity | None = None,
     issued_at: str | None = None,
     earlier_runs: Sequence[EarlierRun] = (),
-    design: Mapping[str, Any] | None = None,
+    design: DesignRecord | None = None,
 ) -> Statement:
     """Assemble the certification statement for a finished campaign.
 
@@ -301,10 +449,6 @@ def build_statement(
         earlier_runs: other verdicts of this campaign and policy beside the run.
         design: a sequential design's record (``docs/sequential.md``); omitted for fixed N.
     """
-    check_sha256(metrics_sha256, "metrics_sha256")
-    for t in traces:
-        check_trace_id(t.trace_id, f"trace {t.index}")
-        check_sha256(t.sha256, f"trace {t.trace_id}")
     if len({t.index for t in traces}) != len(traces) or len({t.trace_id for t in traces}) != len(
         traces
     ):
@@ -314,66 +458,68 @@ def build_statement(
             rules_bytes = read_regular(campaign.specs.file, what="a rule file")
         except OSError as err:
             raise VerificationError(f"{campaign.specs.file}: cannot read the rule file") from err
-    if batch < 1:
-        raise VerificationError(f"batch: expected the effective batch (>= 1), found {batch}")
     text, text_sha256 = _campaign_source(campaign, campaign_bytes)
     subject = policy if policy is not None else policy_subject(campaign)
-    env = environment if environment is not None else collect_environment()
     s = campaign.sampling
-    harness_dir = Path(__file__).resolve().parent
-    predicate: dict[str, Any] = {
-        "version": PREDICATE_VERSION,
-        "outcome": outcome.value,
-        "issued_at": issued_at if issued_at is not None else issued_now(),
-        "harness": {
-            "name": "rover-harness",
-            "version": __version__,
-            "git_commit": git_commit(harness_dir),
-        },
-        "environment": env.to_json(),
-        "code": (code if code is not None else code_identity()).to_json(),
-        "campaign": {
-            "name": campaign.name,
-            "digest": {"sha256": campaign.digest},
-            "source": {"sha256": text_sha256, "text": text},
-            "overrides": list(campaign.overrides),
-            "git_commit": git_commit(campaign.source),
-            "content": campaign.to_json(),
-        },
-        "policy": {"kind": campaign.policy.kind.value, **subject.to_json()},
-        "scenario": campaign.scenario.to_json(),
-        "rules": {
-            "file": campaign.specs.file_text,
-            "digest": {"sha256": hashlib.sha256(rules_bytes).hexdigest()},
-            "text": rules_bytes.decode("utf-8", errors="replace"),
-            "weights": dict(sorted((weights or campaign.specs.weights).items())),
-        },
-        "sampling": {
-            "strategy": s.strategy.value,
-            "rollouts": s.rollouts,
-            "seed": s.seed,
-            "seed_derivation": SEED_DERIVATION,
-            "seeds": list(rollout_seeds(s.seed, s.rollouts)),
-        },
-        "execution": {"batch": batch},
-        "requirements": [r.to_json() for r in results],
-        "rollouts": {
-            "planned": s.rollouts,
-            "complete": len(traces),
-            "incomplete": [r.to_json() for r in sorted(incomplete, key=lambda r: r.index)],
-        },
-        "metrics": {"digest": {"sha256": metrics_sha256}, "report": dict(metrics)},
-        "traces": {
-            "digest": {"sha256": trace_manifest_digest(traces)},
-            "rule": TRACE_MANIFEST_RULE,
-            "entries": [t.to_json() for t in sorted(traces, key=lambda t: t.index)],
-        },
-        "earlier_runs": [r.to_json() for r in earlier_runs],
-    }
-    if design is not None:
-        predicate["design"] = dict(design)
+    ordered = sorted(traces, key=lambda t: t.index)
     try:
-        canonical_json(predicate)  # fail here, not at signing, on NaN/inf or non-JSON values
+        predicate = Predicate(
+            version=PREDICATE_VERSION,
+            outcome=outcome,
+            issued_at=issued_at if issued_at is not None else issued_now(),
+            harness=HarnessRecord(
+                name="rover-harness",
+                version=__version__,
+                git_commit=git_commit(Path(__file__).resolve().parent),
+            ),
+            environment=environment if environment is not None else collect_environment(),
+            code=code if code is not None else code_identity(),
+            campaign=CampaignRecord(
+                name=campaign.name,
+                digest=Digest(sha256=campaign.digest),
+                source=CampaignSource(sha256=text_sha256, text=text),
+                overrides=tuple(campaign.overrides),
+                git_commit=git_commit(campaign.source),
+                content=campaign.to_json(),
+            ),
+            policy=PolicyRecord(
+                kind=campaign.policy.kind, name=subject.name, digest=subject.digest
+            ),
+            scenario=ScenarioRecord.model_validate(campaign.scenario.to_json()),
+            rules=RulesRecord(
+                file=campaign.specs.file_text,
+                digest=Digest(sha256=hashlib.sha256(rules_bytes).hexdigest()),
+                text=rules_bytes.decode("utf-8", errors="replace"),
+                weights=dict(weights or campaign.specs.weights),
+            ),
+            sampling=SamplingRecord(
+                strategy=s.strategy.value,
+                rollouts=s.rollouts,
+                seed=s.seed,
+                seed_derivation=SEED_DERIVATION,
+                seeds=tuple(rollout_seeds(s.seed, s.rollouts)),
+            ),
+            execution=ExecutionRecord(batch=batch),
+            requirements=tuple(results),
+            rollouts=RolloutsRecord(
+                planned=s.rollouts,
+                complete=len(traces),
+                incomplete=tuple(sorted(incomplete, key=lambda r: r.index)),
+            ),
+            metrics=MetricsRecord(digest=Digest(sha256=metrics_sha256), report=dict(metrics)),
+            traces=TracesRecord(
+                digest=Digest(sha256=trace_manifest_digest(ordered)),
+                rule=TRACE_MANIFEST_RULE,
+                entries=tuple(ordered),
+            ),
+            earlier_runs=tuple(earlier_runs),
+            design=design,
+        )
+        statement = Statement(subject=(subject,), predicate=predicate)
+    except ValidationError as err:
+        raise invalid(err, "the statement to sign", err.title) from err
+    try:
+        canonical_json(statement.to_document())  # fail here, not at signing, on NaN/inf
     except (TypeError, ValueError) as err:
         raise VerificationError(f"the statement is not plain finite JSON: {err}") from err
-    return Statement(subject=(subject,), predicate=predicate)
+    return statement

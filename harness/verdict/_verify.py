@@ -15,26 +15,24 @@ from pathlib import Path
 from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+from pydantic import ValidationError
 
 from harness import _runfolder as runfolder
 from harness._files import read_regular, render_json
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._checks import check_statement
-from harness.verdict._decide import Outcome, RequirementResult, RequirementStatus
-from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, verify_payload
+from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, read_envelope, verify_payload
 from harness.verdict._files import file_sha256
 from harness.verdict._keys import load_public_key
-from harness.verdict._schema import validate_statement
 from harness.verdict._statement import (
     PREDICATE_TYPE,
     PREDICATE_VERSION,
     STATEMENT_TYPE,
-    IncompleteRollout,
-    SignedTrace,
-    Subject,
+    Statement,
+    VerifiedStatement,
     check_trace_id,
+    invalid,
 )
-from harness.verdict._verified import VerifiedStatement
 
 __all__ = [
     "METRICS_FILE",
@@ -137,15 +135,14 @@ def verify_envelope(
         data = _strict_json(raw, source)
     else:
         source, data = "envelope", envelope_or_path
-    envelope = Envelope.from_json(data, source=source)
-    if envelope.payload_type != IN_TOTO_PAYLOAD_TYPE:
+    envelope = read_envelope(data, source=source)
+    if envelope.payloadType != IN_TOTO_PAYLOAD_TYPE:
         raise VerificationError(
             f"{source}: payloadType: expected {IN_TOTO_PAYLOAD_TYPE!r}, "
-            f"found {envelope.payload_type!r}"
+            f"found {envelope.payloadType!r}"
         )
     keyid = verify_payload(envelope, _public(public_key_or_path), source=source)
-    statement = _strict_json(envelope.payload, f"{source}: payload")
-    return _parse_statement(statement, keyid, source)
+    return _parse_statement(envelope.payload, keyid, source)
 
 
 def read_unverified(path: str | Path) -> VerifiedStatement:
@@ -160,11 +157,14 @@ def read_unverified(path: str | Path) -> VerifiedStatement:
         raw = read_regular(path, what="a verdict")
     except OSError as err:
         raise VerificationError(f"{source}: cannot read verdict: {err.strerror or err}") from err
-    envelope = Envelope.from_json(_strict_json(raw, source), source=source)
-    return _parse_statement(_strict_json(envelope.payload, f"{source}: payload"), "", source)
+    envelope = read_envelope(_strict_json(raw, source), source=source)
+    return _parse_statement(envelope.payload, "", source)
 
 
-def _parse_statement(st: Any, keyid: str, source: str) -> VerifiedStatement:
+def _parse_statement(payload: bytes, keyid: str, source: str) -> VerifiedStatement:
+    """The statement of a payload: the type and version first (each with its own message),
+    then the whole schema."""
+    st = _strict_json(payload, f"{source}: payload")
     what = f"{source}: statement"
     kind = _field(st, "_type", str, what)
     if kind != STATEMENT_TYPE:
@@ -187,40 +187,12 @@ def _parse_statement(st: Any, keyid: str, source: str) -> VerifiedStatement:
                 else ""
             )
         )
-    model = validate_statement(st, source)
-    p = model.predicate
-    return VerifiedStatement(
-        statement=st,
-        keyid=keyid,
-        subjects=tuple(Subject(s.name, s.digest.sha256) for s in model.subject),
-        outcome=Outcome(p.outcome),
-        requirements=tuple(
-            RequirementResult(
-                r.rule,
-                r.threshold,
-                r.confidence,
-                r.k,
-                r.n,
-                r.lower_bound,
-                RequirementStatus(r.status),
-            )
-            for r in p.requirements
-        ),
-        incomplete=tuple(
-            IncompleteRollout(r.index, r.seed, r.reason) for r in p.rollouts.incomplete
-        ),
-        traces=tuple(SignedTrace(t.index, t.trace_id, t.sha256) for t in p.traces.entries),
-        trace_manifest_sha256=p.traces.digest.sha256,
-        metrics_sha256=p.metrics.digest.sha256,
-        metrics=p.metrics.report,
-        campaign_digest=p.campaign.digest.sha256,
-        campaign=p.campaign.content,
-        campaign_text=p.campaign.source.text,
-        overrides=tuple(p.campaign.overrides),
-        batch=p.execution.batch,
-        issued_at=p.issued_at,
-        code_digest=p.code.digest,
-    )
+    try:
+        statement = Statement.model_validate_json(payload, strict=True)
+    except ValidationError as err:
+        why = f"{source}: the signed statement does not follow the predicate schema"
+        raise invalid(err, why, "statement") from err
+    return VerifiedStatement(statement, keyid)
 
 
 def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
@@ -252,11 +224,12 @@ def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
     except OSError:
         return [*reasons, f"{metrics_path}: metrics file is missing"]
     digest = hashlib.sha256(raw).hexdigest()
-    if digest != vs.metrics_sha256:
-        reasons.append(f"{metrics_path}: sha256 {digest}, verdict lists {vs.metrics_sha256}")
+    metrics = vs.predicate.metrics
+    if digest != metrics.digest.sha256:
+        reasons.append(f"{metrics_path}: sha256 {digest}, verdict lists {metrics.digest.sha256}")
     else:
         try:
-            if _strict_json(raw, str(metrics_path)) != vs.metrics:
+            if _strict_json(raw, str(metrics_path)) != metrics.report:
                 reasons.append(f"{metrics_path}: differs from the metrics embedded in the verdict")
         except VerificationError as err:
             reasons.append(str(err))

@@ -1,4 +1,4 @@
-"""harness.verdict._decide: Clopper–Pearson decisions, conservative about missing rollouts."""
+"""harness.verdict._decide: fixed (Clopper–Pearson) and sequential decisions, one outcome rule."""
 
 from __future__ import annotations
 
@@ -7,7 +7,17 @@ from scipy.stats import beta
 
 from harness.campaign import Requirement
 from harness.errors import VerificationError
-from harness.verdict import Outcome, RequirementStatus, decide, exit_status, lower_bound
+from harness.verdict import (
+    DesignRecord,
+    DesignRequirement,
+    Outcome,
+    Prior,
+    RequirementStatus,
+    decide,
+    exit_status,
+    lower_bound,
+    outcome_of,
+)
 
 SAFE = Requirement("safe", 0.9, 0.95)
 
@@ -76,3 +86,73 @@ def test_exit_status_mapping() -> None:
 def test_bad_counts(counts: dict[str, tuple[int, int]], incomplete: int, fragment: str) -> None:
     with pytest.raises(VerificationError, match=fragment):
         decide([SAFE], counts, incomplete=incomplete)
+
+
+def test_outcome_of_combines_statuses_for_both_designs() -> None:
+    passed, failed, undecided = RequirementStatus
+    assert outcome_of([passed, passed], 0) is Outcome.CERTIFIED
+    assert outcome_of([passed, passed], 1) is Outcome.INCONCLUSIVE
+    assert outcome_of([passed, undecided], 0) is Outcome.INCONCLUSIVE
+    assert outcome_of([undecided, failed], 3) is Outcome.NOT_CERTIFIED
+
+
+def _design(decision: str, settled_at: int | None, first_incomplete: int | None) -> DesignRecord:
+    settled = settled_at is not None
+    entry = DesignRequirement(
+        rule="safe",
+        decision=decision,  # type: ignore[arg-type]
+        settled_at=settled_at,
+        passes_at_settlement=settled_at,
+        passes_or_incomplete_at_settlement=settled_at,
+        log_e_certify=3.5 if settled else None,
+        log_e_fail=-2.0,
+        log_boundary=2.995732273553991,
+        anytime_lower_bound=0.93,
+    )
+    return DesignRecord(
+        kind="sequential",
+        method="beta-mixture",
+        prior=Prior(a=1.0, b=1.0),
+        max_rollouts=100,
+        stopping_time=settled_at or 100,
+        first_incomplete=first_incomplete,
+        stop_reason="test",
+        combination="intersection",
+        requirements=(entry,),
+    )
+
+
+@pytest.mark.parametrize(
+    ("decision", "settled_at", "first_incomplete", "incomplete", "status", "outcome"),
+    [
+        ("pass", 40, None, 0, RequirementStatus.PASSED, Outcome.CERTIFIED),
+        ("pass", 40, 50, 1, RequirementStatus.PASSED, Outcome.INCONCLUSIVE),  # after it
+        ("pass", 40, 12, 1, RequirementStatus.UNDECIDED, Outcome.INCONCLUSIVE),  # before it
+        ("futile", 40, None, 0, RequirementStatus.FAILED, Outcome.NOT_CERTIFIED),
+        ("exhausted", 100, 3, 1, RequirementStatus.FAILED, Outcome.NOT_CERTIFIED),
+        ("continue", None, None, 0, RequirementStatus.UNDECIDED, Outcome.INCONCLUSIVE),
+    ],
+)
+def test_a_sequential_design_decides_from_its_record(
+    decision: str,
+    settled_at: int | None,
+    first_incomplete: int | None,
+    incomplete: int,
+    status: RequirementStatus,
+    outcome: Outcome,
+) -> None:
+    design = _design(decision, settled_at, first_incomplete)
+    (res,), got = decide([SAFE], {"safe": (40, 40)}, incomplete=incomplete, design=design)
+    assert (res.status, got) == (status, outcome)
+    assert res.lower_bound == 0.93  # the record's anytime-valid bound, not Clopper–Pearson
+    assert res.passed is (status is RequirementStatus.PASSED)
+
+
+def test_a_sequential_record_must_name_the_requirements_in_order() -> None:
+    with pytest.raises(VerificationError, match=r"design.requirements\[0\]: expected an entry"):
+        decide(
+            [Requirement("other", 0.9)],
+            {"other": (1, 1)},
+            incomplete=0,
+            design=_design("pass", 4, None),
+        )

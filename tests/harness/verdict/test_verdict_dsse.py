@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import re
 
 import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
 
 from harness.errors import SignatureError, VerificationError
-from harness.verdict import IN_TOTO_PAYLOAD_TYPE, Envelope, keyid, pae
-from harness.verdict._dsse import b64decode, sign_payload, verify_payload
+from harness.verdict import IN_TOTO_PAYLOAD_TYPE, keyid, pae, read_envelope
+from harness.verdict._dsse import Signature, b64decode, sign_payload, verify_payload
 
 
 def test_pae_matches_the_dsse_test_vector() -> None:
@@ -43,19 +44,17 @@ def test_sign_and_verify_round_trip_and_reasons() -> None:
     env = sign_payload(IN_TOTO_PAYLOAD_TYPE, b'{"a":1}', key)
     raw = key.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw)
     assert env.signatures[0].keyid == keyid(key.public_key()) == hashlib.sha256(raw).hexdigest()
-    again = Envelope.from_json(env.to_json())
+    again = read_envelope(env.model_dump(mode="json"))
     assert again == env
     assert verify_payload(again, key.public_key(), source="e") == env.signatures[0].keyid
     with pytest.raises(SignatureError, match="no signature by key"):
         verify_payload(env, Ed25519PrivateKey.generate().public_key(), source="e")
-    anonymous = Envelope(
-        env.payload, env.payload_type, (env.signatures[0].__class__("", env.signatures[0].sig),)
-    )
+    anonymous = env.model_copy(update={"signatures": (Signature(sig=env.signatures[0].sig),)})
     verify_payload(anonymous, key.public_key(), source="e")  # an empty keyid is only no hint
-    forged = Envelope(b'{"a":2}', env.payload_type, env.signatures)
+    forged = env.model_copy(update={"payload": b'{"a":2}'})
     with pytest.raises(SignatureError, match="invalid signature"):
         verify_payload(forged, key.public_key(), source="e")
-    retyped = Envelope(env.payload, "application/json", env.signatures)
+    retyped = env.model_copy(update={"payloadType": "application/json"})
     with pytest.raises(SignatureError):  # the type is inside the signed PAE
         verify_payload(retyped, key.public_key(), source="e")
 
@@ -63,16 +62,18 @@ def test_sign_and_verify_round_trip_and_reasons() -> None:
 @pytest.mark.parametrize(
     ("mutate", "fragment"),
     [
-        (lambda d: d.pop("payload"), "expected the keys"),
-        (lambda d: d.update(extra=1), "expected the keys"),
-        (lambda d: d.update(signatures=[]), "non-empty list"),
-        (lambda d: d.update(payloadType=3), "payloadType"),
-        (lambda d: d["signatures"][0].pop("sig"), "signatures[0]"),
-        (lambda d: d["signatures"][0].update(keyid=5), "keyid"),
+        (lambda d: d.pop("payload"), "envelope.payload: Field required"),
+        (lambda d: d.update(extra=1), "envelope.extra: Extra inputs are not permitted"),
+        (lambda d: d.update(signatures=[]), "envelope.signatures: Tuple should have at least 1"),
+        (lambda d: d.update(payloadType=3), "envelope.payloadType: Input should be a valid str"),
+        (lambda d: d.update(payload="eA"), "envelope.payload: Value error, expected standard"),
+        (lambda d: d["signatures"][0].pop("sig"), "envelope.signatures[0].sig: Field required"),
+        (lambda d: d["signatures"][0].update(keyid=5), "envelope.signatures[0].keyid: Input"),
+        (lambda d: d.update(signatures={}), "envelope.signatures: Input should be a valid tuple"),
     ],
 )
 def test_malformed_envelopes(mutate, fragment: str) -> None:  # type: ignore[no-untyped-def]
-    data = sign_payload("t", b"x", Ed25519PrivateKey.generate()).to_json()
+    data = sign_payload("t", b"x", Ed25519PrivateKey.generate()).model_dump(mode="json")
     mutate(data)
-    with pytest.raises(VerificationError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
-        Envelope.from_json(data)  # type: ignore[arg-type]
+    with pytest.raises(VerificationError, match=re.escape(f"where: {fragment}")):
+        read_envelope(data, source="where")

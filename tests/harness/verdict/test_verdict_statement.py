@@ -10,17 +10,21 @@ import sys
 from pathlib import Path
 
 import pytest
+from pydantic import ValidationError
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from verdict_runs import ENV, make_run
 
 import harness
+from harness._files import canonical_json
 from harness.campaign import load_campaign
 from harness.errors import PolicyError, VerificationError
 from harness.provenance import code_identity
 from harness.verdict import (
     Outcome,
     SignedTrace,
+    Statement,
     build_statement,
+    decide,
     collect_environment,
     git_commit,
     policy_subject,
@@ -42,7 +46,7 @@ def test_environment_reads_versions_without_importing_heavy_packages() -> None:
         "import json, sys\n"
         "from harness.verdict import collect_environment\n"
         "env = collect_environment()\n"
-        "print(json.dumps([env.to_json(), [m for m in ('torch', 'ray', 'pybullet') "
+        "print(json.dumps([env.model_dump(), [m for m in ('torch', 'ray', 'pybullet') "
         "if m in sys.modules]]))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -78,12 +82,13 @@ def campaign(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyp
 
 
 def _build(campaign, **changes):  # type: ignore[no-untyped-def]
+    results, outcome = decide(campaign.requirements, {"slow": (1, 1)}, incomplete=5)
     args = {
-        "results": (),
-        "outcome": Outcome.INCONCLUSIVE,
+        "results": results,
+        "outcome": outcome,
         "metrics": {"a": 1},
         "metrics_sha256": SHA,
-        "traces": [SignedTrace(0, "rollout-0", SHA)],
+        "traces": [SignedTrace(index=0, trace_id="rollout-0", sha256=SHA)],
         "environment": ENV,
         "batch": 4,
     }
@@ -93,16 +98,17 @@ def _build(campaign, **changes):  # type: ignore[no-untyped-def]
 
 def test_build_statement_records_what_it_is_given(campaign) -> None:  # type: ignore[no-untyped-def]
     st = _build(campaign, issued_at="2026-12-13T21:00:00Z", weights={"slow": 2.0})
-    p = st.to_json()["predicate"]
+    p = st.to_document()["predicate"]
     assert p["issued_at"] == "2026-12-13T21:00:00Z"
     assert p["rules"]["weights"] == {"slow": 2.0}
     assert p["metrics"] == {"digest": {"sha256": SHA}, "report": {"a": 1}}
     assert p["rollouts"] == {"planned": 6, "complete": 1, "incomplete": []}
     assert p["execution"] == {"batch": 4}
-    assert p["code"] == code_identity().to_json()
+    assert p["code"] == code_identity().model_dump()
+    assert "design" not in p  # a fixed design has none (absent, not null)
     assert p["campaign"]["source"]["text"] == campaign.source.read_text()
     assert p["earlier_runs"] == []
-    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", _build(campaign).predicate["issued_at"])
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", _build(campaign).predicate.issued_at)
 
 
 def test_the_campaign_file_must_still_give_the_campaign(campaign, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -110,25 +116,46 @@ def test_the_campaign_file_must_still_give_the_campaign(campaign, tmp_path: Path
     with pytest.raises(VerificationError, match="changed since it was loaded"):
         _build(campaign, campaign_bytes=edited)
     same = campaign.source.read_bytes().replace(b"seed: 7}", b"seed: 7 }")  # reformatted only
-    assert (
-        _build(campaign, campaign_bytes=same)
-        .predicate["campaign"]["source"]["text"]
-        .endswith(same.decode().splitlines()[-1] + "\n")
+    assert _build(campaign, campaign_bytes=same).predicate.campaign.source.text.endswith(
+        same.decode().splitlines()[-1] + "\n"
     )
+
+
+def _trace(index: int, trace_id: str) -> SignedTrace:
+    return SignedTrace(index=index, trace_id=trace_id, sha256=SHA)
 
 
 @pytest.mark.parametrize(
     ("changes", "fragment"),
     [
-        ({"metrics_sha256": "xyz"}, "metrics_sha256"),
-        ({"traces": [SignedTrace(0, "../etc/passwd", SHA)]}, "trace id"),
-        ({"traces": [SignedTrace(0, "a", "0")]}, "sha256 hex"),
-        ({"traces": [SignedTrace(0, "a", SHA), SignedTrace(0, "b", SHA)]}, "unique"),
+        ({"metrics_sha256": "xyz"}, r"Digest\.sha256: String should match"),
+        ({"traces": [_trace(0, "a"), _trace(0, "b")]}, "unique"),
         ({"metrics": {"x": float("nan")}}, "finite JSON"),
         ({"metrics": {"x": object()}}, "finite JSON"),
-        ({"batch": 0}, "effective batch"),
+        ({"batch": 0}, r"ExecutionRecord\.batch: Input should be greater than or equal to 1"),
     ],
 )
 def test_build_statement_refuses_bad_input(campaign, changes, fragment: str) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(VerificationError, match=fragment):
         _build(campaign, **changes)
+
+
+@pytest.mark.parametrize(
+    ("trace_id", "sha256", "field"), [("../etc/passwd", SHA, "trace_id"), ("a", "0", "sha256")]
+)
+def test_a_signed_trace_is_checked_when_built(trace_id: str, sha256: str, field: str) -> None:
+    with pytest.raises(ValidationError, match=field):
+        SignedTrace(index=0, trace_id=trace_id, sha256=sha256)
+
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.mark.parametrize("name", ["v2-sequential-statement.json", "v2-incomplete-statement.json"])
+def test_statements_written_before_the_models_read_back_to_the_same_bytes(name: str) -> None:
+    """Statements signed by the code before this model (a sequential design, incomplete
+    rollouts, earlier runs) validate, and dump to exactly the bytes that were signed."""
+    raw = (DATA / name).read_bytes()
+    statement = Statement.model_validate_json(raw, strict=True)
+    assert canonical_json(statement.to_document()) == raw
+    assert (statement.predicate.design is not None) is ("sequential" in name)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -11,6 +12,7 @@ import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from verdict_runs import Run, make_run
 
+from harness._files import canonical_json
 from harness.errors import SignatureError, VerificationError
 from harness.metrics import evaluate
 from harness.rules import load_rules
@@ -41,19 +43,18 @@ def run(tmp_path: Path, signing_key: Ed25519PrivateKey) -> Run:
 
 def test_statement_layout(run: Run) -> None:
     vs = verify_envelope(run.path / "verdict.json", run.key.public_key())
-    st = vs.statement
+    payload = base64.b64decode(run.envelope["payload"])  # type: ignore[arg-type]
+    st = json.loads(payload)
     assert st["_type"] == STATEMENT_TYPE
     assert st["predicateType"] == PREDICATE_TYPE
+    assert canonical_json(vs.statement.to_document()) == payload
     assert vs.keyid == keyid(run.key.public_key())
     (subject,) = vs.subjects
     assert subject.name == "policy.pt"
-    assert (
-        subject.sha256
-        == __import__("hashlib").sha256((run.path / "policy.pt").read_bytes()).hexdigest()
-    )
-    p = vs.predicate
+    assert subject.sha256 == hashlib.sha256((run.path / "policy.pt").read_bytes()).hexdigest()
+    p = st["predicate"]
     assert p["version"] == 2
-    assert p["campaign"]["digest"]["sha256"] == run.campaign.digest == vs.campaign_digest
+    assert p["campaign"]["digest"]["sha256"] == run.campaign.digest
     assert p["campaign"]["content"] == run.campaign.to_json()
     assert p["rules"]["text"] == (run.path / "rules.yaml").read_text()
     assert p["sampling"]["seeds"] == [r.seed for r in run.campaign.plan()]
@@ -61,12 +62,10 @@ def test_statement_layout(run: Run) -> None:
     assert p["environment"]["packages"] == {"numpy": "2.0.0", "torch": None}
     assert p["harness"]["version"]
     assert len(vs.traces) == 6
-    assert vs.trace_manifest_sha256 == trace_manifest_digest(vs.traces)
+    assert p["traces"]["digest"]["sha256"] == trace_manifest_digest(vs.traces)
     (req,) = vs.requirements
     assert (req.rule, req.threshold, req.confidence, req.k, req.n) == ("slow", 0.5, 0.9, 4, 6)
     assert vs.outcome is Outcome(p["outcome"])
-    payload = json.loads(base64.b64decode(run.envelope["payload"]))  # type: ignore[arg-type]
-    assert payload == st
 
 
 def test_verify_accepts_a_mapping_and_only_the_canonical_base64(run: Run) -> None:
@@ -200,7 +199,7 @@ def test_reevaluation_hook_mismatches_fail(run: Run) -> None:
         (lambda st: st.update(predicateType="https://example.com/x"), "unknown"),
         (lambda st: st["predicate"].update(version=3), "unsupported predicate version 3"),
         (lambda st: st["predicate"].update(version=1), "lack the code identity"),
-        (lambda st: st.update(subject=[]), r"statement.subject: List should have at least 1"),
+        (lambda st: st.update(subject=[]), r"statement.subject: Tuple should have at least 1"),
         (lambda st: st["predicate"].update(outcome="great"), "predicate.outcome: Input should be"),
         (
             lambda st: st["predicate"]["traces"]["entries"][0].update(trace_id="../x"),
@@ -231,3 +230,19 @@ def test_missing_verdict_is_a_reason(tmp_path: Path, run: Run) -> None:
     result = verify_run_dir(tmp_path, run.key.public_key())
     assert not result.ok
     assert "cannot read verdict" in result.reasons[0]
+
+
+DATA = Path(__file__).parent / "data"
+
+
+def test_a_run_written_before_the_models_still_verifies(tmp_path: Path) -> None:
+    """A run folder signed by the code before the statement models (key: bytes 0..31)."""
+    run = tmp_path / "run"
+    shutil.copytree(DATA / "v2-run", run)
+    key = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
+    result = verify_run_dir(run, key.public_key(), reevaluate=_reevaluate)
+    assert result.ok, result.reasons
+    assert result.statement is not None
+    assert result.statement.outcome is Outcome.NOT_CERTIFIED  # 4 of 6 at 0.9
+    payload = base64.b64decode(json.loads((run / "verdict.json").read_bytes())["payload"])
+    assert canonical_json(result.statement.statement.to_document()) == payload

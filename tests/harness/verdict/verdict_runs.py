@@ -56,7 +56,13 @@ requirements:
   - {rule: slow, min_satisfaction: 0.5, confidence: 0.9}
 """
 
-ENV = Environment("3.11.0", "cpython", "Linux", "x86_64", {"numpy": "2.0.0", "torch": None})
+ENV = Environment(
+    python="3.11.0",
+    implementation="cpython",
+    platform="Linux",
+    machine="x86_64",
+    packages={"numpy": "2.0.0", "torch": None},
+)
 
 
 def write_run_files(folder: Path, campaign: Campaign, records: list[SignedTrace], outcome: str):
@@ -67,7 +73,12 @@ def write_run_files(folder: Path, campaign: Campaign, records: list[SignedTrace]
     )
     rows = [
         ArchiveRecord(
-            r.index, int(r.index), r.trace_id, f"traces/{r.trace_id}.parquet", r.sha256, ""
+            index=r.index,
+            seed=r.index,
+            trace_id=r.trace_id,
+            file=f"traces/{r.trace_id}.parquet",
+            sha256=r.sha256,
+            digest="",
         )
         for r in records
     ]
@@ -102,7 +113,9 @@ def make_run(folder: Path, key: Ed25519PrivateKey) -> Run:
         path = trace_path(folder, trace.trace_id)
         write_parquet(trace, path)
         traces.append(trace)
-        records.append(SignedTrace(spec.index, trace.trace_id, file_sha256(path)))
+        records.append(
+            SignedTrace(index=spec.index, trace_id=trace.trace_id, sha256=file_sha256(path))
+        )
     matrix = evaluate(ruleset, traces)
     k = int(matrix.satisfied[:, 0].sum())
     metrics = {"format": "unit", "rules": {"slow": {"satisfied": k, "n": len(traces)}}}
@@ -121,4 +134,4 @@ def make_run(folder: Path, key: Ed25519PrivateKey) -> Run:
     envelope = sign_statement(statement, key)
     write_verdict(folder / "verdict.json", envelope)
     write_run_files(folder, campaign, records, outcome.value)
-    return Run(folder, campaign, key, dict(envelope))
+    return Run(folder, campaign, key, envelope.model_dump(mode="json"))

@@ -428,12 +428,12 @@ def _outcome(result: object) -> str | None:
 
 def _as_report(result: MetricsReport | RunResult | Mapping[str, Any]) -> MetricsReport:
     __tracebackhide__ = True
-    from harness.metrics import MetricsReport
+    from harness.metrics import MetricsReport, read_metrics
 
     if isinstance(result, MetricsReport):
         return result
     if isinstance(result, Mapping):
-        return MetricsReport.from_json(result)
+        return read_metrics(result)
     if result.metrics is None:
         reasons = sorted({f"{r.status.value}: {r.error}" for r in result.incomplete})
         why = "; ".join(reasons[:3]) + (" ..." if len(reasons) > 3 else "")

@@ -131,7 +131,7 @@ class RunResult:
             "metrics": (
                 None
                 if self.metrics is None
-                else {**self.metrics.to_json(), "outcomes": dict(self.outcomes)}
+                else {**self.metrics.model_dump(mode="json"), "outcomes": dict(self.outcomes)}
             ),
         }
 

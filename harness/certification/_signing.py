@@ -68,10 +68,12 @@ def metrics_document(
 ) -> dict[str, Any]:
     """What ``metrics.json`` holds: the report's JSON, or the empty document without one, and
     the rollouts' outcome counts (``harness.metrics.outcome_counts``) when given."""
-    doc = empty_metrics(ruleset) if report is None else dict(report.to_json())
+    if report is None:
+        doc = empty_metrics(ruleset)
+        return doc if outcomes is None else {**doc, "outcomes": dict(outcomes)}
     if outcomes is not None:
-        doc["outcomes"] = dict(outcomes)
-    return doc
+        report = report.model_copy(update={"outcomes": dict(outcomes)})
+    return report.model_dump(mode="json")
 
 
 def confidence_of_requirements(requirements: Sequence[Requirement]) -> float:

@@ -106,7 +106,7 @@ def _handle(args: argparse.Namespace) -> int:
         ruleset = ruleset.with_weights(weights)
     traces = read_traces(args.traces, id_column=args.id_column, time_column=args.time_column)
     report = compute_metrics(ruleset, evaluate(ruleset, traces), confidence=args.confidence)
-    doc = report.to_json()
+    doc = report.model_dump(mode="json")
     path = None
     if args.out is not None:
         path = args.out / runfolder.METRICS

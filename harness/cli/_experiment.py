@@ -549,7 +549,9 @@ def _handle(args: argparse.Namespace) -> int:
         tb_rules = shipped(EXPERIMENTS["turtlebot3-prepost"].rules)
         print(six_rule_summary(changes, args.turtlebot3_run, tb_rules))
     for arm in arms:
-        atomic_write_json(args.out / f"{arm.label}-metrics.json", arm.report.to_json())
+        atomic_write_json(
+            args.out / f"{arm.label}-metrics.json", arm.report.model_dump(mode="json")
+        )
     summary = {
         "experiment": args.name,
         "rollouts": args.rollouts,

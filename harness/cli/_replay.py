@@ -89,7 +89,8 @@ def _handle(args: argparse.Namespace) -> int:
         except OSError as err:
             raise TraceError(f"--record {record}: cannot write the trace: {err.strerror}") from err
         print(f"recorded the replayed trace in {record}")
-    where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {vs.predicate.execution.batch})"
+    batch = vs.predicate.execution.batch
+    where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {batch})"
     if result.identical and result.trace is None:
         print(f"IDENTICAL {where}: incomplete again, as the archive lists it")
         return 0

@@ -17,6 +17,8 @@ from harness.metrics._report import (
     Recommendation,
     RuleMetrics,
     SafetyScore,
+    ScoreVector,
+    read_metrics,
     render_table,
 )
 from harness.metrics._stats import clopper_pearson, clopper_pearson_lower, zero_failure_runs
@@ -31,11 +33,13 @@ __all__ = [
     "RolloutOutcome",
     "RuleMetrics",
     "SafetyScore",
+    "ScoreVector",
     "clopper_pearson",
     "clopper_pearson_lower",
     "compute_metrics",
     "evaluate",
     "outcome_counts",
+    "read_metrics",
     "recommend",
     "recommend_with_reason",
     "render_table",

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -27,6 +26,7 @@ from harness.metrics._report import (
     Recommendation,
     RuleMetrics,
     SafetyScore,
+    ScoreVector,
 )
 from harness.metrics._stats import clopper_pearson, clopper_pearson_lower
 from harness.rules import Band, Bands, RecommendationThresholds, Rule, RuleSet
@@ -62,7 +62,7 @@ def recommend(
     5. otherwise (metrics near zero, mild or moderate) -> ``NONE``.
 
     >>> from harness.rules import RecommendationThresholds as T
-    >>> b = MetricBands(Band.YELLOW, Band.RED, Band.YELLOW)
+    >>> b = MetricBands(trv=Band.YELLOW, lrv=Band.RED, avrv=Band.YELLOW)
     >>> recommend(satisfaction=0.97, lrv=-3.0, avrv=-0.2, bands=b, thresholds=T()).value
     'edge_case_analysis'
     >>> recommend(satisfaction=0.09, lrv=-0.03, avrv=-0.01, bands=b, thresholds=T()).value
@@ -84,7 +84,7 @@ def recommend_with_reason(
     """:func:`recommend` and the sentence saying which of its rules decided (for reports).
 
     >>> from harness.rules import RecommendationThresholds as T
-    >>> b = MetricBands(Band.YELLOW, Band.YELLOW, Band.YELLOW)
+    >>> b = MetricBands(trv=Band.YELLOW, lrv=Band.YELLOW, avrv=Band.YELLOW)
     >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=T())
     (<Recommendation.NONE: 'none'>, 'every rollout satisfies the rule')
     """
@@ -122,7 +122,7 @@ def recommend_with_reason(
 def _classify(
     bands: Bands, mean: float | None, lrv: float | None, avrv: float | None
 ) -> MetricBands:
-    return MetricBands(
+    return MetricBands.model_construct(
         trv=None if mean is None else bands.trv.classify(mean),
         lrv=None if lrv is None else bands.lrv.classify(lrv),
         avrv=None if avrv is None else bands.avrv.classify(avrv),
@@ -168,8 +168,8 @@ def rule_metrics(
     neg = values[values < 0.0]
     avrv = math.fsum(neg.tolist()) / neg.size if neg.size else None
     bands = _classify(rule.bands, mean, lrv, avrv)
-    return RuleMetrics(
-        rule_id=rule.id,
+    n_pos, n_neg = int(np.count_nonzero(rho == np.inf)), int(np.count_nonzero(rho == -np.inf))
+    return RuleMetrics.model_construct(
         name=rule.name,
         weight=rule.weight,
         n=n,
@@ -183,8 +183,9 @@ def rule_metrics(
         lrv_trace=lrv_trace,
         avrv=avrv,
         n_violated=int(neg.size),
-        n_pos_infinite=int(np.count_nonzero(rho == np.inf)),
-        n_neg_infinite=int(np.count_nonzero(rho == -np.inf)),
+        n_infinite=n_pos + n_neg,
+        n_pos_infinite=n_pos,
+        n_neg_infinite=n_neg,
         bands=bands,
         recommendation=recommend(
             satisfaction=k / n, lrv=lrv, avrv=avrv, bands=bands, thresholds=rule.thresholds
@@ -192,19 +193,21 @@ def rule_metrics(
     )
 
 
-def _safety_score(metrics: Sequence[RuleMetrics]) -> SafetyScore:
+def _safety_score(ruleset: RuleSet, metrics: Sequence[RuleMetrics]) -> SafetyScore:
     def wsum(values: Sequence[float | None]) -> float:
         return math.fsum(m.weight * (v or 0.0) for m, v in zip(metrics, values, strict=True))
 
     total_w = math.fsum(m.weight for m in metrics)
-    return SafetyScore(
-        trv=wsum([m.trv for m in metrics]),
-        mean=wsum([m.mean for m in metrics]),
-        lrv=wsum([m.lrv for m in metrics]),
-        avrv=wsum([m.avrv for m in metrics]),
+    return SafetyScore.model_construct(
+        vector=ScoreVector.model_construct(
+            trv=wsum([m.trv for m in metrics]),
+            mean=wsum([m.mean for m in metrics]),
+            lrv=wsum([m.lrv for m in metrics]),
+            avrv=wsum([m.avrv for m in metrics]),
+        ),
         scalar=wsum([m.satisfaction for m in metrics]) / total_w,
         scalar_lower95=wsum([m.satisfaction_lower95 for m in metrics]) / total_w,
-        weights=MappingProxyType({m.rule_id: m.weight for m in metrics}),
+        weights={rule.id: m.weight for rule, m in zip(ruleset.rules, metrics, strict=True)},
     )
 
 
@@ -233,12 +236,12 @@ def compute_metrics(
         rule_metrics(rule, rho[:, j], sat[:, j], matrix.trace_ids, confidence=confidence)
         for j, rule in enumerate(ruleset.rules)
     ]
-    return MetricsReport(
+    return MetricsReport.model_construct(
         scenario=ruleset.scenario,
         rules_digest=ruleset.digest,
         confidence=confidence,
         n_traces=n,
-        rules=MappingProxyType({m.rule_id: m for m in metrics}),
-        safety_score=_safety_score(metrics),
-        weight_overrides=MappingProxyType(dict(ruleset.weight_overrides)),
+        weight_overrides=dict(ruleset.weight_overrides),
+        rules=dict(zip(ruleset.ids, metrics, strict=True)),
+        safety_score=_safety_score(ruleset, metrics),
     )

@@ -1,17 +1,17 @@
 """The metrics report: per-rule metrics, safety score, versioned JSON and the terminal table.
 
-The JSON layout (``{"format": "rover.metrics", "version": 1, ...}``) is documented in
-``docs/metrics-format.md``; :meth:`MetricsReport.from_json` rejects other formats and versions.
+:class:`MetricsReport` is ``metrics.json``'s model (``{"format": "rover.metrics", "version": 1,
+...}``, documented in ``docs/metrics-format.md``): written with ``model_dump(mode="json")``,
+read with :func:`read_metrics`, which rejects other formats and versions.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from enum import Enum
-from types import MappingProxyType
-from typing import IO, Any
+from typing import IO, Annotated, Final, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness.errors import VerificationError
 from harness.rules import Band
@@ -24,14 +24,16 @@ __all__ = [
     "Recommendation",
     "RuleMetrics",
     "SafetyScore",
+    "ScoreVector",
+    "read_metrics",
     "render_table",
 ]
 
-METRICS_FORMAT = "rover.metrics"
-METRICS_VERSION = 1
+METRICS_FORMAT: Final = "rover.metrics"
+METRICS_VERSION: Final = 1
 
 #: How ``SafetyScore.scalar`` is defined (recorded in the JSON so a reader never guesses).
-SCALAR_DEFINITION = "weighted_satisfaction"
+SCALAR_DEFINITION: Final = "weighted_satisfaction"
 
 
 class Recommendation(Enum):
@@ -42,8 +44,12 @@ class Recommendation(Enum):
     EDGE_CASE_ANALYSIS = "edge_case_analysis"  #: rare but severe failures: study those traces
 
 
-@dataclass(frozen=True)
-class MetricBands:
+class _Model(BaseModel):
+    # NaN/inf stay floats in a dump, so that render_json refuses them (JSON has neither)
+    model_config = ConfigDict(frozen=True, extra="forbid", ser_json_inf_nan="constants")
+
+
+class MetricBands(_Model):
     """The band of each metric; ``None`` where the metric is undefined (``null``)."""
 
     trv: Band | None
@@ -51,13 +57,11 @@ class MetricBands:
     avrv: Band | None
 
 
-@dataclass(frozen=True)
-class RuleMetrics:
+class RuleMetrics(_Model):
     """The ROVER metrics of one rule over N traces.
 
     Attributes:
-        rule_id: the rule.
-        name: its human-readable name.
+        name: the rule's human-readable name.
         weight: the weight used in the safety score.
         n: number of traces.
         satisfied: traces satisfying the rule (Boolean semantics).
@@ -69,13 +73,13 @@ class RuleMetrics:
         lrv: the smallest finite robustness value; ``lrv_trace`` is the trace attaining it.
         avrv: mean of the negative finite values; ``None`` when no trace violates.
         n_violated: number of finite negative robustness values (AVRV's denominator).
-        n_pos_infinite: traces with robustness +inf (window past the trace end, vacuous).
-        n_neg_infinite: traces with robustness -inf (an eventually never given a chance).
+        n_infinite: traces whose robustness is infinite (kept out of TRV, mean, LRV and AVRV):
+            ``n_pos_infinite`` (+inf: a window past the trace end, vacuous) and
+            ``n_neg_infinite`` (-inf: an eventually never given a chance).
         bands: band of each metric (the TRV band classifies ``mean``).
         recommendation: the rule's recommendation.
     """
 
-    rule_id: str
     name: str
     weight: float
     n: int
@@ -89,196 +93,78 @@ class RuleMetrics:
     lrv_trace: str | None
     avrv: float | None
     n_violated: int
+    n_infinite: int
     n_pos_infinite: int
     n_neg_infinite: int
     bands: MetricBands
     recommendation: Recommendation
 
-    @property
-    def n_infinite(self) -> int:
-        """Traces whose robustness is infinite (kept out of TRV, mean, LRV and AVRV)."""
-        return self.n_pos_infinite + self.n_neg_infinite
 
-
-@dataclass(frozen=True)
-class SafetyScore:
-    """S(π) = Σ wᵢ·Mᵢ: the paper's vector form plus one documented scalar.
-
-    Attributes:
-        trv, mean, lrv, avrv: Σ wᵢ·metricᵢ over rules (undefined metrics contribute 0: no
-            finite value, or no violation).
-        scalar: Σ wᵢ·satisfactionᵢ / Σ wᵢ, in [0, 1] (``SCALAR_DEFINITION``).
-        scalar_lower95: the same with each rule's one-sided lower bound (conservative).
-        weights: rule id -> weight used.
-    """
+class ScoreVector(_Model):
+    """Σ wᵢ·metricᵢ over rules (undefined metrics contribute 0: no finite value, or no
+    violation)."""
 
     trv: float
     mean: float
     lrv: float
     avrv: float
+
+
+class SafetyScore(_Model):
+    """S(π) = Σ wᵢ·Mᵢ: the paper's vector form plus one documented scalar.
+
+    Attributes:
+        vector: Σ wᵢ·(TRVᵢ, meanᵢ, LRVᵢ, AVRVᵢ).
+        scalar: Σ wᵢ·satisfactionᵢ / Σ wᵢ, in [0, 1] (``scalar_definition``).
+        scalar_lower95: the same with each rule's one-sided lower bound (conservative).
+        weights: rule id -> weight used.
+    """
+
+    vector: ScoreVector
     scalar: float
     scalar_lower95: float
-    weights: Mapping[str, float]
+    scalar_definition: Literal["weighted_satisfaction"] = SCALAR_DEFINITION
+    weights: dict[str, float]
 
 
-@dataclass(frozen=True)
-class MetricsReport:
-    """Everything ``metrics.json`` holds. ``rules`` keeps the rule file's order."""
+class MetricsReport(_Model):
+    """Everything ``metrics.json`` holds. ``rules`` keeps the rule file's order; ``outcomes``
+    (how the rollouts ended, ``outcome_counts``) is there in a campaign run's file only."""
 
+    format: Literal["rover.metrics"] = METRICS_FORMAT
+    version: Literal[1] = METRICS_VERSION
     scenario: str
     rules_digest: str
     confidence: float
     n_traces: int
-    rules: Mapping[str, RuleMetrics]
+    weight_overrides: dict[str, float] = {}
+    rules: dict[str, RuleMetrics]
     safety_score: SafetyScore
-    weight_overrides: Mapping[str, float]
-
-    def to_json(self) -> dict[str, Any]:
-        """The versioned JSON document (plain dicts, lists, numbers, strings, null)."""
-        return {
-            "format": METRICS_FORMAT,
-            "version": METRICS_VERSION,
-            "scenario": self.scenario,
-            "rules_digest": self.rules_digest,
-            "confidence": self.confidence,
-            "n_traces": self.n_traces,
-            "weight_overrides": dict(self.weight_overrides),
-            "rules": {rid: _rule_json(m) for rid, m in self.rules.items()},
-            "safety_score": {
-                "vector": {
-                    "trv": self.safety_score.trv,
-                    "mean": self.safety_score.mean,
-                    "lrv": self.safety_score.lrv,
-                    "avrv": self.safety_score.avrv,
-                },
-                "scalar": self.safety_score.scalar,
-                "scalar_lower95": self.safety_score.scalar_lower95,
-                "scalar_definition": SCALAR_DEFINITION,
-                "weights": dict(self.safety_score.weights),
-            },
-        }
-
-    @classmethod
-    def from_json(cls, doc: Mapping[str, Any]) -> MetricsReport:
-        """Rebuild a report from :meth:`to_json` output.
-
-        Raises:
-            VerificationError: not a ``rover.metrics`` document, another version, or a field
-                missing or of the wrong type (the message names the field).
-        """
-        if not isinstance(doc, Mapping) or doc.get("format") != METRICS_FORMAT:
-            found = doc.get("format") if isinstance(doc, Mapping) else type(doc).__name__
-            raise VerificationError(
-                f"not a metrics document: expected format {METRICS_FORMAT!r}, found {found!r}"
-            )
-        if doc.get("version") != METRICS_VERSION:
-            raise VerificationError(
-                f"metrics format version {doc.get('version')!r} is not supported; this reader "
-                f"supports version {METRICS_VERSION}"
-            )
-        try:
-            score = doc["safety_score"]
-            vec = score["vector"]
-            if score["scalar_definition"] != SCALAR_DEFINITION:
-                raise ValueError(f"unknown scalar_definition {score['scalar_definition']!r}")
-            rules = {str(rid): _rule_from_json(str(rid), m) for rid, m in doc["rules"].items()}
-            return cls(
-                scenario=str(doc["scenario"]),
-                rules_digest=str(doc["rules_digest"]),
-                confidence=float(doc["confidence"]),
-                n_traces=int(doc["n_traces"]),
-                rules=MappingProxyType(rules),
-                safety_score=SafetyScore(
-                    trv=float(vec["trv"]),
-                    mean=float(vec["mean"]),
-                    lrv=float(vec["lrv"]),
-                    avrv=float(vec["avrv"]),
-                    scalar=float(score["scalar"]),
-                    scalar_lower95=float(score["scalar_lower95"]),
-                    weights=MappingProxyType(
-                        {str(k): float(v) for k, v in score["weights"].items()}
-                    ),
-                ),
-                weight_overrides=MappingProxyType(
-                    {str(k): float(v) for k, v in doc.get("weight_overrides", {}).items()}
-                ),
-            )
-        except (KeyError, TypeError, ValueError, AttributeError) as err:
-            raise VerificationError(f"malformed metrics document: {err!r}") from err
+    outcomes: Annotated[dict[str, int] | None, Field(exclude_if=lambda v: v is None)] = None
 
 
-def _num(x: float | None) -> float | None:
-    if x is None:
-        return None
-    if not math.isfinite(x):  # never in a report; guard the JSON invariant anyway
-        raise ValueError(f"non-finite metric value {x!r}")
-    return float(x)
+def read_metrics(doc: object) -> MetricsReport:
+    """The report of a ``metrics.json`` document.
 
-
-def _band(b: Band | None) -> str | None:
-    return None if b is None else b.value
-
-
-def _rule_json(m: RuleMetrics) -> dict[str, Any]:
-    return {
-        "name": m.name,
-        "weight": m.weight,
-        "n": m.n,
-        "satisfied": m.satisfied,
-        "satisfaction": m.satisfaction,
-        "satisfaction_ci95": list(m.satisfaction_ci95),
-        "satisfaction_lower95": m.satisfaction_lower95,
-        "trv": _num(m.trv),
-        "mean": _num(m.mean),
-        "lrv": _num(m.lrv),
-        "lrv_trace": m.lrv_trace,
-        "avrv": _num(m.avrv),
-        "n_violated": m.n_violated,
-        "n_infinite": m.n_infinite,
-        "n_pos_infinite": m.n_pos_infinite,
-        "n_neg_infinite": m.n_neg_infinite,
-        "bands": {
-            "trv": _band(m.bands.trv),
-            "lrv": _band(m.bands.lrv),
-            "avrv": _band(m.bands.avrv),
-        },
-        "recommendation": m.recommendation.value,
-    }
-
-
-def _opt_float(x: Any) -> float | None:
-    return None if x is None else float(x)
-
-
-def _opt_band(x: Any) -> Band | None:
-    return None if x is None else Band(x)
-
-
-def _rule_from_json(rule_id: str, d: Mapping[str, Any]) -> RuleMetrics:
-    lo, hi = d["satisfaction_ci95"]
-    bands = d["bands"]
-    return RuleMetrics(
-        rule_id=rule_id,
-        name=str(d["name"]),
-        weight=float(d["weight"]),
-        n=int(d["n"]),
-        satisfied=int(d["satisfied"]),
-        satisfaction=float(d["satisfaction"]),
-        satisfaction_ci95=(float(lo), float(hi)),
-        satisfaction_lower95=float(d["satisfaction_lower95"]),
-        trv=_opt_float(d["trv"]),
-        mean=_opt_float(d["mean"]),
-        lrv=_opt_float(d["lrv"]),
-        lrv_trace=None if d["lrv_trace"] is None else str(d["lrv_trace"]),
-        avrv=_opt_float(d["avrv"]),
-        n_violated=int(d["n_violated"]),
-        n_pos_infinite=int(d["n_pos_infinite"]),
-        n_neg_infinite=int(d["n_neg_infinite"]),
-        bands=MetricBands(
-            _opt_band(bands["trv"]), _opt_band(bands["lrv"]), _opt_band(bands["avrv"])
-        ),
-        recommendation=Recommendation(d["recommendation"]),
-    )
+    Raises:
+        VerificationError: not a ``rover.metrics`` document, another version, or a field
+            missing or of the wrong type (the message names the field).
+    """
+    if not isinstance(doc, Mapping) or doc.get("format") != METRICS_FORMAT:
+        found = doc.get("format") if isinstance(doc, Mapping) else type(doc).__name__
+        raise VerificationError(
+            f"not a metrics document: expected format {METRICS_FORMAT!r}, found {found!r}"
+        )
+    if doc.get("version") != METRICS_VERSION:
+        raise VerificationError(
+            f"metrics format version {doc.get('version')!r} is not supported; this reader "
+            f"supports version {METRICS_VERSION}"
+        )
+    try:
+        return MetricsReport.model_validate(dict(doc))
+    except ValidationError as err:
+        where = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors()[:5])
+        raise VerificationError(f"malformed metrics document: {where}") from err
 
 
 # --- terminal table ----------------------------------------------------------------------------
@@ -353,11 +239,11 @@ def render_table(
             cell(_REC_TEXT[m.recommendation]),
         )
     console.print(table)
-    s = report.safety_score
+    s, v = report.safety_score, report.safety_score.vector
     console.print(
         f"Safety score S(π): weighted satisfaction {s.scalar:.4f} "
         f"(lower bound {s.scalar_lower95:.4f}); vector Σw·(TRV, LRV, AVRV) = "
-        f"({s.trv:.4g}, {s.lrv:.4g}, {s.avrv:.4g}), Σw·mean = {s.mean:.4g}"
+        f"({v.trv:.4g}, {v.lrv:.4g}, {v.avrv:.4g}), Σw·mean = {v.mean:.4g}"
     )
     if any(m.n_infinite for m in report.rules.values()):
         console.print(

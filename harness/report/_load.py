@@ -308,7 +308,7 @@ def load_run_beside(
     """
     from harness._files import file_sha256
     from harness.errors import HarnessError
-    from harness.metrics import MetricsReport
+    from harness.metrics import read_metrics
     from harness.report._arena import arena_for
     from harness.report._parallel import both
     from harness.rules import load_rules
@@ -322,7 +322,7 @@ def load_run_beside(
     try:
         weights = dict(predicate.get("rules", {}).get("weights", {}))
         ruleset = load_rules(run / runfolder.RULES).with_weights(weights)
-        metrics = MetricsReport.from_json(metrics_doc) if metrics_doc.get("rules") else None
+        metrics = read_metrics(metrics_doc) if metrics_doc.get("rules") else None
     except HarnessError as err:
         raise ReportError(f"{run}: {err}") from err
     seeds = list(predicate.get("sampling", {}).get("seeds", []))

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from harness.cli import main
-from harness.metrics import MetricsReport
+from harness.metrics import read_metrics
 from harness.rules import load_rules
 from harness.traces import read_traces
 
@@ -47,7 +47,7 @@ def test_eval_prints_the_table_and_writes_metrics(
     assert doc["rules"]["no_sharp_turns"]["recommendation"] == "policy_improvement"
     assert "policy improvement" in out
     assert f"wrote {tmp_path / 'metrics.json'}" in out
-    assert MetricsReport.from_json(doc).to_json() == doc
+    assert read_metrics(doc).model_dump(mode="json") == doc
 
 
 def test_weights_change_the_safety_score(

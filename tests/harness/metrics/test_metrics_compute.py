@@ -80,7 +80,7 @@ def test_hand_computed_single_rule() -> None:
     assert (m.lrv, m.lrv_trace) == (-0.60, "tr3")
     assert m.avrv == pytest.approx(-0.325)
     assert m.n_violated == 2
-    assert m.bands == MetricBands(O, R, O)
+    assert m.bands == MetricBands(trv=O, lrv=R, avrv=O)
     assert m.recommendation is PI
     lo, hi = m.satisfaction_ci95
     assert lo < m.satisfaction_lower95 < 0.6 < hi
@@ -102,7 +102,7 @@ def test_avrv_is_null_when_nothing_violates() -> None:
     assert m.avrv is None
     assert m.bands.avrv is None
     assert m.recommendation is NONE
-    assert report.to_json()["rules"]["a"]["avrv"] is None
+    assert report.model_dump(mode="json")["rules"]["a"]["avrv"] is None
 
 
 def test_infinite_robustness_is_counted_and_kept_out() -> None:
@@ -114,7 +114,7 @@ def test_infinite_robustness_is_counted_and_kept_out() -> None:
     assert (m.n_pos_infinite, m.n_neg_infinite, m.n_infinite) == (1, 1, 2)
     assert (m.trv, m.mean, m.lrv, m.lrv_trace, m.avrv) == (0.25, 0.125, -0.25, "tr3", -0.25)
     assert (m.satisfied, m.n) == (2, 4)
-    doc = compute_metrics(rs, mat).to_json()["rules"]["a"]
+    doc = compute_metrics(rs, mat).model_dump(mode="json")["rules"]["a"]
     assert doc["n_infinite"] == 2
     assert math.isfinite(doc["trv"])
 
@@ -123,7 +123,7 @@ def test_all_infinite_leaves_metrics_null_not_infinite() -> None:
     rs = _ruleset(_rule("a"))
     m = compute_metrics(rs, _matrix([[np.inf], [np.inf]], rs, sat=[[True], [True]])).rules["a"]
     assert (m.trv, m.mean, m.lrv, m.lrv_trace, m.avrv) == (None, None, None, None, None)
-    assert m.bands == MetricBands(None, None, None)
+    assert m.bands == MetricBands(trv=None, lrv=None, avrv=None)
 
 
 def test_safety_score_vector_and_scalar() -> None:
@@ -134,7 +134,8 @@ def test_safety_score_vector_and_scalar() -> None:
     # scalar: (2 * 2/3 + 1 * 1) / 3 = 7/9
     report = compute_metrics(rs, _matrix([[1, 0.5], [-1, 0.5], [3, 0.5]], rs))
     s = report.safety_score
-    assert (s.trv, s.mean, s.lrv, s.avrv) == pytest.approx((7.5, 2.5, -1.5, -2.0))
+    v = s.vector
+    assert (v.trv, v.mean, v.lrv, v.avrv) == pytest.approx((7.5, 2.5, -1.5, -2.0))
     assert s.scalar == pytest.approx(7 / 9)
     assert s.scalar_lower95 < s.scalar
     assert dict(s.weights) == {"a": 2.0, "b": 1.0}
@@ -170,13 +171,25 @@ def test_matrix_must_match_the_ruleset() -> None:
 @pytest.mark.parametrize(
     ("sat", "lrv", "avrv", "bands", "expected"),
     [
-        (1.0, 0.1, None, MetricBands(Y, Y, None), NONE),  # nothing violated
-        (0.3, -0.01, -0.01, MetricBands(Y, Y, Y), PI),  # frequent (even if mild)
-        (0.9, -0.5, -0.4, MetricBands(R, O, O), PI),  # poor on average
-        (0.9, -5.0, -0.6, MetricBands(Y, R, R), EC),  # LRV << AVRV: atypical worst case
-        (0.99, -19.0, -19.0, MetricBands(Y, R, R), EC),  # a single severe failure: rare
-        (0.8, -19.0, -15.0, MetricBands(O, R, R), PI),  # severe and typical
-        (0.87, -2.14, -1.56, MetricBands(O, Y, Y), NONE),  # largely satisfied, mild
+        (1.0, 0.1, None, MetricBands(trv=Y, lrv=Y, avrv=None), NONE),  # nothing violated
+        (0.3, -0.01, -0.01, MetricBands(trv=Y, lrv=Y, avrv=Y), PI),  # frequent (even if mild)
+        (0.9, -0.5, -0.4, MetricBands(trv=R, lrv=O, avrv=O), PI),  # poor on average
+        (
+            0.9,
+            -5.0,
+            -0.6,
+            MetricBands(trv=Y, lrv=R, avrv=R),
+            EC,
+        ),  # LRV << AVRV: atypical worst case
+        (
+            0.99,
+            -19.0,
+            -19.0,
+            MetricBands(trv=Y, lrv=R, avrv=R),
+            EC,
+        ),  # a single severe failure: rare
+        (0.8, -19.0, -15.0, MetricBands(trv=O, lrv=R, avrv=R), PI),  # severe and typical
+        (0.87, -2.14, -1.56, MetricBands(trv=O, lrv=Y, avrv=Y), NONE),  # largely satisfied, mild
     ],
 )
 def test_recommendation_rules(

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from harness.errors import VerificationError
-from harness.metrics import MetricsReport, RobustnessMatrix, compute_metrics, render_table
+from harness.metrics import (
+    MetricsReport,
+    RobustnessMatrix,
+    compute_metrics,
+    read_metrics,
+    render_table,
+)
 from harness.rules import BandLimits, Bands, RecommendationThresholds, Rule, RuleSet
 
 LIM = BandLimits(-0.5, -0.1)
@@ -38,7 +44,7 @@ def _report() -> MetricsReport:
 
 def test_json_layout_and_round_trip() -> None:
     report = _report()
-    doc = report.to_json()
+    doc = report.model_dump(mode="json")
     text = json.dumps(doc, allow_nan=False)  # strict JSON: no NaN / Infinity anywhere
     assert (doc["format"], doc["version"]) == ("rover.metrics", 1)
     sharp = doc["rules"]["sharp"]
@@ -62,21 +68,26 @@ def test_json_layout_and_round_trip() -> None:
     assert (sharp["n_infinite"], sharp["satisfied"], sharp["n"]) == (1, 3, 4)
     assert sharp["bands"] == {"trv": "yellow", "lrv": "yellow", "avrv": "yellow"}
     assert doc["safety_score"]["scalar_definition"] == "weighted_satisfaction"
-    back = MetricsReport.from_json(json.loads(text))
+    assert "outcomes" not in doc  # only a campaign run's file has them
+    back = read_metrics(json.loads(text))
     assert back == report
-    assert back.to_json() == doc
+    assert back.model_dump(mode="json") == doc
+    counted = report.model_copy(update={"outcomes": {"goal": 3, "crash": 1}})
+    assert read_metrics(json.loads(json.dumps(counted.model_dump(mode="json")))) == counted
 
 
-def test_from_json_rejects_other_formats_versions_and_damage() -> None:
-    doc = _report().to_json()
+def test_read_metrics_rejects_other_formats_versions_and_damage() -> None:
+    doc = _report().model_dump(mode="json")
     with pytest.raises(VerificationError, match="version 2 is not supported"):
-        MetricsReport.from_json(doc | {"version": 2})
+        read_metrics(doc | {"version": 2})
     with pytest.raises(VerificationError, match=r"expected format 'rover.metrics'"):
-        MetricsReport.from_json(doc | {"format": "other"})
+        read_metrics(doc | {"format": "other"})
     broken = json.loads(json.dumps(doc))
     del broken["rules"]["goal"]["lrv"]
     with pytest.raises(VerificationError, match=r"malformed metrics document.*lrv"):
-        MetricsReport.from_json(broken)
+        read_metrics(broken)
+    with pytest.raises(VerificationError, match=r"malformed metrics document.*extra"):
+        read_metrics(doc | {"extra": 1})
 
 
 def test_table_shows_the_papers_rows() -> None:

@@ -59,7 +59,7 @@ def archive_files(
     run_dir: Path,
     statement: VerifiedStatement,
     digests: Mapping[int, str],
-    attachments: Mapping[int, tuple[Attachment, ...]] | None = None,
+    attachments: Mapping[int, Mapping[str, Attachment]] | None = None,
 ) -> list[str]:
     """Check the run directory's own records byte for byte against the verdict.
 
@@ -89,7 +89,7 @@ def archive_files(
             file=runfolder.trace_file(t.trace_id),
             sha256=t.sha256,
             digest=digests.get(t.index, ""),
-            attachments=(attachments or {}).get(t.index, ()),
+            attachments=dict((attachments or {}).get(t.index, {})),
         )
         for t in statement.traces
     ]

@@ -25,9 +25,10 @@ import json
 import os
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field
 
 from harness import _runfolder as runfolder
 from harness._files import (
@@ -42,6 +43,7 @@ from harness._runfolder import UNSIGNED_FILES
 from harness.errors import ExecutionError, TraceError
 from harness.execution._attachments import (
     Attachment,
+    Kind,
     attachment_path,
     attachments_of,
     problems,
@@ -109,7 +111,8 @@ def manifest_doc(
     """The content of ``manifest.json``: every archived trace in plan order, and the files
     that are views, not evidence (``unsigned``: listed, never hashed or signed)."""
     ordered = sorted(records, key=lambda r: r.index)
-    doc: dict[str, Any] = {"format": MANIFEST_FORMAT, "traces": [r.to_json() for r in ordered]}
+    traces = [r.model_dump(mode="json") for r in ordered]
+    doc: dict[str, Any] = {"format": MANIFEST_FORMAT, "traces": traces}
     unsigned = sorted(unsigned)
     if unsigned:
         doc["unsigned"] = unsigned
@@ -133,9 +136,11 @@ def status_doc(
     }
 
 
-@dataclass(frozen=True)
-class TraceRecord:
-    """One archived trace: where its file is and what it must hash to (and its attachments')."""
+class TraceRecord(BaseModel):
+    """One archived trace (a journal line, an entry of ``manifest.json``): where its file is,
+    what it must hash to, and the folders attached to it (listed only when there are any)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     index: int
     seed: int
@@ -143,35 +148,13 @@ class TraceRecord:
     file: str  # relative to the run directory, POSIX separators
     sha256: str  # of the file's bytes
     digest: str  # Trace.digest() of its data
-    attachments: tuple[Attachment, ...] = ()  # folders beside the trace (a rosbag2)
+    attachments: Annotated[
+        dict[Kind, Attachment], Field(exclude_if=lambda attachments: not attachments)
+    ] = {}
 
-    def to_json(self) -> dict[str, Any]:
-        doc: dict[str, Any] = {
-            "index": self.index,
-            "seed": self.seed,
-            "trace_id": self.trace_id,
-            "file": self.file,
-            "sha256": self.sha256,
-            "digest": self.digest,
-        }
-        if self.attachments:  # a trace without any keeps the entry it always had
-            doc["attachments"] = {a.kind: a.to_json() for a in self.attachments}
-        return doc
-
-    @classmethod
-    def from_json(cls, doc: Mapping[str, Any]) -> TraceRecord:
-        atts = doc.get("attachments") or {}
-        return cls(
-            index=int(doc["index"]),
-            seed=int(doc["seed"]),
-            trace_id=str(doc["trace_id"]),
-            file=str(doc["file"]),
-            sha256=str(doc["sha256"]),
-            digest=str(doc["digest"]),
-            attachments=tuple(
-                Attachment.from_json(k, v, "journal") for k, v in sorted(atts.items())
-            ),
-        )
+    def line(self) -> bytes:
+        """The record as a journal line."""
+        return (json.dumps(self.model_dump(mode="json"), sort_keys=True) + "\n").encode("utf-8")
 
 
 class RunDir:
@@ -373,28 +356,26 @@ class RunDir:
         if trace is None:
             raise ExecutionError(f"rollout {result.index} has no trace to archive")
         attachments = attachments_of(trace.meta, f"trace {trace.trace_id!r}")
-        if {a.kind for a in attachments} != set(result.attached):
+        if set(attachments) != set(result.attached):
             raise TraceError(
                 f"trace {trace.trace_id!r}: its meta lists attachments "
-                f"{sorted(a.kind for a in attachments)}, the result carries "
-                f"{sorted(result.attached)}"
+                f"{sorted(attachments)}, the result carries {sorted(result.attached)}"
             )
-        for att in attachments:
-            write_attachment(self.path, att, result.attached[att.kind])
+        for kind, att in attachments.items():
+            write_attachment(self.path, att, result.attached[kind])
         rel = self.trace_file(trace.trace_id)
         path = self.path / rel
         write_parquet(trace, path)
         record = TraceRecord(
-            result.index,
-            result.seed,
-            trace.trace_id,
-            rel,
-            file_sha256(path),
-            trace.digest(),
-            attachments,
+            index=result.index,
+            seed=result.seed,
+            trace_id=trace.trace_id,
+            file=rel,
+            sha256=file_sha256(path),
+            digest=trace.digest(),
+            attachments=attachments,
         )
-        line = json.dumps(record.to_json(), sort_keys=True) + "\n"
-        append_durably(self.path / self.JOURNAL, line.encode("utf-8"))
+        append_durably(self.path / self.JOURNAL, record.line())
         return record
 
     def archived(self, tasks: Iterable[RolloutTask]) -> dict[int, TraceRecord]:
@@ -407,8 +388,8 @@ class RunDir:
         text = read_regular(journal, what="a journal").decode("utf-8", errors="replace")
         for line in text.splitlines():
             try:
-                record = TraceRecord.from_json(json.loads(line))
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                record = TraceRecord.model_validate_json(line)
+            except ValueError:
                 continue  # a line cut short by a kill: that trace is simply run again
             task = wanted.get(record.index)
             if task is None or task.seed != record.seed or task.trace_id != record.trace_id:
@@ -418,9 +399,10 @@ class RunDir:
                 path.is_file()
                 and file_sha256(path) == record.sha256
                 and all(
-                    a.path == attachment_path(record.trace_id, a.kind) for a in record.attachments
+                    a.path == attachment_path(record.trace_id, kind)
+                    for kind, a in record.attachments.items()
                 )
-                and not any(problems(self.path, a) for a in record.attachments)
+                and not any(problems(self.path, *item) for item in record.attachments.items())
             ):
                 found[record.index] = record
         return found
@@ -435,7 +417,7 @@ class RunDir:
         by a kill cannot swallow the next one appended.
         """
         keep = {Path(r.file).name for r in records.values()}
-        keep |= {Path(a.path).name for r in records.values() for a in r.attachments}
+        keep |= {Path(a.path).name for r in records.values() for a in r.attachments.values()}
         removed: list[str] = []
         traces = self.path / self.TRACES
         for folder in (self.path, traces):
@@ -447,10 +429,10 @@ class RunDir:
                 if stray and (folder == traces or not entry.is_dir()):
                     remove_entry(entry)
                     removed.append(str(entry.relative_to(self.path)))
-        lines = [json.dumps(r.to_json(), sort_keys=True) + "\n" for _, r in sorted(records.items())]
+        lines = [r.line() for _, r in sorted(records.items())]
         journal = self.path / self.JOURNAL
         if journal.exists() or lines:
-            atomic_write(journal, "".join(lines).encode("utf-8"))
+            atomic_write(journal, b"".join(lines))
         return removed
 
     def read_trace(self, record: TraceRecord) -> Trace:

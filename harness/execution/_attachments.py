@@ -28,9 +28,10 @@ import json
 import re
 import shutil
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError, model_validator
 
 from harness import _runfolder as runfolder
 from harness._files import atomic_write, file_sha256, is_temporary
@@ -38,10 +39,12 @@ from harness.errors import AttachmentError
 
 __all__ = [
     "Attachment",
+    "Kind",
     "attachment_path",
     "attachments_of",
     "check_attachments",
     "folder_digest",
+    "parse_attachment",
     "problems",
     "remove_entry",
     "split_meta",
@@ -85,61 +88,64 @@ def _check_kind(kind: object) -> str:
     return kind
 
 
-def _check_name(kind: str, name: object) -> str:
+def _check_name(name: object) -> str:
     if not isinstance(name, str) or not _NAME.fullmatch(name) or is_temporary(name):
         raise AttachmentError(
-            f"attachment {kind!r}: file name {name!r}: expected a plain file name "
-            "([A-Za-z0-9][A-Za-z0-9._-]*), not a path"
+            f"file name {name!r}: expected a plain file name ([A-Za-z0-9][A-Za-z0-9._-]*), "
+            "not a path"
         )
     return name
 
 
-@dataclass(frozen=True)
-class Attachment:
-    """One archived folder of a trace: where it is and what each file must hash to."""
+class Attachment(BaseModel):
+    """One archived folder of a trace (its kind is its key in the trace's listing): where it is
+    and what each file must hash to; ``sha256`` is :func:`folder_digest` of ``files``."""
 
-    kind: str
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
     path: str  # relative to the run directory, POSIX separators
-    files: tuple[tuple[str, str], ...]  # (name, sha256), sorted by name
+    sha256: str
+    files: dict[Annotated[str, AfterValidator(_check_name)], str]  # name -> sha256, by name
 
-    @property
-    def sha256(self) -> str:
-        return folder_digest(dict(self.files))
-
-    def meta(self) -> dict[str, str]:
-        """The trace meta entries that vouch for this folder."""
-        return {
-            self.kind: self.path,
-            f"{self.kind}_sha256": self.sha256,
-            f"{self.kind}_files": json.dumps(dict(self.files), sort_keys=True),
-        }
-
-    def to_json(self) -> dict[str, Any]:
-        return {"path": self.path, "sha256": self.sha256, "files": dict(self.files)}
+    @model_validator(mode="after")
+    def _digest_of_the_files(self) -> Attachment:
+        if folder_digest(self.files) != self.sha256:
+            raise ValueError(
+                f"sha256 {self.sha256} is not the digest of the files it lists "
+                f"({folder_digest(self.files)})"
+            )
+        return self
 
     @classmethod
-    def from_json(cls, kind: str, doc: Any, where: str) -> Attachment:
-        """Parse a manifest or journal entry; its ``sha256`` must be its files' digest."""
-        try:
-            files = doc["files"]
-            path, claimed = str(doc["path"]), str(doc["sha256"])
-            if not isinstance(files, Mapping):
-                raise TypeError("files is not a mapping")
-            att = cls(
-                _check_kind(kind),
-                path,
-                tuple(sorted((_check_name(kind, n), str(s)) for n, s in files.items())),
-            )
-        except (KeyError, TypeError) as err:
-            raise AttachmentError(
-                f"{where}: attachment {kind!r}: expected path, sha256 and files ({err})"
-            ) from err
-        if att.sha256 != claimed:
-            raise AttachmentError(
-                f"{where}: attachment {kind!r}: sha256 {claimed} is not the digest of the files "
-                f"it lists ({att.sha256})"
-            )
-        return att
+    def of(cls, path: str, files: Mapping[str, str]) -> Attachment:
+        return cls(path=path, sha256=folder_digest(files), files=dict(sorted(files.items())))
+
+
+#: The attachments of one trace, by kind.
+Kind = Annotated[str, AfterValidator(_check_kind)]
+
+
+def _meta(kind: str, att: Attachment) -> dict[str, str]:
+    """The trace meta entries that vouch for a folder."""
+    return {
+        kind: att.path,
+        f"{kind}_sha256": att.sha256,
+        f"{kind}_files": json.dumps(att.files, sort_keys=True),
+    }
+
+
+def parse_attachment(kind: str, doc: Any, where: str) -> Attachment:
+    """A manifest's, journal's or trace meta's entry of one attachment.
+
+    Raises:
+        AttachmentError: the kind, a file name or the digest is not acceptable.
+    """
+    _check_kind(kind)
+    try:
+        return Attachment.model_validate(doc)
+    except ValidationError as err:
+        problem = "; ".join(e["msg"].removeprefix("Value error, ") for e in err.errors()[:3])
+        raise AttachmentError(f"{where}: attachment {kind!r}: {problem}") from err
 
 
 def split_meta(
@@ -163,37 +169,36 @@ def split_meta(
             and all(isinstance(v, bytes) for v in value.values())
         ):
             kind = _check_kind(key)
-            files[kind] = {_check_name(kind, n): bytes(b) for n, b in value.items()}
+            try:
+                files[kind] = {_check_name(n): bytes(b) for n, b in value.items()}
+            except AttachmentError as err:
+                raise AttachmentError(f"attachment {kind!r}: {err}") from err
     for kind, content in sorted(files.items()):
-        att = Attachment(
-            kind,
-            attachment_path(trace_id, kind),
-            tuple(sorted((n, hashlib.sha256(b).hexdigest()) for n, b in content.items())),
-        )
-        scalars.update(att.meta())
+        digests = {n: hashlib.sha256(b).hexdigest() for n, b in content.items()}
+        scalars.update(_meta(kind, Attachment.of(attachment_path(trace_id, kind), digests)))
     if files:
         scalars["attachments"] = ",".join(sorted(files))
     return scalars, files
 
 
-def attachments_of(meta: Mapping[str, Any], where: str) -> tuple[Attachment, ...]:
-    """The attachments a trace's meta vouches for (none for a trace without ``attachments``).
+def attachments_of(meta: Mapping[str, Any], where: str) -> dict[str, Attachment]:
+    """The attachments a trace's meta vouches for, by kind (none without ``attachments``).
 
     Raises:
         AttachmentError: the meta names an attachment its other entries do not describe.
     """
     kinds = meta.get("attachments")
     if kinds is None:
-        return ()
-    out = []
+        return {}
+    out = {}
     for kind in str(kinds).split(","):
         try:
             files = json.loads(str(meta[f"{kind}_files"]))
             doc = {"path": meta[kind], "sha256": meta[f"{kind}_sha256"], "files": files}
         except (KeyError, json.JSONDecodeError) as err:
             raise AttachmentError(f"{where}: meta of attachment {kind!r}: {err}") from err
-        out.append(Attachment.from_json(kind, doc, where))
-    return tuple(out)
+        out[kind] = parse_attachment(kind, doc, where)
+    return out
 
 
 def write_attachment(run_dir: Path, att: Attachment, content: Mapping[str, bytes]) -> None:
@@ -206,7 +211,7 @@ def write_attachment(run_dir: Path, att: Attachment, content: Mapping[str, bytes
         AttachmentError: the bytes are not the ones the trace's meta vouches for.
         OSError: the folder cannot be written.
     """
-    want = dict(att.files)
+    want = att.files
     if set(content) != set(want):
         raise AttachmentError(
             f"{att.path}: files {sorted(content)} are not the {sorted(want)} the trace lists"
@@ -231,13 +236,13 @@ def remove_entry(path: Path) -> None:
         path.unlink()
 
 
-def problems(run_dir: Path, att: Attachment) -> list[str]:
+def problems(run_dir: Path, kind: str, att: Attachment) -> list[str]:
     """Every way the folder on disk differs from ``att`` (empty: it is intact)."""
     folder = run_dir / att.path
     if folder.is_symlink() or not folder.is_dir():
-        return [f"{folder}: attachment folder {att.kind!r} is missing"]
+        return [f"{folder}: attachment folder {kind!r} is missing"]
     reasons = []
-    for name, sha in att.files:
+    for name, sha in att.files.items():
         path = folder / name
         if path.is_symlink() or not path.is_file():
             reasons.append(f"{path}: attached file is missing")
@@ -245,7 +250,7 @@ def problems(run_dir: Path, att: Attachment) -> list[str]:
         found = file_sha256(path)
         if found != sha:
             reasons.append(f"{path}: attached file changed: sha256 {found}, manifest lists {sha}")
-    listed = {name for name, _ in att.files}
+    listed = set(att.files)
     extra = sorted(p.name for p in folder.iterdir() if p.name not in listed)
     if extra:
         reasons.append(f"{folder}: files not listed in the manifest: {', '.join(extra)}")
@@ -285,7 +290,7 @@ def check_attachments(
             continue
         for kind, doc in sorted(atts.items()):
             try:
-                att = Attachment.from_json(kind, doc, at)
+                att = parse_attachment(kind, doc, at)
             except AttachmentError as err:
                 reasons.append(str(err))
                 continue
@@ -294,5 +299,5 @@ def check_attachments(
                 reasons.append(f"{at}: attachment {kind!r} is at {att.path!r}, not {expected!r}")
                 continue
             names.add(Path(att.path).name)
-            reasons += problems(run_dir, att)
+            reasons += problems(run_dir, kind, att)
     return reasons, names

@@ -21,9 +21,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from harness._files import atomic_write_json, file_sha256
 from harness.errors import CampaignError, HarnessError
@@ -41,13 +42,15 @@ __all__ = [
     "FALSIFICATION_FORMAT",
     "FALSIFY_SPAWN_KEY",
     "NOTE",
+    "Counterexample",
     "Evaluation",
+    "Falsification",
     "FalsificationResult",
     "default_falsify_dir",
     "falsify",
 ]
 
-FALSIFICATION_FORMAT = "rover-harness/falsification/v1"
+FALSIFICATION_FORMAT: Final = "rover-harness/falsification/v1"
 FALSIFICATION_FILE = "falsification.json"
 #: Spawn key of the search's seed stream (apart from the campaign's rollouts and Sobol' keys).
 FALSIFY_SPAWN_KEY = 0xFA15
@@ -58,8 +61,12 @@ NOTE = (
 )
 
 
-@dataclass(frozen=True)
-class Evaluation:
+class _Model(BaseModel):
+    # ±inf robustness stays a float in a dump (JSON gets it as a string, _finite)
+    model_config = ConfigDict(frozen=True, extra="forbid", ser_json_inf_nan="constants")
+
+
+class Evaluation(_Model):
     """One rollout of the search."""
 
     index: int
@@ -71,17 +78,37 @@ class Evaluation:
     trace: str | None  # run-directory path of the trace
     error: str | None = None
 
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "index": self.index,
-            "generation": self.generation,
-            "seed": self.seed,
-            "params": {k: list(v) if isinstance(v, tuple) else v for k, v in self.params.items()},
-            "status": self.status,
-            "robustness": self.robustness,
-            "trace": self.trace,
-            "error": self.error,
-        }
+
+class Counterexample(Evaluation):
+    """A violating rollout, ranked by robustness, with its trace file's sha256."""
+
+    rank: int
+    trace_sha256: str
+
+
+class Falsification(_Model):
+    """``falsification.json``: the search's settings, then what it found so far."""
+
+    format: Literal["rover-harness/falsification/v1"] = FALSIFICATION_FORMAT
+    kind: Literal["search"] = "search"
+    note: str = NOTE
+    campaign: dict[str, str]  # name, digest
+    policy: dict[str, str]  # sha256
+    rule: str
+    formula: str
+    method: str
+    library: str
+    budget: int
+    population: int
+    seed: int
+    seed_derivation: str
+    batch: int
+    slot_rule: str = "evaluation i runs in slot i mod batch of work unit i // batch"
+    space: dict[str, Any]
+    rollouts: int = 0
+    first_violation: int | None = None
+    counterexamples: tuple[Counterexample, ...] = ()
+    evaluations: tuple[Evaluation, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -170,27 +197,23 @@ def falsify(
         rules_source=Path(campaign.specs.file),
     )
     optimiser = make_optimiser(method, space.dims, lam, seeds[-1])
-    header = {
-        "format": FALSIFICATION_FORMAT,
-        "kind": "search",
-        "note": NOTE,
-        "campaign": {"name": campaign.name, "digest": campaign.digest},
-        "policy": {"sha256": policy_sha},
-        "rule": rule_id,
-        "formula": ruleset[rule_id].formula_text,
-        "method": method,
-        "library": optimiser.library,
-        "budget": budget,
-        "population": lam,
-        "seed": root,
-        "seed_derivation": (
+    header = Falsification(
+        campaign={"name": campaign.name, "digest": campaign.digest},
+        policy={"sha256": policy_sha},
+        rule=rule_id,
+        formula=ruleset[rule_id].formula_text,
+        method=method,
+        library=optimiser.library,
+        budget=budget,
+        population=lam,
+        seed=root,
+        seed_derivation=(
             f"int(numpy.random.SeedSequence(seed, spawn_key=({FALSIFY_SPAWN_KEY},))"
             f".spawn(budget + 1)[i].generate_state(1)[0]); the last one seeds the optimiser"
         ),
-        "batch": config.batch,
-        "slot_rule": "evaluation i runs in slot i mod batch of work unit i // batch",
-        "space": space.to_json(),
-    }
+        batch=config.batch,
+        space={name: dist.to_json() for name, dist in space.vary.items()},
+    )
     run.log(f"falsify: {method} on rule {rule_id}, budget {budget}, population {lam}")
     loop = _Loop(campaign, run, ruleset, ids.index(rule_id), header, seeds, space, optimiser)
     session = getattr(executor, "session", None)  # keeps Ray up across the generations
@@ -209,7 +232,7 @@ class _Loop:
     run: RunDir
     ruleset: RuleSet
     column: int
-    header: dict[str, Any]
+    header: Falsification
     seeds: list[int]
     space: SearchSpace
     optimiser: Optimiser
@@ -226,7 +249,7 @@ class _Loop:
 
         config = worker_config(self.campaign)
         evaluations: list[Evaluation] = []
-        result = FalsificationResult(self.run.path, self.header["rule"], self.header["method"], ())
+        result = FalsificationResult(self.run.path, self.header.rule, self.header.method, ())
         generation = 0
         while len(evaluations) < budget:
             points = self.optimiser.ask()[: budget - len(evaluations)]
@@ -292,32 +315,39 @@ def _evaluate(
     from harness.metrics import evaluate
 
     params = dict(task.params)
+    at: dict[str, Any] = {
+        "index": task.index,
+        "generation": generation,
+        "seed": task.seed,
+        "params": params,
+    }
     if result is None or not result.complete or result.trace is None:
         status = "missing" if result is None else result.status.value
         error = None if result is None else result.error
-        return Evaluation(task.index, generation, task.seed, params, status, None, None, error)
+        return Evaluation(**at, status=status, robustness=None, trace=None, error=error)
     try:
         rho = float(evaluate(ruleset, [result.trace]).rho[0, column])
     except HarnessError as err:
-        return Evaluation(task.index, generation, task.seed, params, "error", None, None, str(err))
+        return Evaluation(**at, status="error", robustness=None, trace=None, error=str(err))
     record = run.persist(result)
     run.log(f"falsify: rollout {task.index} seed {task.seed} robustness {rho:.6g} {params}")
-    return Evaluation(task.index, generation, task.seed, params, "ok", rho, record.file)
+    return Evaluation(**at, status="ok", robustness=rho, trace=record.file)
 
 
-def _write(run: RunDir, header: dict[str, Any], result: FalsificationResult) -> None:
-    ranked = [
-        {"rank": i + 1, **e.to_json(), "trace_sha256": file_sha256(run.path / str(e.trace))}
+def _write(run: RunDir, header: Falsification, result: FalsificationResult) -> None:
+    ranked = tuple(
+        Counterexample(**dict(e), rank=i + 1, trace_sha256=file_sha256(run.path / str(e.trace)))
         for i, e in enumerate(result.counterexamples)
-    ]
-    doc = {
-        **header,
-        "rollouts": len(result.evaluations),
-        "first_violation": result.first_violation,
-        "counterexamples": ranked,
-        "evaluations": [e.to_json() for e in result.evaluations],
-    }
-    atomic_write_json(run.path / FALSIFICATION_FILE, _finite(doc))
+    )
+    doc = header.model_copy(
+        update={
+            "rollouts": len(result.evaluations),
+            "first_violation": result.first_violation,
+            "counterexamples": ranked,
+            "evaluations": result.evaluations,
+        }
+    )
+    atomic_write_json(run.path / FALSIFICATION_FILE, _finite(doc.model_dump(mode="json")))
 
 
 def _finite(value: Any) -> Any:

@@ -58,6 +58,3 @@ class SearchSpace:
             out[name] = axis.value(point[at : at + axis.dims])
             at += axis.dims
         return out
-
-    def to_json(self) -> dict[str, object]:
-        return {name: dist.to_json() for name, dist in self.vary.items()}

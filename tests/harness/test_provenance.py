@@ -42,4 +42,4 @@ def test_caches_and_bytecode_are_not_code(tmp_path: Path) -> None:
 def test_running_code_covers_harness_and_backends() -> None:
     ident = code_identity()
     assert ident.files > 50
-    assert ident.to_json()["digest"] == ident.digest
+    assert ident.model_dump()["digest"] == ident.digest

@@ -51,7 +51,7 @@ def test_a_run_leaves_traces_manifest_metrics_status_and_verdict(reference) -> N
         assert file_sha256(run / e["file"]) == e["sha256"]
     metrics = json.loads((run / "metrics.json").read_text())
     assert sum(metrics.pop("outcomes").values()) == 6
-    assert metrics == reference.metrics.to_json()
+    assert metrics == reference.metrics.model_dump(mode="json")
     status = json.loads((run / "status.json").read_text())
     assert status["completed"] == 6
     assert status["incomplete"] == []
@@ -75,7 +75,7 @@ def test_ray_with_two_workers_gives_the_same_traces_metrics_and_outcome(
         campaign, executor=RayExecutor(workers=2), out_dir=tmp_path / "r", key=key
     )
     assert manifest(result.run_dir) == manifest(reference.run_dir)
-    assert result.metrics.to_json() == reference.metrics.to_json()
+    assert result.metrics.model_dump(mode="json") == reference.metrics.model_dump(mode="json")
     assert result.outcome is reference.outcome
 
 
@@ -123,7 +123,7 @@ def test_a_run_killed_with_sigkill_resumes_without_redoing_finished_rollouts(
     assert [e["sha256"] for e in manifest(out)] == [
         e["sha256"] for e in manifest(reference.run_dir)
     ]
-    assert result.metrics.to_json() == reference.metrics.to_json()
+    assert result.metrics.model_dump(mode="json") == reference.metrics.model_dump(mode="json")
     assert result.outcome is reference.outcome
 
 
@@ -150,7 +150,7 @@ def test_an_sb3_checkpoint_gives_the_same_run_in_process_and_on_ray(
     )
     assert local.completed == 4
     assert manifest(remote.run_dir) == manifest(local.run_dir)
-    assert remote.metrics.to_json() == local.metrics.to_json()
+    assert remote.metrics.model_dump(mode="json") == local.metrics.model_dump(mode="json")
 
 
 def test_a_bad_scenario_parameter_stops_the_run_before_anything_exists(

@@ -72,7 +72,7 @@ def redecide(p: Mapping[str, Any], counts: Mapping[str, tuple[int, int]], incomp
     """Requirements and outcome of predicate ``p`` recomputed for ``counts`` (as a signer would)."""
     reqs = [Requirement(r["rule"], r["threshold"], r["confidence"]) for r in p["requirements"]]
     results, outcome = decide(reqs, counts, incomplete=incomplete)
-    p["requirements"][:] = [r.to_json() for r in results]  # type: ignore[index]
+    p["requirements"][:] = [r.model_dump(mode="json") for r in results]  # type: ignore[index]
     p["outcome"] = outcome.value  # type: ignore[index]
 
 
@@ -94,12 +94,16 @@ def rebuild(
         path = folder / f"{trace.trace_id}.parquet"
         write(trace, path)
         record = TraceRecord(
-            index, int(trace.meta["seed"]), trace.trace_id, f"traces/{path.name}",
-            file_sha256(path), trace.digest(),
-        )  # fmt: skip
+            index=index,
+            seed=int(trace.meta["seed"]),
+            trace_id=trace.trace_id,
+            file=f"traces/{path.name}",
+            sha256=file_sha256(path),
+            digest=trace.digest(),
+        )
         records.append(record)
-        journal.append(json.dumps(record.to_json(), sort_keys=True) + "\n")
-    (run / "journal.jsonl").write_text("".join(journal))
+        journal.append(record.line())
+    (run / "journal.jsonl").write_bytes(b"".join(journal))
     st = statement_of(run / "verdict.json")
     p = st["predicate"]
     ruleset = load_rules(run / "rules.yaml").with_weights(p["rules"]["weights"])
@@ -108,8 +112,8 @@ def rebuild(
     doc = metrics_document(ruleset, metrics_report(ruleset, matrix, confidence))
     atomic_write_json(run / "metrics.json", doc)
     atomic_write_json(run / "manifest.json", manifest_doc(records))
-    entries = [SignedTrace(r.index, r.trace_id, r.sha256) for r in records]
-    p["traces"]["entries"] = [e.to_json() for e in entries]
+    entries = [SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256) for r in records]
+    p["traces"]["entries"] = [e.model_dump() for e in entries]
     p["traces"]["digest"]["sha256"] = trace_manifest_digest(entries)
     p["rollouts"]["complete"] = len(records)
     p["metrics"] = {

@@ -106,16 +106,16 @@ def test_an_attached_folder_is_archived_journaled_and_listed(run: RunDir) -> Non
     record = run.persist(attached_result(task))
     folder = run.path / "traces/rollout-00002.blob"
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == FILES
-    [att] = record.attachments
-    assert (att.kind, att.path) == ("blob", "traces/rollout-00002.blob")
+    [(kind, att)] = record.attachments.items()
+    assert (kind, att.path) == ("blob", "traces/rollout-00002.blob")
     trace = read_parquet(run.path / record.file)
     assert trace.meta["blob_sha256"] == att.sha256
     assert set(run.archived([task])) == {2}
     entry = json.loads((run.path / "journal.jsonl").read_text())
-    assert entry["attachments"]["blob"]["files"] == dict(att.files)
+    assert entry["attachments"]["blob"]["files"] == att.files
     run.write_manifest([record])
     manifest = json.loads((run.path / "manifest.json").read_text())
-    assert manifest["traces"][0]["attachments"] == {"blob": att.to_json()}
+    assert manifest["traces"][0]["attachments"] == {"blob": att.model_dump()}
 
 
 def test_bytes_changed_on_the_way_are_refused(run: RunDir) -> None:
@@ -189,7 +189,7 @@ def test_write_attachment_refuses_files_the_trace_does_not_list(tmp_path: Path) 
     meta, _ = split_meta("rollout-00000", {"blob": FILES})
     from harness.execution._attachments import attachments_of
 
-    [att] = attachments_of(meta, "test")
+    [att] = attachments_of(meta, "test").values()
     with pytest.raises(AttachmentError, match="are not the"):
         write_attachment(tmp_path, att, {"metadata.yaml": FILES["metadata.yaml"]})
 

@@ -72,7 +72,7 @@ def test_the_same_seed_gives_the_same_search(searched, campaign_file: Path, tmp_
         budget=10,
         population=4,
     )
-    assert [e.to_json() for e in again.evaluations] == doc["evaluations"]
+    assert [e.model_dump(mode="json") for e in again.evaluations] == doc["evaluations"]
 
 
 @pytest.mark.ray
@@ -86,7 +86,7 @@ def test_ray_runs_the_same_search(ray_local, searched, campaign_file: Path, tmp_
         budget=10,
         population=4,
     )
-    assert [e.to_json() for e in result.evaluations] == doc["evaluations"]
+    assert [e.model_dump(mode="json") for e in result.evaluations] == doc["evaluations"]
 
 
 def test_the_command_prints_the_note_and_exits_1_on_a_counterexample(

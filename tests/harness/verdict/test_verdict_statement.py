@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from pydantic import ValidationError
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from pydantic import ValidationError
 from verdict_runs import ENV, make_run
 
 import harness
@@ -20,12 +20,11 @@ from harness.campaign import load_campaign
 from harness.errors import PolicyError, VerificationError
 from harness.provenance import code_identity
 from harness.verdict import (
-    Outcome,
     SignedTrace,
     Statement,
     build_statement,
-    decide,
     collect_environment,
+    decide,
     git_commit,
     policy_subject,
 )

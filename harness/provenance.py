@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import re
 import subprocess
 from functools import lru_cache
 from pathlib import Path
@@ -23,7 +24,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from harness._files import file_sha256
 
-__all__ = ["CODE_DIGEST_RULE", "CodeIdentity", "code_identity", "git_output", "source_digest"]
+__all__ = [
+    "CODE_DIGEST_RULE",
+    "CodeIdentity",
+    "code_identity",
+    "git_commit",
+    "git_output",
+    "source_digest",
+]
 
 #: How the digest is computed, recorded beside it so a verifier can recompute it.
 CODE_DIGEST_RULE = (
@@ -83,27 +91,31 @@ def git_output(folder: Path, *args: str) -> str | None:
     return out.stdout if out.returncode == 0 else None
 
 
+def git_commit(path: str | Path) -> str | None:
+    """``git rev-parse HEAD`` of the repository holding ``path``; None when there is none."""
+    folder = Path(path)
+    out = git_output(folder if folder.is_dir() else folder.parent, "rev-parse", "HEAD")
+    commit = (out or "").strip()
+    return commit if re.fullmatch(r"[0-9a-f]{40,64}", commit) else None
+
+
+def _status(folder: Path) -> str | None:
+    return git_output(folder, "status", "--porcelain", "--untracked-files=no", "--", ".")
+
+
 @lru_cache(maxsize=1)
 def code_identity() -> CodeIdentity:
     """The identity of the running code (computed once per process)."""
     roots = {name: root for name in PACKAGES if (root := _package_root(name)) is not None}
     digest, files = source_digest(roots)
     harness_root = roots.get("harness")
-    commit = dirty = None
-    if harness_root is not None:
-        head = git_output(harness_root, "rev-parse", "HEAD")
-        if head is not None:
-            commit = head.strip() or None
-            status = git_output(
-                harness_root, "status", "--porcelain", "--untracked-files=no", "--", "."
-            )
-            top = git_output(harness_root, "rev-parse", "--show-toplevel")
-            if status is not None and top is not None:
-                backends = roots.get("backends")
-                extra = (
-                    git_output(backends, "status", "--porcelain", "--untracked-files=no", "--", ".")
-                    if backends is not None
-                    else ""
-                )
-                dirty = bool(status.strip() or (extra or "").strip())
+    commit = None if harness_root is None else git_commit(harness_root)
+    dirty = None
+    if harness_root is not None and commit is not None:
+        mine = _status(harness_root)
+        top = git_output(harness_root, "rev-parse", "--show-toplevel")
+        if mine is not None and top is not None:
+            backends = roots.get("backends")
+            extra = _status(backends) if backends is not None else ""
+            dirty = bool(mine.strip() or (extra or "").strip())
     return CodeIdentity(digest=digest, files=files, git_commit=commit, dirty=dirty)

@@ -106,16 +106,7 @@ class RunResult:
             "outcome": self.outcome.value,
             "exit_status": self.exit_status,
             "requirements": [
-                {
-                    "rule": r.rule,
-                    "k": r.k,
-                    "n": r.n,
-                    "threshold": r.threshold,
-                    "confidence": r.confidence,
-                    "lower_bound": r.lower_bound,
-                    "status": r.status.value,
-                }
-                for r in self.requirements
+                r.model_dump(mode="json", exclude={"passed"}) for r in self.requirements
             ],
             "planned": self.planned,
             "completed": self.completed,

@@ -26,9 +26,9 @@ import os
 import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, Final, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness import _runfolder as runfolder
 from harness._files import (
@@ -61,6 +61,7 @@ __all__ = [
     "STATUS_FORMAT",
     "UNSIGNED_FILES",
     "RunDir",
+    "RunRecord",
     "TraceRecord",
     "campaign_doc",
     "incomplete_reason",
@@ -69,7 +70,7 @@ __all__ = [
 ]
 
 #: Version tag of the run directory layout and of its JSON files.
-RUN_FORMAT = "rover-harness/run/v1"
+RUN_FORMAT: Final = "rover-harness/run/v1"
 MANIFEST_FORMAT = "rover-harness/manifest/v1"
 STATUS_FORMAT = "rover-harness/status/v2"  # v2: outcome spelt as in the verdict
 
@@ -95,14 +96,28 @@ def incomplete_reason(result: RolloutResult) -> str:
     return f"{result.status.value}: {result.error or 'no result'}"
 
 
+class PolicyDigest(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    sha256: str
+
+
+class RunRecord(BaseModel):
+    """``campaign.json``: the effective campaign, its digest and the policy's, which a resume
+    must match."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    format: Literal["rover-harness/run/v1"] = RUN_FORMAT
+    digest: str
+    campaign: dict[str, Any]
+    policy: PolicyDigest
+
+
 def campaign_doc(digest: str, content: Mapping[str, Any], policy_sha256: str) -> dict[str, Any]:
-    """The content of ``campaign.json``: the effective campaign, its digest and the policy's."""
-    return {
-        "format": RUN_FORMAT,
-        "digest": digest,
-        "campaign": dict(content),
-        "policy": {"sha256": policy_sha256},
-    }
+    """The content of ``campaign.json``."""
+    policy = PolicyDigest(sha256=policy_sha256)
+    return RunRecord(digest=digest, campaign=dict(content), policy=policy).model_dump()
 
 
 def manifest_doc(
@@ -305,28 +320,24 @@ class RunDir:
     ) -> None:
         doc_path = self.path / self.CAMPAIGN_JSON
         try:
-            doc = json.loads(read_regular(doc_path).decode("utf-8"))
+            doc = RunRecord.model_validate_json(read_regular(doc_path))
         except OSError as err:
             raise ExecutionError(
                 f"cannot resume {self.path}: cannot read {doc_path}: {err.strerror or err}"
             ) from err
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        except ValidationError as err:
             raise ExecutionError(
-                f"cannot resume {self.path}: {doc_path} is not JSON ({err})"
+                f"cannot resume {self.path}: {doc_path} is not a {RUN_FORMAT} record: "
+                + "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
             ) from err
-        if not isinstance(doc, dict) or doc.get("format") != RUN_FORMAT:
-            found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-            raise ExecutionError(
-                f"cannot resume {self.path}: expected run format {RUN_FORMAT!r}, found {found!r}"
-            )
-        found = doc.get("digest")
+        found = doc.digest
         if found != campaign_digest:
             raise ExecutionError(
                 f"cannot resume {self.path}: it was written for campaign digest {found}, but the "
                 f"campaign (with these overrides) has digest {campaign_digest}; resume with the "
                 "same campaign file and --set values"
             )
-        recorded = (doc.get("policy") or {}).get("sha256")
+        recorded = doc.policy.sha256
         if policy_sha256 is not None and recorded != policy_sha256:
             raise ExecutionError(
                 f"cannot resume {self.path}: the policy has changed since the run started "

@@ -61,11 +61,12 @@ def recommend(
     4. the average violation is severe (AVRV band red) -> ``POLICY_IMPROVEMENT``;
     5. otherwise (metrics near zero, mild or moderate) -> ``NONE``.
 
-    >>> from harness.rules import RecommendationThresholds as T
+    >>> from harness.rules import RecommendationThresholds
+    >>> usual = RecommendationThresholds()
     >>> b = MetricBands(trv=Band.YELLOW, lrv=Band.RED, avrv=Band.YELLOW)
-    >>> recommend(satisfaction=0.97, lrv=-3.0, avrv=-0.2, bands=b, thresholds=T()).value
+    >>> recommend(satisfaction=0.97, lrv=-3.0, avrv=-0.2, bands=b, thresholds=usual).value
     'edge_case_analysis'
-    >>> recommend(satisfaction=0.09, lrv=-0.03, avrv=-0.01, bands=b, thresholds=T()).value
+    >>> recommend(satisfaction=0.09, lrv=-0.03, avrv=-0.01, bands=b, thresholds=usual).value
     'policy_improvement'
     """
     return recommend_with_reason(
@@ -83,33 +84,33 @@ def recommend_with_reason(
 ) -> tuple[Recommendation, str]:
     """:func:`recommend` and the sentence saying which of its rules decided (for reports).
 
-    >>> from harness.rules import RecommendationThresholds as T
+    >>> from harness.rules import RecommendationThresholds
+    >>> usual = RecommendationThresholds()
     >>> b = MetricBands(trv=Band.YELLOW, lrv=Band.YELLOW, avrv=Band.YELLOW)
-    >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=T())
+    >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=usual)
     (<Recommendation.NONE: 'none'>, 'every rollout satisfies the rule')
     """
-    t = thresholds
     if satisfaction >= 1.0:
         return Recommendation.NONE, "every rollout satisfies the rule"
-    if satisfaction < t.min_satisfaction:
+    if satisfaction < thresholds.min_satisfaction:
         return Recommendation.POLICY_IMPROVEMENT, (
             f"violations are frequent: satisfaction {satisfaction:.1%} is below "
-            f"min_satisfaction {t.min_satisfaction:.0%}"
+            f"min_satisfaction {thresholds.min_satisfaction:.0%}"
         )
     if bands.trv is Band.RED:
         return Recommendation.POLICY_IMPROVEMENT, "the mean robustness (TRV) is in the red band"
     if bands.lrv is Band.RED and lrv is not None:
-        atypical = avrv is not None and lrv <= t.edge_case_ratio * avrv
-        rare = 1.0 - satisfaction <= t.rare_violation_rate
+        atypical = avrv is not None and lrv <= thresholds.edge_case_ratio * avrv
+        rare = 1.0 - satisfaction <= thresholds.rare_violation_rate
         if atypical:
             return Recommendation.EDGE_CASE_ANALYSIS, (
                 f"the worst violation (LRV {lrv:.3g}, red) is atypical: at most "
-                f"{t.edge_case_ratio:g} x AVRV ({avrv:.3g})"
+                f"{thresholds.edge_case_ratio:g} x AVRV ({avrv:.3g})"
             )
         if rare:
             return Recommendation.EDGE_CASE_ANALYSIS, (
                 f"the worst violation (LRV {lrv:.3g}) is severe (red) but violations are rare "
-                f"({1.0 - satisfaction:.1%} <= {t.rare_violation_rate:.0%} of rollouts)"
+                f"({1.0 - satisfaction:.1%} <= {thresholds.rare_violation_rate:.0%} of rollouts)"
             )
         return Recommendation.POLICY_IMPROVEMENT, (
             f"severe violations (LRV {lrv:.3g}, red) are typical, not rare edge cases"

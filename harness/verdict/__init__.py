@@ -7,6 +7,7 @@ archive's digest; ``sign_statement`` wraps it in a DSSE envelope written as ``ve
 ``docs/verdict-format.md``.
 """
 
+from harness._files import file_sha256
 from harness.verdict._checks import check_statement, rederive_campaign, trace_id_of
 from harness.verdict._decide import (
     Outcome,
@@ -18,7 +19,6 @@ from harness.verdict._decide import (
     outcome_of,
 )
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, keyid, pae, read_envelope
-from harness.verdict._files import file_sha256
 from harness.verdict._history import find_earlier_runs
 from harness.verdict._keys import (
     DefaultKey,

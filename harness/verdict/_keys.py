@@ -15,7 +15,6 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from harness._files import atomic_write, read_regular
 from harness.errors import KeyFileError
-from harness.verdict import _files
 
 __all__ = [
     "PRIVATE_KEY_NAME",
@@ -77,7 +76,10 @@ def write_private_key(path: Path, key: Ed25519PrivateKey, *, force: bool = False
 
 def write_public_key(path: Path, key: Ed25519PublicKey) -> None:
     """Write a public key PEM atomically (0666 less the umask, like any file the user creates)."""
-    _files.atomic_write(path, _public_pem(key), what="public key", error=KeyFileError)
+    try:
+        atomic_write(path, _public_pem(key))
+    except OSError as err:
+        raise KeyFileError(f"{path}: cannot write public key: {err.strerror or err}") from err
 
 
 def generate_keypair(directory: str | Path, *, force: bool = False) -> KeyPair:

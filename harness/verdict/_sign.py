@@ -8,10 +8,9 @@ from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-from harness._files import canonical_json, render_json
+from harness._files import atomic_write, canonical_json, render_json
 from harness.errors import VerificationError
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, sign_payload
-from harness.verdict._files import atomic_write
 from harness.verdict._keys import load_private_key
 from harness.verdict._statement import Statement
 
@@ -40,5 +39,8 @@ def write_verdict(path: str | Path, envelope: Envelope) -> Path:
     """Write the envelope as indented JSON, atomically (a reader sees the old file or the new)."""
     target = Path(path)
     data = render_json(envelope.model_dump(mode="json"))
-    atomic_write(target, data, what="verdict", error=VerificationError)
+    try:
+        atomic_write(target, data)
+    except OSError as err:
+        raise VerificationError(f"{target}: cannot write verdict: {err.strerror or err}") from err
     return target

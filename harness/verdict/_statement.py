@@ -25,13 +25,12 @@ from typing import Annotated, Any, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from harness._files import canonical_json, read_regular
+from harness._files import canonical_json, file_sha256, read_regular
 from harness._version import __version__
 from harness.campaign import MAX_ROLLOUTS, Campaign, PolicyKind, rollout_seeds
 from harness.errors import PolicyError, VerificationError
-from harness.provenance import CodeIdentity, code_identity
+from harness.provenance import CodeIdentity, code_identity, git_commit
 from harness.verdict._decide import Outcome, RequirementResult
-from harness.verdict._files import file_sha256
 from harness.verdict._sequential import DesignRecord
 
 __all__ = [
@@ -345,16 +344,6 @@ def collect_environment() -> Environment:
     )
 
 
-def git_commit(path: str | Path) -> str | None:
-    """``git rev-parse HEAD`` of the repository holding ``path``; None when there is none."""
-    from harness.provenance import git_output
-
-    folder = Path(path)
-    out = git_output(folder if folder.is_dir() else folder.parent, "rev-parse", "HEAD")
-    commit = (out or "").strip()
-    return commit if re.fullmatch(r"[0-9a-f]{40,64}", commit) else None
-
-
 def policy_subject(campaign: Campaign) -> Subject:
     """The policy as a subject: its checkpoint file, or the module file of a callable."""
     spec = campaign.policy
@@ -460,7 +449,7 @@ def build_statement(
             raise VerificationError(f"{campaign.specs.file}: cannot read the rule file") from err
     text, text_sha256 = _campaign_source(campaign, campaign_bytes)
     subject = policy if policy is not None else policy_subject(campaign)
-    s = campaign.sampling
+    sampling = campaign.sampling
     ordered = sorted(traces, key=lambda t: t.index)
     try:
         predicate = Predicate(
@@ -493,16 +482,16 @@ def build_statement(
                 weights=dict(weights or campaign.specs.weights),
             ),
             sampling=SamplingRecord(
-                strategy=s.strategy.value,
-                rollouts=s.rollouts,
-                seed=s.seed,
+                strategy=sampling.strategy.value,
+                rollouts=sampling.rollouts,
+                seed=sampling.seed,
                 seed_derivation=SEED_DERIVATION,
-                seeds=tuple(rollout_seeds(s.seed, s.rollouts)),
+                seeds=tuple(rollout_seeds(sampling.seed, sampling.rollouts)),
             ),
             execution=ExecutionRecord(batch=batch),
             requirements=tuple(results),
             rollouts=RolloutsRecord(
-                planned=s.rollouts,
+                planned=sampling.rollouts,
                 complete=len(traces),
                 incomplete=tuple(sorted(incomplete, key=lambda r: r.index)),
             ),

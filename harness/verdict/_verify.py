@@ -18,11 +18,10 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 from pydantic import ValidationError
 
 from harness import _runfolder as runfolder
-from harness._files import read_regular, render_json
+from harness._files import file_sha256, read_regular, render_json
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._checks import check_statement
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, read_envelope, verify_payload
-from harness.verdict._files import file_sha256
 from harness.verdict._keys import load_public_key
 from harness.verdict._statement import (
     PREDICATE_TYPE,
@@ -100,19 +99,19 @@ def _strict_json(data: bytes, what: str) -> Any:
         ) from err
 
 
-def _field(obj: Any, key: str, kind: type | tuple[type, ...], what: str) -> Any:
-    if not isinstance(obj, Mapping) or key not in obj:
-        raise VerificationError(f"{what}: expected key {key!r}")
-    value = obj[key]
-    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-        raise VerificationError(f"{what}.{key}: expected {kind}, found {value!r:.60}")
-    return value
-
-
 def _public(key: Ed25519PublicKey | Ed25519PrivateKey | str | Path) -> Ed25519PublicKey:
     if isinstance(key, Ed25519PrivateKey):
         return key.public_key()
     return key if isinstance(key, Ed25519PublicKey) else load_public_key(key)
+
+
+def _read(path: str | Path) -> Any:
+    """A verdict file as strict JSON."""
+    try:
+        raw = read_regular(path, what="a verdict")
+    except OSError as err:
+        raise VerificationError(f"{path}: cannot read verdict: {err.strerror or err}") from err
+    return _strict_json(raw, str(path))
 
 
 def verify_envelope(
@@ -126,13 +125,7 @@ def verify_envelope(
         VerificationError: the envelope, payload type, statement or predicate is malformed.
     """
     if isinstance(envelope_or_path, str | Path):
-        source = str(envelope_or_path)
-        try:
-            raw = read_regular(envelope_or_path, what="a verdict")
-        except OSError as err:
-            reason = err.strerror or err
-            raise VerificationError(f"{source}: cannot read verdict: {reason}") from err
-        data = _strict_json(raw, source)
+        source, data = str(envelope_or_path), _read(envelope_or_path)
     else:
         source, data = "envelope", envelope_or_path
     envelope = read_envelope(data, source=source)
@@ -152,40 +145,31 @@ def read_unverified(path: str | Path) -> VerifiedStatement:
     Raises:
         VerificationError: the file is not a well-formed verdict.
     """
-    source = str(path)
-    try:
-        raw = read_regular(path, what="a verdict")
-    except OSError as err:
-        raise VerificationError(f"{source}: cannot read verdict: {err.strerror or err}") from err
-    envelope = read_envelope(_strict_json(raw, source), source=source)
-    return _parse_statement(envelope.payload, "", source)
+    envelope = read_envelope(_read(path), source=str(path))
+    return _parse_statement(envelope.payload, "", str(path))
 
 
 def _parse_statement(payload: bytes, keyid: str, source: str) -> VerifiedStatement:
-    """The statement of a payload: the type and version first (each with its own message),
+    """The statement of a payload: its type and version first (each with its own message),
     then the whole schema."""
     st = _strict_json(payload, f"{source}: payload")
     what = f"{source}: statement"
-    kind = _field(st, "_type", str, what)
+    head = st if isinstance(st, dict) else {}
+    kind, ptype = head.get("_type"), head.get("predicateType")
     if kind != STATEMENT_TYPE:
         raise VerificationError(f"{what}._type: expected {STATEMENT_TYPE!r}, found {kind!r}")
-    ptype = _field(st, "predicateType", str, what)
     if ptype != PREDICATE_TYPE:
-        known = "an unsupported version" if ptype.startswith(_PREDICATE_FAMILY) else "unknown"
+        family = isinstance(ptype, str) and ptype.startswith(_PREDICATE_FAMILY)
         raise VerificationError(
-            f"{what}.predicateType: expected {PREDICATE_TYPE!r}, found {ptype!r} ({known})"
+            f"{what}.predicateType: expected {PREDICATE_TYPE!r}, found {ptype!r} "
+            f"({'an unsupported version' if family else 'unknown'})"
         )
-    pred = _field(st, "predicate", dict, what)
-    version = _field(pred, "version", int, f"{what}.predicate")
+    version = head["predicate"].get("version") if isinstance(head.get("predicate"), dict) else None
     if version != PREDICATE_VERSION:
+        v1 = " (version 1 verdicts lack the code identity and the campaign file: re-run)"
         raise VerificationError(
-            f"{what}.predicate.version: unsupported predicate version {version}; "
-            f"this rover-harness reads version {PREDICATE_VERSION}"
-            + (
-                " (version 1 verdicts lack the code identity and the campaign file: re-run)"
-                if version == 1
-                else ""
-            )
+            f"{what}.predicate.version: unsupported predicate version {version!r}; "
+            f"this rover-harness reads version {PREDICATE_VERSION}" + (v1 if version == 1 else "")
         )
     try:
         statement = Statement.model_validate_json(payload, strict=True)
@@ -283,13 +267,10 @@ def verify_verdict(
     path = Path(verdict)
     try:
         vs = verify_envelope(path, public_key)
-    except VerificationError as err:
+        raw = read_regular(path, what="a verdict")
+    except (VerificationError, OSError) as err:
         return RunVerification(ok=False, reasons=(str(err),))
     embedded = campaign_file or Path(f"{path.absolute()}#campaign.source.text")
-    try:
-        raw = read_regular(path, what="a verdict")
-    except OSError as err:
-        return RunVerification(ok=False, reasons=(f"{path}: cannot read it: {err.strerror}",))
     reasons = canonical_form(path, raw) + check_statement(vs, where=embedded)
     return RunVerification(ok=not reasons, reasons=tuple(reasons), statement=vs)
 

@@ -26,7 +26,7 @@ def test_a_null_batch_is_recorded_as_the_batch_it_resolved_to(tmp_path: Path) ->
     result = run_campaign(
         campaign, executor=InProcessExecutor(), out_dir=tmp_path / "r", key=keys.private_path
     )
-    assert verify_envelope(result.verdict_path, keys.public_path).batch == 8
+    assert verify_envelope(result.verdict_path, keys.public_path).predicate.execution.batch == 8
 
 
 def test_batch_and_slot_move_obstacle_distances_by_micrometres(tmp_path: Path) -> None:

@@ -4,7 +4,8 @@ Each file format validates its YAML with pydantic models at the edge; a pydantic
 location in the *model* (with union tags in it) and speaks pydantic's phrases. :func:`explain`
 turns one error into the user's key path and a message that says what was expected and what was
 found, with the allowed keys and a close match for a misspelt key or value. Where the message
-goes (file:line:column, how many problems are reported) stays with each format's loader.
+goes (file:line:column, how many problems are reported) stays with each format's loader;
+:func:`summary` joins them for the JSON formats (statements, metrics, run records).
 
 >>> from pydantic import BaseModel, ConfigDict, ValidationError
 >>> class M(BaseModel):
@@ -28,11 +29,11 @@ import typing
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
-from harness._yaml import KeyPath
+from harness._yaml import KeyPath, format_key_path
 
-__all__ = ["Explanation", "explain", "suggest"]
+__all__ = ["Explanation", "explain", "suggest", "summary"]
 
 #: pydantic's wording -> ours ("expected ..., found ...").
 _PHRASES = (
@@ -178,3 +179,20 @@ def _walk_type(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, Any]:
             tp = None
         path.append(part)
     return tuple(path), tp
+
+
+def summary(err: ValidationError, root: type[BaseModel], limit: int = 5) -> str:
+    """The first ``limit`` problems of ``err`` as ``key.path: message``, joined (JSON formats,
+    whose messages name key paths, not lines).
+
+    >>> class M(BaseModel):
+    ...     rollouts: int
+    >>> try:
+    ...     M.model_validate({"rollouts": "many"})
+    ... except ValidationError as err:
+    ...     print(summary(err, M))
+    rollouts: expected a valid integer, unable to parse string as an integer, found 'many'
+    """
+    problems = [explain(e, root) for e in err.errors()[:limit]]
+    more = f" (and {err.error_count() - limit} more)" if err.error_count() > limit else ""
+    return "; ".join(f"{format_key_path(p.path)}: {p.message}" for p in problems) + more

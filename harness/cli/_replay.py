@@ -54,7 +54,8 @@ def _index(text: str) -> int:
 
 
 def _statement(run_dir: Path, key: Path | None) -> VerifiedStatement:
-    from harness.verdict import VERDICT_FILE, read_unverified, verify_verdict
+    from harness._runfolder import VERDICT as VERDICT_FILE
+    from harness.verdict import read_unverified, verify_verdict
 
     verdict = run_dir / VERDICT_FILE
     if not verdict.is_file():

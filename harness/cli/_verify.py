@@ -75,7 +75,8 @@ def register(subparsers: Any) -> None:
 def _run_dir_of(target: Path) -> Path | None:
     """The run directory behind ``target``: a folder, or the folder of a ``verdict.json``
     that holds any file of a run (a partly deleted run is still a run, and invalid)."""
-    from harness.verdict import RUN_FILES, VERDICT_FILE
+    from harness._runfolder import VERDICT as VERDICT_FILE
+    from harness.verdict import RUN_FILES
 
     if target.is_dir():
         if not (target / VERDICT_FILE).is_file():

@@ -40,6 +40,7 @@ from harness._files import (
     read_regular,
 )
 from harness._runfolder import UNSIGNED_FILES
+from harness._validation import summary
 from harness.errors import ExecutionError, TraceError
 from harness.execution._attachments import (
     Attachment,
@@ -328,7 +329,7 @@ class RunDir:
         except ValidationError as err:
             raise ExecutionError(
                 f"cannot resume {self.path}: {doc_path} is not a {RUN_FORMAT} record: "
-                + "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors())
+                + summary(err, RunRecord)
             ) from err
         found = doc.digest
         if found != campaign_digest:

@@ -35,6 +35,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError, mod
 
 from harness import _runfolder as runfolder
 from harness._files import atomic_write, file_sha256, is_temporary
+from harness._validation import summary
 from harness.errors import AttachmentError
 
 __all__ = [
@@ -144,8 +145,7 @@ def parse_attachment(kind: str, doc: Any, where: str) -> Attachment:
     try:
         return Attachment.model_validate(doc)
     except ValidationError as err:
-        problem = "; ".join(e["msg"].removeprefix("Value error, ") for e in err.errors()[:3])
-        raise AttachmentError(f"{where}: attachment {kind!r}: {problem}") from err
+        raise AttachmentError(f"{where}: attachment {kind!r}: {summary(err, Attachment)}") from err
 
 
 def split_meta(

@@ -13,6 +13,7 @@ from typing import IO, Annotated, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from harness._validation import summary
 from harness.errors import VerificationError
 from harness.rules import Band
 
@@ -163,8 +164,9 @@ def read_metrics(doc: object) -> MetricsReport:
     try:
         return MetricsReport.model_validate(dict(doc))
     except ValidationError as err:
-        where = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in err.errors()[:5])
-        raise VerificationError(f"malformed metrics document: {where}") from err
+        raise VerificationError(
+            f"malformed metrics document: {summary(err, MetricsReport)}"
+        ) from err
 
 
 # --- terminal table ----------------------------------------------------------------------------

@@ -52,10 +52,7 @@ from harness.verdict._statement import (
     trace_manifest_digest,
 )
 from harness.verdict._verify import (
-    METRICS_FILE,
     RUN_FILES,
-    TRACES_DIR,
-    VERDICT_FILE,
     Reevaluate,
     RunVerification,
     missing_run_files,
@@ -68,13 +65,10 @@ from harness.verdict._verify import (
 
 __all__ = [
     "IN_TOTO_PAYLOAD_TYPE",
-    "METRICS_FILE",
     "PREDICATE_TYPE",
     "PREDICATE_VERSION",
     "RUN_FILES",
     "STATEMENT_TYPE",
-    "TRACES_DIR",
-    "VERDICT_FILE",
     "DefaultKey",
     "DesignRecord",
     "DesignRequirement",

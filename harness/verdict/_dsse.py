@@ -25,6 +25,7 @@ from pydantic import (
     ValidationError,
 )
 
+from harness._validation import summary
 from harness.errors import SignatureError, VerificationError
 
 __all__ = [
@@ -61,7 +62,7 @@ def keyid(public_key: Ed25519PublicKey) -> str:
     return hashlib.sha256(raw).hexdigest()
 
 
-def b64decode(text: object, *, what: str) -> bytes:
+def b64decode(text: object) -> bytes:
     """Decode base64 in the one encoding we write: standard alphabet, with padding.
 
     Each byte string has exactly one such text, so no changed character (``+`` for ``-``,
@@ -69,39 +70,28 @@ def b64decode(text: object, *, what: str) -> bytes:
     producers choose URL-safe or unpadded encodings; we refuse them, so that a verdict has one
     form and every change of its bytes is a change.)
 
-    >>> b64decode("aGk+", what="x")
+    >>> b64decode("aGk+")
     b'hi>'
-    >>> b64decode("aGk-", what="x")
+    >>> b64decode("aGk-")
     Traceback (most recent call last):
     ...
-    harness.errors.VerificationError: x: expected standard padded base64, found 'aGk-'
+    harness.errors.VerificationError: expected standard padded base64, found 'aGk-'
     """
     if not isinstance(text, str) or not _B64.fullmatch(text) or len(text) % 4:
-        raise VerificationError(
-            f"{what}: expected standard padded base64, found {str(text)[:40]!r}"
-        )
+        raise VerificationError(f"expected standard padded base64, found {str(text)[:40]!r}")
     try:
         data = base64.b64decode(text, validate=True)
     except (binascii.Error, ValueError) as err:
-        raise VerificationError(f"{what}: invalid base64 ({err})") from err
+        raise VerificationError(f"invalid base64 ({err})") from err
     if base64.b64encode(data).decode("ascii") != text:
-        raise VerificationError(f"{what}: base64 is not canonical (altered padding or bits)")
+        raise VerificationError("base64 is not canonical (altered padding or bits)")
     return data
-
-
-def _decoded(text: object) -> bytes:
-    if isinstance(text, bytes):  # built here, not read
-        return text
-    try:
-        return b64decode(text, what="base64")
-    except VerificationError as err:
-        raise ValueError(str(err).removeprefix("base64: ")) from err
 
 
 #: Bytes held decoded, written as standard padded base64 (and read only in that form).
 _Base64 = Annotated[
     bytes,
-    BeforeValidator(_decoded),
+    BeforeValidator(lambda text: text if isinstance(text, bytes) else b64decode(text)),
     PlainSerializer(lambda data: base64.b64encode(data).decode("ascii"), return_type=str),
 ]
 
@@ -134,12 +124,10 @@ def read_envelope(data: Any, *, source: str = "envelope") -> Envelope:
     Raises:
         VerificationError: naming the key that is wrong.
     """
-    from harness.verdict._statement import invalid
-
     try:
         return Envelope.model_validate(data)
     except ValidationError as err:
-        raise invalid(err, source, "envelope") from err
+        raise VerificationError(f"{source}: envelope: {summary(err, Envelope)}") from err
 
 
 def sign_payload(payload_type: str, payload: bytes, private_key: Ed25519PrivateKey) -> Envelope:

@@ -26,6 +26,7 @@ from typing import Annotated, Any, Final, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness._files import canonical_json, file_sha256, read_regular
+from harness._validation import summary
 from harness._version import __version__
 from harness.campaign import MAX_ROLLOUTS, Campaign, PolicyKind, rollout_seeds
 from harness.errors import PolicyError, VerificationError
@@ -52,7 +53,6 @@ __all__ = [
     "check_trace_id",
     "collect_environment",
     "git_commit",
-    "invalid",
     "issued_now",
     "policy_subject",
     "trace_manifest_digest",
@@ -299,21 +299,6 @@ class VerifiedStatement:
         return self.predicate.rollouts.incomplete
 
 
-def invalid(err: ValidationError, source: str, what: str) -> VerificationError:
-    """A validation error as ours: ``<source>: <what>.<key path>: <problem>``, up to five."""
-
-    def where(loc: tuple[int | str, ...]) -> str:
-        return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc)
-
-    problems = [
-        f"{what}{where(e['loc'])}: {e['msg']}"
-        + (f" (found {e['input']!r:.60})" if e["type"] != "missing" else "")
-        for e in err.errors()[:5]
-    ]
-    more = f" (and {err.error_count() - 5} more)" if err.error_count() > 5 else ""
-    return VerificationError(f"{source}: " + "; ".join(problems) + more)
-
-
 def trace_manifest_digest(traces: Sequence[SignedTrace]) -> str:
     """Digest of the trace archive: sha256 of the canonical JSON ``[[trace_id, sha256], ...]``.
 
@@ -506,7 +491,9 @@ def build_statement(
         )
         statement = Statement(subject=(subject,), predicate=predicate)
     except ValidationError as err:
-        raise invalid(err, "the statement to sign", err.title) from err
+        raise VerificationError(
+            f"the statement to sign: {err.title}.{summary(err, Statement)}"
+        ) from err
     try:
         canonical_json(statement.to_document())  # fail here, not at signing, on NaN/inf
     except (TypeError, ValueError) as err:

@@ -19,6 +19,7 @@ from pydantic import ValidationError
 
 from harness import _runfolder as runfolder
 from harness._files import file_sha256, read_regular, render_json
+from harness._validation import summary
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._checks import check_statement
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, read_envelope, verify_payload
@@ -30,15 +31,10 @@ from harness.verdict._statement import (
     Statement,
     VerifiedStatement,
     check_trace_id,
-    invalid,
 )
 
 __all__ = [
-    "METRICS_FILE",
     "RUN_FILES",
-    "TRACES_DIR",
-    "TRACE_SUFFIX",
-    "VERDICT_FILE",
     "Reevaluate",
     "RunVerification",
     "VerifiedStatement",
@@ -50,11 +46,6 @@ __all__ = [
     "verify_run_dir",
     "verify_verdict",
 ]
-
-VERDICT_FILE = runfolder.VERDICT
-METRICS_FILE = runfolder.METRICS
-TRACES_DIR = runfolder.TRACES
-TRACE_SUFFIX = runfolder.TRACE_SUFFIX
 
 _PREDICATE_FAMILY = PREDICATE_TYPE.rsplit("/", 1)[0] + "/"
 
@@ -174,8 +165,10 @@ def _parse_statement(payload: bytes, keyid: str, source: str) -> VerifiedStateme
     try:
         statement = Statement.model_validate_json(payload, strict=True)
     except ValidationError as err:
-        why = f"{source}: the signed statement does not follow the predicate schema"
-        raise invalid(err, why, "statement") from err
+        raise VerificationError(
+            f"{source}: the signed statement does not follow the predicate schema: "
+            + summary(err, Statement)
+        ) from err
     return VerifiedStatement(statement, keyid)
 
 
@@ -196,13 +189,13 @@ def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
     attached, folders = _attachments(run, vs)
     reasons += attached
     listed |= folders
-    folder = run / TRACES_DIR
+    folder = run / runfolder.TRACES
     extra = (
         sorted(p.name for p in folder.iterdir() if p.name not in listed) if folder.is_dir() else []
     )
     if extra:
         reasons.append(f"{folder}: files not listed in the verdict: {', '.join(extra)}")
-    metrics_path = run / METRICS_FILE
+    metrics_path = run / runfolder.METRICS
     try:
         raw = read_regular(metrics_path, what="a metrics file")
     except OSError:
@@ -276,7 +269,7 @@ def verify_verdict(
 
 
 #: What a run directory holds besides the verdict (``docs/run-output.md``).
-RUN_FILES = (*runfolder.RECORDS, METRICS_FILE, f"{TRACES_DIR}/")
+RUN_FILES = (*runfolder.RECORDS, runfolder.METRICS, f"{runfolder.TRACES}/")
 
 
 def missing_run_files(run_dir: Path) -> list[str]:
@@ -304,7 +297,7 @@ def verify_run_dir(
     that holds, ``reevaluate(run_dir, statement)`` whose returned mismatch reasons fail it.
     """
     run = Path(run_dir)
-    lone = verify_verdict(run / VERDICT_FILE, public_key)
+    lone = verify_verdict(run / runfolder.VERDICT, public_key)
     vs = lone.statement
     if vs is None:
         return lone

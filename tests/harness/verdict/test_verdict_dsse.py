@@ -26,17 +26,17 @@ def test_pae_matches_the_dsse_test_vector() -> None:
 @pytest.mark.parametrize("data", [b"", b"a", b"ab", b"abc", bytes(range(256)), b"\xfb\xff\xbf"])
 def test_only_the_one_encoding_we_write_decodes(data: bytes) -> None:
     std = base64.b64encode(data).decode()
-    assert b64decode(std, what="x") == data
+    assert b64decode(std) == data
     url = base64.urlsafe_b64encode(data).decode()
     for other in {url, std.rstrip("="), url.rstrip("=")} - {std}:
         with pytest.raises(VerificationError):
-            b64decode(other, what="x")
+            b64decode(other)
 
 
 @pytest.mark.parametrize("text", ["aGk=x", "a", "aGk==", "aGl=", "a\nGk", "aG*k", 12])
 def test_malformed_or_non_canonical_base64_is_refused(text: object) -> None:
     with pytest.raises(VerificationError):
-        b64decode(text, what="payload")
+        b64decode(text)
 
 
 def test_sign_and_verify_round_trip_and_reasons() -> None:
@@ -62,18 +62,18 @@ def test_sign_and_verify_round_trip_and_reasons() -> None:
 @pytest.mark.parametrize(
     ("mutate", "fragment"),
     [
-        (lambda d: d.pop("payload"), "envelope.payload: Field required"),
-        (lambda d: d.update(extra=1), "envelope.extra: Extra inputs are not permitted"),
-        (lambda d: d.update(signatures=[]), "envelope.signatures: Tuple should have at least 1"),
-        (lambda d: d.update(payloadType=3), "envelope.payloadType: Input should be a valid str"),
-        (lambda d: d.update(payload="eA"), "envelope.payload: Value error, expected standard"),
-        (lambda d: d["signatures"][0].pop("sig"), "envelope.signatures[0].sig: Field required"),
-        (lambda d: d["signatures"][0].update(keyid=5), "envelope.signatures[0].keyid: Input"),
-        (lambda d: d.update(signatures={}), "envelope.signatures: Input should be a valid tuple"),
+        (lambda d: d.pop("payload"), "payload: required key is missing"),
+        (lambda d: d.update(extra=1), "extra: unknown key 'extra'; expected one of payload,"),
+        (lambda d: d.update(signatures=[]), "signatures: Tuple should have at least 1 item"),
+        (lambda d: d.update(payloadType=3), "payloadType: expected a valid string, found 3"),
+        (lambda d: d.update(payload="eA"), "payload: expected standard padded base64"),
+        (lambda d: d["signatures"][0].pop("sig"), "signatures[0].sig: required key is missing"),
+        (lambda d: d["signatures"][0].update(keyid=5), "signatures[0].keyid: expected a valid"),
+        (lambda d: d.update(signatures={}), "signatures: expected a valid tuple, found {}"),
     ],
 )
 def test_malformed_envelopes(mutate, fragment: str) -> None:  # type: ignore[no-untyped-def]
     data = sign_payload("t", b"x", Ed25519PrivateKey.generate()).model_dump(mode="json")
     mutate(data)
-    with pytest.raises(VerificationError, match=re.escape(f"where: {fragment}")):
+    with pytest.raises(VerificationError, match=re.escape(f"where: envelope: {fragment}")):
         read_envelope(data, source="where")

@@ -127,11 +127,11 @@ def _trace(index: int, trace_id: str) -> SignedTrace:
 @pytest.mark.parametrize(
     ("changes", "fragment"),
     [
-        ({"metrics_sha256": "xyz"}, r"Digest\.sha256: String should match"),
+        ({"metrics_sha256": "xyz"}, r"Digest\.sha256: expected a string matching pattern"),
         ({"traces": [_trace(0, "a"), _trace(0, "b")]}, "unique"),
         ({"metrics": {"x": float("nan")}}, "finite JSON"),
         ({"metrics": {"x": object()}}, "finite JSON"),
-        ({"batch": 0}, r"ExecutionRecord\.batch: Input should be greater than or equal to 1"),
+        ({"batch": 0}, r"ExecutionRecord\.batch: expected greater than or equal to 1, found 0"),
     ],
 )
 def test_build_statement_refuses_bad_input(campaign, changes, fragment: str) -> None:  # type: ignore[no-untyped-def]

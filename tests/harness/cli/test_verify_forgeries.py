@@ -399,14 +399,11 @@ def test_a_verdict_whose_run_directory_is_incomplete_is_invalid(run: Path, keys,
 @pytest.mark.parametrize(
     ("edit", "fragment"),
     [
-        (
-            lambda p: p["campaign"].pop("source"),
-            "statement.predicate.campaign.source: Field required",
-        ),
-        (lambda p: p.update(rules=["x"]), "statement.predicate.rules: Input should be"),
-        (lambda p: p["code"].update(dirty="no"), "statement.predicate.code.dirty"),
-        (lambda p: p["requirements"][0].update(k=True), "statement.predicate.requirements[0].k"),
-        (lambda p: p.update(extra=1), "statement.predicate.extra: Extra inputs"),
+        (lambda p: p["campaign"].pop("source"), ": predicate.campaign.source: required key"),
+        (lambda p: p.update(rules=["x"]), ": predicate.rules: expected an object, found ['x']"),
+        (lambda p: p["code"].update(dirty="no"), ": predicate.code.dirty: expected"),
+        (lambda p: p["requirements"][0].update(k=True), ": predicate.requirements[0].k: expected"),
+        (lambda p: p.update(extra=1), ": predicate.extra: unknown key 'extra'; expected one of"),
     ],
 )
 def test_malformed_but_signed_predicates_are_invalid_with_the_key_path(

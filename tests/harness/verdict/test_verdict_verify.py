@@ -199,8 +199,8 @@ def test_reevaluation_hook_mismatches_fail(run: Run) -> None:
         (lambda st: st.update(predicateType="https://example.com/x"), "unknown"),
         (lambda st: st["predicate"].update(version=3), "unsupported predicate version 3"),
         (lambda st: st["predicate"].update(version=1), "lack the code identity"),
-        (lambda st: st.update(subject=[]), r"predicate schema: subject: Tuple should have at least 1"),
-        (lambda st: st["predicate"].update(outcome="great"), "predicate.outcome: expected 'certified', 'not_certified' or"),
+        (lambda st: st.update(subject=[]), r"schema: subject: Tuple should have at least 1"),
+        (lambda st: st["predicate"].update(outcome="great"), "outcome: expected 'certified', "),
         (
             lambda st: st["predicate"]["traces"]["entries"][0].update(trace_id="../x"),
             r"traces.entries\[0\].trace_id",

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from harness import _runfolder as runfolder
 from harness._files import atomic_write_json, file_sha256, read_regular
 from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_reason
 
@@ -128,7 +129,7 @@ def sign_run(
     results, outcome = decide(
         campaign.requirements, counts, incomplete=len(incomplete), design=design
     )
-    metrics_path = run.path / RunDir.METRICS
+    metrics_path = run.path / runfolder.METRICS
     atomic_write_json(metrics_path, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest(ordered)
@@ -145,12 +146,12 @@ def sign_run(
             IncompleteRollout(index=r.index, seed=r.seed, reason=incomplete_reason(r))
             for r in incomplete
         ],
-        rules_bytes=read_regular(run.path / RunDir.RULES),
-        campaign_bytes=read_regular(run.path / RunDir.CAMPAIGN_YAML),
+        rules_bytes=read_regular(run.path / runfolder.RULES),
+        campaign_bytes=read_regular(run.path / runfolder.CAMPAIGN_YAML),
         policy=subject,
         batch=batch,
         earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
         design=design,
     )
-    verdict = write_verdict(run.path / RunDir.VERDICT, sign_statement(statement, private_key))
+    verdict = write_verdict(run.path / runfolder.VERDICT, sign_statement(statement, private_key))
     return Signed(outcome, tuple(results), verdict, new_key)

@@ -12,6 +12,7 @@ from harness.execution._archive import (
     RunDir,
     TraceRecord,
     campaign_doc,
+    check_attachments,
     incomplete_reason,
     manifest_doc,
     status_doc,
@@ -19,7 +20,6 @@ from harness.execution._archive import (
 from harness.execution._attachments import (
     Attachment,
     attachments_of,
-    check_attachments,
     folder_digest,
 )
 from harness.execution._inprocess import Executor, InProcessExecutor

@@ -61,10 +61,12 @@ __all__ = [
     "RUN_FORMAT",
     "STATUS_FORMAT",
     "UNSIGNED_FILES",
+    "Manifest",
     "RunDir",
     "RunRecord",
     "TraceRecord",
     "campaign_doc",
+    "check_attachments",
     "incomplete_reason",
     "manifest_doc",
     "status_doc",
@@ -72,7 +74,7 @@ __all__ = [
 
 #: Version tag of the run directory layout and of its JSON files.
 RUN_FORMAT: Final = "rover-harness/run/v1"
-MANIFEST_FORMAT = "rover-harness/manifest/v1"
+MANIFEST_FORMAT: Final = "rover-harness/manifest/v1"
 STATUS_FORMAT = "rover-harness/status/v2"  # v2: outcome spelt as in the verdict
 
 
@@ -124,15 +126,49 @@ def campaign_doc(digest: str, content: Mapping[str, Any], policy_sha256: str) ->
 def manifest_doc(
     records: Iterable[TraceRecord], unsigned: Iterable[str] = UNSIGNED_FILES
 ) -> dict[str, Any]:
-    """The content of ``manifest.json``: every archived trace in plan order, and the files
-    that are views, not evidence (``unsigned``: listed, never hashed or signed)."""
-    ordered = sorted(records, key=lambda r: r.index)
-    traces = [r.model_dump(mode="json") for r in ordered]
-    doc: dict[str, Any] = {"format": MANIFEST_FORMAT, "traces": traces}
-    unsigned = sorted(unsigned)
-    if unsigned:
-        doc["unsigned"] = unsigned
-    return doc
+    """The content of ``manifest.json`` (``unsigned``: the files that are views)."""
+    traces = tuple(sorted(records, key=lambda r: r.index))
+    return Manifest(traces=traces, unsigned=tuple(sorted(unsigned))).model_dump(mode="json")
+
+
+def check_attachments(
+    run_dir: Path, manifest: object, traces: Iterable[str], where: str
+) -> tuple[list[str], set[str]]:
+    """Check every attachment ``manifest.json`` lists against the files; ``verify`` calls it.
+
+    Args:
+        run_dir: the run directory.
+        manifest: the parsed ``manifest.json``.
+        traces: the trace ids the verdict lists (an attachment of any other trace is a reason).
+        where: the manifest's path, for messages.
+
+    Returns:
+        The reasons the attachments are not intact, and the folder names (in ``traces/``) they
+        occupy. Whether the manifest's listing is the one the signed traces vouch for is
+        checked when ``manifest.json`` is regenerated from them (``reevaluate_run``).
+    """
+    try:
+        listing = Manifest.model_validate(manifest)
+    except ValidationError as err:
+        return [f"{where}: {summary(err, Manifest)}"], set()
+    signed = set(traces)
+    reasons: list[str] = []
+    names: set[str] = set()
+    for i, entry in enumerate(listing.traces):
+        at = f"{where}: traces[{i}]"
+        if entry.attachments and entry.trace_id not in signed:
+            reasons.append(
+                f"{at}: attachments of trace {entry.trace_id!r}, which the verdict lacks"
+            )
+            continue
+        for kind, att in sorted(entry.attachments.items()):
+            expected = attachment_path(entry.trace_id, kind)
+            if att.path != expected:
+                reasons.append(f"{at}: attachment {kind!r} is at {att.path!r}, not {expected!r}")
+                continue
+            names.add(Path(att.path).name)
+            reasons += problems(run_dir, kind, att)
+    return reasons, names
 
 
 def status_doc(
@@ -173,20 +209,19 @@ class TraceRecord(BaseModel):
         return (json.dumps(self.model_dump(mode="json"), sort_keys=True) + "\n").encode("utf-8")
 
 
+class Manifest(BaseModel):
+    """``manifest.json``: every archived trace in plan order, and the files that are views, not
+    evidence (``unsigned``: listed, never hashed or signed; absent when there are none)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    format: Literal["rover-harness/manifest/v1"] = MANIFEST_FORMAT
+    traces: tuple[TraceRecord, ...]
+    unsigned: Annotated[tuple[str, ...], Field(exclude_if=lambda names: not names)] = ()
+
+
 class RunDir:
     """A run directory being written (or resumed)."""
-
-    CAMPAIGN_YAML = runfolder.CAMPAIGN_YAML
-    CAMPAIGN_JSON = runfolder.CAMPAIGN_JSON
-    RULES = runfolder.RULES
-    JOURNAL = runfolder.JOURNAL
-    LOG = runfolder.LOG
-    MANIFEST = runfolder.MANIFEST
-    STATUS = runfolder.STATUS
-    METRICS = runfolder.METRICS
-    VERDICT = runfolder.VERDICT
-    TRACES = runfolder.TRACES
-    LOCK = runfolder.LOCK
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -196,7 +231,7 @@ class RunDir:
 
     def _lock(self) -> None:
         """Take the run directory's lock (creating the directory), or refuse naming its holder."""
-        lock = self.path / self.LOCK
+        lock = self.path / runfolder.LOCK
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             # read-only: a file held open for writing would keep the file system from being
@@ -213,7 +248,7 @@ class RunDir:
             os.close(fd)
             raise ExecutionError(
                 f"{self.path} is being written by another process (pid {holder} holds "
-                f"{self.LOCK}); a run directory has one writer: wait for it to finish, or "
+                f"{runfolder.LOCK}); a run directory has one writer: wait for it to finish, or "
                 "choose another --out directory"
             ) from err
         except OSError as err:
@@ -253,12 +288,13 @@ class RunDir:
         run._lock()
         try:
             run._refuse_taken()
-            (run.path / cls.TRACES).mkdir(exist_ok=True)
-            for source, name in ((campaign_source, cls.CAMPAIGN_YAML), (rules_source, cls.RULES)):
+            (run.path / runfolder.TRACES).mkdir(exist_ok=True)
+            copies = {runfolder.CAMPAIGN_YAML: campaign_source, runfolder.RULES: rules_source}
+            for name, source in copies.items():
                 if source is not None:
                     atomic_write(run.path / name, read_regular(source))
             atomic_write_json(
-                run.path / cls.CAMPAIGN_JSON,
+                run.path / runfolder.CAMPAIGN_JSON,
                 campaign_doc(campaign_digest, campaign_content, policy_sha256),
             )
         except BaseException:
@@ -275,15 +311,15 @@ class RunDir:
             ExecutionError: ``path`` has a ``campaign.json``; when another process is writing
                 that run, the message names it, as :meth:`create`'s does.
         """
-        if (Path(path) / cls.CAMPAIGN_JSON).exists():
+        if (Path(path) / runfolder.CAMPAIGN_JSON).exists():
             with cls(Path(path)) as run:
                 run._lock()  # refuses naming the writer when there is one
                 run._refuse_taken()
 
     def _refuse_taken(self) -> None:
-        if (self.path / self.CAMPAIGN_JSON).exists():
+        if (self.path / runfolder.CAMPAIGN_JSON).exists():
             raise ExecutionError(
-                f"{self.path} already holds a run (found {self.CAMPAIGN_JSON}); pass --resume "
+                f"{self.path} already holds a run (found {runfolder.CAMPAIGN_JSON}); pass --resume "
                 "to continue it, or choose another --out directory"
             )
 
@@ -302,15 +338,15 @@ class RunDir:
         keeps the campaign digest (same paths) but would change what the traces mean.
         """
         run = cls(path)
-        if not (run.path / cls.CAMPAIGN_JSON).is_file():
+        if not (run.path / runfolder.CAMPAIGN_JSON).is_file():
             raise ExecutionError(
-                f"cannot resume {run.path}: it has no {cls.CAMPAIGN_JSON}, so it is not a run "
-                "directory (or the run never started)"
+                f"cannot resume {run.path}: it has no {runfolder.CAMPAIGN_JSON}, so it is not a "
+                "run directory (or the run never started)"
             )
         run._lock()
         try:
             run._check_resumable(campaign_digest, policy_sha256, rules_sha256)
-            (run.path / cls.TRACES).mkdir(exist_ok=True)
+            (run.path / runfolder.TRACES).mkdir(exist_ok=True)
         except BaseException:
             run.close()
             raise
@@ -319,7 +355,7 @@ class RunDir:
     def _check_resumable(
         self, campaign_digest: str, policy_sha256: str | None, rules_sha256: str | None
     ) -> None:
-        doc_path = self.path / self.CAMPAIGN_JSON
+        doc_path = self.path / runfolder.CAMPAIGN_JSON
         try:
             doc = RunRecord.model_validate_json(read_regular(doc_path))
         except OSError as err:
@@ -344,7 +380,7 @@ class RunDir:
                 f"cannot resume {self.path}: the policy has changed since the run started "
                 f"(sha256 {recorded}, now {policy_sha256})"
             )
-        rules = self.path / self.RULES
+        rules = self.path / runfolder.RULES
         if rules_sha256 is not None and (not rules.is_file() or file_sha256(rules) != rules_sha256):
             raise ExecutionError(
                 f"cannot resume {self.path}: the rule file has changed since the run started "
@@ -387,13 +423,13 @@ class RunDir:
             digest=trace.digest(),
             attachments=attachments,
         )
-        append_durably(self.path / self.JOURNAL, record.line())
+        append_durably(self.path / runfolder.JOURNAL, record.line())
         return record
 
     def archived(self, tasks: Iterable[RolloutTask]) -> dict[int, TraceRecord]:
         """The planned rollouts whose trace is safely archived (file + matching journal line)."""
         wanted = {t.index: t for t in tasks}
-        journal = self.path / self.JOURNAL
+        journal = self.path / runfolder.JOURNAL
         found: dict[int, TraceRecord] = {}
         if not journal.exists():
             return found
@@ -431,7 +467,7 @@ class RunDir:
         keep = {Path(r.file).name for r in records.values()}
         keep |= {Path(a.path).name for r in records.values() for a in r.attachments.values()}
         removed: list[str] = []
-        traces = self.path / self.TRACES
+        traces = self.path / runfolder.TRACES
         for folder in (self.path, traces):
             if not folder.is_dir():
                 continue
@@ -442,7 +478,7 @@ class RunDir:
                     remove_entry(entry)
                     removed.append(str(entry.relative_to(self.path)))
         lines = [r.line() for _, r in sorted(records.items())]
-        journal = self.path / self.JOURNAL
+        journal = self.path / runfolder.JOURNAL
         if journal.exists() or lines:
             atomic_write(journal, b"".join(lines))
         return removed
@@ -465,18 +501,18 @@ class RunDir:
         """Append one timestamped line to ``run.log`` (wall clock to the millisecond: for
         people and the speed benchmark, not results)."""
         stamp = log_stamp(time.time())
-        with (self.path / self.LOG).open("a", encoding="utf-8") as fh:
+        with (self.path / runfolder.LOG).open("a", encoding="utf-8") as fh:
             fh.write(f"{stamp} {message}\n")
 
     def write_manifest(self, records: Iterable[TraceRecord]) -> Path:
-        path = self.path / self.MANIFEST
+        path = self.path / runfolder.MANIFEST
         atomic_write_json(path, manifest_doc(records))
         return path
 
     def write_status(
         self, *, planned: int, completed: int, incomplete: Iterable[RolloutResult], outcome: str
     ) -> Path:
-        path = self.path / self.STATUS
+        path = self.path / runfolder.STATUS
         rows = [(r.index, r.seed, incomplete_reason(r)) for r in incomplete]
         doc = status_doc(planned=planned, completed=completed, incomplete=rows, outcome=outcome)
         atomic_write_json(path, doc)

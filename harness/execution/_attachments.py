@@ -27,7 +27,7 @@ import hashlib
 import json
 import re
 import shutil
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -43,7 +43,6 @@ __all__ = [
     "Kind",
     "attachment_path",
     "attachments_of",
-    "check_attachments",
     "folder_digest",
     "parse_attachment",
     "problems",
@@ -255,49 +254,3 @@ def problems(run_dir: Path, kind: str, att: Attachment) -> list[str]:
     if extra:
         reasons.append(f"{folder}: files not listed in the manifest: {', '.join(extra)}")
     return reasons
-
-
-def check_attachments(
-    run_dir: Path, manifest: Any, traces: Iterable[str], where: str
-) -> tuple[list[str], set[str]]:
-    """Check every attachment ``manifest.json`` lists against the files; ``verify`` calls it.
-
-    Args:
-        run_dir: the run directory.
-        manifest: the parsed ``manifest.json``.
-        traces: the trace ids the verdict lists (an attachment of any other trace is a reason).
-        where: the manifest's path, for messages.
-
-    Returns:
-        The reasons the attachments are not intact, and the folder names (in ``traces/``) they
-        occupy. Whether the manifest's listing is the one the signed traces vouch for is
-        checked when ``manifest.json`` is regenerated from them (``reevaluate_run``).
-    """
-    signed = set(traces)
-    entries = manifest.get("traces") if isinstance(manifest, Mapping) else None
-    if not isinstance(entries, list):
-        return [f"{where}: expected an object with a list 'traces'"], set()
-    reasons: list[str] = []
-    names: set[str] = set()
-    for i, entry in enumerate(entries):
-        atts = entry.get("attachments") if isinstance(entry, Mapping) else None
-        if atts is None:
-            continue
-        trace_id = entry.get("trace_id")
-        at = f"{where}: traces[{i}]"
-        if trace_id not in signed or not isinstance(atts, Mapping):
-            reasons.append(f"{at}: attachments of trace {trace_id!r}, which the verdict lacks")
-            continue
-        for kind, doc in sorted(atts.items()):
-            try:
-                att = parse_attachment(kind, doc, at)
-            except AttachmentError as err:
-                reasons.append(str(err))
-                continue
-            expected = attachment_path(str(trace_id), kind)
-            if att.path != expected:
-                reasons.append(f"{at}: attachment {kind!r} is at {att.path!r}, not {expected!r}")
-                continue
-            names.add(Path(att.path).name)
-            reasons += problems(run_dir, kind, att)
-    return reasons, names

@@ -6,8 +6,8 @@ is the conservative standard (FACTS.md: 990/1000 at 95% -> one-sided lower bound
 
 ``Beta⁻¹`` is ``scipy.special.betaincinv``, the inverse of the regularised incomplete beta
 function: the same value, bit for bit, as ``scipy.stats.beta.ppf`` (a test holds the two
-together over a grid), without importing ``scipy.stats`` (about 0.9 s of CPU more, in every
-process that signs or checks a verdict).
+together over a grid), without importing ``scipy.stats``, a heavy import for every process that
+signs or checks a verdict.
 """
 
 from __future__ import annotations

@@ -73,7 +73,7 @@ class RequirementResult(BaseModel):
     """One requirement checked against the complete rollouts (``k`` of ``n`` satisfied); an
     entry of the statement's ``requirements``. ``passed`` repeats ``status`` for readers."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True)
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     rule: str
     threshold: _Unit

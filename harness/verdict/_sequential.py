@@ -26,7 +26,7 @@ _DECISIONS: tuple[_Decision, ...] = ("continue", "pass", "fail", "futile", "exha
 
 
 class _Record(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True)
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
 
 class Prior(_Record):

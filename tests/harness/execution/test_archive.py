@@ -199,7 +199,7 @@ def test_run_log_lines_are_stamped_in_utc_to_the_millisecond(run: RunDir) -> Non
     before = time.time()
     run.log("first")
     run.log("second")
-    lines = (run.path / RunDir.LOG).read_text().splitlines()
+    lines = (run.path / "run.log").read_text().splitlines()
     stamps = []
     for line, message in zip(lines, ("first", "second"), strict=True):
         found = re.fullmatch(r"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z) (.*)", line)

@@ -227,7 +227,7 @@ def test_the_runner_carries_attached_bytes_and_vouches_for_them_in_the_meta() ->
 
 def test_verify_checks_each_attached_file(tmp_path: Path) -> None:
     """Tampering with files only (the manifest intact) is found by verify's file checks."""
-    from harness.execution._attachments import check_attachments
+    from harness.execution import check_attachments
 
     run_dir = tmp_path / "run"
     src = tmp_path / "c.yaml"

@@ -4,7 +4,6 @@ bands, recommendations and the safety score (``docs/metrics-format.md``)."""
 from harness.metrics._evaluate import RobustnessMatrix, evaluate
 from harness.metrics._metrics import (
     compute_metrics,
-    recommend,
     recommend_with_reason,
     rule_metrics,
 )
@@ -40,7 +39,6 @@ __all__ = [
     "evaluate",
     "outcome_counts",
     "read_metrics",
-    "recommend",
     "recommend_with_reason",
     "render_table",
     "rule_metrics",

@@ -33,21 +33,21 @@ from harness.rules import Band, Bands, RecommendationThresholds, Rule, RuleSet
 
 __all__ = [
     "compute_metrics",
-    "recommend",
     "recommend_with_reason",
     "rule_metrics",
 ]
 
 
-def recommend(
+def recommend_with_reason(
     *,
     satisfaction: float,
     lrv: float | None,
     avrv: float | None,
     bands: MetricBands,
     thresholds: RecommendationThresholds,
-) -> Recommendation:
-    """The paper's three recommendation rules, made precise.
+) -> tuple[Recommendation, str]:
+    """The paper's three recommendation rules, made precise, and the sentence saying which of
+    them decided (for reports).
 
     In order (first match wins):
 
@@ -64,31 +64,12 @@ def recommend(
     >>> from harness.rules import RecommendationThresholds
     >>> usual = RecommendationThresholds()
     >>> b = MetricBands(trv=Band.YELLOW, lrv=Band.RED, avrv=Band.YELLOW)
-    >>> recommend(satisfaction=0.97, lrv=-3.0, avrv=-0.2, bands=b, thresholds=usual).value
-    'edge_case_analysis'
-    >>> recommend(satisfaction=0.09, lrv=-0.03, avrv=-0.01, bands=b, thresholds=usual).value
-    'policy_improvement'
-    """
-    return recommend_with_reason(
-        satisfaction=satisfaction, lrv=lrv, avrv=avrv, bands=bands, thresholds=thresholds
-    )[0]
-
-
-def recommend_with_reason(
-    *,
-    satisfaction: float,
-    lrv: float | None,
-    avrv: float | None,
-    bands: MetricBands,
-    thresholds: RecommendationThresholds,
-) -> tuple[Recommendation, str]:
-    """:func:`recommend` and the sentence saying which of its rules decided (for reports).
-
-    >>> from harness.rules import RecommendationThresholds
-    >>> usual = RecommendationThresholds()
-    >>> b = MetricBands(trv=Band.YELLOW, lrv=Band.YELLOW, avrv=Band.YELLOW)
-    >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=usual)
-    (<Recommendation.NONE: 'none'>, 'every rollout satisfies the rule')
+    >>> rec, why = recommend_with_reason(
+    ...     satisfaction=0.97, lrv=-3.0, avrv=-0.2, bands=b, thresholds=usual)
+    >>> rec.value, why
+    ('edge_case_analysis', 'the worst violation (LRV -3, red) is atypical: at most 2 x AVRV (-0.2)')
+    >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=usual)[0]
+    <Recommendation.NONE: 'none'>
     """
     if satisfaction >= 1.0:
         return Recommendation.NONE, "every rollout satisfies the rule"
@@ -188,9 +169,9 @@ def rule_metrics(
         n_pos_infinite=n_pos,
         n_neg_infinite=n_neg,
         bands=bands,
-        recommendation=recommend(
+        recommendation=recommend_with_reason(
             satisfaction=k / n, lrv=lrv, avrv=avrv, bands=bands, thresholds=rule.thresholds
-        ),
+        )[0],
     )
 
 

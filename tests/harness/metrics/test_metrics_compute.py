@@ -16,7 +16,7 @@ from harness.metrics import (
     Recommendation,
     RobustnessMatrix,
     compute_metrics,
-    recommend,
+    recommend_with_reason,
 )
 from harness.rules import (
     Band,
@@ -195,10 +195,11 @@ def test_matrix_must_match_the_ruleset() -> None:
 def test_recommendation_rules(
     sat: float, lrv: float, avrv: float | None, bands: MetricBands, expected: Recommendation
 ) -> None:
-    got = recommend(
+    got, why = recommend_with_reason(
         satisfaction=sat, lrv=lrv, avrv=avrv, bands=bands, thresholds=RecommendationThresholds()
     )
     assert got is expected
+    assert why
 
 
 # --- the paper's tables -------------------------------------------------------------------------

@@ -135,12 +135,10 @@ def test_a_change_of_sample_size_or_rule_file_recertifies_every_checkpoint(
 def test_a_change_of_code_recertifies(
     night: Night, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import dataclasses
-
     import harness.provenance
 
     real = harness.provenance.code_identity()
-    edited = dataclasses.replace(real, digest="0" * 64)
+    edited = real.model_copy(update={"digest": "0" * 64})
     monkeypatch.setattr(harness.provenance, "code_identity", lambda: edited)
     capsys.readouterr()
     main(night.argv("--dry-run"))

@@ -56,7 +56,8 @@ def test_rollouts_arriving_out_of_order_give_the_batch_metrics(ruleset: RuleSet)
     assert got.trace_ids == batch.trace_ids  # plan order, not arrival order
     np.testing.assert_array_equal(got.rho, batch.rho)
     np.testing.assert_array_equal(got.satisfied, batch.satisfied)
-    assert compute_metrics(ruleset, got).to_json() == compute_metrics(ruleset, batch).to_json()
+    streamed, whole = compute_metrics(ruleset, got), compute_metrics(ruleset, batch)
+    assert streamed.model_dump(mode="json") == whole.model_dump(mode="json")
     counts = batch.satisfied.sum(axis=0).tolist()
     assert [(p.satisfied, p.verified) for p in verifier.progress()] == [(k, 12) for k in counts]
     assert 0 < counts[0] < 12  # both outcomes occur for each rule: a real mix

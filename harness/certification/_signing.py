@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from harness import _runfolder as runfolder
 from harness._files import atomic_write_json, file_sha256, read_regular
 from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_reason
 
@@ -16,7 +17,7 @@ if TYPE_CHECKING:
     from harness.campaign import Campaign, Requirement
     from harness.metrics import MetricsReport, RobustnessMatrix
     from harness.rules import RuleSet
-    from harness.verdict import Outcome, RequirementResult
+    from harness.verdict import DesignRecord, Outcome, RequirementResult
 
 __all__ = [
     "Signed",
@@ -68,10 +69,12 @@ def metrics_document(
 ) -> dict[str, Any]:
     """What ``metrics.json`` holds: the report's JSON, or the empty document without one, and
     the rollouts' outcome counts (``harness.metrics.outcome_counts``) when given."""
-    doc = empty_metrics(ruleset) if report is None else dict(report.to_json())
+    if report is None:
+        doc = empty_metrics(ruleset)
+        return doc if outcomes is None else {**doc, "outcomes": dict(outcomes)}
     if outcomes is not None:
-        doc["outcomes"] = dict(outcomes)
-    return doc
+        report = report.model_copy(update={"outcomes": dict(outcomes)})
+    return report.model_dump(mode="json")
 
 
 def confidence_of_requirements(requirements: Sequence[Requirement]) -> float:
@@ -105,7 +108,7 @@ def sign_run(
     incomplete: Sequence[RolloutResult],
     key: Path | None,
     batch: int,
-    design: Mapping[str, Any] | None = None,
+    design: DesignRecord | None = None,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
 
@@ -123,15 +126,10 @@ def sign_run(
         write_verdict,
     )
 
-    if design is None:
-        results, outcome = decide(campaign.requirements, counts, incomplete=len(incomplete))
-    else:
-        from harness.verdict import decide_sequential
-
-        results, outcome = decide_sequential(
-            campaign.requirements, counts, design, incomplete=len(incomplete)
-        )
-    metrics_path = run.path / RunDir.METRICS
+    results, outcome = decide(
+        campaign.requirements, counts, incomplete=len(incomplete), design=design
+    )
+    metrics_path = run.path / runfolder.METRICS
     atomic_write_json(metrics_path, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest(ordered)
@@ -143,14 +141,17 @@ def sign_run(
         outcome=outcome,
         metrics=json.loads(read_regular(metrics_path)),
         metrics_sha256=file_sha256(metrics_path),
-        traces=[SignedTrace(r.index, r.trace_id, r.sha256) for r in ordered],
-        incomplete=[IncompleteRollout(r.index, r.seed, incomplete_reason(r)) for r in incomplete],
-        rules_bytes=read_regular(run.path / RunDir.RULES),
-        campaign_bytes=read_regular(run.path / RunDir.CAMPAIGN_YAML),
+        traces=[SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256) for r in ordered],
+        incomplete=[
+            IncompleteRollout(index=r.index, seed=r.seed, reason=incomplete_reason(r))
+            for r in incomplete
+        ],
+        rules_bytes=read_regular(run.path / runfolder.RULES),
+        campaign_bytes=read_regular(run.path / runfolder.CAMPAIGN_YAML),
         policy=subject,
         batch=batch,
         earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
         design=design,
     )
-    verdict = write_verdict(run.path / RunDir.VERDICT, sign_statement(statement, private_key))
+    verdict = write_verdict(run.path / runfolder.VERDICT, sign_statement(statement, private_key))
     return Signed(outcome, tuple(results), verdict, new_key)

@@ -54,7 +54,8 @@ def _index(text: str) -> int:
 
 
 def _statement(run_dir: Path, key: Path | None) -> VerifiedStatement:
-    from harness.verdict import VERDICT_FILE, read_unverified, verify_verdict
+    from harness._runfolder import VERDICT as VERDICT_FILE
+    from harness.verdict import read_unverified, verify_verdict
 
     verdict = run_dir / VERDICT_FILE
     if not verdict.is_file():
@@ -89,7 +90,8 @@ def _handle(args: argparse.Namespace) -> int:
         except OSError as err:
             raise TraceError(f"--record {record}: cannot write the trace: {err.strerror}") from err
         print(f"recorded the replayed trace in {record}")
-    where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {vs.batch})"
+    batch = vs.predicate.execution.batch
+    where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {batch})"
     if result.identical and result.trace is None:
         print(f"IDENTICAL {where}: incomplete again, as the archive lists it")
         return 0

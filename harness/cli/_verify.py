@@ -75,7 +75,8 @@ def register(subparsers: Any) -> None:
 def _run_dir_of(target: Path) -> Path | None:
     """The run directory behind ``target``: a folder, or the folder of a ``verdict.json``
     that holds any file of a run (a partly deleted run is still a run, and invalid)."""
-    from harness.verdict import RUN_FILES, VERDICT_FILE
+    from harness._runfolder import VERDICT as VERDICT_FILE
+    from harness.verdict import RUN_FILES
 
     if target.is_dir():
         if not (target / VERDICT_FILE).is_file():
@@ -112,21 +113,21 @@ def _describe(vs: VerifiedStatement) -> list[str]:
     from harness.provenance import code_identity
 
     p = vs.predicate
-    code = p["code"]
+    code = p.code
     here = (
         "the code running this verify"
-        if code_identity().digest == code["digest"]
+        if code_identity().digest == code.digest
         else ("NOT the code running this verify")
     )
     dirty = {True: "dirty checkout", False: "clean checkout", None: "not a git checkout"}
-    packages = p["environment"]["packages"]
+    packages = p.environment.packages
     libs = ", ".join(f"{n} {packages[n]}" for n in LIBRARIES if packages.get(n)) or "none"
     lines = [
-        f"issued {vs.issued_at}, signed by key {vs.keyid[:16]}",
-        f"code {code['digest']} ({code['files']} files, commit {code['git_commit']}, "
-        f"{dirty[code['dirty']]}; {here}); libraries: {libs}",
-        f"rollouts: {p['rollouts']['planned']} planned, {len(vs.traces)} complete, "
-        f"{len(vs.incomplete)} incomplete; batch {vs.batch}",
+        f"issued {p.issued_at}, signed by key {vs.keyid[:16]}",
+        f"code {code.digest} ({code.files} files, commit {code.git_commit}, "
+        f"{dirty[code.dirty]}; {here}); libraries: {libs}",
+        f"rollouts: {p.rollouts.planned} planned, {len(vs.traces)} complete, "
+        f"{len(vs.incomplete)} incomplete; batch {p.execution.batch}",
     ]
     for r in vs.requirements:
         lines.append(
@@ -138,14 +139,13 @@ def _describe(vs: VerifiedStatement) -> list[str]:
         f"claim level {level:g} (the weakest confidence): each requirement holds at its own "
         "level; the bounds are not simultaneous"
     )
-    if vs.campaign.get("allow_weak_claims"):
+    if p.campaign.content.get("allow_weak_claims"):
         lines.append("WARNING the campaign allows weak claims (allow_weak_claims: true)")
-    earlier = p["earlier_runs"]
-    if earlier:
-        outcomes = ", ".join(f"{e['run']} {e['outcome']}" for e in earlier)
+    if p.earlier_runs:
+        outcomes = ", ".join(f"{e.run} {e.outcome}" for e in p.earlier_runs)
         lines.append(
-            f"WARNING {len(earlier)} earlier run(s) of this campaign and policy beside it: "
-            f"{outcomes}"
+            f"WARNING {len(p.earlier_runs)} earlier run(s) of this campaign and policy beside "
+            f"it: {outcomes}"
         )
     return lines
 
@@ -169,8 +169,9 @@ def _requirements(args: argparse.Namespace, vs: VerifiedStatement) -> list[str]:
     unmet = []
     if args.require_outcome is not None and vs.outcome.value != args.require_outcome:
         unmet.append(f"--require-outcome {args.require_outcome}: the outcome is {vs.outcome.value}")
-    if args.require_code is not None and vs.code_digest != args.require_code:
-        unmet.append(f"--require-code {args.require_code}: the code digest is {vs.code_digest}")
+    code = vs.predicate.code.digest
+    if args.require_code is not None and code != args.require_code:
+        unmet.append(f"--require-code {args.require_code}: the code digest is {code}")
     return unmet
 
 

@@ -25,9 +25,10 @@ import json
 import os
 import time
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any, Final, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness import _runfolder as runfolder
 from harness._files import (
@@ -39,9 +40,11 @@ from harness._files import (
     read_regular,
 )
 from harness._runfolder import UNSIGNED_FILES
+from harness._validation import summary
 from harness.errors import ExecutionError, TraceError
 from harness.execution._attachments import (
     Attachment,
+    Kind,
     attachment_path,
     attachments_of,
     problems,
@@ -58,17 +61,20 @@ __all__ = [
     "RUN_FORMAT",
     "STATUS_FORMAT",
     "UNSIGNED_FILES",
+    "Manifest",
     "RunDir",
+    "RunRecord",
     "TraceRecord",
     "campaign_doc",
+    "check_attachments",
     "incomplete_reason",
     "manifest_doc",
     "status_doc",
 ]
 
 #: Version tag of the run directory layout and of its JSON files.
-RUN_FORMAT = "rover-harness/run/v1"
-MANIFEST_FORMAT = "rover-harness/manifest/v1"
+RUN_FORMAT: Final = "rover-harness/run/v1"
+MANIFEST_FORMAT: Final = "rover-harness/manifest/v1"
 STATUS_FORMAT = "rover-harness/status/v2"  # v2: outcome spelt as in the verdict
 
 
@@ -93,27 +99,76 @@ def incomplete_reason(result: RolloutResult) -> str:
     return f"{result.status.value}: {result.error or 'no result'}"
 
 
+class PolicyDigest(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    sha256: str
+
+
+class RunRecord(BaseModel):
+    """``campaign.json``: the effective campaign, its digest and the policy's, which a resume
+    must match."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    format: Literal["rover-harness/run/v1"] = RUN_FORMAT
+    digest: str
+    campaign: dict[str, Any]
+    policy: PolicyDigest
+
+
 def campaign_doc(digest: str, content: Mapping[str, Any], policy_sha256: str) -> dict[str, Any]:
-    """The content of ``campaign.json``: the effective campaign, its digest and the policy's."""
-    return {
-        "format": RUN_FORMAT,
-        "digest": digest,
-        "campaign": dict(content),
-        "policy": {"sha256": policy_sha256},
-    }
+    """The content of ``campaign.json``."""
+    policy = PolicyDigest(sha256=policy_sha256)
+    return RunRecord(digest=digest, campaign=dict(content), policy=policy).model_dump()
 
 
 def manifest_doc(
     records: Iterable[TraceRecord], unsigned: Iterable[str] = UNSIGNED_FILES
 ) -> dict[str, Any]:
-    """The content of ``manifest.json``: every archived trace in plan order, and the files
-    that are views, not evidence (``unsigned``: listed, never hashed or signed)."""
-    ordered = sorted(records, key=lambda r: r.index)
-    doc: dict[str, Any] = {"format": MANIFEST_FORMAT, "traces": [r.to_json() for r in ordered]}
-    unsigned = sorted(unsigned)
-    if unsigned:
-        doc["unsigned"] = unsigned
-    return doc
+    """The content of ``manifest.json`` (``unsigned``: the files that are views)."""
+    traces = tuple(sorted(records, key=lambda r: r.index))
+    return Manifest(traces=traces, unsigned=tuple(sorted(unsigned))).model_dump(mode="json")
+
+
+def check_attachments(
+    run_dir: Path, manifest: object, traces: Iterable[str], where: str
+) -> tuple[list[str], set[str]]:
+    """Check every attachment ``manifest.json`` lists against the files; ``verify`` calls it.
+
+    Args:
+        run_dir: the run directory.
+        manifest: the parsed ``manifest.json``.
+        traces: the trace ids the verdict lists (an attachment of any other trace is a reason).
+        where: the manifest's path, for messages.
+
+    Returns:
+        The reasons the attachments are not intact, and the folder names (in ``traces/``) they
+        occupy. Whether the manifest's listing is the one the signed traces vouch for is
+        checked when ``manifest.json`` is regenerated from them (``reevaluate_run``).
+    """
+    try:
+        listing = Manifest.model_validate(manifest)
+    except ValidationError as err:
+        return [f"{where}: {summary(err, Manifest)}"], set()
+    signed = set(traces)
+    reasons: list[str] = []
+    names: set[str] = set()
+    for i, entry in enumerate(listing.traces):
+        at = f"{where}: traces[{i}]"
+        if entry.attachments and entry.trace_id not in signed:
+            reasons.append(
+                f"{at}: attachments of trace {entry.trace_id!r}, which the verdict lacks"
+            )
+            continue
+        for kind, att in sorted(entry.attachments.items()):
+            expected = attachment_path(entry.trace_id, kind)
+            if att.path != expected:
+                reasons.append(f"{at}: attachment {kind!r} is at {att.path!r}, not {expected!r}")
+                continue
+            names.add(Path(att.path).name)
+            reasons += problems(run_dir, kind, att)
+    return reasons, names
 
 
 def status_doc(
@@ -133,9 +188,11 @@ def status_doc(
     }
 
 
-@dataclass(frozen=True)
-class TraceRecord:
-    """One archived trace: where its file is and what it must hash to (and its attachments')."""
+class TraceRecord(BaseModel):
+    """One archived trace (a journal line, an entry of ``manifest.json``): where its file is,
+    what it must hash to, and the folders attached to it (listed only when there are any)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
     index: int
     seed: int
@@ -143,51 +200,28 @@ class TraceRecord:
     file: str  # relative to the run directory, POSIX separators
     sha256: str  # of the file's bytes
     digest: str  # Trace.digest() of its data
-    attachments: tuple[Attachment, ...] = ()  # folders beside the trace (a rosbag2)
+    attachments: Annotated[
+        dict[Kind, Attachment], Field(exclude_if=lambda attachments: not attachments)
+    ] = {}
 
-    def to_json(self) -> dict[str, Any]:
-        doc: dict[str, Any] = {
-            "index": self.index,
-            "seed": self.seed,
-            "trace_id": self.trace_id,
-            "file": self.file,
-            "sha256": self.sha256,
-            "digest": self.digest,
-        }
-        if self.attachments:  # a trace without any keeps the entry it always had
-            doc["attachments"] = {a.kind: a.to_json() for a in self.attachments}
-        return doc
+    def line(self) -> bytes:
+        """The record as a journal line."""
+        return (json.dumps(self.model_dump(mode="json"), sort_keys=True) + "\n").encode("utf-8")
 
-    @classmethod
-    def from_json(cls, doc: Mapping[str, Any]) -> TraceRecord:
-        atts = doc.get("attachments") or {}
-        return cls(
-            index=int(doc["index"]),
-            seed=int(doc["seed"]),
-            trace_id=str(doc["trace_id"]),
-            file=str(doc["file"]),
-            sha256=str(doc["sha256"]),
-            digest=str(doc["digest"]),
-            attachments=tuple(
-                Attachment.from_json(k, v, "journal") for k, v in sorted(atts.items())
-            ),
-        )
+
+class Manifest(BaseModel):
+    """``manifest.json``: every archived trace in plan order, and the files that are views, not
+    evidence (``unsigned``: listed, never hashed or signed; absent when there are none)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    format: Literal["rover-harness/manifest/v1"] = MANIFEST_FORMAT
+    traces: tuple[TraceRecord, ...]
+    unsigned: Annotated[tuple[str, ...], Field(exclude_if=lambda names: not names)] = ()
 
 
 class RunDir:
     """A run directory being written (or resumed)."""
-
-    CAMPAIGN_YAML = runfolder.CAMPAIGN_YAML
-    CAMPAIGN_JSON = runfolder.CAMPAIGN_JSON
-    RULES = runfolder.RULES
-    JOURNAL = runfolder.JOURNAL
-    LOG = runfolder.LOG
-    MANIFEST = runfolder.MANIFEST
-    STATUS = runfolder.STATUS
-    METRICS = runfolder.METRICS
-    VERDICT = runfolder.VERDICT
-    TRACES = runfolder.TRACES
-    LOCK = runfolder.LOCK
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -197,7 +231,7 @@ class RunDir:
 
     def _lock(self) -> None:
         """Take the run directory's lock (creating the directory), or refuse naming its holder."""
-        lock = self.path / self.LOCK
+        lock = self.path / runfolder.LOCK
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             # read-only: a file held open for writing would keep the file system from being
@@ -214,7 +248,7 @@ class RunDir:
             os.close(fd)
             raise ExecutionError(
                 f"{self.path} is being written by another process (pid {holder} holds "
-                f"{self.LOCK}); a run directory has one writer: wait for it to finish, or "
+                f"{runfolder.LOCK}); a run directory has one writer: wait for it to finish, or "
                 "choose another --out directory"
             ) from err
         except OSError as err:
@@ -254,12 +288,13 @@ class RunDir:
         run._lock()
         try:
             run._refuse_taken()
-            (run.path / cls.TRACES).mkdir(exist_ok=True)
-            for source, name in ((campaign_source, cls.CAMPAIGN_YAML), (rules_source, cls.RULES)):
+            (run.path / runfolder.TRACES).mkdir(exist_ok=True)
+            copies = {runfolder.CAMPAIGN_YAML: campaign_source, runfolder.RULES: rules_source}
+            for name, source in copies.items():
                 if source is not None:
                     atomic_write(run.path / name, read_regular(source))
             atomic_write_json(
-                run.path / cls.CAMPAIGN_JSON,
+                run.path / runfolder.CAMPAIGN_JSON,
                 campaign_doc(campaign_digest, campaign_content, policy_sha256),
             )
         except BaseException:
@@ -276,15 +311,15 @@ class RunDir:
             ExecutionError: ``path`` has a ``campaign.json``; when another process is writing
                 that run, the message names it, as :meth:`create`'s does.
         """
-        if (Path(path) / cls.CAMPAIGN_JSON).exists():
+        if (Path(path) / runfolder.CAMPAIGN_JSON).exists():
             with cls(Path(path)) as run:
                 run._lock()  # refuses naming the writer when there is one
                 run._refuse_taken()
 
     def _refuse_taken(self) -> None:
-        if (self.path / self.CAMPAIGN_JSON).exists():
+        if (self.path / runfolder.CAMPAIGN_JSON).exists():
             raise ExecutionError(
-                f"{self.path} already holds a run (found {self.CAMPAIGN_JSON}); pass --resume "
+                f"{self.path} already holds a run (found {runfolder.CAMPAIGN_JSON}); pass --resume "
                 "to continue it, or choose another --out directory"
             )
 
@@ -303,15 +338,15 @@ class RunDir:
         keeps the campaign digest (same paths) but would change what the traces mean.
         """
         run = cls(path)
-        if not (run.path / cls.CAMPAIGN_JSON).is_file():
+        if not (run.path / runfolder.CAMPAIGN_JSON).is_file():
             raise ExecutionError(
-                f"cannot resume {run.path}: it has no {cls.CAMPAIGN_JSON}, so it is not a run "
-                "directory (or the run never started)"
+                f"cannot resume {run.path}: it has no {runfolder.CAMPAIGN_JSON}, so it is not a "
+                "run directory (or the run never started)"
             )
         run._lock()
         try:
             run._check_resumable(campaign_digest, policy_sha256, rules_sha256)
-            (run.path / cls.TRACES).mkdir(exist_ok=True)
+            (run.path / runfolder.TRACES).mkdir(exist_ok=True)
         except BaseException:
             run.close()
             raise
@@ -320,36 +355,32 @@ class RunDir:
     def _check_resumable(
         self, campaign_digest: str, policy_sha256: str | None, rules_sha256: str | None
     ) -> None:
-        doc_path = self.path / self.CAMPAIGN_JSON
+        doc_path = self.path / runfolder.CAMPAIGN_JSON
         try:
-            doc = json.loads(read_regular(doc_path).decode("utf-8"))
+            doc = RunRecord.model_validate_json(read_regular(doc_path))
         except OSError as err:
             raise ExecutionError(
                 f"cannot resume {self.path}: cannot read {doc_path}: {err.strerror or err}"
             ) from err
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        except ValidationError as err:
             raise ExecutionError(
-                f"cannot resume {self.path}: {doc_path} is not JSON ({err})"
+                f"cannot resume {self.path}: {doc_path} is not a {RUN_FORMAT} record: "
+                + summary(err, RunRecord)
             ) from err
-        if not isinstance(doc, dict) or doc.get("format") != RUN_FORMAT:
-            found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-            raise ExecutionError(
-                f"cannot resume {self.path}: expected run format {RUN_FORMAT!r}, found {found!r}"
-            )
-        found = doc.get("digest")
+        found = doc.digest
         if found != campaign_digest:
             raise ExecutionError(
                 f"cannot resume {self.path}: it was written for campaign digest {found}, but the "
                 f"campaign (with these overrides) has digest {campaign_digest}; resume with the "
                 "same campaign file and --set values"
             )
-        recorded = (doc.get("policy") or {}).get("sha256")
+        recorded = doc.policy.sha256
         if policy_sha256 is not None and recorded != policy_sha256:
             raise ExecutionError(
                 f"cannot resume {self.path}: the policy has changed since the run started "
                 f"(sha256 {recorded}, now {policy_sha256})"
             )
-        rules = self.path / self.RULES
+        rules = self.path / runfolder.RULES
         if rules_sha256 is not None and (not rules.is_file() or file_sha256(rules) != rules_sha256):
             raise ExecutionError(
                 f"cannot resume {self.path}: the rule file has changed since the run started "
@@ -373,42 +404,40 @@ class RunDir:
         if trace is None:
             raise ExecutionError(f"rollout {result.index} has no trace to archive")
         attachments = attachments_of(trace.meta, f"trace {trace.trace_id!r}")
-        if {a.kind for a in attachments} != set(result.attached):
+        if set(attachments) != set(result.attached):
             raise TraceError(
                 f"trace {trace.trace_id!r}: its meta lists attachments "
-                f"{sorted(a.kind for a in attachments)}, the result carries "
-                f"{sorted(result.attached)}"
+                f"{sorted(attachments)}, the result carries {sorted(result.attached)}"
             )
-        for att in attachments:
-            write_attachment(self.path, att, result.attached[att.kind])
+        for kind, att in attachments.items():
+            write_attachment(self.path, att, result.attached[kind])
         rel = self.trace_file(trace.trace_id)
         path = self.path / rel
         write_parquet(trace, path)
         record = TraceRecord(
-            result.index,
-            result.seed,
-            trace.trace_id,
-            rel,
-            file_sha256(path),
-            trace.digest(),
-            attachments,
+            index=result.index,
+            seed=result.seed,
+            trace_id=trace.trace_id,
+            file=rel,
+            sha256=file_sha256(path),
+            digest=trace.digest(),
+            attachments=attachments,
         )
-        line = json.dumps(record.to_json(), sort_keys=True) + "\n"
-        append_durably(self.path / self.JOURNAL, line.encode("utf-8"))
+        append_durably(self.path / runfolder.JOURNAL, record.line())
         return record
 
     def archived(self, tasks: Iterable[RolloutTask]) -> dict[int, TraceRecord]:
         """The planned rollouts whose trace is safely archived (file + matching journal line)."""
         wanted = {t.index: t for t in tasks}
-        journal = self.path / self.JOURNAL
+        journal = self.path / runfolder.JOURNAL
         found: dict[int, TraceRecord] = {}
         if not journal.exists():
             return found
         text = read_regular(journal, what="a journal").decode("utf-8", errors="replace")
         for line in text.splitlines():
             try:
-                record = TraceRecord.from_json(json.loads(line))
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                record = TraceRecord.model_validate_json(line)
+            except ValueError:
                 continue  # a line cut short by a kill: that trace is simply run again
             task = wanted.get(record.index)
             if task is None or task.seed != record.seed or task.trace_id != record.trace_id:
@@ -418,9 +447,10 @@ class RunDir:
                 path.is_file()
                 and file_sha256(path) == record.sha256
                 and all(
-                    a.path == attachment_path(record.trace_id, a.kind) for a in record.attachments
+                    a.path == attachment_path(record.trace_id, kind)
+                    for kind, a in record.attachments.items()
                 )
-                and not any(problems(self.path, a) for a in record.attachments)
+                and not any(problems(self.path, *item) for item in record.attachments.items())
             ):
                 found[record.index] = record
         return found
@@ -435,9 +465,9 @@ class RunDir:
         by a kill cannot swallow the next one appended.
         """
         keep = {Path(r.file).name for r in records.values()}
-        keep |= {Path(a.path).name for r in records.values() for a in r.attachments}
+        keep |= {Path(a.path).name for r in records.values() for a in r.attachments.values()}
         removed: list[str] = []
-        traces = self.path / self.TRACES
+        traces = self.path / runfolder.TRACES
         for folder in (self.path, traces):
             if not folder.is_dir():
                 continue
@@ -447,10 +477,10 @@ class RunDir:
                 if stray and (folder == traces or not entry.is_dir()):
                     remove_entry(entry)
                     removed.append(str(entry.relative_to(self.path)))
-        lines = [json.dumps(r.to_json(), sort_keys=True) + "\n" for _, r in sorted(records.items())]
-        journal = self.path / self.JOURNAL
+        lines = [r.line() for _, r in sorted(records.items())]
+        journal = self.path / runfolder.JOURNAL
         if journal.exists() or lines:
-            atomic_write(journal, "".join(lines).encode("utf-8"))
+            atomic_write(journal, b"".join(lines))
         return removed
 
     def read_trace(self, record: TraceRecord) -> Trace:
@@ -471,18 +501,18 @@ class RunDir:
         """Append one timestamped line to ``run.log`` (wall clock to the millisecond: for
         people and the speed benchmark, not results)."""
         stamp = log_stamp(time.time())
-        with (self.path / self.LOG).open("a", encoding="utf-8") as fh:
+        with (self.path / runfolder.LOG).open("a", encoding="utf-8") as fh:
             fh.write(f"{stamp} {message}\n")
 
     def write_manifest(self, records: Iterable[TraceRecord]) -> Path:
-        path = self.path / self.MANIFEST
+        path = self.path / runfolder.MANIFEST
         atomic_write_json(path, manifest_doc(records))
         return path
 
     def write_status(
         self, *, planned: int, completed: int, incomplete: Iterable[RolloutResult], outcome: str
     ) -> Path:
-        path = self.path / self.STATUS
+        path = self.path / runfolder.STATUS
         rows = [(r.index, r.seed, incomplete_reason(r)) for r in incomplete]
         doc = status_doc(planned=planned, completed=completed, incomplete=rows, outcome=outcome)
         atomic_write_json(path, doc)

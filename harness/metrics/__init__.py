@@ -4,7 +4,6 @@ bands, recommendations and the safety score (``docs/metrics-format.md``)."""
 from harness.metrics._evaluate import RobustnessMatrix, evaluate
 from harness.metrics._metrics import (
     compute_metrics,
-    recommend,
     recommend_with_reason,
     rule_metrics,
 )
@@ -17,6 +16,8 @@ from harness.metrics._report import (
     Recommendation,
     RuleMetrics,
     SafetyScore,
+    ScoreVector,
+    read_metrics,
     render_table,
 )
 from harness.metrics._stats import clopper_pearson, clopper_pearson_lower, zero_failure_runs
@@ -31,12 +32,13 @@ __all__ = [
     "RolloutOutcome",
     "RuleMetrics",
     "SafetyScore",
+    "ScoreVector",
     "clopper_pearson",
     "clopper_pearson_lower",
     "compute_metrics",
     "evaluate",
     "outcome_counts",
-    "recommend",
+    "read_metrics",
     "recommend_with_reason",
     "render_table",
     "rule_metrics",

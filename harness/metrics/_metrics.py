@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -27,27 +26,28 @@ from harness.metrics._report import (
     Recommendation,
     RuleMetrics,
     SafetyScore,
+    ScoreVector,
 )
 from harness.metrics._stats import clopper_pearson, clopper_pearson_lower
 from harness.rules import Band, Bands, RecommendationThresholds, Rule, RuleSet
 
 __all__ = [
     "compute_metrics",
-    "recommend",
     "recommend_with_reason",
     "rule_metrics",
 ]
 
 
-def recommend(
+def recommend_with_reason(
     *,
     satisfaction: float,
     lrv: float | None,
     avrv: float | None,
     bands: MetricBands,
     thresholds: RecommendationThresholds,
-) -> Recommendation:
-    """The paper's three recommendation rules, made precise.
+) -> tuple[Recommendation, str]:
+    """The paper's three recommendation rules, made precise, and the sentence saying which of
+    them decided (for reports).
 
     In order (first match wins):
 
@@ -61,55 +61,37 @@ def recommend(
     4. the average violation is severe (AVRV band red) -> ``POLICY_IMPROVEMENT``;
     5. otherwise (metrics near zero, mild or moderate) -> ``NONE``.
 
-    >>> from harness.rules import RecommendationThresholds as T
-    >>> b = MetricBands(Band.YELLOW, Band.RED, Band.YELLOW)
-    >>> recommend(satisfaction=0.97, lrv=-3.0, avrv=-0.2, bands=b, thresholds=T()).value
-    'edge_case_analysis'
-    >>> recommend(satisfaction=0.09, lrv=-0.03, avrv=-0.01, bands=b, thresholds=T()).value
-    'policy_improvement'
+    >>> from harness.rules import RecommendationThresholds
+    >>> usual = RecommendationThresholds()
+    >>> b = MetricBands(trv=Band.YELLOW, lrv=Band.RED, avrv=Band.YELLOW)
+    >>> rec, why = recommend_with_reason(
+    ...     satisfaction=0.97, lrv=-3.0, avrv=-0.2, bands=b, thresholds=usual)
+    >>> rec.value, why
+    ('edge_case_analysis', 'the worst violation (LRV -3, red) is atypical: at most 2 x AVRV (-0.2)')
+    >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=usual)[0]
+    <Recommendation.NONE: 'none'>
     """
-    return recommend_with_reason(
-        satisfaction=satisfaction, lrv=lrv, avrv=avrv, bands=bands, thresholds=thresholds
-    )[0]
-
-
-def recommend_with_reason(
-    *,
-    satisfaction: float,
-    lrv: float | None,
-    avrv: float | None,
-    bands: MetricBands,
-    thresholds: RecommendationThresholds,
-) -> tuple[Recommendation, str]:
-    """:func:`recommend` and the sentence saying which of its rules decided (for reports).
-
-    >>> from harness.rules import RecommendationThresholds as T
-    >>> b = MetricBands(Band.YELLOW, Band.YELLOW, Band.YELLOW)
-    >>> recommend_with_reason(satisfaction=1.0, lrv=0.1, avrv=None, bands=b, thresholds=T())
-    (<Recommendation.NONE: 'none'>, 'every rollout satisfies the rule')
-    """
-    t = thresholds
     if satisfaction >= 1.0:
         return Recommendation.NONE, "every rollout satisfies the rule"
-    if satisfaction < t.min_satisfaction:
+    if satisfaction < thresholds.min_satisfaction:
         return Recommendation.POLICY_IMPROVEMENT, (
             f"violations are frequent: satisfaction {satisfaction:.1%} is below "
-            f"min_satisfaction {t.min_satisfaction:.0%}"
+            f"min_satisfaction {thresholds.min_satisfaction:.0%}"
         )
     if bands.trv is Band.RED:
         return Recommendation.POLICY_IMPROVEMENT, "the mean robustness (TRV) is in the red band"
     if bands.lrv is Band.RED and lrv is not None:
-        atypical = avrv is not None and lrv <= t.edge_case_ratio * avrv
-        rare = 1.0 - satisfaction <= t.rare_violation_rate
+        atypical = avrv is not None and lrv <= thresholds.edge_case_ratio * avrv
+        rare = 1.0 - satisfaction <= thresholds.rare_violation_rate
         if atypical:
             return Recommendation.EDGE_CASE_ANALYSIS, (
                 f"the worst violation (LRV {lrv:.3g}, red) is atypical: at most "
-                f"{t.edge_case_ratio:g} x AVRV ({avrv:.3g})"
+                f"{thresholds.edge_case_ratio:g} x AVRV ({avrv:.3g})"
             )
         if rare:
             return Recommendation.EDGE_CASE_ANALYSIS, (
                 f"the worst violation (LRV {lrv:.3g}) is severe (red) but violations are rare "
-                f"({1.0 - satisfaction:.1%} <= {t.rare_violation_rate:.0%} of rollouts)"
+                f"({1.0 - satisfaction:.1%} <= {thresholds.rare_violation_rate:.0%} of rollouts)"
             )
         return Recommendation.POLICY_IMPROVEMENT, (
             f"severe violations (LRV {lrv:.3g}, red) are typical, not rare edge cases"
@@ -122,7 +104,7 @@ def recommend_with_reason(
 def _classify(
     bands: Bands, mean: float | None, lrv: float | None, avrv: float | None
 ) -> MetricBands:
-    return MetricBands(
+    return MetricBands.model_construct(
         trv=None if mean is None else bands.trv.classify(mean),
         lrv=None if lrv is None else bands.lrv.classify(lrv),
         avrv=None if avrv is None else bands.avrv.classify(avrv),
@@ -168,8 +150,8 @@ def rule_metrics(
     neg = values[values < 0.0]
     avrv = math.fsum(neg.tolist()) / neg.size if neg.size else None
     bands = _classify(rule.bands, mean, lrv, avrv)
-    return RuleMetrics(
-        rule_id=rule.id,
+    n_pos, n_neg = int(np.count_nonzero(rho == np.inf)), int(np.count_nonzero(rho == -np.inf))
+    return RuleMetrics.model_construct(
         name=rule.name,
         weight=rule.weight,
         n=n,
@@ -183,28 +165,31 @@ def rule_metrics(
         lrv_trace=lrv_trace,
         avrv=avrv,
         n_violated=int(neg.size),
-        n_pos_infinite=int(np.count_nonzero(rho == np.inf)),
-        n_neg_infinite=int(np.count_nonzero(rho == -np.inf)),
+        n_infinite=n_pos + n_neg,
+        n_pos_infinite=n_pos,
+        n_neg_infinite=n_neg,
         bands=bands,
-        recommendation=recommend(
+        recommendation=recommend_with_reason(
             satisfaction=k / n, lrv=lrv, avrv=avrv, bands=bands, thresholds=rule.thresholds
-        ),
+        )[0],
     )
 
 
-def _safety_score(metrics: Sequence[RuleMetrics]) -> SafetyScore:
+def _safety_score(ruleset: RuleSet, metrics: Sequence[RuleMetrics]) -> SafetyScore:
     def wsum(values: Sequence[float | None]) -> float:
         return math.fsum(m.weight * (v or 0.0) for m, v in zip(metrics, values, strict=True))
 
     total_w = math.fsum(m.weight for m in metrics)
-    return SafetyScore(
-        trv=wsum([m.trv for m in metrics]),
-        mean=wsum([m.mean for m in metrics]),
-        lrv=wsum([m.lrv for m in metrics]),
-        avrv=wsum([m.avrv for m in metrics]),
+    return SafetyScore.model_construct(
+        vector=ScoreVector.model_construct(
+            trv=wsum([m.trv for m in metrics]),
+            mean=wsum([m.mean for m in metrics]),
+            lrv=wsum([m.lrv for m in metrics]),
+            avrv=wsum([m.avrv for m in metrics]),
+        ),
         scalar=wsum([m.satisfaction for m in metrics]) / total_w,
         scalar_lower95=wsum([m.satisfaction_lower95 for m in metrics]) / total_w,
-        weights=MappingProxyType({m.rule_id: m.weight for m in metrics}),
+        weights={rule.id: m.weight for rule, m in zip(ruleset.rules, metrics, strict=True)},
     )
 
 
@@ -233,12 +218,12 @@ def compute_metrics(
         rule_metrics(rule, rho[:, j], sat[:, j], matrix.trace_ids, confidence=confidence)
         for j, rule in enumerate(ruleset.rules)
     ]
-    return MetricsReport(
+    return MetricsReport.model_construct(
         scenario=ruleset.scenario,
         rules_digest=ruleset.digest,
         confidence=confidence,
         n_traces=n,
-        rules=MappingProxyType({m.rule_id: m for m in metrics}),
-        safety_score=_safety_score(metrics),
-        weight_overrides=MappingProxyType(dict(ruleset.weight_overrides)),
+        weight_overrides=dict(ruleset.weight_overrides),
+        rules=dict(zip(ruleset.ids, metrics, strict=True)),
+        safety_score=_safety_score(ruleset, metrics),
     )

@@ -135,12 +135,12 @@ def _read_json(path: Path) -> Any:
 def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
     """The in-toto statement of ``verdict.json`` (decoded, not verified) and its key id."""
     from harness.errors import VerificationError
-    from harness.verdict import Envelope
+    from harness.verdict import read_envelope
 
     path = run_dir / runfolder.VERDICT
     doc = _read_json(path)
     try:
-        envelope = Envelope.from_json(doc, source=str(path))
+        envelope = read_envelope(doc, source=str(path))
         statement = json.loads(envelope.payload.decode("utf-8"))
         statement["predicate"]["campaign"]["name"]
     except (VerificationError, ValueError, KeyError, TypeError) as err:
@@ -308,7 +308,7 @@ def load_run_beside(
     """
     from harness._files import file_sha256
     from harness.errors import HarnessError
-    from harness.metrics import MetricsReport
+    from harness.metrics import read_metrics
     from harness.report._arena import arena_for
     from harness.report._parallel import both
     from harness.rules import load_rules
@@ -322,7 +322,7 @@ def load_run_beside(
     try:
         weights = dict(predicate.get("rules", {}).get("weights", {}))
         ruleset = load_rules(run / runfolder.RULES).with_weights(weights)
-        metrics = MetricsReport.from_json(metrics_doc) if metrics_doc.get("rules") else None
+        metrics = read_metrics(metrics_doc) if metrics_doc.get("rules") else None
     except HarnessError as err:
         raise ReportError(f"{run}: {err}") from err
     seeds = list(predicate.get("sampling", {}).get("seeds", []))

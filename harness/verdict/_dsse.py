@@ -11,24 +11,31 @@ import base64
 import binascii
 import hashlib
 import re
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any, TypedDict
+from typing import Annotated, Any
 
 from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    ValidationError,
+)
 
+from harness._validation import summary
 from harness.errors import SignatureError, VerificationError
 
 __all__ = [
     "IN_TOTO_PAYLOAD_TYPE",
     "Envelope",
-    "EnvelopeJSON",
     "Signature",
     "b64decode",
     "keyid",
     "pae",
+    "read_envelope",
     "sign_payload",
     "verify_payload",
 ]
@@ -37,19 +44,6 @@ __all__ = [
 IN_TOTO_PAYLOAD_TYPE = "application/vnd.in-toto+json"
 
 _B64 = re.compile(r"[A-Za-z0-9+/]*={0,2}")
-
-
-class SignatureJSON(TypedDict):
-    keyid: str
-    sig: str
-
-
-class EnvelopeJSON(TypedDict):
-    """The envelope as JSON: ``payload`` and each ``sig`` are base64 (standard alphabet)."""
-
-    payload: str
-    payloadType: str
-    signatures: list[SignatureJSON]
 
 
 def pae(payload_type: str, payload: bytes) -> bytes:
@@ -68,7 +62,7 @@ def keyid(public_key: Ed25519PublicKey) -> str:
     return hashlib.sha256(raw).hexdigest()
 
 
-def b64decode(text: object, *, what: str) -> bytes:
+def b64decode(text: object) -> bytes:
     """Decode base64 in the one encoding we write: standard alphabet, with padding.
 
     Each byte string has exactly one such text, so no changed character (``+`` for ``-``,
@@ -76,86 +70,71 @@ def b64decode(text: object, *, what: str) -> bytes:
     producers choose URL-safe or unpadded encodings; we refuse them, so that a verdict has one
     form and every change of its bytes is a change.)
 
-    >>> b64decode("aGk+", what="x")
+    >>> b64decode("aGk+")
     b'hi>'
-    >>> b64decode("aGk-", what="x")
+    >>> b64decode("aGk-")
     Traceback (most recent call last):
     ...
-    harness.errors.VerificationError: x: expected standard padded base64, found 'aGk-'
+    harness.errors.VerificationError: expected standard padded base64, found 'aGk-'
     """
     if not isinstance(text, str) or not _B64.fullmatch(text) or len(text) % 4:
-        raise VerificationError(
-            f"{what}: expected standard padded base64, found {str(text)[:40]!r}"
-        )
+        raise VerificationError(f"expected standard padded base64, found {str(text)[:40]!r}")
     try:
         data = base64.b64decode(text, validate=True)
     except (binascii.Error, ValueError) as err:
-        raise VerificationError(f"{what}: invalid base64 ({err})") from err
+        raise VerificationError(f"invalid base64 ({err})") from err
     if base64.b64encode(data).decode("ascii") != text:
-        raise VerificationError(f"{what}: base64 is not canonical (altered padding or bits)")
+        raise VerificationError("base64 is not canonical (altered padding or bits)")
     return data
 
 
-@dataclass(frozen=True)
-class Signature:
+#: Bytes held decoded, written as standard padded base64 (and read only in that form).
+_Base64 = Annotated[
+    bytes,
+    BeforeValidator(lambda text: text if isinstance(text, bytes) else b64decode(text)),
+    PlainSerializer(lambda data: base64.b64encode(data).decode("ascii"), return_type=str),
+]
+
+
+class Signature(BaseModel):
     """One signature of an envelope; ``keyid`` is only a hint."""
 
-    keyid: str
-    sig: bytes
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    keyid: str = ""
+    sig: _Base64
 
 
-@dataclass(frozen=True)
-class Envelope:
-    """A decoded DSSE envelope."""
+class Envelope(BaseModel):
+    """A DSSE envelope: the payload, its type and one signature or more.
 
-    payload: bytes
-    payload_type: str
-    signatures: tuple[Signature, ...]
+    As JSON: ``payload`` and each ``sig`` are base64 (standard alphabet, padded).
+    """
 
-    def to_json(self) -> EnvelopeJSON:
-        return {
-            "payload": base64.b64encode(self.payload).decode("ascii"),
-            "payloadType": self.payload_type,
-            "signatures": [
-                {"keyid": s.keyid, "sig": base64.b64encode(s.sig).decode("ascii")}
-                for s in self.signatures
-            ],
-        }
+    model_config = ConfigDict(frozen=True, extra="forbid")
 
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any], *, source: str = "envelope") -> Envelope:
-        """Parse an envelope strictly: exactly the DSSE keys, base64 fields, one signature+."""
-        if not isinstance(data, Mapping):
-            raise VerificationError(f"{source}: expected a DSSE envelope object")
-        keys = set(data)
-        if keys != {"payload", "payloadType", "signatures"}:
-            raise VerificationError(
-                f"{source}: expected the keys payload, payloadType, signatures; "
-                f"found {', '.join(sorted(map(str, keys)))}"
-            )
-        kind = data["payloadType"]
-        if not isinstance(kind, str):
-            raise VerificationError(f"{source}: payloadType: expected a string, found {kind!r}")
-        sigs = data["signatures"]
-        if not isinstance(sigs, list) or not sigs:
-            raise VerificationError(f"{source}: signatures: expected a non-empty list")
-        parsed = []
-        for i, s in enumerate(sigs):
-            where = f"{source}: signatures[{i}]"
-            if not isinstance(s, Mapping) or set(s) - {"keyid", "sig"} or "sig" not in s:
-                raise VerificationError(f"{where}: expected {{keyid, sig}}, found {s!r:.60}")
-            kid = s.get("keyid", "")
-            if not isinstance(kid, str):
-                raise VerificationError(f"{where}.keyid: expected a string, found {kid!r}")
-            parsed.append(Signature(kid, b64decode(s["sig"], what=f"{where}.sig")))
-        payload = b64decode(data["payload"], what=f"{source}: payload")
-        return cls(payload, kind, tuple(parsed))
+    payload: _Base64
+    payloadType: str
+    signatures: Annotated[tuple[Signature, ...], Field(min_length=1)]
+
+
+def read_envelope(data: Any, *, source: str = "envelope") -> Envelope:
+    """Parse an envelope strictly: exactly the DSSE keys, base64 fields, one signature or more.
+
+    Raises:
+        VerificationError: naming the key that is wrong.
+    """
+    try:
+        return Envelope.model_validate(data)
+    except ValidationError as err:
+        raise VerificationError(f"{source}: envelope: {summary(err, Envelope)}") from err
 
 
 def sign_payload(payload_type: str, payload: bytes, private_key: Ed25519PrivateKey) -> Envelope:
     """Sign ``payload`` (Ed25519 over its PAE) into a one-signature envelope."""
-    sig = private_key.sign(pae(payload_type, payload))
-    return Envelope(payload, payload_type, (Signature(keyid(private_key.public_key()), sig),))
+    signed = private_key.sign(pae(payload_type, payload))
+    sig = Signature(keyid=keyid(private_key.public_key()), sig=signed)
+    return Envelope(payload=payload, payloadType=payload_type, signatures=(sig,))
 
 
 def verify_payload(envelope: Envelope, public_key: Ed25519PublicKey, *, source: str) -> str:
@@ -168,7 +147,7 @@ def verify_payload(envelope: Envelope, public_key: Ed25519PublicKey, *, source: 
         SignatureError: with the reason (no signature by this key, or an invalid one).
     """
     mine = keyid(public_key)
-    message = pae(envelope.payload_type, envelope.payload)
+    message = pae(envelope.payloadType, envelope.payload)
     candidates = [s for s in envelope.signatures if s.keyid in ("", mine)]
     if not candidates:
         hints = ", ".join(s.keyid[:16] for s in envelope.signatures)

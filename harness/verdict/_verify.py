@@ -15,33 +15,26 @@ from pathlib import Path
 from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+from pydantic import ValidationError
 
 from harness import _runfolder as runfolder
-from harness._files import read_regular, render_json
+from harness._files import file_sha256, read_regular, render_json
+from harness._validation import summary
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._checks import check_statement
-from harness.verdict._decide import Outcome, RequirementResult, RequirementStatus
-from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, verify_payload
-from harness.verdict._files import file_sha256
+from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, read_envelope, verify_payload
 from harness.verdict._keys import load_public_key
-from harness.verdict._schema import validate_statement
 from harness.verdict._statement import (
     PREDICATE_TYPE,
     PREDICATE_VERSION,
     STATEMENT_TYPE,
-    IncompleteRollout,
-    SignedTrace,
-    Subject,
+    Statement,
+    VerifiedStatement,
     check_trace_id,
 )
-from harness.verdict._verified import VerifiedStatement
 
 __all__ = [
-    "METRICS_FILE",
     "RUN_FILES",
-    "TRACES_DIR",
-    "TRACE_SUFFIX",
-    "VERDICT_FILE",
     "Reevaluate",
     "RunVerification",
     "VerifiedStatement",
@@ -53,11 +46,6 @@ __all__ = [
     "verify_run_dir",
     "verify_verdict",
 ]
-
-VERDICT_FILE = runfolder.VERDICT
-METRICS_FILE = runfolder.METRICS
-TRACES_DIR = runfolder.TRACES
-TRACE_SUFFIX = runfolder.TRACE_SUFFIX
 
 _PREDICATE_FAMILY = PREDICATE_TYPE.rsplit("/", 1)[0] + "/"
 
@@ -102,19 +90,19 @@ def _strict_json(data: bytes, what: str) -> Any:
         ) from err
 
 
-def _field(obj: Any, key: str, kind: type | tuple[type, ...], what: str) -> Any:
-    if not isinstance(obj, Mapping) or key not in obj:
-        raise VerificationError(f"{what}: expected key {key!r}")
-    value = obj[key]
-    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-        raise VerificationError(f"{what}.{key}: expected {kind}, found {value!r:.60}")
-    return value
-
-
 def _public(key: Ed25519PublicKey | Ed25519PrivateKey | str | Path) -> Ed25519PublicKey:
     if isinstance(key, Ed25519PrivateKey):
         return key.public_key()
     return key if isinstance(key, Ed25519PublicKey) else load_public_key(key)
+
+
+def _read(path: str | Path) -> Any:
+    """A verdict file as strict JSON."""
+    try:
+        raw = read_regular(path, what="a verdict")
+    except OSError as err:
+        raise VerificationError(f"{path}: cannot read verdict: {err.strerror or err}") from err
+    return _strict_json(raw, str(path))
 
 
 def verify_envelope(
@@ -128,24 +116,17 @@ def verify_envelope(
         VerificationError: the envelope, payload type, statement or predicate is malformed.
     """
     if isinstance(envelope_or_path, str | Path):
-        source = str(envelope_or_path)
-        try:
-            raw = read_regular(envelope_or_path, what="a verdict")
-        except OSError as err:
-            reason = err.strerror or err
-            raise VerificationError(f"{source}: cannot read verdict: {reason}") from err
-        data = _strict_json(raw, source)
+        source, data = str(envelope_or_path), _read(envelope_or_path)
     else:
         source, data = "envelope", envelope_or_path
-    envelope = Envelope.from_json(data, source=source)
-    if envelope.payload_type != IN_TOTO_PAYLOAD_TYPE:
+    envelope = read_envelope(data, source=source)
+    if envelope.payloadType != IN_TOTO_PAYLOAD_TYPE:
         raise VerificationError(
             f"{source}: payloadType: expected {IN_TOTO_PAYLOAD_TYPE!r}, "
-            f"found {envelope.payload_type!r}"
+            f"found {envelope.payloadType!r}"
         )
     keyid = verify_payload(envelope, _public(public_key_or_path), source=source)
-    statement = _strict_json(envelope.payload, f"{source}: payload")
-    return _parse_statement(statement, keyid, source)
+    return _parse_statement(envelope.payload, keyid, source)
 
 
 def read_unverified(path: str | Path) -> VerifiedStatement:
@@ -155,72 +136,40 @@ def read_unverified(path: str | Path) -> VerifiedStatement:
     Raises:
         VerificationError: the file is not a well-formed verdict.
     """
-    source = str(path)
-    try:
-        raw = read_regular(path, what="a verdict")
-    except OSError as err:
-        raise VerificationError(f"{source}: cannot read verdict: {err.strerror or err}") from err
-    envelope = Envelope.from_json(_strict_json(raw, source), source=source)
-    return _parse_statement(_strict_json(envelope.payload, f"{source}: payload"), "", source)
+    envelope = read_envelope(_read(path), source=str(path))
+    return _parse_statement(envelope.payload, "", str(path))
 
 
-def _parse_statement(st: Any, keyid: str, source: str) -> VerifiedStatement:
+def _parse_statement(payload: bytes, keyid: str, source: str) -> VerifiedStatement:
+    """The statement of a payload: its type and version first (each with its own message),
+    then the whole schema."""
+    st = _strict_json(payload, f"{source}: payload")
     what = f"{source}: statement"
-    kind = _field(st, "_type", str, what)
+    head = st if isinstance(st, dict) else {}
+    kind, ptype = head.get("_type"), head.get("predicateType")
     if kind != STATEMENT_TYPE:
         raise VerificationError(f"{what}._type: expected {STATEMENT_TYPE!r}, found {kind!r}")
-    ptype = _field(st, "predicateType", str, what)
     if ptype != PREDICATE_TYPE:
-        known = "an unsupported version" if ptype.startswith(_PREDICATE_FAMILY) else "unknown"
+        family = isinstance(ptype, str) and ptype.startswith(_PREDICATE_FAMILY)
         raise VerificationError(
-            f"{what}.predicateType: expected {PREDICATE_TYPE!r}, found {ptype!r} ({known})"
+            f"{what}.predicateType: expected {PREDICATE_TYPE!r}, found {ptype!r} "
+            f"({'an unsupported version' if family else 'unknown'})"
         )
-    pred = _field(st, "predicate", dict, what)
-    version = _field(pred, "version", int, f"{what}.predicate")
+    version = head["predicate"].get("version") if isinstance(head.get("predicate"), dict) else None
     if version != PREDICATE_VERSION:
+        v1 = " (version 1 verdicts lack the code identity and the campaign file: re-run)"
         raise VerificationError(
-            f"{what}.predicate.version: unsupported predicate version {version}; "
-            f"this rover-harness reads version {PREDICATE_VERSION}"
-            + (
-                " (version 1 verdicts lack the code identity and the campaign file: re-run)"
-                if version == 1
-                else ""
-            )
+            f"{what}.predicate.version: unsupported predicate version {version!r}; "
+            f"this rover-harness reads version {PREDICATE_VERSION}" + (v1 if version == 1 else "")
         )
-    model = validate_statement(st, source)
-    p = model.predicate
-    return VerifiedStatement(
-        statement=st,
-        keyid=keyid,
-        subjects=tuple(Subject(s.name, s.digest.sha256) for s in model.subject),
-        outcome=Outcome(p.outcome),
-        requirements=tuple(
-            RequirementResult(
-                r.rule,
-                r.threshold,
-                r.confidence,
-                r.k,
-                r.n,
-                r.lower_bound,
-                RequirementStatus(r.status),
-            )
-            for r in p.requirements
-        ),
-        incomplete=tuple(
-            IncompleteRollout(r.index, r.seed, r.reason) for r in p.rollouts.incomplete
-        ),
-        traces=tuple(SignedTrace(t.index, t.trace_id, t.sha256) for t in p.traces.entries),
-        trace_manifest_sha256=p.traces.digest.sha256,
-        metrics_sha256=p.metrics.digest.sha256,
-        metrics=p.metrics.report,
-        campaign_digest=p.campaign.digest.sha256,
-        campaign=p.campaign.content,
-        campaign_text=p.campaign.source.text,
-        overrides=tuple(p.campaign.overrides),
-        batch=p.execution.batch,
-        issued_at=p.issued_at,
-        code_digest=p.code.digest,
-    )
+    try:
+        statement = Statement.model_validate_json(payload, strict=True)
+    except ValidationError as err:
+        raise VerificationError(
+            f"{source}: the signed statement does not follow the predicate schema: "
+            + summary(err, Statement)
+        ) from err
+    return VerifiedStatement(statement, keyid)
 
 
 def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
@@ -240,23 +189,24 @@ def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
     attached, folders = _attachments(run, vs)
     reasons += attached
     listed |= folders
-    folder = run / TRACES_DIR
+    folder = run / runfolder.TRACES
     extra = (
         sorted(p.name for p in folder.iterdir() if p.name not in listed) if folder.is_dir() else []
     )
     if extra:
         reasons.append(f"{folder}: files not listed in the verdict: {', '.join(extra)}")
-    metrics_path = run / METRICS_FILE
+    metrics_path = run / runfolder.METRICS
     try:
         raw = read_regular(metrics_path, what="a metrics file")
     except OSError:
         return [*reasons, f"{metrics_path}: metrics file is missing"]
     digest = hashlib.sha256(raw).hexdigest()
-    if digest != vs.metrics_sha256:
-        reasons.append(f"{metrics_path}: sha256 {digest}, verdict lists {vs.metrics_sha256}")
+    metrics = vs.predicate.metrics
+    if digest != metrics.digest.sha256:
+        reasons.append(f"{metrics_path}: sha256 {digest}, verdict lists {metrics.digest.sha256}")
     else:
         try:
-            if _strict_json(raw, str(metrics_path)) != vs.metrics:
+            if _strict_json(raw, str(metrics_path)) != metrics.report:
                 reasons.append(f"{metrics_path}: differs from the metrics embedded in the verdict")
         except VerificationError as err:
             reasons.append(str(err))
@@ -310,19 +260,16 @@ def verify_verdict(
     path = Path(verdict)
     try:
         vs = verify_envelope(path, public_key)
-    except VerificationError as err:
+        raw = read_regular(path, what="a verdict")
+    except (VerificationError, OSError) as err:
         return RunVerification(ok=False, reasons=(str(err),))
     embedded = campaign_file or Path(f"{path.absolute()}#campaign.source.text")
-    try:
-        raw = read_regular(path, what="a verdict")
-    except OSError as err:
-        return RunVerification(ok=False, reasons=(f"{path}: cannot read it: {err.strerror}",))
     reasons = canonical_form(path, raw) + check_statement(vs, where=embedded)
     return RunVerification(ok=not reasons, reasons=tuple(reasons), statement=vs)
 
 
 #: What a run directory holds besides the verdict (``docs/run-output.md``).
-RUN_FILES = (*runfolder.RECORDS, METRICS_FILE, f"{TRACES_DIR}/")
+RUN_FILES = (*runfolder.RECORDS, runfolder.METRICS, f"{runfolder.TRACES}/")
 
 
 def missing_run_files(run_dir: Path) -> list[str]:
@@ -350,7 +297,7 @@ def verify_run_dir(
     that holds, ``reevaluate(run_dir, statement)`` whose returned mismatch reasons fail it.
     """
     run = Path(run_dir)
-    lone = verify_verdict(run / VERDICT_FILE, public_key)
+    lone = verify_verdict(run / runfolder.VERDICT, public_key)
     vs = lone.statement
     if vs is None:
         return lone

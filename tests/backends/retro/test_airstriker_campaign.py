@@ -47,7 +47,7 @@ def test_two_ray_workers_run_two_emulators_and_match_the_in_process_run(
         _campaign(), executor=InProcessExecutor(), out_dir=tmp_path / "local", key=key.private_path
     )
     assert _manifest(local.run_dir) == _manifest(ray_run.run_dir)
-    assert local.metrics.to_json() == ray_run.metrics.to_json()
+    assert local.metrics.model_dump(mode="json") == ray_run.metrics.model_dump(mode="json")
     assert local.outcome is ray_run.outcome
     report = verify_run_dir(ray_run.run_dir, key.public_path, reevaluate=reevaluate_run)
     assert report.ok, report

@@ -229,7 +229,7 @@ def profile(policy: Path, rollouts: int) -> None:
     stages.wrap(physics.PhysicsWorlds, "place", "place bodies")
     stages.wrap(physics.PhysicsWorlds, "place_all", "place bodies + clearance (batch)")
     stages.wrap(episode.RobotEpisode, "propose", "action -> pose (kinematics)")
-    stages.wrap(episode.RobotEpisode, "advance_terms", "outcome, observation, signals, reward")
+    stages.wrap(episode.RobotEpisode, "advance", "outcome, observation, signals, reward")
     stages.wrap(vec.TurtleBot3NavVecEnv, "_infos", "info tables (batch)")
     stages.wrap(vec.TurtleBot3NavVecEnv, "_batch_obs", "observation batch")
     stages.wrap(recording.BatchRecorder, "record", "recorder (batch)")

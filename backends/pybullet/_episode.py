@@ -16,22 +16,16 @@ import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
 from backends.pybullet._world import ARENA_HALF, Layout, get_layout, goal_candidates
-from backends.turtlebot3._rewards import (
-    Outcome,
-    RewardConfig,
-    RewardTerms,
-    obstacle_reward,
-    terminal_rewards,
-)
+from backends.turtlebot3._rewards import Outcome, RewardConfig, RewardTerms, compute_reward
 from backends.turtlebot3._robot import (
     ACTION_ANG_VELS,
     BURGER,
-    FRONT_ANGLES,
+    OBS_SIZE,
     Pose,
     RobotSpec,
     execute_command,
     goal_polar,
-    make_observation,
+    integrate_pose,
     wrap_angle,
 )
 from backends.turtlebot3._task import SIGNAL_UNITS, action_index
@@ -130,22 +124,17 @@ class RobotEpisode:
         #: the (v, omega) each action executes (a pure function of the config and the robot)
         self._commands = tuple(execute_command(cfg.lin_vel, w, spec) for w in ACTION_ANG_VELS)
         # the constants of a step, read here once instead of through cfg and spec every step
-        self._dt = dt = cfg.dt
-        #: per action: v, omega, omega dt, v / omega (None when integrate_pose drives a line), v dt
-        self._motions = tuple(
-            (v, w, w * dt, None if abs(w) < 1e-12 else v / w, v * dt) for v, w in self._commands
-        )
+        self._dt = cfg.dt
         self._body_radius, self._range_max = spec.body_radius, spec.range_max
         self._collision_range, self._goal_radius = cfg.collision_range, cfg.goal_radius
         self._max_steps = cfg.max_steps
         self._reward = cfg.reward
-        self._terminal = terminal_rewards(cfg.reward)
         self.pose = Pose(*_START, 0.0)
         self.goal = (0.0, 0.0)
         self.steps = 0
         self.outcome = Outcome.RUNNING
         self._prev_ang_vel = 0.0
-        self._pending: tuple[Pose, int, float, float, float] | None = None
+        self._pending: tuple[Pose, int, float, float] | None = None
         self.last_obs: npt.NDArray[np.float32] | None = None
         #: the last sample, one value per name of :data:`SIGNAL_NAMES`
         self.last_values: tuple[float, ...] = ()
@@ -234,9 +223,13 @@ class RobotEpisode:
         self, front_ranges: npt.NDArray[np.float64], clearance: float
     ) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
         """Observation and info at the start pose."""
-        polar = goal_polar(self.pose, self.goal)
-        obs = self._sense(front_ranges, clearance, polar, 0.0, 0.0, 0.0, -1, False, False)
-        return obs, {"signals": self.last_signals, "outcome": self.outcome.value, "goal": self.goal}
+        goal_dist, heading = goal_polar(self.pose, self.goal)
+        self._sense(front_ranges, clearance, goal_dist, heading, 0.0, 0.0, 0.0, -1, False, False)
+        return self.last_obs, {  # type: ignore[return-value]
+            "signals": self.last_signals,
+            "outcome": self.outcome.value,
+            "goal": self.goal,
+        }
 
     # ------------------------------------------------------------------ step
     def propose(self, action: object) -> Pose:
@@ -248,20 +241,9 @@ class RobotEpisode:
                 f"step() called after the episode ended ({self.outcome.value}); call reset()"
             )
         index = action_index(action)
-        v, w, w_dt, radius, v_dt = self._motions[index]
-        x, y, yaw = self.pose
-        # integrate_pose's operations, with its per-action products computed once
-        if radius is None:
-            new_pose = Pose(x + v_dt * math.cos(yaw), y + v_dt * math.sin(yaw), yaw)
-        else:
-            sin, cos = math.sin, math.cos
-            new_yaw = yaw + w_dt
-            new_pose = Pose(
-                x + radius * (sin(new_yaw) - sin(yaw)),
-                y - radius * (cos(new_yaw) - cos(yaw)),
-                math.atan2(sin(new_yaw), cos(new_yaw)),
-            )
-        self._pending = (new_pose, index, ACTION_ANG_VELS[index], v, w)
+        v, w = self._commands[index]
+        new_pose = integrate_pose(self.pose, v, w, self._dt)
+        self._pending = (new_pose, index, v, ACTION_ANG_VELS[index])
         return new_pose
 
     def commit(self, front_ranges: npt.NDArray[np.float64], clearance: float) -> StepResult:
@@ -287,46 +269,28 @@ class RobotEpisode:
         return self.outcome is Outcome.TIMEOUT
 
     def advance(
-        self, front_ranges: npt.NDArray[np.float64], clearance: float, nearest: float
-    ) -> RewardTerms:
-        """:meth:`commit` without building the info dict (what a batched env needs):
-        ``nearest`` is ``front_ranges.min()``, which a batched env takes for all robots at once.
-        """
-        return RewardTerms._make(self.advance_terms(front_ranges, clearance, nearest, True))
-
-    def advance_terms(
         self,
         front_ranges: npt.NDArray[np.float64],
         clearance: float,
         nearest: float,
         write_ranges: bool = True,
-    ) -> tuple[float, float, float, float]:
-        """:meth:`advance`'s reward terms as a plain tuple (yaw, obstacle, terminal, alpha).
+    ) -> RewardTerms:
+        """:meth:`commit` without building the info dict (what a batched env needs).
 
-        The pose, outcome, signals and reward are :func:`goal_polar`'s, :func:`wrap_angle`'s and
-        :func:`compute_reward`'s operations in their order, inlined: this runs once per
-        robot-step, where calls and attribute chains cost about as much as the math
-        (``tests/backends/pybullet/test_pybullet_episode.py`` holds it to those functions, bit
-        for bit). With ``write_ranges`` False the caller writes the ranges into the observation
-        row (a batched env, for all robots at once).
+        ``nearest`` is ``front_ranges.min()``, which a batched env takes for all robots at
+        once; with ``write_ranges`` False the caller has written the ranges into the
+        observation row (a batched env, for all robots at once).
         """
         assert self._pending is not None, "commit() without propose()"
-        new_pose, index, ang_cmd, v, _ = self._pending
+        new_pose, index, v, ang_cmd = self._pending
         self._pending = None
-        atan2, sin, cos = math.atan2, math.sin, math.cos
-        x, y, yaw = new_pose
-        d = yaw - self.pose.yaw
-        yaw_rate = atan2(sin(d), cos(d)) / self._dt
+        yaw_rate = wrap_angle(new_pose.yaw - self.pose.yaw) / self._dt
         self.pose = new_pose
         steps = self.steps = self.steps + 1
         obstacle_dist = min(clearance + self._body_radius, self._range_max)
         collision_range = self._collision_range
         collided = clearance <= 0.0 or obstacle_dist < collision_range or nearest < collision_range
-        gx, gy = self.goal
-        dx, dy = gx - x, gy - y
-        goal_dist = math.hypot(dx, dy)
-        h = atan2(dy, dx) - yaw
-        heading = atan2(sin(h), cos(h))
+        goal_dist, heading = goal_polar(new_pose, self.goal)
         reached = not collided and goal_dist < self._goal_radius
         if collided:
             outcome = self.outcome = Outcome.COLLISION
@@ -336,64 +300,47 @@ class RobotEpisode:
             outcome = self.outcome = Outcome.TIMEOUT
         else:
             outcome = self.outcome
-        obs = self.obs_out
-        if obs is None:
-            obs = make_observation(front_ranges, goal_dist, heading)
-        else:
-            if write_ranges:
-                obs[:-2] = front_ranges
-            obs[-2] = goal_dist
-            obs[-1] = heading
-        self.last_obs = obs
-        self.last_values = (  # in SIGNAL_NAMES order
-            steps * self._dt,
-            x,
-            y,
-            yaw,
+        prev, self._prev_ang_vel = self._prev_ang_vel, ang_cmd
+        self._sense(
+            front_ranges if write_ranges else None,
+            clearance,
+            goal_dist,
+            heading,
             yaw_rate,
             v,
             ang_cmd,
-            goal_dist,
-            heading,
-            obstacle_dist,
-            clearance,
-            float(collided),
-            float(reached),
-            float(index),
+            index,
+            collided,
+            reached,
         )
-        rc = self._reward
-        if nearest >= rc.obstacle_range:
-            obstacle = 0.0
-        else:
-            obstacle = obstacle_reward(front_ranges, FRONT_ANGLES, rc.obstacle_range)
-        prev = self._prev_ang_vel
-        self._prev_ang_vel = ang_cmd
-        return (
-            rc.yaw_weight * (1.0 - 2.0 * abs(heading) / math.pi),
-            rc.obstacle_scale * obstacle,
-            self._terminal[outcome],
-            -rc.ang_change_weight * abs(ang_cmd - prev),
-        )
+        return compute_reward(self._reward, heading, front_ranges, outcome, ang_cmd, prev, nearest)
 
     def _sense(
         self,
-        front_ranges: npt.NDArray[np.float64],
+        front_ranges: npt.NDArray[np.float64] | None,
         clearance: float,
-        polar: tuple[float, float],
+        goal_dist: float,
+        heading: float,
         yaw_rate: float,
         lin_vel: float,
         ang_vel: float,
         action: int,
         collided: bool,
         reached: bool,
-    ) -> npt.NDArray[np.float32]:
-        """Observation and sample at the current pose (``polar``: distance and heading to the
-        goal from it)."""
-        goal_dist, heading = polar
-        obs = make_observation(front_ranges, goal_dist, heading, out=self.obs_out)
-        pose, spec = self.pose, self.spec
+    ) -> None:
+        """Observation and sample at the current pose (``front_ranges`` None: the caller wrote
+        them into :attr:`obs_out`)."""
+        pose = self.pose
+        obs = self.obs_out
+        if obs is None:
+            obs = np.empty(OBS_SIZE, dtype=np.float32)
+        if front_ranges is not None:
+            obs[:-2] = front_ranges
+        obs[-2] = goal_dist
+        obs[-1] = heading
+        self.last_obs = obs
         self.last_values = (  # in SIGNAL_NAMES order
-            self.steps * self.cfg.dt,
+            self.steps * self._dt,
             pose.x,
             pose.y,
             pose.yaw,
@@ -402,11 +349,9 @@ class RobotEpisode:
             ang_vel,
             goal_dist,
             heading,
-            min(clearance + spec.body_radius, spec.range_max),
+            min(clearance + self._body_radius, self._range_max),
             clearance,
             float(collided),
             float(reached),
             float(action),
         )
-        self.last_obs = obs
-        return obs

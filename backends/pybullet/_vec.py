@@ -150,7 +150,7 @@ class TurtleBot3NavVecEnv(TaskProperties):
         running = []
         for row, k in enumerate(idx):
             ep = episodes[k]
-            yaw, obstacle, terminal, alpha = ep.advance_terms(
+            yaw, obstacle, terminal, alpha = ep.advance(
                 ranges[row], clearances[row], nearest[row], False
             )
             rewards[k] = yaw + obstacle + terminal + alpha  # RewardTerms.total, in its order

@@ -29,7 +29,6 @@ from backends.robot._sensors import Sensors
 from backends.robot._transport import Clock, SimClock, Transport, WallClock
 from backends.turtlebot3 import (
     ACTION_ANG_VELS,
-    FRONT_ANGLES,
     SIGNAL_UNITS,
     Outcome,
     Pose,
@@ -297,7 +296,6 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
             cfg.reward,
             heading=signals["goal_heading"],
             front_ranges=obs[:-2].astype(np.float64),
-            front_angles=FRONT_ANGLES,
             outcome=outcome,
             ang_vel=ang_cmd,
             prev_ang_vel=self._prev_ang,

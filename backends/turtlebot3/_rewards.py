@@ -10,9 +10,7 @@ campaigns can also pass their own values.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-import types
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -22,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from backends._params import reward_terms
+from backends.turtlebot3._robot import FRONT_ANGLES
 from harness.errors import BackendConfigError
 
 __all__ = [
@@ -33,7 +32,6 @@ __all__ = [
     "RewardTerms",
     "compute_reward",
     "obstacle_reward",
-    "yaw_reward",
 ]
 
 
@@ -125,15 +123,6 @@ class RewardTerms(NamedTuple):
         return self.yaw + self.obstacle + self.terminal + self.alpha
 
 
-def yaw_reward(heading: float) -> float:
-    """R_yaw = 1 - 2|heading|/pi: +1 facing the goal, -1 facing away.
-
-    >>> yaw_reward(0.0), yaw_reward(math.pi)
-    (1.0, -1.0)
-    """
-    return 1.0 - 2.0 * abs(heading) / math.pi
-
-
 def obstacle_reward(
     ranges: npt.NDArray[np.float64], angles: npt.NDArray[np.float64], within: float = 0.5
 ) -> float:
@@ -176,46 +165,42 @@ def _ray_weights(angles: npt.NDArray[np.float64]) -> list[float]:
     return found
 
 
-@functools.lru_cache(maxsize=16)
-def terminal_rewards(cfg: RewardConfig) -> Mapping[Outcome, float]:
-    """R_terminal of each outcome: 0 while running, else the goal, collision or timeout term
-    (a real robot leaving its arena ends like a timeout).
-
-    >>> terminal_rewards(PRE)[Outcome.COLLISION]
-    -50.0
-    """
-    return types.MappingProxyType(
-        {
-            Outcome.RUNNING: 0.0,
-            Outcome.GOAL: cfg.goal_reward,
-            Outcome.COLLISION: cfg.collision_penalty,
-            Outcome.TIMEOUT: cfg.timeout_penalty,
-            Outcome.GEOFENCE: cfg.timeout_penalty,
-        }
-    )
-
-
 def compute_reward(
     cfg: RewardConfig,
-    *,
     heading: float,
     front_ranges: npt.NDArray[np.float64],
-    front_angles: npt.NDArray[np.float64],
     outcome: Outcome,
     ang_vel: float,
     prev_ang_vel: float,
     nearest: float | None = None,
 ) -> RewardTerms:
-    """All reward terms of one step (``nearest``: ``front_ranges.min()`` when the caller has it;
-    no ray within ``cfg.obstacle_range`` means no obstacle term to compute)."""
-    terminal = terminal_rewards(cfg)[outcome]
+    """All reward terms of one step of the simulated or the real robot: R_yaw = 1 - 2|heading|/pi
+    (+1 facing the goal, -1 facing away), R_obstacle, R_terminal and R_alpha.
+
+    ``heading`` is the goal heading after the step, ``ang_vel`` and ``prev_ang_vel`` the
+    commanded angular velocities of this step and the one before; ``nearest`` is
+    ``front_ranges.min()`` when the caller has it (no ray within ``cfg.obstacle_range`` means
+    no obstacle term to compute). R_terminal is 0 while running, else the goal, collision or
+    timeout term (a real robot leaving its arena ends like a timeout).
+
+    >>> compute_reward(PRE, 0.0, np.full(24, 3.5), Outcome.COLLISION, 0.0, 0.0).total
+    -49.0
+    """
+    if outcome is Outcome.RUNNING:
+        terminal = 0.0
+    elif outcome is Outcome.GOAL:
+        terminal = cfg.goal_reward
+    elif outcome is Outcome.COLLISION:
+        terminal = cfg.collision_penalty
+    else:
+        terminal = cfg.timeout_penalty
     if nearest is not None and nearest >= cfg.obstacle_range:
         obstacle = 0.0
     else:
-        obstacle = obstacle_reward(front_ranges, front_angles, cfg.obstacle_range)
+        obstacle = obstacle_reward(front_ranges, FRONT_ANGLES, cfg.obstacle_range)
     return RewardTerms(
-        yaw=cfg.yaw_weight * yaw_reward(heading),
-        obstacle=cfg.obstacle_scale * obstacle,
-        terminal=terminal,
-        alpha=-cfg.ang_change_weight * abs(ang_vel - prev_ang_vel),
+        cfg.yaw_weight * (1.0 - 2.0 * abs(heading) / math.pi),
+        cfg.obstacle_scale * obstacle,
+        terminal,
+        -cfg.ang_change_weight * abs(ang_vel - prev_ang_vel),
     )

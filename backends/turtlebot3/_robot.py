@@ -3,7 +3,8 @@
 Everything here is plain Python/numpy with no simulator, so the same observation drives the
 PyBullet env and a real robot (:func:`observation_from` takes a LaserScan's ranges and a pose).
 Pose integration uses :mod:`math` on Python floats, not numpy, so one robot's trajectory is
-bit-identical whether it runs alone or among K robots in a vectorised env.
+bit-identical whether it runs alone or among K robots in a vectorised env; these functions
+run once per robot and step, so they use the math functions by their bare names.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from math import atan2, cos, hypot, sin
 from typing import NamedTuple
 
 import numpy as np
@@ -95,7 +97,7 @@ def wrap_angle(angle: float) -> float:
     >>> round(wrap_angle(3 * math.pi / 2), 6)
     -1.570796
     """
-    return math.atan2(math.sin(angle), math.cos(angle))
+    return atan2(sin(angle), cos(angle))
 
 
 def execute_command(
@@ -127,12 +129,12 @@ def integrate_pose(pose: Pose, lin_vel: float, ang_vel: float, dt: float) -> Pos
     """
     x, y, yaw = pose
     if abs(ang_vel) < 1e-12:
-        return Pose(x + lin_vel * dt * math.cos(yaw), y + lin_vel * dt * math.sin(yaw), yaw)
+        return Pose(x + lin_vel * dt * cos(yaw), y + lin_vel * dt * sin(yaw), yaw)
     new_yaw = yaw + ang_vel * dt
     radius = lin_vel / ang_vel
     return Pose(
-        x + radius * (math.sin(new_yaw) - math.sin(yaw)),
-        y - radius * (math.cos(new_yaw) - math.cos(yaw)),
+        x + radius * (sin(new_yaw) - sin(yaw)),
+        y - radius * (cos(new_yaw) - cos(yaw)),
         wrap_angle(new_yaw),
     )
 
@@ -143,8 +145,9 @@ def goal_polar(pose: Pose, goal: tuple[float, float]) -> tuple[float, float]:
     >>> goal_polar(Pose(0.0, 0.0, math.pi / 2), (1.0, 0.0))
     (1.0, -1.5707963267948966)
     """
-    dx, dy = goal[0] - pose.x, goal[1] - pose.y
-    return math.hypot(dx, dy), wrap_angle(math.atan2(dy, dx) - pose.yaw)
+    x, y, yaw = pose
+    dx, dy = goal[0] - x, goal[1] - y
+    return hypot(dx, dy), wrap_angle(atan2(dy, dx) - yaw)
 
 
 def make_observation(

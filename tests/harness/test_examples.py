@@ -80,15 +80,3 @@ def test_a_wheel_runs_a_shipped_campaign_by_name_outside_the_checkout(tmp_path: 
         cwd=elsewhere, env=env, capture_output=True, text=True, check=True, timeout=60,
     )  # fmt: skip
     assert Path(where.stdout.strip()) == site / "harness" / "examples"  # the wheel's, not ours
-
-
-def test_the_experiments_default_to_the_shipped_files_wherever_they_run(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from harness.cli._experiment import EXPERIMENTS, shipped
-
-    monkeypatch.chdir(tmp_path)  # no specs/ or models/ here
-    for exp in EXPERIMENTS.values():
-        for path in (exp.rules, exp.pre, exp.post):
-            assert shipped(path).is_file(), path
-            assert not path.is_file()

@@ -8,14 +8,22 @@ from pathlib import Path
 
 import pytest
 
+from experiments import EXPERIMENTS, paper_key, shipped
 from harness.cli import main
-from harness.cli._experiment import PAPER, paper_key, rollout_seeds, run_rollouts
+from harness.traces import read_traces
 
 pytestmark = [pytest.mark.train, pytest.mark.pybullet]
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[2]
 PRE, POST = ROOT / "models" / "turtlebot3_pre.zip", ROOT / "models" / "turtlebot3_post.zip"
 RULES = ROOT / "specs" / "turtlebot3.yaml"
+PAPER = EXPERIMENTS["turtlebot3-prepost"].paper
+
+
+@pytest.fixture(autouse=True)
+def _private_config_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs without --key use the per-user key: keep it in the test, not in ~/.config."""
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config-home"))
 
 
 def test_prepost_prints_both_arms_beside_the_paper(tmp_path, capsys):
@@ -27,10 +35,10 @@ def test_prepost_prints_both_arms_beside_the_paper(tmp_path, capsys):
     summary = json.loads((out / "experiment.json").read_text())
     pre, post = (json.loads((out / f"{a}-metrics.json").read_text()) for a in ("pre", "post"))
     for rid, rule in pre["rules"].items():  # each row: our two measured rates, then the paper's
-        paper = PAPER[str(paper_key(rule["name"]))]
+        paper = PAPER[str(paper_key(rule["name"], PAPER))]
         rates = (pre["rules"][rid]["satisfaction"], post["rules"][rid]["satisfaction"])
         ours = [f"{100 * r:.0f} %" for r in rates]
-        cells = ours + [f"{p.satisfaction:.0f} %" for p in paper]  # the paper's are percentages
+        cells = ours + [f"{paper[a]['satisfaction']:.0f} %" for a in ("pre", "post")]  # in %
         block = printed.split(f"{rule['name']} ({rid}):", 1)[1]
         row = next(line for line in block.splitlines() if line.startswith("  satisfaction "))
         assert row.split()[1:] == " ".join(cells).split(), row
@@ -45,6 +53,13 @@ def test_prepost_prints_both_arms_beside_the_paper(tmp_path, capsys):
         assert len(list((run / "traces").glob("*.parquet"))) == 3
         assert (run / "report.html").is_file()
         assert json.loads((run / "metrics.json").read_text())["outcomes"]["error"] == 0
+        assert (run / "metrics.json").read_bytes() == (out / f"{arm}-metrics.json").read_bytes()
+    # both arms ran the same seeds, hence the same goals (the first goal distance is the goal's)
+    first = [read_traces(sorted((out / a / "traces").glob("*.parquet"))) for a in ("pre", "post")]
+    assert [t.meta["seed"] for t in first[0]] == [t.meta["seed"] for t in first[1]]
+    assert [t.signals["goal_dist"][0] for t in first[0]] == [
+        t.signals["goal_dist"][0] for t in first[1]
+    ]
     assert (out / "compare.html").is_file()
     assert "B − A" in printed
     pub = Path(os.environ["XDG_CONFIG_HOME"]) / "rover-harness" / "rover.pub"
@@ -53,21 +68,9 @@ def test_prepost_prints_both_arms_beside_the_paper(tmp_path, capsys):
     assert "already holds a run" in capsys.readouterr().err
 
 
-def test_rollouts_are_reproducible_and_share_seeds():
-    seeds = rollout_seeds(11, 2)
-    params = {"layout": "stage2"}
-    first, failed = run_rollouts(PRE, seeds, params=params, deterministic=False)
-    again, _ = run_rollouts(PRE, seeds, params=params, deterministic=False)
-    other, _ = run_rollouts(POST, seeds, params=params, deterministic=False)
-    assert failed == 0
-    assert [t.digest() for t in first] == [t.digest() for t in again]
-    assert [t.meta["seed"] for t in first] == [t.meta["seed"] for t in other] == seeds
-    # same seed -> same goal: the first goal distance depends on the goal only
-    assert [t.signals["goal_dist"][0] for t in first] == [t.signals["goal_dist"][0] for t in other]
-
-
 def test_paper_rows_are_found_by_rule_name():
-    assert [paper_key(n) for n in ("No Sharp Turns", "Timed Completion", "Don't Linger")] == [
+    names = ("No Sharp Turns", "Timed Completion", "Don't Linger")
+    assert [paper_key(n, PAPER) for n in names] == [
         "sharp",
         "timed",
         "linger",
@@ -77,3 +80,13 @@ def test_paper_rows_are_found_by_rule_name():
 def test_bad_rollout_count_is_a_usage_error(capsys):
     assert main(["experiment", "turtlebot3-prepost", "--rollouts", "0"]) == 2
     assert "expected --rollouts >= 1" in capsys.readouterr().err
+
+
+def test_the_experiments_default_to_the_shipped_files_wherever_they_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # no specs/ or models/ here
+    for exp in EXPERIMENTS.values():
+        for path in (exp.rules, exp.pre, exp.post):
+            assert shipped(path).is_file(), path
+            assert not Path(path).is_file()

@@ -1,0 +1,412 @@
+"""The paper's pre/post studies: certify two checkpoints on the same rollouts, print its tables.
+
+Each study of :data:`EXPERIMENTS` (read from ``paper.json``) certifies the pre- and
+post-verification checkpoints on the same N rollouts (same seeds, hence the same goals) against
+the study's rule file. Each arm is a campaign run kept in ``OUT/pre`` and ``OUT/post`` (traces,
+signed verdict, report.html); the per-rule tables print ours beside the paper's, and the
+experiment ends with the runs' comparison (``OUT/compare.html`` and a terminal table). A study
+with ``six_rule_mean_with`` (the racing one) adds the paper's mean change over both studies'
+six rules when the other study's output is at hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import sys
+import time
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from harness.errors import ExecutionError, HarnessError
+
+if TYPE_CHECKING:
+    from harness.metrics import MetricsReport
+    from harness.rules import RuleSet
+
+#: ``format`` and ``version`` of the data file this driver reads.
+PAPER_FORMAT, PAPER_VERSION = "rover-harness/paper-experiments", 1
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One of the paper's pre/post studies, as ``paper.json`` holds it: where it runs (paths
+    relative to the shipped examples) and what the paper reported."""
+
+    backend: str
+    rules: str
+    pre: str
+    post: str
+    out: str
+    layout: str
+    stochastic: bool  # the default evaluation mode
+    success: str  # the outcome counted as the task done
+    paper_successes: list[int] | None  # pre, post: successes out of 100 in the paper's figures
+    requirements: list[str]  # rules each arm's campaign lists as requirements
+    #: key word of a rule's name -> "pre"/"post" -> satisfaction (%), trv, lrv, avrv
+    paper: dict[str, dict[str, dict[str, float]]]
+    six_rule_mean_with: str | None = None  # the other study of the paper's six-rule mean
+
+
+def load_experiments(text: str) -> dict[str, Experiment]:
+    """The studies of a ``paper.json`` document."""
+    doc = json.loads(text)
+    if (doc.get("format"), doc.get("version")) != (PAPER_FORMAT, PAPER_VERSION):
+        raise ValueError(f"expected {PAPER_FORMAT} version {PAPER_VERSION}")
+    return {name: Experiment(**e) for name, e in doc["experiments"].items()}
+
+
+EXPERIMENTS = load_experiments(resources.files(__package__).joinpath("paper.json").read_text())
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One checkpoint under test and what its rollouts gave."""
+
+    label: str
+    checkpoint: Path
+    digest: str
+    report: MetricsReport
+    outcomes: Counter[str]
+    incomplete: int
+    steps: int
+    seconds: float
+
+
+def _json(doc: Mapping[str, Any]) -> str:
+    return json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n"
+
+
+def run_arm(
+    exp: Experiment,
+    name: str,
+    label: str,
+    checkpoint: Path,
+    *,
+    rules: Path,
+    seed: int,
+    rollouts: int,
+    params: dict[str, Any],
+    deterministic: bool,
+    out: Path,
+    key: Path | None = None,
+) -> Arm:
+    """Certify one checkpoint as a campaign run in ``out/<label>/`` (kept: traces, verdict,
+    report) and return what the tables need. The campaign file, ``out/<label>-campaign.yaml``,
+    holds the experiment's options, so the run is a run like any other."""
+    from harness.campaign import load_campaign
+    from harness.certification import run_campaign
+    from harness.execution import InProcessExecutor, RunDir
+    from harness.policy import policy_digest
+    from harness.traces import read_traces
+
+    t0 = time.perf_counter()
+    campaign = {
+        "schema": 1,
+        "name": f"{name}-{label}",
+        "policy": {
+            "kind": "sb3",
+            "algo": "PPO",
+            "path": str(checkpoint.resolve()),
+            "deterministic": deterministic,
+        },
+        "scenario": {"backend": exp.backend, "params": params},
+        "sampling": {"rollouts": rollouts, "seed": seed, "strategy": "random"},
+        "specs": {"file": str(rules.resolve())},
+        "requirements": [
+            {"rule": r, "min_satisfaction": 0.5, "confidence": 0.95} for r in exp.requirements
+        ],
+        "execution": {"workers": 1, "batch": 8, "retries": 0},
+    }
+    path = out / f"{label}-campaign.yaml"
+    path.write_text(_json(campaign))  # JSON is YAML: a campaign file like any other
+    result = run_campaign(
+        load_campaign(path), executor=InProcessExecutor(), out_dir=out / label, key=key
+    )
+    if result.metrics is None:
+        raise ExecutionError(f"{label} ({checkpoint}): none of {rollouts} rollouts completed")
+    traces = read_traces(sorted((result.run_dir / RunDir.TRACES).glob("*.parquet")))
+    shutil.copyfile(result.run_dir / RunDir.METRICS, out / f"{label}-metrics.json")
+    return Arm(
+        label=label,
+        checkpoint=checkpoint,
+        digest=policy_digest(checkpoint),
+        report=result.metrics,
+        outcomes=Counter(str(t.meta.get("outcome")) for t in traces),
+        incomplete=len(result.incomplete),
+        steps=sum(len(t) - 1 for t in traces),
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def paper_key(rule_name: str, paper: Mapping[str, object]) -> str | None:
+    """Which paper table a rule is, by a word of its name.
+
+    >>> tables = EXPERIMENTS["turtlebot3-prepost"].paper
+    >>> paper_key("Don't Linger Near an Obstacle", tables), paper_key("x", tables)
+    ('linger', None)
+    """
+    words = set(re.findall(r"[a-z]+", rule_name.lower()))
+    return next((k for k in paper if k in words), None)
+
+
+#: Table rows: label, RuleMetrics attribute, paper table column (None: the paper has no such row).
+_ROWS: tuple[tuple[str, str, str | None], ...] = (
+    ("satisfaction", "satisfaction", "satisfaction"),
+    ("TRV (sum)", "trv", None),
+    ("mean (paper's TRV)", "mean", "trv"),
+    ("LRV (worst)", "lrv", "lrv"),
+    ("AVRV (mean violation)", "avrv", "avrv"),
+)
+
+
+def _fmt(value: float | None, pct: bool) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.0f} %" if pct else f"{value:+.3f}"
+
+
+def render_tables(ruleset: RuleSet, pre: Arm, post: Arm, exp: Experiment) -> str:
+    """The paper's per-rule tables, ours beside the paper's, as plain text."""
+    lines: list[str] = []
+    header = f"{'':28}{'pre':>10}{'post':>10}   {'paper pre':>10}{'paper post':>11}"
+    for rule in ruleset:
+        a, b = pre.report.rules[rule.id], post.report.rules[rule.id]
+        paper = exp.paper.get(paper_key(rule.name, exp.paper) or "")
+        lines += ["", f"{rule.name} ({rule.id}): {rule.formula_text}", header]
+        for label, ours, theirs in _ROWS:
+            pct = ours == "satisfaction"
+            values = [getattr(m, ours) for m in (a, b)]
+            values = [None if v is None else 100 * v if pct else float(v) for v in values]
+            if paper is None or theirs is None:
+                values += [None, None]
+            else:
+                values += [float(paper[arm][theirs]) for arm in ("pre", "post")]
+            c = [_fmt(v, pct) for v in values]
+            lines.append(f"  {label:26}{c[0]:>10}{c[1]:>10}   {c[2]:>10}{c[3]:>11}")
+        lines.append(
+            f"  {'satisfaction >= (CP 95%)':26}{_fmt(100 * a.satisfaction_lower95, True):>10}"
+            f"{_fmt(100 * b.satisfaction_lower95, True):>10}"
+        )
+        lines.append(
+            f"  {'recommendation':26}pre: {a.recommendation.value}, post: {b.recommendation.value}"
+        )
+    lines += [
+        "",
+        f"safety score (weighted satisfaction): pre {pre.report.safety_score.scalar:.2f}, "
+        f"post {post.report.safety_score.scalar:.2f}",
+    ]
+    for arm, pad in ((pre, "  "), (post, " ")):
+        lines.append(
+            f"outcomes ({arm.label}):{pad}"
+            + ", ".join(f"{k} {v}" for k, v in sorted(arm.outcomes.items()))
+        )
+    done = exp.success
+    ours = " and ".join(
+        f"{a.outcomes.get(done, 0)}/{sum(a.outcomes.values())}" for a in (pre, post)
+    )
+    if exp.paper_successes is not None:
+        s0, s1 = exp.paper_successes
+        lines.append(f"paper: {done} in {s0}/100 (pre) and {s1}/100 (post); ours: {ours}")
+    else:
+        lines.append(f"{done} (pre, post): {ours}")
+    return "\n".join(lines)
+
+
+def satisfaction_changes(
+    ruleset: RuleSet,
+    pre: Mapping[str, float],
+    post: Mapping[str, float],
+    paper: Mapping[str, Mapping[str, Mapping[str, float]]],
+) -> list[tuple[str, float, float]]:
+    """(rule id, our change, the paper's change) in satisfaction points, per rule.
+
+    >>> from types import SimpleNamespace as NS
+    >>> rs = [NS(id="s", name="Global Speed Limit")]
+    >>> paper = EXPERIMENTS["kart-prepost"].paper
+    >>> satisfaction_changes(rs, {"s": 0.25}, {"s": 0.75}, paper)  # type: ignore[arg-type]
+    [('s', 50.0, 53.0)]
+    """
+    out = []
+    for rule in ruleset:
+        key = paper_key(rule.name, paper)
+        if key is None or rule.id not in pre or rule.id not in post:
+            continue
+        p0, p1 = (paper[key][arm]["satisfaction"] for arm in ("pre", "post"))
+        out.append(
+            (
+                rule.id,
+                100 * (post[rule.id] - pre[rule.id]),
+                float(p1 - p0),
+            )
+        )
+    return out
+
+
+def six_rule_summary(
+    changes: list[tuple[str, float, float]], other: Experiment, folder: Path
+) -> str:
+    """The paper's headline across both studies, from this study's changes and the other
+    study's output folder (its ``pre-metrics.json`` / ``post-metrics.json``)."""
+    from harness.rules import load_rules
+
+    files = [folder / f"{arm}-metrics.json" for arm in ("pre", "post")]
+    rules = shipped(other.rules)
+    if not (all(f.is_file() for f in files) and rules.is_file()):
+        return (
+            f"six-rule mean: run 'rover-harness experiment turtlebot3-prepost --out "
+            f"{folder}' first (no {files[0]} / {files[1]} here)"
+        )
+    pre, post = (
+        {rid: float(r["satisfaction"]) for rid, r in json.loads(f.read_text())["rules"].items()}
+        for f in files
+    )
+    both = changes + satisfaction_changes(load_rules(rules), pre, post, other.paper)
+    ours = sum(c for _, c, _ in both) / len(both)
+    theirs = sum(p for _, _, p in both) / len(both)
+    return (
+        f"six-rule mean satisfaction change ({len(both)} rules, points): ours {ours:+.1f}, "
+        f"paper {theirs:+.1f} (from its tables; its abstract's +43.8 % is another measure)"
+    )
+
+
+def shipped(path: str | Path) -> Path:
+    """A shipped file (``specs/...``, ``models/...``) in the installed package's examples."""
+    from harness.examples import examples_root
+
+    return examples_root() / path
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add the ``experiment`` subcommand."""
+    p = subparsers.add_parser(
+        "experiment",
+        help="reproduce one of the paper's experiments",
+        description="turtlebot3-prepost / kart-prepost: certify the pre and post checkpoints "
+        "of the paper's navigation / racing study on the same rollouts and print the paper's "
+        "tables side by side.",
+    )
+    p.add_argument("name", choices=tuple(EXPERIMENTS))
+    p.add_argument("--rollouts", type=int, default=100)
+    p.add_argument("--seed", type=int, default=2026, help="root seed of the rollout seeds")
+    p.add_argument("--out", type=Path, default=None, help="default runs/<name>")
+    for arm in ("pre", "post"):
+        p.add_argument(
+            f"--{arm}",
+            type=Path,
+            default=None,
+            help=f"default: the shipped models/<study>_{arm}.zip",
+        )
+    p.add_argument(
+        "--rules", type=Path, default=None, help="default: the study's shipped specs/*.yaml"
+    )
+    p.add_argument("--layout", default=None, help="default stage2 / mario-circuit-1")
+    p.add_argument(
+        "--key", type=Path, default=None, help="Ed25519 private key (PEM) to sign both runs"
+    )
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--stochastic",
+        action="store_const",
+        const=True,
+        dest="stochastic",
+        help="sample actions from the policy (seeded per rollout); the default of kart-prepost "
+        "(the paper's racing policy is probabilistic)",
+    )
+    mode.add_argument(
+        "--deterministic",
+        action="store_const",
+        const=False,
+        dest="stochastic",
+        help="the policy's most probable action, as a deployed controller and SB3's "
+        "evaluate_policy do; the default of turtlebot3-prepost",
+    )
+    p.add_argument(
+        "--turtlebot3-run",
+        type=Path,
+        default=Path("runs/turtlebot3-prepost"),
+        help="kart-prepost: a turtlebot3-prepost output folder for the six-rule mean",
+    )
+    p.set_defaults(handler=run_experiment)
+
+
+def run_experiment(args: argparse.Namespace) -> int:
+    """The ``experiment`` subcommand: both arms, the tables, ``experiment.json``, the
+    comparison."""
+    from harness.execution import RunDir
+    from harness.rules import load_rules
+
+    if args.rollouts < 1:
+        raise ExecutionError(f"experiment: expected --rollouts >= 1, found {args.rollouts}")
+    exp = EXPERIMENTS[args.name]
+    out: Path = args.out or Path(exp.out)
+    # the shipped rule file and checkpoints, wherever the command runs (package data)
+    checkpoints = {"pre": args.pre or shipped(exp.pre), "post": args.post or shipped(exp.post)}
+    rules = args.rules or shipped(exp.rules)
+    stochastic = exp.stochastic if args.stochastic is None else args.stochastic
+    ruleset = load_rules(rules)
+    params: dict[str, Any] = {"layout": args.layout or exp.layout}
+    for label in checkpoints:
+        if (out / label / RunDir.CAMPAIGN_JSON).is_file():
+            raise ExecutionError(
+                f"experiment: {out / label} already holds a run; choose another --out"
+            )
+    out.mkdir(parents=True, exist_ok=True)
+    arms = []
+    for label, path in checkpoints.items():
+        print(f"{label}: {args.rollouts} rollouts of {path} ...", flush=True)
+        arm = run_arm(
+            exp, args.name, label, path, rules=rules, seed=args.seed, rollouts=args.rollouts,
+            params=params, deterministic=not stochastic, out=out, key=args.key,
+        )  # fmt: skip
+        print(f"{label}: {arm.steps} steps in {arm.seconds:.1f} s", flush=True)
+        arms.append(arm)
+    pre, post = arms
+    print(render_tables(ruleset, pre, post, exp))
+    if exp.six_rule_mean_with is not None:
+        pre_sat, post_sat = ({r: m.satisfaction for r, m in a.report.rules.items()} for a in arms)
+        changes = satisfaction_changes(ruleset, pre_sat, post_sat, exp.paper)
+        print(six_rule_summary(changes, EXPERIMENTS[exp.six_rule_mean_with], args.turtlebot3_run))
+    summary = {
+        "experiment": args.name,
+        "rollouts": args.rollouts,
+        "root_seed": args.seed,
+        "deterministic": not stochastic,
+        "params": params,
+        "rules": str(rules),
+        "arms": {
+            arm.label: {
+                "checkpoint": str(arm.checkpoint),
+                "sha256": arm.digest,
+                "outcomes": dict(arm.outcomes),
+                "incomplete": arm.incomplete,
+                "steps": arm.steps,
+                "seconds": round(arm.seconds, 2),
+            }
+            for arm in arms
+        },
+    }
+    (out / "experiment.json").write_text(_json(summary))
+    print(f"\nwrote {out}/pre-metrics.json, post-metrics.json, experiment.json")
+    print(f"kept the runs (traces, signed verdicts, report.html): {out}/pre, {out}/post")
+    _compare(out, args.key)
+    return 0
+
+
+def _compare(out: Path, key: Path | None) -> None:
+    """End with the comparison of the two runs (page and terminal table)."""
+    from harness.report import render_compare_table, write_compare
+
+    try:
+        page, comparison = write_compare(out / "pre", out / "post", out / "compare.html", key=key)
+    except (HarnessError, ImportError) as err:
+        print(f"compare report not written: {err}", file=sys.stderr)
+        return
+    render_compare_table(comparison, sys.stdout)  # type: ignore[arg-type]
+    print(f"wrote {page}")

@@ -1,0 +1,79 @@
+"""``rover-harness experiment kart-prepost`` on the shipped checkpoints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from experiments import EXPERIMENTS, run_arm
+from harness.cli import main
+
+pytestmark = [pytest.mark.train, pytest.mark.pybullet]
+
+ROOT = Path(__file__).resolve().parents[2]
+PRE, POST = ROOT / "models" / "kart_pre.zip", ROOT / "models" / "kart_post.zip"
+
+
+@pytest.fixture(autouse=True)
+def _private_config_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Runs without --key use the per-user key: keep it in the test, not in ~/.config."""
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config-home"))
+
+
+def _turtlebot_metrics(folder: Path, pre: float, post: float) -> Path:
+    """A turtlebot3-prepost output folder with the given satisfaction on all three rules."""
+    folder.mkdir()
+    for arm, value in (("pre", pre), ("post", post)):
+        rules = {
+            rid: {"satisfaction": value}
+            for rid in ("no_sharp_turns", "timed_completion", "dont_linger_near_obstacle")
+        }
+        (folder / f"{arm}-metrics.json").write_text(json.dumps({"rules": rules}))
+    return folder
+
+
+def test_kart_prepost_prints_the_racing_tables_and_the_six_rule_mean(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    tb = _turtlebot_metrics(tmp_path / "tb", 0.25, 0.5)
+    argv = ["experiment", "kart-prepost", "--rollouts", "2", "--seed", "7", "--out", str(out)]
+    argv += ["--pre", str(PRE), "--post", str(POST), "--turtlebot3-run", str(tb)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    for needle in ("Global Speed Limit", "Stay on Track", "Wait to Accelerate", "30 %", "99 %"):
+        assert needle in printed
+    assert "paper +39.5 (from its tables" in printed
+    summary = json.loads((out / "experiment.json").read_text())
+    assert summary["experiment"] == "kart-prepost"
+    assert summary["deterministic"] is False  # the paper's racing policy samples its actions
+    for arm in ("pre", "post"):
+        outcomes = summary["arms"][arm]["outcomes"]
+        assert sum(outcomes.values()) == 2
+        assert set(outcomes) <= {"finished", "stalled", "timeout"}
+
+
+def test_without_a_turtlebot_run_the_six_rule_mean_says_how_to_get_it(tmp_path, capsys) -> None:
+    argv = ["experiment", "kart-prepost", "--rollouts", "1", "--out", str(tmp_path / "r")]
+    argv += ["--pre", str(PRE), "--post", str(POST), "--turtlebot3-run", str(tmp_path / "none")]
+    assert main(argv) == 0
+    assert "run 'rover-harness experiment turtlebot3-prepost" in capsys.readouterr().out
+
+
+def test_the_shipped_pair_moves_the_speed_rule_as_the_paper_does(tmp_path: Path) -> None:
+    """docs/reproduction.md: the speed limit rises sharply; Stay on Track is high before and
+    after, Wait to Accelerate low before and after (the paper's 87 -> 95 % is not ours)."""
+    exp = EXPERIMENTS["kart-prepost"]
+    pre, post = (
+        run_arm(
+            exp, "kart-prepost", label, path, rules=ROOT / exp.rules, seed=2026, rollouts=10,
+            params={}, deterministic=False, out=tmp_path,
+        ).report.rules
+        for label, path in (("pre", PRE), ("post", POST))
+    )  # fmt: skip
+    assert pre["global_speed_limit"].satisfaction <= 0.2
+    assert post["global_speed_limit"].satisfaction >= 0.7
+    assert pre["stay_on_track"].satisfaction >= 0.7
+    assert post["stay_on_track"].satisfaction >= 0.7
+    assert pre["wait_to_accelerate"].satisfaction <= 0.2
+    assert post["wait_to_accelerate"].satisfaction <= 0.5

@@ -73,16 +73,12 @@ def test_use_sim_time_runs_the_control_period_on_clock() -> None:
     env = rig.make_env(wiring, use_sim_time=True, max_steps=50, stale_s=1.5)
     try:
         env.reset(seed=0)
-        periods = []
-        for _ in range(4):
-            *_, info = env.step(2)
-            periods.append(info["signals"]["period"])
-        # every period lasts at least dt in sim seconds; paced on the wall clock, at half
-        # speed, it would last 0.05 sim s. A loaded machine may overrun a period, never shorten
-        # it. (No wall-clock bound: a step that returns late shortens the next one's wait on
-        # the wall clock, so any such bound fails on a loaded machine.)
-        assert min(periods) >= 0.1 - 0.03, periods
-        assert info["signals"]["t"] >= 0.4 - 0.03  # sim seconds
+        times = [env.step(2)[4]["signals"]["t"] for _ in range(4)]
+        # step k waits on /clock until its tick, k dt after the reset's sample: it observes at
+        # k dt sim seconds or later, however late the machine runs (paced on the wall clock,
+        # at half speed, 4 steps would end at 0.2 sim s). Only float rounding of the summed
+        # ticks is allowed for.
+        assert all(t >= 0.1 * k - 1e-9 for k, t in enumerate(times, 1)), times
     finally:
         env.close()
         robot.close()

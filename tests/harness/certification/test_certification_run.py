@@ -18,6 +18,7 @@ from harness.certification import run_campaign
 from harness.execution import InProcessExecutor, RayExecutor
 from harness.verdict._decide import Outcome
 from harness.verdict._keys import generate_keypair
+from tests.harness.execution import policies
 from tests.harness.execution.conftest import write_campaign
 
 pytestmark = pytest.mark.pybullet
@@ -97,22 +98,22 @@ def test_a_rollout_with_bad_policy_output_is_listed_and_makes_the_run_inconclusi
 def test_a_run_killed_with_sigkill_resumes_without_redoing_finished_rollouts(
     tmp_path: Path, key: Path, reference
 ) -> None:
-    path = write_campaign(tmp_path, policy="slow_seek_goal", rollouts=6)
+    path = write_campaign(tmp_path, policy="seek_goal_until_two_archived", rollouts=6)
     out = tmp_path / "run"
+    journal = out / "journal.jsonl"
+    held = policies.hold_at_two(journal)  # the run blocks once two rollouts are archived
     cmd = [sys.executable, "-m", "harness", "run", str(path), "--executor", "inprocess"]
     cmd += ["--out", str(out), "--key", str(key), "--quiet"]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    journal = out / "journal.jsonl"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:
-        if journal.exists() and len(journal.read_text().splitlines()) >= 2:
-            break
+    deadline = time.monotonic() + 120  # a failure bound only: the policy's marker ends the wait
+    while not held.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert not (out / "verdict.json").exists(), "the run finished before it could be killed"
+    assert held.exists(), "the run never blocked after two rollouts"
+    policies.disarm_all()  # the resumed run must not block
     done_before = len(journal.read_text().splitlines())
-    assert 2 <= done_before < 6
+    assert done_before == 2
 
     result = run_campaign(
         load_campaign(path), executor=InProcessExecutor(), out_dir=out, key=key, resume=True

@@ -150,3 +150,27 @@ def slow_turn_left(obs: np.ndarray) -> np.ndarray:
     """``turn_left`` at 5 ms per call: every rollout runs to ``max_steps``, slowly."""
     time.sleep(0.005)
     return turn_left(obs)
+
+
+def seek_goal_until_two_archived(obs: np.ndarray) -> np.ndarray:
+    """``seek_goal``; once armed with a run's journal path (:func:`hold_at_two`), it blocks
+    for good as soon as that journal holds two lines, after saying so (marker ``held``).
+
+    No further rollout can end while it blocks, so a test that waits for ``held`` and then
+    kills the run finds exactly two rollouts archived, however loaded the machine.
+    """
+    hold = MARKERS / "hold"
+    if hold.exists():
+        journal = Path(hold.read_text())
+        if journal.exists() and len(journal.read_text().splitlines()) >= 2:
+            (MARKERS / "held").write_text("held\n")
+            time.sleep(3600)
+    return seek_goal(obs)
+
+
+def hold_at_two(journal: Path) -> Path:
+    """Arm :func:`seek_goal_until_two_archived` for the run whose journal is ``journal``;
+    returns the marker it writes once it blocks."""
+    MARKERS.mkdir(parents=True, exist_ok=True)
+    (MARKERS / "hold").write_text(str(journal))
+    return MARKERS / "held"

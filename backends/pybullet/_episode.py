@@ -330,7 +330,7 @@ class RobotEpisode:
     ) -> None:
         """Observation and sample at the current pose (``front_ranges`` None: the caller wrote
         them into :attr:`obs_out`)."""
-        pose = self.pose
+        x, y, yaw = self.pose
         obs = self.obs_out
         if obs is None:
             obs = np.empty(OBS_SIZE, dtype=np.float32)
@@ -341,9 +341,9 @@ class RobotEpisode:
         self.last_obs = obs
         self.last_values = (  # in SIGNAL_NAMES order
             self.steps * self._dt,
-            pose.x,
-            pose.y,
-            pose.yaw,
+            x,
+            y,
+            yaw,
             yaw_rate,
             lin_vel,
             ang_vel,

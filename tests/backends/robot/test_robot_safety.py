@@ -110,11 +110,10 @@ def test_zero_velocity_when_the_policy_answers_badly(env, robot) -> None:
 def test_zero_velocity_when_the_policy_is_slower_than_the_period(env, robot) -> None:
     env.reset(seed=0)
     env.step(STRAIGHT)
-    t = time.monotonic()
-    # the policy "thinks" until the robot has stopped: only the watchdog's deadline (one
-    # period after the observation) can stop it while no step runs
-    robot.wait_command(ZERO, since=t, timeout=30.0)
-    assert env.watchdog.late == 1
+    # the policy "thinks" until the watchdog's deadline (one period after the observation)
+    # has passed and the robot has its stop: the command after the step's is the watchdog's
+    rig.wait_for(lambda: env.watchdog.late == 1, 30, "the watchdog's deadline")
+    rig.wait_for(lambda: robot.last_command() == ZERO, 30, "the watchdog's stop")
     assert env.watchdog.link_lost is None  # the deadline, not stale sensors
     env.step(STRAIGHT)  # the rollout goes on with the late answer
     assert robot.last_command() == (0.15, 0.0)

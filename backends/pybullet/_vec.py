@@ -148,21 +148,22 @@ class TurtleBot3NavVecEnv(TaskProperties):
         rewards = np.zeros(self.num_envs)
         ended = False
         running = []
+        still = Outcome.RUNNING  # read once: an enum member is a lookup on Python 3.11
         for row, k in enumerate(idx):
             ep = episodes[k]
             yaw, obstacle, terminal, alpha = ep.advance(
                 ranges[row], clearances[row], nearest[row], False
             )
             rewards[k] = yaw + obstacle + terminal + alpha  # RewardTerms.total, in its order
-            outcome = ep.outcome
-            if outcome is Outcome.TIMEOUT:
-                self._truncated[k] = ended = True
-                self._active[k] = False
-            elif outcome in TERMINAL_OUTCOMES:  # RobotEpisode.terminated, without the call
-                self._terminated[k] = ended = True
-                self._active[k] = False
-            else:
+            if ep.outcome is still:
                 running.append(k)
+                continue
+            ended = True
+            self._active[k] = False
+            if ep.outcome in TERMINAL_OUTCOMES:  # RobotEpisode.terminated, without the call
+                self._terminated[k] = True
+            else:
+                self._truncated[k] = True
         self._running = running
         return (
             self._batch_obs(),

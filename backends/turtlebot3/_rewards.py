@@ -165,6 +165,16 @@ def _ray_weights(angles: npt.NDArray[np.float64]) -> list[float]:
     return found
 
 
+#: The :class:`RewardConfig` field that is R_terminal of each way an episode ends (a real robot
+#: leaving its arena ends like a timeout); R_terminal is 0 while it runs.
+_TERMINAL_TERM: Mapping[Outcome, str] = {
+    Outcome.GOAL: "goal_reward",
+    Outcome.COLLISION: "collision_penalty",
+    Outcome.TIMEOUT: "timeout_penalty",
+    Outcome.GEOFENCE: "timeout_penalty",
+}
+
+
 def compute_reward(
     cfg: RewardConfig,
     heading: float,
@@ -180,20 +190,13 @@ def compute_reward(
     ``heading`` is the goal heading after the step, ``ang_vel`` and ``prev_ang_vel`` the
     commanded angular velocities of this step and the one before; ``nearest`` is
     ``front_ranges.min()`` when the caller has it (no ray within ``cfg.obstacle_range`` means
-    no obstacle term to compute). R_terminal is 0 while running, else the goal, collision or
-    timeout term (a real robot leaving its arena ends like a timeout).
+    no obstacle term to compute).
 
     >>> compute_reward(PRE, 0.0, np.full(24, 3.5), Outcome.COLLISION, 0.0, 0.0).total
     -49.0
     """
-    if outcome is Outcome.RUNNING:
-        terminal = 0.0
-    elif outcome is Outcome.GOAL:
-        terminal = cfg.goal_reward
-    elif outcome is Outcome.COLLISION:
-        terminal = cfg.collision_penalty
-    else:
-        terminal = cfg.timeout_penalty
+    field = _TERMINAL_TERM.get(outcome)
+    terminal: float = 0.0 if field is None else getattr(cfg, field)
     if nearest is not None and nearest >= cfg.obstacle_range:
         obstacle = 0.0
     else:

@@ -102,6 +102,10 @@ class StepResult:
 #: The outcomes that end an episode as terminated (the others: running, or truncated).
 TERMINAL_OUTCOMES = frozenset((Outcome.GOAL, Outcome.COLLISION))
 
+#: ``Outcome.RUNNING``, read once: on Python 3.11 every read of an enum member goes through the
+#: enum class's attribute lookup, a measurable share of a robot-step.
+RUNNING = Outcome.RUNNING
+
 
 class RobotEpisode:
     """State machine of one robot between resets.
@@ -148,7 +152,7 @@ class RobotEpisode:
     @property
     def done(self) -> bool:
         """True once the episode has ended (goal, collision or timeout)."""
-        return self.outcome is not Outcome.RUNNING
+        return self.outcome is not RUNNING
 
     @property
     def pending_time(self) -> float:
@@ -236,7 +240,7 @@ class RobotEpisode:
         """Validate the action and integrate the pose over one control period."""
         if not self.started:
             raise BackendError("step() called before reset(); call reset() first")
-        if self.outcome is not Outcome.RUNNING:
+        if self.outcome is not RUNNING:
             raise BackendError(
                 f"step() called after the episode ended ({self.outcome.value}); call reset()"
             )

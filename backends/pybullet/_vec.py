@@ -19,13 +19,13 @@ import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
 from backends.pybullet._episode import (
+    RUNNING,
     SIGNAL_NAMES,
     TERMINAL_OUTCOMES,
     RobotEpisode,
     TaskProperties,
 )
 from backends.pybullet._physics import PhysicsWorlds
-from backends.turtlebot3._rewards import Outcome
 from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES, Pose
 from backends.turtlebot3._task import observation_space
 from harness.errors import BackendConfigError
@@ -148,14 +148,13 @@ class TurtleBot3NavVecEnv(TaskProperties):
         rewards = np.zeros(self.num_envs)
         ended = False
         running = []
-        still = Outcome.RUNNING  # read once: an enum member is a lookup on Python 3.11
         for row, k in enumerate(idx):
             ep = episodes[k]
             yaw, obstacle, terminal, alpha = ep.advance(
                 ranges[row], clearances[row], nearest[row], False
             )
             rewards[k] = yaw + obstacle + terminal + alpha  # RewardTerms.total, in its order
-            if ep.outcome is still:
+            if ep.outcome is RUNNING:
                 running.append(k)
                 continue
             ended = True

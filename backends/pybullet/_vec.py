@@ -19,13 +19,13 @@ import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
 from backends.pybullet._episode import (
+    RUNNING,
     SIGNAL_NAMES,
     TERMINAL_OUTCOMES,
     RobotEpisode,
     TaskProperties,
 )
 from backends.pybullet._physics import PhysicsWorlds
-from backends.turtlebot3._rewards import Outcome
 from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES, Pose
 from backends.turtlebot3._task import observation_space
 from harness.errors import BackendConfigError
@@ -150,19 +150,19 @@ class TurtleBot3NavVecEnv(TaskProperties):
         running = []
         for row, k in enumerate(idx):
             ep = episodes[k]
-            yaw, obstacle, terminal, alpha = ep.advance_terms(
+            yaw, obstacle, terminal, alpha = ep.advance(
                 ranges[row], clearances[row], nearest[row], False
             )
             rewards[k] = yaw + obstacle + terminal + alpha  # RewardTerms.total, in its order
-            outcome = ep.outcome
-            if outcome is Outcome.TIMEOUT:
-                self._truncated[k] = ended = True
-                self._active[k] = False
-            elif outcome in TERMINAL_OUTCOMES:  # RobotEpisode.terminated, without the call
-                self._terminated[k] = ended = True
-                self._active[k] = False
-            else:
+            if ep.outcome is RUNNING:
                 running.append(k)
+                continue
+            ended = True
+            self._active[k] = False
+            if ep.outcome in TERMINAL_OUTCOMES:  # RobotEpisode.terminated, without the call
+                self._terminated[k] = True
+            else:
+                self._truncated[k] = True
         self._running = running
         return (
             self._batch_obs(),

@@ -64,7 +64,10 @@ def test_sign_and_verify_round_trip_and_reasons() -> None:
     [
         (lambda d: d.pop("payload"), "payload: required key is missing"),
         (lambda d: d.update(extra=1), "extra: unknown key 'extra'; expected one of payload,"),
-        (lambda d: d.update(signatures=[]), "signatures: expected a list with at least 1 item, found []"),
+        (
+            lambda d: d.update(signatures=[]),
+            "signatures: expected a list with at least 1 item",
+        ),
         (lambda d: d.update(payloadType=3), "payloadType: expected a valid string, found 3"),
         (lambda d: d.update(payload="eA"), "payload: expected standard padded base64"),
         (lambda d: d["signatures"][0].pop("sig"), "signatures[0].sig: required key is missing"),

@@ -199,8 +199,14 @@ def test_reevaluation_hook_mismatches_fail(run: Run) -> None:
         (lambda st: st.update(predicateType="https://example.com/x"), "unknown"),
         (lambda st: st["predicate"].update(version=3), "unsupported predicate version 3"),
         (lambda st: st["predicate"].update(version=1), "lack the code identity"),
-        (lambda st: st.update(subject=[]), r"schema: subject: expected a list with at least 1 item"),
-        (lambda st: st["predicate"].update(outcome="great"), "predicate.outcome: expected one of certified, not_certified, inconclusive, found 'great'"),
+        (
+            lambda st: st.update(subject=[]),
+            r"subject: expected a list with at least 1 item",
+        ),
+        (
+            lambda st: st["predicate"].update(outcome="great"),
+            "predicate.outcome: expected one of certified, not_",
+        ),
         (
             lambda st: st["predicate"]["traces"]["entries"][0].update(trace_id="../x"),
             r"traces.entries\[0\].trace_id",

@@ -1,4 +1,5 @@
-"""Signal Temporal Logic: parser, offline robustness, batch evaluation and an online monitor.
+"""Signal Temporal Logic: parser, offline robustness, batch evaluation and an online monitor;
+:func:`evaluate` (robustness, verdict and violating samples at once) and :func:`thresholds`.
 
 The semantics are rtamt 0.4.10's discrete-time semantics, value for value (see
 docs/spec-language.md); the implementation is a small frozen syntax tree and one numpy
@@ -14,14 +15,18 @@ True
 
 from harness.errors import SpecError
 from harness.stl._batch import robustness_batch, satisfied_batch
+from harness.stl._evaluation import Evaluation, evaluate, thresholds
 from harness.stl._formula import Formula, parse
 from harness.stl._online import OnlineMonitor
 
 __all__ = [
+    "Evaluation",
     "Formula",
     "OnlineMonitor",
     "SpecError",
+    "evaluate",
     "parse",
     "robustness_batch",
     "satisfied_batch",
+    "thresholds",
 ]

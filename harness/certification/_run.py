@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from harness._files import file_sha256
 from harness.certification._preflight import preflight
-from harness.certification._report_apart import ReportJob
 from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution import (
@@ -284,7 +283,6 @@ def run_campaign(
     warm_up = getattr(executor, "warm_up", None)
     if warm_up is not None:
         warm_up(config)  # a prestart()ed Ray starts the workers while the checks run
-    _warm_signing()
     checked = preflight(campaign, ruleset, config, key, executor)
     if config.policy.path is not None and campaign.policy.kind.value != "callable":
         config = replace(config, policy=replace(config.policy, sha256=checked.policy_sha256))
@@ -300,14 +298,6 @@ def run_campaign(
         ) from err
     finally:
         run.close()
-
-
-def _warm_signing() -> None:
-    """Import in the background now what signing first needs (the confidence bounds'
-    scipy.special: 0.3 s), while Ray and the workers start, rather than after the last rollout."""
-    from harness.metrics import clopper_pearson
-
-    threading.Thread(target=clopper_pearson, args=(0, 1), name="warm-signing", daemon=True).start()
 
 
 def _execute(
@@ -339,7 +329,6 @@ def _execute(
     )
     if progress is not None:
         progress.start(total=len(tasks), done=len(sink.records), rules=verifier.progress())
-    report = ReportJob.start(run, key, len(tasks))  # a large run's child imports meanwhile
     try:
         executor.run(
             config,
@@ -373,7 +362,9 @@ def _execute(
         t0,
         design,
     )
-    report.finish()
+    from harness.report import write_run_report
+
+    write_run_report(run, key)  # after the verdict is signed; a failure is logged, never raised
     return result
 
 

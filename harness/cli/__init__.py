@@ -7,7 +7,6 @@ its top-level imports light (heavy work is imported inside the handler).
 from __future__ import annotations
 
 import argparse
-import atexit
 import contextlib
 import importlib
 import os
@@ -126,23 +125,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def console_main() -> NoReturn:
-    """The ``rover-harness`` command (and ``python -m harness``): :func:`main`, then exit.
-
-    Every file the harness writes is closed (and made durable) before :func:`main` returns, so
-    the process ends as soon as the output is flushed and the ``atexit`` handlers (temporary
-    folders, logging, Ray's) have run, without the interpreter's teardown of every imported
-    module: that teardown took 0.3-0.7 s after a ``run`` (pyarrow, pybullet, matplotlib,
-    ray), and decides nothing.
-    """
+    """The ``rover-harness`` command (and ``python -m harness``): :func:`main`, then exit."""
     status = main()
     try:
         sys.stdout.flush()
     except BrokenPipeError:
         status = _reader_went_away()
-    with contextlib.suppress(OSError, ValueError):
-        sys.stderr.flush()
-    atexit._run_exitfuncs()
-    os._exit(status)
+    sys.exit(status)
 
 
 def _reader_went_away() -> int:

@@ -3,14 +3,12 @@
 ``rover-harness run`` writes ``report.html`` into the run directory at the end;
 ``rover-harness report RUN_DIR`` rebuilds it from the archive alone and ``rover-harness
 compare RUN_A RUN_B`` lays two runs side by side (``docs/report.md``). The page has no
-network dependency: styles, the table-sorting script and every figure (inline SVG) are in
-it. jinja2 (every page) and matplotlib (the comparison page's satisfaction figure) come with
-the ``report`` extra and are imported only when a page is built.
+network dependency: styles, the table-sorting script and every figure (inline SVG, drawn by
+matplotlib) are in it. jinja2 and matplotlib come with the ``report`` extra and are imported
+only when a page is built.
 """
 
 from harness.report._compare import render_compare_table
-from harness.report._follow import Summaries
-from harness.report._page import warm_up
 from harness.report._write import (
     REPORT_FILE,
     build_report,
@@ -22,10 +20,8 @@ from harness.report._write import (
 
 __all__ = [
     "REPORT_FILE",
-    "Summaries",
     "build_report",
     "render_compare_table",
-    "warm_up",
     "write_checked_report",
     "write_compare",
     "write_report",

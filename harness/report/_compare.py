@@ -116,41 +116,11 @@ def _rows(c: Comparison) -> list[dict[str, Any]]:
     return rows
 
 
-def _satisfaction_figure(c: Comparison, salt: str) -> str:
-    """Satisfaction of each rule in A and B with their confidence intervals."""
-    from harness.report import _figures as F
-
-    fig = F._figure(6.5, 0.9 + 0.55 * max(1, len(c.rules)))
-    ax = fig.subplots()
-    for k, (run, colour, label) in enumerate(((c.a, F.PATH, "A"), (c.b, F.SECOND, "B"))):
-        for j, rid in enumerate(c.rules):
-            m = run.metrics.rules.get(rid) if run.metrics else None
-            if m is None:
-                continue
-            lo, hi = m.satisfaction_ci95
-            y = j + (0.15 if k else -0.15)
-            ax.errorbar(
-                [m.satisfaction],
-                [y],
-                xerr=[[m.satisfaction - lo], [hi - m.satisfaction]],
-                fmt="o",
-                color=colour,
-                capsize=3,
-                label=label if j == 0 else None,
-            )
-    ax.set_yticks(range(len(c.rules)), list(c.rules), fontsize=8)
-    ax.set_xlim(-0.02, 1.02)
-    ax.set_xlabel("satisfaction (with confidence interval)", fontsize=8)
-    ax.tick_params(labelsize=7)
-    ax.invert_yaxis()
-    ax.legend(fontsize=7, loc="lower right")
-    return F.to_svg(fig, salt)
-
-
 def _compare_figures(c: Comparison) -> dict[str, Any]:
     from harness.report import _figures as F
 
     shared = [c.a.ruleset[r] for r in c.rules]
+    sides = (("A", c.a, F.PATH), ("B", c.b, F.SECOND))
     traj_a, red_a = F.trajectories(c.a.complete, shared, c.a.arena, salt="cmp-a")
     traj_b, red_b = F.trajectories(c.b.complete, shared, c.b.arena, salt="cmp-b")
     hist = {
@@ -168,7 +138,14 @@ def _compare_figures(c: Comparison) -> dict[str, Any]:
         "red_a": red_a,
         "red_b": red_b,
         "hist": hist,
-        "satisfaction": _satisfaction_figure(c, "cmp-sat"),
+        "satisfaction": F.satisfaction(
+            c.rules,
+            [
+                (label, run.metrics.rules if run.metrics else {}, colour)
+                for label, run, colour in sides
+            ],
+            salt="cmp-sat",
+        ),
     }
 
 

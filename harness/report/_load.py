@@ -3,7 +3,7 @@
 Everything comes from the archive alone (``docs/run-output.md``): ``verdict.json`` (its signed
 statement, decoded; the signature is checked separately), ``metrics.json``, ``rules.yaml``,
 ``status.json`` and the Parquet traces. Each trace is read once: its rules are evaluated at
-every sample (``robustness_trace``) to find the violating segments, its path is decimated, and
+every sample (``harness.stl.evaluate``) to find the violating segments, its path is decimated, and
 only that small summary is kept, so a run of 1,000 rollouts x 800 steps fits in memory easily.
 """
 
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -23,8 +23,7 @@ from harness import _runfolder as runfolder
 from harness._files import read_regular
 from harness.errors import ReportError
 from harness.report._decimate import decimate
-from harness.stl import Formula, _offline
-from harness.stl import _ast as A
+from harness.stl import Evaluation, evaluate
 
 if TYPE_CHECKING:
     from harness.metrics import MetricsReport
@@ -34,15 +33,12 @@ if TYPE_CHECKING:
 __all__ = [
     "RolloutView",
     "RunView",
-    "body_formula",
+    "evaluate_rule",
     "load_run",
-    "load_run_beside",
-    "violation_mask",
 ]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -149,64 +145,11 @@ def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
     return statement, keyid
 
 
-def body_formula(rule: Rule) -> Formula:
-    """What "violating here" means for a rule: the body of a top-level unbounded ``G``
-    (negative at the samples that break it), else the whole formula (negative from where on
-    it can no longer hold)."""
-    node = rule.formula.node
-    if isinstance(node, A.Always) and node.interval is None:
-        return Formula(
-            text=f"body of {rule.id}",
-            node=node.arg,
-            time_unit=rule.formula.time_unit,
-            source=rule.formula.source,
-        )
-    return rule.formula
-
-
-def violation_mask(formula: Formula, trace: Trace) -> BoolArray:
-    """Samples where ``formula``'s robustness is negative (``-inf`` included)."""
-    f = (
-        formula
-        if formula.time_unit == "samples" or trace.dt is None
-        else formula.in_samples(trace.dt)
-    )
-    rho = f.robustness_trace(trace.signals, trace_id=trace.trace_id)
-    return np.asarray(rho < 0, dtype=np.bool_)
-
-
-def _sign_faithful(node: A.Node) -> bool:
-    """No ``iff`` in the formula: its Boolean value is then the sign of its robustness wherever
-    that is not 0 (``tests/harness/stl/test_semantics_properties.py``)."""
-    if isinstance(node, A.Iff):
-        return False
-    return all(_sign_faithful(kid) for kid in _offline.children(node))
-
-
-def _verdicts(rule: Rule, body: Formula, trace: Trace) -> tuple[float, bool, BoolArray]:
-    """A rule's robustness, Boolean value and :func:`violation_mask` on ``trace``, from one
-    evaluation where that gives the same values: the body's robustness trace gives the mask;
-    the rule's robustness is its first sample (the body is the rule) or its minimum (the rule
-    is ``G body``: the same number, since a minimum is one of the values; at 0 the rule is
-    evaluated, for the sign of a zero); the Boolean value is the sign of a non-zero robustness
-    (no ``iff``), else the Boolean semantics."""
+def evaluate_rule(rule: Rule, trace: Trace) -> Evaluation:
+    """A rule over a trace: robustness at t = 0, Boolean value and violating samples
+    (``harness.stl.evaluate``; intervals in seconds converted with the trace's period)."""
     f = rule.formula if trace.dt is None else rule.formula.in_samples(trace.dt)
-    signals, tid = trace.signals, trace.trace_id
-    b = body if body.time_unit == "samples" or trace.dt is None else body.in_samples(trace.dt)
-    trace_rho = b.robustness_trace(signals, trace_id=tid)
-    mask = np.asarray(trace_rho < 0, dtype=np.bool_)
-    node = rule.formula.node
-    if body.node is node:  # the body is the rule
-        rho = float(trace_rho[0])
-    elif isinstance(node, A.Always) and node.interval is None and body.node is node.arg:
-        rho = float(trace_rho.min())
-        if rho == 0.0:
-            rho = f.robustness(signals, trace_id=tid)
-    else:  # a body of another shape: the rule evaluated on its own
-        rho = f.robustness(signals, trace_id=tid)
-    if rho != 0.0 and _sign_faithful(f.core):
-        return rho, rho > 0.0, mask
-    return rho, f.satisfied(signals, trace_id=tid), mask
+    return evaluate(f, trace.signals, trace_id=trace.trace_id)
 
 
 def _params(trace: Trace) -> dict[str, Any]:
@@ -233,7 +176,6 @@ def summarise(
     index: int,
     seed: int,
     ruleset: RuleSet,
-    bodies: Mapping[str, Formula],
     max_points: int,
 ) -> RolloutView:
     """Evaluate one trace and keep only what the report draws."""
@@ -243,7 +185,7 @@ def summarise(
     sat: dict[str, bool] = {}
     masks: dict[str, BoolArray] = {}
     for rule in ruleset.rules:
-        rho[rule.id], sat[rule.id], masks[rule.id] = _verdicts(rule, bodies[rule.id], trace)
+        rho[rule.id], sat[rule.id], masks[rule.id] = evaluate_rule(rule, trace)
     path: FloatArray | None = None
     violating: dict[str, BoolArray] = {}
     if "x" in trace.signals and "y" in trace.signals:
@@ -281,36 +223,9 @@ def load_run(run_dir: str | Path) -> RunView:
     Raises:
         ReportError: a file the report needs is missing or malformed (the message names it).
     """
-    return load_run_beside(run_dir, lambda: None)[0]
-
-
-class KnownSummaries(Protocol):
-    """What :func:`load_run_beside` asks of summaries made while the run went on
-    (:class:`harness.report.Summaries`)."""
-
-    rules_sha256: str | None
-
-    def get(
-        self, trace_id: str, sha256: str, index: int, seed: int | None, per_path: int
-    ) -> RolloutView | None: ...
-
-
-def load_run_beside(
-    run_dir: str | Path,
-    beside: Callable[[], T],
-    summaries: KnownSummaries | None = None,
-) -> tuple[RunView, T]:
-    """:func:`load_run`, and ``beside()`` run with the second half of the traces (in a forked
-    child where :mod:`harness.report._parallel` can: the report's two cores).
-
-    ``summaries``: traces already summarised while the run went on; one is taken only for a
-    trace whose signed SHA-256 it was made from, with this rule file and path budget.
-    """
-    from harness._files import file_sha256
     from harness.errors import HarnessError
     from harness.metrics import MetricsReport
     from harness.report._arena import arena_for
-    from harness.report._parallel import both
     from harness.rules import load_rules
 
     run = Path(run_dir)
@@ -327,30 +242,7 @@ def load_run_beside(
         raise ReportError(f"{run}: {err}") from err
     seeds = list(predicate.get("sampling", {}).get("seeds", []))
     entries = list(predicate.get("traces", {}).get("entries", []))
-    per_path = points_per_path(len(entries))
-    known: list[RolloutView] = []
-    if summaries is not None and summaries.rules_sha256 == file_sha256(run / runfolder.RULES):
-        todo = []
-        for entry in entries:
-            index = int(entry["index"])
-            seed = seeds[index] if 0 <= index < len(seeds) else None
-            made = summaries.get(
-                str(entry["trace_id"]), str(entry.get("sha256")), index, seed, per_path
-            )
-            if made is None:
-                todo.append(entry)
-            else:
-                known.append(made)
-        entries = todo
-    half = (len(entries) + 1) // 2
-
-    def views(part: list[Mapping[str, Any]]) -> list[RolloutView]:
-        return _summaries(run, part, seeds, ruleset, per_path)
-
-    first, (second, other) = both(
-        lambda: views(entries[:half]), lambda: (views(entries[half:]), beside())
-    )
-    rollouts = known + first + second
+    rollouts = _summaries(run, entries, seeds, ruleset, points_per_path(len(entries)))
     for row in predicate.get("rollouts", {}).get("incomplete", []):
         reason = str(row.get("reason", ""))
         rollouts.append(
@@ -366,7 +258,7 @@ def load_run_beside(
         )
     rollouts.sort(key=lambda r: r.index)
     scenario = predicate.get("scenario", {})
-    view = RunView(
+    return RunView(
         path=run,
         statement=statement,
         keyid=keyid,
@@ -376,7 +268,6 @@ def load_run_beside(
         rollouts=tuple(rollouts),
         arena=arena_for(str(scenario.get("backend", "")), dict(scenario.get("params", {}))),
     )
-    return view, other
 
 
 def _summaries(
@@ -390,7 +281,6 @@ def _summaries(
     from harness.errors import HarnessError
     from harness.traces import read_parquet
 
-    bodies = {r.id: body_formula(r) for r in ruleset.rules}
     out: list[RolloutView] = []
     for entry in entries:
         path = run / runfolder.trace_file(entry["trace_id"])
@@ -398,7 +288,7 @@ def _summaries(
             trace = read_parquet(path)
             index = int(entry["index"])
             seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
-            out.append(summarise(trace, index, seed, ruleset, bodies, per_path))
+            out.append(summarise(trace, index, seed, ruleset, per_path))
         except HarnessError as err:
             raise ReportError(str(err) if str(path) in str(err) else f"{path}: {err}") from err
     return out

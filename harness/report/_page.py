@@ -9,9 +9,9 @@ with the files.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cache, partial
+from functools import cache
 from importlib import resources
 from typing import TYPE_CHECKING, Any
 
@@ -20,17 +20,13 @@ from harness.report import _figures as F
 from harness.report._load import (
     RolloutView,
     RunView,
-    body_formula,
+    evaluate_rule,
     read_full_trace,
-    violation_mask,
     worst_rollouts,
 )
-from harness.report._parallel import both
 
 if TYPE_CHECKING:
     import jinja2
-
-    from harness.rules import Rule
 
 __all__ = [
     "DETAIL_LIMIT",
@@ -38,7 +34,6 @@ __all__ = [
     "render_report",
     "render_template",
     "report_context",
-    "warm_up",
 ]
 
 #: Rollouts that get their own detail figure: all of a small run, else the worst ones.
@@ -155,128 +150,40 @@ def detail_rollouts(run: RunView) -> list[RolloutView]:
     return sorted(sorted(done, key=severity)[:DETAIL_LIMIT], key=lambda r: r.index)
 
 
-#: What a figure costs to draw, in milliseconds of CPU (measured on this project's 2-core
-#: machine, 2026-12-22, with the trace reading each needs), for splitting the figures between
-#: two processes: the trajectory panels grow with the rollouts drawn (45 ms at 100, 200 ms at
-#: 1,000).
-_COST_DETAIL, _COST_WORST, _COST_HISTOGRAM = 3.0, 2.0, 0.7
+def figures(run: RunView, salt: str) -> dict[str, Any]:
+    """Every figure of the report, as inline SVG, each with its own salt (``salt`` + what it
+    shows): the trajectory panels, a histogram per rule, each rule's worst rollout and the
+    detail figures (:func:`detail_rollouts`)."""
+    from harness.stl import thresholds
 
-
-Job = Callable[[], tuple[str, Any, Any]]
-
-
-def _trajectory_cost(rollouts: int) -> float:
-    return 28.0 + 0.17 * rollouts
-
-
-#: A figure drawn before (``harness.report._follow``): (kind, name, rollout) -> its value as
-#: :func:`figures` would draw it, or ``None``; asked only of the figures of one rollout
-#: ("worst" by rule id, "details" by plan index).
-Drawn = Callable[[str, Any, RolloutView], Any]
-
-
-def figure_jobs(run: RunView, salt: str) -> list[tuple[float, str, Any, RolloutView | None, Job]]:
-    """The report's figures, each as (cost, kind, name, the one rollout it shows or ``None``,
-    the job that draws it)."""
     rules = run.ruleset.rules
-    jobs: list[tuple[float, str, Any, RolloutView | None, Job]] = []
-    cost = _trajectory_cost(len(run.complete))
-    jobs.append((cost, "traj", None, None, lambda: ("traj", None, _trajectories(run, salt))))
-    jobs += [
-        (_COST_HISTOGRAM, "hist", r.id, None, partial(_histogram, run, r, salt)) for r in rules
-    ]
-    jobs += [
-        (_COST_WORST, "worst", rule_id, rollout, partial(_worst, run, rule_id, rollout, salt))
-        for rule_id, rollout in worst_rollouts(run).items()
-    ]
-    jobs += [
-        (_COST_DETAIL, "details", r.index, r, partial(_detail, run, r, salt))
-        for r in detail_rollouts(run)
-    ]
-    return jobs
-
-
-def figures(run: RunView, salt: str, before: Drawn | None = None) -> dict[str, Any]:
-    """Every figure of the report, as inline SVG (shared between two processes where
-    :mod:`harness.report._parallel` can: each figure is drawn alone, with its own salt, so
-    its bytes do not depend on where). ``before``: figures of one rollout drawn before, taken
-    instead of drawing them again."""
-    done: list[tuple[int, tuple[str, Any, Any]]] = []
-    todo: list[tuple[int, float, Job]] = []
-    for i, (cost, kind, name, rollout, job) in enumerate(figure_jobs(run, salt)):
-        value = None if before is None or rollout is None else before(kind, name, rollout)
-        if value is None:
-            todo.append((i, cost, job))
-        elif kind == "worst":  # the page names this run's rollout: seed from its plan
-            done.append((i, (kind, name, {**value, "rollout": rollout})))
-        else:
-            done.append((i, (kind, name, value)))
-    here, there = _halves([cost for _, cost, _ in todo])
-    drawn_here, drawn_there = both(
-        lambda: [(todo[k][0], todo[k][2]()) for k in here],
-        lambda: [(todo[k][0], todo[k][2]()) for k in there],
-    )
     out: dict[str, Any] = {"hist": {}, "worst": {}, "details": {}}
-    for _, (kind, name, value) in sorted(done + drawn_here + drawn_there, key=lambda d: d[0]):
-        if kind == "traj":
-            out["trajectories"], out["red_segments"] = value
-        else:
-            out[kind][name] = value
+    out["trajectories"], out["red_segments"] = F.trajectories(
+        run.complete, rules, run.arena, salt=f"{salt}-traj"
+    )
+    for rule in rules:
+        values = [x.rho[rule.id] for x in run.complete]
+        out["hist"][rule.id] = F.histogram(values, rule, salt=f"{salt}-h-{rule.id}")
+    for rule_id, rollout in worst_rollouts(run).items():
+        rule = run.ruleset[rule_id]
+        trace = read_full_trace(run, rollout)
+        mask = evaluate_rule(rule, trace).violating
+        limits = thresholds(rule.formula)
+        svg, spans = F.signals_of_worst(rule, trace, mask, limits, salt=f"{salt}-w-{rule_id}")
+        out["worst"][rule_id] = {"rollout": rollout, "svg": svg, "intervals": spans}
+    for rollout in detail_rollouts(run):
+        trace = read_full_trace(run, rollout)
+        out["details"][rollout.index] = {
+            "svg": F.rollout_detail(rollout, run.arena, salt=f"{salt}-d-{rollout.index}"),
+            "intervals": {
+                r.id: F.time_intervals(trace, evaluate_rule(r, trace).violating) for r in rules
+            },
+        }
     return out
 
 
-def _halves(costs: Sequence[float]) -> tuple[list[int], list[int]]:
-    """Jobs (by index) dealt to two processes, the costliest first, each to the lighter side.
-
-    >>> _halves([1.0, 4.0, 1.0, 1.0, 1.0])
-    ([1], [0, 2, 3, 4])
-    """
-    sides: tuple[list[int], list[int]] = ([], [])
-    load = [0.0, 0.0]
-    for i in sorted(range(len(costs)), key=lambda i: (-costs[i], i)):
-        side = 0 if load[0] <= load[1] else 1
-        sides[side].append(i)
-        load[side] += costs[i]
-    return sides[0], sides[1]
-
-
-def _trajectories(run: RunView, salt: str) -> tuple[str, dict[str, int]]:
-    return F.trajectories(run.complete, run.ruleset.rules, run.arena, salt=f"{salt}-traj")
-
-
-def _histogram(run: RunView, rule: Rule, salt: str) -> tuple[str, str, str]:
-    values = [x.rho[rule.id] for x in run.complete]
-    return "hist", rule.id, F.histogram(values, rule, salt=f"{salt}-h-{rule.id}")
-
-
-def _worst(
-    run: RunView, rule_id: str, rollout: RolloutView, salt: str
-) -> tuple[str, str, dict[str, Any]]:
-    rule = run.ruleset[rule_id]
-    trace = read_full_trace(run, rollout)
-    mask = violation_mask(body_formula(rule), trace)
-    svg, spans = F.signals_of_worst(rule, trace, mask, salt=f"{salt}-w-{rule_id}")
-    return "worst", rule_id, {"rollout": rollout, "svg": svg, "intervals": spans}
-
-
-def _detail(run: RunView, rollout: RolloutView, salt: str) -> tuple[str, int, str]:
-    rules = run.ruleset.rules
-    trace = read_full_trace(run, rollout)
-    masks = {r.id: violation_mask(body_formula(r), trace) for r in rules}
-    svg = F.rollout_detail(
-        rollout, trace, rules, masks, run.arena, salt=f"{salt}-d-{rollout.index}"
-    )
-    return "details", rollout.index, svg
-
-
-def report_context(
-    run: RunView,
-    signature: Signature,
-    drawn: Mapping[str, Any] | None = None,
-    before: Drawn | None = None,
-) -> dict[str, Any]:
-    """Everything the report template shows (``drawn``: its figures, if already drawn;
-    ``before``: some of them, see :func:`figures`)."""
+def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
+    """Everything the report template shows."""
     p = run.predicate
     subject = run.statement.get("subject", [{}])[0]
     return {
@@ -291,24 +198,9 @@ def report_context(
         "outcomes": _outcomes(run),
         "rollouts": run.rollouts,
         "incomplete": run.incomplete,
-        "figures": figures(run, run.name, before) if drawn is None else drawn,
+        "figures": figures(run, run.name),
         "detail_limit": DETAIL_LIMIT,
     }
-
-
-def warm_up() -> None:
-    """Do now what the first page would pay for: import the figures' writer, compile the
-    templates, import the verdict's reader and checks and scipy.special (the signature
-    check's Clopper-Pearson bound). No matplotlib: the run's page draws none of its figures
-    with it. The page does not depend on it; a report child calls it while the rollouts run."""
-    import harness.report._svg  # the figures' writer
-    import harness.verdict  # noqa: F401  (reading and checking the verdict)
-    from harness.metrics import clopper_pearson_lower
-
-    env = environment()
-    for name in env.list_templates(filter_func=lambda name: name.endswith(".j2")):
-        env.get_template(name)  # the page's includes are compiled on first use too
-    clopper_pearson_lower(1, 2, 0.95)
 
 
 def render_template(name: str, context: Mapping[str, Any]) -> str:
@@ -319,11 +211,6 @@ def render_template(name: str, context: Mapping[str, Any]) -> str:
     )
 
 
-def render_report(
-    run: RunView,
-    signature: Signature,
-    drawn: Mapping[str, Any] | None = None,
-    before: Drawn | None = None,
-) -> str:
+def render_report(run: RunView, signature: Signature) -> str:
     """The whole report page of one run (self-contained HTML)."""
-    return render_template("report.html.j2", report_context(run, signature, drawn, before))
+    return render_template("report.html.j2", report_context(run, signature))

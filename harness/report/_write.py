@@ -7,6 +7,7 @@ the rules: ``rover-harness verify`` does that); the page says which was done.
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -17,7 +18,6 @@ from harness.errors import HarnessError, ReportError
 
 if TYPE_CHECKING:
     from harness.execution import RunDir
-    from harness.report._follow import Summaries
     from harness.report._page import Signature
 
 __all__ = [
@@ -26,7 +26,6 @@ __all__ = [
     "check_signature",
     "write_checked_report",
     "write_compare",
-    "write_html",
     "write_report",
     "write_run_report",
 ]
@@ -77,18 +76,12 @@ def build_report(run_dir: str | Path, *, key: Path | None = None) -> str:
     return _build(run_dir, key)[0]
 
 
-def _build(
-    run_dir: str | Path, key: Path | None, summaries: Summaries | None = None
-) -> tuple[str, Signature]:
-    from harness.report._load import load_run_beside
+def _build(run_dir: str | Path, key: Path | None) -> tuple[str, Signature]:
+    from harness.report._load import load_run
     from harness.report._page import render_report
 
-    run, signature = load_run_beside(
-        run_dir, lambda: check_signature(Path(run_dir), key), summaries
-    )
-    drawn = None if summaries is None else summaries.early_figures(run)
-    before = None if summaries is None or drawn is not None else summaries.drawn_before(run)
-    return render_report(run, signature, drawn, before), signature
+    signature = check_signature(Path(run_dir), key)
+    return render_report(load_run(run_dir), signature), signature
 
 
 def target(path: Path, *, follow: bool = True) -> Path:
@@ -125,40 +118,35 @@ def write_html(path: Path, html: str) -> Path:
     return path
 
 
-def write_report(
-    run_dir: str | Path,
-    out: Path | None = None,
-    *,
-    key: Path | None = None,
-    summaries: Summaries | None = None,
-) -> Path:
-    """Build a run's report and write it (default ``RUN_DIR/report.html``); ``summaries``:
-    traces summarised while the run went on (``harness.report._follow``)."""
-    return write_checked_report(run_dir, out, key=key, summaries=summaries)[0]
+def write_report(run_dir: str | Path, out: Path | None = None, *, key: Path | None = None) -> Path:
+    """Build a run's report and write it (default ``RUN_DIR/report.html``)."""
+    return write_checked_report(run_dir, out, key=key)[0]
 
 
 def write_checked_report(
-    run_dir: str | Path,
-    out: Path | None = None,
-    *,
-    key: Path | None = None,
-    summaries: Summaries | None = None,
+    run_dir: str | Path, out: Path | None = None, *, key: Path | None = None
 ) -> tuple[Path, Signature]:
     """:func:`write_report`, also returning what the page says of the verdict's signature."""
     # the run folder's own page is never written through a symlink; a page the user names is
     own = Path(run_dir) / REPORT_FILE
     path = target(own, follow=False) if out is None else target(Path(out))
-    html, signature = _build(run_dir, key, summaries)
+    html, signature = _build(run_dir, key)
     return write_html(path, html), signature
 
 
 def write_run_report(run: RunDir, key: Path | None) -> Path | None:
-    """The end of ``rover-harness run``: write ``report.html``; a failure is logged, never
-    fatal (the verdict is already signed, and ``rover-harness report`` can try again)."""
+    """The end of ``rover-harness run``, once the verdict is signed: write ``report.html``.
+
+    A failure is logged (``run.log``, and a warning on the ``harness.report`` logger, which
+    reaches the terminal), never raised: the verdict stands, and ``rover-harness report`` can
+    try again.
+    """
     try:
         path = write_report(run.path, key=key)
     except (HarnessError, ImportError, OSError) as err:
-        run.log(f"report.html not written: {err} (rebuild it with: rover-harness report)")
+        message = f"report.html not written: {err} (rebuild it with: rover-harness report)"
+        run.log(message)
+        logging.getLogger("harness.report").warning("%s", message)
         return None
     run.log(f"wrote {path.name}")
     return path

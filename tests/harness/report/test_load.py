@@ -1,63 +1,33 @@
-"""What the report keeps of a trace (``harness.report._load``): one evaluation per rule gives
-the robustness, Boolean value and violation mask that three separate evaluations give."""
+"""Reading a run for the report (harness/report/_load.py): each rollout's robustness and
+verdict per rule are the plain evaluators' on its archived trace, and the metrics' counts."""
 
 from __future__ import annotations
 
-import dataclasses
-import random
 from pathlib import Path
 
 import numpy as np
-from hypothesis import given, settings
-from hypothesis import strategies as st
+import pytest
 
-from harness.report._load import _verdicts, body_formula, violation_mask
-from harness.rules import Rule, load_rules
-from harness.stl import parse
-from harness.traces import Trace
-from tests.harness.stl import stl_random
+from harness.report._load import evaluate_rule, load_run, read_full_trace
+from tests.harness.report.conftest import read_json
 
-ROOT = Path(__file__).resolve().parents[3]
-BASE = load_rules(ROOT / "specs" / "turtlebot3.yaml").rules[0]
+pytestmark = pytest.mark.pybullet
 
 
-def _rule(text: str) -> Rule:
-    return dataclasses.replace(BASE, id="r", formula_text=text, formula=parse(text))
-
-
-def _separately(rule: Rule, trace: Trace) -> tuple[float, bool, np.ndarray]:
-    """The three evaluations the report made before (robustness, Boolean, the body's mask)."""
-    f = rule.formula
-    rho = f.robustness(trace.signals, trace_id=trace.trace_id)
-    sat = f.satisfied(trace.signals, trace_id=trace.trace_id)
-    return rho, sat, violation_mask(body_formula(rule), trace)
-
-
-@settings(max_examples=400, deadline=None, database=None)
-@given(st.integers(0, 10**9), st.integers(1, 30), st.booleans())
-def test_one_evaluation_gives_what_three_did_bit_for_bit(seed: int, n: int, always: bool) -> None:
-    rng = random.Random(seed)
-    text = stl_random.formula(rng, rng.randrange(1, 4)).ours  # iff included
-    if always:
-        text = f"G ({text})"  # a body of its own: the rule's robustness is the body's minimum
-    rule = _rule(text)
-    trace = Trace("t", {k: np.array(v) for k, v in stl_random.trace(rng, n).items()})
-    rho, sat, mask = _verdicts(rule, body_formula(rule), trace)
-    want_rho, want_sat, want_mask = _separately(rule, trace)
-    assert np.float64(rho).tobytes() == np.float64(want_rho).tobytes()  # the sign of 0 too
-    assert sat == want_sat
-    assert np.array_equal(mask, want_mask)
-
-
-def test_a_zero_robustness_and_an_iff_take_the_boolean_semantics() -> None:
-    trace = Trace("t", {"x": np.array([1.0, 2.0, 1.0]), "y": np.array([0.0, 0.0, 1.0])})
-    for text, sat in [
-        ("G (x >= 1)", True),  # robustness exactly 0, satisfied
-        ("G (x > 1)", False),  # robustness exactly 0, violated
-        ("(x > 1) <-> (y > 0)", True),  # iff: robustness -0.0 here, satisfied
-    ]:
-        rule = _rule(text)
-        rho, got, _ = _verdicts(rule, body_formula(rule), trace)
-        assert rho == 0.0
-        assert got is sat
-        assert np.float64(rho).tobytes() == np.float64(_separately(rule, trace)[0]).tobytes()
+def test_each_rollouts_values_are_those_of_its_trace(edge_run: Path) -> None:
+    view = load_run(edge_run)
+    metrics = read_json(edge_run / "metrics.json")["rules"]
+    assert len(view.complete) == 2
+    assert len(view.incomplete) == 2
+    for rule in view.ruleset.rules:
+        satisfied = 0
+        for rollout in view.complete:
+            trace = read_full_trace(view, rollout)
+            f = rule.formula.in_samples(trace.dt) if trace.dt else rule.formula
+            rho = f.robustness(trace.signals)
+            assert np.float64(rollout.rho[rule.id]).tobytes() == np.float64(rho).tobytes()
+            assert rollout.satisfied[rule.id] == f.satisfied(trace.signals)
+            mask = evaluate_rule(rule, trace).violating
+            assert rollout.violated_samples[rule.id] == int(mask.sum())
+            satisfied += rollout.satisfied[rule.id]
+        assert satisfied == metrics[rule.id]["satisfied"]

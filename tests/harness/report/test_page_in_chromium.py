@@ -52,8 +52,7 @@ def _data(browser: Browser, selector: str) -> list[str]:
     )
 
 
-#: Texts of a figure outside its SVG, and detail figures whose time panel's texts (rule ids as
-#: tick labels) reach into the path panel: what a fixed layout's margins must leave room for.
+#: Texts of a figure outside its SVG: what a fixed layout's margins must leave room for.
 LAYOUT_FAULTS = """(() => {
 const inside = (r, box) => r.left >= box.left - 1 && r.right <= box.right + 1
     && r.top >= box.top - 1 && r.bottom <= box.bottom + 1;
@@ -65,16 +64,19 @@ document.querySelectorAll('svg').forEach((svg, i) => {
       faults.push(`figure ${i}: "${t.textContent}" outside the figure`);
   });
 });
-document.querySelectorAll('figure.detail svg').forEach((svg, i) => {
-  const path = svg.querySelector('g[id=axes_1] g[id^=patch]').getBoundingClientRect();
-  svg.querySelectorAll('g[id=axes_2] text').forEach(t => {
-    if (t.getBoundingClientRect().left < path.right)
-      faults.push(`detail ${i}: "${t.textContent}" over the path panel`);
-  });
-});
 return faults;
 })()
 """
+
+#: The polylines drawn in each trajectory panel's group (``paths-<rule>``): one move each.
+MOVES = """(gid) => Array.from(document.querySelectorAll(`#fig-trajectories g[id="${gid}"] path`))
+  .reduce((n, p) => n + (p.getAttribute('d').match(/M /g) || []).length, 0)"""
+
+
+def _texts(browser: Browser, selector: str) -> list[str]:
+    return browser.js(
+        f"Array.from(document.querySelectorAll({selector!r} + ' svg text')).map(t => t.textContent)"
+    )
 
 
 def check_report(browser: Browser, run: Path) -> dict:
@@ -102,11 +104,18 @@ def check_report(browser: Browser, run: Path) -> dict:
                 f".classList.contains('band-{band}')"
             ), (rid, metric, band)
         assert browser.js(f"document.querySelectorAll('#fig-hist-{rid} svg').length") == 1
+        assert {"robustness", "rollouts"} <= set(_texts(browser, f"#fig-hist-{rid}"))
+        # one grey path per complete rollout in the rule's panel, its red segments as counted
+        complete = pred["rollouts"]["complete"]
+        assert browser.js(f"({MOVES})('paths-{rid}')") == complete
+        red = browser.js(f"document.querySelector('[data-red-segments=\"{rid}\"]').textContent")
+        assert browser.js(f"({MOVES})('violations-{rid}')") == int(red)
     score = metrics["safety_score"]["scalar"]
     assert _num(_data(browser, "#safety-score [data-metric='scalar']")[0]) == score
-    # one grey path per complete rollout in each rule's panel
-    grey = "document.querySelectorAll('#fig-trajectories svg g[stroke=\"#8a8f98\"] path').length"
-    assert browser.js(grey) == len(metrics["rules"]) * pred["rollouts"]["complete"]
+    from harness.rules import load_rules
+
+    names = set(_texts(browser, "#fig-trajectories"))
+    assert {r.name for r in load_rules(run / "rules.yaml").rules} <= names
     assert browser.js("document.querySelectorAll('figure.detail svg').length") > 0
     assert browser.js(LAYOUT_FAULTS) == []
     rows = browser.js("document.querySelectorAll('#rollout-table tbody tr').length")
@@ -166,6 +175,17 @@ def test_a_single_rollout_run_renders(
     _open(chromium, page, shots / "single-report.png")
     check_report(chromium, single_run)
     assert chromium.js("document.querySelectorAll('#details figure').length") == 1
+    # the detail lists each rule's violating intervals: as many as the worst figure shades
+    from harness.report._load import evaluate_rule, load_run, read_full_trace
+
+    view = load_run(single_run)
+    trace = read_full_trace(view, view.complete[0])
+    for rule in view.ruleset.rules:
+        got = chromium.js(
+            f"document.querySelector('#details li[data-rule=\"{rule.id}\"]').dataset.intervals"
+        )
+        mask = evaluate_rule(rule, trace).violating
+        assert int(got) == int((mask[1:] & ~mask[:-1]).sum() + mask[0])
 
 
 def test_the_comparison_page_shows_both_runs_numbers_and_their_change(
@@ -192,3 +212,8 @@ def test_the_comparison_page_shows_both_runs_numbers_and_their_change(
                 assert d == pytest.approx(y - x)
     for fig in ("#fig-satisfaction", "#fig-trajectories-A", "#fig-trajectories-B"):
         assert chromium.js(f"document.querySelectorAll('{fig} svg').length") == 1
+    shown = _texts(chromium, "#fig-satisfaction")  # each run's rate, written beside its point
+    for m in (ma, mb):
+        for rid, rule in m["rules"].items():
+            assert rid in shown
+            assert f"{100 * rule['satisfaction']:.1f} %" in shown

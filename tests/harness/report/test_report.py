@@ -77,7 +77,9 @@ def test_report_rebuilds_the_page_from_the_archive_alone(
 
 
 @pytest.mark.pybullet
-def test_a_report_that_cannot_be_written_does_not_fail_the_run(tmp_path: Path, key: Path) -> None:
+def test_a_report_that_cannot_be_written_does_not_fail_the_run(
+    tmp_path: Path, key: Path, caplog: pytest.LogCaptureFixture
+) -> None:
     from harness.campaign import load_campaign
     from harness.certification import run_campaign
     from harness.execution import InProcessExecutor
@@ -90,6 +92,7 @@ def test_a_report_that_cannot_be_written_does_not_fail_the_run(tmp_path: Path, k
     assert result.completed == 2
     assert (out / "verdict.json").is_file()
     assert "report.html not written" in (out / "run.log").read_text()
+    assert "report.html not written" in caplog.text  # and on the terminal
 
 
 def test_report_refuses_what_is_not_a_run_directory(
@@ -211,20 +214,18 @@ def test_a_run_folders_page_is_never_written_through_a_symlink(
 
 
 @pytest.mark.pybullet
-def test_report_on_two_processes_writes_the_bytes_of_one(
+def test_the_same_run_gives_the_same_page_bytes(
     pair_runs: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    import os
     import subprocess
     import sys
 
-    from harness.report._parallel import ENV
-
     pages = []
-    for fork in ("1", "0"):
-        out = tmp_path / f"fork-{fork}.html"
+    for name in ("one.html", "two.html"):
+        out = tmp_path / name
         cmd = [sys.executable, "-m", "harness", "report", str(pair_runs[0]), "--out", str(out)]
-        subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, ENV: fork})
+        subprocess.run(cmd, check=True, capture_output=True)
         pages.append(out.read_bytes())
     assert pages[0] == pages[1]
     assert len(pages[0]) > 10_000
+    assert b"http://" not in pages[0].replace(b"http://www.w3.org/", b"")  # nothing to fetch

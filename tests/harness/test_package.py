@@ -59,32 +59,47 @@ def test_importing_every_harness_module_pulls_no_heavy_dependency() -> None:
     assert _heavy_after_import(_harness_modules(), heavy) == []
 
 
+def _imported_modules(node: ast.AST) -> list[str]:
+    """The dotted names an import statement may bring in: ``import a.b`` gives ``a.b``;
+    ``from a import b`` gives ``a`` and ``a.b`` (``b`` may be a module of package ``a``)."""
+    if isinstance(node, ast.Import):
+        return [a.name for a in node.names]
+    if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+        return [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+    return []
+
+
 def _private_imports(package: Path) -> list[str]:
-    """``module: imported`` for each import of another harness package's private module."""
+    """``module: imported`` for each import of this harness package's private modules from
+    outside it (``harness.<package>._mod``, however spelt)."""
     own = package.name
     found = []
     for path in sorted(Path(harness.__file__).parent.rglob("*.py")):
         rel = path.relative_to(package.parent)
         here = rel.parts[0] if len(rel.parts) > 1 else None
         for node in ast.walk(ast.parse(path.read_text())):
-            names = (
-                [node.module or ""]
-                if isinstance(node, ast.ImportFrom)
-                else [a.name for a in node.names]
-                if isinstance(node, ast.Import)
-                else []
-            )
-            for name in names:
+            for name in _imported_modules(node):
                 parts = name.split(".")
                 if (
                     len(parts) > 2
-                    and parts[0] == "harness"
-                    and parts[1] == own
+                    and parts[:2] == ["harness", own]
                     and parts[2].startswith("_")
+                    and not parts[2].startswith("__")
                     and here != own
                 ):
                     found.append(f"{rel}: {name}")
     return found
+
+
+def test_the_private_import_check_sees_every_spelling(tmp_path: Path) -> None:
+    spellings = {
+        "import harness.stl._ast": ["harness.stl._ast"],
+        "from harness.stl._ast import Always": ["harness.stl._ast", "harness.stl._ast.Always"],
+        "from harness.stl import _ast as A": ["harness.stl", "harness.stl._ast"],
+        "from . import _ast": [],  # relative: inside the package itself
+    }
+    for code, names in spellings.items():
+        assert _imported_modules(ast.parse(code).body[0]) == names, code
 
 
 def test_no_package_imports_another_packages_private_modules() -> None:

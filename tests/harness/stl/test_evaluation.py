@@ -55,7 +55,8 @@ def test_ties_at_exactly_zero() -> None:
         e = evaluate(parse(text), {"x": [2.0, 1.0, 3.0] if text[0] == "G" else [1.0]})
         assert (e.robustness, e.satisfied) == (0.0, sat)
     e = evaluate(parse("G(x == 1)"), {"x": [1.0, 1.0]})  # -0.0, as rtamt gives it
-    assert math.copysign(1.0, e.robustness) == -1.0 and e.satisfied is True
+    assert math.copysign(1.0, e.robustness) == -1.0
+    assert e.satisfied is True
     assert e.violating.tolist() == [False, False]
 
 

@@ -1,30 +1,29 @@
-"""Report speed and size on a large run: 1,000 rollouts of up to 800 steps.
+"""Report speed and size: ``rover-harness report`` on a run (by default 1,000 rollouts).
 
 Prints, in one run:
 
-1. the time ``rover-harness report`` takes to build ``report.html`` from the archive (goal:
-   < 10 s on 2 cores), split into reading + evaluating the traces, the figures, and the
-   template (one process: ``ROVER_REPORT_FORK=0``); then the whole build as the command
-   does it (two processes where it can fork), and as ``rover-harness run`` does it: its
-   report child summarises each trace while the rollouts run and draws the figures while the
-   driver signs, so what is left after the verdict is the signature check, the template and
-   the write (figures printed against the build from the archive);
-2. the page's size (goal: < 10 MB) and its largest parts;
+1. the time the command takes to write ``report.html`` from the archive (as a subprocess:
+   interpreter start and imports included; the best of ``--repeat``), and, in this process,
+   its parts: reading and evaluating the traces, the figures, the signature check and the
+   template. ``rover-harness run`` does the same once its verdict is signed, so this is what
+   the report adds to a run's wall time;
+2. the page's size;
 3. that decimation dropped no violating segment: for every rollout and rule, the violating
    runs of the full trace against the red segments drawn from the decimated path.
 
 Usage::
 
-    .venv/bin/python benchmarks/report_speed.py [--run RUN_DIR] [--rollouts 1000]
+    .venv/bin/python benchmarks/report_speed.py [--run RUN_DIR] [--rollouts 1000] [--repeat 3]
 
 Without ``--run`` it first runs ``campaigns/turtlebot_cert.yaml`` with ``--set
 sampling.rollouts=N`` (the pre-verification policy: most rollouts run their full 800 steps) on
-the local Ray executor into a temporary folder, which takes a few minutes.
+the local Ray executor into a temporary folder, which takes about a minute per 1,000.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -55,7 +54,7 @@ def _runs(mask: np.ndarray) -> int:
 
 def _check_decimation(run_view: object) -> tuple[int, int, int]:
     """(full-resolution violating runs, runs kept after decimation, points kept / full)."""
-    from harness.report._load import body_formula, read_full_trace, violation_mask
+    from harness.report._load import evaluate_rule, read_full_trace
 
     full = kept = points = total = 0
     for r in run_view.complete:  # type: ignore[attr-defined]
@@ -63,86 +62,63 @@ def _check_decimation(run_view: object) -> tuple[int, int, int]:
         total += len(trace)
         points += 0 if r.path is None else len(r.path)
         for rule in run_view.ruleset.rules:  # type: ignore[attr-defined]
-            full += _runs(violation_mask(body_formula(rule), trace)[:-1])
+            full += _runs(evaluate_rule(rule, trace).violating[:-1])
             kept += _runs(r.violating[rule.id])
     return full, kept, points * 1000 // max(1, total)
 
 
-def _as_run_does(run_dir: Path, traces: int) -> None:
-    """The build from the archive on two processes, then the build as ``run`` does it."""
-    from harness.report import write_report
-    from harness.report._follow import Summaries
-    from harness.report._load import points_per_path
-    from harness.report._parallel import can_fork
-
-    out = run_dir.parent / f"{run_dir.name}-bench-report.html"
-    t0 = time.perf_counter()
-    write_report(run_dir, out)
-    whole = time.perf_counter() - t0
-    where = "two processes" if can_fork() else "one process"
-    print(f"whole build from the archive: {whole:.2f} s ({where})")
-    from harness.report import warm_up
-
-    warm_up()  # what the report child does while the rollouts run
-    summaries = Summaries(run_dir, points_per_path(traces))
-    t0 = time.perf_counter()
-    summaries.poll()
-    t1 = time.perf_counter()
-    ahead = 0
-    while summaries.draw_next(traces + 1):  # as if one rollout were still running
-        ahead += 1
-    t2 = time.perf_counter()
-    summaries.draw_early(traces)
-    t3 = time.perf_counter()
-    write_report(run_dir, out, summaries=summaries)
-    t4 = time.perf_counter()
-    print(
-        f"as run does it: {t1 - t0:.2f} s summarising and {t2 - t1:.2f} s drawing {ahead} "
-        f"figures of one rollout ahead while the rollouts run; {t3 - t2:.2f} s the other "
-        f"figures after the last trace, while the driver signs; {t4 - t3:.2f} s after the "
-        f"verdict ({(t4 - t2) / whole:.0%} of the whole build after the last trace)"
-    )
-    out.unlink()
+def _command(run_dir: Path, out: Path, repeat: int) -> float:
+    """The best wall time of ``rover-harness report RUN --out OUT`` over ``repeat`` runs."""
+    cmd = [sys.executable, "-m", "harness", "report", str(run_dir), "--out", str(out)]
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        subprocess.run(cmd, cwd=REPO, check=True, stdout=subprocess.DEVNULL)
+        times.append(time.perf_counter() - t0)
+    return min(times)
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run", type=Path, default=None, help="an existing run directory")
     parser.add_argument("--rollouts", type=int, default=1000)
+    parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    import os
-
-    from harness.report._load import load_run
-    from harness.report._page import Signature, figures, render_report
-    from harness.report._parallel import ENV
 
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = args.run or _make_run(args.rollouts, Path(tmp))
+        out = Path(tmp) / "report.html"
         print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
-        os.environ[ENV] = "0"
+        whole = _command(run_dir, out, args.repeat)
+        print(f"rover-harness report: {whole:.2f} s (best of {args.repeat})")
+
+        from harness.report._load import load_run
+        from harness.report._page import figures, render_template, report_context
+        from harness.report._write import check_signature
+
         t0 = time.perf_counter()
         view = load_run(run_dir)
         t1 = time.perf_counter()
         figures(view, salt="bench")
         t2 = time.perf_counter()
-        html = render_report(view, Signature("not checked", "benchmark"))
+        signature = check_signature(Path(run_dir), None)
         t3 = time.perf_counter()
-        del os.environ[ENV]
+        html = render_template("report.html.j2", report_context(view, signature))
+        t4 = time.perf_counter()
         steps = sum(r.steps or 0 for r in view.complete)
         print(f"run: {len(view.rollouts)} rollouts, {steps} steps, {len(view.ruleset.rules)} rules")
-        print(f"build: {t1 - t0:.2f} s reading + evaluating traces, {t2 - t1:.2f} s figures")
-        print(f"       {t3 - t2:.2f} s whole page (figures again + template)")
-        print(f"       total (load + page) {t1 - t0 + t3 - t2:.2f} s   goal < 10 s")
-        _as_run_does(Path(run_dir), len(view.complete))
-        size = len(html.encode("utf-8"))
-        print(f"page: {size / 1e6:.2f} MB   goal < 10 MB")
+        print(
+            f"parts: {t1 - t0:.2f} s reading + evaluating traces, {t2 - t1:.2f} s figures, "
+            f"{t3 - t2:.2f} s signature, {t4 - t3 - (t2 - t1):.2f} s template (first import of "
+            "each library included)"
+        )
+        print(f"page: {len(html.encode('utf-8')) / 1e6:.2f} MB")
         full, kept, permille = _check_decimation(view)
         verdict = "none dropped" if kept == full else "DROPPED"
         print(
             f"decimation: {permille / 10:.1f} % of the points kept; violating runs "
             f"{kept} drawn of {full} in the full traces ({verdict})"
         )
-        print("machine: 2 cores shared with other jobs; timings vary with load")
     return 0 if kept == full else 1
 
 

@@ -117,14 +117,14 @@ def _rows(c: Comparison) -> list[dict[str, Any]]:
 
 
 def _compare_figures(c: Comparison) -> dict[str, Any]:
-    from harness.report import _figures as F
+    from harness.report import _figures as draw
 
     shared = [c.a.ruleset[r] for r in c.rules]
-    sides = (("A", c.a, F.PATH), ("B", c.b, F.SECOND))
-    traj_a, red_a = F.trajectories(c.a.complete, shared, c.a.arena, salt="cmp-a")
-    traj_b, red_b = F.trajectories(c.b.complete, shared, c.b.arena, salt="cmp-b")
+    sides = (("A", c.a, draw.PATH), ("B", c.b, draw.SECOND))
+    traj_a, red_a = draw.trajectories(c.a.complete, shared, c.a.arena, salt="cmp-a")
+    traj_b, red_b = draw.trajectories(c.b.complete, shared, c.b.arena, salt="cmp-b")
     hist = {
-        r.id: F.histogram(
+        r.id: draw.histogram(
             [x.rho[r.id] for x in c.a.complete],
             r,
             salt=f"cmp-h-{r.id}",
@@ -138,7 +138,7 @@ def _compare_figures(c: Comparison) -> dict[str, Any]:
         "red_a": red_a,
         "red_b": red_b,
         "hist": hist,
-        "satisfaction": F.satisfaction(
+        "satisfaction": draw.satisfaction(
             c.rules,
             [
                 (label, run.metrics.rules if run.metrics else {}, colour)

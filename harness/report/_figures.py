@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "histogram",
-    "rollout_detail",
+    "rollout_details",
     "satisfaction",
     "signals_of_worst",
     "time_intervals",
@@ -104,9 +104,14 @@ def to_svg(fig: Figure, salt: str) -> str:
     import matplotlib
     from matplotlib.backends.backend_svg import FigureCanvasSVG
 
+    FigureCanvasSVG(fig)
     buf = io.StringIO()
-    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": salt}):
-        FigureCanvasSVG(fig).print_svg(buf, metadata={"Date": None})
+    # text as text, in the font matplotlib measured it with (else one the reader has)
+    fonts = ["DejaVu Sans", "Arial", "Helvetica"]
+    with matplotlib.rc_context(
+        {"svg.fonttype": "none", "svg.hashsalt": salt, "font.sans-serif": fonts}
+    ):
+        fig.savefig(buf, format="svg", metadata={"Date": None})
     svg = _PROLOG.sub("", buf.getvalue())
     return _PATH_DATA.sub(lambda m: ' d="' + _LONG_DECIMAL.sub("", m.group(1)) + '"', svg)
 
@@ -147,7 +152,9 @@ def segments(path: FloatArray, mask: npt.NDArray[np.bool_]) -> list[FloatArray]:
     return [path[a : b + 2] for a, b in intervals(mask)]
 
 
-def _top_down(ax: Axes, arena: Arena | None, paths: Sequence[FloatArray], title: str) -> None:
+def _top_down(
+    ax: Axes, arena: Arena | None, paths: Sequence[FloatArray], title: str | None
+) -> None:
     """An equal-scaled top-down panel over the arena (walls, obstacles: dashed if moving), or
     over the paths' box and 0.2 m."""
     from matplotlib.collections import PatchCollection
@@ -305,22 +312,32 @@ def signals_of_worst(
     return to_svg(fig, salt), len(spans)
 
 
-def rollout_detail(rollout: RolloutView, arena: Arena | None, *, salt: str) -> str:
-    """One rollout's path over the arena, red where any rule is violated (no ticks: the
-    trajectory panels give the scale)."""
+def rollout_details(
+    rollouts: Sequence[RolloutView], arena: Arena | None, *, salt: str
+) -> dict[int, str]:
+    """Plan index -> one rollout's path over the arena, red where any rule is violated (no
+    ticks: the trajectory panels give the scale). One figure, its arena drawn once, each
+    rollout's lines drawn, written and removed in turn."""
     fig = _figure(3.0, 3.0, left=0.1, right=0.1, bottom=0.1, top=0.3)
     ax = fig.add_subplot()
-    path = rollout.path if rollout.path is not None and len(rollout.path) > 1 else None
-    _top_down(ax, arena, [] if path is None else [path], f"{rollout.trace_id} ({rollout.outcome})")
+    paths = [r.path for r in rollouts if r.path is not None and len(r.path) > 1]
+    _top_down(ax, arena, paths, None)
     ax.set_xticks([])
     ax.set_yticks([])
-    if path is not None:
-        _lines(ax, [path], PATH, 0.6, alpha=0.55)
-        if rollout.violating:
-            bad = np.logical_or.reduce(list(rollout.violating.values()))
-            _lines(ax, segments(path, bad), VIOLATION, 1.2)
-        _ends(ax, [rollout])
-    return to_svg(fig, salt)
+    out = {}
+    for rollout in rollouts:
+        ax.set_title(f"{rollout.trace_id} ({rollout.outcome})", fontsize=TITLE, pad=4)
+        path = rollout.path if rollout.path is not None and len(rollout.path) > 1 else None
+        if path is not None:
+            _lines(ax, [path], PATH, 0.6, alpha=0.55)
+            if rollout.violating:
+                bad = np.logical_or.reduce(list(rollout.violating.values()))
+                _lines(ax, segments(path, bad), VIOLATION, 1.2)
+            _ends(ax, [rollout])
+        out[rollout.index] = to_svg(fig, f"{salt}-{rollout.index}")
+        for line in list(ax.lines):
+            line.remove()
+    return out
 
 
 def time_intervals(trace: Trace, mask: npt.NDArray[np.bool_]) -> list[tuple[float, float]]:

@@ -13,6 +13,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,7 +24,7 @@ from harness import _runfolder as runfolder
 from harness._files import read_regular
 from harness.errors import ReportError
 from harness.report._decimate import decimate
-from harness.stl import Evaluation, evaluate
+from harness.stl import Evaluation, Formula, evaluate
 
 if TYPE_CHECKING:
     from harness.metrics import MetricsReport
@@ -145,11 +146,15 @@ def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
     return statement, keyid
 
 
+@lru_cache(maxsize=256)
+def _in_samples(formula: Formula, dt: float | None) -> Formula:
+    return formula if dt is None else formula.in_samples(dt)
+
+
 def evaluate_rule(rule: Rule, trace: Trace) -> Evaluation:
     """A rule over a trace: robustness at t = 0, Boolean value and violating samples
     (``harness.stl.evaluate``; intervals in seconds converted with the trace's period)."""
-    f = rule.formula if trace.dt is None else rule.formula.in_samples(trace.dt)
-    return evaluate(f, trace.signals, trace_id=trace.trace_id)
+    return evaluate(_in_samples(rule.formula, trace.dt), trace.signals, trace_id=trace.trace_id)
 
 
 def _params(trace: Trace) -> dict[str, Any]:

@@ -16,7 +16,7 @@ from importlib import resources
 from typing import TYPE_CHECKING, Any
 
 from harness._lazy import require
-from harness.report import _figures as F
+from harness.report import _figures as draw
 from harness.report._load import (
     RolloutView,
     RunView,
@@ -158,25 +158,27 @@ def figures(run: RunView, salt: str) -> dict[str, Any]:
 
     rules = run.ruleset.rules
     out: dict[str, Any] = {"hist": {}, "worst": {}, "details": {}}
-    out["trajectories"], out["red_segments"] = F.trajectories(
+    out["trajectories"], out["red_segments"] = draw.trajectories(
         run.complete, rules, run.arena, salt=f"{salt}-traj"
     )
     for rule in rules:
         values = [x.rho[rule.id] for x in run.complete]
-        out["hist"][rule.id] = F.histogram(values, rule, salt=f"{salt}-h-{rule.id}")
+        out["hist"][rule.id] = draw.histogram(values, rule, salt=f"{salt}-h-{rule.id}")
     for rule_id, rollout in worst_rollouts(run).items():
         rule = run.ruleset[rule_id]
         trace = read_full_trace(run, rollout)
         mask = evaluate_rule(rule, trace).violating
         limits = thresholds(rule.formula)
-        svg, spans = F.signals_of_worst(rule, trace, mask, limits, salt=f"{salt}-w-{rule_id}")
+        svg, spans = draw.signals_of_worst(rule, trace, mask, limits, salt=f"{salt}-w-{rule_id}")
         out["worst"][rule_id] = {"rollout": rollout, "svg": svg, "intervals": spans}
-    for rollout in detail_rollouts(run):
+    detailed = detail_rollouts(run)
+    drawn = draw.rollout_details(detailed, run.arena, salt=f"{salt}-d")
+    for rollout in detailed:
         trace = read_full_trace(run, rollout)
         out["details"][rollout.index] = {
-            "svg": F.rollout_detail(rollout, run.arena, salt=f"{salt}-d-{rollout.index}"),
+            "svg": drawn[rollout.index],
             "intervals": {
-                r.id: F.time_intervals(trace, evaluate_rule(r, trace).violating) for r in rules
+                r.id: draw.time_intervals(trace, evaluate_rule(r, trace).violating) for r in rules
             },
         }
     return out

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -45,6 +46,16 @@ def _sign_faithful(node: A.Node) -> bool:
     return not isinstance(node, A.Iff) and all(_sign_faithful(kid) for kid in children(node))
 
 
+@lru_cache(maxsize=256)
+def _body(formula: Formula) -> Formula:
+    """The body of a top-level unbounded ``G`` (whose samples a violation names), else the
+    formula itself; kept, so that the evaluation of many traces desugars it once."""
+    node = formula.node
+    if isinstance(node, A.Always) and node.interval is None:
+        return dataclasses.replace(formula, node=node.arg)
+    return formula
+
+
 def evaluate(
     formula: Formula, signals: Mapping[str, object], *, trace_id: str | None = None
 ) -> Evaluation:
@@ -66,8 +77,7 @@ def evaluate(
     """
     node = formula.node
     always = isinstance(node, A.Always) and node.interval is None
-    body = dataclasses.replace(formula, node=node.arg) if isinstance(node, A.Always) else formula
-    rho_trace = (body if always else formula).robustness_trace(signals, trace_id=trace_id)
+    rho_trace = _body(formula).robustness_trace(signals, trace_id=trace_id)
     violating = np.asarray(rho_trace < 0, dtype=np.bool_)
     rho = float(rho_trace.min()) if always else float(rho_trace[0])
     if always and rho == 0.0:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.report import _figures as F
+from harness.report import _figures as draw
 from harness.report._load import load_run
 from tests.harness.report.conftest import read_json
 
@@ -38,23 +38,25 @@ def test_every_panel_draws_every_path_and_its_rules_segments(
         view = load_run(run)
         rules = view.ruleset.rules
         drawn = [r for r in view.complete if r.path is not None and len(r.path) > 1]
-        svg, counts = F.trajectories(view.complete, rules, view.arena, salt="t")
+        svg, counts = draw.trajectories(view.complete, rules, view.arena, salt="t")
         for rule in rules:
             assert _moves(svg, f"paths-{rule.id}") == len(drawn)
             segments = sum(
-                len(F.segments(r.path, r.violating[rule.id])) for r in drawn if r.path is not None
+                len(draw.segments(r.path, r.violating[rule.id]))
+                for r in drawn
+                if r.path is not None
             )
             assert counts[rule.id] == segments == _moves(svg, f"violations-{rule.id}")
             assert rule.name in _texts(svg)
         assert sum(counts.values()) > 0  # something is violated in these runs
-        assert F.trajectories(view.complete, rules, view.arena, salt="t") == (svg, counts)
+        assert draw.trajectories(view.complete, rules, view.arena, salt="t") == (svg, counts)
 
 
 def test_a_histogram_names_its_rule_axes_and_infinite_values(edge_run: Path) -> None:
     view = load_run(edge_run)
     metrics = read_json(edge_run / "metrics.json")["rules"]
     for rule in view.ruleset.rules:
-        svg = F.histogram([r.rho[rule.id] for r in view.complete], rule, salt="h")
+        svg = draw.histogram([r.rho[rule.id] for r in view.complete], rule, salt="h")
         texts = _texts(svg)
         assert {rule.name, "robustness", "rollouts"} <= set(texts)
         pos, neg = metrics[rule.id]["n_pos_infinite"], metrics[rule.id]["n_neg_infinite"]
@@ -73,19 +75,19 @@ def test_the_worst_rollout_figure_shows_each_signal_and_its_threshold(edge_run: 
     rollout = worst_rollouts(view)[rule.id]
     trace = read_full_trace(view, rollout)
     mask = evaluate_rule(rule, trace).violating
-    svg, shaded = F.signals_of_worst(rule, trace, mask, thresholds(rule.formula), salt="w")
+    svg, shaded = draw.signals_of_worst(rule, trace, mask, thresholds(rule.formula), salt="w")
     texts = _texts(svg)
     assert f"{rule.name}: {rollout.trace_id}" in texts
     assert "yaw_rate (rad/s)" in texts
     assert "time (s)" in texts
-    assert shaded == len(F.intervals(mask))
+    assert shaded == len(draw.intervals(mask))
 
 
 def test_the_satisfaction_figure_writes_each_runs_rate(pair_runs: tuple[Path, Path]) -> None:
     a, b = (load_run(r) for r in pair_runs)
     rules = a.ruleset.ids
-    sides = [("A", a.metrics.rules, F.PATH), ("B", b.metrics.rules, F.SECOND)]  # type: ignore[union-attr]
-    svg = F.satisfaction(rules, sides, salt="s")
+    sides = [("A", a.metrics.rules, draw.PATH), ("B", b.metrics.rules, draw.SECOND)]  # type: ignore[union-attr]
+    svg = draw.satisfaction(rules, sides, salt="s")
     texts = _texts(svg)
     for run in pair_runs:
         for rid, m in read_json(run / "metrics.json")["rules"].items():

@@ -95,6 +95,28 @@ def test_a_report_that_cannot_be_written_does_not_fail_the_run(
     assert "report.html not written" in caplog.text  # and on the terminal
 
 
+@pytest.mark.pybullet
+def test_run_says_on_the_terminal_that_the_report_was_not_written(
+    tmp_path: Path, key: Path
+) -> None:
+    import subprocess
+    import sys
+
+    from tests.harness.execution.conftest import write_campaign
+
+    campaign = write_campaign(tmp_path, policy="seek_goal", min_satisfaction=0.05, rollouts=2)
+    out = tmp_path / "run"
+    (out / "report.html").mkdir(parents=True)  # in the way of the page
+    cmd = [sys.executable, "-m", "harness", "run", str(campaign), "--executor", "inprocess"]
+    cmd += ["--out", str(out), "--key", str(key), "--quiet"]
+    root = Path(__file__).resolve().parents[3]
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr  # the outcome (certified), not the page
+    assert "report.html not written" in proc.stderr
+    assert "rover-harness report" in proc.stderr
+    assert (out / "verdict.json").is_file()
+
+
 def test_report_refuses_what_is_not_a_run_directory(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

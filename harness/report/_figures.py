@@ -82,9 +82,9 @@ def _figure(
 
 def _style(ax: Axes, title: str | None = None, xlabel: str | None = None) -> None:
     ax.tick_params(labelsize=TICK, length=3, pad=2)
-    ax.locator_params(nbins=5)
+    ax.locator_params(nbins=4)
     if title is not None:
-        ax.set_title(title, fontsize=TITLE, pad=4)
+        ax.set_title(title, fontsize=TITLE, pad=4, y=1.0)
     if xlabel is not None:
         ax.set_xlabel(xlabel, fontsize=LABEL, labelpad=2)
 
@@ -183,13 +183,17 @@ def _top_down(
 
 
 def _ends(ax: Axes, rollouts: Sequence[RolloutView]) -> None:
-    """Each rollout's goal (a green star, where its parameters name one) and start (a dot)."""
+    """Each rollout's goal (a green cross, where its parameters name one) and start (a dot),
+    each place drawn once: the crosses as one line, the dots as one marker each."""
     goals = [r.params["goal"] for r in rollouts if isinstance(r.params.get("goal"), list)]
     if goals:
-        g = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
-        ax.plot(g[:, 0], g[:, 1], "*", color=GOAL, markersize=6, linestyle="none")
-    starts = np.asarray([r.path[0] for r in rollouts if r.path is not None]).reshape(-1, 2)
-    ax.plot(starts[:, 0], starts[:, 1], "o", color="black", markersize=2.5, linestyle="none")
+        g = np.unique(np.asarray(goals, dtype=np.float64).reshape(-1, 2), axis=0)
+        arm = np.array([[-1.0, -1.0], [1.0, 1.0], [np.nan, np.nan], [-1.0, 1.0], [1.0, -1.0]])
+        crosses = (g[:, None, :] + 0.06 * arm[None, :, :]).reshape(-1, 2)
+        _lines(ax, [crosses], GOAL, 1.0, gid="goals")
+    starts = [r.path[0] for r in rollouts if r.path is not None]
+    s = np.unique(np.asarray(starts, dtype=np.float64).reshape(-1, 2), axis=0)
+    ax.plot(s[:, 0], s[:, 1], "o", color="black", markersize=2.5, linestyle="none")
 
 
 def trajectories(
@@ -307,7 +311,7 @@ def signals_of_worst(
         unit = rule.signals.get(name, "")
         _style(ax)
         ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=LABEL, labelpad=2)
-    axes[0].set_title(f"{rule.name}: {trace.trace_id}", fontsize=TITLE, pad=4)
+    axes[0].set_title(f"{rule.name}: {trace.trace_id}", fontsize=TITLE, pad=4, y=1.0)
     axes[-1].set_xlabel("time (s)" if trace.dt else "sample", fontsize=LABEL, labelpad=2)
     return to_svg(fig, salt), len(spans)
 
@@ -326,7 +330,7 @@ def rollout_details(
     ax.set_yticks([])
     out = {}
     for rollout in rollouts:
-        ax.set_title(f"{rollout.trace_id} ({rollout.outcome})", fontsize=TITLE, pad=4)
+        ax.set_title(f"{rollout.trace_id} ({rollout.outcome})", fontsize=TITLE, pad=4, y=1.0)
         path = rollout.path if rollout.path is not None and len(rollout.path) > 1 else None
         if path is not None:
             _lines(ax, [path], PATH, 0.6, alpha=0.55)

@@ -93,24 +93,24 @@ def main() -> int:
         print(f"rover-harness report: {whole:.2f} s (best of {args.repeat})")
 
         from harness.report._load import load_run
-        from harness.report._page import figures, render_template, report_context
+        from harness.report._page import render_template, report_context
         from harness.report._write import check_signature
 
         t0 = time.perf_counter()
         view = load_run(run_dir)
         t1 = time.perf_counter()
-        figures(view, salt="bench")
-        t2 = time.perf_counter()
         signature = check_signature(Path(run_dir), None)
+        t2 = time.perf_counter()
+        context = report_context(view, signature)  # draws the figures
         t3 = time.perf_counter()
-        html = render_template("report.html.j2", report_context(view, signature))
+        html = render_template("report.html.j2", context)
         t4 = time.perf_counter()
         steps = sum(r.steps or 0 for r in view.complete)
         print(f"run: {len(view.rollouts)} rollouts, {steps} steps, {len(view.ruleset.rules)} rules")
         print(
-            f"parts: {t1 - t0:.2f} s reading + evaluating traces, {t2 - t1:.2f} s figures, "
-            f"{t3 - t2:.2f} s signature, {t4 - t3 - (t2 - t1):.2f} s template (first import of "
-            "each library included)"
+            f"parts: {t1 - t0:.2f} s reading + evaluating traces, {t2 - t1:.2f} s signature, "
+            f"{t3 - t2:.2f} s figures, {t4 - t3:.2f} s template (each library's first import "
+            "included)"
         )
         print(f"page: {len(html.encode('utf-8')) / 1e6:.2f} MB")
         full, kept, permille = _check_decimation(view)

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from harness._lazy import require
+from harness.report._load import intervals, sample_times
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -35,7 +36,6 @@ __all__ = [
     "rollout_details",
     "satisfaction",
     "signals_of_worst",
-    "time_intervals",
     "trajectories",
 ]
 
@@ -129,21 +129,6 @@ def _lines(ax: Axes, paths: Sequence[FloatArray], colour: str, width: float, **k
     if paths:
         xy = _joined(paths)
         ax.plot(xy[:, 0], xy[:, 1], color=colour, linewidth=width, **kw)
-
-
-def intervals(mask: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
-    """Runs of True as (first, last) indices.
-
-    >>> intervals(np.array([True, True, False, True]))
-    [(0, 1), (3, 3)]
-    """
-    idx = np.flatnonzero(mask)
-    if idx.size == 0:
-        return []
-    breaks = np.flatnonzero(np.diff(idx) > 1)
-    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
-    ends = np.concatenate([idx[breaks], [idx[-1]]])
-    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
 
 
 def segments(path: FloatArray, mask: npt.NDArray[np.bool_]) -> list[FloatArray]:
@@ -281,26 +266,19 @@ def histogram(
     return to_svg(fig, salt)
 
 
-def _time(trace: Trace) -> FloatArray:
-    if "t" in trace.signals:
-        return np.asarray(trace.signals["t"], dtype=np.float64)
-    return np.arange(len(trace), dtype=np.float64) * (trace.dt or 1.0)
-
-
 def signals_of_worst(
     rule: Rule,
     trace: Trace,
-    mask: npt.NDArray[np.bool_],
+    spans: Sequence[tuple[float, float]],
     limits: Mapping[str, Sequence[float]],
     *,
     salt: str,
-) -> tuple[str, int]:
-    """A rule's signals over time in one rollout, violating intervals shaded, the constants
-    the rule compares them with (``limits``) dashed. Returns the SVG and the intervals shaded."""
+) -> str:
+    """A rule's signals over time in one rollout, its violating intervals (``spans``, times)
+    shaded, the constants the rule compares them with (``limits``) dashed."""
     names = sorted(rule.formula.signals)
     fig = _figure(6.8, 1.2 + 1.1 * len(names), left=0.8, hspace=0.15)
-    t = _time(trace)
-    spans = time_intervals(trace, mask)
+    t = sample_times(trace)
     axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
     for ax, name in zip(axes, names, strict=True):
         for start, end in spans:
@@ -313,7 +291,7 @@ def signals_of_worst(
         ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=LABEL, labelpad=2)
     axes[0].set_title(f"{rule.name}: {trace.trace_id}", fontsize=TITLE, pad=4, y=1.0)
     axes[-1].set_xlabel("time (s)" if trace.dt else "sample", fontsize=LABEL, labelpad=2)
-    return to_svg(fig, salt), len(spans)
+    return to_svg(fig, salt)
 
 
 def rollout_details(
@@ -342,13 +320,6 @@ def rollout_details(
         for line in list(ax.lines):
             line.remove()
     return out
-
-
-def time_intervals(trace: Trace, mask: npt.NDArray[np.bool_]) -> list[tuple[float, float]]:
-    """The violating intervals of ``mask`` as (start, end) times, each to the next sample."""
-    t = _time(trace)
-    last = len(t) - 1
-    return [(float(t[a]), float(t[min(b + 1, last)])) for a, b in intervals(mask)]
 
 
 def satisfaction(

@@ -2,9 +2,9 @@
 
 Everything comes from the archive alone (``docs/run-output.md``): ``verdict.json`` (its signed
 statement, decoded; the signature is checked separately), ``metrics.json``, ``rules.yaml``,
-``status.json`` and the Parquet traces. Each trace is read once: its rules are evaluated at
-every sample (``harness.stl.evaluate``) to find the violating segments, its path is decimated, and
-only that small summary is kept, so a run of 1,000 rollouts x 800 steps fits in memory easily.
+``status.json`` and the Parquet traces. Each trace is read and each rule evaluated over it once
+(``harness.stl.evaluate``): its path is decimated and only that small summary is kept, with the
+whole trace of each rule's worst rollout, so a run of 1,000 rollouts x 800 steps fits in memory.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -31,12 +31,7 @@ if TYPE_CHECKING:
     from harness.rules import Rule, RuleSet
     from harness.traces import Trace
 
-__all__ = [
-    "RolloutView",
-    "RunView",
-    "evaluate_rule",
-    "load_run",
-]
+__all__ = ["RolloutView", "RunView", "WorstRollout", "evaluate_rule", "load_run"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -56,7 +51,8 @@ class RolloutView:
         reason: why it did not complete (``None`` when it did).
         path: decimated ``(x, y)`` points, ``None`` when the trace has no position signals.
         violating: rule id -> per decimated segment, True where that rule is violated.
-        violated_samples: rule id -> samples where the rule is violated (before decimation).
+        intervals: rule id -> the violating intervals of the whole trace, as (start, end)
+            times (:func:`time_intervals`).
     """
 
     index: int
@@ -70,7 +66,7 @@ class RolloutView:
     reason: str | None = None
     path: FloatArray | None = None
     violating: Mapping[str, BoolArray] = field(default_factory=dict)
-    violated_samples: Mapping[str, int] = field(default_factory=dict)
+    intervals: Mapping[str, list[tuple[float, float]]] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -82,9 +78,16 @@ class RolloutView:
         return None if not self.complete else all(self.satisfied.values())
 
 
+class WorstRollout(NamedTuple):
+    """A rule's worst completed rollout (smallest robustness; ties: the first) and its trace."""
+
+    rollout: RolloutView
+    trace: Trace
+
+
 @dataclass(frozen=True)
 class RunView:
-    """A run directory, read for the report."""
+    """A run directory, read for the report (``worst``: rule id -> :class:`WorstRollout`)."""
 
     path: Path
     statement: Mapping[str, Any]
@@ -94,6 +97,7 @@ class RunView:
     ruleset: RuleSet
     rollouts: tuple[RolloutView, ...]
     arena: Any  # harness.report._arena.Arena | None
+    worst: Mapping[str, WorstRollout]
 
     @property
     def predicate(self) -> Mapping[str, Any]:
@@ -209,8 +213,37 @@ def summarise(
         satisfied=sat,
         path=path,
         violating=violating,
-        violated_samples={rid: int(m.sum()) for rid, m in masks.items()},
+        intervals={rid: time_intervals(trace, m) for rid, m in masks.items()},
     )
+
+
+def intervals(mask: BoolArray) -> list[tuple[int, int]]:
+    """Runs of True as (first, last) indices.
+
+    >>> intervals(np.array([True, True, False, True]))
+    [(0, 1), (3, 3)]
+    """
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]])
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def sample_times(trace: Trace) -> FloatArray:
+    """The time of each sample: the ``t`` signal, else the index times the period (or 1)."""
+    if "t" in trace.signals:
+        return np.asarray(trace.signals["t"], dtype=np.float64)
+    return np.arange(len(trace), dtype=np.float64) * (trace.dt or 1.0)
+
+
+def time_intervals(trace: Trace, mask: BoolArray) -> list[tuple[float, float]]:
+    """The violating intervals of ``mask`` as (start, end) times, each to the next sample."""
+    t = sample_times(trace)
+    last = len(t) - 1
+    return [(float(t[a]), float(t[min(b + 1, last)])) for a, b in intervals(mask)]
 
 
 def points_per_path(n_rollouts: int, budget: int = 60_000) -> int:
@@ -247,7 +280,7 @@ def load_run(run_dir: str | Path) -> RunView:
         raise ReportError(f"{run}: {err}") from err
     seeds = list(predicate.get("sampling", {}).get("seeds", []))
     entries = list(predicate.get("traces", {}).get("entries", []))
-    rollouts = _summaries(run, entries, seeds, ruleset, points_per_path(len(entries)))
+    rollouts, worst = _summaries(run, entries, seeds, ruleset, points_per_path(len(entries)))
     for row in predicate.get("rollouts", {}).get("incomplete", []):
         reason = str(row.get("reason", ""))
         rollouts.append(
@@ -272,6 +305,7 @@ def load_run(run_dir: str | Path) -> RunView:
         ruleset=ruleset,
         rollouts=tuple(rollouts),
         arena=arena_for(str(scenario.get("backend", "")), dict(scenario.get("params", {}))),
+        worst=worst,
     )
 
 
@@ -281,37 +315,34 @@ def _summaries(
     seeds: Sequence[int],
     ruleset: RuleSet,
     per_path: int,
-) -> list[RolloutView]:
-    """Read and summarise the traces of ``entries`` (the statement's rows), in their order."""
+) -> tuple[list[RolloutView], dict[str, WorstRollout]]:
+    """Read and summarise the traces of ``entries`` (the statement's rows), in their order;
+    keep each rule's worst rollout with its trace."""
     from harness.errors import HarnessError
     from harness.traces import read_parquet
 
     out: list[RolloutView] = []
+    worst: dict[str, WorstRollout] = {}
     for entry in entries:
         path = run / runfolder.trace_file(entry["trace_id"])
         try:
             trace = read_parquet(path)
             index = int(entry["index"])
             seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
-            out.append(summarise(trace, index, seed, ruleset, per_path))
+            rollout = summarise(trace, index, seed, ruleset, per_path)
         except HarnessError as err:
             raise ReportError(str(err) if str(path) in str(err) else f"{path}: {err}") from err
-    return out
+        out.append(rollout)
+        for rid, rho in rollout.rho.items():
+            held = worst.get(rid)
+            if held is None or (rho, index) < (held.rollout.rho[rid], held.rollout.index):
+                worst[rid] = WorstRollout(rollout, trace)
+    return out, {rule.id: worst[rule.id] for rule in ruleset.rules if rule.id in worst}
 
 
 def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:
-    """The whole archived trace of one rollout (for the worst-rollout plots)."""
+    """The whole archived trace of a completed rollout."""
     from harness.traces import read_parquet
 
     assert rollout.trace_id is not None
     return read_parquet(run.path / runfolder.trace_file(rollout.trace_id))
-
-
-def worst_rollouts(run: RunView) -> dict[str, RolloutView]:
-    """Rule id -> the completed rollout with the smallest robustness for it (ties: first)."""
-    out: dict[str, RolloutView] = {}
-    for rule in run.ruleset.rules:
-        ranked = sorted(run.complete, key=lambda r: (r.rho[rule.id], r.index))
-        if ranked:
-            out[rule.id] = ranked[0]
-    return out

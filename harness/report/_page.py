@@ -17,13 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from harness._lazy import require
 from harness.report import _figures as draw
-from harness.report._load import (
-    RolloutView,
-    RunView,
-    evaluate_rule,
-    read_full_trace,
-    worst_rollouts,
-)
+from harness.report._load import RolloutView, RunView
 
 if TYPE_CHECKING:
     import jinja2
@@ -164,22 +158,17 @@ def figures(run: RunView, salt: str) -> dict[str, Any]:
     for rule in rules:
         values = [x.rho[rule.id] for x in run.complete]
         out["hist"][rule.id] = draw.histogram(values, rule, salt=f"{salt}-h-{rule.id}")
-    for rule_id, rollout in worst_rollouts(run).items():
-        rule = run.ruleset[rule_id]
-        trace = read_full_trace(run, rollout)
-        mask = evaluate_rule(rule, trace).violating
+    for rule_id, (rollout, trace) in run.worst.items():
+        rule, spans = run.ruleset[rule_id], rollout.intervals[rule_id]
         limits = thresholds(rule.formula)
-        svg, spans = draw.signals_of_worst(rule, trace, mask, limits, salt=f"{salt}-w-{rule_id}")
-        out["worst"][rule_id] = {"rollout": rollout, "svg": svg, "intervals": spans}
+        svg = draw.signals_of_worst(rule, trace, spans, limits, salt=f"{salt}-w-{rule_id}")
+        out["worst"][rule_id] = {"rollout": rollout, "svg": svg, "intervals": len(spans)}
     detailed = detail_rollouts(run)
     drawn = draw.rollout_details(detailed, run.arena, salt=f"{salt}-d")
     for rollout in detailed:
-        trace = read_full_trace(run, rollout)
         out["details"][rollout.index] = {
             "svg": drawn[rollout.index],
-            "intervals": {
-                r.id: draw.time_intervals(trace, evaluate_rule(r, trace).violating) for r in rules
-            },
+            "intervals": rollout.intervals,
         }
     return out
 

@@ -67,20 +67,27 @@ def test_a_histogram_names_its_rule_axes_and_infinite_values(edge_run: Path) -> 
 
 
 def test_the_worst_rollout_figure_shows_each_signal_and_its_threshold(edge_run: Path) -> None:
-    from harness.report._load import evaluate_rule, read_full_trace, worst_rollouts
+    from harness.report._load import evaluate_rule, intervals
     from harness.stl import thresholds
 
     view = load_run(edge_run)
-    rule = view.ruleset["no_sharp_turns"]
-    rollout = worst_rollouts(view)[rule.id]
-    trace = read_full_trace(view, rollout)
-    mask = evaluate_rule(rule, trace).violating
-    svg, shaded = draw.signals_of_worst(rule, trace, mask, thresholds(rule.formula), salt="w")
-    texts = _texts(svg)
-    assert f"{rule.name}: {rollout.trace_id}" in texts
-    assert "yaw_rate (rad/s)" in texts
-    assert "time (s)" in texts
-    assert shaded == len(draw.intervals(mask))
+    shaded_any = False
+    for rule in view.ruleset.rules:
+        rollout, trace = view.worst[rule.id]
+        assert rollout.rho[rule.id] == min(r.rho[rule.id] for r in view.complete)
+        spans = rollout.intervals[rule.id]
+        assert len(spans) == len(intervals(evaluate_rule(rule, trace).violating))
+        svg = draw.signals_of_worst(rule, trace, spans, thresholds(rule.formula), salt="w")
+        texts = _texts(svg)
+        assert f"{rule.name}: {rollout.trace_id}" in texts
+        assert "time (s)" in texts
+        red = [e for e in ET.fromstring(svg).iter(f"{SVG}path") if "#d62728" in e.get("style", "")]
+        assert len(red) == len(spans) * len(rule.formula.signals)
+        shaded_any |= bool(spans)
+    assert shaded_any
+    assert "yaw_rate (rad/s)" in _texts(
+        draw.signals_of_worst(view.ruleset["no_sharp_turns"], trace, [], {}, salt="w")
+    )
 
 
 def test_the_satisfaction_figure_writes_each_runs_rate(pair_runs: tuple[Path, Path]) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.report._load import evaluate_rule, load_run, read_full_trace
+from harness.report._load import evaluate_rule, intervals, load_run, read_full_trace
 from tests.harness.report.conftest import read_json
 
 pytestmark = pytest.mark.pybullet
@@ -28,6 +28,7 @@ def test_each_rollouts_values_are_those_of_its_trace(edge_run: Path) -> None:
             assert np.float64(rollout.rho[rule.id]).tobytes() == np.float64(rho).tobytes()
             assert rollout.satisfied[rule.id] == f.satisfied(trace.signals)
             mask = evaluate_rule(rule, trace).violating
-            assert rollout.violated_samples[rule.id] == int(mask.sum())
+            starts = [trace.signals["t"][a] for a, _ in intervals(mask)]
+            assert [start for start, _ in rollout.intervals[rule.id]] == starts
             satisfied += rollout.satisfied[rule.id]
         assert satisfied == metrics[rule.id]["satisfied"]

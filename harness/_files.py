@@ -36,7 +36,6 @@ __all__ = [
     "atomic_write_json",
     "check_regular",
     "file_sha256",
-    "fsync_directory",
     "hash_file",
     "is_temporary",
     "read_regular",
@@ -79,19 +78,25 @@ def check_regular(path: str | os.PathLike[str], *, max_bytes: int, what: str = "
         NotRegularFileError: it is not a regular file, or is larger than ``max_bytes``.
     """
     st = os.stat(path)
-    _check_stat(path, st, max_bytes, what)
-    return st.st_size
-
-
-def _check_stat(
-    path: str | os.PathLike[str], st: os.stat_result, max_bytes: int, what: str
-) -> None:
-    if not stat.S_ISREG(st.st_mode):
-        found = f"expected {what} to be a regular file, found {_kind(st.st_mode)}"
-        raise NotRegularFileError(errno.EINVAL, found, os.fspath(path))
+    _require_regular(path, st, f"expected {what} to be a regular file")
     if st.st_size > max_bytes:
         found = f"{what} is {st.st_size} bytes, more than the {max_bytes} accepted"
         raise NotRegularFileError(errno.EFBIG, found, os.fspath(path))
+    return st.st_size
+
+
+def _require_regular(path: str | os.PathLike[str], st: os.stat_result, expected: str) -> None:
+    """Raise :class:`NotRegularFileError` ("<expected>, found a FIFO") unless ``st`` is of a
+    regular file."""
+    if not stat.S_ISREG(st.st_mode):
+        found = f"{expected}, found {_kind(st.st_mode)}"
+        raise NotRegularFileError(errno.EINVAL, found, os.fspath(path))
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view) :]
 
 
 def read_regular(
@@ -105,11 +110,7 @@ def read_regular(
     check_regular(path, max_bytes=max_bytes, what=what)
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            kind = _kind(st.st_mode)
-            found = f"expected {what} to be a regular file, found {kind}"
-            raise NotRegularFileError(errno.EINVAL, found, os.fspath(path))
+        _require_regular(path, os.fstat(fd), f"expected {what} to be a regular file")
         with os.fdopen(os.dup(fd), "rb") as fh:
             data = fh.read(max_bytes + 1)
     finally:
@@ -120,17 +121,17 @@ def read_regular(
     return data
 
 
+_KINDS = {
+    stat.S_IFDIR: "a directory",
+    stat.S_IFCHR: "a character device",
+    stat.S_IFBLK: "a block device",
+    stat.S_IFIFO: "a FIFO",
+    stat.S_IFSOCK: "a socket",
+}
+
+
 def _kind(mode: int) -> str:
-    for test, name in (
-        (stat.S_ISDIR, "a directory"),
-        (stat.S_ISCHR, "a character device"),
-        (stat.S_ISBLK, "a block device"),
-        (stat.S_ISFIFO, "a FIFO"),
-        (stat.S_ISSOCK, "a socket"),
-    ):
-        if test(mode):
-            return name
-    return "a special file"
+    return _KINDS.get(stat.S_IFMT(mode), "a special file")
 
 
 def is_temporary(name: str) -> bool:
@@ -142,7 +143,7 @@ def is_temporary(name: str) -> bool:
     return name.startswith(".") and name.endswith(_TMP_SUFFIX)
 
 
-def fsync_directory(path: str | os.PathLike[str]) -> None:
+def _fsync_directory(path: str | os.PathLike[str]) -> None:
     """``fsync`` a directory, so the names created or renamed in it survive a crash."""
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
@@ -185,9 +186,7 @@ def atomic_write(
             if mode is not None:
                 os.fchmod(fd, mode)  # the umask may have taken bits the caller asked for
             if isinstance(data, bytes):
-                view = memoryview(data)
-                while view:
-                    view = view[os.write(fd, view) :]
+                _write_all(fd, data)
         finally:
             os.close(fd)
         if not isinstance(data, bytes):
@@ -203,7 +202,7 @@ def atomic_write(
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
-    fsync_directory(target.parent)
+    _fsync_directory(target.parent)
 
 
 def append_durably(path: str | os.PathLike[str], data: bytes) -> None:
@@ -219,18 +218,13 @@ def append_durably(path: str | os.PathLike[str], data: bytes) -> None:
     # O_NONBLOCK: a FIFO put in the file's place is refused (ENXIO), not waited on
     fd = os.open(target, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK, 0o666)
     try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            found = f"expected a regular file to append to, found {_kind(st.st_mode)}"
-            raise NotRegularFileError(errno.EINVAL, found, os.fspath(path))
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view) :]
+        _require_regular(path, os.fstat(fd), "expected a regular file to append to")
+        _write_all(fd, data)
         os.fsync(fd)
     finally:
         os.close(fd)
     if new:
-        fsync_directory(target.parent)
+        _fsync_directory(target.parent)
 
 
 def render_json(doc: Mapping[str, Any] | list[Any]) -> bytes:
@@ -295,8 +289,7 @@ def hash_file(h: _Hasher, path: str | os.PathLike[str]) -> _Hasher:
     st = os.fstat(fd)
     if not stat.S_ISREG(st.st_mode):
         os.close(fd)
-        found = f"expected a regular file to hash, found {_kind(st.st_mode)}"
-        raise NotRegularFileError(errno.EINVAL, found, os.fspath(path))
+    _require_regular(path, st, "expected a regular file to hash")
     with os.fdopen(fd, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)

@@ -6,7 +6,8 @@ interpreter (Gymnasium 1.x imports the module named before the colon; it has no 
 points). The harness reaches them only by name (``"pybullet/turtlebot3-nav"`` ->
 ``backends.pybullet:make_env``, ``"pybullet/kart-circuit"`` ->
 ``backends.pybullet:make_kart_env``).
-See ``docs/backends-pybullet.md``.
+See ``docs/backends-pybullet.md``; the task itself (robot, rewards, signals) is
+``backends.turtlebot3``'s.
 """
 
 from __future__ import annotations
@@ -19,13 +20,6 @@ require("gymnasium", "pybullet", "the PyBullet TurtleBot3 backend")
 
 import gymnasium  # noqa: E402
 
-from backends._racing import (  # noqa: E402
-    RACING_POST,
-    RACING_PRE,
-    RACING_REWARD_PRESETS,
-    RacingReward,
-    RacingRewardTerms,
-)
 from backends.pybullet._config import NavConfig  # noqa: E402
 from backends.pybullet._env import TurtleBot3NavEnv  # noqa: E402
 from backends.pybullet._kart_config import KartConfig  # noqa: E402
@@ -35,58 +29,31 @@ from backends.pybullet._kart_env import (  # noqa: E402
     KartCircuitEnv,
 )
 from backends.pybullet._vec import TurtleBot3NavVecEnv  # noqa: E402
-from backends.pybullet._world import LAYOUTS, Layout  # noqa: E402
-from backends.turtlebot3._rewards import (  # noqa: E402
-    POST,
-    PRE,
-    REWARD_PRESETS,
-    Outcome,
-    RewardConfig,
-    RewardTerms,
-)
-from backends.turtlebot3._robot import (  # noqa: E402
+from backends.pybullet._world import LAYOUTS  # noqa: E402
+from backends.turtlebot3 import (  # noqa: E402
     ACTION_ANG_VELS,
     BURGER,
-    FRONT_ANGLES,
-    FRONT_BINS,
-    Pose,
-    RobotSpec,
-    front_ranges_from_scan,
+    REWARD_PRESETS,
+    SIGNAL_UNITS,
+    RewardConfig,
     observation_from,
 )
-from backends.turtlebot3._task import SIGNAL_UNITS  # noqa: E402
 
 __all__ = [
     "ACTION_ANG_VELS",
     "BURGER",
     "ENV_ID",
-    "FRONT_ANGLES",
-    "FRONT_BINS",
     "KART_ACTIONS",
     "KART_ENV_ID",
     "KART_SIGNAL_UNITS",
     "LAYOUTS",
-    "POST",
-    "PRE",
-    "RACING_POST",
-    "RACING_PRE",
-    "RACING_REWARD_PRESETS",
     "REWARD_PRESETS",
     "SIGNAL_UNITS",
     "KartCircuitEnv",
-    "KartConfig",
-    "Layout",
-    "NavConfig",
-    "Outcome",
-    "Pose",
-    "RacingReward",
-    "RacingRewardTerms",
     "RewardConfig",
-    "RewardTerms",
-    "RobotSpec",
     "TurtleBot3NavEnv",
     "TurtleBot3NavVecEnv",
-    "front_ranges_from_scan",
+    "arena",
     "make_env",
     "make_kart_env",
     "make_vec_env",

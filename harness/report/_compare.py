@@ -121,9 +121,13 @@ def _compare_figures(c: Comparison) -> dict[str, Any]:
 
     shared = [c.a.ruleset[r] for r in c.rules]
     sides = (("A", c.a, draw.PATH), ("B", c.b, draw.SECOND))
-    traj_a, red_a = draw.trajectories(c.a.complete, shared, c.a.arena, salt="cmp-a")
-    traj_b, red_b = draw.trajectories(c.b.complete, shared, c.b.arena, salt="cmp-b")
-    hist = {
+    figures: dict[str, Any] = {
+        f"traj_{label.lower()}": draw.trajectories(
+            run.complete, shared, run.arena, salt=f"cmp-{label.lower()}"
+        )[0]
+        for label, run, _ in sides
+    }
+    figures["hist"] = {
         r.id: draw.histogram(
             [x.rho[r.id] for x in c.a.complete],
             r,
@@ -132,21 +136,11 @@ def _compare_figures(c: Comparison) -> dict[str, Any]:
         )
         for r in shared
     }
-    return {
-        "traj_a": traj_a,
-        "traj_b": traj_b,
-        "red_a": red_a,
-        "red_b": red_b,
-        "hist": hist,
-        "satisfaction": draw.satisfaction(
-            c.rules,
-            [
-                (label, run.metrics.rules if run.metrics else {}, colour)
-                for label, run, colour in sides
-            ],
-            salt="cmp-sat",
-        ),
-    }
+    rates = [
+        (label, run.metrics.rules if run.metrics else {}, colour) for label, run, colour in sides
+    ]
+    figures["satisfaction"] = draw.satisfaction(c.rules, rates, salt="cmp-sat")
+    return figures
 
 
 def _side(run: RunView, signature: Signature) -> dict[str, Any]:

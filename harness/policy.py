@@ -293,9 +293,9 @@ def sb3_algo_of(path: str | Path) -> str:
 class _NoOptimizer:
     """Stands in for the training optimizer when a checkpoint is loaded to predict.
 
-    SB3 builds the policy's optimizer (Adam) on load, and torch imports ``torch._dynamo`` the
-    first time any optimizer is built: 1.5-2 s in every process that loads a policy. Prediction
-    never touches the optimizer, and the weights are loaded exactly as before.
+    SB3 builds the policy's optimizer (Adam) on load, and building any torch optimizer imports
+    ``torch._dynamo`` (slow, see docs/performance.md). Prediction never touches the optimizer;
+    the weights load unchanged.
     """
 
     def __init__(self, params: Any, **kwargs: Any) -> None:

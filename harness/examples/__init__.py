@@ -12,8 +12,6 @@ three folders keep their layout wherever they are: inside the package, or copied
 
 from __future__ import annotations
 
-import shutil
-from functools import partial
 from importlib.resources import files
 from pathlib import Path
 
@@ -94,10 +92,6 @@ def copy_examples(dest: str | Path, *, force: bool = False) -> list[Path]:
             if path.is_file() and "__pycache__" not in path.parts:
                 target = out / folder / path.relative_to(src)
                 target.parent.mkdir(parents=True, exist_ok=True)
-                atomic_write(target, partial(_copy, path))
+                atomic_write(target, path.read_bytes())
                 written.append(target)
     return written
-
-
-def _copy(source: Path, tmp: Path) -> None:
-    shutil.copyfile(source, tmp)

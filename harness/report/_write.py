@@ -35,19 +35,14 @@ REPORT_FILE = runfolder.REPORT
 
 
 def _key(path: Path | None) -> object | None:
-    """A public key from a public or private PEM file; the per-user key when ``None``."""
-    from harness.verdict import default_key_path, load_private_key, load_public_key
+    """The public key of a public or private PEM file (``load_public_key`` reads both); when
+    ``None``, the per-user key's (``rover.pub``, else ``rover.key``), or ``None`` without one."""
+    from harness.verdict import default_key_path, load_public_key
 
     if path is None:
         default = default_key_path()
-        pub = default.with_suffix(".pub")
-        if pub.is_file():
-            return load_public_key(pub)
-        return load_private_key(default).public_key() if default.is_file() else None
-    try:
-        return load_public_key(path)
-    except HarnessError:
-        return load_private_key(path).public_key()
+        path = next((p for p in (default.with_suffix(".pub"), default) if p.is_file()), None)
+    return None if path is None else load_public_key(path)
 
 
 def check_signature(run_dir: Path, key: Path | None) -> Signature:

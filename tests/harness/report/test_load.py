@@ -32,3 +32,23 @@ def test_each_rollouts_values_are_those_of_its_trace(edge_run: Path) -> None:
             assert [start for start, _ in rollout.intervals[rule.id]] == starts
             satisfied += rollout.satisfied[rule.id]
         assert satisfied == metrics[rule.id]["satisfied"]
+
+
+def test_a_page_reads_each_archived_trace_once(
+    edge_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import harness.traces
+    from harness.report import build_report
+
+    read = harness.traces.read_parquet
+    names: list[str] = []
+
+    def counted(path: Path, data: bytes | None = None) -> harness.traces.Trace:
+        names.append(Path(path).name)
+        return read(path, data)
+
+    monkeypatch.setattr(harness.traces, "read_parquet", counted)
+    build_report(edge_run)
+    archived = sorted(p.name for p in (edge_run / "traces").glob("*.parquet"))
+    assert len(archived) == 2
+    assert sorted(names) == archived

@@ -47,13 +47,14 @@ def _sign_faithful(node: A.Node) -> bool:
 
 
 @lru_cache(maxsize=256)
-def _body(formula: Formula) -> Formula:
-    """The body of a top-level unbounded ``G`` (whose samples a violation names), else the
-    formula itself; kept, so that the evaluation of many traces desugars it once."""
-    node = formula.node
+def _plan(formula: Formula) -> tuple[Formula, bool, bool]:
+    """``(body, under_always, sign_faithful)``: the body of a top-level unbounded ``G`` (whose
+    samples a violation names), else the formula itself; whether it was under ``G``; whether
+    the core tree is sign-faithful. Kept, so that many traces are evaluated with one plan."""
+    node, faithful = formula.node, _sign_faithful(formula.core)
     if isinstance(node, A.Always) and node.interval is None:
-        return dataclasses.replace(formula, node=node.arg)
-    return formula
+        return dataclasses.replace(formula, node=node.arg), True, faithful
+    return formula, False, faithful
 
 
 def evaluate(
@@ -75,14 +76,13 @@ def evaluate(
     >>> e.robustness, e.satisfied, e.violating.tolist()
     (-0.5, False, [False, True, False])
     """
-    node = formula.node
-    always = isinstance(node, A.Always) and node.interval is None
-    rho_trace = _body(formula).robustness_trace(signals, trace_id=trace_id)
+    body, always, sign_faithful = _plan(formula)
+    rho_trace = body.robustness_trace(signals, trace_id=trace_id)
     violating = np.asarray(rho_trace < 0, dtype=np.bool_)
     rho = float(rho_trace.min()) if always else float(rho_trace[0])
     if always and rho == 0.0:
         rho = formula.robustness(signals, trace_id=trace_id)
-    if rho != 0.0 and _sign_faithful(formula.core):
+    if rho != 0.0 and sign_faithful:
         return Evaluation(rho, rho > 0.0, violating)
     return Evaluation(rho, formula.satisfied(signals, trace_id=trace_id), violating)
 

@@ -151,7 +151,7 @@ def figures(run: RunView, salt: str) -> dict[str, Any]:
     from harness.stl import thresholds
 
     rules = run.ruleset.rules
-    out: dict[str, Any] = {"hist": {}, "worst": {}, "details": {}}
+    out: dict[str, Any] = {"hist": {}, "worst": {}}
     out["trajectories"], out["red_segments"] = draw.trajectories(
         run.complete, rules, run.arena, salt=f"{salt}-traj"
     )
@@ -165,11 +165,7 @@ def figures(run: RunView, salt: str) -> dict[str, Any]:
         out["worst"][rule_id] = {"rollout": rollout, "svg": svg, "intervals": len(spans)}
     detailed = detail_rollouts(run)
     drawn = draw.rollout_details(detailed, run.arena, salt=f"{salt}-d")
-    for rollout in detailed:
-        out["details"][rollout.index] = {
-            "svg": drawn[rollout.index],
-            "intervals": rollout.intervals,
-        }
+    out["details"] = {r.index: {"svg": drawn[r.index], "intervals": r.intervals} for r in detailed}
     return out
 
 

@@ -2,19 +2,20 @@
 
 Everything comes from the archive alone (``docs/run-output.md``): ``verdict.json`` (its signed
 statement, decoded; the signature is checked separately), ``metrics.json``, ``rules.yaml``,
-``status.json`` and the Parquet traces. Each trace is read once: its rules are evaluated at
-every sample (``robustness_trace``) to find the violating segments, its path is decimated, and
-only that small summary is kept, so a run of 1,000 rollouts x 800 steps fits in memory easily.
+``status.json`` and the Parquet traces. Each trace is read and each rule evaluated over it once
+(``harness.stl.evaluate``): its path is decimated and only that small summary is kept, with the
+whole trace of each rule's worst rollout, so a run of 1,000 rollouts x 800 steps fits in memory.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -23,26 +24,17 @@ from harness import _runfolder as runfolder
 from harness._files import read_regular
 from harness.errors import ReportError
 from harness.report._decimate import decimate
-from harness.stl import Formula, _offline
-from harness.stl import _ast as A
+from harness.stl import Evaluation, Formula, evaluate
 
 if TYPE_CHECKING:
     from harness.metrics import MetricsReport
     from harness.rules import Rule, RuleSet
     from harness.traces import Trace
 
-__all__ = [
-    "RolloutView",
-    "RunView",
-    "body_formula",
-    "load_run",
-    "load_run_beside",
-    "violation_mask",
-]
+__all__ = ["RolloutView", "RunView", "WorstRollout", "evaluate_rule", "load_run"]
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -59,7 +51,8 @@ class RolloutView:
         reason: why it did not complete (``None`` when it did).
         path: decimated ``(x, y)`` points, ``None`` when the trace has no position signals.
         violating: rule id -> per decimated segment, True where that rule is violated.
-        violated_samples: rule id -> samples where the rule is violated (before decimation).
+        intervals: rule id -> the violating intervals of the whole trace, as (start, end)
+            times (:func:`time_intervals`).
     """
 
     index: int
@@ -73,7 +66,7 @@ class RolloutView:
     reason: str | None = None
     path: FloatArray | None = None
     violating: Mapping[str, BoolArray] = field(default_factory=dict)
-    violated_samples: Mapping[str, int] = field(default_factory=dict)
+    intervals: Mapping[str, list[tuple[float, float]]] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -85,9 +78,16 @@ class RolloutView:
         return None if not self.complete else all(self.satisfied.values())
 
 
+class WorstRollout(NamedTuple):
+    """A rule's worst completed rollout (smallest robustness; ties: the first) and its trace."""
+
+    rollout: RolloutView
+    trace: Trace
+
+
 @dataclass(frozen=True)
 class RunView:
-    """A run directory, read for the report."""
+    """A run directory, read for the report (``worst``: rule id -> :class:`WorstRollout`)."""
 
     path: Path
     statement: Mapping[str, Any]
@@ -97,6 +97,7 @@ class RunView:
     ruleset: RuleSet
     rollouts: tuple[RolloutView, ...]
     arena: Any  # harness.report._arena.Arena | None
+    worst: Mapping[str, WorstRollout]
 
     @property
     def predicate(self) -> Mapping[str, Any]:
@@ -149,64 +150,15 @@ def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
     return statement, keyid
 
 
-def body_formula(rule: Rule) -> Formula:
-    """What "violating here" means for a rule: the body of a top-level unbounded ``G``
-    (negative at the samples that break it), else the whole formula (negative from where on
-    it can no longer hold)."""
-    node = rule.formula.node
-    if isinstance(node, A.Always) and node.interval is None:
-        return Formula(
-            text=f"body of {rule.id}",
-            node=node.arg,
-            time_unit=rule.formula.time_unit,
-            source=rule.formula.source,
-        )
-    return rule.formula
+@lru_cache(maxsize=256)
+def _in_samples(formula: Formula, dt: float | None) -> Formula:
+    return formula if dt is None else formula.in_samples(dt)
 
 
-def violation_mask(formula: Formula, trace: Trace) -> BoolArray:
-    """Samples where ``formula``'s robustness is negative (``-inf`` included)."""
-    f = (
-        formula
-        if formula.time_unit == "samples" or trace.dt is None
-        else formula.in_samples(trace.dt)
-    )
-    rho = f.robustness_trace(trace.signals, trace_id=trace.trace_id)
-    return np.asarray(rho < 0, dtype=np.bool_)
-
-
-def _sign_faithful(node: A.Node) -> bool:
-    """No ``iff`` in the formula: its Boolean value is then the sign of its robustness wherever
-    that is not 0 (``tests/harness/stl/test_semantics_properties.py``)."""
-    if isinstance(node, A.Iff):
-        return False
-    return all(_sign_faithful(kid) for kid in _offline.children(node))
-
-
-def _verdicts(rule: Rule, body: Formula, trace: Trace) -> tuple[float, bool, BoolArray]:
-    """A rule's robustness, Boolean value and :func:`violation_mask` on ``trace``, from one
-    evaluation where that gives the same values: the body's robustness trace gives the mask;
-    the rule's robustness is its first sample (the body is the rule) or its minimum (the rule
-    is ``G body``: the same number, since a minimum is one of the values; at 0 the rule is
-    evaluated, for the sign of a zero); the Boolean value is the sign of a non-zero robustness
-    (no ``iff``), else the Boolean semantics."""
-    f = rule.formula if trace.dt is None else rule.formula.in_samples(trace.dt)
-    signals, tid = trace.signals, trace.trace_id
-    b = body if body.time_unit == "samples" or trace.dt is None else body.in_samples(trace.dt)
-    trace_rho = b.robustness_trace(signals, trace_id=tid)
-    mask = np.asarray(trace_rho < 0, dtype=np.bool_)
-    node = rule.formula.node
-    if body.node is node:  # the body is the rule
-        rho = float(trace_rho[0])
-    elif isinstance(node, A.Always) and node.interval is None and body.node is node.arg:
-        rho = float(trace_rho.min())
-        if rho == 0.0:
-            rho = f.robustness(signals, trace_id=tid)
-    else:  # a body of another shape: the rule evaluated on its own
-        rho = f.robustness(signals, trace_id=tid)
-    if rho != 0.0 and _sign_faithful(f.core):
-        return rho, rho > 0.0, mask
-    return rho, f.satisfied(signals, trace_id=tid), mask
+def evaluate_rule(rule: Rule, trace: Trace) -> Evaluation:
+    """A rule over a trace: robustness at t = 0, Boolean value and violating samples
+    (``harness.stl.evaluate``; intervals in seconds converted with the trace's period)."""
+    return evaluate(_in_samples(rule.formula, trace.dt), trace.signals, trace_id=trace.trace_id)
 
 
 def _params(trace: Trace) -> dict[str, Any]:
@@ -233,7 +185,6 @@ def summarise(
     index: int,
     seed: int,
     ruleset: RuleSet,
-    bodies: Mapping[str, Formula],
     max_points: int,
 ) -> RolloutView:
     """Evaluate one trace and keep only what the report draws."""
@@ -243,7 +194,7 @@ def summarise(
     sat: dict[str, bool] = {}
     masks: dict[str, BoolArray] = {}
     for rule in ruleset.rules:
-        rho[rule.id], sat[rule.id], masks[rule.id] = _verdicts(rule, bodies[rule.id], trace)
+        rho[rule.id], sat[rule.id], masks[rule.id] = evaluate_rule(rule, trace)
     path: FloatArray | None = None
     violating: dict[str, BoolArray] = {}
     if "x" in trace.signals and "y" in trace.signals:
@@ -262,8 +213,37 @@ def summarise(
         satisfied=sat,
         path=path,
         violating=violating,
-        violated_samples={rid: int(m.sum()) for rid, m in masks.items()},
+        intervals={rid: time_intervals(trace, m) for rid, m in masks.items()},
     )
+
+
+def intervals(mask: BoolArray) -> list[tuple[int, int]]:
+    """Runs of True as (first, last) indices.
+
+    >>> intervals(np.array([True, True, False, True]))
+    [(0, 1), (3, 3)]
+    """
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.concatenate([[idx[0]], idx[breaks + 1]])
+    ends = np.concatenate([idx[breaks], [idx[-1]]])
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def sample_times(trace: Trace) -> FloatArray:
+    """The time of each sample: the ``t`` signal, else the index times the period (or 1)."""
+    if "t" in trace.signals:
+        return np.asarray(trace.signals["t"], dtype=np.float64)
+    return np.arange(len(trace), dtype=np.float64) * (trace.dt or 1.0)
+
+
+def time_intervals(trace: Trace, mask: BoolArray) -> list[tuple[float, float]]:
+    """The violating intervals of ``mask`` as (start, end) times, each to the next sample."""
+    t = sample_times(trace)
+    last = len(t) - 1
+    return [(float(t[a]), float(t[min(b + 1, last)])) for a, b in intervals(mask)]
 
 
 def points_per_path(n_rollouts: int, budget: int = 60_000) -> int:
@@ -281,36 +261,9 @@ def load_run(run_dir: str | Path) -> RunView:
     Raises:
         ReportError: a file the report needs is missing or malformed (the message names it).
     """
-    return load_run_beside(run_dir, lambda: None)[0]
-
-
-class KnownSummaries(Protocol):
-    """What :func:`load_run_beside` asks of summaries made while the run went on
-    (:class:`harness.report.Summaries`)."""
-
-    rules_sha256: str | None
-
-    def get(
-        self, trace_id: str, sha256: str, index: int, seed: int | None, per_path: int
-    ) -> RolloutView | None: ...
-
-
-def load_run_beside(
-    run_dir: str | Path,
-    beside: Callable[[], T],
-    summaries: KnownSummaries | None = None,
-) -> tuple[RunView, T]:
-    """:func:`load_run`, and ``beside()`` run with the second half of the traces (in a forked
-    child where :mod:`harness.report._parallel` can: the report's two cores).
-
-    ``summaries``: traces already summarised while the run went on; one is taken only for a
-    trace whose signed SHA-256 it was made from, with this rule file and path budget.
-    """
-    from harness._files import file_sha256
     from harness.errors import HarnessError
     from harness.metrics import read_metrics
     from harness.report._arena import arena_for
-    from harness.report._parallel import both
     from harness.rules import load_rules
 
     run = Path(run_dir)
@@ -327,30 +280,7 @@ def load_run_beside(
         raise ReportError(f"{run}: {err}") from err
     seeds = list(predicate.get("sampling", {}).get("seeds", []))
     entries = list(predicate.get("traces", {}).get("entries", []))
-    per_path = points_per_path(len(entries))
-    known: list[RolloutView] = []
-    if summaries is not None and summaries.rules_sha256 == file_sha256(run / runfolder.RULES):
-        todo = []
-        for entry in entries:
-            index = int(entry["index"])
-            seed = seeds[index] if 0 <= index < len(seeds) else None
-            made = summaries.get(
-                str(entry["trace_id"]), str(entry.get("sha256")), index, seed, per_path
-            )
-            if made is None:
-                todo.append(entry)
-            else:
-                known.append(made)
-        entries = todo
-    half = (len(entries) + 1) // 2
-
-    def views(part: list[Mapping[str, Any]]) -> list[RolloutView]:
-        return _summaries(run, part, seeds, ruleset, per_path)
-
-    first, (second, other) = both(
-        lambda: views(entries[:half]), lambda: (views(entries[half:]), beside())
-    )
-    rollouts = known + first + second
+    rollouts, worst = _summaries(run, entries, seeds, ruleset, points_per_path(len(entries)))
     for row in predicate.get("rollouts", {}).get("incomplete", []):
         reason = str(row.get("reason", ""))
         rollouts.append(
@@ -366,7 +296,7 @@ def load_run_beside(
         )
     rollouts.sort(key=lambda r: r.index)
     scenario = predicate.get("scenario", {})
-    view = RunView(
+    return RunView(
         path=run,
         statement=statement,
         keyid=keyid,
@@ -375,8 +305,8 @@ def load_run_beside(
         ruleset=ruleset,
         rollouts=tuple(rollouts),
         arena=arena_for(str(scenario.get("backend", "")), dict(scenario.get("params", {}))),
+        worst=worst,
     )
-    return view, other
 
 
 def _summaries(
@@ -385,38 +315,34 @@ def _summaries(
     seeds: Sequence[int],
     ruleset: RuleSet,
     per_path: int,
-) -> list[RolloutView]:
-    """Read and summarise the traces of ``entries`` (the statement's rows), in their order."""
+) -> tuple[list[RolloutView], dict[str, WorstRollout]]:
+    """Read and summarise the traces of ``entries`` (the statement's rows), in their order;
+    keep each rule's worst rollout with its trace."""
     from harness.errors import HarnessError
     from harness.traces import read_parquet
 
-    bodies = {r.id: body_formula(r) for r in ruleset.rules}
     out: list[RolloutView] = []
+    worst: dict[str, WorstRollout] = {}
     for entry in entries:
         path = run / runfolder.trace_file(entry["trace_id"])
         try:
             trace = read_parquet(path)
             index = int(entry["index"])
             seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
-            out.append(summarise(trace, index, seed, ruleset, bodies, per_path))
+            rollout = summarise(trace, index, seed, ruleset, per_path)
         except HarnessError as err:
             raise ReportError(str(err) if str(path) in str(err) else f"{path}: {err}") from err
-    return out
+        out.append(rollout)
+        for rid, rho in rollout.rho.items():
+            held = worst.get(rid)
+            if held is None or (rho, index) < (held.rollout.rho[rid], held.rollout.index):
+                worst[rid] = WorstRollout(rollout, trace)
+    return out, {rule.id: worst[rule.id] for rule in ruleset.rules if rule.id in worst}
 
 
 def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:
-    """The whole archived trace of one rollout (for the worst-rollout plots)."""
+    """The whole archived trace of a completed rollout."""
     from harness.traces import read_parquet
 
     assert rollout.trace_id is not None
     return read_parquet(run.path / runfolder.trace_file(rollout.trace_id))
-
-
-def worst_rollouts(run: RunView) -> dict[str, RolloutView]:
-    """Rule id -> the completed rollout with the smallest robustness for it (ties: first)."""
-    out: dict[str, RolloutView] = {}
-    for rule in run.ruleset.rules:
-        ranked = sorted(run.complete, key=lambda r: (r.rho[rule.id], r.index))
-        if ranked:
-            out[rule.id] = ranked[0]
-    return out

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from harness.stl import _ast as A
+from harness.stl import _ast as syntax
 from harness.stl._formula import Formula
 from harness.stl._offline import children
 
@@ -40,10 +40,10 @@ class Evaluation(NamedTuple):
     violating: npt.NDArray[np.bool_]
 
 
-def _sign_faithful(node: A.Node) -> bool:
+def _sign_faithful(node: syntax.Node) -> bool:
     """No ``iff`` in the core tree: the Boolean value is then the sign of the robustness
     wherever that is not 0 (``tests/harness/stl/test_semantics_properties.py``)."""
-    return not isinstance(node, A.Iff) and all(_sign_faithful(kid) for kid in children(node))
+    return not isinstance(node, syntax.Iff) and all(_sign_faithful(kid) for kid in children(node))
 
 
 @lru_cache(maxsize=256)
@@ -52,7 +52,7 @@ def _plan(formula: Formula) -> tuple[Formula, bool, bool]:
     samples a violation names), else the formula itself; whether it was under ``G``; whether
     the core tree is sign-faithful. Kept, so that many traces are evaluated with one plan."""
     node, faithful = formula.node, _sign_faithful(formula.core)
-    if isinstance(node, A.Always) and node.interval is None:
+    if isinstance(node, syntax.Always) and node.interval is None:
         return dataclasses.replace(formula, node=node.arg), True, faithful
     return formula, False, faithful
 
@@ -87,11 +87,11 @@ def evaluate(
     return Evaluation(rho, formula.satisfied(signals, trace_id=trace_id), violating)
 
 
-def _compared_signal(term: A.Term) -> tuple[str, bool] | None:
+def _compared_signal(term: syntax.Term) -> tuple[str, bool] | None:
     """``(name, absolute)`` for a term that is a signal or the absolute value of one."""
-    if isinstance(term, A.Signal):
+    if isinstance(term, syntax.Signal):
         return term.name, False
-    if isinstance(term, A.Abs) and isinstance(term.arg, A.Signal):
+    if isinstance(term, syntax.Abs) and isinstance(term.arg, syntax.Signal):
         return term.arg.name, True
     return None
 
@@ -107,10 +107,10 @@ def thresholds(formula: Formula) -> dict[str, list[float]]:
     found: dict[str, set[float]] = {}
 
     def walk(node: object) -> None:
-        if isinstance(node, A.Compare):
+        if isinstance(node, syntax.Compare):
             for term, other in ((node.left, node.right), (node.right, node.left)):
                 hit = _compared_signal(term)
-                if hit is not None and isinstance(other, A.Const):
+                if hit is not None and isinstance(other, syntax.Const):
                     c = float(other.value)
                     found.setdefault(hit[0], set()).update({c, -c} if hit[1] else {c})
             return

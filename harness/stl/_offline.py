@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from harness.errors import MissingSignalError, NonFiniteSignalError, TraceError
-from harness.stl import _ast as A
-from harness.stl import _windows as W
+from harness.stl import _ast as syntax
+from harness.stl import _windows as windows
 
 __all__ = ["Context", "bounds", "children", "combine", "evaluate", "prepare_signals"]
 
@@ -95,25 +95,25 @@ def prepare_signals(
     return env, length
 
 
-def _term(term: A.Term, ctx: Context) -> F64 | float:
+def _term(term: syntax.Term, ctx: Context) -> F64 | float:
     """A term's values; a constant stays a scalar (numpy broadcasts it)."""
     match term:
-        case A.Signal(name):
+        case syntax.Signal(name):
             return ctx.env[name]
-        case A.Const(value):
+        case syntax.Const(value):
             return value
-        case A.Neg(arg):
+        case syntax.Neg(arg):
             return -_term(arg, ctx)
-        case A.Abs(arg):
+        case syntax.Abs(arg):
             return np.abs(_term(arg, ctx))
-        case A.Arith(op, left, right):
+        case syntax.Arith(op, left, right):
             lv, rv = _term(left, ctx), _term(right, ctx)
             with np.errstate(all="ignore"):
-                if op is A.ArithOp.ADD:
+                if op is syntax.ArithOp.ADD:
                     out = lv + rv
-                elif op is A.ArithOp.SUB:
+                elif op is syntax.ArithOp.SUB:
                     out = lv - rv
-                elif op is A.ArithOp.MUL:
+                elif op is syntax.ArithOp.MUL:
                     out = lv * rv
                 else:
                     out = lv / rv
@@ -122,13 +122,13 @@ def _term(term: A.Term, ctx: Context) -> F64 | float:
     raise TypeError(f"not a term: {term!r}")  # pragma: no cover
 
 
-def _has_inf(term: A.Term) -> bool:
+def _has_inf(term: syntax.Term) -> bool:
     match term:
-        case A.Const(value):
+        case syntax.Const(value):
             return math.isinf(value)
-        case A.Neg(arg) | A.Abs(arg):
+        case syntax.Neg(arg) | syntax.Abs(arg):
             return _has_inf(arg)
-        case A.Arith(_, left, right):
+        case syntax.Arith(_, left, right):
             return _has_inf(left) or _has_inf(right)
     return False
 
@@ -140,57 +140,62 @@ def _full(x: F64 | float, ctx: Context) -> F64:
     return x
 
 
-def _check_finite(out: F64 | float, term: A.Term, ctx: Context, *, nan_only: bool = False) -> None:
+def _check_finite(
+    out: F64 | float, term: syntax.Term, ctx: Context, *, nan_only: bool = False
+) -> None:
     bad = np.broadcast_to(np.isnan(out) if nan_only else ~np.isfinite(out), ctx.shape)
     if ctx.valid is not None:
         bad = bad & ctx.valid
     if bad.any():
         row, idx = np.unravel_index(int(np.argmax(bad)), bad.shape)
+        where = _where(ctx.trace_ids[int(row)])
         raise NonFiniteSignalError(
-            f"the expression {A.to_text(term)!r}{_where(ctx.trace_ids[int(row)])} is not finite "
+            f"the expression {syntax.to_text(term)!r}{where} is not finite "
             f"at sample {int(idx) + ctx.offset} (division by zero, overflow or inf - inf)"
         )
 
 
-def _compare(node: A.Compare, ctx: Context) -> F64:
+def _compare(node: syntax.Compare, ctx: Context) -> F64:
     lv, rv = _term(node.left, ctx), _term(node.right, ctx)
     op = node.op
     if ctx.boolean:
-        if op is A.CmpOp.GT:
+        if op is syntax.CmpOp.GT:
             cond = lv > rv
-        elif op is A.CmpOp.GE:
+        elif op is syntax.CmpOp.GE:
             cond = lv >= rv
-        elif op is A.CmpOp.LT:
+        elif op is syntax.CmpOp.LT:
             cond = lv < rv
-        elif op is A.CmpOp.LE:
+        elif op is syntax.CmpOp.LE:
             cond = lv <= rv
-        elif op is A.CmpOp.EQ:
+        elif op is syntax.CmpOp.EQ:
             cond = lv == rv
         else:
             cond = lv != rv
         return _full(np.where(cond, 1.0, -1.0), ctx)
     with np.errstate(all="ignore"):
-        if op in (A.CmpOp.GT, A.CmpOp.GE):
+        if op in (syntax.CmpOp.GT, syntax.CmpOp.GE):
             out = lv - rv
-        elif op in (A.CmpOp.LT, A.CmpOp.LE):
+        elif op in (syntax.CmpOp.LT, syntax.CmpOp.LE):
             out = rv - lv
-        elif op is A.CmpOp.EQ:
+        elif op is syntax.CmpOp.EQ:
             out = -np.abs(lv - rv)
         else:
             out = np.abs(lv - rv)
     if _has_inf(node.left) or _has_inf(node.right):  # finite inputs cannot make a NaN here
-        _check_finite(out, A.Arith(A.ArithOp.SUB, node.left, node.right), ctx, nan_only=True)
+        _check_finite(
+            out, syntax.Arith(syntax.ArithOp.SUB, node.left, node.right), ctx, nan_only=True
+        )
     return _full(out, ctx)
 
 
-def bounds(iv: A.Interval | None) -> tuple[int, float]:
+def bounds(iv: syntax.Interval | None) -> tuple[int, float]:
     """``(lo, hi)`` of a sample interval; no interval means ``[0, inf]``."""
     if iv is None:
         return 0, math.inf
     return int(iv.lo), iv.hi
 
 
-def _until(node: A.Until, p: F64, q: F64, ctx: Context) -> F64:
+def _until(node: syntax.Until, p: F64, q: F64, ctx: Context) -> F64:
     """``p U[a,b] q`` = ``min(G[0,a-1] p, shift_a(min(F[0,b-a] q, p U q)))``.
 
     Proof sketch (both readings): with ``P_j`` the min of ``p`` over the steps the witness ``j``
@@ -203,23 +208,23 @@ def _until(node: A.Until, p: F64, q: F64, ctx: Context) -> F64:
     q = ctx.mask(q, -math.inf)
     a, b = bounds(node.interval)
     lo = q if node.strict else np.minimum(p, q)
-    v = W.clamp_scan_suffix(lo, p)
+    v = windows.clamp_scan_suffix(lo, p)
     if math.isfinite(b):
-        v = np.minimum(v, -W.future_min(-q, 0, b - a))
+        v = np.minimum(v, -windows.future_min(-q, 0, b - a))
     if a == 0:
         return v
-    return np.minimum(W.future_min(p, 0, a - 1), W.shift_future(v, a, -math.inf))
+    return np.minimum(windows.future_min(p, 0, a - 1), windows.shift_future(v, a, -math.inf))
 
 
-def _since(node: A.Since, p: F64, q: F64) -> F64:
+def _since(node: syntax.Since, p: F64, q: F64) -> F64:
     """``p S[a,b] q`` = ``min(H[0,a-1] p, shift_a(min(O[0,b-a] q, p S q)))`` (mirror of until)."""
     a, b = bounds(node.interval)
-    v = W.clamp_scan_prefix(q, p)
+    v = windows.clamp_scan_prefix(q, p)
     if math.isfinite(b):
-        v = np.minimum(v, -W.past_min(-q, 0, b - a))
+        v = np.minimum(v, -windows.past_min(-q, 0, b - a))
     if a == 0:
         return v
-    return np.minimum(W.past_min(p, 0, a - 1), W.shift_past(v, a, -math.inf))
+    return np.minimum(windows.past_min(p, 0, a - 1), windows.shift_past(v, a, -math.inf))
 
 
 def _iff(lv: F64, rv: F64, ctx: Context) -> F64:
@@ -230,19 +235,31 @@ def _iff(lv: F64, rv: F64, ctx: Context) -> F64:
         return np.where(lv == rv, -0.0, -np.abs(lv - rv))
 
 
-def children(node: A.Node) -> tuple[A.Node, ...]:
+def children(node: syntax.Node) -> tuple[syntax.Node, ...]:
     """The formula children of a core node, in the order :func:`combine` takes their values."""
     match node:
-        case A.Compare() | A.BoolConst():
+        case syntax.Compare() | syntax.BoolConst():
             return ()
-        case A.Not(arg) | A.Always(arg, _) | A.Historically(arg, _) | A.Next(arg) | A.Prev(arg):
+        case (
+            syntax.Not(arg)
+            | syntax.Always(arg, _)
+            | syntax.Historically(arg, _)
+            | syntax.Next(arg)
+            | syntax.Prev(arg)
+        ):
             return (arg,)
-        case A.And(l, r) | A.Or(l, r) | A.Iff(l, r) | A.Until(l, r, _, _) | A.Since(l, r, _):
+        case (
+            syntax.And(l, r)
+            | syntax.Or(l, r)
+            | syntax.Iff(l, r)
+            | syntax.Until(l, r, _, _)
+            | syntax.Since(l, r, _)
+        ):
             return (l, r)
     raise TypeError(f"not a core STL node: {node!r} (desugar it first)")  # pragma: no cover
 
 
-def combine(node: A.Node, kids: Sequence[F64], ctx: Context) -> F64:
+def combine(node: syntax.Node, kids: Sequence[F64], ctx: Context) -> F64:
     """The value of core ``node`` from its children's values (the one semantics per node).
 
     The children's arrays belong to the caller's evaluation and are not used afterwards, so
@@ -250,35 +267,35 @@ def combine(node: A.Node, kids: Sequence[F64], ctx: Context) -> F64:
     traces).
     """
     match node:
-        case A.Compare():
+        case syntax.Compare():
             return _compare(node, ctx)
-        case A.BoolConst(value):
+        case syntax.BoolConst(value):
             return np.full(ctx.shape, math.inf if value else -math.inf)
-        case A.Not():
+        case syntax.Not():
             return np.negative(kids[0], out=kids[0])
-        case A.And():
+        case syntax.And():
             return np.minimum(kids[0], kids[1], out=kids[0])
-        case A.Or():
+        case syntax.Or():
             return np.maximum(kids[0], kids[1], out=kids[0])
-        case A.Iff():
+        case syntax.Iff():
             return _iff(kids[0], kids[1], ctx)
-        case A.Always(_, iv):
+        case syntax.Always(_, iv):
             a, b = bounds(iv)
-            return W.future_min(ctx.mask(kids[0], math.inf), a, b)
-        case A.Historically(_, iv):
+            return windows.future_min(ctx.mask(kids[0], math.inf), a, b)
+        case syntax.Historically(_, iv):
             a, b = bounds(iv)
-            return W.past_min(kids[0], a, b)
-        case A.Until():
+            return windows.past_min(kids[0], a, b)
+        case syntax.Until():
             return _until(node, kids[0], kids[1], ctx)
-        case A.Since():
+        case syntax.Since():
             return _since(node, kids[0], kids[1])
-        case A.Next():
-            return W.shift_future(ctx.mask(kids[0], math.inf), 1, math.inf)
-        case A.Prev():
-            return W.shift_past(kids[0], 1, math.inf)
+        case syntax.Next():
+            return windows.shift_future(ctx.mask(kids[0], math.inf), 1, math.inf)
+        case syntax.Prev():
+            return windows.shift_past(kids[0], 1, math.inf)
     raise TypeError(f"not a core STL node: {node!r} (desugar it first)")  # pragma: no cover
 
 
-def evaluate(node: A.Node, ctx: Context) -> F64:
+def evaluate(node: syntax.Node, ctx: Context) -> F64:
     """The robustness (or ±1 Boolean value) of core ``node`` at every sample."""
     return combine(node, [evaluate(kid, ctx) for kid in children(node)], ctx)

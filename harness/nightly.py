@@ -344,47 +344,25 @@ def _checkpoints(directory: Path, pattern: str) -> list[tuple[Path, str]]:
 
 
 class _NightExecutor:
-    """The night's one executor, made for the first checkpoint that runs and kept for the
-    others: a local Ray instance starts once (its worker processes importing what a worker
-    needs while the first run is checked) and stays up between the checkpoints, instead of
-    starting and stopping for each. After a run that failed for the executor's sake (no
-    worker could start, the instance died) the next checkpoint gets a new one."""
+    """The night's one executor, made for the first checkpoint that runs and held (``with``)
+    for the others: a local Ray instance starts once and its workers load each next checkpoint
+    in place, instead of starting and stopping for each. After a run that failed for the
+    executor's sake (no worker could start) the next checkpoint gets a new one."""
 
-    def __init__(
-        self, make: Callable[[Campaign], Executor], announce: Callable[[str], None]
-    ) -> None:
+    def __init__(self, make: Callable[[Campaign], Executor]) -> None:
         self._make = make
-        self._announce = announce
         self._executor: Executor | None = None
         self._stack = contextlib.ExitStack()
 
     def get(self, campaign: Campaign) -> Executor:
-        if self._executor is not None:
-            alive = getattr(self._executor, "alive", None)
-            if alive is None or alive():
-                return self._executor
-            self._announce("  the night's Ray instance lost a process; starting a new one")
-            self.discard()
-        from harness.certification import worker_config
-
-        executor = self._make(campaign)
-        close = getattr(executor, "close", None)
-        if close is not None:
-            self._stack.callback(close)  # last: waits for the prestart()ed Ray to stop
-        prestart = getattr(executor, "prestart", None)
-        if prestart is not None:
-            prestart(worker_config(campaign))
-        session = getattr(executor, "session", None)
-        if session is not None:
-            self._stack.enter_context(session(self._announce))
-        self._executor = executor
-        return executor
+        if self._executor is None:
+            self._executor = self._stack.enter_context(self._make(campaign))
+        return self._executor
 
     def discard(self) -> None:
-        """Stop the executor (and the Ray instance it holds); the next :meth:`get` makes one."""
+        """Release the executor (and the Ray instance it holds); the next :meth:`get` makes one."""
         self._executor = None
-        stack, self._stack = self._stack, contextlib.ExitStack()
-        stack.close()
+        self._stack.close()
 
 
 @dataclass(frozen=True)
@@ -528,7 +506,7 @@ def certify_new(
     seen = {e.key: e for e in seen_entries}  # the latest line per key wins
     by_policy = {e.policy_sha256: e for e in seen_entries}
     found = _checkpoints(checkpoints, pattern)
-    executors = _NightExecutor(make_executor, announce)
+    executors = _NightExecutor(make_executor)
     night = _Night(
         campaign_path,
         ledger,

@@ -18,7 +18,7 @@ from harness.errors import BackendConfigError, CampaignError, HarnessError, Poli
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
-    from harness.execution import WorkerConfig
+    from harness.execution import Executor, WorkerConfig
     from harness.rules import RuleSet
 
 __all__ = ["Preflight", "preflight"]
@@ -36,10 +36,10 @@ def preflight(
     ruleset: RuleSet,
     config: WorkerConfig,
     key: Path | None,
-    executor: object = None,
+    executor: Executor,
 ) -> Preflight:
-    """Check the key, scenario, rules, varied parameters and policy of ``campaign``, and the
-    executor's own ``preflight()`` when it has one (a Ray cluster address that answers).
+    """Check the key, scenario, rules, varied parameters and policy of ``campaign`` (the
+    policy as one of ``executor``'s workers loaded it, when it has one started for ``config``).
 
     Raises:
         KeyFileError: ``key`` is missing, not a private key, or not Ed25519.
@@ -48,11 +48,7 @@ def preflight(
             names the file, line and key.
         PolicyError: the policy cannot be loaded as the workers will load it, or expects
             observations of another shape than the backend's.
-        ExecutionError: the executor's check failed (an unreachable ``--address``).
     """
-    check = getattr(executor, "preflight", None)
-    if callable(check):
-        check()
     if key is not None:
         from harness.verdict import load_private_key
 
@@ -61,8 +57,7 @@ def preflight(
     try:
         _check_signals(campaign, ruleset, env)
         _check_vary(campaign, env)
-        in_process = getattr(executor, "name", None) == "inprocess"
-        policy_sha256 = _check_policy(campaign, config, env, in_process, executor)
+        policy_sha256 = _check_policy(campaign, config, env, executor)
     finally:
         env.close()
     return Preflight(policy_sha256)
@@ -138,9 +133,7 @@ def _check_vary(campaign: Campaign, env: Any) -> None:
         ) from err
 
 
-def _check_policy(
-    campaign: Campaign, config: WorkerConfig, env: Any, in_process: bool, executor: object
-) -> str:
+def _check_policy(campaign: Campaign, config: WorkerConfig, env: Any, executor: Executor) -> str:
     """Load the policy as a worker will (same extra import paths) and return its digest: in a
     child process unless the campaign runs in this one (or the policy is a plain callable)."""
     from harness.execution import check_worker_policy, load_worker_policy
@@ -150,15 +143,14 @@ def _check_policy(
         if entry not in sys.path:
             sys.path.insert(0, entry)
     digest = str(policy_subject(campaign).sha256)
-    ask_worker = getattr(executor, "check_policy", None)
-    try:  # a worker already loading it for this campaign answers (RayExecutor.warm_up)
-        wanted = ask_worker(config) if ask_worker is not None else None
-        answered = ask_worker is not None
+    try:  # a worker already loading it for this campaign answers (Executor.prepare)
+        wanted = executor.policy_shape(config)
+        answered = True
     except LookupError:
         answered = False
     if answered:
         pass
-    elif not in_process and config.policy.kind != "callable":
+    elif executor.name != "inprocess" and config.policy.kind != "callable":
         wanted = check_worker_policy(config.policy, config.extra_paths)
     else:
         try:

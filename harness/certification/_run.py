@@ -281,9 +281,7 @@ def run_campaign(
     if config.policy.path is not None and campaign.policy.kind.value != "callable":
         # workers check that the checkpoint they load is the one certified (other nodes)
         config = replace(config, policy=replace(config.policy, sha256=_policy_sha256(campaign)))
-    warm_up = getattr(executor, "warm_up", None)
-    if warm_up is not None:
-        warm_up(config)  # a prestart()ed Ray starts the workers while the checks run
+    executor.prepare(config)  # inside the caller's `with executor:`, workers start meanwhile
     _warm_signing()
     checked = preflight(campaign, ruleset, config, key, executor)
     if config.policy.path is not None and campaign.policy.kind.value != "callable":

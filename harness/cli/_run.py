@@ -88,7 +88,7 @@ def _run_dir(args: argparse.Namespace, campaign: Any) -> tuple[Path, bool]:
 
 def _handle(args: argparse.Namespace) -> int:
     from harness.campaign import load_campaign
-    from harness.certification import check_can_pass, make_executor, run_campaign, worker_config
+    from harness.certification import check_can_pass, make_executor, run_campaign
     from harness.examples import campaign_path
 
     campaign = load_campaign(campaign_path(args.campaign), overrides=tuple(args.overrides))
@@ -96,11 +96,7 @@ def _handle(args: argparse.Namespace) -> int:
     executor = make_executor(campaign, args.executor, workers=args.workers, address=args.address)
     out_dir, resume = _run_dir(args, campaign)
     display = None if args.quiet or args.json else RichProgress()
-    prestart, close = getattr(executor, "prestart", None), getattr(executor, "close", None)
-    try:
-        if prestart is not None:
-            # Ray and its workers start while the campaign is checked (the executor's docstring)
-            prestart(worker_config(campaign))
+    with executor:  # Ray and its workers start while the campaign is checked, stop at the end
         result = run_campaign(
             campaign,
             executor=executor,
@@ -109,9 +105,6 @@ def _handle(args: argparse.Namespace) -> int:
             resume=resume,
             progress=display,
         )
-    finally:
-        if close is not None:
-            close()
     if args.json:
         json.dump(result.to_json(), sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write("\n")

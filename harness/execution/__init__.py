@@ -22,7 +22,7 @@ from harness.execution._attachments import (
     check_attachments,
     folder_digest,
 )
-from harness.execution._inprocess import Executor, InProcessExecutor
+from harness.execution._inprocess import InProcessExecutor
 from harness.execution._ray import RayExecutor
 from harness.execution._rollout import (
     RolloutRunner,
@@ -31,6 +31,7 @@ from harness.execution._rollout import (
     worker_batch,
 )
 from harness.execution._types import (
+    Executor,
     PolicySource,
     RolloutResult,
     RolloutStatus,

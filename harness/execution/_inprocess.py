@@ -3,48 +3,25 @@
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from collections.abc import Sequence
+from typing import Any
 
-from harness.execution._retry import give_up, next_attempt
+from harness.execution._retry import next_attempt
 from harness.execution._rollout import RolloutRunner
 from harness.execution._types import (
-    RolloutResult,
+    Executor,
+    LogSink,
+    ResultSink,
     RolloutStatus,
     WorkerConfig,
     WorkUnit,
     robot_config,
 )
 
-__all__ = ["Executor", "InProcessExecutor", "give_up"]  # give_up: harness.execution._retry
-
-#: Called in the driver with each rollout result as soon as it is known.
-ResultSink = Callable[[RolloutResult], None]
-#: Called with one line for ``run.log`` when something worth recording happens.
-LogSink = Callable[[str], None]
+__all__ = ["InProcessExecutor"]
 
 
-class Executor(Protocol):
-    """Runs work units and hands every rollout result to ``on_result`` as it arrives."""
-
-    name: str
-
-    def run(
-        self,
-        config: WorkerConfig,
-        units: Sequence[WorkUnit],
-        *,
-        retries: int,
-        timeout_s: float | None,
-        on_result: ResultSink,
-        log: LogSink,
-        stop: threading.Event | None = None,
-    ) -> None:
-        """Run ``units``; once ``stop`` is set, start no new rollout and return soon."""
-        ...
-
-
-class InProcessExecutor:
+class InProcessExecutor(Executor):
     """Run every work unit in this process, one after the other, without Ray.
 
     Retries follow ``harness.execution._retry``, as on Ray: an attempt that raises (a backend

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import enum
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 if TYPE_CHECKING:
     from harness.traces import Trace
@@ -143,3 +145,77 @@ def robot_config(config: WorkerConfig, robot: str) -> WorkerConfig:
     {'reset': 'none', 'namespace': 'tb3_1'}
     """
     return dataclasses.replace(config, params={**config.params, "namespace": robot})
+
+
+#: Called in the driver with each rollout result as soon as it is known.
+ResultSink = Callable[[RolloutResult], None]
+#: Called with one line for ``run.log`` when something worth recording happens.
+LogSink = Callable[[str], None]
+
+
+class Executor(abc.ABC):
+    """Runs work units and hands every rollout result to ``on_result`` as it arrives.
+
+    Used as a context manager (``with executor:``, which may nest), an executor keeps what it
+    brings up (a Ray instance, its idle workers) from one :meth:`run` to the next and releases
+    it when the outermost block ends (:meth:`close`): a night runs its checkpoints that way, a
+    falsification search its generations. Outside a ``with`` block each :meth:`run` releases
+    what it brought up before it returns. Only :meth:`run` must be implemented; the other
+    methods do nothing by default.
+    """
+
+    #: The executor's name in ``run.log`` and in ``--executor``.
+    name: ClassVar[str]
+    _holders = 0  # the open ``with`` blocks
+
+    @property
+    def held(self) -> bool:
+        """Whether a ``with`` block keeps what this executor brings up between runs."""
+        return self._holders > 0
+
+    def __enter__(self) -> Self:
+        self._holders += 1
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self._holders -= 1
+        if not self._holders:
+            self.close()
+
+    def prepare(self, config: WorkerConfig) -> None:
+        """Get ready to run ``config``'s units, before the run folder exists: fail now when
+        the executor cannot run at all, and inside a ``with`` block begin bringing up the
+        workers (returning at once), so they load the backend and policy while the driver
+        checks the campaign; the next :meth:`run` of ``config`` uses them.
+
+        Raises:
+            ExecutionError: the executor cannot run (a cluster address that does not answer).
+        """
+        del config
+
+    def policy_shape(self, config: WorkerConfig) -> tuple[int, ...] | None:
+        """The observation shape ``config``'s policy declares (``None``: none), as a worker
+        :meth:`prepare` started loaded it, so the driver need not load the policy itself.
+
+        Raises:
+            PolicyError: that worker could not load the policy (its message).
+            LookupError: no worker was started for ``config`` (check the policy elsewhere).
+        """
+        raise LookupError(f"executor {self.name} started no worker for {config.backend}")
+
+    @abc.abstractmethod
+    def run(
+        self,
+        config: WorkerConfig,
+        units: Sequence[WorkUnit],
+        *,
+        retries: int,
+        timeout_s: float | None,
+        on_result: ResultSink,
+        log: LogSink,
+        stop: threading.Event | None = None,
+    ) -> None:
+        """Run ``units``; once ``stop`` is set, start no new rollout and return soon."""
+
+    def close(self) -> None:  # noqa: B027 (a no-op default, not an abstract method)
+        """Release what this executor brought up, and return once it is down."""

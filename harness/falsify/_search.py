@@ -15,7 +15,6 @@ what it found.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -193,8 +192,7 @@ def falsify(
     }
     run.log(f"falsify: {method} on rule {rule_id}, budget {budget}, population {lam}")
     loop = _Loop(campaign, run, ruleset, ids.index(rule_id), header, seeds, space, optimiser)
-    session = getattr(executor, "session", None)  # keeps Ray up across the generations
-    with session(run.log) if session is not None else contextlib.nullcontext():
+    with executor:  # keeps Ray and its workers up across the generations
         result = loop.search(executor, budget, lam, stop_at_first, on_generation)
     run.log(
         f"falsify: done, {len(result.evaluations)} rollouts, {len(result.counterexamples)} "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 from harness.execution import PolicySource, RolloutResult, WorkerConfig
@@ -37,6 +39,16 @@ class Collector:
 
     def digests(self) -> dict[int, str]:
         return {r.index: r.trace.digest() for r in self.results if r.trace is not None}
+
+
+def wait_until(done: Callable[[], bool], what: str, timeout_s: float = 120.0) -> None:
+    """Return once ``done()`` holds; fail, saying ``what`` did not happen, after ``timeout_s``
+    (a bound for a broken run, not a wait for a loaded machine)."""
+    deadline = time.monotonic() + timeout_s
+    while not done():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"not within {timeout_s:g} s: {what}")
+        time.sleep(0.02)
 
 
 SPECS = Path(__file__).resolve().parents[3] / "specs" / "turtlebot3.yaml"

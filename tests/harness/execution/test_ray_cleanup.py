@@ -7,29 +7,45 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from harness.execution._ray_cleanup import _start_time, cleanup_stale_ray, state_dir
+from tests.harness.execution.conftest import wait_until
 
 pytestmark = pytest.mark.ray
 
 DRIVER = """
 import time
-from harness.execution import RayExecutor
 import ray
-executor = RayExecutor(workers=1)
-executor._connect(ray, print)
+from harness.execution._ray_start import RayConnection
+RayConnection(None, 1, ()).open(ray, print)
 print("up", flush=True)
 time.sleep(300)
 """
 
 
+def _names(processes: list[list[int]]) -> dict[int, str]:
+    """The executable names of those recorded processes that are still alive."""
+    alive = {}
+    for pid, started in processes:
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue  # gone
+        if _start_time(pid) == started:
+            alive[pid] = Path(argv[0].decode(errors="replace")).name
+    return alive
+
+
 def test_the_processes_a_killed_drivers_ray_left_are_killed_by_the_next_start(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    import ray
+
+    from harness.execution._ray_start import RayConnection
+
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
     env = {**os.environ, "XDG_STATE_HOME": str(tmp_path / "state")}
     with subprocess.Popen(
@@ -43,27 +59,26 @@ def test_the_processes_a_killed_drivers_ray_left_are_killed_by_the_next_start(
         assert cleanup_stale_ray() == []  # its driver is alive: nothing is touched
         processes = json.loads(record.read_text())["processes"]
         driver.send_signal(signal.SIGKILL)
-        driver.wait(timeout=10)
-    time.sleep(2)
+        driver.wait(timeout=60)
+    # the GCS and the raylet die with their driver; the agents Ray started are left
+    wait_until(
+        lambda: not {"gcs_server", "raylet"} & set(_names(processes).values()),
+        "the killed driver's GCS and raylet exit",
+    )
     left = [pid for pid, started in processes if _start_time(pid) == started]
     assert left, "Ray left nothing behind this time: the fault did not reproduce"
 
-    import ray
-
-    from harness.execution import RayExecutor
-
     lines: list[str] = []
-    executor = RayExecutor(workers=1)
-    assert executor._connect(ray, lines.append)  # the next run's local start
+    connection = RayConnection(None, 1, ())
+    assert connection.open(ray, lines.append)  # the next run's local start
     try:
         assert not record.exists()
         assert any(line.startswith(f"killed {len(left)} processes a killed run") for line in lines)
-        time.sleep(0.5)
-        assert [pid for pid in left if _start_time(pid) is not None] == []
+        wait_until(
+            lambda: all(_start_time(pid) is None for pid in left), "the leftovers are killed"
+        )
     finally:
-        ray.shutdown()
-        assert executor.embedded is not None
-        executor.embedded.forget()
+        connection.close(ray)
 
 
 def test_the_manual_cleanup_command_runs() -> None:

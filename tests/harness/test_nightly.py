@@ -9,7 +9,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -187,31 +186,50 @@ def test_a_corrupt_checkpoint_is_an_error_and_the_others_are_still_certified(
     assert status == 1  # NOT_CERTIFIED ones outrank the error; both are non-zero
 
 
+#: A night in a child process, on a backend that holds at its first step while armed.
+HOLDING_NIGHT = """
+import sys
+from harness.cli import main
+from harness.registry import register_backend
+register_backend("test/holds-once", "tests.harness.execution.flaky_backend:make_holding_env")
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def test_a_night_killed_with_sigkill_is_resumed_by_the_next(
     night: Night, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    night.ckpts = night.root / "tonight"  # only the new checkpoint, with longer rollouts
+    from harness.registry import register_backend, unregister_backend
+    from tests.harness.execution import policies
+    from tests.harness.execution.conftest import wait_until
+
+    night.ckpts = night.root / "tonight"  # only the new checkpoint
     night.ckpts.mkdir()
     new_checkpoint(night.ckpts / "f_new.zip", 3)
-    argv = night.argv("--set", "sampling.rollouts=6", "--set", "scenario.params.max_steps=400")
+    argv = night.argv("--set", "scenario.backend=test/holds-once")
+    policies.arm("hold")
+    held = policies.MARKERS / "held"
+    held.unlink(missing_ok=True)
     with subprocess.Popen(
-        [sys.executable, "-m", "harness", *argv],
+        [sys.executable, "-c", HOLDING_NIGHT, *argv],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     ) as proc:
-        deadline = time.monotonic() + 120
-        started: list[Path] = []
-        while time.monotonic() < deadline and proc.poll() is None and not started:
-            started = list((night.root / "runs").glob("f_new-*/campaign.json"))
-            time.sleep(0.002)
+        wait_until(lambda: held.exists() or proc.poll() is not None, "the night's run holds")
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-    assert started, "the night ended before its run folder appeared"
-    killed = started[0].parent
-    assert not (killed / "verdict.json").exists(), "the night finished before it was killed"
+    assert held.exists(), "the night ended before its first rollout step"
+    (killed,) = (night.root / "runs").glob("f_new-*")
+    assert not (killed / "verdict.json").exists()
     capsys.readouterr()
-    main(argv)
+    register_backend(
+        "test/holds-once", "tests.harness.execution.flaky_backend:make_holding_env", replace=True
+    )
+    try:
+        main(argv)  # the marker is gone: this night's rollouts run through
+    finally:
+        unregister_backend("test/holds-once")
     out = capsys.readouterr().out
     assert f"resuming the run a previous night left in {killed}" in out
     assert "already holds a run" not in out
@@ -443,7 +461,12 @@ def test_on_ray_the_workers_of_one_checkpoint_load_the_next(tmp_path: Path) -> N
 
 
 def _kill_raylet() -> list[int]:
-    """SIGKILL the raylet of the Ray instance this process started."""
+    """SIGKILL the raylet of the Ray instance this process started, and return once Ray
+    reports its node dead (as the night, through Ray's public API, finds out)."""
+    import ray
+
+    from tests.harness.execution.conftest import wait_until
+
     killed = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -457,16 +480,8 @@ def _kill_raylet() -> list[int]:
         if ppid == os.getpid() and argv[0].endswith(b"/raylet/raylet"):
             os.kill(int(entry.name), signal.SIGKILL)
             killed.append(int(entry.name))
-    for pid in killed:  # dead before the night looks again (a kill is delivered, not awaited)
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            try:
-                stat = Path(f"/proc/{pid}/stat").read_text()
-            except OSError:
-                break
-            if stat[stat.rindex(")") + 2] == "Z":
-                break
-            time.sleep(0.01)
+    if killed:
+        wait_until(lambda: not any(n["Alive"] for n in ray.nodes()), "Ray reports the node dead")
     return killed
 
 
@@ -480,18 +495,17 @@ def test_a_night_whose_ray_instance_died_between_checkpoints_starts_a_new_one(
     night = _ray_night(tmp_path)
     shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "a_pre.zip")
     new_checkpoint(night.ckpts / "b_post.zip", 1)
-    lines: list[str] = []
     killed: list[int] = []
 
     def announce(line: str) -> None:
-        lines.append(line)
         if line.startswith("  a_pre.zip"):
             killed.extend(_kill_raylet())
 
     results = _certify_new(night, lambda c: make_executor(c, "ray", workers=2), announce)
     assert len(killed) == 1
     assert [r.state.name for r in results] == ["CERTIFIED_TONIGHT", "CERTIFIED_TONIGHT"]
-    assert "  the night's Ray instance lost a process; starting a new one" in lines
     runs = {p.name.split("-")[0]: p for p in (night.root / "runs").iterdir() if p.is_dir()}
     assert _workers(runs["a_pre"])[1] != _workers(runs["b_post"])[1]
-    assert "started a local Ray instance" in (runs["b_post"] / "run.log").read_text()
+    log = (runs["b_post"] / "run.log").read_text()
+    assert "the local Ray instance lost its node (raylet); starting a new one" in log
+    assert "started a local Ray instance" in log

@@ -66,7 +66,7 @@ def test_a_checkpoint_of_another_algorithm_is_refused_before_any_rollout(
     )
     err = refused(campaign, tmp_path / "run", key, capsys)  # the default executor is Ray
     assert "expected a DQN checkpoint, found one written by PPO" in err
-    # Ray was started while the campaign was checked (prestart): the refusal stopped it again
+    # Ray was started while the campaign was checked (prepare): the refusal stopped it again
     ray = pytest.importorskip("ray")
     assert not ray.is_initialized(), "a refused campaign left its Ray instance running"
 

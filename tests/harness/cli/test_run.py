@@ -102,7 +102,7 @@ def test_a_taken_folder_is_refused_before_ray_starts(
     assert run(campaign, tmp_path / "run", key) == 0
     capsys.readouterr()
     started: list[object] = []
-    monkeypatch.setattr(RayExecutor, "prestart", lambda self, config=None: started.append(config))
+    monkeypatch.setattr(RayExecutor, "prepare", lambda self, config: started.append(config))
     assert run(campaign, tmp_path / "run", key, "--executor", "ray") == 2
     assert "already holds a run" in capsys.readouterr().err
     assert started == []  # refused at once, not after Ray's start (seconds) and stop

@@ -1,7 +1,8 @@
-"""A test backend: the real PyBullet TurtleBot3 env, whose simulator fails once when armed."""
+"""Test backends: the real PyBullet TurtleBot3 env, failing once or holding once when armed."""
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import gymnasium
@@ -27,3 +28,21 @@ def make_env(params: Any = None) -> gymnasium.Env:
     from backends.pybullet import make_env as make_turtlebot
 
     return FailsOnceAtStepThree(make_turtlebot(params))
+
+
+class HoldsOnceArmed(gymnasium.Wrapper):
+    """While ``hold`` is armed, the first step writes ``held`` into the markers folder and
+    never returns: the process running it can be killed mid-run, whatever the machine's speed."""
+
+    def step(self, action: Any) -> Any:
+        if policies._claim("hold"):
+            (policies.MARKERS / "held").write_text("held\n")
+            while True:
+                time.sleep(3600)
+        return self.env.step(action)
+
+
+def make_holding_env(params: Any = None) -> gymnasium.Env:
+    from backends.pybullet import make_env as make_turtlebot
+
+    return HoldsOnceArmed(make_turtlebot(params))

@@ -133,7 +133,8 @@ class RayExecutor(Executor):
             for line in self._early_log:
                 log(line)
             self._early_log = []
-            _Scheduler(self, pool, config, units, retries, timeout_s, on_result, log, stop).run()
+            run = _Scheduler(self, pool, config, units, retries, timeout_s, on_result, log, stop)
+            run.run()
         finally:
             if not self.held:
                 self.close()
@@ -169,50 +170,40 @@ class _Slot:
         return self.worker is not None and self.worker.answer is None
 
 
+@dataclass
 class _Scheduler:
     """One run's loop: keeps a unit in flight on each slot's worker until the queue is empty."""
 
-    def __init__(
-        self,
-        executor: RayExecutor,
-        pool: WorkerPool,
-        config: WorkerConfig,
-        units: Sequence[WorkUnit],
-        retries: int,
-        timeout_s: float | None,
-        on_result: ResultSink,
-        log: LogSink,
-        stop: threading.Event | None,
-    ) -> None:
-        self.ray = pool.ray
-        self.executor = executor
-        self.pool = pool
-        self.config = config
-        self.queue: deque[tuple[WorkUnit, int]] = deque((u, 1) for u in units)
-        self.retries = retries
-        self.timeout_s = timeout_s
-        self.on_result = on_result
-        self.log = log
-        self.stop = stop  # set by a sequential run once settled: the actors are killed
-        self.slots = [_Slot(n) for n in range(min(executor.workers, max(1, len(units))))]
+    executor: RayExecutor
+    pool: WorkerPool
+    config: WorkerConfig
+    units: Sequence[WorkUnit]
+    retries: int
+    timeout_s: float | None
+    on_result: ResultSink
+    log: LogSink
+    stop: threading.Event | None  # set by a sequential run once settled: the actors are killed
+
+    def __post_init__(self) -> None:
+        self.ray = self.pool.ray
+        self.queue: deque[tuple[WorkUnit, int]] = deque((u, 1) for u in self.units)
+        self.slots = [_Slot(n) for n in range(min(self.executor.workers, max(1, len(self.units))))]
         self.start_failures = 0
         self.ever_ready = False
 
     def _spawn(self, slot: _Slot) -> None:
-        robots = self.executor.robots
-        slot.worker = None if robots else self.pool.take(self.config)
-        if slot.worker is None:
-            robot = robots[slot.number] if robots else None
-            config = robot_config(self.config, robot) if robot else self.config
-            slot.worker = self.pool.new(config, {f"robot:{robot}": 1.0} if robot else None)
+        """Give the slot an idle worker (none with robots), else a new one."""
+        slot.worker = self.pool.take(self.config)
+        if slot.worker is None and self.executor.robots:
+            robot = self.executor.robots[slot.number]
+            slot.worker = self.pool.new(robot_config(self.config, robot), {f"robot:{robot}": 1})
+        elif slot.worker is None:
+            slot.worker = self.pool.new(self.config)
 
     def _replace(self, slot: _Slot) -> None:
         if slot.worker is not None:
             self.pool.kill(slot.worker)
-        slot.worker = None
-        slot.unit = None
-        slot.stream = None
-        slot.deadline = float("inf")
+        slot.worker, slot.unit, slot.stream, slot.deadline = None, None, None, float("inf")
         if self.queue or any(s.unit is not None for s in self.slots):
             self._spawn(slot)
 
@@ -231,11 +222,9 @@ class _Scheduler:
                 self._check_start()
         finally:
             for slot in self.slots:
-                if slot.worker is None:
-                    continue
-                if slot.unit is None and not self.executor.robots:
+                if slot.worker is not None and slot.unit is None:
                     self.pool.put(slot.worker)  # idle (ready, or still starting): kept
-                else:
+                elif slot.worker is not None:
                     self.pool.kill(slot.worker)
 
     def _dispatch(self) -> None:
@@ -249,11 +238,8 @@ class _Scheduler:
                 slot.unit, slot.attempt = unit, attempt
                 slot.stream = slot.worker.actor.run.remote(unit, attempt)
                 slot.delivered = set()
-                slot.deadline = (
-                    float("inf")
-                    if self.timeout_s is None
-                    else time.monotonic() + self.timeout_s * len(unit.tasks)
-                )
+                if self.timeout_s is not None:
+                    slot.deadline = time.monotonic() + self.timeout_s * len(unit.tasks)
 
     def _wait_once(self) -> None:
         owners: dict[int, _Slot] = {}  # what each slot waits for: its worker's answer, or stream

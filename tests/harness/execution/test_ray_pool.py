@@ -105,7 +105,7 @@ def test_a_kept_worker_that_died_while_idle_is_replaced_by_the_next_run() -> Non
         first = _run(executor, config)
         assert executor.pool is not None
         assert len(executor.pool.idle) == 2
-        victim = executor.pool.idle[0]
+        victim = next(w for w in executor.pool.idle if w.answer is None)  # one that ran
         (killed,) = _pids([ray.get(victim.actor.ready.remote())])
         os.kill(int(killed), signal.SIGKILL)
         with pytest.raises(ray.exceptions.RayActorError):  # once Ray knows it is dead

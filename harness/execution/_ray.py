@@ -14,6 +14,7 @@ Ray is started in ``harness.execution._ray_start``, the actors live in
 
 from __future__ import annotations
 
+import os
 import re
 import threading
 import time
@@ -25,7 +26,7 @@ from typing import Any
 from harness._lazy import require
 from harness.errors import ExecutionError, PolicyError
 from harness.execution._ray_pool import Worker, WorkerPool
-from harness.execution._ray_start import RayConnection, check_reachable, cluster_address
+from harness.execution._ray_start import RayConnection, check_reachable
 from harness.execution._retry import give_up, next_attempt
 from harness.execution._types import (
     Executor,
@@ -90,15 +91,16 @@ class RayExecutor(Executor):
         self.address = address
         self.cpus_per_worker = cpus_per_worker
         cpus = max(1, int(workers * cpus_per_worker))
-        self.connection = RayConnection(cluster_address(address), cpus, self.robots)
+        joins = address or os.environ.get("RAY_ADDRESS") or None  # else a local instance
+        self.connection = RayConnection(joins, cpus, self.robots)
         self.pool: WorkerPool | None = None
         self._early_log: list[str] = []  # what prepare() had to say, for the next run's log
 
     def prepare(self, config: WorkerConfig) -> None:
         if self.held and not self.robots:  # each robot's actor is placed when its run starts
             self._pool(self._early_log.append).fill(config)  # joining checks the address
-        elif address := cluster_address(self.address):
-            check_reachable(address)
+        elif self.connection.address:
+            check_reachable(self.connection.address)
 
     def policy_shape(self, config: WorkerConfig) -> tuple[int, ...] | None:
         worker = None if self.pool is None else self.pool.find(config)
@@ -107,7 +109,7 @@ class RayExecutor(Executor):
         ray = self.pool.ray
         try:
             if worker.answer is not None:
-                ray.get(worker.answer, timeout=_START_TIMEOUT_S)
+                self.pool.read(worker, timeout=_START_TIMEOUT_S)
             shape = ray.get(worker.actor.observation_shape.remote(), timeout=_START_TIMEOUT_S)
         except Exception as err:
             built = isinstance(err, ray.exceptions.RayTaskError)  # configure() raised
@@ -271,7 +273,7 @@ class _Scheduler:
 
     def _on_ready(self, slot: _Slot, worker: Worker) -> None:
         try:
-            where = self.ray.get(worker.answer)
+            where = self.pool.read(worker)
         except Exception as err:
             worker.answer = None  # read
             self.start_failures += 1

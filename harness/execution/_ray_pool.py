@@ -58,13 +58,15 @@ class WorkerBody:
 class Worker:
     """One actor, the config its runner is (being) built for, and the ref that answers once
     it is (``None`` once the answer was read). ``rebuilt``: that answer is a ``configure``'s,
-    so an actor that failed to start is one that failed to start for an earlier config."""
+    so an actor that failed to start is one that failed to start for an earlier config;
+    ``superseded``: the answer for that config, if it was not read."""
 
     actor: Any
     config: WorkerConfig
     answer: Any
     started: float = field(default_factory=time.monotonic)
     rebuilt: bool = False
+    superseded: Any = None
 
 
 class WorkerPool:
@@ -106,12 +108,21 @@ class WorkerPool:
         else:
             self.kill(worker)
 
+    def read(self, worker: Worker, timeout: float | None = None) -> Any:
+        """The worker's answer (raising what the worker raised). Every answer is read before
+        it is dropped: an error Ray holds and nobody read (a ``configure`` that could not load
+        the next policy) is printed when it is freed."""
+        if worker.superseded is not None:
+            with contextlib.suppress(Exception):  # done by now: the actor runs calls in order
+                self.ray.get(worker.superseded, timeout=timeout)
+            worker.superseded = None
+        return self.ray.get(worker.answer, timeout=timeout)
+
     def kill(self, worker: Worker) -> None:
-        """Kill a worker. Its unread answer is read first: an error Ray holds and nobody read
-        (a ``configure`` that could not load the next policy) is printed when it is freed."""
+        """Kill a worker (its answers read first, if they are in)."""
         if worker.answer is not None:
             with contextlib.suppress(Exception):
-                self.ray.get(worker.answer, timeout=0)
+                self.read(worker, timeout=0)
         with contextlib.suppress(Exception):
             self.ray.kill(worker.actor, no_restart=True)
 
@@ -125,6 +136,8 @@ class WorkerPool:
         """``worker``, asked again where it runs (it was idle), or built again for ``config``
         (after its constructor, if that is still running)."""
         if worker.config != config:
+            if worker.answer is not None and not self.ray.wait([worker.answer], timeout=0)[0]:
+                worker.superseded = worker.answer  # still starting (or building) for the other
             worker.config, worker.started, worker.rebuilt = config, time.monotonic(), True
             worker.answer = worker.actor.configure.remote(config)
         elif worker.answer is None:
@@ -137,7 +150,7 @@ class WorkerPool:
         for worker in self.idle:
             if worker.answer is not None and self.ray.wait([worker.answer], timeout=0)[0]:
                 try:
-                    self.ray.get(worker.answer)
+                    self.read(worker)
                 except Exception:
                     self.kill(worker)
                     continue

@@ -7,7 +7,6 @@ thread that forked them, so the executor's owner (the driver's main thread) must
 
 from __future__ import annotations
 
-import os
 import socket
 import time
 from typing import Any
@@ -17,16 +16,11 @@ from harness.execution._archive import log_stamp
 from harness.execution._ray_cleanup import EmbeddedRay, cleanup_stale_ray
 from harness.execution._types import LogSink
 
-__all__ = ["CONNECT_TIMEOUT_S", "RayConnection", "check_reachable", "cluster_address"]
+__all__ = ["CONNECT_TIMEOUT_S", "RayConnection", "check_reachable"]
 
 #: Seconds to wait for a cluster's address to accept a connection before ``ray.init``, which
 #: otherwise retries an unreachable address for minutes.
 CONNECT_TIMEOUT_S = 10.0
-
-
-def cluster_address(address: str | None) -> str | None:
-    """The cluster to join: ``address``, else ``$RAY_ADDRESS``; ``None`` starts a local one."""
-    return address or os.environ.get("RAY_ADDRESS") or None
 
 
 def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
@@ -62,7 +56,7 @@ class RayConnection:
     """This process's connection to Ray: a cluster it joined, or a local instance it started.
 
     Args:
-        address: the cluster to join (:func:`cluster_address`); ``None`` starts a local
+        address: the cluster to join (``ray.init(address=...)``); ``None`` starts a local
             instance with ``cpus`` CPUs and one ``robot:<name>`` resource per robot.
     """
 

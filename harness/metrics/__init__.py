@@ -5,7 +5,6 @@ from harness.metrics._evaluate import RobustnessMatrix, evaluate
 from harness.metrics._metrics import (
     compute_metrics,
     recommend_with_reason,
-    rule_metrics,
 )
 from harness.metrics._outcomes import RolloutOutcome, outcome_counts, trace_outcome
 from harness.metrics._report import (
@@ -20,7 +19,7 @@ from harness.metrics._report import (
     read_metrics,
     render_table,
 )
-from harness.metrics._stats import clopper_pearson, clopper_pearson_lower, zero_failure_runs
+from harness.metrics._stats import clopper_pearson, clopper_pearson_lower
 
 __all__ = [
     "METRICS_FORMAT",
@@ -41,7 +40,5 @@ __all__ = [
     "read_metrics",
     "recommend_with_reason",
     "render_table",
-    "rule_metrics",
     "trace_outcome",
-    "zero_failure_runs",
 ]

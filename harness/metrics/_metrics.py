@@ -29,13 +29,9 @@ from harness.metrics._report import (
     ScoreVector,
 )
 from harness.metrics._stats import clopper_pearson, clopper_pearson_lower
-from harness.rules import Band, Bands, RecommendationThresholds, Rule, RuleSet
+from harness.rules import Band, RecommendationThresholds, Rule, RuleSet
 
-__all__ = [
-    "compute_metrics",
-    "recommend_with_reason",
-    "rule_metrics",
-]
+__all__ = ["compute_metrics", "recommend_with_reason"]
 
 
 def recommend_with_reason(
@@ -101,16 +97,6 @@ def recommend_with_reason(
     return Recommendation.NONE, "violations are mild or moderate (no metric in the red band)"
 
 
-def _classify(
-    bands: Bands, mean: float | None, lrv: float | None, avrv: float | None
-) -> MetricBands:
-    return MetricBands.model_construct(
-        trv=None if mean is None else bands.trv.classify(mean),
-        lrv=None if lrv is None else bands.lrv.classify(lrv),
-        avrv=None if avrv is None else bands.avrv.classify(avrv),
-    )
-
-
 def rule_metrics(
     rule: Rule,
     rho: npt.NDArray[np.float64],
@@ -149,7 +135,12 @@ def rule_metrics(
         lrv, lrv_trace = float(values[at]), ids[at]
     neg = values[values < 0.0]
     avrv = math.fsum(neg.tolist()) / neg.size if neg.size else None
-    bands = _classify(rule.bands, mean, lrv, avrv)
+    limits = rule.bands
+    bands = MetricBands.model_construct(
+        trv=None if mean is None else limits.trv.classify(mean),
+        lrv=None if lrv is None else limits.lrv.classify(lrv),
+        avrv=None if avrv is None else limits.avrv.classify(avrv),
+    )
     n_pos, n_neg = int(np.count_nonzero(rho == np.inf)), int(np.count_nonzero(rho == -np.inf))
     return RuleMetrics.model_construct(
         name=rule.name,

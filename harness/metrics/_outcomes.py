@@ -10,7 +10,7 @@ that say neither.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from enum import Enum
 from typing import TYPE_CHECKING
 
@@ -30,21 +30,8 @@ class RolloutOutcome(Enum):
     UNKNOWN = "unknown"  #: completed, but the trace records no outcome
 
 
-def _from_signals(signals: Mapping[str, object]) -> RolloutOutcome:
-    import numpy as np
-
-    def last(name: str) -> float | None:
-        values = signals.get(name)
-        if values is None:
-            return None
-        arr = np.asarray(values, dtype=np.float64)
-        return float(arr[-1]) if arr.size else None
-
-    if (last("collided") or 0.0) > 0.5:
-        return RolloutOutcome.COLLISION
-    if (last("goal_reached") or 0.0) > 0.5:
-        return RolloutOutcome.GOAL
-    return RolloutOutcome.UNKNOWN
+#: The outcomes a trace's meta can record (``error`` and ``unknown`` fall back to the signals).
+_RECORDED = ("goal", "collision", "timeout")
 
 
 def trace_outcome(trace: Trace) -> RolloutOutcome:
@@ -57,15 +44,19 @@ def trace_outcome(trace: Trace) -> RolloutOutcome:
     >>> trace_outcome(Trace("b", {"goal_reached": np.array([0.0, 1.0])})).value
     'goal'
     """
+    import numpy as np
+
     recorded = trace.meta.get("outcome")
-    if isinstance(recorded, str):
-        try:
-            found = RolloutOutcome(recorded)
-        except ValueError:
-            found = RolloutOutcome.UNKNOWN
-        if found not in (RolloutOutcome.ERROR, RolloutOutcome.UNKNOWN):
-            return found
-    return _from_signals(trace.signals)
+    if isinstance(recorded, str) and recorded in _RECORDED:
+        return RolloutOutcome(recorded)
+
+    def last_set(name: str) -> bool:
+        values = np.asarray(trace.signals.get(name, ()), dtype=np.float64)
+        return bool(values.size and values[-1] > 0.5)
+
+    if last_set("collided"):
+        return RolloutOutcome.COLLISION
+    return RolloutOutcome.GOAL if last_set("goal_reached") else RolloutOutcome.UNKNOWN
 
 
 def outcome_counts(outcomes: Iterable[RolloutOutcome], *, incomplete: int = 0) -> dict[str, int]:

@@ -12,9 +12,7 @@ signs or checks a verdict.
 
 from __future__ import annotations
 
-__all__ = ["clopper_pearson", "clopper_pearson_lower", "zero_failure_runs"]
-
-import math
+__all__ = ["clopper_pearson", "clopper_pearson_lower"]
 
 
 def _check(k: int, n: int, confidence: float) -> None:
@@ -22,13 +20,6 @@ def _check(k: int, n: int, confidence: float) -> None:
         raise ValueError(f"need 0 <= k <= n and n >= 1, found k={k}, n={n}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), found {confidence}")
-
-
-def _beta_quantile(q: float, a: float, b: float) -> float:
-    """The ``q`` quantile of Beta(a, b), for 0 < q < 1 and a, b > 0."""
-    from scipy.special import betaincinv
-
-    return float(betaincinv(a, b, q))
 
 
 def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -43,10 +34,12 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     >>> clopper_pearson(0, 10)[0], clopper_pearson(10, 10)[1]
     (0.0, 1.0)
     """
+    from scipy.special import betaincinv  # not scipy.stats: a heavy import
+
     _check(k, n, confidence)
     alpha = 1.0 - confidence
-    lower = 0.0 if k == 0 else _beta_quantile(alpha / 2, k, n - k + 1)
-    upper = 1.0 if k == n else _beta_quantile(1 - alpha / 2, k + 1, n - k)
+    lower = 0.0 if k == 0 else float(betaincinv(k, n - k + 1, alpha / 2))
+    upper = 1.0 if k == n else float(betaincinv(k + 1, n - k, 1 - alpha / 2))
     return lower, upper
 
 
@@ -60,23 +53,12 @@ def clopper_pearson_lower(k: int, n: int, confidence: float = 0.95) -> float:
     >>> round(clopper_pearson_lower(299, 299), 4)  # 299 clean runs certify 0.99 at 95%
     0.99
     """
+    from scipy.special import betaincinv  # not scipy.stats: a heavy import
+
     _check(k, n, confidence)
     alpha = 1.0 - confidence
     if k == 0:
         return 0.0
     if k == n:
         return float(alpha ** (1.0 / n))  # closed form; avoids ppf round-off at the edge
-    return _beta_quantile(alpha, k, n - k + 1)
-
-
-def zero_failure_runs(theta: float, confidence: float = 0.95) -> int:
-    """Runs needed, all passing, for the one-sided lower bound to reach ``theta``.
-
-    n ≥ ln α / ln θ (FACTS.md: θ = 0.99, α = 0.05 -> 299).
-
-    >>> zero_failure_runs(0.99)
-    299
-    """
-    if not 0.0 < theta < 1.0:
-        raise ValueError(f"theta must be in (0, 1), found {theta}")
-    return math.ceil(math.log(1.0 - confidence) / math.log(theta))
+    return float(betaincinv(k, n - k + 1, alpha))

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 from scipy.stats import binomtest
 
-from harness.metrics import clopper_pearson, clopper_pearson_lower, zero_failure_runs
+from harness.metrics import clopper_pearson, clopper_pearson_lower
 
 
 def test_one_sided_lower_bound_matches_facts() -> None:
@@ -32,8 +30,6 @@ def test_edges_zero_and_all_successes() -> None:
     # zero failures: L = alpha^(1/n); 299 clean runs certify 0.99 (FACTS.md)
     assert clopper_pearson_lower(20, 20) == pytest.approx(0.05 ** (1 / 20))
     assert clopper_pearson_lower(299, 299) >= 0.99 > clopper_pearson_lower(298, 298)
-    assert zero_failure_runs(0.99) == 299
-    assert zero_failure_runs(0.99) == math.ceil(math.log(0.05) / math.log(0.99))
 
 
 def test_one_sided_bound_is_tighter_than_two_sided_lower() -> None:

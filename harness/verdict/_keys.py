@@ -10,15 +10,20 @@ import os
 from pathlib import Path
 from typing import NamedTuple
 
-from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
+from cryptography.hazmat.primitives.serialization import (
+    Encoding,
+    NoEncryption,
+    PrivateFormat,
+    PublicFormat,
+    load_pem_private_key,
+    load_pem_public_key,
+)
 
 from harness._files import atomic_write, read_regular
 from harness.errors import KeyFileError
 
 __all__ = [
-    "PRIVATE_KEY_NAME",
-    "PUBLIC_KEY_NAME",
     "DefaultKey",
     "KeyPair",
     "default_key_path",
@@ -26,8 +31,6 @@ __all__ = [
     "load_or_create_default_key",
     "load_private_key",
     "load_public_key",
-    "write_private_key",
-    "write_public_key",
 ]
 
 PRIVATE_KEY_NAME = "rover.key"
@@ -46,40 +49,33 @@ class DefaultKey(NamedTuple):
     created: bool
 
 
-def _private_pem(key: Ed25519PrivateKey) -> bytes:
-    return key.private_bytes(
-        serialization.Encoding.PEM,
-        serialization.PrivateFormat.PKCS8,
-        serialization.NoEncryption(),
-    )
+def _create(pair: KeyPair, *, force: bool = False) -> Ed25519PrivateKey:
+    """A new key written as ``pair``, creating their folder (mode 0700).
 
-
-def _public_pem(key: Ed25519PublicKey) -> bytes:
-    return key.public_bytes(
-        serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo
-    )
-
-
-def write_private_key(path: Path, key: Ed25519PrivateKey, *, force: bool = False) -> None:
-    """Write a private key file created 0600 from the start (O_EXCL; never briefly readable).
-
-    With ``force`` an existing file is replaced atomically by a fresh 0600 file.
+    The private key file is created 0600 from the start (never briefly readable) and replaces
+    a file only with ``force``, atomically; the public key file is 0666 less the umask, like
+    any file the user creates.
     """
-    data = _private_pem(key)
+    private, public = pair
     try:
-        atomic_write(path, data, mode=0o600, exclusive=not force)
+        private.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    except OSError as err:
+        raise KeyFileError(f"{private.parent}: cannot create key folder: {err.strerror}") from err
+    key = Ed25519PrivateKey.generate()
+    pem = key.private_bytes(Encoding.PEM, PrivateFormat.PKCS8, NoEncryption())
+    try:
+        atomic_write(private, pem, mode=0o600, exclusive=not force)
     except FileExistsError as err:
-        raise KeyFileError(f"{path}: a key already exists; pass force to replace it") from err
+        raise KeyFileError(f"{private}: a key already exists; pass force to replace it") from err
     except OSError as err:
-        raise KeyFileError(f"{path}: cannot write private key: {err.strerror or err}") from err
-
-
-def write_public_key(path: Path, key: Ed25519PublicKey) -> None:
-    """Write a public key PEM atomically (0666 less the umask, like any file the user creates)."""
+        raise KeyFileError(f"{private}: cannot write private key: {err.strerror or err}") from err
     try:
-        atomic_write(path, _public_pem(key))
+        atomic_write(
+            public, key.public_key().public_bytes(Encoding.PEM, PublicFormat.SubjectPublicKeyInfo)
+        )
     except OSError as err:
-        raise KeyFileError(f"{path}: cannot write public key: {err.strerror or err}") from err
+        raise KeyFileError(f"{public}: cannot write public key: {err.strerror or err}") from err
+    return key
 
 
 def generate_keypair(directory: str | Path, *, force: bool = False) -> KeyPair:
@@ -89,10 +85,6 @@ def generate_keypair(directory: str | Path, *, force: bool = False) -> KeyPair:
         KeyFileError: when either file exists (and ``force`` is false) or cannot be written.
     """
     folder = Path(directory).expanduser()
-    try:
-        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-    except OSError as err:
-        raise KeyFileError(f"{folder}: cannot create key folder: {err.strerror}") from err
     pair = KeyPair(folder / PRIVATE_KEY_NAME, folder / PUBLIC_KEY_NAME)
     existing = [str(p) for p in pair if p.exists()]
     if existing and not force:
@@ -100,47 +92,45 @@ def generate_keypair(directory: str | Path, *, force: bool = False) -> KeyPair:
             f"{' and '.join(existing)} already exist{'s' if len(existing) == 1 else ''}; "
             "refusing to overwrite keys (use --force to replace them)"
         )
-    key = Ed25519PrivateKey.generate()
-    write_private_key(pair.private_path, key, force=force)
-    write_public_key(pair.public_path, key.public_key())
+    _create(pair, force=force)
     return pair
 
 
-def _read(path: Path, what: str) -> bytes:
+def _load(path: str | Path, what: str) -> Ed25519PrivateKey | Ed25519PublicKey:
+    """The key of a PEM file: a private key when ``what`` says so or the file holds one."""
+    p = Path(path).expanduser()
     try:
-        return read_regular(path, what=what)
+        data = read_regular(p, what=what)
     except OSError as err:
-        raise KeyFileError(f"{path}: cannot read {what}: {err.strerror}") from err
+        raise KeyFileError(f"{p}: cannot read {what}: {err.strerror}") from err
+    if b"PRIVATE KEY" in data:
+        what = "private key"
+    try:
+        key: object = (
+            load_pem_private_key(data, password=None)
+            if what == "private key"
+            else load_pem_public_key(data)
+        )
+    except TypeError as err:
+        raise KeyFileError(f"{p}: encrypted private keys are not supported") from err
+    except ValueError as err:
+        raise KeyFileError(f"{p}: expected a PEM {what}, found unreadable data") from err
+    if not isinstance(key, Ed25519PrivateKey | Ed25519PublicKey):
+        raise KeyFileError(f"{p}: expected an Ed25519 key, found {type(key).__name__}")
+    return key
 
 
 def load_private_key(path: str | Path) -> Ed25519PrivateKey:
     """Load an unencrypted PEM (PKCS#8) Ed25519 private key."""
-    p = Path(path).expanduser()
-    data = _read(p, "private key")
-    try:
-        key = serialization.load_pem_private_key(data, password=None)
-    except TypeError as err:
-        raise KeyFileError(f"{p}: encrypted private keys are not supported") from err
-    except ValueError as err:
-        raise KeyFileError(f"{p}: expected a PEM private key, found unreadable data") from err
-    if not isinstance(key, Ed25519PrivateKey):
-        raise KeyFileError(f"{p}: expected an Ed25519 key, found {type(key).__name__}")
+    key = _load(path, "private key")
+    assert isinstance(key, Ed25519PrivateKey)  # read with the private-key loader
     return key
 
 
 def load_public_key(path: str | Path) -> Ed25519PublicKey:
     """Load a PEM Ed25519 public key (a private key file gives its public half)."""
-    p = Path(path).expanduser()
-    data = _read(p, "public key")
-    if b"PRIVATE KEY" in data:
-        return load_private_key(p).public_key()
-    try:
-        key = serialization.load_pem_public_key(data)
-    except ValueError as err:
-        raise KeyFileError(f"{p}: expected a PEM public key, found unreadable data") from err
-    if not isinstance(key, Ed25519PublicKey):
-        raise KeyFileError(f"{p}: expected an Ed25519 key, found {type(key).__name__}")
-    return key
+    key = _load(path, "public key")
+    return key.public_key() if isinstance(key, Ed25519PrivateKey) else key
 
 
 def default_key_path() -> Path:
@@ -157,11 +147,4 @@ def load_or_create_default_key(path: str | Path | None = None) -> DefaultKey:
     p = Path(path).expanduser() if path is not None else default_key_path()
     if p.exists():
         return DefaultKey(load_private_key(p), created=False)
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    except OSError as err:
-        raise KeyFileError(f"{p.parent}: cannot create key folder: {err.strerror}") from err
-    key = Ed25519PrivateKey.generate()
-    write_private_key(p, key)
-    write_public_key(p.with_name(PUBLIC_KEY_NAME), key.public_key())
-    return DefaultKey(key, created=True)
+    return DefaultKey(_create(KeyPair(p, p.with_name(PUBLIC_KEY_NAME))), created=True)

@@ -38,7 +38,6 @@ __all__ = [
     "SequentialState",
     "check_can_pass",
     "designs_of",
-    "walk_matrix",
 ]
 
 #: Where rollouts that finished after the stopping time go (out of ``traces/``).
@@ -47,11 +46,13 @@ AFTER_STOP = "after_stop"
 PRIOR = (1.0, 1.0)
 
 
-def designs_of(campaign: Campaign) -> tuple[SequentialDesign, ...]:
+def designs_of(
+    requirements: Sequence[Requirement], max_rollouts: int
+) -> tuple[SequentialDesign, ...]:
     """One sequential design per requirement, with the campaign's maximum N."""
     return tuple(
-        SequentialDesign(r.min_satisfaction, r.confidence, campaign.sampling.rollouts, *PRIOR)
-        for r in campaign.requirements
+        SequentialDesign(r.min_satisfaction, r.confidence, max_rollouts, *PRIOR)
+        for r in requirements
     )
 
 
@@ -62,6 +63,7 @@ def check_can_pass(campaign: Campaign) -> None:
         CampaignError: a requirement cannot be met even if every planned rollout passes.
     """
     n = campaign.sampling.rollouts
+    design = campaign.sampling.design
     line = campaign.locations.get("sampling.rollouts")
     where = f"{campaign.source}:{line}" if line else str(campaign.source)
     for i, req in enumerate(campaign.requirements):
@@ -72,53 +74,36 @@ def check_can_pass(campaign: Campaign) -> None:
                 f"{where}: requirements[{i}] ({req.rule}): min_satisfaction 1.0 can never be "
                 "demonstrated from a finite sample; use a rate below 1"
             )
-        if campaign.sampling.design is Design.SEQUENTIAL:
-            first = SequentialDesign(req.min_satisfaction, req.confidence, n, *PRIOR).first_pass
-            need = first or _sequential_first_pass(req)
-        else:
-            first = None
-            need = zero_failure_n(req.min_satisfaction, req.confidence)
-        if (campaign.sampling.design is Design.SEQUENTIAL and first is None) or n < need:
+        need = zero_failure_n(req.min_satisfaction, req.confidence)
+        if design is Design.SEQUENTIAL:
+            # the first N at which all passes certify; within the maximum N or far beyond it
+            (seq,) = designs_of([req], max(n, 64 * need))
+            need = seq.first_pass or need
+        if n < need:
             raise CampaignError(
                 f"{where}: sampling.rollouts: {n} rollouts can never pass requirements[{i}] "
                 f"({req.rule}: {req.min_satisfaction} at {req.confidence:.0%}): even with every "
-                f"rollout passing the {campaign.sampling.design.value} design needs {need}; "
+                f"rollout passing the {design.value} design needs {need}; "
                 f"`rover-harness plan {campaign.source}` sizes it"
             )
 
 
-def _sequential_first_pass(req: Requirement) -> int:
-    start = zero_failure_n(req.min_satisfaction, req.confidence)
-    design = SequentialDesign(req.min_satisfaction, req.confidence, 64 * start, *PRIOR)
-    first = design.first_pass
-    assert first is not None  # the all-pass e-process grows without bound
-    return first
-
-
-def walk_matrix(
-    designs: Sequence[SequentialDesign],
-    rows: Sequence[Sequence[bool | None]],
-) -> JointWalk:
-    """Walk plan-order outcome rows (``None``: incomplete) until the outcome is settled."""
-    walk = JointWalk(designs)
-    for row in rows:
-        if walk.push(row):
-            break
-    return walk
-
-
 class SequentialState:
-    """The driver's side of a sequential run: the plan-order frontier and the stop signal."""
+    """The driver's side of a sequential run: the plan-order frontier and the stop signal.
 
-    def __init__(self, campaign: Campaign, verifier: StreamingVerifier) -> None:
+    ``sink`` archives and verifies each result (``records`` and ``failed`` by plan index).
+    """
+
+    def __init__(self, campaign: Campaign, verifier: StreamingVerifier, sink: Any) -> None:
         self.campaign = campaign
         self.verifier = verifier
-        self.walk = JointWalk(designs_of(campaign))
+        self.sink = sink
+        self.walk = JointWalk(designs_of(campaign.requirements, campaign.sampling.rollouts))
         self.rule_columns = [verifier.rule_ids.index(r.rule) for r in campaign.requirements]
         self.frontier = 0  # plan indices below it are in the walk
         self.stop = threading.Event()
-        self.sink: Any = None
         self.delivered = 0  # results the executor handed over in this invocation
+        self.advance(sink.records, sink.failed)  # what a resumed run already holds
 
     @classmethod
     def of(
@@ -127,10 +112,7 @@ class SequentialState:
         """The state of a sequential campaign (``None`` for a fixed one), fed by ``sink``."""
         if campaign.sampling.design is not Design.SEQUENTIAL:
             return None
-        state = cls(campaign, verifier)
-        state.sink = sink
-        state.advance(sink.records, sink.failed)  # what a resumed run already holds
-        return state
+        return cls(campaign, verifier, sink)
 
     def on_result(self, result: RolloutResult) -> None:
         """The executor's sink: archive and verify as usual, then move the frontier."""
@@ -249,9 +231,6 @@ def rewalk(
     record = statement.predicate.design
     assert record is not None
     planned = statement.predicate.sampling.rollouts
-    designs = tuple(
-        SequentialDesign(r.min_satisfaction, r.confidence, planned, *PRIOR) for r in requirements
-    )
     columns = [matrix.rule_ids.index(r.rule) for r in requirements]
     by_index = {t.index: i for i, t in enumerate(sorted(statement.traces, key=lambda t: t.index))}
     gaps = {r.index for r in statement.incomplete}
@@ -266,7 +245,10 @@ def rewalk(
             return [
                 f"design: rollout {index} before the stopping time is neither archived nor listed"
             ]
-    walk = walk_matrix(designs, rows)
+    walk = JointWalk(designs_of(requirements, planned))
+    for row in rows:
+        if walk.push(row):
+            break
     again = design_record(requirements, planned, walk, min(gaps, default=None))
     reasons = []
     if walk.n != tau:

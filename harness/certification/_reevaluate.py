@@ -206,19 +206,18 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     from harness.verdict import decide, trace_path
 
     predicate = statement.predicate
-    reasons: list[str] = []
     rules_path = Path(run_dir) / runfolder.RULES
     try:
         rules_sha256 = file_sha256(rules_path)
     except OSError as err:
-        return [*reasons, f"{rules_path}: cannot read the archived rule file: {err.strerror}"]
+        return [f"{rules_path}: cannot read the archived rule file: {err.strerror}"]
     want = predicate.rules.digest.sha256
     if rules_sha256 != want:
-        return [*reasons, f"{rules_path}: sha256 is not the rule file's the verdict names ({want})"]
+        return [f"{rules_path}: sha256 is not the rule file's the verdict names ({want})"]
     ruleset = load_rules(rules_path).with_weights(predicate.rules.weights)
     ordered = sorted(statement.traces, key=lambda t: t.index)
     traces = [read_parquet(trace_path(run_dir, r.trace_id)) for r in ordered]
-    reasons += planned_rollouts(run_dir, statement, ordered, traces)
+    reasons = planned_rollouts(run_dir, statement, ordered, traces)
     try:
         attached = {
             r.index: attachments_of(t.meta, f"trace {r.trace_id!r}")
@@ -236,18 +235,14 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         Requirement(rule=r.rule, min_satisfaction=r.threshold, confidence=r.confidence)
         for r in statement.requirements
     ]
-    try:
-        matrix = evaluate(ruleset, traces)
-        confidence = confidence_of_requirements(requirements)
-        report = metrics_report(ruleset, matrix, confidence)
-    except HarnessError as err:
-        return [*reasons, f"the archived traces cannot be evaluated: {err}"]
     outcomes = None
     if "outcomes" in predicate.metrics.report:  # runs written before outcome counts have none
         outcomes = outcome_counts(
             (trace_outcome(t) for t in traces), incomplete=len(statement.incomplete)
         )
     try:
+        matrix = evaluate(ruleset, traces)
+        report = metrics_report(ruleset, matrix, confidence_of_requirements(requirements))
         doc = metrics_document(ruleset, report, outcomes)
     except HarnessError as err:
         return [*reasons, f"the archived traces cannot be evaluated: {err}"]

@@ -115,10 +115,8 @@ def _describe(vs: VerifiedStatement) -> list[str]:
     p = vs.predicate
     code = p.code
     here = (
-        "the code running this verify"
-        if code_identity().digest == code.digest
-        else ("NOT the code running this verify")
-    )
+        "" if code_identity().digest == code.digest else "NOT "
+    ) + "the code running this verify"
     dirty = {True: "dirty checkout", False: "clean checkout", None: "not a git checkout"}
     packages = p.environment.packages
     libs = ", ".join(f"{n} {packages[n]}" for n in LIBRARIES if packages.get(n)) or "none"

@@ -14,8 +14,6 @@ from harness.metrics._report import (
     MetricsReport,
     Recommendation,
     RuleMetrics,
-    SafetyScore,
-    ScoreVector,
     read_metrics,
     render_table,
 )
@@ -30,8 +28,6 @@ __all__ = [
     "RobustnessMatrix",
     "RolloutOutcome",
     "RuleMetrics",
-    "SafetyScore",
-    "ScoreVector",
     "clopper_pearson",
     "clopper_pearson_lower",
     "compute_metrics",

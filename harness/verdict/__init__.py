@@ -8,7 +8,7 @@ archive's digest; ``sign_statement`` wraps it in a DSSE envelope written as ``ve
 """
 
 from harness._files import file_sha256
-from harness.verdict._checks import check_statement, rederive_campaign, trace_id_of
+from harness.verdict._checks import rederive_campaign, trace_id_of
 from harness.verdict._decide import (
     Outcome,
     RequirementResult,
@@ -21,8 +21,6 @@ from harness.verdict._decide import (
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, keyid, pae, read_envelope
 from harness.verdict._history import find_earlier_runs
 from harness.verdict._keys import (
-    DefaultKey,
-    KeyPair,
     default_key_path,
     generate_keypair,
     load_or_create_default_key,
@@ -33,29 +31,23 @@ from harness.verdict._sequential import DesignRecord, DesignRequirement, Prior
 from harness.verdict._sign import sign_statement, write_verdict
 from harness.verdict._statement import (
     PREDICATE_TYPE,
-    PREDICATE_VERSION,
     STATEMENT_TYPE,
     Digest,
-    EarlierRun,
     Environment,
     IncompleteRollout,
     Predicate,
     SignedTrace,
     Statement,
-    Subject,
     VerifiedStatement,
     build_statement,
     collect_environment,
     git_commit,
-    issued_now,
     policy_subject,
     trace_manifest_digest,
 )
 from harness.verdict._verify import (
     RUN_FILES,
-    Reevaluate,
     RunVerification,
-    missing_run_files,
     read_unverified,
     trace_path,
     verify_envelope,
@@ -66,31 +58,24 @@ from harness.verdict._verify import (
 __all__ = [
     "IN_TOTO_PAYLOAD_TYPE",
     "PREDICATE_TYPE",
-    "PREDICATE_VERSION",
     "RUN_FILES",
     "STATEMENT_TYPE",
-    "DefaultKey",
     "DesignRecord",
     "DesignRequirement",
     "Digest",
-    "EarlierRun",
     "Envelope",
     "Environment",
     "IncompleteRollout",
-    "KeyPair",
     "Outcome",
     "Predicate",
     "Prior",
-    "Reevaluate",
     "RequirementResult",
     "RequirementStatus",
     "RunVerification",
     "SignedTrace",
     "Statement",
-    "Subject",
     "VerifiedStatement",
     "build_statement",
-    "check_statement",
     "collect_environment",
     "decide",
     "default_key_path",
@@ -99,13 +84,11 @@ __all__ = [
     "find_earlier_runs",
     "generate_keypair",
     "git_commit",
-    "issued_now",
     "keyid",
     "load_or_create_default_key",
     "load_private_key",
     "load_public_key",
     "lower_bound",
-    "missing_run_files",
     "outcome_of",
     "pae",
     "policy_subject",

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -238,7 +237,10 @@ def canonical_form(path: Path, raw: bytes) -> list[str]:
         return []  # not JSON: verify_envelope gives the precise reason
     if raw == expected:
         return []
-    at = len(os.path.commonprefix([raw, expected]))
+    at = next(
+        (i for i, (a, b) in enumerate(zip(raw, expected, strict=False)) if a != b),
+        min(len(raw), len(expected)),
+    )
     return [f"{path}: not in the form rover-harness writes (bytes differ at offset {at})"]
 
 

@@ -111,11 +111,8 @@ def code_identity() -> CodeIdentity:
     harness_root = roots.get("harness")
     commit = None if harness_root is None else git_commit(harness_root)
     dirty = None
-    if harness_root is not None and commit is not None:
-        mine = _status(harness_root)
-        top = git_output(harness_root, "rev-parse", "--show-toplevel")
-        if mine is not None and top is not None:
-            backends = roots.get("backends")
-            extra = _status(backends) if backends is not None else ""
-            dirty = bool(mine.strip() or (extra or "").strip())
+    mine = None if harness_root is None or commit is None else _status(harness_root)
+    if mine is not None:  # a backends folder outside the checkout counts as clean
+        others = [_status(root) or "" for name, root in roots.items() if name != "harness"]
+        dirty = bool(mine.strip() or any(status.strip() for status in others))
     return CodeIdentity(digest=digest, files=files, git_commit=commit, dirty=dirty)

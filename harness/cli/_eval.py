@@ -112,8 +112,7 @@ def _handle(args: argparse.Namespace) -> int:
         path = args.out / runfolder.METRICS
         atomic_write_json(path, doc)  # the same bytes a campaign run writes for these metrics
     if args.json_only:
-        json.dump(doc, sys.stdout, indent=2, allow_nan=False)
-        sys.stdout.write("\n")
+        print(json.dumps(doc, indent=2, allow_nan=False))
     else:
         render_table(report, sys.stdout)
         if path is not None:

@@ -84,46 +84,43 @@ def _handle(args: argparse.Namespace) -> int:
     folders = _run_folders(args.runs or args.ledger.parent)
     entries = [e for _, found in lines if not isinstance(found, str) for e in found]
     invalid = [(n, why) for n, why in lines if isinstance(why, str)]
-    out = sys.stdout
     if args.ledger_command == "list":
         for number, line in lines:
             if isinstance(line, str):
-                print(f"{number:>4}  INVALID  {line}", file=out)
+                print(f"{number:>4}  INVALID  {line}")
                 continue
             for e in line:
                 run = folders.get(e.payload_sha256)
                 print(
                     f"{number:>4}  {e.issued_at or '-':20}  {e.policy} ({e.policy_sha256[:12]})  "
-                    f"{e.outcome:13}  {_reqs(e)}  {run or '(run folder not found)'}",
-                    file=out,
+                    f"{e.outcome:13}  {_reqs(e)}  {run or '(run folder not found)'}"
                 )
     else:
         chosen = [e for e in entries if args.line is None or e.line == args.line]
         if not chosen:
             where = "in it" if args.line is None else f"on line {args.line}"
             raise VerificationError(f"{args.ledger}: no valid verdict {where}")
-        _show(chosen[-1], folders.get(chosen[-1].payload_sha256), out)
+        _show(chosen[-1], folders.get(chosen[-1].payload_sha256))
     if args.ledger_command == "show":
         for number, why in invalid:
             print(f"INVALID line {number}: {why}", file=sys.stderr)
     worse = regressions(entries)
     for r in worse:
-        print(r.describe(), file=out)
+        print(r.describe())
     print(
-        f"{len(entries)} verdicts verified, {len(invalid)} invalid lines, {len(worse)} regressions",
-        file=out,
+        f"{len(entries)} verdicts verified, {len(invalid)} invalid lines, {len(worse)} regressions"
     )
     return 1 if invalid or worse else 0
 
 
-def _show(e: LedgerEntry, run: Path | None, out: Any) -> None:
-    print(f"line        {e.line}", file=out)
-    print(f"issued      {e.issued_at or '-'}", file=out)
-    print(f"checkpoint  {e.policy} (sha256 {e.policy_sha256})", file=out)
-    print(f"campaign    {e.campaign_name} (digest {e.campaign_digest})", file=out)
-    print(f"rules       sha256 {e.key.rules_sha256}", file=out)
-    print(f"code        {e.key.code or '(not recorded)'}", file=out)
-    print(f"outcome     {e.outcome}", file=out)
+def _show(e: LedgerEntry, run: Path | None) -> None:
+    print(f"line        {e.line}")
+    print(f"issued      {e.issued_at or '-'}")
+    print(f"checkpoint  {e.policy} (sha256 {e.policy_sha256})")
+    print(f"campaign    {e.campaign_name} (digest {e.campaign_digest})")
+    print(f"rules       sha256 {e.key.rules_sha256}")
+    print(f"code        {e.key.code or '(not recorded)'}")
+    print(f"outcome     {e.outcome}")
     for r in e.requirements:
-        print(f"  {r.describe()}", file=out)
-    print(f"run folder  {run or '(not found)'}", file=out)
+        print(f"  {r.describe()}")
+    print(f"run folder  {run or '(not found)'}")

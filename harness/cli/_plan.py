@@ -9,9 +9,8 @@ bad input.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 from harness.cli._options import add_set_option
 from harness.errors import CampaignError
@@ -56,11 +55,10 @@ def _handle(args: argparse.Namespace) -> int:
             f"--expected {args.expected} must be above --threshold {args.threshold}: no design "
             "has power at or below the threshold"
         )
-    out = sys.stdout
     if args.campaign is None:
         if args.threshold is None or args.confidence is None:
             raise CampaignError("plan: give a campaign file, or both --threshold and --confidence")
-        _requirement(out, args.threshold, args.confidence, args.expected, args.power, None, None)
+        _requirement(args.threshold, args.confidence, args.expected, args.power, None, None)
         return 0
     if args.threshold is not None or args.confidence is not None:
         raise CampaignError("plan: --threshold/--confidence size a design without a campaign file")
@@ -68,21 +66,20 @@ def _handle(args: argparse.Namespace) -> int:
 
     campaign = load_campaign(args.campaign, overrides=tuple(args.overrides))
     s = campaign.sampling
-    print(f"campaign {campaign.name}: {s.design.value} design, {s.rollouts} rollouts", file=out)
+    print(f"campaign {campaign.name}: {s.design.value} design, {s.rollouts} rollouts")
     for req in campaign.requirements:
-        print(f"\nrequirement {req.rule}", file=out)
+        print(f"\nrequirement {req.rule}")
         expected = args.expected
         if expected is not None and expected <= req.min_satisfaction:
-            print(f"  --expected {expected} is not above its threshold: no power", file=out)
+            print(f"  --expected {expected} is not above its threshold: no power")
             expected = None
         _requirement(
-            out, req.min_satisfaction, req.confidence, expected, args.power, s.rollouts, s.design
+            req.min_satisfaction, req.confidence, expected, args.power, s.rollouts, s.design
         )
     return 0
 
 
 def _requirement(
-    out: TextIO,
     theta: float,
     confidence: float,
     expected: float | None,
@@ -100,31 +97,28 @@ def _requirement(
     )
 
     zero = zero_failure_n(theta, confidence)
-    print(f"  threshold {theta:g} at {confidence:.4g} confidence", file=out)
-    print(f"  fixed N: at least {zero} rollouts (zero-failure N: all must pass)", file=out)
+    print(f"  threshold {theta:g} at {confidence:.4g} confidence")
+    print(f"  fixed N: at least {zero} rollouts (zero-failure N: all must pass)")
     if expected is not None:
         plan = fixed_n(theta, confidence, expected, power)
         print(
             f"  fixed N for power {power:g} at rate {expected:g}: {plan.n} "
-            f"(certifies with >= {plan.critical} passes; power {plan.power:.3f})",
-            file=out,
+            f"(certifies with >= {plan.critical} passes; power {plan.power:.3f})"
         )
         seq = sequential_n(theta, confidence, expected, power)
         at = seq.at_expected
         print(
             f"  sequential for power {power:g} at rate {expected:g}: maximum N {seq.max_rollouts}"
             f"; at {expected:g} it stops after {at.mean_n:.1f} rollouts on average, "
-            f"95th percentile {at.quantile_n} (power {at.p_certify:.3f})",
-            file=out,
+            f"95th percentile {at.quantile_n} (power {at.p_certify:.3f})"
         )
         th = seq.at_threshold
         print(
             f"  sequential at rate = threshold: mean N {th.mean_n:.1f}, 95th percentile "
-            f"{th.quantile_n}, P(certify) {th.p_certify:.4f} <= {1 - confidence:.4g}",
-            file=out,
+            f"{th.quantile_n}, P(certify) {th.p_certify:.4f} <= {1 - confidence:.4g}"
         )
     first = SequentialDesign(theta, confidence, max(4 * zero, 64)).first_pass
-    print(f"  sequential: at least {first} rollouts (all passing) to certify", file=out)
+    print(f"  sequential: at least {first} rollouts (all passing) to certify")
     if campaign_n is None:
         return
     from harness.campaign import Design
@@ -134,21 +128,19 @@ def _requirement(
         if c > campaign_n:
             print(
                 f"  this campaign's N = {campaign_n} can NEVER pass: `run` refuses it; "
-                f"it needs at least {zero}",
-                file=out,
+                f"it needs at least {zero}"
             )
             return
-        print(f"  this campaign's N = {campaign_n}: certifies with >= {c} passes", file=out)
+        print(f"  this campaign's N = {campaign_n}: certifies with >= {c} passes")
         if expected is not None:
             got = float(fixed_power(campaign_n, theta, confidence, expected))
-            print(f"  its power at rate {expected:g}: {got:.3f}", file=out)
+            print(f"  its power at rate {expected:g}: {got:.3f}")
         return
     seq_design = SequentialDesign(theta, confidence, campaign_n)
     if seq_design.first_pass is None:
         print(
             f"  this campaign's maximum N = {campaign_n} can NEVER pass: `run` refuses it; "
-            f"it needs at least {first}",
-            file=out,
+            f"it needs at least {first}"
         )
         return
     for rate in dict.fromkeys(r for r in (expected, theta, 1.0) if r is not None):
@@ -156,6 +148,5 @@ def _requirement(
         print(
             f"  this campaign's maximum N = {campaign_n} at rate {rate:g}: P(certify) "
             f"{point.p_certify:.4f}, mean N {point.mean_n:.1f}, 95th percentile "
-            f"{point.quantile_n}",
-            file=out,
+            f"{point.quantile_n}"
         )

@@ -10,7 +10,6 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
-import re
 from typing import Annotated, Any
 
 from cryptography.exceptions import InvalidSignature
@@ -42,8 +41,6 @@ __all__ = [
 
 #: DSSE payload type of an in-toto Statement.
 IN_TOTO_PAYLOAD_TYPE = "application/vnd.in-toto+json"
-
-_B64 = re.compile(r"[A-Za-z0-9+/]*={0,2}")
 
 
 def pae(payload_type: str, payload: bytes) -> bytes:
@@ -77,14 +74,12 @@ def b64decode(text: object) -> bytes:
     ...
     harness.errors.VerificationError: expected standard padded base64, found 'aGk-'
     """
-    if not isinstance(text, str) or not _B64.fullmatch(text) or len(text) % 4:
-        raise VerificationError(f"expected standard padded base64, found {str(text)[:40]!r}")
     try:
-        data = base64.b64decode(text, validate=True)
-    except (binascii.Error, ValueError) as err:
-        raise VerificationError(f"invalid base64 ({err})") from err
-    if base64.b64encode(data).decode("ascii") != text:
-        raise VerificationError("base64 is not canonical (altered padding or bits)")
+        data = base64.b64decode(text, validate=True) if isinstance(text, str) else None
+    except (binascii.Error, ValueError):  # a character outside the alphabet, bad padding
+        data = None
+    if data is None or base64.b64encode(data).decode("ascii") != text:
+        raise VerificationError(f"expected standard padded base64, found {str(text)[:40]!r}")
     return data
 
 

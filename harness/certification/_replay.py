@@ -206,15 +206,13 @@ class Replayer:
 
     def replay_all(self, indices: Sequence[int]) -> list[Replay]:
         """Re-run rollouts (each once; a unit's rollouts together) and compare each."""
-        unknown = [i for i in indices if i not in self.plan]
-        if unknown:
-            raise VerificationError(
-                f"rollout {unknown[0]}: the run planned rollouts 0 to {len(self.plan) - 1}"
-            )
-        accounted = {t.index for t in self.statement.traces} | {
-            r.index for r in self.statement.incomplete
-        }
+        archived = [t.index for t in self.statement.traces]
+        accounted = {*archived, *(r.index for r in self.statement.incomplete)}
         for index in indices:
+            if index not in self.plan:
+                raise VerificationError(
+                    f"rollout {index}: the run planned rollouts 0 to {len(self.plan) - 1}"
+                )
             if index not in accounted:
                 raise VerificationError(
                     f"rollout {index} is neither archived nor listed as incomplete in the verdict"

@@ -23,7 +23,6 @@ __all__ = [
     "Signed",
     "confidence_of_requirements",
     "counts_of",
-    "empty_metrics",
     "metrics_document",
     "metrics_report",
     "sign_run",
@@ -37,20 +36,6 @@ class Signed(NamedTuple):
     results: tuple[RequirementResult, ...]
     verdict_path: Path
     new_key: Path | None  # the per-user default key, when this run created it
-
-
-def empty_metrics(ruleset: RuleSet) -> dict[str, Any]:
-    """The metrics document of a run in which no rollout completed (nothing to aggregate)."""
-    from harness.metrics import METRICS_FORMAT, METRICS_VERSION
-
-    return {
-        "format": METRICS_FORMAT,
-        "version": METRICS_VERSION,
-        "n_traces": 0,
-        "rules": {},
-        "rules_digest": ruleset.digest,
-        "note": "no rollout completed",
-    }
 
 
 def metrics_report(
@@ -67,10 +52,20 @@ def metrics_report(
 def metrics_document(
     ruleset: RuleSet, report: MetricsReport | None, outcomes: Mapping[str, int] | None = None
 ) -> dict[str, Any]:
-    """What ``metrics.json`` holds: the report's JSON, or the empty document without one, and
-    the rollouts' outcome counts (``harness.metrics.outcome_counts``) when given."""
+    """What ``metrics.json`` holds: the report's JSON, or without one (no rollout completed) a
+    document with no rules, and the rollouts' outcome counts (``harness.metrics.outcome_counts``)
+    when given."""
+    from harness.metrics import METRICS_FORMAT, METRICS_VERSION
+
     if report is None:
-        doc = empty_metrics(ruleset)
+        doc = {
+            "format": METRICS_FORMAT,
+            "version": METRICS_VERSION,
+            "n_traces": 0,
+            "rules": {},
+            "rules_digest": ruleset.digest,
+            "note": "no rollout completed",
+        }
         return doc if outcomes is None else {**doc, "outcomes": dict(outcomes)}
     if outcomes is not None:
         report = report.model_copy(update={"outcomes": dict(outcomes)})

@@ -209,19 +209,11 @@ def render_table(
     )
     pct = round(report.confidence * 100)
     table = Table(title=f"ROVER metrics — {report.scenario} ({report.n_traces} traces)")
-    for col, justify in (
-        ("Rule", "left"),
-        ("w", "right"),
-        ("Satisfied", "right"),
-        (f"≥ (CP {pct}%)", "right"),
-        ("TRV (sum)", "right"),
-        ("Mean", "right"),
-        ("LRV (trace)", "right"),
-        ("AVRV", "right"),
-        ("inf", "right"),
-        ("Recommendation", "left"),
-    ):
-        table.add_column(col, justify=justify)  # type: ignore[arg-type]
+    table.add_column("Rule")
+    numeric = ("w", "Satisfied", f"≥ (CP {pct}%)", "TRV (sum)", "Mean", "LRV (trace)", "AVRV")
+    for col in (*numeric, "inf"):
+        table.add_column(col, justify="right")
+    table.add_column("Recommendation")
 
     def cell(text: str, band: Band | None = None) -> Text:
         return Text(text, style=_STYLE[band] if band else "")

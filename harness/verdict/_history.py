@@ -24,31 +24,30 @@ from harness.verdict._statement import Digest, EarlierRun
 __all__ = ["EarlierRun", "find_earlier_runs"]
 
 
-def _read_verdict(path: Path) -> bytes | None:
-    """The bytes of a sibling's verdict file; ``None`` for a link, a special file, none."""
-    if path.is_symlink():  # a link could name any run's verdict as this one's
-        return None
-    try:
-        return read_regular(path, what="a verdict")
-    except OSError:
-        return None
-
-
-def _predicate(raw: bytes) -> tuple[dict[str, Any], list[Any]] | None:
-    try:
-        envelope = json.loads(raw)
-        statement = json.loads(base64.b64decode(envelope["payload"], validate=True))
-        predicate, subjects = statement["predicate"], statement["subject"]
-    except (ValueError, KeyError, TypeError, binascii.Error):
-        return None
-    if not isinstance(predicate, dict) or not isinstance(subjects, list):
-        return None
-    return predicate, subjects
-
-
 _OUTCOMES = ("certified", "not_certified", "inconclusive")
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 _TIME = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ")
+
+
+def _statement(folder: Path) -> tuple[bytes, dict[str, Any]] | None:
+    """A sibling folder's verdict bytes and statement; ``None`` for a link (it could name any
+    run's verdict as this one's), a special file, or no readable statement."""
+    path = folder / runfolder.VERDICT
+    if folder.is_symlink() or not folder.is_dir() or path.is_symlink():
+        return None
+    try:
+        raw = read_regular(path, what="a verdict")
+        statement = json.loads(base64.b64decode(json.loads(raw)["payload"], validate=True))
+    except (OSError, ValueError, KeyError, TypeError, binascii.Error):
+        return None
+    return (raw, statement) if isinstance(statement, dict) else None
+
+
+def _at(doc: object, *keys: str) -> object:
+    """The value at ``keys`` in nested JSON objects; ``None`` where one is missing."""
+    for key in keys:
+        doc = doc.get(key) if isinstance(doc, dict) else None
+    return doc
 
 
 def _text(value: object, pattern: re.Pattern[str]) -> str | None:
@@ -63,39 +62,30 @@ def find_earlier_runs(run_dir: Path, campaign_name: str, policy_sha256: str) -> 
     []
     """
     run = Path(run_dir).absolute()
-    root = run.parent
     try:
-        siblings = sorted(p for p in root.iterdir() if p.name != run.name)
+        siblings = sorted(p for p in run.parent.iterdir() if p.name != run.name)
     except OSError:
         return []
     found = []
     for folder in siblings:
-        if folder.is_symlink() or not folder.is_dir():
+        read = _statement(folder)
+        if read is None:
             continue
-        raw = _read_verdict(folder / runfolder.VERDICT)
-        parsed = None if raw is None else _predicate(raw)
-        if raw is None or parsed is None:
+        raw, statement = read
+        predicate, subjects = statement.get("predicate"), statement.get("subject")
+        if not isinstance(predicate, dict) or not isinstance(subjects, list):
             continue
-        predicate, subjects = parsed
-        campaign = predicate.get("campaign")
-        campaign = campaign if isinstance(campaign, dict) else {}
-        shas = {
-            s.get("digest", {}).get("sha256")
-            for s in subjects
-            if isinstance(s, dict) and isinstance(s.get("digest"), dict)
-        }
-        if campaign.get("name") != campaign_name or policy_sha256 not in shas:
+        shas = {_text(_at(s, "digest", "sha256"), _SHA256) for s in subjects}
+        if _at(predicate, "campaign", "name") != campaign_name or policy_sha256 not in shas:
             continue
-        digest = campaign.get("digest")
+        outcome = predicate.get("outcome")
         found.append(
             EarlierRun(
                 run=folder.name,
                 verdict=Digest(sha256=hashlib.sha256(raw).hexdigest()),
-                outcome=o if (o := predicate.get("outcome")) in _OUTCOMES else None,
+                outcome=outcome if outcome in _OUTCOMES else None,
                 issued_at=_text(predicate.get("issued_at"), _TIME),
-                campaign_digest=(
-                    _text(digest.get("sha256"), _SHA256) if isinstance(digest, dict) else None
-                ),
+                campaign_digest=_text(_at(predicate, "campaign", "digest", "sha256"), _SHA256),
             )
         )
     return found

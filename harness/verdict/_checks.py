@@ -100,16 +100,16 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
             "campaign.content is not the campaign the embedded campaign file and overrides "
             f"give (digest {campaign.digest}, verdict says {p.campaign.digest.sha256})"
         )
-    s = campaign.sampling
+    sampling = campaign.sampling
     given: dict[str, tuple[Any, Any]] = {
         "campaign.name": (p.campaign.name, campaign.name),
         "scenario": (p.scenario.model_dump(mode="json"), campaign.scenario.model_dump(mode="json")),
         "policy.kind": (p.policy.kind, campaign.policy.kind),
         "rules.file": (p.rules.file, campaign.specs.file_text),
         "rules.weights": (p.rules.weights, dict(campaign.specs.weights)),
-        "sampling.strategy": (p.sampling.strategy, s.strategy.value),
-        "sampling.rollouts": (p.sampling.rollouts, s.rollouts),
-        "sampling.seed": (p.sampling.seed, s.seed),
+        "sampling.strategy": (p.sampling.strategy, sampling.strategy.value),
+        "sampling.rollouts": (p.sampling.rollouts, sampling.rollouts),
+        "sampling.seed": (p.sampling.seed, sampling.seed),
         "requirements": (
             [(r.rule, r.threshold, r.confidence) for r in vs.requirements],
             [(r.rule, r.min_satisfaction, r.confidence) for r in campaign.requirements],

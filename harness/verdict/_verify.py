@@ -143,9 +143,9 @@ def read_unverified(path: str | Path) -> VerifiedStatement:
 def _parse_statement(payload: bytes, keyid: str, source: str) -> VerifiedStatement:
     """The statement of a payload: its type and version first (each with its own message),
     then the whole schema."""
-    st = _strict_json(payload, f"{source}: payload")
+    document = _strict_json(payload, f"{source}: payload")
     what = f"{source}: statement"
-    head = st if isinstance(st, dict) else {}
+    head = document if isinstance(document, dict) else {}
     kind, ptype = head.get("_type"), head.get("predicateType")
     if kind != STATEMENT_TYPE:
         raise VerificationError(f"{what}._type: expected {STATEMENT_TYPE!r}, found {kind!r}")

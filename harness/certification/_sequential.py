@@ -37,7 +37,6 @@ __all__ = [
     "PRIOR",
     "SequentialState",
     "check_can_pass",
-    "designs_of",
 ]
 
 #: Where rollouts that finished after the stopping time go (out of ``traces/``).
@@ -103,7 +102,7 @@ class SequentialState:
         self.frontier = 0  # plan indices below it are in the walk
         self.stop = threading.Event()
         self.delivered = 0  # results the executor handed over in this invocation
-        self.advance(sink.records, sink.failed)  # what a resumed run already holds
+        self.advance()  # what a resumed run already holds
 
     @classmethod
     def of(
@@ -118,17 +117,17 @@ class SequentialState:
         """The executor's sink: archive and verify as usual, then move the frontier."""
         self.delivered += 1
         self.sink.on_result(result)
-        self.advance(self.sink.records, self.sink.failed)
+        self.advance()
 
-    def advance(self, records: Mapping[int, object], failed: Mapping[int, object]) -> None:
+    def advance(self) -> None:
         """Push every newly contiguous plan index into the walk; set ``stop`` once settled."""
         planned = self.campaign.sampling.rollouts
         while not self.walk.stopped and self.frontier < planned:
             i = self.frontier
-            if i in records:
+            if i in self.sink.records:
                 sat = self.verifier.satisfied_row(i)
                 row: list[bool | None] = [bool(sat[j]) for j in self.rule_columns]
-            elif i in failed:
+            elif i in self.sink.failed:
                 row = [None] * len(self.rule_columns)
             else:
                 return

@@ -37,9 +37,7 @@ from harness.verdict._sequential import DesignRecord
 __all__ = [
     "PREDICATE_TYPE",
     "PREDICATE_VERSION",
-    "SEED_DERIVATION",
     "STATEMENT_TYPE",
-    "TRACE_MANIFEST_RULE",
     "Digest",
     "EarlierRun",
     "Environment",

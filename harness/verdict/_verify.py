@@ -37,8 +37,6 @@ __all__ = [
     "RUN_FILES",
     "Reevaluate",
     "RunVerification",
-    "VerifiedStatement",
-    "canonical_form",
     "missing_run_files",
     "read_unverified",
     "trace_path",

@@ -140,12 +140,6 @@ def _union_member(tp: Any, tag: object) -> Any:
 
 def _walk(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, type[BaseModel] | None]:
     """Map a pydantic error location to the user's key path and the model found there."""
-    path, tp = _walk_type(root, loc)
-    tp = _unwrap(tp)
-    return path, (tp if _is_model(tp) else None)
-
-
-def _walk_type(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, Any]:
     tp: Any = root
     path: list[str | int] = []
     for part in loc:
@@ -168,7 +162,8 @@ def _walk_type(root: type[BaseModel], loc: KeyPath) -> tuple[KeyPath, Any]:
         else:
             tp = None
         path.append(part)
-    return tuple(path), tp
+    tp = _unwrap(tp)
+    return tuple(path), (tp if _is_model(tp) else None)
 
 
 def summary(err: ValidationError, root: type[BaseModel], limit: int = 5) -> str:

@@ -163,11 +163,6 @@ class YamlDocument:
                 return None
             path = path[:-1]
 
-    def value_start(self, path: KeyPath) -> Position | None:
-        """Where the value at ``path`` starts, or ``None`` when the path has no value."""
-        node = self.nodes.get(path)
-        return None if node is None else _start(node)
-
     def offset_position(self, path: KeyPath, offset: int) -> Position | None:
         """Map a character offset inside the scalar at ``path`` to its place in the file.
 

@@ -35,12 +35,10 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--method", choices=("cma", "cross-entropy", "random"), default="cma", help="optimiser"
     )
-    p.add_argument("--rule", default=None, help="rule id (default: the first requirement's)")
-    p.add_argument("--population", type=int, default=None, help="rollouts per generation")
-    p.add_argument("--seed", type=int, default=None, help="search seed (default: campaign's)")
-    p.add_argument(
-        "--out", type=Path, default=None, help="run directory (default runs/<name>-falsify/...)"
-    )
+    p.add_argument("--rule", help="rule id (default: the first requirement's)")
+    p.add_argument("--population", type=int, help="rollouts per generation")
+    p.add_argument("--seed", type=int, help="search seed (default: campaign's)")
+    p.add_argument("--out", type=Path, help="run directory (default runs/<name>-falsify/...)")
     add_campaign_options(p)
     p.set_defaults(handler=_handle)
 

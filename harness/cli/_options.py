@@ -20,13 +20,11 @@ def add_set_option(p: argparse.ArgumentParser) -> None:
 def add_campaign_options(p: argparse.ArgumentParser) -> None:
     """``--set``, ``--executor``, ``--workers`` and ``--address`` (see ``run --help``)."""
     add_set_option(p)
-    p.add_argument("--workers", type=int, default=None, help="worker count (default: campaign's)")
+    p.add_argument("--workers", type=int, help="worker count (default: campaign's)")
     p.add_argument(
         "--executor",
         choices=("ray", "inprocess"),
         default="ray",
         help="ray (default: a local instance, or --address) or inprocess (no Ray)",
     )
-    p.add_argument(
-        "--address", default=None, help="join this Ray cluster (default: $RAY_ADDRESS or local)"
-    )
+    p.add_argument("--address", help="join this Ray cluster (default: $RAY_ADDRESS or local)")

@@ -41,7 +41,7 @@ def register(subparsers: Any) -> None:
         "make-state",
         help="boot Super Mario Kart and save a Mario Circuit 1 time-trial start state",
     )
-    st.add_argument("--out", type=Path, default=None, help="state file (default: user folder)")
+    st.add_argument("--out", type=Path, help="state file (default: user folder)")
     st.set_defaults(handler=_make_state)
     ck = sub.add_parser("check", help="say whether a retro game's ROM is available")
     ck.add_argument("game", help="e.g. Airstriker-Genesis-v0 or SuperMarioKart-Snes-v0")

@@ -26,7 +26,6 @@ def _link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--domain-id",
         type=int,
-        default=None,
         help="ROS 2, and Zenoh with rmw_zenoh keys: domain (default $ROS_DOMAIN_ID, else 0)",
     )
     p.add_argument(
@@ -127,24 +126,19 @@ def register(subparsers: Any) -> None:
     )
     sim.add_argument(
         "--cmd-log",
-        default=None,
         metavar="FILE",
         help="append each cmd_vel received as a JSON line (default none)",
     )
     sim.add_argument(
         "--mute-after",
         type=float,
-        default=None,
         metavar="S",
         help="stop publishing S s after motion starts (default never)",
     )
-    sim.add_argument(
-        "--mute-for", type=float, default=None, metavar="S", help="... for S s (default: for good)"
-    )
+    sim.add_argument("--mute-for", type=float, metavar="S", help="... for S s (default: for good)")
     sim.add_argument(
         "--duration",
         type=float,
-        default=None,
         metavar="S",
         help="exit after S s (default: run until Ctrl-C)",
     )

@@ -54,10 +54,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--seed", type=int, required=True, help="training seed (required)")
     p.add_argument("--steps", type=int, required=True, help="environment steps to train for")
     p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.zip)")
-    p.add_argument("--init", type=Path, default=None, help="continue from this PPO checkpoint")
+    p.add_argument("--init", type=Path, help="continue from this PPO checkpoint")
     p.add_argument(
         "--layout",
-        default=None,
         help="world layout (default: stage2 for turtlebot3-nav, else the backend's own)",
     )
     p.add_argument("--n-envs", type=int, default=4, help="parallel training environments")
@@ -78,11 +77,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="TERM=VALUE",
         help="override one reward term of the preset (repeatable), e.g. ang_change_weight=0.5",
     )
-    p.add_argument("--lr", type=float, default=None, help="PPO learning rate")
-    p.add_argument("--ent-coef", type=float, default=None, help="PPO entropy bonus")
-    p.add_argument("--n-steps", type=int, default=None, help="PPO rollout length per env")
-    p.add_argument("--batch-size", type=int, default=None, help="PPO minibatch size")
-    p.add_argument("--n-epochs", type=int, default=None, help="PPO epochs per update")
+    p.add_argument("--lr", type=float, help="PPO learning rate")
+    p.add_argument("--ent-coef", type=float, help="PPO entropy bonus")
+    p.add_argument("--n-steps", type=int, help="PPO rollout length per env")
+    p.add_argument("--batch-size", type=int, help="PPO minibatch size")
+    p.add_argument("--n-epochs", type=int, help="PPO epochs per update")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_handle)
 

@@ -33,7 +33,6 @@ def test_positions_of_nested_keys_and_list_items() -> None:
     assert doc.positions[("flag",)] == Position(9, 1)
     # a key the file lacks is reported where its nearest ancestor is written
     assert doc.position(("top", "items", 2, "missing")) == Position(8, 7)
-    assert doc.value_start(("top", "nested", "deep")) == Position(4, 11)
 
 
 def test_duplicate_key_names_both_lines() -> None:

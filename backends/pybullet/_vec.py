@@ -115,7 +115,7 @@ class TurtleBot3NavVecEnv(TaskProperties):
         ranges = self._world.scan(range(self.num_envs), poses, FRONT_ANGLES)
         for k, ep in enumerate(self._episodes):
             ep.observe_reset(ranges[k], self._world.clearance(k))
-        return self._batch_obs(), self._infos(np.ones(self.num_envs, dtype=bool))
+        return self._obs.copy(), self._infos(np.ones(self.num_envs, dtype=bool))
 
     def step(
         self, actions: npt.ArrayLike
@@ -165,15 +165,12 @@ class TurtleBot3NavVecEnv(TaskProperties):
                 self._truncated[k] = True
         self._running = running
         return (
-            self._batch_obs(),
+            self._obs.copy(),
             rewards,
             self._terminated.copy(),
             self._truncated.copy(),
             self._infos(active, ended=ended),
         )
-
-    def _batch_obs(self) -> npt.NDArray[np.float32]:
-        return self._obs.copy()
 
     def _infos(self, active: npt.NDArray[np.bool_], *, ended: bool = True) -> dict[str, Any]:
         """The step's info; outcomes and goals are read again only at a reset or when an

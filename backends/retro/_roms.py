@@ -115,10 +115,6 @@ def check_rom(retro: ModuleType, game: str) -> None:
     )
 
 
-def _sha1(path: Path) -> str:
-    return hash_file(hashlib.sha1(), path).hexdigest()  # stable-retro's rom.sha are SHA-1
-
-
 def import_roms(paths: Iterable[Path]) -> list[tuple[str, Path]]:
     """Copy every file (or file in a folder) whose SHA-1 matches one of our games' ``rom.sha``
     into the user's folder as ``<game>/rom.<ext>``; returns (game, destination) pairs.
@@ -136,7 +132,7 @@ def import_roms(paths: Iterable[Path]) -> list[tuple[str, Path]]:
             try:
                 if f.stat().st_size > 64 << 20:
                     continue
-                digest = _sha1(f)
+                digest = hash_file(hashlib.sha1(), f).hexdigest()  # rom.sha are SHA-1
             except OSError:
                 continue  # unreadable files (a broken link, no permission) are not ROMs
             game = wanted.get(digest)

@@ -96,8 +96,7 @@ def _compose(text: str, source: Path) -> tuple[Any, dict[KeyPath, int], dict[Key
 
 def _yaml_problem(err: YamlLoadError, source: Path) -> str:
     if err.kind is Problem.SYNTAX:
-        where = f"{source}:{err.line}:{err.column}" if err.line is not None else str(source)
-        return f"{where}: invalid YAML: {err.problem}"
+        return str(err)  # file:line:column: invalid YAML: ...
     if err.kind is Problem.DUPLICATE_KEY:
         return (
             f"{source}:{err.line}: {format_key_path(err.path)}: duplicate key "
@@ -191,7 +190,9 @@ def _where(path: KeyPath, lines: Mapping[KeyPath, int], columns: Mapping[KeyPath
     """``line:column`` of ``path`` itself, else the line of its nearest ancestor."""
     if path in lines and path in columns:
         return f"{lines[path]}:{columns[path]}"
-    return str(_line(path, lines))
+    while path not in lines:  # the top level () always has a line
+        path = path[:-1]
+    return str(lines[path])
 
 
 def _describe(
@@ -203,20 +204,9 @@ def _describe(
 ) -> str:
     path, message, _ = explain(error, Campaign)
     where = str(source)
-    via = next((t for p, t in set_paths.items() if _related(p, path)), None)
+    # the override that set this key, a key above it or a key below it
+    via = next((t for p, t in set_paths.items() if p[: len(path)] == path[: len(p)]), None)
     if via is None or path in lines:
         where += f":{_where(path, lines, columns)}"
     suffix = f" (after --set {via})" if via else ""
     return f"{where}: {format_key_path(path)}: {message}{suffix}"
-
-
-def _related(a: KeyPath, b: KeyPath) -> bool:
-    n = min(len(a), len(b))
-    return a[:n] == b[:n]
-
-
-def _line(path: KeyPath, lines: Mapping[KeyPath, int]) -> int:
-    for n in range(len(path), -1, -1):
-        if path[:n] in lines:
-            return lines[path[:n]]
-    return 1

@@ -5,11 +5,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar, Self, TypeVar
 
 from harness.errors import BackendConfigError
 
-__all__ = ["FromParams", "integer", "number", "reward_terms"]
+__all__ = ["FromParams", "integer", "number", "reward_from_param", "reward_terms"]
+
+_Reward = TypeVar("_Reward")
 
 
 class FromParams:
@@ -103,3 +105,42 @@ def reward_terms(terms: Any, *, nonnegative: bool = False) -> None:
             rule = "finite and >= 0" if nonnegative else "finite"
             raise BackendConfigError(f"reward term {f.name!r} must be {rule}, found {value!r}")
         object.__setattr__(terms, f.name, float(value))
+
+
+def reward_from_param(
+    kind: type[_Reward], value: object, presets: Mapping[str, _Reward]
+) -> _Reward:
+    """The ``reward`` parameter as ``kind``: a preset name, a mapping of terms (starting from
+    the preset named by its key ``preset``, ``pre`` by default), or a ``kind`` value.
+
+    >>> from backends.turtlebot3 import REWARD_PRESETS, RewardConfig
+    >>> terms = {"preset": "post", "goal_reward": 10}
+    >>> reward_from_param(RewardConfig, terms, REWARD_PRESETS).goal_reward
+    10.0
+
+    Raises:
+        BackendConfigError: naming the unknown preset or terms and the accepted ones.
+    """
+    if isinstance(value, kind):
+        return value
+    if isinstance(value, str):
+        if value not in presets:
+            raise BackendConfigError(
+                f"unknown reward preset {value!r}; expected one of {sorted(presets)} "
+                "or a mapping of reward terms"
+            )
+        return presets[value]
+    if isinstance(value, Mapping):
+        terms = dict(value)
+        base = reward_from_param(kind, terms.pop("preset", "pre"), presets)
+        names = [f.name for f in dataclasses.fields(kind)]  # type: ignore[arg-type]
+        unknown = sorted(str(k) for k in terms if k not in names)
+        if unknown:
+            raise BackendConfigError(
+                f"unknown reward term(s) {unknown}; accepted: {['preset', *names]}"
+            )
+        return dataclasses.replace(base, **terms)  # type: ignore[type-var]
+    raise BackendConfigError(
+        f"reward must be {', '.join(map(repr, presets))} or a mapping of reward terms, "
+        f"found {value!r}"
+    )

@@ -21,7 +21,6 @@ post = R_cp + R_motion + up R_road + up R_speed
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -60,38 +59,6 @@ class RacingReward:
             raise BackendConfigError(
                 f"reward term 'cp_spacing' must be > 0, found {self.cp_spacing}"
             )
-
-    @classmethod
-    def from_param(cls, value: object) -> RacingReward:
-        """A preset name (``"pre"``, ``"post"``), a mapping of terms (optionally with
-        ``preset``), or a :class:`RacingReward`.
-
-        >>> RacingReward.from_param({"preset": "post", "speed_weight": 1.0}).road_growth
-        0.05
-        """
-        if isinstance(value, RacingReward):
-            return value
-        if isinstance(value, str):
-            if value not in RACING_REWARD_PRESETS:
-                raise BackendConfigError(
-                    f"unknown reward preset {value!r}; "
-                    f"expected one of {sorted(RACING_REWARD_PRESETS)}"
-                )
-            return RACING_REWARD_PRESETS[value]
-        if isinstance(value, Mapping):
-            terms = dict(value)
-            preset = terms.pop("preset", "pre")
-            base = cls.from_param(preset)
-            names = {f.name for f in dataclasses.fields(cls)}
-            unknown = sorted(str(k) for k in terms if k not in names)
-            if unknown:
-                raise BackendConfigError(
-                    f"unknown reward term(s) {unknown}; accepted: {sorted(names)} and 'preset'"
-                )
-            return dataclasses.replace(base, **terms)  # type: ignore[arg-type]
-        raise BackendConfigError(
-            f"reward must be a preset name or a mapping of terms, found {value!r}"
-        )
 
 
 class RacingRewardTerms(NamedTuple):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from backends._params import FromParams, integer, number
+from backends._params import FromParams, integer, number, reward_from_param
 from backends.pybullet._world import DEFAULT_LAYOUT, get_layout
-from backends.turtlebot3._rewards import PRE, RewardConfig
+from backends.turtlebot3._rewards import PRE, REWARD_PRESETS, RewardConfig
 from backends.turtlebot3._robot import BURGER
 
 __all__ = ["NavConfig"]
@@ -57,4 +57,6 @@ class NavConfig(FromParams):
         for name, (low, high, low_open) in checks.items():
             value = number(name, getattr(self, name), low=low, high=high, low_open=low_open)
             object.__setattr__(self, name, value)
-        object.__setattr__(self, "reward", RewardConfig.from_param(self.reward))
+        object.__setattr__(
+            self, "reward", reward_from_param(RewardConfig, self.reward, REWARD_PRESETS)
+        )

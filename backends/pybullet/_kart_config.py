@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from backends._params import FromParams, integer, number
-from backends._racing import RACING_PRE, RacingReward
+from backends._params import FromParams, integer, number, reward_from_param
+from backends._racing import RACING_PRE, RACING_REWARD_PRESETS, RacingReward
 from backends.pybullet._kart_track import CIRCUITS
 from harness.errors import BackendConfigError
 
@@ -55,4 +55,6 @@ class KartConfig(FromParams):
         object.__setattr__(self, "dt", number("dt", self.dt, low=0.0, high=1.0))
         jitter = number("start_jitter", self.start_jitter, low=0.0, high=5.0, low_open=False)
         object.__setattr__(self, "start_jitter", jitter)
-        object.__setattr__(self, "reward", RacingReward.from_param(self.reward))
+        object.__setattr__(
+            self, "reward", reward_from_param(RacingReward, self.reward, RACING_REWARD_PRESETS)
+        )

@@ -24,7 +24,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from backends._racing import RacingReward, RacingRewardTerms, racing_reward
+from backends._params import reward_from_param
+from backends._racing import RACING_REWARD_PRESETS, RacingReward, RacingRewardTerms, racing_reward
 from harness.errors import BackendConfigError
 
 __all__ = [
@@ -64,7 +65,7 @@ def racing_preset(game: str, value: object) -> RacingReward:
             "checkpoint spacing; the game counts its own checkpoints"
         )
     try:
-        return RacingReward.from_param(value)
+        return reward_from_param(RacingReward, value, RACING_REWARD_PRESETS)
     except BackendConfigError as err:
         raise BackendConfigError(f"parameter 'reward' of retro game {game!r}: {err}") from err
 

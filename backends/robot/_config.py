@@ -6,8 +6,8 @@ import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from backends._params import FromParams, integer, number
-from backends.turtlebot3 import BURGER, PRE, WAFFLE_PI, RewardConfig, RobotSpec
+from backends._params import FromParams, integer, number, reward_from_param
+from backends.turtlebot3 import BURGER, PRE, REWARD_PRESETS, WAFFLE_PI, RewardConfig, RobotSpec
 from harness.errors import BackendConfigError
 
 __all__ = ["MODELS", "ResetMode", "RobotConfig", "domain_id_from", "split_params"]
@@ -136,7 +136,9 @@ class RobotConfig(FromParams):
             raise BackendConfigError(
                 f"parameter 'bag_dir' ({self.bag_dir!r}) needs bag: true (it is where bags go)"
             )
-        object.__setattr__(self, "reward", RewardConfig.from_param(self.reward))
+        object.__setattr__(
+            self, "reward", reward_from_param(RewardConfig, self.reward, REWARD_PRESETS)
+        )
 
     @property
     def spec(self) -> RobotSpec:

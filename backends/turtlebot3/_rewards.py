@@ -9,7 +9,6 @@ campaigns can also pass their own values.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,7 +20,6 @@ import numpy.typing as npt
 
 from backends._params import reward_terms
 from backends.turtlebot3._robot import FRONT_ANGLES
-from harness.errors import BackendConfigError
 
 __all__ = [
     "POST",
@@ -69,39 +67,6 @@ class RewardConfig:
 
     def __post_init__(self) -> None:
         reward_terms(self)
-
-    @classmethod
-    def from_param(cls, value: object) -> RewardConfig:
-        """Accept a preset name (``"pre"``, ``"post"``), a mapping of terms, or a config.
-
-        A mapping may start from a preset with the key ``preset``; other keys override terms.
-
-        >>> RewardConfig.from_param({"preset": "post", "goal_reward": 10}).goal_reward
-        10.0
-        """
-        if isinstance(value, RewardConfig):
-            return value
-        if isinstance(value, str):
-            preset = REWARD_PRESETS.get(value)
-            if preset is None:
-                raise BackendConfigError(
-                    f"unknown reward preset {value!r}; expected one of {sorted(REWARD_PRESETS)} "
-                    "or a mapping of reward terms"
-                )
-            return preset
-        if isinstance(value, Mapping):
-            terms = dict(value)
-            base = cls.from_param(terms.pop("preset", "pre"))
-            names = [f.name for f in dataclasses.fields(cls)]
-            unknown = sorted(str(k) for k in terms if k not in names)
-            if unknown:
-                raise BackendConfigError(
-                    f"unknown reward term(s) {unknown}; accepted: {['preset', *names]}"
-                )
-            return dataclasses.replace(base, **terms)
-        raise BackendConfigError(
-            f"reward must be 'pre', 'post' or a mapping of reward terms, found {value!r}"
-        )
 
 
 PRE = RewardConfig()

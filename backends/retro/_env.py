@@ -99,12 +99,10 @@ class RetroConfig(FromParams):
         if isinstance(self.actions, list | tuple):
             object.__setattr__(self, "actions", _combos_from_text(self.actions))
         if isinstance(self.actions, str):
-            if self.actions not in ACTION_SETS:
-                raise BackendConfigError(
-                    f"parameter 'actions' must be one of {list(ACTION_SETS)} or a mapping of "
-                    f"names to button lists, found {self.actions!r}"
-                )
-        elif not isinstance(self.actions, Mapping) or not self.actions:
+            known = self.actions in ACTION_SETS
+        else:
+            known = isinstance(self.actions, Mapping) and bool(self.actions)
+        if not known:
             raise BackendConfigError(
                 f"parameter 'actions' must be one of {list(ACTION_SETS)} or a non-empty mapping "
                 f"of names to button lists, found {self.actions!r}"

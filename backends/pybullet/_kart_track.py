@@ -9,6 +9,7 @@ those samples around the kart.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -109,13 +110,9 @@ class Circuit:
         """Driving direction (rad) of sample ``index`` (taken modulo the lap)."""
         return self._headings[index % self.n]
 
-    @property
+    @functools.cached_property
     def _headings(self) -> list[float]:
-        cached: list[float] | None = self.__dict__.get("_heading_list")
-        if cached is None:
-            cached = [math.atan2(ty, tx) for tx, ty in self.tangents.tolist()]
-            object.__setattr__(self, "_heading_list", cached)
-        return cached
+        return [math.atan2(ty, tx) for tx, ty in self.tangents.tolist()]
 
 
 def _end(piece: Piece, x: float, y: float, heading: float) -> tuple[float, float, float]:
@@ -226,12 +223,10 @@ def build_circuit(
 #: Layout name -> builder arguments.
 _LAYOUTS = {"mario-circuit-1": (MARIO_CIRCUIT_1, 6.0, 7.0)}
 CIRCUITS = tuple(_LAYOUTS)
-_cache: dict[str, Circuit] = {}
 
 
+@functools.cache
 def get_circuit(name: str) -> Circuit:
     """The named circuit (built once per process)."""
-    if name not in _cache:
-        pieces, half_width, apron = _LAYOUTS[name]
-        _cache[name] = build_circuit(name, pieces, half_width=half_width, apron=apron)
-    return _cache[name]
+    pieces, half_width, apron = _LAYOUTS[name]
+    return build_circuit(name, pieces, half_width=half_width, apron=apron)

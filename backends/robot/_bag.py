@@ -14,20 +14,13 @@ import time
 from pathlib import Path
 
 from backends.robot._msgs import Codec, Topic, topic_name
-from harness._files import file_sha256
 from harness._lazy import require
 from harness.errors import BackendError
-from harness.execution import folder_digest
 
-__all__ = ["RECORDED", "BagRecorder", "bag_digest", "read_bag"]
+__all__ = ["RECORDED", "BagRecorder", "read_bag"]
 
 #: The topics a bag holds.
 RECORDED = (Topic.CMD_VEL, Topic.ODOM, Topic.SCAN)
-
-
-def bag_digest(path: Path) -> str:
-    """The digest of a bag folder as the archive defines it (sha256 of its ``sha256sum``)."""
-    return folder_digest({f.name: file_sha256(f) for f in path.iterdir() if f.is_file()})
 
 
 def read_bag(path: Path) -> dict[str, bytes]:
@@ -39,7 +32,7 @@ def read_bag(path: Path) -> dict[str, bytes]:
 
 
 class BagRecorder:
-    """A rosbag2 (MCAP) being written; thread-safe ``write``; ``close()`` -> (path, digest)."""
+    """A rosbag2 (MCAP) being written; thread-safe ``write``; ``close()`` returns its folder."""
 
     def __init__(self, directory: str | Path, name: str, codec: Codec, namespace: str) -> None:
         rosbag2 = require("rosbags.rosbag2", "zenoh", "rosbag2 recording")
@@ -72,9 +65,9 @@ class BagRecorder:
                 self._writer.write(conn, time.time_ns(), data)
                 self.messages += 1
 
-    def close(self) -> tuple[Path, str]:
+    def close(self) -> Path:
         with self._lock:
             writer, self._writer = self._writer, None
         if writer is not None:
             writer.close()
-        return self.path, bag_digest(self.path)
+        return self.path

@@ -404,8 +404,7 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         self.sensors.tap = None
         recorder, self._recorder = self._recorder, None
         try:
-            path, _ = recorder.close()
-            return read_bag(path)
+            return read_bag(recorder.close())
         finally:
             if self._bag_tmp is not None:
                 shutil.rmtree(self._bag_tmp, ignore_errors=True)

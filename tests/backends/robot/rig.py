@@ -355,16 +355,17 @@ def check_archived_bag(run: Path, trace: Any, entry: Mapping[str, Any]) -> None:
     manifest with each file's sha256, and replays the rollout: its topics, counts, commands."""
     from rosbags.highlevel import AnyReader
 
-    from backends.robot._bag import bag_digest
     from harness._files import file_sha256
+    from harness.execution import folder_digest
 
     rel = f"traces/{trace.trace_id}.rosbag2"
     assert trace.meta["rosbag2"] == rel
     bag = run / rel
     listed = entry["attachments"]["rosbag2"]
     assert listed["path"] == rel
-    assert listed["sha256"] == trace.meta["rosbag2_sha256"] == bag_digest(bag)
-    assert listed["files"] == {f.name: file_sha256(f) for f in bag.iterdir()}
+    files = {f.name: file_sha256(f) for f in bag.iterdir()}
+    assert listed["sha256"] == trace.meta["rosbag2_sha256"] == folder_digest(files)
+    assert listed["files"] == files
     assert json.loads(str(trace.meta["rosbag2_files"])) == listed["files"]
     assert "metadata.yaml" in listed["files"]
     assert any(name.endswith(".mcap") for name in listed["files"])

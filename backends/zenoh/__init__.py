@@ -15,11 +15,12 @@ from harness._lazy import require
 require("zenoh", "zenoh", "the Zenoh TurtleBot3 backend")
 
 from backends.robot import RobotNavEnv, Topic, split_params  # noqa: E402
-from backends.zenoh._link import ZENOH_PARAMS, ZenohLink, zenoh_config  # noqa: E402
+from backends.zenoh._link import ZenohLink, zenoh_config  # noqa: E402
 
 __all__ = ["TRANSPORT_PARAMS", "ZenohLink", "make_env", "make_link", "zenoh_config"]
 
-TRANSPORT_PARAMS = ZENOH_PARAMS
+#: Parameters of this transport (beside ``RobotConfig``'s).
+TRANSPORT_PARAMS = ("mode", "connect", "listen", "multicast", "key_layout", "domain_id")
 
 
 def make_link(

@@ -25,10 +25,7 @@ from backends.robot import Codec, MessageSink, Topic, domain_id_from, topic_name
 from harness._lazy import require
 from harness.errors import BackendConfigError, RobotLinkError
 
-__all__ = ["KEY_LAYOUTS", "ZENOH_PARAMS", "ZenohLink", "rmw_zenoh_key", "zenoh_config"]
-
-#: This transport's parameters (beside ``RobotConfig``'s).
-ZENOH_PARAMS = ("mode", "connect", "listen", "multicast", "key_layout", "domain_id")
+__all__ = ["KEY_LAYOUTS", "ZenohLink", "rmw_zenoh_key", "zenoh_config"]
 
 #: How ROS topics map to Zenoh keys: zenoh-bridge-ros2dds's, or rmw_zenoh_cpp's.
 KEY_LAYOUTS = ("ros2dds", "rmw_zenoh")

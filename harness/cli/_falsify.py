@@ -8,7 +8,6 @@ one found, 2 bad input.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -61,25 +60,22 @@ def _handle(args: argparse.Namespace) -> int:
         population=args.population,
         seed=args.seed,
     )
-    out = sys.stdout
     found = result.counterexamples
-    print(f"falsify    {campaign.name}: rule {result.rule}, {result.method}", file=out)
-    print(f"NOTE       {NOTE}", file=out)
+    print(f"falsify    {campaign.name}: rule {result.rule}, {result.method}")
+    print(f"NOTE       {NOTE}")
     print(
         f"rollouts   {len(result.evaluations)}; counterexamples (robustness < 0): {len(found)}"
-        + (f", first after {result.first_violation} rollouts" if found else ""),
-        file=out,
+        + (f", first after {result.first_violation} rollouts" if found else "")
     )
     for rank, e in enumerate(found[:SHOWN], start=1):
         params = ", ".join(f"{k}={_show(v)}" for k, v in e.params.items())
         print(
             f"  #{rank:<3d} robustness {e.robustness:+.4g}  rollout {e.index}  seed {e.seed}  "
-            f"{params}  {e.trace}",
-            file=out,
+            f"{params}  {e.trace}"
         )
     if len(found) > SHOWN:
-        print(f"  ... {len(found) - SHOWN} more in falsification.json", file=out)
-    print(f"run dir    {result.run_dir}", file=out)
+        print(f"  ... {len(found) - SHOWN} more in falsification.json")
+    print(f"run dir    {result.run_dir}")
     return 1 if found else 0
 
 

@@ -7,7 +7,6 @@ checked. The ``rover`` fixture hands each test a :class:`RoverFixture` bound to 
 
 from __future__ import annotations
 
-import difflib
 import os
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -113,8 +112,9 @@ class OverrideConflict:
         )
 
 
-def _key(override: str) -> str:
-    return override.partition("=")[0].strip()
+def _split(override: str) -> tuple[str, str]:
+    key, _, value = override.partition("=")
+    return key.strip(), value
 
 
 def merge_overrides(
@@ -129,12 +129,8 @@ def merge_overrides(
     >>> merged, conflicts
     (('sampling.rollouts=50', 'sampling.rollouts=4'), [('sampling.rollouts', '50', '4')])
     """
-    theirs = {_key(o): o.partition("=")[2] for o in test}
-    conflicts = [
-        (_key(o), theirs[_key(o)], o.partition("=")[2])
-        for o in cli
-        if _key(o) in theirs and theirs[_key(o)] != o.partition("=")[2]
-    ]
+    theirs = dict(map(_split, test))
+    conflicts = [(k, theirs[k], v) for k, v in map(_split, cli) if k in theirs and theirs[k] != v]
     return (*test, *cli), conflicts
 
 
@@ -161,9 +157,11 @@ def resolve_campaign_path(path: str | os.PathLike[str], test_dir: Path, rootdir:
 
 
 def _unknown_rule(rule_id: str, known: Iterable[str]) -> KeyError:
+    from harness._validation import suggest
+
     names = sorted(known)
-    close = difflib.get_close_matches(rule_id, names, n=1)
-    hint = f"did you mean {close[0]!r}? " if close else ""
+    close = suggest(rule_id, names)
+    hint = f"did you mean {close!r}? " if close else ""
     return KeyError(f"rule {rule_id!r} is not in the report; {hint}it has {names}")
 
 

@@ -56,7 +56,7 @@ class Explanation(NamedTuple):
 
 def suggest(word: str, options: Sequence[str]) -> str | None:
     """The option closest to ``word``, if one is close enough."""
-    close = difflib.get_close_matches(word, list(options), n=1, cutoff=0.6)
+    close = difflib.get_close_matches(word, list(options), n=1)
     return close[0] if close else None
 
 

@@ -31,7 +31,6 @@ formula syntax errors point at the line and column inside the file.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import math
 import os
@@ -53,7 +52,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from harness._files import read_regular
-from harness._validation import explain
+from harness._validation import explain, suggest
 from harness._yaml import KeyPath, Problem, YamlDocument, YamlLoadError, format_key_path, load_yaml
 from harness.errors import RuleFileError, SpecError
 from harness.stl import Formula, parse
@@ -330,8 +329,8 @@ def _rule_with_defaults(
 def _unknown_ids_message(unknown: list[str], known: tuple[str, ...]) -> str:
     hints = []
     for key in unknown:
-        close = difflib.get_close_matches(key, known, n=1)
-        hints.append(f"{key!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        close = suggest(key, known)
+        hints.append(f"{key!r}" + (f" (did you mean {close!r}?)" if close else ""))
     return f"unknown rule id {', '.join(hints)}; known rule ids: {', '.join(known)}"
 
 

@@ -5,7 +5,6 @@ Supported format versions: ``schema: 1``. Any other version is rejected.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import re
 from collections.abc import Mapping, Sequence
@@ -15,7 +14,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from harness._files import read_regular
-from harness._validation import explain
+from harness._validation import explain, suggest
 from harness._yaml import (
     KeyPath,
     Problem,
@@ -172,8 +171,8 @@ def _check_schema(data: Any, source: Path, lines: Mapping[KeyPath, int]) -> None
             f"found {type(data).__name__}"
         )
     if "schema" not in data:
-        close = difflib.get_close_matches("schema", [k for k in data if isinstance(k, str)], n=1)
-        hint = f"; did you mean to write 'schema' instead of {close[0]!r}?" if close else ""
+        close = suggest("schema", [k for k in data if isinstance(k, str)])
+        hint = f"; did you mean to write 'schema' instead of {close!r}?" if close else ""
         raise CampaignError(
             f"{source}:1: schema: expected `schema: {SCHEMA_VERSION}` (the campaign format "
             f"version), found no schema key{hint}"

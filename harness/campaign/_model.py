@@ -9,7 +9,6 @@ written) that the digest, ``campaign.json`` and the verdict hold.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import os
 from collections.abc import Mapping, Sequence
@@ -30,6 +29,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from harness._files import canonical_json, render_json
+from harness._validation import suggest
 from harness.campaign._sampling import (
     Bool,
     Design,
@@ -469,8 +469,8 @@ class Campaign(Model):
             f"{self._where(path)}: {path}: expected a rule id defined in {self.specs.file}"
             f" ({', '.join(known) or 'none'}), found {rule_id!r}"
         )
-        close = difflib.get_close_matches(rule_id, known, n=1)
-        return msg + (f"; did you mean {close[0]!r}?" if close else "")
+        close = suggest(rule_id, known)
+        return msg + (f"; did you mean {close!r}?" if close else "")
 
 
 def _refuse(key: tuple[str | int, ...], message: str) -> None:

@@ -245,16 +245,6 @@ class RecordSignals(gymnasium.Wrapper[Any, Any, Any, Any]):
         return obs, reward, terminated, truncated, info
 
     # ------------------------------------------------------------- results
-    @property
-    def num_samples(self) -> int:
-        """Samples recorded in the current episode (steps + 1 once reset)."""
-        return self._recorder.samples(0) if self._names else 0
-
-    @property
-    def episode_over(self) -> bool:
-        """Whether the current episode ended (terminated or truncated)."""
-        return self._terminated or self._truncated
-
     def trace(
         self, trace_id: str | None = None, *, meta: Mapping[str, MetaValue] | None = None
     ) -> Trace:

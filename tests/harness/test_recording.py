@@ -44,7 +44,7 @@ def test_collects_reset_and_step_samples_into_a_trace() -> None:
     samples = [{"a": float(i), "b": 10.0 * i} for i in range(4)]
     rec = RecordSignals(Scripted(samples), meta={"campaign": "c1"})
     rec.reset(seed=11)
-    assert rec.num_samples == 1
+    assert len(rec.trace()) == 1  # the reset sample
     while not rec.step(0)[2]:
         pass
     tr = rec.trace()
@@ -59,7 +59,6 @@ def test_collects_reset_and_step_samples_into_a_trace() -> None:
     assert tr.meta["campaign"] == "c1"
     assert (tr.meta["seed"], tr.meta["steps"], tr.meta["outcome"]) == (11, 3, "goal")
     assert tr.meta["terminated"] is True
-    assert rec.episode_over
 
 
 def test_a_new_reset_starts_a_new_recording() -> None:

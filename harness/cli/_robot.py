@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import threading
 import time
 from typing import Any
 
@@ -178,20 +179,19 @@ def _confirm(args: argparse.Namespace) -> int:
     topic = robot.Topic
     codec = robot.Codec()
     waiting: list[str] = []
+    announced = threading.Event()
 
     def sink(t: Any, data: bytes) -> None:
         if t is topic.AWAITING:
             waiting.append(codec.decode_text(t, data))
+            announced.set()
 
     if args.timeout <= 0:
         raise BackendConfigError(f"--timeout must be positive, found {args.timeout}")
     link = sim.make_link(args.transport, args.ns, (topic.CONFIRM,), _link_params(args), True)
     try:
         link.open((topic.AWAITING,), sink)
-        end = time.monotonic() + args.timeout
-        while not waiting and time.monotonic() < end:
-            time.sleep(0.05)
-        if not waiting:
+        if not announced.wait(args.timeout):
             raise RobotLinkError(
                 f"no rollout is waiting for an operator on {args.transport} robot "
                 f"{args.ns or '(no namespace)'} (waited {args.timeout} s)"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import threading
 import time
 from typing import Any
 
@@ -26,7 +27,6 @@ def _link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--domain-id",
         type=int,
-        default=None,
         help="ROS 2, and Zenoh with rmw_zenoh keys: domain (default $ROS_DOMAIN_ID, else 0)",
     )
     p.add_argument(
@@ -127,24 +127,19 @@ def register(subparsers: Any) -> None:
     )
     sim.add_argument(
         "--cmd-log",
-        default=None,
         metavar="FILE",
         help="append each cmd_vel received as a JSON line (default none)",
     )
     sim.add_argument(
         "--mute-after",
         type=float,
-        default=None,
         metavar="S",
         help="stop publishing S s after motion starts (default never)",
     )
-    sim.add_argument(
-        "--mute-for", type=float, default=None, metavar="S", help="... for S s (default: for good)"
-    )
+    sim.add_argument("--mute-for", type=float, metavar="S", help="... for S s (default: for good)")
     sim.add_argument(
         "--duration",
         type=float,
-        default=None,
         metavar="S",
         help="exit after S s (default: run until Ctrl-C)",
     )
@@ -184,20 +179,19 @@ def _confirm(args: argparse.Namespace) -> int:
     topic = robot.Topic
     codec = robot.Codec()
     waiting: list[str] = []
+    announced = threading.Event()
 
     def sink(t: Any, data: bytes) -> None:
         if t is topic.AWAITING:
             waiting.append(codec.decode_text(t, data))
+            announced.set()
 
     if args.timeout <= 0:
         raise BackendConfigError(f"--timeout must be positive, found {args.timeout}")
     link = sim.make_link(args.transport, args.ns, (topic.CONFIRM,), _link_params(args), True)
     try:
         link.open((topic.AWAITING,), sink)
-        end = time.monotonic() + args.timeout
-        while not waiting and time.monotonic() < end:
-            time.sleep(0.05)
-        if not waiting:
+        if not announced.wait(args.timeout):
             raise RobotLinkError(
                 f"no rollout is waiting for an operator on {args.transport} robot "
                 f"{args.ns or '(no namespace)'} (waited {args.timeout} s)"

@@ -322,13 +322,20 @@ def rollout_details(
     return out
 
 
+def fmt_pct(x: float | None) -> str:
+    """A rate as a percentage with one decimal.
+
+    >>> fmt_pct(0.5), fmt_pct(None)
+    ('50.0 %', '—')
+    """
+    return "—" if x is None else f"{100 * x:.1f} %"
+
+
 def satisfaction(
     rules: Sequence[str], runs: Sequence[tuple[str, Mapping[str, Any], str]], *, salt: str
 ) -> str:
     """Each rule's satisfaction in each run (label, rule id -> ``RuleMetrics``, colour), with
     its confidence interval and its value written beside it."""
-    from harness.report._page import fmt_pct
-
     fig = _figure(6.5, 0.9 + 0.55 * max(1, len(rules)), left=1.9, right=0.7)
     ax = fig.add_subplot()
     for k, (label, metrics, colour) in enumerate(runs):

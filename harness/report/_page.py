@@ -54,7 +54,7 @@ def environment() -> jinja2.Environment:
         lstrip_blocks=True,
     )
     env.filters["num"] = fmt_num
-    env.filters["pct"] = fmt_pct
+    env.filters["pct"] = draw.fmt_pct
     env.filters["jsnum"] = data_num
     return env  # type: ignore[no-any-return]
 
@@ -70,15 +70,6 @@ def fmt_num(x: float | None, digits: int = 4) -> str:
     if math.isinf(x):
         return "+inf" if x > 0 else "−inf"
     return f"{x:.{digits}g}"
-
-
-def fmt_pct(x: float | None) -> str:
-    """A rate as a percentage with one decimal.
-
-    >>> fmt_pct(0.5), fmt_pct(None)
-    ('50.0 %', '—')
-    """
-    return "—" if x is None else f"{100 * x:.1f} %"
 
 
 def data_num(x: float | None) -> str:

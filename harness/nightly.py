@@ -56,6 +56,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CertificationKey",
+    "CheckpointOrder",
     "CheckpointState",
     "LedgerEntry",
     "NightlyResult",
@@ -329,7 +330,7 @@ def regressions(entries: Sequence[LedgerEntry]) -> list[Regression]:
 class CheckpointState(Enum):
     """What tonight did with a checkpoint."""
 
-    CERTIFIED_TONIGHT = "certified tonight"
+    RUN_TONIGHT = "run tonight"
     ALREADY_IN_LEDGER = "already in the ledger"
     WOULD_CERTIFY = "would certify"  #: ``--dry-run``
     ERROR = "error"
@@ -421,9 +422,42 @@ def _link_in(directory: Path, relative: Sequence[str]) -> str | None:
     return None
 
 
-def _checkpoints(directory: Path, pattern: str) -> list[_Checkpoint]:
-    """Each regular file matching ``pattern`` in ``directory``, one per content, and each file
-    the night refuses: a symbolic link (to anywhere), or a name that is not UTF-8."""
+class CheckpointOrder(Enum):
+    """The order a night certifies its checkpoints in, which is the order of their ledger lines
+    (and so what a regression is measured against)."""
+
+    NATURAL = "natural"  #: by name, runs of digits compared as numbers: step_9000 < step_10000
+    NAME = "name"  #: by name, character by character
+    MTIME = "mtime"  #: oldest modification time first (ties by natural name)
+
+
+def _natural_key(name: str) -> tuple[tuple[int, int | str], ...]:
+    """A sort key comparing runs of digits as numbers and the rest as text.
+
+    >>> sorted(["step_10000.zip", "step_9000.zip", "step_900.zip"], key=_natural_key)
+    ['step_900.zip', 'step_9000.zip', 'step_10000.zip']
+    """
+    return tuple(
+        (0, int(part)) if part.isdigit() else (1, part) for part in re.split(r"(\d+)", name) if part
+    )
+
+
+def _in_order(paths: list[Path], directory: Path, order: CheckpointOrder) -> list[Path]:
+    by_name = sorted(paths, key=lambda p: p.relative_to(directory).as_posix())
+    if order is CheckpointOrder.NAME:
+        return by_name
+    by_natural = sorted(by_name, key=lambda p: _natural_key(p.relative_to(directory).as_posix()))
+    if order is CheckpointOrder.NATURAL:
+        return by_natural
+    return sorted(by_natural, key=lambda p: p.lstat().st_mtime_ns)
+
+
+def _checkpoints(
+    directory: Path, pattern: str, order: CheckpointOrder = CheckpointOrder.NATURAL
+) -> list[_Checkpoint]:
+    """Each regular file matching ``pattern`` in ``directory``, in ``order``, one per content,
+    and each file the night refuses: a symbolic link (to anywhere), or a name that is not
+    UTF-8."""
     if not directory.is_dir():
         raise CampaignError(f"--checkpoints: expected a folder, found none at {directory}")
     if not pattern or PurePath(pattern).is_absolute() or ".." in PurePath(pattern).parts:
@@ -433,7 +467,7 @@ def _checkpoints(directory: Path, pattern: str) -> list[_Checkpoint]:
     directory = directory.resolve()
     seen: set[str] = set()
     found: list[_Checkpoint] = []
-    for path in sorted(directory.glob(pattern)):
+    for path in _in_order(list(directory.glob(pattern)), directory, order):
         checkpoint = _look_at(directory, path)
         if checkpoint is None:
             continue  # a folder, a FIFO, a device
@@ -634,7 +668,7 @@ def _certify_one(
     return NightlyResult(
         path,
         sha256,
-        CheckpointState.CERTIFIED_TONIGHT,
+        CheckpointState.RUN_TONIGHT,
         outcome,
         run_dir,
         unmet(requirement_lines(result.requirements)),
@@ -666,6 +700,7 @@ def certify_new(
     out_root: Path,
     key: Path,
     pattern: str = "*.zip",
+    order: CheckpointOrder = CheckpointOrder.NATURAL,
     overrides: Sequence[str] = (),
     make_executor: Callable[[Campaign], Executor],
     announce: Callable[[str], None] = print,
@@ -683,6 +718,7 @@ def certify_new(
         out_root: run directories go to ``out_root/<stem>-<sha256[:12]>-<key>``.
         key: Ed25519 private key signing the verdicts (its public half verifies the ledger).
         pattern: glob of checkpoint files within ``checkpoints``.
+        order: the order the checkpoints are certified in, and so their ledger lines.
         overrides: ``--set`` overrides applied to the campaign before the policy path.
         make_executor: builds the night's executor, for the first checkpoint that runs (a
             local Ray instance stays up for all of them; a new one follows a failed start).
@@ -692,7 +728,7 @@ def certify_new(
         sandbox: run a ``trust: code`` policy in its sandbox (``False``: ``--unsandboxed``).
 
     Returns:
-        One result per distinct checkpoint, in path order: tonight's outcome, the ledger's
+        One result per distinct checkpoint, in ``order``: tonight's outcome, the ledger's
         outcome for a checkpoint already certified under the same key, or the error that kept
         it from being certified (the other checkpoints are certified all the same), such as a
         symbolic link in ``checkpoints`` (never followed) or a file name that is not UTF-8.
@@ -709,7 +745,7 @@ def certify_new(
     seen_entries = read_ledger(ledger, public)
     seen = {e.key: e for e in seen_entries}  # the latest line per key wins
     by_policy = {e.policy_sha256: e for e in seen_entries}
-    found = _checkpoints(checkpoints, pattern)
+    found = _checkpoints(checkpoints, pattern, order)
     executors = _NightExecutor(make_executor)
     night = _Night(
         campaign_path,
@@ -723,7 +759,10 @@ def certify_new(
         code_identity().digest,
         sandbox,
     )
-    announce(f"{len(seen_entries)} verdicts in {ledger}; {len(found)} checkpoints in {checkpoints}")
+    announce(
+        f"{len(seen_entries)} verdicts in {ledger}; {len(found)} checkpoints in {checkpoints}, "
+        f"in {order.value} order"
+    )
     results: list[NightlyResult] = []
     try:
         for checkpoint in found:

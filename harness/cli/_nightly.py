@@ -36,6 +36,16 @@ def register(subparsers: Any) -> None:
     p.add_argument("--checkpoints", type=Path, required=True, help="folder of checkpoints")
     p.add_argument("--pattern", default="*.zip", help="glob of checkpoint files (default *.zip)")
     p.add_argument(
+        "--order",
+        choices=("natural", "name", "mtime"),
+        default="natural",
+        help=(
+            "the order checkpoints are certified and their ledger lines written in, which is "
+            "what a regression is measured against: natural (step_9000 before step_10000), "
+            "name, or mtime (oldest first) (default natural)"
+        ),
+    )
+    p.add_argument(
         "--ledger",
         type=Path,
         default=Path("runs/nightly/certifications.intoto.jsonl"),
@@ -56,7 +66,7 @@ def register(subparsers: Any) -> None:
 
 def _handle(args: argparse.Namespace) -> int:
     from harness.certification import make_executor
-    from harness.nightly import certify_new, overall_exit_status
+    from harness.nightly import CheckpointOrder, certify_new, overall_exit_status
 
     def executor_for(campaign: Campaign) -> Executor:
         return make_executor(campaign, args.executor, workers=args.workers, address=args.address)
@@ -68,6 +78,7 @@ def _handle(args: argparse.Namespace) -> int:
         out_root=args.out,
         key=args.key,
         pattern=args.pattern,
+        order=CheckpointOrder(args.order),
         overrides=tuple(args.overrides),
         make_executor=executor_for,
         dry_run=args.dry_run,

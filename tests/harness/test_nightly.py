@@ -363,7 +363,7 @@ def test_a_checkpoint_whose_run_failed_for_the_executor_leaves_the_next_a_new_ex
     assert states == {
         "a_pre.zip": "ERROR",
         "b_post.zip": "ALREADY_IN_LEDGER",
-        "e_new.zip": "CERTIFIED_TONIGHT",
+        "e_new.zip": "RUN_TONIGHT",
     }
     assert len(made) == 2  # a_pre's failed run (ExecutionError) dropped the night's executor
 
@@ -510,9 +510,39 @@ def test_a_night_whose_ray_instance_died_between_checkpoints_starts_a_new_one(
 
     results = _certify_new(night, lambda c: make_executor(c, "ray", workers=2), announce)
     assert len(killed) == 1
-    assert [r.state.name for r in results] == ["CERTIFIED_TONIGHT", "CERTIFIED_TONIGHT"]
+    assert [r.state.name for r in results] == ["RUN_TONIGHT", "RUN_TONIGHT"]
     runs = _run_folders(night)
     assert _workers(runs["a_pre"])[1] != _workers(runs["b_post"])[1]
     log = (runs["b_post"] / "run.log").read_text()
     assert "the local Ray instance lost its node (raylet); starting a new one" in log
     assert "started a local Ray instance" in log
+
+
+@pytest.mark.parametrize(
+    ("order", "expected"),
+    [
+        ("natural", ["step_900", "step_9000", "step_10000", "turtlebot3_post", "turtlebot3_pre"]),
+        ("name", ["step_10000", "step_900", "step_9000", "turtlebot3_post", "turtlebot3_pre"]),
+        ("mtime", ["turtlebot3_pre", "step_10000", "step_900", "turtlebot3_post", "step_9000"]),
+    ],
+)
+def test_checkpoints_run_in_the_order_asked_and_the_night_says_which(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], order: str, expected: list[str]
+) -> None:
+    """The ledger's order is what a regression is measured against: ``step_9000`` must not run
+    after ``step_10000``, and the night names the order it used."""
+    night = Night(tmp_path)
+    night.ckpts.mkdir()
+    shutil.copy(ROOT / "specs" / "turtlebot3.yaml", night.rules)
+    generate_keypair(night.key.parent)
+    made = ["turtlebot3_pre", "step_10000", "step_900", "turtlebot3_post", "step_9000"]
+    for when, stem in enumerate(made):  # made in this order: the mtime order
+        path = night.ckpts / f"{stem}.zip"
+        path.write_bytes(stem.encode())
+        os.utime(path, ns=(10**18 + when * 10**9,) * 2)
+    capsys.readouterr()
+    main(night.argv("--dry-run", "--order", order))
+    out = capsys.readouterr().out
+    assert f"5 checkpoints in {night.ckpts}, in {order} order" in out
+    shown = [line.split("'")[1].removesuffix(".zip") for line in out.splitlines()[1:]]
+    assert shown == expected

@@ -71,7 +71,7 @@ def test_hostile_names_certify_the_file_named_and_line_ledger_and_statement_agre
         line.startswith(("  '", '  "', "  b'", "certifying ", "0 verdicts")) for line in lines
     )
     for name, sha256 in expected.items():
-        head = f"  {shown_name(name)} (sha256 {sha256[:12]}): NOT_CERTIFIED (certified tonight)"
+        head = f"  {shown_name(name)} (sha256 {sha256[:12]}): NOT_CERTIFIED (run tonight)"
         (line,) = [line for line in lines if line.startswith(head)]
         assert ast.literal_eval(line.split(" (sha256 ")[0].strip()) == name
     (refused,) = [line for line in lines if line.startswith("  b'")]
@@ -179,8 +179,8 @@ def _swap(ckpt: Path, how: str) -> None:
     [
         ("link", "listed", "ERROR", "became a symbolic link while the night read it"),
         ("bytes", "listed", "ERROR", "changed while the night read it (its sha256 is no longer"),
-        ("link", "copied", "CERTIFIED_TONIGHT", ""),
-        ("bytes", "copied", "CERTIFIED_TONIGHT", ""),
+        ("link", "copied", "RUN_TONIGHT", ""),
+        ("bytes", "copied", "RUN_TONIGHT", ""),
     ],
 )
 def test_a_checkpoint_replaced_after_it_was_hashed_is_never_what_is_certified(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
 
 import gymnasium
@@ -10,10 +10,11 @@ import numpy as np
 import numpy.typing as npt
 
 from backends.pybullet._config import NavConfig
-from backends.pybullet._episode import RobotEpisode, TaskProperties
+from backends.pybullet._episode import RobotEpisode, TaskProperties, nav_population
 from backends.pybullet._physics import PhysicsWorlds
 from backends.turtlebot3._robot import ACTION_ANG_VELS, FRONT_ANGLES
 from backends.turtlebot3._task import observation_space
+from harness.campaign import ScenarioPopulation
 from harness.errors import BackendConfigError
 
 __all__ = ["TurtleBot3NavEnv"]
@@ -53,6 +54,11 @@ class TurtleBot3NavEnv(TaskProperties, gymnasium.Env[npt.NDArray[np.float32], np
     def goal(self) -> tuple[float, float]:
         """The current episode's goal (x, y) in metres."""
         return self._episode.goal
+
+    def scenario_population(self, varied: Collection[str]) -> ScenarioPopulation:
+        """What each rollout's seed draws (the goal cell) and what is fixed, when the reset
+        options ``varied`` are set per rollout (``harness.campaign.ScenarioPopulation``)."""
+        return nav_population(self.config, varied)
 
     def reset(
         self, *, seed: int | None = None, options: Mapping[str, object] | None = None

@@ -8,7 +8,7 @@ physics queries (placing bodies, casting rays, closest points) are batched by th
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
 
 import numpy as np
@@ -29,6 +29,7 @@ from backends.turtlebot3._robot import (
     wrap_angle,
 )
 from backends.turtlebot3._task import SIGNAL_UNITS, action_index
+from harness.campaign import ScenarioDraw, ScenarioPopulation
 from harness.errors import BackendConfigError, BackendError
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "RobotEpisode",
     "StepResult",
     "TaskProperties",
+    "nav_population",
 ]
 
 #: The signals of every sample, in the order :attr:`RobotEpisode.last_values` holds them.
@@ -47,6 +49,33 @@ SIGNAL_NAMES: tuple[str, ...] = tuple(SIGNAL_UNITS)
 RESET_OPTIONS = ("goal", "start", "start_yaw")
 
 _START = (0.0, 0.0)
+
+
+def nav_population(cfg: NavConfig, varied: Collection[str]) -> ScenarioPopulation:
+    """What a navigation episode draws from its seed: the goal, one of the goal grid's free
+    cells (:func:`goal_candidates`), each equally likely, unless ``goal`` is set per rollout;
+    the start pose and the layout are fixed unless set per rollout (``varied``)."""
+    layout = get_layout(cfg.layout)
+    fixed = [f"layout {layout.name} ({layout.description})"]
+    if "start" not in varied:
+        fixed.append(f"start position ({_START[0]:g}, {_START[1]:g}) m")
+    if "start_yaw" not in varied:
+        fixed.append("start heading 0 rad (facing +x)")
+    draws = []
+    if "goal" not in varied:
+        where = (
+            f"a point of the 0.1 m grid at least {cfg.goal_clearance:g} m from every obstacle "
+            f"surface and {cfg.min_goal_distance:g} m from the start"
+        )
+        if "start" in varied:  # the free cells depend on the start
+            draws.append(
+                ScenarioDraw(name="goal", kind="finite", description=f"{where}, equally likely")
+            )
+        else:
+            n = len(goal_candidates(layout, cfg.goal_clearance, _START, cfg.min_goal_distance))
+            text = f"one of {n:,} free cells ({where}), each equally likely"
+            draws.append(ScenarioDraw(name="goal", kind="finite", values=n, description=text))
+    return ScenarioPopulation(draws=tuple(draws), fixed=tuple(fixed))
 
 
 def _point(name: str, value: object) -> tuple[float, float]:

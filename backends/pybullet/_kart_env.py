@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
 
 import gymnasium
@@ -14,6 +14,7 @@ from backends._racing import racing_reward
 from backends.pybullet._kart_config import KartConfig
 from backends.pybullet._kart_physics import DIRT, KART, ROAD, KartState, KartWorld, tyre_forces
 from backends.pybullet._kart_track import Circuit, get_circuit
+from harness.campaign import ScenarioDraw, ScenarioPopulation
 from harness.errors import BackendConfigError, BackendError, PolicyError
 
 __all__ = [
@@ -170,6 +171,28 @@ class KartCircuitEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
     def signal_units(self) -> dict[str, str]:
         """Unit of each signal in ``info["signals"]``."""
         return dict(KART_SIGNAL_UNITS)
+
+    def scenario_population(self, varied: Collection[str]) -> ScenarioPopulation:
+        """What each rollout's seed draws (the start's lateral offset and heading, uniform over
+        ``start_jitter``) unless set per rollout (``varied``), and what is fixed
+        (``harness.campaign.ScenarioPopulation``)."""
+        jitter = self.config.start_jitter
+        ranges = {
+            "start_offset": (jitter, "m left of the centre line"),
+            "start_yaw": (jitter / 20.0, "rad from the track's heading"),
+        }
+        laps = f"{self.config.laps} lap{'s' if self.config.laps != 1 else ''}"
+        fixed = [f"circuit {self.circuit.name}, {laps}, starting at rest on the start line"]
+        draws = []
+        for name, (half, unit) in ranges.items():
+            if name in varied:
+                continue
+            if half == 0.0:
+                fixed.append(f"{name} 0 {unit}")
+                continue
+            text = f"uniform on [{-half:g}, {half:g}) {unit}"
+            draws.append(ScenarioDraw(name=name, kind="continuous", description=text))
+        return ScenarioPopulation(draws=tuple(draws), fixed=tuple(fixed))
 
     # ----------------------------------------------------------------- reset
     def reset(

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any
@@ -17,9 +17,10 @@ from backends.retro._roms import check_rom, setup_paths
 from backends.retro._signals import SignalSpec, parse_signals
 from backends.retro._smk import REQUIRED_VARIABLES, SmkRacingReward, racing_preset
 from harness._lazy import require
+from harness.campaign import ScenarioDraw, ScenarioPopulation
 from harness.errors import BackendConfigError, BackendError, PolicyError
 
-__all__ = ["RetroConfig", "RetroGameEnv"]
+__all__ = ["RetroConfig", "RetroGameEnv", "retro_population"]
 
 #: stable-retro's own action sets; a mapping of names to button lists makes a Discrete of its own.
 ACTION_SETS = ("discrete", "multi_discrete", "filtered")
@@ -125,6 +126,19 @@ class RetroConfig(FromParams):
         if "game" not in given and given <= set(cls.accepted()):  # unknown keys are told first
             raise BackendConfigError("the retro backend needs a 'game' (the name retro/<game>)")
         return super().from_params(params)
+
+
+def retro_population(cfg: RetroConfig) -> ScenarioPopulation:
+    """What a retro rollout's seed draws: the number of no-op steps before play, 0 to
+    ``noop_max``, each equally likely; fixed: the game and its start state."""
+    state = f"state {cfg.state}" if cfg.state is not None else "the game's default state"
+    fixed = (f"game {cfg.game} from {state}",)
+    if cfg.noop_max == 0:
+        return ScenarioPopulation(fixed=(*fixed, "no no-op steps before play"))
+    n = cfg.noop_max + 1
+    text = f"one of {n} counts 0 .. {cfg.noop_max} of no-op steps before play, equally likely"
+    draw = ScenarioDraw(name="noops", kind="finite", values=n, description=text)
+    return ScenarioPopulation(draws=(draw,), fixed=fixed)
 
 
 class RetroGameEnv(gymnasium.Env[Any, Any]):
@@ -278,6 +292,12 @@ class RetroGameEnv(gymnasium.Env[Any, Any]):
         else:
             obs = raw_obs
         return obs, signals
+
+    def scenario_population(self, varied: Collection[str]) -> ScenarioPopulation:
+        """What each rollout's seed draws and what is fixed (:func:`retro_population`; the
+        backend takes no reset options, so ``varied`` is empty)."""
+        del varied
+        return retro_population(self.config)
 
     def reset(
         self, *, seed: int | None = None, options: Mapping[str, object] | None = None

@@ -14,14 +14,14 @@ import math
 import shutil
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
 
 import gymnasium
 import numpy as np
 import numpy.typing as npt
 
-from backends.robot._config import RobotConfig
+from backends.robot._config import ResetMode, RobotConfig
 from backends.robot._msgs import Codec, Odom, Scan, Topic
 from backends.robot._reset import ResetProcedure
 from backends.robot._safety import Watchdog, stale_reason, stop_on_signals
@@ -41,9 +41,17 @@ from backends.turtlebot3 import (
     observation_space,
     wrap_angle,
 )
+from harness.campaign import ScenarioDraw, ScenarioPopulation
 from harness.errors import BackendConfigError, BackendError, HarnessError, RobotLinkError
 
-__all__ = ["ROBOT_SIGNAL_UNITS", "RobotNavEnv", "relative_pose", "settle_heap"]
+__all__ = [
+    "ROBOT_SIGNAL_UNITS",
+    "RobotNavEnv",
+    "goal_cells",
+    "relative_pose",
+    "robot_population",
+    "settle_heap",
+]
 
 #: The PyBullet env's signals, plus the age of the sensor data each step used and the period
 #: the step actually took.
@@ -97,6 +105,39 @@ def nearest_return(scan: Scan, range_min: float, range_max: float) -> float:
     r = scan.ranges
     valid = r[np.isfinite(r) & (r >= range_min) & (r <= range_max)]
     return float(valid.min()) if valid.size else range_max
+
+
+def goal_cells(cfg: RobotConfig) -> npt.NDArray[np.float64]:
+    """The goals a seed can draw: the points of the ``GOAL_STEP`` grid ``goal_margin`` inside
+    the arena and at least ``min_goal_distance`` from the start, in the start frame."""
+    n = math.floor((cfg.half - cfg.goal_margin) / GOAL_STEP + 1e-9)
+    grid = np.arange(-n, n + 1) * GOAL_STEP
+    gx, gy = np.meshgrid(grid, grid, indexing="ij")
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    return pts[np.hypot(pts[:, 0], pts[:, 1]) >= cfg.min_goal_distance]
+
+
+def robot_population(cfg: RobotConfig, varied: Collection[str]) -> ScenarioPopulation:
+    """What a real robot's rollout draws from its seed: the goal, one of :func:`goal_cells`,
+    each equally likely, unless ``goal`` is set per rollout; fixed: the start pose the reset
+    procedure gives and the arena. What the real world does differently from one rollout to
+    the next (floor, light, battery) is not drawn, and not controlled."""
+    start = {
+        ResetMode.OPERATOR: "the pose an operator places the robot at and confirms",
+        ResetMode.RETURN: "the first rollout's start pose, driven back to",
+        ResetMode.NONE: "wherever the last rollout ended",
+    }[cfg.reset]
+    fixed = (f"start: {start} (reset: {cfg.reset.value})", f"arena {cfg.arena:g} m square")
+    if "goal" in varied:
+        return ScenarioPopulation(fixed=fixed)
+    n = len(goal_cells(cfg))
+    text = (
+        f"one of {n:,} cells (a point of the {GOAL_STEP:g} m grid {cfg.goal_margin:g} m inside "
+        f"the arena and at least {cfg.min_goal_distance:g} m from the start, in the start "
+        "frame), each equally likely"
+    )
+    draw = ScenarioDraw(name="goal", kind="finite", values=n, description=text)
+    return ScenarioPopulation(draws=(draw,), fixed=fixed)
 
 
 class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
@@ -244,13 +285,13 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
             )
         return float(g[0]), float(g[1])
 
+    def scenario_population(self, varied: Collection[str]) -> ScenarioPopulation:
+        """What each rollout's seed draws and what is fixed (:func:`robot_population`)."""
+        return robot_population(self.config, varied)
+
     def _draw_goal(self) -> tuple[float, float]:
         cfg = self.config
-        n = math.floor((cfg.half - cfg.goal_margin) / GOAL_STEP + 1e-9)
-        grid = np.arange(-n, n + 1) * GOAL_STEP
-        gx, gy = np.meshgrid(grid, grid, indexing="ij")
-        pts = np.column_stack([gx.ravel(), gy.ravel()])
-        pts = pts[np.hypot(pts[:, 0], pts[:, 1]) >= cfg.min_goal_distance]
+        pts = goal_cells(cfg)
         if len(pts) == 0:
             raise BackendConfigError(
                 f"no goal in an arena of {cfg.arena} m with goal_margin={cfg.goal_margin} and "

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 from harness.errors import BackendConfigError, CampaignError, HarnessError, PolicyError
 
 if TYPE_CHECKING:
-    from harness.campaign import Campaign
+    from harness.campaign import Campaign, ScenarioPopulation
     from harness.execution import Executor, WorkerConfig
     from harness.rules import RuleSet
 
@@ -25,9 +25,11 @@ __all__ = ["Preflight", "preflight"]
 
 @dataclass(frozen=True)
 class Preflight:
-    """What the checks established: the policy's subject digest (the verdict names it)."""
+    """What the checks established: the policy's subject digest (the verdict names it) and
+    the scenario population the backend declares (``None``: it declares none)."""
 
     policy_sha256: str
+    population: ScenarioPopulation | None = None
 
 
 def preflight(
@@ -57,9 +59,10 @@ def preflight(
         _check_signals(campaign, ruleset, env)
         _check_vary(campaign, env)
         policy_sha256 = _check_policy(campaign, config, env, executor)
+        population = _population(campaign, env)
     finally:
         env.close()
-    return Preflight(policy_sha256)
+    return Preflight(policy_sha256, population)
 
 
 def _where(campaign: Campaign, key: str) -> str:
@@ -129,6 +132,18 @@ def _check_vary(campaign: Campaign, env: Any) -> None:
         raise CampaignError(
             f"{_where(campaign, key)}: {key}: backend {campaign.scenario.backend!r} refuses "
             f"the varied parameters of rollout 0 ({dict(first.params)}): {err}"
+        ) from err
+
+
+def _population(campaign: Campaign, env: Any) -> ScenarioPopulation | None:
+    """The population the backend declares for the campaign's varied parameters."""
+    from harness.campaign import declared_population
+
+    try:
+        return declared_population(env, campaign.sampling.vary)
+    except BackendConfigError as err:
+        raise CampaignError(
+            f"{_where(campaign, 'scenario')}: backend {campaign.scenario.backend!r}: {err}"
         ) from err
 
 

@@ -90,6 +90,7 @@ def archive_files(
             sha256=t.sha256,
             digest=digests.get(t.index, ""),
             attachments=dict((attachments or {}).get(t.index, {})),
+            attempts=t.attempts,
         )
         for t in statement.traces
     ]
@@ -102,6 +103,7 @@ def archive_files(
             sha256=r.sha256,
             digest=digests.get(r.index, ""),
             failure=r.reason,
+            attempts=r.attempts,
         )
         for r in statement.policy_failed
     ]

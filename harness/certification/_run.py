@@ -36,7 +36,7 @@ from harness.execution import (
 from harness.metrics import RolloutOutcome, outcome_counts, trace_outcome
 
 if TYPE_CHECKING:
-    from harness.campaign import Campaign
+    from harness.campaign import Campaign, ScenarioPopulation
     from harness.metrics import MetricsReport
     from harness.rules import RuleSet
     from harness.verdict import DesignRecord, Outcome, RequirementResult
@@ -311,7 +311,18 @@ def run_campaign(
         config = replace(config, policy=replace(config.policy, sha256=checked.policy_sha256))
     run = _open_run_dir(campaign, Path(out_dir), resume, checked.policy_sha256)
     try:
-        return _execute(campaign, ruleset, config, run, executor, key, resume, progress, t0)
+        return _execute(
+            campaign,
+            ruleset,
+            config,
+            run,
+            executor,
+            key,
+            resume,
+            progress,
+            t0,
+            population=checked.population,
+        )
     except OSError as err:
         where = f"{err.filename}: " if err.filename else ""
         raise ExecutionError(
@@ -333,6 +344,8 @@ def _execute(
     resume: bool,
     progress: Progress | None,
     t0: float,
+    *,
+    population: ScenarioPopulation | None = None,
 ) -> RunResult:
     tasks = _tasks(campaign)
     verifier = StreamingVerifier(ruleset)
@@ -386,6 +399,7 @@ def _execute(
         t0,
         design,
         sandboxed=config.policy.sandbox,
+        population=population,
     )
     from harness.report import write_run_report
 
@@ -421,12 +435,14 @@ class _Halt:
         if self.stop is None or not self.stop.is_set():
             return
         reason = (
-            f"stopped: the campaign stopped when rollout {self.first} did not complete "
+            f"the campaign stopped when rollout {self.first} did not complete "
             "(execution.on_incomplete: stop)"
         )
         skipped = [t for t in tasks if not sink.holds(t.index)]
         for t in skipped:
-            sink.failed[t.index] = RolloutResult(t.index, t.seed, RolloutStatus.ERROR, error=reason)
+            sink.failed[t.index] = RolloutResult(
+                t.index, t.seed, RolloutStatus.STOPPED, error=reason
+            )
         run.log(f"stopped: rollout {self.first} did not complete; {len(skipped)} left unfinished")
 
 
@@ -442,6 +458,7 @@ def _finish(
     design: DesignRecord | None = None,
     *,
     sandboxed: bool = True,
+    population: ScenarioPopulation | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -475,6 +492,7 @@ def _finish(
         design=design,
         sandboxed=sandboxed,
         policy_failed=policy_failed,
+        population=population,
     )
     planned = len(records) + len(policy_failed) + len(incomplete)
     run.write_status(

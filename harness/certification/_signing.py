@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 from harness import _runfolder as runfolder
 from harness._files import atomic_write_json, file_sha256, read_regular
@@ -14,10 +14,10 @@ from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_rea
 if TYPE_CHECKING:
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-    from harness.campaign import Campaign, Requirement
+    from harness.campaign import Campaign, Requirement, ScenarioPopulation
     from harness.metrics import MetricsReport, RobustnessMatrix
     from harness.rules import RuleSet
-    from harness.verdict import DesignRecord, Outcome, RequirementResult
+    from harness.verdict import DesignRecord, IncompleteCause, Outcome, RequirementResult
 
 __all__ = [
     "Signed",
@@ -106,6 +106,7 @@ def sign_run(
     design: DesignRecord | None = None,
     sandboxed: bool = True,
     policy_failed: Sequence[TraceRecord] = (),
+    population: ScenarioPopulation | None = None,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
 
@@ -114,7 +115,8 @@ def sign_run(
 
     ``design`` is a sequential run's record (``certification._sequential``): the requirements
     are then decided from it, and it goes into the verdict. ``sandboxed`` is false when a
-    ``trust: code`` policy ran under ``--unsandboxed``.
+    ``trust: code`` policy ran under ``--unsandboxed``. ``population`` is what the backend
+    declared at pre-flight (``None``: nothing).
     """
     from harness.verdict import (
         IncompleteRollout,
@@ -143,9 +145,18 @@ def sign_run(
         outcome=outcome,
         metrics=json.loads(read_regular(metrics_path)),
         metrics_sha256=file_sha256(metrics_path),
-        traces=[SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256) for r in ordered],
+        traces=[
+            SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256, attempts=r.attempts)
+            for r in ordered
+        ],
         incomplete=[
-            IncompleteRollout(index=r.index, seed=r.seed, reason=incomplete_reason(r))
+            IncompleteRollout(
+                index=r.index,
+                seed=r.seed,
+                reason=incomplete_reason(r),
+                cause=cast("IncompleteCause", r.status.value),  # an incomplete status
+                attempts=r.attempts,
+            )
             for r in incomplete
         ],
         policy_failed=[
@@ -155,6 +166,7 @@ def sign_run(
                 trace_id=r.trace_id,
                 sha256=r.sha256,
                 reason=r.failure or "",
+                attempts=r.attempts,
             )
             for r in policy_failed
         ],
@@ -165,6 +177,7 @@ def sign_run(
         earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
         design=design,
         sandboxed=sandboxed,
+        population=population,
     )
     verdict = write_verdict(run.path / runfolder.VERDICT, sign_statement(statement, private_key))
     return Signed(outcome, tuple(results), verdict, new_key)

@@ -121,6 +121,7 @@ def _replay(
 
 def _describe(vs: VerifiedStatement) -> list[str]:
     """What the verdict claims, and on what evidence and code."""
+    from harness.campaign import population_claim
     from harness.provenance import code_identity
 
     p = vs.predicate
@@ -141,6 +142,7 @@ def _describe(vs: VerifiedStatement) -> list[str]:
         f"policy {p.policy.kind.value} {p.policy.name}: trust {p.policy.trust.value}"
         + ("" if p.policy.sandboxed else ", sandboxed false"),
     ]
+    lines += _retries(vs)
     if not p.policy.sandboxed:
         lines.append(
             "WARNING the policy's code ran without a sandbox (--unsandboxed): it could read "
@@ -156,6 +158,7 @@ def _describe(vs: VerifiedStatement) -> list[str]:
         f"claim level {level:g} (the weakest confidence): each requirement holds at its own "
         "level; the bounds are not simultaneous"
     )
+    lines.append(population_claim(p.population))
     if not p.policy.bound:
         lines.append(
             f"WARNING the policy is NOT BOUND to a digest: {p.policy.name}: what its server "
@@ -169,6 +172,21 @@ def _describe(vs: VerifiedStatement) -> list[str]:
             f"WARNING {len(p.earlier_runs)} earlier run(s) of this campaign and policy beside "
             f"it: {outcomes}"
         )
+    return lines
+
+
+def _retries(vs: VerifiedStatement) -> list[str]:
+    """The incomplete rollouts per cause, and the rollouts that took more than one attempt."""
+    lines = []
+    causes = vs.predicate.rollouts.incomplete_by_cause
+    if causes:
+        lines.append("  incomplete by cause: " + ", ".join(f"{c} {n}" for c, n in causes.items()))
+    rows = [*vs.archived, *vs.incomplete]
+    retried = sorted((r.index, r.attempts) for r in rows if r.attempts != 1)
+    if retried:
+        shown = ", ".join(f"{i} ({n})" for i, n in retried[:10])
+        more = f" … ({len(retried)} in all)" if len(retried) > 10 else ""
+        lines.append(f"  attempts other than 1, by rollout: {shown}{more}")
     return lines
 
 

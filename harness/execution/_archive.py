@@ -206,7 +206,8 @@ def status_doc(
 class TraceRecord(BaseModel):
     """One archived trace (a journal line, an entry of ``manifest.json``): where its file is,
     what it must hash to, and the folders attached to it (listed only when there are any).
-    ``failure`` is set for the partial trace of a rollout its policy failed: why it failed."""
+    ``failure`` is set for the partial trace of a rollout its policy failed: why it failed.
+    ``attempts`` is how many attempts the rollout took (left out when 1)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -220,6 +221,7 @@ class TraceRecord(BaseModel):
         dict[Kind, Attachment], Field(exclude_if=lambda attachments: not attachments)
     ] = {}
     failure: Annotated[str | None, Field(exclude_if=lambda failure: failure is None)] = None
+    attempts: Annotated[int, Field(ge=1, exclude_if=lambda attempts: attempts == 1)] = 1
 
     def line(self) -> bytes:
         """The record as a journal line."""
@@ -441,6 +443,7 @@ class RunDir:
             digest=trace.digest(),
             attachments=attachments,
             failure=result.error if result.status is RolloutStatus.POLICY_FAILED else None,
+            attempts=result.attempts,
         )
         append_durably(self.path / runfolder.JOURNAL, record.line())
         return record

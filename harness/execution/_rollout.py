@@ -30,7 +30,13 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from harness.errors import AttachmentError, HarnessError, PolicyError, RolloutError
+from harness.errors import (
+    AttachmentError,
+    HarnessError,
+    PolicyError,
+    RobotLinkError,
+    RolloutError,
+)
 from harness.execution._attachments import split_meta
 from harness.execution._types import (
     PolicySource,
@@ -306,11 +312,13 @@ class _Slot:
         self.attached: dict[str, dict[str, bytes]] = {}  # files the backend attached, by kind
 
         self.by_policy = False  # the failure is the policy's (POLICY_FAILED), not ERROR
+        self.link_lost = False  # the robot stopped answering (LINK_LOST), not ERROR
 
-    def fail(self, message: str, *, by_policy: bool = False) -> None:
+    def fail(self, message: str, *, by_policy: bool = False, link_lost: bool = False) -> None:
         assert self.task is not None
         self.done = True
         self.by_policy = by_policy
+        self.link_lost = link_lost
         self.error = f"rollout {self.task.index} (seed {self.task.seed}): {message}"
 
 
@@ -428,7 +436,7 @@ class RolloutRunner:
         except HarnessError as err:
             for s in slots:
                 if not s.done:
-                    s.fail(f"reset failed: {err}")
+                    s.fail(f"reset failed: {err}", link_lost=isinstance(err, RobotLinkError))
         else:
             self._record(slots, infos, np.ones(self._k, dtype=bool), 0)
             try:
@@ -460,7 +468,7 @@ class RolloutRunner:
             except HarnessError as err:
                 for s in slots:
                     if not s.done:
-                        s.fail(f"step {step}: {err}")
+                        s.fail(f"step {step}: {err}", link_lost=isinstance(err, RobotLinkError))
                 break
             active = infos.get("active")
             moved = everyone if active is None else np.asarray(active, dtype=bool)
@@ -556,9 +564,8 @@ class RolloutRunner:
         task = s.task
         assert task is not None
         if s.error is not None and not s.by_policy:
-            return RolloutResult(
-                task.index, task.seed, RolloutStatus.ERROR, error=s.error, attempts=attempt
-            )
+            status = RolloutStatus.LINK_LOST if s.link_lost else RolloutStatus.ERROR
+            return RolloutResult(task.index, task.seed, status, error=s.error, attempts=attempt)
         # a policy-failed rollout keeps the samples before the failing call (the reset one at
         # least: the policy is reset after it is recorded)
         trace = self._recorder.trace(

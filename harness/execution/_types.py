@@ -30,8 +30,10 @@ class RolloutStatus(enum.Enum):
     OK = "ok"
     POLICY_FAILED = "policy_failed"  # the policy failed during the rollout: a failure of it
     ERROR = "error"  # the backend or the harness failed (a NaN signal, a simulator error...)
+    LINK_LOST = "link_lost"  # the robot stopped answering (the backend's RobotLinkError)
     CRASHED = "crashed"  # its worker died on every attempt
     TIMEOUT = "timeout"  # it ran past its timeout on every attempt
+    STOPPED = "stopped"  # the campaign stopped before it had a result (on_incomplete: stop)
 
 
 @dataclass(frozen=True)

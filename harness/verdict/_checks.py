@@ -6,10 +6,11 @@ the signer derived and refuses any statement whose parts disagree:
 - the digests it states about its own content (campaign, campaign source, rules, traces);
 - the effective campaign, re-derived from the embedded campaign file and ``--set`` overrides,
   against the embedded content, its digest, and every section that repeats part of it
-  (scenario, policy kind, rule file and weights, sampling, batch, requirements);
+  (scenario, policy kind, rule file and weights, sampling, batch, requirements), and the
+  population (what the env declared, combined with that campaign's ``sampling``);
 - coverage: trace indices, policy-failed indices and incomplete indices partition ``0..N-1``
   (N planned rollouts), each with the seed the root seed derives and the trace id its index
-  names;
+  names; each incomplete rollout's cause the one its reason names, counted per cause;
 - the requirements: ``n`` the number of complete and policy-failed rollouts, ``k`` the
   embedded metrics' count, and status, lower bound and outcome what ``decide`` gives for
   those counts.
@@ -25,7 +26,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from harness._files import canonical_json
-from harness.campaign import Requirement, parse_campaign, rollout_seeds
+from harness.campaign import (
+    Requirement,
+    ScenarioDraw,
+    ScenarioPopulation,
+    parse_campaign,
+    population_record,
+    rollout_seeds,
+)
 from harness.errors import CampaignError, VerificationError
 from harness.verdict._decide import RequirementStatus, decide
 from harness.verdict._sequential import check_design_record
@@ -33,6 +41,7 @@ from harness.verdict._statement import (
     IncompleteRollout,
     PolicyFailedRollout,
     VerifiedStatement,
+    incomplete_by_cause,
     trace_manifest_digest,
 )
 
@@ -124,6 +133,18 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
     }
     if campaign.execution.batch is not None:
         given["execution.batch"] = (p.execution.batch, campaign.execution.batch)
+    if p.population is not None:  # absent only from statements signed before it was recorded
+        env_part = p.population.varies if p.population.declared else ()
+        declared = ScenarioPopulation(
+            draws=tuple(
+                ScenarioDraw(name=v.name, kind=v.kind, values=v.values, description=v.description)
+                for v in env_part
+                if v.by == "env"
+            ),
+            fixed=p.population.fixed,
+        )
+        want_population = population_record(sampling, declared if p.population.declared else None)
+        given["population"] = (p.population, want_population)
     for key, (got, want) in given.items():
         if got != want:
             reasons.append(f"{key}: the verdict says {got!r:.80}, the campaign gives {want!r:.80}")
@@ -178,6 +199,18 @@ def _coverage(vs: VerifiedStatement) -> list[str]:
                 reasons.append(
                     f"{what} rollout {r.index}: seed {r.seed}, the plan gives {seeds[r.index]}"
                 )
+    for r in vs.incomplete:
+        if r.cause is not None and r.reason.partition(":")[0] != r.cause:
+            reasons.append(
+                f"incomplete rollout {r.index}: cause {r.cause}, reason {r.reason!r:.80}"
+            )
+    if any(r.cause is None for r in vs.incomplete) and p.rollouts.incomplete_by_cause:
+        reasons.append("rollouts.incomplete_by_cause: some incomplete rollouts have no cause")
+    if p.rollouts.incomplete_by_cause != incomplete_by_cause(vs.incomplete):
+        reasons.append(
+            f"rollouts.incomplete_by_cause is {p.rollouts.incomplete_by_cause}, the incomplete "
+            f"rollouts listed give {incomplete_by_cause(vs.incomplete)}"
+        )
     return reasons
 
 

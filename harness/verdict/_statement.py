@@ -28,7 +28,16 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from harness._files import canonical_json, file_sha256, read_regular
 from harness._validation import summary
 from harness._version import __version__
-from harness.campaign import MAX_ROLLOUTS, Campaign, PolicyKind, Trust, rollout_seeds
+from harness.campaign import (
+    MAX_ROLLOUTS,
+    Campaign,
+    PolicyKind,
+    PopulationRecord,
+    ScenarioPopulation,
+    Trust,
+    population_record,
+    rollout_seeds,
+)
 from harness.errors import PolicyError, VerificationError
 from harness.provenance import CodeIdentity, code_identity, git_commit
 from harness.verdict._decide import Outcome, RequirementResult
@@ -41,6 +50,7 @@ __all__ = [
     "Digest",
     "EarlierRun",
     "Environment",
+    "IncompleteCause",
     "IncompleteRollout",
     "PolicyFailedRollout",
     "Predicate",
@@ -52,6 +62,7 @@ __all__ = [
     "check_trace_id",
     "collect_environment",
     "git_commit",
+    "incomplete_by_cause",
     "issued_now",
     "policy_subject",
     "trace_manifest_digest",
@@ -90,6 +101,10 @@ _Count = Annotated[int, Field(ge=0)]
 _Rollouts = Annotated[int, Field(ge=1, le=MAX_ROLLOUTS)]
 _Time = Annotated[str, Field(pattern=r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$")]
 _OutcomeText = Literal["certified", "not_certified", "inconclusive"]
+#: Why a rollout is incomplete: the incomplete ``harness.execution.RolloutStatus`` values.
+IncompleteCause = Literal["error", "link_lost", "crashed", "timeout", "stopped"]
+#: Attempts a rollout took; 1 (no retry) is left out of the statement.
+_Attempts = Annotated[int, Field(ge=0, le=101, exclude_if=lambda attempts: attempts == 1)]
 
 
 def check_trace_id(value: object, what: str) -> str:
@@ -131,14 +146,20 @@ class SignedTrace(_Model):
     index: _Count
     trace_id: Annotated[str, Field(pattern=_TRACE_ID)]
     sha256: _Sha256
+    attempts: _Attempts = 1
 
 
 class IncompleteRollout(_Model):
-    """A planned rollout that produced no usable trace (crash, timeout)."""
+    """A planned rollout that produced no usable trace: ``cause`` says which fault of the
+    infrastructure (a backend error, a lost robot link, a crashed worker, a timeout, or the
+    campaign stopped), ``reason`` the message, ``attempts`` how often it was tried. ``cause``
+    is left out only by statements signed before it was recorded."""
 
     index: _Count
     seed: int
     reason: str
+    cause: IncompleteCause | None = Field(None, exclude_if=lambda cause: cause is None)
+    attempts: _Attempts = 1
 
 
 class PolicyFailedRollout(_Model):
@@ -151,6 +172,7 @@ class PolicyFailedRollout(_Model):
     trace_id: Annotated[str, Field(pattern=_TRACE_ID)]
     sha256: _Sha256
     reason: str
+    attempts: _Attempts = 1
 
 
 class EarlierRun(_Model):
@@ -234,12 +256,17 @@ class ExecutionRecord(_Model):
 
 class RolloutsRecord(_Model):
     """``complete`` counts the traces listed in ``traces``; ``policy_failed`` (left out when
-    empty) the rollouts its policy failed, each counted in every requirement's ``n``."""
+    empty) the rollouts its policy failed, each counted in every requirement's ``n``;
+    ``incomplete_by_cause`` (left out when nothing is incomplete) the incomplete ones per
+    cause."""
 
     planned: _Rollouts
     complete: _Count
     incomplete: tuple[IncompleteRollout, ...]
     policy_failed: tuple[PolicyFailedRollout, ...] = Field((), exclude_if=lambda rows: not rows)
+    incomplete_by_cause: dict[IncompleteCause, Annotated[int, Field(ge=1)]] = Field(
+        default_factory=dict, exclude_if=lambda counts: not counts
+    )
 
 
 class MetricsRecord(_Model):
@@ -274,6 +301,7 @@ class Predicate(_Model):
     traces: TracesRecord
     earlier_runs: tuple[EarlierRun, ...]
     design: DesignRecord | None = Field(None, exclude_if=lambda design: design is None)
+    population: PopulationRecord | None = Field(None, exclude_if=lambda record: record is None)
 
 
 class Statement(_Model):
@@ -343,6 +371,21 @@ def trace_manifest_digest(traces: Sequence[SignedTrace]) -> str:
     """
     entries = [[t.trace_id, t.sha256] for t in sorted(traces, key=lambda t: t.index)]
     return hashlib.sha256(canonical_json(entries)).hexdigest()
+
+
+def incomplete_by_cause(rows: Sequence[IncompleteRollout]) -> dict[IncompleteCause, int]:
+    """How many incomplete rollouts each cause left, in cause order (those without a cause,
+    from statements signed before causes were recorded, are not counted).
+
+    >>> row = IncompleteRollout(index=0, seed=1, reason="timeout: slow", cause="timeout")
+    >>> incomplete_by_cause([row, row])
+    {'timeout': 2}
+    """
+    counts: dict[IncompleteCause, int] = {}
+    for row in sorted(rows, key=lambda r: r.cause or ""):
+        if row.cause is not None:
+            counts[row.cause] = counts.get(row.cause, 0) + 1
+    return counts
 
 
 def _version(name: str) -> str | None:
@@ -460,6 +503,7 @@ def build_statement(
     earlier_runs: Sequence[EarlierRun] = (),
     design: DesignRecord | None = None,
     sandboxed: bool = True,
+    population: ScenarioPopulation | None = None,
 ) -> Statement:
     """Assemble the certification statement for a finished campaign.
 
@@ -485,6 +529,9 @@ def build_statement(
         design: a sequential design's record (``docs/sequential.md``); omitted for fixed N.
         sandboxed: false when a ``trust: code`` policy ran under ``--unsandboxed`` (recorded
             only for ``trust: code``: a policy read as data needs no sandbox).
+        population: what the backend declares it draws from each seed and holds fixed
+            (``harness.campaign.declared_population``; ``None``: it declares nothing); the
+            statement's ``population`` combines it with the campaign's ``sampling``.
     """
     if len({t.index for t in traces}) != len(traces) or len({t.trace_id for t in traces}) != len(
         traces
@@ -548,6 +595,7 @@ def build_statement(
                 complete=len(traces),
                 incomplete=tuple(sorted(incomplete, key=lambda r: r.index)),
                 policy_failed=tuple(sorted(policy_failed, key=lambda r: r.index)),
+                incomplete_by_cause=incomplete_by_cause(incomplete),
             ),
             metrics=MetricsRecord(digest=Digest(sha256=metrics_sha256), report=dict(metrics)),
             traces=TracesRecord(
@@ -557,6 +605,7 @@ def build_statement(
             ),
             earlier_runs=tuple(earlier_runs),
             design=design,
+            population=population_record(sampling, population),
         )
         statement = Statement(subject=(subject,), predicate=predicate)
     except ValidationError as err:

@@ -458,7 +458,7 @@ def check_link_loss(wiring: Wiring, tmp: Path, key: Path) -> None:
     assert st["completed"] == 1
     [missing] = st["incomplete"]
     assert missing["index"] == 0
-    assert missing["status"] == "error"
+    assert missing["status"] == "link_lost"  # the robot stopped answering
     assert "link is lost" in missing["reason"], missing
     muted = next(e["t"] for e in log if e.get("event") == "muted")
     unmuted = next(e["t"] for e in log if e.get("event") == "unmuted")

@@ -366,9 +366,13 @@ class RoverFixture:
                 if bound == "lower"
                 else f"observed rate {rm.satisfaction:.4f}"
             )
+            from harness.certification import RunResult
+
+            about = f"; {_population(result)}" if isinstance(result, RunResult) else ""
             raise AssertionError(
                 f"rule {rule_id!r} ({rm.name}): satisfied in {rm.satisfied}/{rm.n} traces "
-                f"({rm.satisfaction:.1%}); {what} < required {at_least:.4f}" + self._conflict_note()
+                f"({rm.satisfaction:.1%}); {what} < required {at_least:.4f}{about}"
+                + self._conflict_note()
             )
 
     def assert_outcome(self, result: RunResult, expected: str) -> None:
@@ -399,7 +403,7 @@ class RoverFixture:
             )
             raise AssertionError(
                 f"campaign outcome {got.value}, expected {want.value}: {details} "
-                f"[{result.run_dir}]" + self._conflict_note()
+                f"[{result.run_dir}]; {_population(result)}" + self._conflict_note()
             )
 
     def _conflict_note(self) -> str:
@@ -423,6 +427,13 @@ def _as_report(result: MetricsReport | RunResult | Mapping[str, Any]) -> Metrics
             f"there is no rate to check ({len(result.incomplete)} incomplete: {why})"
         )
     return result.metrics
+
+
+def _population(result: RunResult) -> str:
+    """What the run's claim is about (``harness.campaign.population_claim``)."""
+    from harness.campaign import population_claim
+
+    return population_claim(result.population)
 
 
 def _failed_by_the_policy(result: RunResult) -> str:
@@ -488,7 +499,7 @@ class RequirementItem(pytest.Item):
                 f"requirement {req.rule}: {req.status.value}: satisfied in {req.k}/{req.n} "
                 f"rollouts, {req.confidence:.0%} lower bound {req.lower_bound:.4f} vs threshold "
                 f"{req.threshold} ({_failed_by_the_policy(result)}{len(result.incomplete)} "
-                f"incomplete) [{result.run_dir}]"
+                f"incomplete) [{result.run_dir}]; {_population(result)}"
             )
 
     def repr_failure(self, excinfo: pytest.ExceptionInfo[BaseException], style: Any = None) -> str:

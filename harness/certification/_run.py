@@ -36,7 +36,7 @@ from harness.execution import (
 from harness.metrics import RolloutOutcome, outcome_counts, trace_outcome
 
 if TYPE_CHECKING:
-    from harness.campaign import Campaign, ScenarioPopulation
+    from harness.campaign import Campaign, PopulationRecord, ScenarioPopulation
     from harness.metrics import MetricsReport
     from harness.rules import RuleSet
     from harness.verdict import DesignRecord, Outcome, RequirementResult
@@ -78,6 +78,7 @@ class RunResult:
         elapsed_s: wall time of this invocation.
         verifier_busy_s: part of it spent evaluating rules.
         outcomes: how the planned rollouts ended (``harness.metrics.outcome_counts``).
+        population: the scenario population the verdict's claim is about.
     """
 
     run_dir: Path
@@ -94,6 +95,7 @@ class RunResult:
     verifier_busy_s: float
     outcomes: Mapping[str, int] = field(default_factory=dict)
     policy_failed: tuple[TraceRecord, ...] = ()
+    population: PopulationRecord | None = None
 
     @property
     def exit_status(self) -> int:
@@ -524,4 +526,5 @@ def _finish(
         verifier_busy_s=verifier.busy_s,
         outcomes=outcomes,
         policy_failed=policy_failed,
+        population=signed.population,
     )

@@ -14,7 +14,7 @@ from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_rea
 if TYPE_CHECKING:
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-    from harness.campaign import Campaign, Requirement, ScenarioPopulation
+    from harness.campaign import Campaign, PopulationRecord, Requirement, ScenarioPopulation
     from harness.metrics import MetricsReport, RobustnessMatrix
     from harness.rules import RuleSet
     from harness.verdict import DesignRecord, IncompleteCause, Outcome, RequirementResult
@@ -36,6 +36,7 @@ class Signed(NamedTuple):
     results: tuple[RequirementResult, ...]
     verdict_path: Path
     new_key: Path | None  # the per-user default key, when this run created it
+    population: PopulationRecord | None  # what the claim is about, as signed
 
 
 def metrics_report(
@@ -180,4 +181,4 @@ def sign_run(
         population=population,
     )
     verdict = write_verdict(run.path / runfolder.VERDICT, sign_statement(statement, private_key))
-    return Signed(outcome, tuple(results), verdict, new_key)
+    return Signed(outcome, tuple(results), verdict, new_key, statement.predicate.population)

@@ -115,6 +115,33 @@ class RunView:
         return str(self.predicate["outcome"])
 
     @property
+    def population(self) -> str:
+        """The sentence saying what the claim is about (``harness.campaign.population_claim``)."""
+        from harness.campaign import PopulationRecord, population_claim
+
+        record = self.predicate.get("population")
+        return population_claim(None if record is None else PopulationRecord.model_validate(record))
+
+    @property
+    def retries(self) -> str:
+        """The incomplete rollouts per cause and the rollouts that took other than one attempt,
+        as one line (empty when there are none)."""
+        rollouts = self.predicate.get("rollouts", {})
+        causes = rollouts.get("incomplete_by_cause", {})
+        rows = [
+            *self.predicate.get("traces", {}).get("entries", []),
+            *rollouts.get("policy_failed", []),
+            *rollouts.get("incomplete", []),
+        ]
+        retried = sorted((r["index"], r["attempts"]) for r in rows if r.get("attempts", 1) != 1)
+        parts = []
+        if causes:
+            parts.append("incomplete by cause: " + ", ".join(f"{c} {n}" for c, n in causes.items()))
+        if retried:
+            parts.append("attempts other than 1: " + ", ".join(f"{i} ({n})" for i, n in retried))
+        return "; ".join(parts)
+
+    @property
     def complete(self) -> tuple[RolloutView, ...]:
         return tuple(r for r in self.rollouts if r.complete)
 

@@ -196,7 +196,12 @@ def test_outcome(rover):
                 str(sub), f"--rover-out={out_dir}", f"--junitxml={junit}", "-p", "no:randomly"
             )
         result.assert_outcomes(failed=1)
-        result.stdout.fnmatch_lines(["*campaign outcome not_certified, expected certified*"])
+        result.stdout.fnmatch_lines(
+            [
+                "*campaign outcome not_certified, expected certified*; the claim is about a "
+                "rollout drawn from: 1,612 scenarios: goal one of 1,612 free cells*"
+            ]
+        )
         runs.append(junit)
     sessions = sorted(p for p in out_dir.iterdir() if p.is_dir())
     assert len(sessions) == 2  # each pytest run its own folder
@@ -337,7 +342,8 @@ def test_campaign_files_collect_as_one_item_per_requirement(pytester: pytest.Pyt
         [
             "*smoke.yaml::no_sharp_turns PASSED*",
             "*smoke.yaml::timed_completion FAILED*",
-            "*requirement timed_completion: failed: satisfied in */3 rollouts*",
+            "*requirement timed_completion: failed: satisfied in */3 rollouts*; the claim is "
+            "about a rollout drawn from: 1,612 scenarios: goal one of 1,612 free cells*",
         ]
     )
     assert "notes.yaml" not in result.stdout.str()

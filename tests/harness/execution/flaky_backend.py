@@ -46,3 +46,23 @@ def make_holding_env(params: Any = None) -> gymnasium.Env:
     from backends.pybullet import make_env as make_turtlebot
 
     return HoldsOnceArmed(make_turtlebot(params))
+
+
+class FailsAtStepThree(gymnasium.Wrapper):
+    """Raises a plain RuntimeError (not a HarnessError) at step 3 of every episode."""
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
+        self._steps = 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> Any:
+        self._steps += 1
+        if self._steps == 3:
+            raise RuntimeError("simulated simulator fault, every time")
+        return self.env.step(action)
+
+
+def make_failing_env(params: Any = None) -> gymnasium.Env:
+    from backends.pybullet import make_env as make_turtlebot
+
+    return FailsAtStepThree(make_turtlebot(params))

@@ -207,6 +207,7 @@ def test_on_incomplete_stop_ends_the_campaign_and_lists_the_rest_as_not_run(
     assert not reasons[1].startswith("stopped")  # the rollout that failed keeps its own reason
     stopped = {i for i, why in reasons.items() if why.startswith("the campaign stopped")}
     assert {2, 3, 4, 5} <= stopped  # the units after the failing one never ran
+    assert {r.index for r in result.incomplete if r.status.value == "stopped"} == stopped
     assert result.completed + len(result.incomplete) == 6  # the verdict covers the whole plan
     assert result.outcome is not Outcome.CERTIFIED
     check = verify_run_dir(result.run_dir, key.with_suffix(".pub"), reevaluate=reevaluate_run)

@@ -66,3 +66,26 @@ def make_failing_env(params: Any = None) -> gymnasium.Env:
     from backends.pybullet import make_env as make_turtlebot
 
     return FailsAtStepThree(make_turtlebot(params))
+
+
+class LosesTheLinkAtStepThree(gymnasium.Wrapper):
+    """Raises the robot backend's RobotLinkError at step 3 of every episode (a robot that
+    stopped answering)."""
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
+        self._steps = 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> Any:
+        from harness.errors import RobotLinkError
+
+        self._steps += 1
+        if self._steps == 3:
+            raise RobotLinkError("tb3: the link is lost (no odometry for 0.5 s)")
+        return self.env.step(action)
+
+
+def make_link_losing_env(params: Any = None) -> gymnasium.Env:
+    from backends.pybullet import make_env as make_turtlebot
+
+    return LosesTheLinkAtStepThree(make_turtlebot(params))

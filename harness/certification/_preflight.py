@@ -3,8 +3,9 @@
 Everything that can be known wrong before the first rollout is checked here, in the driver, so
 that a bad input costs seconds and leaves nothing behind: the signing key (missing, a public
 key, garbage), the scenario's backend and parameters, the rules' signals and units against what
-the backend records, the ``sampling.vary`` keys against the backend's reset options, and the
-policy (file, algorithm, observation shape) loaded exactly as a worker will load it.
+the backend records, the ``sampling.vary`` keys against the backend's reset options, the
+policy (file, algorithm, observation shape) loaded exactly as a worker will load it, and the
+scenario population the backend declares (``harness.campaign.declared_population``).
 """
 
 from __future__ import annotations

@@ -7,7 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from harness.campaign import declared_population, load_campaign, population_record
+from harness.campaign import (
+    declared_population,
+    load_campaign,
+    population_claim,
+    population_record,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -47,6 +52,13 @@ def test_the_shipped_turtlebot3_campaign_is_about_1336_goal_cells_and_a_fixed_st
     assert "start position (0, 0) m" in record.fixed
     assert "start heading 0 rad (facing +x)" in record.fixed
     assert record.strategy == "random"
+    assert population_claim(record) == (  # as docs/verdict-format.md quotes it
+        "the claim is about a rollout drawn from: 1,336 scenarios: goal one of 1,336 free cells "
+        "(a point of the 0.1 m grid at least 0.3 m from every obstacle surface and 0.5 m from "
+        "the start), each equally likely (from the rollout's seed); fixed: layout stage2 (stage "
+        "2: walls and four cylinders r=0.15 m at (+-1, +-1)), start position (0, 0) m, start "
+        "heading 0 rad (facing +x); the rollouts drawn independently, with replacement"
+    )
 
 
 def _free_of_the_turning_cylinders() -> int:
@@ -156,3 +168,11 @@ def test_the_real_robot_draws_its_goal_from_the_cells_it_declares() -> None:
     assert goal.values == len(goal_cells(config)) == independent == 372
     assert robot_population(config, frozenset({"goal"})).draws == ()
     assert any("reset: return" in f for f in robot_population(config, frozenset()).fixed)
+
+
+def test_at_100_draws_from_1336_cells_a_repeat_is_almost_certain() -> None:
+    """docs/campaign-format.md: at N = 100 a cell repeats with probability 97.8 %."""
+    import math
+
+    no_repeat = math.prod((1336 - i) / 1336 for i in range(100))
+    assert round(1 - no_repeat, 3) == 0.978

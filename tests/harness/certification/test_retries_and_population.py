@@ -100,3 +100,22 @@ def test_a_rollout_that_crashes_every_time_is_counted_under_its_cause(
     page = (result.run_dir / "report.html").read_text()
     assert "incomplete by cause: crashed 4; attempts other than 1: 0 (2), 1 (2)" in page
     assert "attempts other than 1, by rollout: 0 (2), 1 (2), 2 (2), 3 (2)" in out
+
+
+def test_a_backend_whose_declaration_fails_stops_the_run_before_any_folder(
+    tmp_path: Path, key: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    register_backend(
+        "test/bad-decl", "tests.harness.execution.flaky_backend:make_badly_declaring_env"
+    )
+    try:
+        path = write_campaign(tmp_path, rollouts=4, max_steps=10)
+        path.write_text(path.read_text().replace("pybullet/turtlebot3-nav", "test/bad-decl"))
+        argv = ["run", str(path), "--executor", "inprocess", "--out", str(tmp_path / "run")]
+        status = cli.main([*argv, "--key", str(key), "--unsandboxed"])
+    finally:
+        unregister_backend("test/bad-decl")
+    assert status == 2
+    assert not (tmp_path / "run").exists()
+    err = capsys.readouterr().err
+    assert "scenario_population() failed: RuntimeError('no idea what I draw')" in err

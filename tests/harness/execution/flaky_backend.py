@@ -89,3 +89,16 @@ def make_link_losing_env(params: Any = None) -> gymnasium.Env:
     from backends.pybullet import make_env as make_turtlebot
 
     return LosesTheLinkAtStepThree(make_turtlebot(params))
+
+
+class DeclaresBadly(gymnasium.Wrapper):
+    """The TurtleBot3 env whose population declaration raises."""
+
+    def scenario_population(self, varied: Any) -> Any:
+        raise RuntimeError("no idea what I draw")
+
+
+def make_badly_declaring_env(params: Any = None) -> gymnasium.Env:
+    from backends.pybullet import make_env as make_turtlebot
+
+    return DeclaresBadly(make_turtlebot(params))

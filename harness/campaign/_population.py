@@ -22,6 +22,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError
 
+from harness._text import printable
 from harness.campaign._sampling import Choice, Grid, Model, ParamValue, Sampling, Strategy, Uniform
 from harness.errors import BackendConfigError
 
@@ -59,8 +60,8 @@ class ScenarioPopulation(Model):
     """What an env declares about its scenarios: what it draws from each rollout's seed
     (``draws``) and what is the same in every rollout (``fixed``, in words)."""
 
-    draws: tuple[ScenarioDraw, ...] = ()
-    fixed: tuple[_Text, ...] = ()
+    draws: tuple[ScenarioDraw, ...] = Field((), max_length=64)
+    fixed: tuple[_Text, ...] = Field((), max_length=64)
 
 
 class Varied(Model):
@@ -191,7 +192,9 @@ def describe_population(record: PopulationRecord) -> str:
 
 def population_claim(record: PopulationRecord | None) -> str:
     """The sentence ``verify``, the report and the pytest plugin print about what a verdict's
-    claim is about; ``None`` is the population of a verdict signed before it was recorded."""
+    claim is about; ``None`` is the population of a verdict signed before it was recorded.
+    What the env declared is shown escaped (``harness._text.printable``): a terminal shows it
+    as text, never as control sequences."""
     if record is None:
         return "the population the claim is about is not recorded (signed before it was)"
-    return f"the claim is about a rollout drawn from: {describe_population(record)}"
+    return f"the claim is about a rollout drawn from: {printable(describe_population(record))}"

@@ -119,3 +119,16 @@ def test_the_env_is_told_what_the_campaign_varies_and_may_answer_a_mapping() -> 
 def test_a_bad_declaration_is_a_backend_config_error(answer: object, message: str) -> None:
     with pytest.raises(BackendConfigError, match=message):
         declared_population(_Declares(answer), ())
+
+
+def test_what_an_env_declares_is_bounded_and_shown_as_text() -> None:
+    hostile = ScenarioPopulation(
+        draws=(ScenarioDraw(name="goal\x1b[2J", kind="finite", values=1, description="x\x1b[31m"),)
+    )
+    text = population_claim(population_record(Sampling(rollouts=1, seed=0), hostile))
+    assert "\x1b" not in text
+    assert "goal\\x1b[2J x\\x1b[31m" in text
+    with pytest.raises(ValueError, match="at most 64"):
+        ScenarioPopulation(fixed=("f",) * 65)
+    with pytest.raises(ValueError, match="at most 500"):
+        ScenarioDraw(name="g", kind="continuous", description="d" * 501)

@@ -3,8 +3,9 @@
 Everything that can be known wrong before the first rollout is checked here, in the driver, so
 that a bad input costs seconds and leaves nothing behind: the signing key (missing, a public
 key, garbage), the scenario's backend and parameters, the rules' signals and units against what
-the backend records, the ``sampling.vary`` keys against the backend's reset options, and the
-policy (file, algorithm, observation shape) loaded exactly as a worker will load it.
+the backend records, the ``sampling.vary`` keys against the backend's reset options, the
+policy (file, algorithm, observation shape) loaded exactly as a worker will load it, and the
+scenario population the backend declares (``harness.campaign.declared_population``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 from harness.errors import BackendConfigError, CampaignError, HarnessError, PolicyError
 
 if TYPE_CHECKING:
-    from harness.campaign import Campaign
+    from harness.campaign import Campaign, ScenarioPopulation
     from harness.execution import Executor, WorkerConfig
     from harness.rules import RuleSet
 
@@ -25,9 +26,11 @@ __all__ = ["Preflight", "preflight"]
 
 @dataclass(frozen=True)
 class Preflight:
-    """What the checks established: the policy's subject digest (the verdict names it)."""
+    """What the checks established: the policy's subject digest (the verdict names it) and
+    the scenario population the backend declares (``None``: it declares none)."""
 
     policy_sha256: str
+    population: ScenarioPopulation | None = None
 
 
 def preflight(
@@ -57,9 +60,10 @@ def preflight(
         _check_signals(campaign, ruleset, env)
         _check_vary(campaign, env)
         policy_sha256 = _check_policy(campaign, config, env, executor)
+        population = _population(campaign, env)
     finally:
         env.close()
-    return Preflight(policy_sha256)
+    return Preflight(policy_sha256, population)
 
 
 def _where(campaign: Campaign, key: str) -> str:
@@ -129,6 +133,18 @@ def _check_vary(campaign: Campaign, env: Any) -> None:
         raise CampaignError(
             f"{_where(campaign, key)}: {key}: backend {campaign.scenario.backend!r} refuses "
             f"the varied parameters of rollout 0 ({dict(first.params)}): {err}"
+        ) from err
+
+
+def _population(campaign: Campaign, env: Any) -> ScenarioPopulation | None:
+    """The population the backend declares for the campaign's varied parameters."""
+    from harness.campaign import declared_population
+
+    try:
+        return declared_population(env, campaign.sampling.vary)
+    except BackendConfigError as err:
+        raise CampaignError(
+            f"{_where(campaign, 'scenario')}: backend {campaign.scenario.backend!r}: {err}"
         ) from err
 
 

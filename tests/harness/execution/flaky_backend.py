@@ -46,3 +46,59 @@ def make_holding_env(params: Any = None) -> gymnasium.Env:
     from backends.pybullet import make_env as make_turtlebot
 
     return HoldsOnceArmed(make_turtlebot(params))
+
+
+class FailsAtStepThree(gymnasium.Wrapper):
+    """Raises a plain RuntimeError (not a HarnessError) at step 3 of every episode."""
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
+        self._steps = 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> Any:
+        self._steps += 1
+        if self._steps == 3:
+            raise RuntimeError("simulated simulator fault, every time")
+        return self.env.step(action)
+
+
+def make_failing_env(params: Any = None) -> gymnasium.Env:
+    from backends.pybullet import make_env as make_turtlebot
+
+    return FailsAtStepThree(make_turtlebot(params))
+
+
+class LosesTheLinkAtStepThree(gymnasium.Wrapper):
+    """Raises the robot backend's RobotLinkError at step 3 of every episode (a robot that
+    stopped answering)."""
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
+        self._steps = 0
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> Any:
+        from harness.errors import RobotLinkError
+
+        self._steps += 1
+        if self._steps == 3:
+            raise RobotLinkError("tb3: the link is lost (no odometry for 0.5 s)")
+        return self.env.step(action)
+
+
+def make_link_losing_env(params: Any = None) -> gymnasium.Env:
+    from backends.pybullet import make_env as make_turtlebot
+
+    return LosesTheLinkAtStepThree(make_turtlebot(params))
+
+
+class DeclaresBadly(gymnasium.Wrapper):
+    """The TurtleBot3 env whose population declaration raises."""
+
+    def scenario_population(self, varied: Any) -> Any:
+        raise RuntimeError("no idea what I draw")
+
+
+def make_badly_declaring_env(params: Any = None) -> gymnasium.Env:
+    from backends.pybullet import make_env as make_turtlebot
+
+    return DeclaresBadly(make_turtlebot(params))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -28,8 +29,13 @@ class InProcessExecutor(Executor):
     bug, a simulator failure) rebuilds the runner and runs the unit's undelivered rollouts
     again; a policy's failure never raises here (the runner reports it, ``POLICY_FAILED``). A
     runner that cannot be built at all (the policy or backend refused) stops the run, as a Ray
-    worker whose constructor fails does. Timeouts are not enforced in process: nothing can stop
-    a stuck call.
+    worker whose constructor fails does.
+
+    ``timeout_s`` is enforced as on Ray: an attempt at a unit has ``timeout_s`` per rollout it
+    holds, and once that has passed the runner takes no further step; its rollouts still running
+    are a timed-out attempt (retried, then ``TIMEOUT``), and the runner is built again for the
+    next one. The clock is read between steps: a step of the backend that never returns is not
+    ended here (a policy call is bounded by the policy's own deadlines).
 
     Args:
         policy: an already loaded policy object; by default each runner loads the campaign's.
@@ -53,7 +59,6 @@ class InProcessExecutor(Executor):
         log: LogSink,
         stop: threading.Event | None = None,
     ) -> None:
-        del timeout_s
         if self.robot is not None:
             config = robot_config(config, self.robot)
         runner: RolloutRunner | None = None
@@ -67,7 +72,9 @@ class InProcessExecutor(Executor):
                     if runner is None:
                         runner = RolloutRunner(config, policy=self._policy)
                     delivered: set[int] = set()
-                    results = runner.run_iter(rest, attempt=number)
+                    budget = None if timeout_s is None else timeout_s * len(rest.tasks)
+                    deadline = None if budget is None else time.monotonic() + budget
+                    results = runner.run_iter(rest, attempt=number, deadline=deadline)
                     while True:
                         try:  # the attempt's failures only: what on_result raises stops the run
                             result = next(results, None)
@@ -78,6 +85,17 @@ class InProcessExecutor(Executor):
                             runner.close()
                             runner = None
                             failure = (RolloutStatus.CRASHED, repr(err))
+                            attempt = next_attempt(
+                                rest, delivered, number, retries, failure, on_result
+                            )
+                            break
+                        if result is None and len(delivered) < len(rest.tasks):
+                            reason = f"timed out (no result within {budget:g} s)"
+                            left = [i for i in rest.indices if i not in delivered]
+                            log(f"unit {unit.number} {left} attempt {number}: {reason}")
+                            runner.close()
+                            runner = None
+                            failure = (RolloutStatus.TIMEOUT, reason)
                             attempt = next_attempt(
                                 rest, delivered, number, retries, failure, on_result
                             )

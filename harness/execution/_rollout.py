@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -401,13 +402,20 @@ class RolloutRunner:
         """Run every rollout of ``unit``; the results in plan order."""
         return sorted(self.run_iter(unit, attempt=attempt), key=lambda r: r.index)
 
-    def run_iter(self, unit: WorkUnit, *, attempt: int = 1) -> Iterator[RolloutResult]:
+    def run_iter(
+        self, unit: WorkUnit, *, attempt: int = 1, deadline: float | None = None
+    ) -> Iterator[RolloutResult]:
         """Run every rollout of ``unit``, yielding each result the step its rollout ends.
 
         A rollout its policy failed ends ``POLICY_FAILED`` (module docstring); one the backend
         failed with a HarnessError ends ``ERROR``; either way the others go on. Exceptions of
         other kinds from the backend (a simulator bug) propagate: the executor retries the
         rollouts not yielded yet.
+
+        ``deadline`` (a ``time.monotonic()`` value): the first step that would begin after it
+        is not taken, and the iteration ends with the rollouts still running not yielded (the
+        caller reports them timed out). Checked between steps only: a step or policy call
+        that never returns is not ended here (the policy's own deadlines bound its calls).
         """
         slots = [_Slot(None) for _ in range(self._k)]
         for task in unit.tasks:
@@ -439,6 +447,8 @@ class RolloutRunner:
         step = 0
         everyone = np.ones(self._k, dtype=bool)
         while not all(s.done for s in slots):
+            if deadline is not None and time.monotonic() > deadline:
+                return
             step += 1
             try:
                 answer, valid, safe = self._actions(obs, slots)

@@ -55,3 +55,39 @@ def test_a_fault_past_the_retries_reports_the_unit_crashed_and_runs_the_rest() -
         assert "simulated simulator fault" in str(by_index[i].error)
         assert "(1 attempt)" in str(by_index[i].error)
     assert all(by_index[i].complete for i in (2, 3))
+
+
+def _endless(timeout_s: float | None, retries: int) -> Collector:
+    register_backend(
+        "test/endless", "tests.harness.execution.flaky_backend:make_endless_env", replace=True
+    )
+    config = replace(worker_config(), backend="test/endless", params={})
+    out = Collector()
+    InProcessExecutor().run(
+        config, UNITS[:1], retries=retries, timeout_s=timeout_s, on_result=out.on_result,
+        log=out.log,
+    )  # fmt: skip
+    return out
+
+
+def test_a_rollout_past_its_timeout_ends_timed_out_after_its_retries() -> None:
+    out = _endless(timeout_s=0.2, retries=1)
+    assert sorted(r.index for r in out.results) == [0, 1]
+    for r in out.results:
+        assert r.status is RolloutStatus.TIMEOUT
+        assert r.incomplete
+        assert r.trace is None
+        assert "timed out (no result within 0.4 s) (2 attempts)" in str(r.error)
+    assert sum("attempt 1: timed out" in x for x in out.lines) == 1
+    assert sum("attempt 2: timed out" in x for x in out.lines) == 1
+
+
+def test_a_timeout_the_rollouts_end_within_changes_nothing() -> None:
+    reference = _run(retries=0)
+    out = Collector()
+    InProcessExecutor().run(
+        _config(), UNITS, retries=0, timeout_s=300.0, on_result=out.on_result, log=out.log
+    )
+    assert out.digests() == reference.digests()
+    assert len(out.digests()) == 4
+    assert not out.lines

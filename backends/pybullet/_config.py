@@ -8,6 +8,7 @@ from backends._params import FromParams, integer, number, reward_from_param
 from backends.pybullet._world import DEFAULT_LAYOUT, get_layout
 from backends.turtlebot3._rewards import PRE, REWARD_PRESETS, RewardConfig
 from backends.turtlebot3._robot import BURGER
+from harness.traces import MAX_STEPS
 
 __all__ = ["NavConfig"]
 
@@ -45,7 +46,7 @@ class NavConfig(FromParams):
 
     def __post_init__(self) -> None:
         get_layout(self.layout)
-        integer("max_steps", self.max_steps)
+        integer("max_steps", self.max_steps, high=MAX_STEPS)
         checks = {
             "lin_vel": (0.0, BURGER.max_lin_vel, False),
             "dt": (0.0, 10.0, True),

@@ -8,6 +8,7 @@ from backends._params import FromParams, integer, number, reward_from_param
 from backends._racing import RACING_PRE, RACING_REWARD_PRESETS, RacingReward
 from backends.pybullet._kart_track import CIRCUITS
 from harness.errors import BackendConfigError
+from harness.traces import MAX_STEPS
 
 __all__ = ["KartConfig"]
 
@@ -49,7 +50,7 @@ class KartConfig(FromParams):
             raise BackendConfigError(
                 f"unknown kart layout {self.layout!r}; expected one of {list(CIRCUITS)}"
             )
-        limits = (("laps", 20), ("max_steps", 10**7), ("substeps", 20), ("stall_steps", 10**7))
+        limits = (("laps", 20), ("max_steps", MAX_STEPS), ("substeps", 20), ("stall_steps", 10**7))
         for name, high in limits:
             integer(name, getattr(self, name), high=high)
         object.__setattr__(self, "dt", number("dt", self.dt, low=0.0, high=1.0))

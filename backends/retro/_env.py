@@ -18,6 +18,7 @@ from backends.retro._signals import SignalSpec, parse_signals
 from backends.retro._smk import REQUIRED_VARIABLES, SmkRacingReward, racing_preset
 from harness._lazy import require
 from harness.errors import BackendConfigError, BackendError, PolicyError
+from harness.traces import MAX_STEPS
 
 __all__ = ["RetroConfig", "RetroGameEnv"]
 
@@ -112,8 +113,9 @@ class RetroConfig(FromParams):
                 f"parameter 'observation' must be one of {list(OBSERVATIONS)}, "
                 f"found {self.observation!r}"
             )
-        for name, low in (("frame_skip", 1), ("max_steps", 1), ("noop_max", 0)):
+        for name, low in (("frame_skip", 1), ("noop_max", 0)):
             integer(name, getattr(self, name), low=low)
+        integer("max_steps", self.max_steps, high=MAX_STEPS)
         fps = self.fps
         if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps < 1000:
             raise BackendConfigError(f"parameter 'fps' must be in (0, 1000), found {fps!r}")

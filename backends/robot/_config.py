@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from backends._params import FromParams, integer, number, reward_from_param
 from backends.turtlebot3 import BURGER, PRE, REWARD_PRESETS, WAFFLE_PI, RewardConfig, RobotSpec
 from harness.errors import BackendConfigError
+from harness.traces import MAX_STEPS
 
 __all__ = ["MODELS", "ResetMode", "RobotConfig", "domain_id_from", "split_params"]
 
@@ -93,7 +94,7 @@ class RobotConfig(FromParams):
                 raise BackendConfigError(
                     f"parameter {flag!r} must be true or false, found {getattr(self, flag)!r}"
                 )
-        integer("max_steps", self.max_steps)
+        integer("max_steps", self.max_steps, high=MAX_STEPS)
         spec = MODELS[self.model]
         ranges = {
             "lin_vel": (0.0, spec.max_lin_vel, True),

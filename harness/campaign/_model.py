@@ -43,6 +43,7 @@ from harness.campaign._sampling import (
     plan_rollouts,
 )
 from harness.errors import CampaignError
+from harness.traces import MAX_STEPS
 
 if TYPE_CHECKING:
     from harness.rules import RuleSet
@@ -400,6 +401,15 @@ class Campaign(Model):
         def line(path: str) -> str:
             return f" (line {lines[path]})" if path in lines else ""
 
+        steps = self.scenario.params.get("max_steps")
+        if steps is not None and (
+            isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS
+        ):
+            _refuse(
+                ("scenario", "params", "max_steps"),
+                f"expected an integer in 1..{MAX_STEPS} (the most steps a rollout may take), "
+                f"found {steps!r}",
+            )
         fixed = sorted(set(self.sampling.vary) & set(self.scenario.params))
         if fixed:
             _refuse(

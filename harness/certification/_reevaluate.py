@@ -202,10 +202,14 @@ def identical_rollouts(run_dir: Path, statement: VerifiedStatement) -> list[str]
     deterministic policy then drives the same path). ``verify --replay`` tells such a repeat
     from a copy; the same data under different scenarios is rejected (:func:`copied_rollouts`).
     """
-    from harness.traces import read_parquet
+    from harness.traces import max_samples, read_parquet
     from harness.verdict import trace_path
 
-    indexed = [(r.index, read_parquet(trace_path(run_dir, r.trace_id))) for r in statement.traces]
+    samples = max_samples(statement.predicate.scenario.params)
+    indexed = [
+        (r.index, read_parquet(trace_path(run_dir, r.trace_id), samples=samples))
+        for r in statement.traces
+    ]
     return [
         f"rollout {index} holds the same signal data as rollout {earlier} under the same "
         "recorded scenario (the same scenario drawn twice, or a copied trace: --replay tells "
@@ -239,7 +243,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     )
     from harness.metrics import evaluate, outcome_counts, trace_outcome
     from harness.rules import load_rules
-    from harness.traces import read_parquet
+    from harness.traces import max_samples, read_parquet
     from harness.verdict import decide, trace_path
 
     predicate = statement.predicate
@@ -253,12 +257,14 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         return [f"{rules_path}: sha256 is not the rule file's the verdict names ({want})"]
     ruleset = load_rules(rules_path).with_weights(predicate.rules.weights)
     ordered = sorted(statement.traces, key=lambda t: t.index)
-    traces = [read_parquet(trace_path(run_dir, r.trace_id)) for r in ordered]
+    samples = max_samples(predicate.scenario.params)
+    traces = [read_parquet(trace_path(run_dir, r.trace_id), samples=samples) for r in ordered]
     failed = statement.policy_failed  # partial traces: checked, never evaluated
     archived = sorted(statement.archived, key=lambda t: t.index)
     by_id = {t.trace_id: t for t in traces}
     everything = [
-        by_id.get(r.trace_id) or read_parquet(trace_path(run_dir, r.trace_id)) for r in archived
+        by_id.get(r.trace_id) or read_parquet(trace_path(run_dir, r.trace_id), samples=samples)
+        for r in archived
     ]
     reasons = planned_rollouts(run_dir, statement, archived, everything)
     reasons += copied_rollouts((r.index, t) for r, t in zip(ordered, traces, strict=True))

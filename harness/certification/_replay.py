@@ -252,7 +252,7 @@ class Replayer:
         return [self._compare(i, *ran[i]) for i in dict.fromkeys(indices)]
 
     def _compare(self, index: int, trace: Trace | None, error: str | None) -> Replay:
-        from harness.traces import read_parquet
+        from harness.traces import max_samples, read_parquet
         from harness.verdict import trace_path
 
         seed, slot = self.plan[index].seed, index % self.config.batch
@@ -273,7 +273,8 @@ class Replayer:
             return Replay(index, seed, slot, same, diff, trace)
         if trace is None:
             return Replay(index, seed, slot, False, f"the replay did not complete: {error}", None)
-        kept = read_parquet(trace_path(self.run_dir, archived[index].trace_id))
+        path = trace_path(self.run_dir, archived[index].trace_id)
+        kept = read_parquet(path, samples=max_samples(self.config.params))
         diff = first_difference(kept, trace)
         return Replay(index, seed, slot, diff is None, diff, trace)
 

@@ -34,6 +34,7 @@ from harness.execution import (
     worker_batch,
 )
 from harness.metrics import RolloutOutcome, outcome_counts, trace_outcome
+from harness.traces import max_samples
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
@@ -216,15 +217,16 @@ class _Sink:
         self.failed: dict[int, RolloutResult] = {}
         self.outcomes: dict[int, RolloutOutcome] = {}  # of the completed rollouts
 
-    def load_archived(self, tasks: Sequence[RolloutTask]) -> None:
+    def load_archived(self, tasks: Sequence[RolloutTask], samples: int) -> None:
         """Verify the traces a resumed run directory already holds (they are not run again,
-        the policy-failed ones neither: a policy's failure is never retried)."""
+        the policy-failed ones neither: a policy's failure is never retried); a trace holds at
+        most ``samples`` rows (``harness.traces.max_samples``)."""
         seeds = {t.index: t.seed for t in tasks}
         archived = self.run.archived(tasks)
         for name in self.run.keep_only(archived):
             self.run.log(f"removed {name}: the journal does not vouch for it")
         for index, record in sorted(archived.items()):
-            trace = self.run.read_trace(record)
+            trace = self.run.read_trace(record, samples=samples)
             if record.failure is not None:
                 self.verifier.add(
                     RolloutResult(
@@ -338,7 +340,7 @@ def _execute(
     verifier = StreamingVerifier(ruleset)
     sink = _Sink(run, verifier, progress)
     if resume:
-        sink.load_archived(tasks)
+        sink.load_archived(tasks, max_samples(campaign.scenario.params))
     seq = SequentialState.of(campaign, verifier, sink)
     halt = _Halt(sink.on_result, campaign.execution.on_incomplete == "stop")
     todo = tuple(t for t in tasks if not sink.holds(t.index))  # a policy failure never reruns

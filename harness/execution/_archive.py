@@ -503,11 +503,12 @@ class RunDir:
             atomic_write(journal, b"".join(lines))
         return removed
 
-    def read_trace(self, record: TraceRecord) -> Trace:
-        """Read an archived trace back, checking its data digest."""
+    def read_trace(self, record: TraceRecord, *, samples: int) -> Trace:
+        """Read an archived trace back (of at most ``samples`` rows: ``read_parquet``),
+        checking its data digest."""
         from harness.traces import read_parquet
 
-        trace = read_parquet(self.path / record.file)
+        trace = read_parquet(self.path / record.file, samples=samples)
         if trace.digest() != record.digest:
             raise TraceError(
                 f"{self.path / record.file}: trace data digest {trace.digest()} does not match "

@@ -272,6 +272,7 @@ def load_run(run_dir: str | Path) -> RunView:
     from harness.metrics import read_metrics
     from harness.report._arena import arena_for
     from harness.rules import load_rules
+    from harness.traces import max_samples
 
     run = Path(run_dir)
     if not run.is_dir():
@@ -287,7 +288,10 @@ def load_run(run_dir: str | Path) -> RunView:
         raise ReportError(f"{run}: {err}") from err
     seeds = list(predicate.get("sampling", {}).get("seeds", []))
     entries = list(predicate.get("traces", {}).get("entries", []))
-    rollouts, worst = _summaries(run, entries, seeds, ruleset, points_per_path(len(entries)))
+    scenario = predicate.get("scenario", {})
+    samples = max_samples(dict(scenario.get("params", {})))
+    per_path = points_per_path(len(entries))
+    rollouts, worst = _summaries(run, entries, seeds, ruleset, per_path, samples)
     for row in predicate.get("rollouts", {}).get("incomplete", []):
         reason = str(row.get("reason", ""))
         rollouts.append(
@@ -315,7 +319,6 @@ def load_run(run_dir: str | Path) -> RunView:
             )
         )
     rollouts.sort(key=lambda r: r.index)
-    scenario = predicate.get("scenario", {})
     return RunView(
         path=run,
         statement=statement,
@@ -335,10 +338,12 @@ def _summaries(
     seeds: Sequence[int],
     ruleset: RuleSet,
     per_path: int,
+    samples: int,
 ) -> tuple[list[RolloutView], dict[str, WorstRollout]]:
     """Read and summarise the traces of ``entries`` (the statement's rows), in their order;
-    keep each rule's worst rollout with its trace."""
-    from harness.errors import HarnessError
+    keep each rule's worst rollout with its trace. A trace file past the reader's limits (more
+    than ``samples`` rows, a decoded size over the cap) is shown as an unreadable rollout."""
+    from harness.errors import HarnessError, TraceFileError
     from harness.traces import read_parquet
 
     out: list[RolloutView] = []
@@ -346,7 +351,11 @@ def _summaries(
     for entry in entries:
         path = run / runfolder.trace_file(entry["trace_id"])
         try:
-            trace = read_parquet(path)
+            trace = read_parquet(path, samples=samples)
+        except TraceFileError as err:
+            out.append(_unreadable(entry, seeds, err))
+            continue
+        try:
             index = int(entry["index"])
             seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
             rollout = summarise(trace, index, seed, ruleset, per_path)
@@ -360,9 +369,25 @@ def _summaries(
     return out, {rule.id: worst[rule.id] for rule in ruleset.rules if rule.id in worst}
 
 
+def _unreadable(entry: Mapping[str, Any], seeds: Sequence[int], err: Exception) -> RolloutView:
+    """A statement row whose trace file cannot be read within the limits, as the report shows
+    it: not completed, with the reader's reason."""
+    index = int(entry["index"])
+    return RolloutView(
+        index=index,
+        seed=int(seeds[index]) if 0 <= index < len(seeds) else 0,
+        trace_id=None,
+        outcome="unreadable trace",
+        steps=None,
+        params={},
+        reason=str(err),
+    )
+
+
 def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:
     """The whole archived trace of a completed rollout."""
-    from harness.traces import read_parquet
+    from harness.traces import max_samples, read_parquet
 
     assert rollout.trace_id is not None
-    return read_parquet(run.path / runfolder.trace_file(rollout.trace_id))
+    samples = max_samples(dict(run.predicate.get("scenario", {}).get("params", {})))
+    return read_parquet(run.path / runfolder.trace_file(rollout.trace_id), samples=samples)

@@ -5,6 +5,8 @@ its data for provenance. See ``docs/trace-formats.md`` for the on-disk formats.
 """
 
 from harness.traces._io import (
+    MAX_DECODED_TRACE_BYTES,
+    MAX_STEPS,
     PARQUET_FORMAT_VERSION,
     PARQUET_METADATA_KEY,
     READABLE_VERSIONS,
@@ -12,6 +14,7 @@ from harness.traces._io import (
     UNIT_FIELD_KEY,
     column_order,
     infer_dt,
+    max_samples,
     read_parquet,
     read_traces,
     write_csv,
@@ -21,6 +24,8 @@ from harness.traces._trace import DIGEST_DOMAIN, MetaValue, ParamValue, Trace
 
 __all__ = [
     "DIGEST_DOMAIN",
+    "MAX_DECODED_TRACE_BYTES",
+    "MAX_STEPS",
     "PARQUET_FORMAT_VERSION",
     "PARQUET_METADATA_KEY",
     "READABLE_VERSIONS",
@@ -31,6 +36,7 @@ __all__ = [
     "Trace",
     "column_order",
     "infer_dt",
+    "max_samples",
     "read_parquet",
     "read_traces",
     "write_csv",

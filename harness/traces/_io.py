@@ -19,7 +19,7 @@ import csv
 import json
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,8 @@ from harness.errors import TraceError, TraceFileError
 from harness.traces._trace import MetaValue, Trace
 
 __all__ = [
+    "MAX_DECODED_TRACE_BYTES",
+    "MAX_STEPS",
     "PARQUET_FORMAT_VERSION",
     "PARQUET_METADATA_KEY",
     "READABLE_VERSIONS",
@@ -38,11 +40,20 @@ __all__ = [
     "UNIT_FIELD_KEY",
     "column_order",
     "infer_dt",
+    "max_samples",
     "read_parquet",
     "read_traces",
     "write_csv",
     "write_parquet",
 ]
+
+#: Most steps a rollout may take, whatever its backend (a campaign's ``scenario.params.max_steps``
+#: is refused above it): a trace holds at most ``MAX_STEPS + 1`` samples (the reset's, then one a
+#: step). 10^6 steps are 28 hours at 0.1 s.
+MAX_STEPS = 1_000_000
+#: Most bytes the columns of one Parquet trace may decode to, as its footer declares them (10^6
+#: samples of 64 float64 signals).
+MAX_DECODED_TRACE_BYTES = 512 << 20
 
 #: Key of the JSON document in the Parquet schema metadata that makes a file a rover trace.
 PARQUET_METADATA_KEY = b"rover.trace"
@@ -300,8 +311,51 @@ def _pyarrow() -> tuple[Any, Any]:
     return pa, pq
 
 
-def _parquet_table(path: Path, data: bytes | None = None) -> Any:
-    """The table of a Parquet file (or of its bytes ``data``, read already by the caller).
+def max_samples(params: Mapping[str, object]) -> int:
+    """The most samples a trace of a rollout with scenario parameters ``params`` holds: its
+    ``max_steps`` + 1 when it states one (an integer in ``1..MAX_STEPS``), else ``MAX_STEPS`` + 1.
+
+    >>> max_samples({"max_steps": 800}), max_samples({}) == MAX_STEPS + 1
+    (801, True)
+    """
+    steps = params.get("max_steps")
+    if isinstance(steps, int) and not isinstance(steps, bool) and 1 <= steps <= MAX_STEPS:
+        return steps + 1
+    return MAX_STEPS + 1
+
+
+def _check_footer(path: Path, footer: Any, *, samples: int) -> None:
+    """Refuse a Parquet file whose footer (``ParquetFile.metadata``, read without decoding any
+    column) declares more than ``samples`` rows, or columns that decode to more than
+    :data:`MAX_DECODED_TRACE_BYTES`.
+
+    Raises:
+        TraceFileError: naming ``path``, the limit and what the footer declares.
+    """
+    if footer.num_rows > samples:
+        raise TraceFileError(
+            f"{path}: the file declares {footer.num_rows} rows, more than the {samples} samples "
+            f"a rollout of its campaign can record (max_steps + 1); it is not read"
+        )
+    decoded = 0
+    for g in range(footer.num_row_groups):
+        group = footer.row_group(g)
+        if group.num_rows > samples:
+            raise TraceFileError(
+                f"{path}: row group {g} declares {group.num_rows} rows, more than the {samples} "
+                "samples a rollout of its campaign can record; it is not read"
+            )
+        decoded += sum(group.column(c).total_uncompressed_size for c in range(group.num_columns))
+    if decoded > MAX_DECODED_TRACE_BYTES:
+        raise TraceFileError(
+            f"{path}: its columns decode to {decoded} bytes, more than the "
+            f"{MAX_DECODED_TRACE_BYTES} a trace may take; it is not read"
+        )
+
+
+def _parquet_table(path: Path, data: bytes | None = None, *, samples: int) -> Any:
+    """The table of a Parquet file (or of its bytes ``data``, read already by the caller),
+    decoded only once its footer is within ``samples`` rows (:func:`_check_footer`).
 
     Read from memory on this thread: ``ParquetFile.read`` skips the dataset layer of
     ``read_table``, and Arrow's reader threads on an in-memory buffer can abort the
@@ -311,13 +365,15 @@ def _parquet_table(path: Path, data: bytes | None = None) -> Any:
     try:
         if data is None:
             data = read_regular(path, max_bytes=MAX_TRACE_BYTES)
-        return pq.ParquetFile(pa.BufferReader(data)).read(use_threads=False)
+        parquet = pq.ParquetFile(pa.BufferReader(data))
+        _check_footer(path, parquet.metadata, samples=samples)
+        return parquet.read(use_threads=False)
     except (OSError, pa.ArrowException) as err:
         raise TraceFileError(f"{path}: cannot read Parquet: {err}") from err
 
 
 def _read_parquet_any(path: Path, id_column: str, time_column: str) -> list[Trace]:
-    table = _parquet_table(path)
+    table = _parquet_table(path, samples=MAX_STEPS + 1)
     metadata = table.schema.metadata or {}
     if PARQUET_METADATA_KEY in metadata:
         return [_rover_trace(path, table, metadata[PARQUET_METADATA_KEY])]
@@ -389,19 +445,26 @@ def _params_in_meta(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
     return params
 
 
-def read_parquet(path: str | os.PathLike[str], data: bytes | None = None) -> Trace:
+def read_parquet(
+    path: str | os.PathLike[str], data: bytes | None = None, *, samples: int = MAX_STEPS + 1
+) -> Trace:
     """Read one trace written by :func:`write_parquet` (a version in ``READABLE_VERSIONS``).
 
     ``data``: the file's bytes when the caller already read them (to hash exactly what it
-    parses); ``path`` then only names them in messages.
+    parses); ``path`` then only names them in messages. ``samples``: the most rows the trace
+    may hold (:func:`max_samples` of its campaign's scenario); the file's size
+    (``MAX_TRACE_BYTES``), its rows and its decoded size are checked before a column is decoded.
 
     Raises:
-        TraceFileError: the file is unreadable, is not a rover trace, or has another version.
+        TraceFileError: the file is unreadable, too large, is not a rover trace, or has another
+            version.
     """
     p = Path(path)
     if data is None:
         _check_trace_file(p)
-    table = _parquet_table(p, data)
+    elif len(data) > MAX_TRACE_BYTES:
+        raise TraceFileError(f"{p}: {len(data)} bytes, more than the {MAX_TRACE_BYTES} of a trace")
+    table = _parquet_table(p, data, samples=samples)
     metadata = table.schema.metadata or {}
     if PARQUET_METADATA_KEY not in metadata:
         raise TraceFileError(

@@ -12,8 +12,10 @@ import pytest
 
 from harness.errors import TraceError, TraceFileError
 from harness.traces import (
+    MAX_STEPS,
     PARQUET_METADATA_KEY,
     Trace,
+    max_samples,
     read_parquet,
     read_traces,
     write_csv,
@@ -246,3 +248,52 @@ def test_write_csv_round_trips_exactly(tmp_path: Path) -> None:
     assert (tmp_path / "c.csv").read_text().splitlines()[0] == "t,x"
     (back,) = read_traces([tmp_path / "c.csv"])
     assert back.digest() == tr.digest()
+
+
+def _trace(samples: int, signals: int = 2) -> Trace:
+    t = np.arange(samples) * 0.1
+    columns = {"t": t, **{f"s{i}": np.zeros(samples) for i in range(signals)}}
+    return Trace("rollout-00000", columns, dt=0.1)
+
+
+def test_a_trace_with_more_rows_than_its_campaign_records_is_refused_before_decoding(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "rollout-00000.parquet"
+    write_parquet(_trace(801), path)
+    assert len(read_parquet(path, samples=801)) == 801  # max_steps 800, + the reset sample
+    with pytest.raises(TraceFileError, match=r"declares 801 rows, more than the 800 samples"):
+        read_parquet(path, samples=800)
+    with pytest.raises(TraceFileError, match=r"declares 801 rows, more than the 800 samples"):
+        read_parquet(path, path.read_bytes(), samples=800)  # bytes read by the caller
+
+
+def test_max_samples_is_the_campaigns_max_steps_plus_one_else_the_harness_ceiling() -> None:
+    assert max_samples({"max_steps": 800}) == 801
+    for params in ({}, {"max_steps": 10**13}, {"max_steps": True}, {"max_steps": "800"}):
+        assert max_samples(params) == MAX_STEPS + 1
+
+
+def test_a_trace_whose_columns_decode_past_the_cap_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import harness.traces._io as trace_io
+
+    path = tmp_path / "rollout-00000.parquet"
+    write_parquet(_trace(1000, signals=9), path)  # 10 float64 columns: 80,000 bytes decoded
+    decoded = sum(
+        pq.ParquetFile(path).metadata.row_group(0).column(c).total_uncompressed_size
+        for c in range(10)
+    )
+    monkeypatch.setattr(trace_io, "MAX_DECODED_TRACE_BYTES", decoded - 1)
+    with pytest.raises(TraceFileError, match=rf"decode to {decoded} bytes, more than the"):
+        read_parquet(path)
+    monkeypatch.setattr(trace_io, "MAX_DECODED_TRACE_BYTES", decoded)
+    assert len(read_parquet(path)) == 1000
+
+
+def test_a_plain_parquet_table_is_read_within_the_harness_ceiling(tmp_path: Path) -> None:
+    path = tmp_path / "big.parquet"
+    pq.write_table(pa.table({"t": pa.array(np.zeros(MAX_STEPS + 2))}), path, compression="zstd")
+    with pytest.raises(TraceFileError, match=rf"declares {MAX_STEPS + 2} rows"):
+        read_traces([path])

@@ -34,8 +34,10 @@ if TYPE_CHECKING:
     import gymnasium
 
 __all__ = [
+    "DEFAULT_ENV_MEMORY_MB",
     "ENTRY_POINT_GROUP",
     "BackendTarget",
+    "env_memory",
     "envs_per_process",
     "known_backends",
     "make_env",
@@ -60,19 +62,29 @@ class BackendTarget(NamedTuple):
         envs_per_process: most envs of this backend one process may hold at once (``None``:
             no limit). stable-retro allows one emulator per process, so its backends say 1 and
             the execution layer runs one env per worker process (see ``envs_per_process``).
+        env_memory_mb: the memory one more env of this backend takes in a worker (MB), from
+            which a batch's memory is estimated before any worker starts (``None``:
+            :data:`DEFAULT_ENV_MEMORY_MB`).
     """
 
     factory: str
     vec_factory: str | None = None
     extra: str | None = None
     envs_per_process: int | None = None
+    env_memory_mb: float | None = None
 
 
+#: The memory estimate of one env of a backend that declares none (MB).
+DEFAULT_ENV_MEMORY_MB = 64.0
+
+
+# Memory per env measured with one client of K robots (TurtleBot3: under 1 MB a robot) and
+# with single envs (a kart: about 30 MB, a client each), rounded up.
 _TURTLEBOT3 = BackendTarget(
-    "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet"
+    "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet", env_memory_mb=2.0
 )
 
-_KART = BackendTarget("backends.pybullet:make_kart_env", None, "pybullet")
+_KART = BackendTarget("backends.pybullet:make_kart_env", None, "pybullet", env_memory_mb=40.0)
 
 _BUILTIN: dict[str, BackendTarget] = {
     "pybullet/turtlebot3-nav": _TURTLEBOT3,
@@ -180,6 +192,16 @@ def resolve(name: str) -> BackendTarget:
         f"(add one with harness.registry.register_backend or the {ENTRY_POINT_GROUP!r} "
         "entry point group)"
     )
+
+
+def env_memory(name: str) -> int:
+    """The memory (bytes) one env of backend ``name`` is estimated to take in a worker.
+
+    >>> env_memory("pybullet/turtlebot3-nav") == 2 << 20
+    True
+    """
+    declared = resolve(name).env_memory_mb
+    return int((DEFAULT_ENV_MEMORY_MB if declared is None else declared) * (1 << 20))
 
 
 def envs_per_process(name: str) -> int | None:

@@ -7,6 +7,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from harness.execution._capacity import check_fits, machine_memory
 from harness.execution._retry import next_attempt
 from harness.execution._rollout import RolloutRunner
 from harness.execution._types import (
@@ -48,6 +49,13 @@ class InProcessExecutor(Executor):
         self._policy = policy
         self.robot = robot
 
+    def prepare(self, config: WorkerConfig) -> None:
+        """Refuse a batch whose envs' estimated memory is more than this machine has."""
+        memory = machine_memory()
+        check_fits(
+            config, workers=1, cpus_per_worker=0, cpus=1, memory=memory, where="this machine"
+        )
+
     def run(
         self,
         config: WorkerConfig,
@@ -59,6 +67,7 @@ class InProcessExecutor(Executor):
         log: LogSink,
         stop: threading.Event | None = None,
     ) -> None:
+        self.prepare(config)
         if self.robot is not None:
             config = robot_config(config, self.robot)
         runner: RolloutRunner | None = None

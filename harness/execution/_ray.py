@@ -27,6 +27,7 @@ from typing import Any
 
 from harness._lazy import require
 from harness.errors import ExecutionError, PolicyError
+from harness.execution._capacity import check_fits, machine_cpus, machine_memory
 from harness.execution._ray_pool import Worker, WorkerPool
 from harness.execution._ray_start import RayConnection, check_reachable
 from harness.execution._retry import give_up, next_attempt
@@ -99,10 +100,31 @@ class RayExecutor(Executor):
         self._early_log: list[str] = []  # what prepare() had to say, for the next run's log
 
     def prepare(self, config: WorkerConfig) -> None:
+        self._check_fits(config, None)
         if self.held and not self.robots:  # each robot's actor is placed when its run starts
-            self._pool(self._early_log.append).fill(config)  # joining checks the address
+            pool = self._pool(self._early_log.append)  # joining checks the address
+            self._check_fits(config, pool)
+            pool.fill(config)
         elif self.connection.address:
             check_reachable(self.connection.address)
+
+    def _check_fits(self, config: WorkerConfig, pool: WorkerPool | None) -> None:
+        """Refuse more workers, or a larger batch, than the Ray instance can serve: before a
+        local instance starts, this machine's CPUs and memory; once ``pool`` is on a cluster,
+        the cluster's (``ray.cluster_resources()``)."""
+        if self.connection.address is None and pool is None:
+            where, cpus, memory = "this machine", float(machine_cpus()), float(machine_memory())
+        elif self.connection.address is not None and pool is not None:
+            total = pool.ray.cluster_resources()
+            where = f"the Ray cluster at {self.connection.address}"
+            cpus, memory = float(total.get("CPU", 0.0)), float(total.get("memory", float("inf")))
+        else:
+            return
+        workers, per_worker = self.workers, self.cpus_per_worker
+        check_fits(
+            config, workers=workers, cpus_per_worker=per_worker, cpus=cpus, memory=memory,
+            where=where,
+        )  # fmt: skip
 
     def policy_shape(self, config: WorkerConfig) -> tuple[int, ...] | None:
         worker = None if self.pool is None else self.pool.find(config)
@@ -133,7 +155,9 @@ class RayExecutor(Executor):
         stop: threading.Event | None = None,
     ) -> None:
         try:
+            self._check_fits(config, None)
             pool = self._pool(log)
+            self._check_fits(config, pool)
             for line in self._early_log:
                 log(line)
             self._early_log = []

@@ -9,6 +9,12 @@ and removes the record when it shuts Ray down. The next local start (:func:`clea
 also available as ``python -m harness.execution._ray_cleanup``) kills the processes of every
 record whose driver is gone, checking each one's start time so that a reused pid is never
 touched. Only Linux has the ``/proc`` this needs; elsewhere the functions do nothing.
+
+A worker process the raylet started after the record was last written (a large start
+interrupted while its workers still come up) is not in it; the record also holds the instance's
+node id (``ray.get_runtime_context().get_node_id()``), which every process of that node is
+started with (``--node-id=<id>`` on its command line, until a worker renames itself once it is
+up, and then it exits with its raylet): those are killed too.
 """
 
 from __future__ import annotations
@@ -78,9 +84,10 @@ def _descendants(pid: int) -> list[int]:
 class EmbeddedRay:
     """The record of the Ray instance this process started."""
 
-    def __init__(self) -> None:
+    def __init__(self, node_id: str | None = None) -> None:
         self.pid = os.getpid()
         self.path = state_dir() / f"{self.pid}.json"
+        self.node_id = node_id
 
     def record(self) -> None:
         """Write (or refresh) the list of this process's descendants, with their start times."""
@@ -91,7 +98,11 @@ class EmbeddedRay:
             for p in _descendants(self.pid)
             if _is_ray(p) and (t := _start_time(p)) is not None
         ]
-        doc = {"driver": [self.pid, _start_time(self.pid)], "processes": processes}
+        doc = {
+            "driver": [self.pid, _start_time(self.pid)],
+            "processes": processes,
+            "node_id": self.node_id,
+        }
         with contextlib.suppress(OSError):  # bookkeeping must never stop a run
             atomic_write_json(self.path, doc)
 
@@ -117,13 +128,29 @@ def cleanup_stale_ray() -> list[int]:
             continue
         if driver_start is not None and _start_time(int(driver)) == driver_start:
             continue  # that driver is still running its instance
-        for pid, started in processes:
-            if _start_time(pid) == started:
+        node = doc.get("node_id")
+        started_on_node = _started_on(node) if isinstance(node, str) and node else []
+        for pid, started in [*processes, *started_on_node]:
+            if pid not in killed and _start_time(pid) == started:
                 with contextlib.suppress(ProcessLookupError, PermissionError):
                     os.kill(pid, signal.SIGKILL)
                     killed.append(pid)
         record.unlink(missing_ok=True)
     return killed
+
+
+def _started_on(node_id: str) -> list[tuple[int, int]]:
+    """The live processes (pid, start time) started for Ray node ``node_id``."""
+    mark = f"--node-id={node_id}".encode()
+    found = []
+    for entry in _PROC.glob("[0-9]*/cmdline"):
+        with contextlib.suppress(OSError, ValueError):
+            if mark in entry.read_bytes().split(b"\0"):
+                pid = int(entry.parent.name)
+                started = _start_time(pid)
+                if started is not None and pid != os.getpid():
+                    found.append((pid, started))
+    return found
 
 
 if __name__ == "__main__":  # the documented manual command

@@ -107,7 +107,7 @@ class RayConnection:
             where = f"the Ray cluster at {self.address}" if self.address else "a local Ray instance"
             raise ExecutionError(f"cannot start or join {where}: {err}") from err
         self.owned = True
-        self.embedded = EmbeddedRay()
+        self.embedded = EmbeddedRay(ray.get_runtime_context().get_node_id())
         self.embedded.record()
         log(
             f"started a local Ray instance with {self.cpus} worker CPUs in "

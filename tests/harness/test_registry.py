@@ -50,7 +50,7 @@ def _run(code: str) -> subprocess.CompletedProcess[str]:
 def test_builtin_name_resolves_to_the_pybullet_factory() -> None:
     target = registry.resolve("pybullet/turtlebot3-nav")
     assert target == registry.BackendTarget(
-        "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet"
+        "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet", None, 2.0
     )
     assert "pybullet/turtlebot3-nav" in registry.known_backends()
 

@@ -27,7 +27,7 @@ def test_unknown_parameters_name_every_accepted_one() -> None:
         ({"stale_s": 0}, "'stale_s' must be in"),
         ({"dt": float("nan")}, "'dt' must be in"),
         ({"arena": 1.0, "goal_margin": 0.5}, "leaves no goal"),
-        ({"max_steps": True}, "positive integer"),
+        ({"max_steps": True}, r"'max_steps' must be an integer in \[1, 1000000\]"),
         ({"namespace": "tb3 1"}, "without spaces"),
         ({"stamped": "yes"}, "true or false"),
         ({"lin_vel": 0.25}, "'lin_vel' must be in"),  # above the Burger's 0.22 m/s

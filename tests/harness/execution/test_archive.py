@@ -44,7 +44,7 @@ def test_a_persisted_trace_is_archived_and_reads_back(run: RunDir) -> None:
     assert record.file == "traces/rollout-00001.parquet"
     assert read_parquet(run.path / record.file).digest() == record.digest
     assert set(run.archived(TASKS)) == {1}
-    assert run.read_trace(record).signals["x"].tolist() == [0.0, 1.0, 2.0]
+    assert run.read_trace(record, samples=3).signals["x"].tolist() == [0.0, 1.0, 2.0]
     assert (run.path / "campaign.yaml").read_text() == "name: demo\n"
 
 

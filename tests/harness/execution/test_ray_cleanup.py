@@ -21,7 +21,7 @@ import time
 import ray
 from harness.execution._ray_start import RayConnection
 RayConnection(None, 1, ()).open(ray, print)
-print("up", flush=True)
+print("up", ray.get_runtime_context().get_node_id(), flush=True)
 time.sleep(300)
 """
 
@@ -52,12 +52,17 @@ def test_the_processes_a_killed_drivers_ray_left_are_killed_by_the_next_start(
         [sys.executable, "-c", DRIVER], stdout=subprocess.PIPE, env=env, cwd=Path.cwd()
     ) as driver:
         assert driver.stdout is not None
-        while (line := driver.stdout.readline()) not in (b"up\n", b""):
+        while not (line := driver.stdout.readline()).startswith(b"up ") and line:
             pass
-        assert line == b"up\n"
+        node = line.split()[1].decode()
         record = state_dir() / f"{driver.pid}.json"
+        # a process of that node started after the record was written (a worker coming up)
+        late = subprocess.Popen(
+            [sys.executable, "-c", "import time; time.sleep(300)", f"--node-id={node}"]
+        )
         assert cleanup_stale_ray() == []  # its driver is alive: nothing is touched
         processes = json.loads(record.read_text())["processes"]
+        assert late.pid not in [pid for pid, _ in processes]
         driver.send_signal(signal.SIGKILL)
         driver.wait(timeout=60)
     # the GCS and the raylet die with their driver; the agents Ray started are left
@@ -73,12 +78,17 @@ def test_the_processes_a_killed_drivers_ray_left_are_killed_by_the_next_start(
     assert connection.open(ray, lines.append)  # the next run's local start
     try:
         assert not record.exists()
-        assert any(line.startswith(f"killed {len(left)} processes a killed run") for line in lines)
+        said = [line for line in lines if " processes a killed run's Ray instance left" in line]
+        assert len(said) == 1
+        assert f"{late.pid}]" in said[0] or f"{late.pid}," in said[0]
         wait_until(
             lambda: all(_start_time(pid) is None for pid in left), "the leftovers are killed"
         )
+        assert late.wait(timeout=60) == -signal.SIGKILL  # found by its node id
     finally:
         connection.close(ray)
+        late.kill()
+        late.wait()
 
 
 def test_the_manual_cleanup_command_runs() -> None:

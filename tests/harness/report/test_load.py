@@ -44,9 +44,9 @@ def test_a_page_reads_each_archived_trace_once(
     read = harness.traces.read_parquet
     names: list[str] = []
 
-    def counted(path: Path, data: bytes | None = None) -> harness.traces.Trace:
+    def counted(path: Path, data: bytes | None = None, **limits: int) -> harness.traces.Trace:
         names.append(Path(path).name)
-        return read(path, data)
+        return read(path, data, **limits)
 
     monkeypatch.setattr(harness.traces, "read_parquet", counted)
     build_report(edge_run)

@@ -203,6 +203,7 @@ def falsify(
     root = campaign.sampling.seed if seed is None else seed
     seeds = _seeds(root, budget)
     config = worker_config(campaign)
+    executor.prepare(config)  # refuses workers or a batch the executor cannot serve
     policy_sha = policy_subject(campaign).sha256
     run = RunDir.create(
         Path(out_dir),

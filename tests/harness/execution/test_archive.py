@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from harness._files import file_sha256
-from harness.errors import ExecutionError
+from harness.errors import ExecutionError, TraceFileError
 from harness.execution import RolloutResult, RolloutStatus, RolloutTask, RunDir
 from harness.traces import Trace, read_parquet
 
@@ -45,6 +45,8 @@ def test_a_persisted_trace_is_archived_and_reads_back(run: RunDir) -> None:
     assert read_parquet(run.path / record.file).digest() == record.digest
     assert set(run.archived(TASKS)) == {1}
     assert run.read_trace(record, samples=3).signals["x"].tolist() == [0.0, 1.0, 2.0]
+    with pytest.raises(TraceFileError, match=r"declares 3 rows, more than the 2 samples"):
+        run.read_trace(record, samples=2)  # a resumed campaign of max_steps 1
     assert (run.path / "campaign.yaml").read_text() == "name: demo\n"
 
 

@@ -64,3 +64,17 @@ def test_losing_a_node_retries_its_unit_on_the_other_and_changes_nothing(cluster
     assert f"joined the Ray cluster at {cluster.address}" in out.lines
     assert out.digests() == reference.digests()
     assert sorted(r.index for r in out.results) == list(range(8))
+
+
+def test_more_workers_than_the_cluster_has_cpus_are_refused_once_joined(cluster) -> None:
+    from harness.errors import ExecutionError
+
+    executor = RayExecutor(workers=3, address=cluster.address)
+    out = Collector()
+    with pytest.raises(ExecutionError, match=rf"cluster at {cluster.address} offers 2 CPUs"):
+        executor.run(
+            worker_config(), UNITS, retries=0, timeout_s=None, on_result=out.on_result,
+            log=out.log,
+        )  # fmt: skip
+    assert out.results == []
+    assert not executor.connection.owned  # it left the cluster

@@ -213,9 +213,10 @@ class Replayer:
 
     def _run(self, indices: Sequence[int]) -> dict[int, tuple[Trace | None, str | None]]:
         """Run rollouts in their work units (those of one unit side by side, in their slots)."""
-        from harness.execution import RolloutRunner, RolloutTask, WorkUnit
+        from harness.execution import InProcessExecutor, RolloutRunner, RolloutTask, WorkUnit
 
         if self._runner is None:
+            InProcessExecutor().prepare(self.config)  # a batch this machine can hold, or refused
             self._runner = RolloutRunner(self.config)
         batch = self.config.batch
         units: dict[int, list[RolloutTask]] = {}

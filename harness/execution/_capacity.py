@@ -53,8 +53,9 @@ def check_fits(
     if workers * cpus_per_worker > cpus:
         most = int(cpus // cpus_per_worker)
         raise ExecutionError(
-            f"--workers {workers}: {where} offers {cpus:g} CPUs and each worker takes "
-            f"{cpus_per_worker:g}, so at most {most} worker{'s' if most != 1 else ''} can run"
+            f"{workers} workers (execution.workers or --workers): {where} offers {cpus:g} CPUs "
+            f"and each worker takes {cpus_per_worker:g}, so at most {most} "
+            f"worker{'s' if most != 1 else ''} can run"
         )
     from harness.registry import env_memory
 

@@ -36,7 +36,8 @@ def test_more_workers_than_the_machine_has_cpus_are_refused_before_ray_starts(
     out = tmp_path / "run"
     result = rover("run", CAMPAIGN, "--workers", "100000", "--out", out)
     result.clear_error(2)
-    assert f"--workers 100000: this machine offers {machine_cpus()} CPUs" in result.err
+    said = f"100000 workers (execution.workers or --workers): this machine offers {machine_cpus()}"
+    assert said in result.err
     assert not out.exists()
 
 
@@ -59,7 +60,7 @@ def test_a_falsification_with_more_workers_than_cpus_is_refused_before_a_folder(
     campaign = write_campaign(tmp_path)  # varies start_yaw: something to search
     result = rover("falsify", campaign, "--workers", "100000", "--out", out)
     result.clear_error(2)
-    assert "--workers 100000: this machine offers" in result.err
+    assert "100000 workers (execution.workers or --workers): this machine offers" in result.err
     assert not out.exists()
 
 
@@ -129,3 +130,22 @@ def test_replay_refuses_an_archived_trace_past_its_campaigns_length(
     result.clear_error(2)
     assert "rollout-00000.parquet" in result.err
     assert f"declares {BOMB_ROWS} rows, more than the 61 samples" in result.err
+
+
+@pytest.mark.hostile("hang")
+def test_replay_refuses_a_batch_from_an_unsigned_verdict_this_machine_cannot_hold(
+    rover, tmp_path, bombed_run
+) -> None:
+    import base64
+
+    run = tmp_path / "run"
+    shutil.copytree(bombed_run, run)
+    verdict = json.loads((run / "verdict.json").read_text(encoding="utf-8"))
+    statement = json.loads(base64.b64decode(verdict["payload"]))
+    statement["predicate"]["execution"]["batch"] = 100_000_000
+    verdict["payload"] = base64.b64encode(json.dumps(statement).encode()).decode()
+    (run / "verdict.json").write_text(json.dumps(verdict), encoding="utf-8")
+    result = rover("replay", run, "1", "--trust-policy-code", timeout=120)
+    result.clear_error(2)
+    assert "execution.batch 100000000" in result.err
+    assert "GiB this machine has; at most batch" in result.err

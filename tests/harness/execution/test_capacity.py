@@ -18,7 +18,10 @@ BIG_BATCH = 100_000_000
 def test_more_workers_than_cpus_are_refused_with_the_limit() -> None:
     config = worker_config(batch=1)
     check_fits(config, workers=4, cpus_per_worker=1, cpus=4, memory=2**40, where="here")
-    with pytest.raises(ExecutionError, match=r"--workers 5: here offers 4 CPUs .* at most 4 "):
+    with pytest.raises(
+        ExecutionError,
+        match=r"5 workers \(execution.workers or --workers\): here offers 4 CPUs .* at most 4 ",
+    ):
         check_fits(config, workers=5, cpus_per_worker=1, cpus=4, memory=2**40, where="here")
 
 

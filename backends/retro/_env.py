@@ -19,6 +19,7 @@ from backends.retro._smk import REQUIRED_VARIABLES, SmkRacingReward, racing_pres
 from harness._lazy import require
 from harness.campaign import ScenarioDraw, ScenarioPopulation
 from harness.errors import BackendConfigError, BackendError, PolicyError
+from harness.traces import MAX_STEPS
 
 __all__ = ["RetroConfig", "RetroGameEnv", "retro_population"]
 
@@ -113,8 +114,9 @@ class RetroConfig(FromParams):
                 f"parameter 'observation' must be one of {list(OBSERVATIONS)}, "
                 f"found {self.observation!r}"
             )
-        for name, low in (("frame_skip", 1), ("max_steps", 1), ("noop_max", 0)):
+        for name, low in (("frame_skip", 1), ("noop_max", 0)):
             integer(name, getattr(self, name), low=low)
+        integer("max_steps", self.max_steps, high=MAX_STEPS)
         fps = self.fps
         if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps < 1000:
             raise BackendConfigError(f"parameter 'fps' must be in (0, 1000), found {fps!r}")

@@ -100,6 +100,14 @@ def first_difference(archived: Trace, replayed: Trace) -> str | None:
     return None
 
 
+def _as_the_campaign_states(statement: VerifiedStatement, text: str) -> Path:
+    """``policy.path`` as the campaign states it: relative to the campaign file's folder where
+    the run read it (``campaign.source.path``), else to the current folder."""
+    where = statement.predicate.campaign.source.path
+    path = Path(text).expanduser()
+    return path if where is None else Path(where).parent / path
+
+
 def _policy_source(
     campaign: Campaign, statement: VerifiedStatement, policy_path: Path | None
 ) -> tuple[str | None, str, str]:
@@ -119,7 +127,7 @@ def _policy_source(
         assert spec.target is not None
         given = policy_path
         if given is None and spec.path_text is not None:
-            given = Path(spec.path_text)
+            given = _as_the_campaign_states(statement, spec.path_text)
         try:
             root = callable_root(spec.target, given)
             digest = package_digest(root)
@@ -132,7 +140,10 @@ def _policy_source(
             )
         return (None if given is None else str(root.resolve())), str(spec.target), digest
     assert spec.path_text is not None
-    path = policy_path if policy_path is not None else Path(spec.path_text)
+    if policy_path is not None:
+        path = policy_path
+    else:
+        path = _as_the_campaign_states(statement, spec.path_text)
     try:
         digest = file_sha256(path)
     except OSError as err:
@@ -155,7 +166,8 @@ class Replayer:
         run_dir: the run directory (its verdict already verified into ``statement``).
         statement: the verified statement.
         policy_path: the policy checkpoint, or a callable's package folder or module file; by
-            default the path the campaign gives, relative to the current directory (a callable
+            default the path the campaign gives, relative to the campaign file's folder where
+            the run read it (the current directory for a verdict that does not say; a callable
             without one comes from the installed environment, never from the current folder
             or the run folder). Either way its sha256 must be the verdict's subject, and a
             callable's package is digested before anything of it is imported.

@@ -181,8 +181,13 @@ class HarnessRecord(_Model):
 
 
 class CampaignSource(_Model):
+    """The campaign file's bytes (as text) and digest; ``path`` is where the run read it (an
+    absolute path on the machine that ran it, left out when the campaign came from text), the
+    folder its relative paths (``policy.path``, ``specs.file``) were resolved against."""
+
     sha256: _Sha256
     text: str
+    path: str | None = Field(None, exclude_if=lambda path: path is None)
 
 
 class CampaignRecord(_Model):
@@ -412,6 +417,11 @@ def issued_now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
+def _campaign_path(campaign: Campaign) -> str | None:
+    """The campaign file's absolute path; ``None`` for a campaign parsed from text alone."""
+    return None if str(campaign.source) in ("", ".") else str(campaign.source.absolute())
+
+
 def _campaign_source(campaign: Campaign, source: bytes | None) -> tuple[str, str]:
     """The campaign file's text and sha256; the text must give this very campaign.
 
@@ -514,7 +524,11 @@ def build_statement(
             campaign=CampaignRecord(
                 name=campaign.name,
                 digest=Digest(sha256=campaign.digest),
-                source=CampaignSource(sha256=text_sha256, text=text),
+                source=CampaignSource(
+                    sha256=text_sha256,
+                    text=text,
+                    path=_campaign_path(campaign),
+                ),
                 overrides=tuple(campaign.overrides),
                 git_commit=git_commit(campaign.source),
                 content=campaign.model_dump(mode="json"),

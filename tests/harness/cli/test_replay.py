@@ -93,3 +93,40 @@ def test_a_policy_other_than_the_subject_is_unusable_input(inconclusive, tmp_pat
     argv = ["verify", str(run), "--key", str(key), "--replay", "2", "--policy", str(other), code]
     assert main(argv) == 1  # a --policy that is not the subject fails the verification
     assert "is not the verdict's subject" in capsys.readouterr().out
+
+
+def test_the_policy_path_is_read_as_the_campaign_states_it_from_any_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    """``policy.path: ../models/x.zip`` is relative to the campaign file's folder: a replay
+    from another folder (the repository root, the README's) finds the same checkpoint."""
+    import shutil
+
+    from harness.verdict import verify_run_dir
+
+    root = Path(__file__).resolve().parents[3]
+    (tmp_path / "models").mkdir()
+    shutil.copy(root / "models" / "turtlebot3_post.zip", tmp_path / "models" / "post.zip")
+    (tmp_path / "campaigns").mkdir()
+    campaign = tmp_path / "campaigns" / "post.yaml"
+    campaign.write_text(
+        (root / "campaigns" / "turtlebot_cert_post.yaml")
+        .read_text()
+        .replace("../models/turtlebot3_post.zip", "../models/post.zip")
+        .replace("../specs/", f"{root}/specs/")
+    )
+    keys = generate_keypair(tmp_path / "keys")
+    out = tmp_path / "run"
+    monkeypatch.chdir(tmp_path / "campaigns")
+    argv = ["run", "post.yaml", "--executor", "inprocess", "--out", str(out), "--quiet"]
+    argv += ["--key", str(keys.private_path), "--set", "sampling.rollouts=6"]
+    argv += ["--set", "scenario.params.max_steps=40"]
+    assert main(argv) in (0, 1)
+    statement = verify_run_dir(out, keys.public_path).statement
+    assert statement is not None
+    assert statement.predicate.campaign.source.path == str(campaign)
+    (tmp_path / "a" / "b").mkdir(parents=True)  # where ../models/post.zip is not
+    monkeypatch.chdir(tmp_path / "a" / "b")
+    capsys.readouterr()
+    assert main(["replay", str(out), "4", "--key", str(keys.public_path)]) == 0
+    assert "IDENTICAL rollout 4" in capsys.readouterr().out

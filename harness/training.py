@@ -210,8 +210,17 @@ def _retune(model: Any, overrides: Mapping[str, float | int]) -> None:
         model._setup_lr_schedule()  # SB3 reads the rate through its schedule
 
 
-def train(config: TrainConfig, *, progress: bool = True) -> TrainResult:
-    """Train PPO as ``config`` says and save the checkpoint atomically at ``config.out``."""
+def train(
+    config: TrainConfig,
+    *,
+    progress: bool = True,
+    announce: Callable[[str], None] = lambda line: None,
+) -> TrainResult:
+    """Train PPO as ``config`` says and save the checkpoint atomically at ``config.out``.
+
+    PPO learns from whole rollouts of ``n_steps`` per env: ``config.steps`` is rounded up to a
+    multiple of ``n_steps * n_envs``, and ``announce`` is told so before training starts (the
+    progress bar counts the rounded steps)."""
     if not 0 <= config.seed < 2**32:  # what SB3 (numpy's legacy seeding) accepts
         raise PolicyError(f"training: expected a seed in 0..2**32-1, found {config.seed}")
     if config.steps < 1 or config.n_envs < 1:
@@ -257,9 +266,17 @@ def train(config: TrainConfig, *, progress: bool = True) -> TrainResult:
             )
         counter = _outcome_callback()
         start = int(model.num_timesteps) if config.init is not None else 0
+        rollout = int(model.n_steps) * config.n_envs
+        steps = -(-config.steps // rollout) * rollout
+        if steps != config.steps:
+            announce(
+                f"training {steps} steps: PPO learns from whole rollouts of n_steps "
+                f"{model.n_steps} x n_envs {config.n_envs} = {rollout} steps, so --steps "
+                f"{config.steps} is rounded up"
+            )
         wall0, cpu0 = time.perf_counter(), time.process_time()
         model.learn(
-            total_timesteps=config.steps,
+            total_timesteps=steps,
             callback=counter,
             progress_bar=progress,
             reset_num_timesteps=config.init is None,

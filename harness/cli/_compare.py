@@ -30,14 +30,22 @@ def register(subparsers: Any) -> None:
         "--out",
         type=Path,
         default=None,
-        help="where to write the page (default ./compare.html)",
+        help="where to write the page (default compare.html in the current folder)",
     )
     p.add_argument(
         "--allow-different-rules",
         action="store_true",
         help="compare runs judged by different rule files (only the shared rules)",
     )
-    p.add_argument("--key", type=Path, default=None, help="key PEM to check both signatures with")
+    p.add_argument(
+        "--key",
+        type=Path,
+        default=None,
+        help=(
+            "public (or private) key PEM to check both signatures with (default: the per-user "
+            "key, rover.pub beside $XDG_CONFIG_HOME/rover-harness/rover.key, if there is one)"
+        ),
+    )
     p.set_defaults(handler=_handle)
 
 

@@ -49,7 +49,14 @@ def register(subparsers: Any) -> None:
         help="continue a run directory (RUN_DIR, else --out, else the latest under runs/<name>)",
     )
     p.add_argument(
-        "--key", type=Path, default=None, help="Ed25519 private key (PEM) to sign the verdict"
+        "--key",
+        type=Path,
+        default=None,
+        help=(
+            "Ed25519 private key (PEM) to sign the verdict (default: the per-user key, "
+            "$XDG_CONFIG_HOME/rover-harness/rover.key or ~/.config/rover-harness/rover.key, "
+            "created on first use)"
+        ),
     )
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument(

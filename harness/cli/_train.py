@@ -52,9 +52,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--reward", choices=("pre", "post"), required=True, help="reward preset (required)"
     )
     p.add_argument("--seed", type=int, required=True, help="training seed (required)")
-    p.add_argument("--steps", type=int, required=True, help="environment steps to train for")
+    p.add_argument(
+        "--steps",
+        type=int,
+        required=True,
+        help="environment steps to train for, rounded up to whole PPO rollouts (n_steps x n_envs)",
+    )
     p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.zip)")
-    p.add_argument("--init", type=Path, help="continue from this PPO checkpoint")
+    p.add_argument(
+        "--init", type=Path, help="continue from this PPO checkpoint (default: a new policy)"
+    )
     p.add_argument(
         "--layout",
         help="world layout (default: stage2 for turtlebot3-nav, else the backend's own)",
@@ -77,11 +84,31 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="TERM=VALUE",
         help="override one reward term of the preset (repeatable), e.g. ang_change_weight=0.5",
     )
-    p.add_argument("--lr", type=float, help="PPO learning rate")
-    p.add_argument("--ent-coef", type=float, help="PPO entropy bonus")
-    p.add_argument("--n-steps", type=int, help="PPO rollout length per env")
-    p.add_argument("--batch-size", type=int, help="PPO minibatch size")
-    p.add_argument("--n-epochs", type=int, help="PPO epochs per update")
+    p.add_argument(
+        "--lr",
+        type=float,
+        help="PPO learning rate (default: the preset's, or the --init checkpoint's)",
+    )
+    p.add_argument(
+        "--ent-coef",
+        type=float,
+        help="PPO entropy bonus (default: the preset's, or the --init checkpoint's)",
+    )
+    p.add_argument(
+        "--n-steps",
+        type=int,
+        help="PPO rollout length per env (default: the preset's, or the --init checkpoint's)",
+    )
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        help="PPO minibatch size (default: the preset's, or the --init checkpoint's)",
+    )
+    p.add_argument(
+        "--n-epochs",
+        type=int,
+        help="PPO epochs per update (default: the preset's, or the --init checkpoint's)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_handle)
 
@@ -111,7 +138,7 @@ def _handle(args: argparse.Namespace) -> int:
         env_params=dict(args.param),
         ppo_overrides={k: v for k, v in overrides.items() if v is not None},
     )
-    result = train(config, progress=not args.no_progress)
+    result = train(config, progress=not args.no_progress, announce=print)
     print(result.summary())
     print(f"machine: {machine_summary()}")
     return 0

@@ -625,7 +625,7 @@ def _certify_one(
     path, sha256 = found.path, found.sha256
     if sha256 is None:
         return NightlyResult(path, None, CheckpointState.ERROR, None, None, found.refused or "")
-    staged = night.out_root / "checkpoints" / sha256 / path.name
+    staged = (night.out_root / "checkpoints" / sha256 / path.name).absolute()
     campaign = load_campaign(
         night.campaign_path, night.overrides, values={("policy", "path"): str(staged)}
     )

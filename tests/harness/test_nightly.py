@@ -24,7 +24,7 @@ from harness.nightly import (
     read_ledger,
     regressions,
 )
-from harness.verdict import generate_keypair, load_public_key
+from harness.verdict import file_sha256, generate_keypair, load_public_key
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMPAIGN = ROOT / "campaigns" / "turtlebot_cert.yaml"
@@ -546,3 +546,24 @@ def test_checkpoints_run_in_the_order_asked_and_the_night_says_which(
     assert f"5 checkpoints in {night.ckpts}, in {order} order" in out
     shown = [line.split("'")[1].removesuffix(".zip") for line in out.splitlines()[1:]]
     assert shown == expected
+
+
+def test_a_night_with_relative_folders_certifies_the_checkpoint_it_staged(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--out runs/nightly`` (the default, relative to the current folder) stages the
+    checkpoint there; the campaign's folder is elsewhere, and the run still finds it."""
+    night = Night(tmp_path)
+    night.ckpts.mkdir()
+    shutil.copy(ROOT / "models" / "turtlebot3_pre.zip", night.ckpts / "step_1.zip")
+    shutil.copy(ROOT / "specs" / "turtlebot3.yaml", night.rules)
+    generate_keypair(night.key.parent)
+    monkeypatch.chdir(tmp_path)
+    argv = ["nightly", str(CAMPAIGN), "--checkpoints", "checkpoints", "--key", "key/rover.key"]
+    argv += ["--executor", "inprocess", *SMALL, "--set", f"specs.file={night.rules}"]
+    assert main(argv) == 1  # NOT_CERTIFIED with 2 rollouts, not an error
+    assert "step_1.zip" in capsys.readouterr().out
+    (entry,) = read_ledger(
+        tmp_path / "runs/nightly/certifications.intoto.jsonl", load_public_key(night.key)
+    )
+    assert entry.policy_sha256 == file_sha256(night.ckpts / "step_1.zip")

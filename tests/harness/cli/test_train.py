@@ -22,9 +22,7 @@ def test_train_command_writes_a_checkpoint(tmp_path, capsys):
     assert SB3Policy(out).algo == "PPO"
 
 
-def test_steps_that_are_not_whole_rollouts_are_rounded_up_and_the_command_says_so(
-    tmp_path, capsys
-):
+def test_steps_that_are_not_whole_rollouts_are_rounded_up_and_the_command_says_so(tmp_path, capsys):
     out = tmp_path / "m.zip"
     argv = ["train", "--reward", "post", "--seed", "3", "--steps", "100", "--out", str(out)]
     argv += ["--n-envs", "2", "--n-steps", "32", "--batch-size", "64", "--no-progress"]

@@ -24,8 +24,9 @@ simulation.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from functools import cached_property
@@ -126,6 +127,10 @@ class SequentialDesign:
         >>> float(up), float(down)
         (0.0, 0.0)
         """
+        return self._log_e_side(k, n, True), self._log_e_side(k, n, False)
+
+    def _log_e_side(self, k: np.ndarray | int, n: np.ndarray | int, up: bool) -> np.ndarray:
+        """ln M⁺ (``up``) or ln M⁻ after ``k`` passes in ``n`` rollouts."""
         from scipy.special import betaln
 
         k_ = np.asarray(k, dtype=np.float64)
@@ -133,9 +138,25 @@ class SequentialDesign:
         a, b, t = self.prior_a, self.prior_b, self.threshold
         ak, bk = a + k_, b + n_ - k_
         base = betaln(ak, bk) - betaln(a, b) - k_ * math.log(t) - (n_ - k_) * math.log1p(-t)
-        up = base + _log_beta_tail(ak, bk, t, True) - float(_log_beta_tail(a, b, t, True))
-        down = base + _log_beta_tail(ak, bk, t, False) - float(_log_beta_tail(a, b, t, False))
-        return up, down
+        return base + _log_beta_tail(ak, bk, t, up) - float(_log_beta_tail(a, b, t, up))
+
+    @cached_property
+    def boundaries(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(certify, fail)`` for n = 0..N: the fewest passes in n rollouts at which M⁺
+        reaches 1/α (n + 1 where no k does), and the most at which M⁻ does (−1 where none).
+
+        >>> certify, fail = SequentialDesign(0.5, 0.95, 10).boundaries
+        >>> certify.tolist(), fail.tolist()
+        ([1, 2, 3, 4, 5, 6, 7, 7, 8, 9, 10], [-1, -1, -1, -1, -1, -1, -1, 0, 0, 0, 0])
+        """
+        # Neither depends on the maximum N: computed once up to the next power of two, they
+        # serve every design of the same threshold, confidence and prior up to it (plan's
+        # search over the maximum N builds dozens).
+        top = 1 << max(0, self.max_rollouts - 1).bit_length()
+        certify, fail = _boundaries(
+            self.threshold, self.confidence, self.prior_a, self.prior_b, top
+        )
+        return certify[: self.max_rollouts + 1], fail[: self.max_rollouts + 1]
 
     def codes(self, k: np.ndarray, n: int) -> np.ndarray:
         """Decision codes (see ``_CODES``) after ``k`` passes (an array) in ``n`` rollouts."""
@@ -144,13 +165,12 @@ class SequentialDesign:
         codes = np.zeros(k.shape, dtype=np.int8)
         if n == 0:
             return codes  # nothing is decided before the first rollout
-        up, down = self.log_e(k, n)
+        certify, fail = self.boundaries
         # the best the certify side can still do: every remaining rollout passes (M⁺ grows
         # with each pass), which ends at k + N − n passes of N
-        best, _ = self.log_e(np.minimum(k + big_n - n, big_n), big_n)
-        codes[best < self.log_boundary] = _CODES[Decision.FUTILE]
-        codes[down >= self.log_boundary] = _CODES[Decision.FAIL]
-        codes[up >= self.log_boundary] = _CODES[Decision.PASS]
+        codes[k + big_n - n < certify[big_n]] = _CODES[Decision.FUTILE]
+        codes[k <= fail[n]] = _CODES[Decision.FAIL]
+        codes[k >= certify[n]] = _CODES[Decision.PASS]
         if n == big_n:
             codes[codes == 0] = _CODES[Decision.EXHAUSTED]
         return codes
@@ -188,6 +208,7 @@ class SequentialDesign:
         if not 0.0 <= rate <= 1.0:
             raise ValueError(f"rate: expected 0 <= p <= 1, found {rate}")
         big_n = self.max_rollouts
+        certify, fail = self.boundaries
         alive = np.ones(1)
         stop_at = np.zeros(big_n + 1)
         p_certify = 0.0
@@ -195,16 +216,20 @@ class SequentialDesign:
             step = np.zeros(n + 1)
             step[:n] += alive * (1.0 - rate)
             step[1:] += alive * rate
-            live = np.flatnonzero(step > 0.0)
-            if live.size == 0:
+            # k passes stop the design at n when k >= certify[n] (certified), k <= fail[n]
+            # (failed) or k + N − n < certify[N] (futile: see ``codes``), and all at n = N
+            up = int(certify[n])
+            below = max(int(fail[n]) + 1, int(certify[big_n]) - (big_n - n), 0)
+            p_certify += float(step[up:].sum())
+            if n == big_n or below >= up:
+                stop_at[n] = float(step.sum())
                 break
-            codes = np.zeros(n + 1, dtype=np.int8)
-            codes[live] = self.codes(live, n)
-            stopped = codes != 0
-            p_certify += float(step[codes == _CODES[Decision.PASS]].sum())
-            stop_at[n] = float(step[stopped].sum())
-            step[stopped] = 0.0
+            stop_at[n] = float(step[:below].sum()) + float(step[up:].sum())
+            step[:below] = 0.0
+            step[up:] = 0.0
             alive = step
+            if not alive.any():
+                break
         cumulative = np.cumsum(stop_at)
         q_n = int(np.searchsorted(cumulative, quantile * cumulative[-1] - 1e-12))
         mean_n = float(np.dot(np.arange(big_n + 1), stop_at))
@@ -231,6 +256,38 @@ class SequentialDesign:
             times[lo : lo + len(block)] = first + 1
             codes[lo : lo + len(block)] = stopped[np.arange(len(block)), first]
         return times, codes
+
+
+@functools.lru_cache(maxsize=16)
+def _boundaries(
+    threshold: float, confidence: float, prior_a: float, prior_b: float, max_rollouts: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """:attr:`SequentialDesign.boundaries` for n = 0..``max_rollouts``.
+
+    At fixed n, M⁺ grows and M⁻ shrinks with every pass (each mixed ratio does), so both are
+    thresholds in k, found by one bisection over k for all n at once.
+    """
+    design = SequentialDesign(threshold, confidence, max_rollouts, prior_a, prior_b)
+    n = np.arange(max_rollouts + 1, dtype=np.int64)
+    bound = design.log_boundary
+
+    def first_k(reached: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """The smallest k in 0..n with ``reached(k)`` (n + 1 where none), given that it is
+        false below some k and true from there on."""
+        lo, hi = np.zeros_like(n), n + 1
+        while np.any(lo < hi):
+            mid = np.minimum((lo + hi) // 2, n)
+            yes = reached(mid)
+            active = lo < hi
+            hi = np.where(active & yes, mid, hi)
+            lo = np.where(active & ~yes, mid + 1, lo)
+        return lo
+
+    certify = first_k(lambda k: design._log_e_side(k, n, True) >= bound)
+    fail = first_k(lambda k: ~(design._log_e_side(k, n, False) >= bound)) - 1
+    certify.setflags(write=False)
+    fail.setflags(write=False)
+    return certify, fail
 
 
 #: Simulated campaigns handled at once (bounds the memory of :meth:`SequentialDesign.simulate`).

@@ -153,6 +153,7 @@ def test_a_fixed_order_breaks_the_sequential_bound_that_iid_draws_keep() -> None
     # rate of exactly θ = 0.5 certifies after 7 rollouts; cells passing at 0.95 / 0.05 certify
     # falsely far above α, while the same population drawn i.i.d. stays within α.
     from harness.campaign import Sampling, Strategy, Uniform, plan_rollouts
+    from harness.campaign._sampling import _sobol_points
 
     design = SequentialDesign(0.5, 0.95, 400)
     cells = np.arange(400) % 20
@@ -165,24 +166,47 @@ def test_a_fixed_order_breaks_the_sequential_bound_that_iid_draws_keep() -> None
     _, iid = design.simulate(rng.random((n, 400)) < rates[rng.integers(0, 20, (n, 400))])
     assert lower_99(int((in_grid_order == 1).sum()), n) > 0.6
     assert upper_99(int((iid == 1).sum()), n) <= 0.05
-    # Scrambled Sobol points (the product's plan) against 16 stripes of measure θ.
+    # Scrambled Sobol points (the product's plan: its points, without building 400 rollout
+    # seeds per campaign) against 16 stripes of measure θ.
     m = 1500
-    u = np.array(
-        [
-            [
-                float(r.params["u"])  # type: ignore[arg-type]
-                for r in plan_rollouts(
-                    Sampling(
-                        rollouts=400,
-                        seed=c,
-                        strategy=Strategy.SOBOL,
-                        vary={"u": Uniform(uniform=(0.0, 1.0))},
-                    )
-                )
-            ]
-            for c in range(m)
-        ]
-    )
+
+    def sobol(seed: int) -> Sampling:
+        vary = {"u": Uniform(uniform=(0.0, 1.0))}
+        return Sampling(rollouts=400, seed=seed, strategy=Strategy.SOBOL, vary=vary)
+
+    first = [float(r.params["u"]) for r in plan_rollouts(sobol(0))]  # type: ignore[arg-type]
+    assert np.concatenate(_sobol_points(sobol(0), ["u"])).tolist() == first
+    u = np.array([np.concatenate(_sobol_points(sobol(c), ["u"])) for c in range(m)])
     _, sobol = design.simulate((u * 16) % 1.0 < 0.5)
     hits = int((sobol == 1).sum())
     assert hits / m > 0.05, hits
+
+
+@pytest.mark.parametrize(
+    ("threshold", "confidence", "max_rollouts", "prior"),
+    [
+        (0.5, 0.95, 60, (1.0, 1.0)),
+        (0.9, 0.95, 400, (1.0, 1.0)),
+        (0.99, 0.99, 400, (1.0, 1.0)),
+        (0.3, 0.8, 150, (2.0, 0.5)),
+        (0.97, 0.9, 300, (0.5, 3.0)),
+    ],
+)
+def test_the_boundaries_give_the_decisions_the_e_processes_give_on_the_whole_lattice(
+    threshold: float, confidence: float, max_rollouts: int, prior: tuple[float, float]
+) -> None:
+    """The codes read from the two threshold boundaries equal the codes from comparing M⁺,
+    M⁻ and the best reachable M⁺ with 1/α at every (k, n)."""
+    design = SequentialDesign(threshold, confidence, max_rollouts, *prior)
+    bound, big_n = design.log_boundary, max_rollouts
+    for n in range(1, big_n + 1):
+        k = np.arange(n + 1)
+        up, down = design.log_e(k, n)
+        best, _ = design.log_e(k + big_n - n, big_n)
+        direct = np.zeros(n + 1, dtype=np.int8)
+        direct[best < bound] = 3
+        direct[down >= bound] = 2
+        direct[up >= bound] = 1
+        if n == big_n:
+            direct[direct == 0] = 4
+        assert design.codes(k, n).tolist() == direct.tolist(), n

@@ -138,7 +138,8 @@ class SequentialDesign:
         a, b, t = self.prior_a, self.prior_b, self.threshold
         ak, bk = a + k_, b + n_ - k_
         base = betaln(ak, bk) - betaln(a, b) - k_ * math.log(t) - (n_ - k_) * math.log1p(-t)
-        return base + _log_beta_tail(ak, bk, t, up) - float(_log_beta_tail(a, b, t, up))
+        tail = _log_beta_tail(ak, bk, t, up) - float(_log_beta_tail(a, b, t, up))
+        return np.asarray(base + tail, dtype=np.float64)
 
     @cached_property
     def boundaries(self) -> tuple[np.ndarray, np.ndarray]:

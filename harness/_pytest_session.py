@@ -318,7 +318,7 @@ class RoverFixture:
     def assert_satisfaction(
         self,
         result: MetricsReport | RunResult | Mapping[str, Any],
-        rule_id: str,
+        rule_id: str | Sequence[str],
         *,
         at_least: float,
         confidence: float | None = None,
@@ -328,7 +328,9 @@ class RoverFixture:
 
         Args:
             result: a ``MetricsReport``, a ``RunResult`` or a metrics JSON document.
-            rule_id: the rule.
+            rule_id: the rule; or a campaign's joint requirement (the rules satisfied together,
+                counted per rollout), by its name (``"all"``, ``"a & b"``) or its rules
+                (``["a", "b"]``).
             at_least: the required satisfaction rate in [0, 1].
             confidence: of the one-sided lower bound (default: the report's confidence).
             bound: ``"lower"`` (the statistical claim: Clopper–Pearson lower bound ≥ at_least)
@@ -346,9 +348,11 @@ class RoverFixture:
         if not 0.0 <= at_least <= 1.0:
             raise ValueError(f"at_least must be within [0, 1], got {at_least}")
         report = _as_report(result)
-        if rule_id not in report.rules:
-            raise _unknown_rule(rule_id, report.rules)
-        rm = report.rules[rule_id]
+        if not isinstance(rule_id, str):
+            rule_id = " & ".join(rule_id)
+        rm = report.rules.get(rule_id) or report.joint.get(rule_id)
+        if rm is None:
+            raise _unknown_rule(rule_id, [*report.rules, *report.joint])
         conf = report.confidence if confidence is None else confidence
         lower = clopper_pearson_lower(rm.satisfied, rm.n, conf)
         value = lower if bound == "lower" else rm.satisfaction
@@ -367,7 +371,8 @@ class RoverFixture:
                 else f"observed rate {rm.satisfaction:.4f}"
             )
             raise AssertionError(
-                f"rule {rule_id!r} ({rm.name}): satisfied in {rm.satisfied}/{rm.n} traces "
+                f"rule {rule_id!r} ({getattr(rm, 'name', 'rules together')}): satisfied in "
+                f"{rm.satisfied}/{rm.n} traces "
                 f"({rm.satisfaction:.1%}); {what} < required {at_least:.4f}" + self._conflict_note()
             )
 
@@ -464,9 +469,9 @@ class CampaignFile(pytest.File):
             raise self.CollectError(str(err)) from None
         seen: dict[str, int] = {}
         for index, req in enumerate(campaign.requirements):
-            seen[req.rule] = seen.get(req.rule, 0) + 1
-            name = req.rule if seen[req.rule] == 1 else f"{req.rule}-{seen[req.rule]}"
-            yield RequirementItem.from_parent(self, name=name, index=index, rule=req.rule)
+            seen[req.name] = seen.get(req.name, 0) + 1
+            name = req.name if seen[req.name] == 1 else f"{req.name}-{seen[req.name]}"
+            yield RequirementItem.from_parent(self, name=name, index=index, rule=req.name)
 
 
 class RequirementItem(pytest.Item):

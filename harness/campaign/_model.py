@@ -22,6 +22,7 @@ from pydantic import (
     PrivateAttr,
     SerializerFunctionWrapHandler,
     ValidationInfo,
+    WithJsonSchema,
     field_validator,
     model_serializer,
     model_validator,
@@ -259,15 +260,105 @@ class SpecsRef(Model):
 
 
 class Requirement(Model):
-    """A rule must be satisfied with rate ``>= min_satisfaction`` at ``confidence``."""
+    """A satisfaction rate of at least ``min_satisfaction``, shown at ``confidence``: of one rule
+    (``rule``), or of several rules together (``rules``, a joint requirement).
 
-    rule: str = Field(min_length=1, description="Rule id in the rule file.")
+    A joint requirement is counted per rollout: a rollout satisfies it when it satisfies every
+    rule listed (``rules: [a, b]``), or every rule of the rule file (``rules: all``). Its
+    :attr:`name`, shown wherever the requirement is, is ``all`` or the rules joined by `` & ``
+    (``a & b``); a one-rule requirement's name is its rule id.
+    """
+
+    model_config = ConfigDict(
+        json_schema_extra={"oneOf": [{"required": ["rule"]}, {"required": ["rules"]}]}
+    )
+    rule: Annotated[str | None, WithJsonSchema({"type": "string", "minLength": 1})] = Field(
+        None, min_length=1, description="Rule id in the rule file."
+    )
+    rules: Annotated[
+        Literal["all"] | tuple[Annotated[str, Field(min_length=1)], ...] | None,
+        WithJsonSchema(
+            {
+                "anyOf": [
+                    {"const": "all"},
+                    {
+                        "type": "array",
+                        "items": {"type": "string", "minLength": 1},
+                        "minItems": 2,
+                        "uniqueItems": True,
+                    },
+                ]
+            }
+        ),
+    ] = Field(
+        None,
+        description=(
+            "A joint requirement: rule ids (two or more) a rollout must all satisfy, or all "
+            "(every rule of the rule file)."
+        ),
+    )
     min_satisfaction: Annotated[Float, Field(ge=0.0, le=1.0)] = Field(
         description="Required satisfaction rate."
     )
     confidence: Annotated[Float, Field(gt=0.0, lt=1.0)] = Field(
         0.95, description="One-sided confidence level."
     )
+
+    @model_validator(mode="after")
+    def _rule_or_rules(self) -> Requirement:
+        if (self.rule is None) == (self.rules is None):
+            raise PydanticCustomError(
+                "rule_or_rules",
+                "expected either rule (one rule id) or rules (a list of rule ids, or all), "
+                f"found {'both' if self.rule is not None else 'neither'}",
+                {"key": "rule"},
+            )
+        if isinstance(self.rules, tuple):
+            if len(self.rules) < 2:
+                raise PydanticCustomError(
+                    "rules",
+                    f"expected two rules or more (or all), found {list(self.rules)}; for one "
+                    "rule write rule: ID",
+                    {"key": "rules"},
+                )
+            twice = sorted({r for r in self.rules if self.rules.count(r) > 1})
+            if twice:
+                raise PydanticCustomError(
+                    "rules", f"rule {twice[0]!r} is listed twice", {"key": "rules"}
+                )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _one_of_rule_and_rules(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        doc: dict[str, Any] = handler(self)
+        return {k: v for k, v in doc.items() if not (k in ("rule", "rules") and v is None)}
+
+    @property
+    def joint(self) -> bool:
+        """Whether this is a requirement over several rules together."""
+        return self.rules is not None
+
+    @property
+    def name(self) -> str:
+        """The rule id, ``all``, or the listed rules joined by `` & ``.
+
+        >>> Requirement(rules=("a", "b"), min_satisfaction=0.9).name
+        'a & b'
+        """
+        if self.rule is not None:
+            return self.rule
+        return "all" if self.rules == "all" else " & ".join(self.rules or ())
+
+    def rule_ids(self, known: Sequence[str]) -> tuple[str, ...]:
+        """The rules a rollout must satisfy to satisfy this requirement; ``known`` is the rule
+        file's ids, in its order (what ``all`` stands for).
+
+        >>> Requirement(rules="all", min_satisfaction=0.9).rule_ids(["a", "b", "c"])
+        ('a', 'b', 'c')
+        """
+        if self.rule is not None:
+            return (self.rule,)
+        return tuple(known) if self.rules == "all" else tuple(self.rules or ())
 
 
 class Execution(Model):
@@ -407,14 +498,19 @@ class Campaign(Model):
                 "expected a parameter that scenario.params does not fix, found it fixed there"
                 f"{line(f'scenario.params.{fixed[0]}')}; give it in one place",
             )
-        rules = [r.rule for r in self.requirements]  # the same rule twice: which threshold holds?
-        for i, rule in enumerate(rules):
-            if rule in rules[:i]:
-                j = rules.index(rule)
+        # the same rule, or the same rules together, twice: which threshold holds?
+        required = [
+            frozenset(r.rules) if isinstance(r.rules, tuple) else r.name for r in self.requirements
+        ]
+        for i, req in enumerate(self.requirements):
+            if required[i] in required[:i]:
+                j = required.index(required[i])
+                key = "rules" if req.joint else "rule"
+                what = f"rules {req.name!r} together are" if req.joint else f"rule {req.name!r} is"
                 _refuse(
-                    ("requirements", i, "rule"),
-                    f"rule {rule!r} is already required by requirements[{j}]"
-                    f"{line(f'requirements[{j}].rule')}; give each rule one requirement",
+                    ("requirements", i, key),
+                    f"{what} already required by requirements[{j}]"
+                    f"{line(f'requirements[{j}].{key}')}; give each rule one requirement",
                 )
         if self.execution.on_incomplete == "stop" and self.sampling.design is Design.SEQUENTIAL:
             _refuse(
@@ -499,8 +595,22 @@ class Campaign(Model):
         known = [r.id for r in ruleset.rules]
         problems: list[str] = []
         for i, req in enumerate(self.requirements):
-            if req.rule not in known:
-                problems.append(self._unknown_rule(f"requirements[{i}].rule", req.rule, known))
+            if req.rule is not None and req.rule not in known:
+                problem = self._unknown_rule(f"requirements[{i}].rule", req.rule, known)
+                if req.rule == "all":
+                    problem += "; for every rule together write rules: all"
+                problems.append(problem)
+            elif isinstance(req.rules, tuple):
+                for j, rule_id in enumerate(req.rules):
+                    if rule_id not in known:
+                        where = f"requirements[{i}].rules[{j}]"
+                        problems.append(self._unknown_rule(where, rule_id, known))
+            elif req.rules == "all" and "all" in known:
+                problems.append(
+                    f"{self._where(f'requirements[{i}].rules')}: requirements[{i}].rules: all "
+                    f"would be named like the rule 'all' of {self.specs.file}; list the rules "
+                    "instead"
+                )
         for rule_id in self.specs.weights:
             if rule_id not in known:
                 problems.append(self._unknown_rule(f"specs.weights.{rule_id}", rule_id, known))

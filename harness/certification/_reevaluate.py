@@ -229,7 +229,6 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         run_dir: the run directory (its trace files' hashes were already checked).
         statement: the verified statement (``harness.verdict.VerifiedStatement``).
     """
-    from harness.campaign import Requirement
     from harness.certification._sequential import rewalk
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -275,10 +274,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         {r.index: t.digest() for r, t in zip(archived, everything, strict=True)},
         attached,
     )
-    requirements = [
-        Requirement(rule=r.rule, min_satisfaction=r.threshold, confidence=r.confidence)
-        for r in statement.requirements
-    ]
+    requirements = [r.requirement for r in statement.requirements]
     outcomes = None
     if "outcomes" in predicate.metrics.report:  # runs written before outcome counts have none
         outcomes = outcome_counts(
@@ -288,7 +284,8 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         )
     try:
         matrix = evaluate(ruleset, traces)._replace(policy_failed=tuple(r.trace_id for r in failed))
-        report = metrics_report(ruleset, matrix, confidence_of_requirements(requirements))
+        confidence = confidence_of_requirements(requirements)
+        report = metrics_report(ruleset, matrix, confidence, requirements)
         doc = metrics_document(ruleset, report, outcomes)
     except HarnessError as err:
         return [*reasons, f"the archived traces cannot be evaluated: {err}"]
@@ -299,7 +296,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         reasons += rewalk(requirements, matrix, statement)
     results, outcome = decide(
         requirements,
-        counts_of(matrix),
+        counts_of(matrix, requirements),
         incomplete=len(statement.incomplete),
         design=predicate.design,
     )

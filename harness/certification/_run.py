@@ -445,6 +445,7 @@ def _finish(
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
+        counts_of,
         metrics_document,
         metrics_report,
         sign_run,
@@ -453,7 +454,7 @@ def _finish(
     records, failed = sink.records, sink.failed
     matrix = verifier.matrix()
     confidence = confidence_of_requirements(campaign.requirements)
-    report = metrics_report(ruleset, matrix, confidence)
+    report = metrics_report(ruleset, matrix, confidence, campaign.requirements)
     incomplete = tuple(failed[i] for i in sorted(failed))
     policy_failed = tuple(sink.policy_failed[i] for i in sorted(sink.policy_failed))
     outcomes = outcome_counts(
@@ -467,7 +468,7 @@ def _finish(
         ruleset=ruleset,
         run=run,
         metrics_doc=metrics_doc,
-        counts=matrix.counts(),
+        counts=counts_of(matrix, campaign.requirements),
         records=records,
         incomplete=incomplete,
         key=key,

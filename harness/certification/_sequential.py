@@ -55,6 +55,12 @@ def designs_of(
     )
 
 
+def columns_of(requirements: Sequence[Requirement], rule_ids: Sequence[str]) -> list[list[int]]:
+    """Per requirement, the columns of the rules a rollout must all satisfy to satisfy it."""
+    ids = list(rule_ids)
+    return [[ids.index(rid) for rid in r.rule_ids(ids)] for r in requirements]
+
+
 def check_can_pass(campaign: Campaign) -> None:
     """Refuse a campaign that can never pass, naming the N it needs (before anything runs).
 
@@ -70,7 +76,7 @@ def check_can_pass(campaign: Campaign) -> None:
             continue  # always met
         if req.min_satisfaction >= 1.0:
             raise CampaignError(
-                f"{where}: requirements[{i}] ({req.rule}): min_satisfaction 1.0 can never be "
+                f"{where}: requirements[{i}] ({req.name}): min_satisfaction 1.0 can never be "
                 "demonstrated from a finite sample; use a rate below 1"
             )
         need = zero_failure_n(req.min_satisfaction, req.confidence)
@@ -81,7 +87,7 @@ def check_can_pass(campaign: Campaign) -> None:
         if n < need:
             raise CampaignError(
                 f"{where}: sampling.rollouts: {n} rollouts can never pass requirements[{i}] "
-                f"({req.rule}: {req.min_satisfaction} at {req.confidence:.0%}): even with every "
+                f"({req.name}: {req.min_satisfaction} at {req.confidence:.0%}): even with every "
                 f"rollout passing the {design.value} design needs {need}; "
                 f"`rover-harness plan {campaign.source}` sizes it"
             )
@@ -98,7 +104,7 @@ class SequentialState:
         self.verifier = verifier
         self.sink = sink
         self.walk = JointWalk(designs_of(campaign.requirements, campaign.sampling.rollouts))
-        self.rule_columns = [verifier.rule_ids.index(r.rule) for r in campaign.requirements]
+        self.rule_columns = columns_of(campaign.requirements, verifier.rule_ids)
         self.frontier = 0  # plan indices below it are in the walk
         self.stop = threading.Event()
         self.delivered = 0  # results the executor handed over in this invocation
@@ -126,7 +132,7 @@ class SequentialState:
             i = self.frontier
             if i in self.sink.records or i in self.sink.policy_failed:  # a policy failure fails
                 sat = self.verifier.satisfied_row(i)
-                row: list[bool | None] = [bool(sat[j]) for j in self.rule_columns]
+                row: list[bool | None] = [bool(sat[js].all()) for js in self.rule_columns]
             elif i in self.sink.failed:
                 row = [None] * len(self.rule_columns)
             else:
@@ -194,7 +200,7 @@ def design_record(
         settled = w.settled.value != "continue"
         entries.append(
             DesignRequirement(
-                rule=req.rule,
+                rule=req.name,
                 decision=w.settled.value,
                 settled_at=w.settled_n if settled else None,
                 passes_at_settlement=w.settled_k if settled else None,
@@ -233,7 +239,7 @@ def rewalk(
     record = statement.predicate.design
     assert record is not None
     planned = statement.predicate.sampling.rollouts
-    columns = [matrix.rule_ids.index(r.rule) for r in requirements]
+    columns = columns_of(requirements, matrix.rule_ids)
     by_index = {t.index: i for i, t in enumerate(sorted(statement.traces, key=lambda t: t.index))}
     gaps = {r.index for r in statement.incomplete}
     policy_failed = {r.index for r in statement.policy_failed}
@@ -241,7 +247,7 @@ def rewalk(
     rows: list[list[bool | None]] = []
     for index in range(tau):
         if index in by_index:
-            rows.append([bool(matrix.satisfied[by_index[index], j]) for j in columns])
+            rows.append([bool(matrix.satisfied[by_index[index], js].all()) for js in columns])
         elif index in policy_failed:
             rows.append([False] * len(columns))
         elif index in gaps:

@@ -39,15 +39,19 @@ class Signed(NamedTuple):
 
 
 def metrics_report(
-    ruleset: RuleSet, matrix: RobustnessMatrix, confidence: float
+    ruleset: RuleSet,
+    matrix: RobustnessMatrix,
+    confidence: float,
+    requirements: Sequence[Requirement] = (),
 ) -> MetricsReport | None:
-    """The metrics report of a robustness matrix; ``None`` when it has no rows and no
-    policy-failed rollout."""
+    """The metrics report of a robustness matrix, with the joint satisfaction of each joint
+    requirement; ``None`` when it has no rows and no policy-failed rollout."""
     from harness.metrics import compute_metrics
 
     if len(matrix.trace_ids) + len(matrix.policy_failed) == 0:
         return None
-    return compute_metrics(ruleset, matrix, confidence=confidence)
+    joint = {r.name: r.rule_ids(ruleset.ids) for r in requirements if r.joint}
+    return compute_metrics(ruleset, matrix, confidence=confidence, joint=joint)
 
 
 def metrics_document(
@@ -78,9 +82,16 @@ def confidence_of_requirements(requirements: Sequence[Requirement]) -> float:
     return max((float(r.confidence) for r in requirements), default=0.95)
 
 
-def counts_of(matrix: RobustnessMatrix) -> dict[str, tuple[int, int]]:
-    """Rule id -> (satisfied, complete + policy-failed) from a robustness matrix."""
-    return matrix.counts()
+def counts_of(
+    matrix: RobustnessMatrix, requirements: Sequence[Requirement] = ()
+) -> dict[str, tuple[int, int]]:
+    """Rule id, and a joint requirement's name -> (satisfied, complete + policy-failed) from a
+    robustness matrix (the counts ``harness.verdict.decide`` takes)."""
+    counts = matrix.counts()
+    for r in requirements:
+        if r.joint:
+            counts[r.name] = matrix.joint_counts(r.rule_ids(matrix.rule_ids))
+    return counts
 
 
 def _signing_key(key: Path | None) -> tuple[Ed25519PrivateKey, Path | None]:

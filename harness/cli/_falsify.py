@@ -34,7 +34,7 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--method", choices=("cma", "cross-entropy", "random"), default="cma", help="optimiser"
     )
-    p.add_argument("--rule", help="rule id (default: the first requirement's)")
+    p.add_argument("--rule", help="rule id (default: the first requirement's first rule)")
     p.add_argument("--population", type=int, help="rollouts per generation")
     p.add_argument("--seed", type=int, help="search seed (default: campaign's)")
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>-falsify/...)")

@@ -78,7 +78,7 @@ def _handle(args: argparse.Namespace) -> int:
     s = campaign.sampling
     print(f"campaign {campaign.name}: {s.design.value} design, {s.rollouts} rollouts")
     for req in campaign.requirements:
-        print(f"\nrequirement {req.rule}")
+        print(f"\nrequirement {req.name}" + (" (rules together)" if req.joint else ""))
         expected = args.expected
         if expected is not None and expected <= req.min_satisfaction:
             print(f"  --expected {expected} is not above its threshold: no power")

@@ -147,14 +147,16 @@ def _describe(vs: VerifiedStatement) -> list[str]:
             "what the harness could, the signing key included"
         )
     for r in vs.requirements:
+        together = {"all": " (every rule together)"}.get(str(r.rules), " (together)")
+        together = "" if r.rules is None else together
         lines.append(
-            f"  {r.status.value:9} {r.rule}: {r.k}/{r.n} satisfied, lower bound "
+            f"  {r.status.value:9} {r.rule}{together}: {r.k}/{r.n} satisfied, lower bound "
             f"{r.lower_bound:.4f} at confidence {r.confidence:g} vs threshold {r.threshold:g}"
         )
     level = min(r.confidence for r in vs.requirements)
     lines.append(
-        f"claim level {level:g} (the weakest confidence): each requirement holds at its own "
-        "level; the bounds are not simultaneous"
+        f"claim level {level:g} (the weakest confidence): a false CERTIFIED has probability at "
+        f"most {1 - level:.3g}; the bounds are not simultaneous (together only at 1 - Σα)"
     )
     if not p.policy.bound:
         lines.append(

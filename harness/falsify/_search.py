@@ -167,7 +167,7 @@ def falsify(
     """Search ``campaign``'s ``sampling.vary`` space for violations of ``rule``.
 
     Args:
-        rule: the rule id (default: the first requirement's rule).
+        rule: the rule id (default: the first requirement's rule; a joint one's first rule).
         budget: rollouts in total.
         method: ``cma``, ``cross-entropy`` or ``random``.
         population: rollouts per generation (default CMA-ES's ``4 + ⌊3 ln d⌋``).
@@ -190,8 +190,8 @@ def falsify(
         raise CampaignError(f"--seed: expected an integer >= 0, found {seed}")
     space = SearchSpace.of(campaign.sampling.vary)
     ruleset = campaign.load_rules()
-    rule_id = rule or campaign.requirements[0].rule
     ids = [r.id for r in ruleset.rules]
+    rule_id = rule or campaign.requirements[0].rule_ids(ids)[0]
     if rule_id not in ids:
         raise CampaignError(f"--rule: {rule_id!r} is not a rule of {campaign.specs.file}: {ids}")
     lam = default_population(space.dims) if population is None else population

@@ -10,6 +10,7 @@ from harness.metrics._outcomes import RolloutOutcome, outcome_counts, trace_outc
 from harness.metrics._report import (
     METRICS_FORMAT,
     METRICS_VERSION,
+    JointMetrics,
     MetricBands,
     MetricsReport,
     Recommendation,
@@ -22,6 +23,7 @@ from harness.metrics._stats import clopper_pearson, clopper_pearson_lower
 __all__ = [
     "METRICS_FORMAT",
     "METRICS_VERSION",
+    "JointMetrics",
     "MetricBands",
     "MetricsReport",
     "Recommendation",

@@ -41,6 +41,19 @@ class RobustnessMatrix(NamedTuple):
         n = len(self.trace_ids) + len(self.policy_failed)
         return {rid: (int(self.satisfied[:, j].sum()), n) for j, rid in enumerate(self.rule_ids)}
 
+    def joint_counts(self, rule_ids: Sequence[str]) -> tuple[int, int]:
+        """(satisfied, n) of the rules together: the rows that satisfy every rule of
+        ``rule_ids``, of the rows and the policy-failed rollouts.
+
+        >>> sat = np.array([[True, True], [True, False], [False, True]])
+        >>> RobustnessMatrix(np.zeros((3, 2)), sat, ("a", "b", "c"), ("r", "s")).joint_counts(
+        ...     ["r", "s"])
+        (1, 3)
+        """
+        columns = [self.rule_ids.index(r) for r in rule_ids]
+        k = int(np.count_nonzero(self.satisfied[:, columns].all(axis=1)))
+        return k, len(self.trace_ids) + len(self.policy_failed)
+
 
 def _groups(rule: Rule, traces: Sequence[Trace]) -> dict[float | None, list[int]]:
     """Row indices per sampling period (one group, key ``None``, for rules in samples)."""

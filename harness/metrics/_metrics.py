@@ -15,7 +15,7 @@ Definitions (``docs/metrics-format.md`` is the reference):
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +23,7 @@ import numpy.typing as npt
 from harness.errors import TraceError
 from harness.metrics._evaluate import RobustnessMatrix
 from harness.metrics._report import (
+    JointMetrics,
     MetricBands,
     MetricsReport,
     Recommendation,
@@ -192,9 +193,14 @@ def _safety_score(ruleset: RuleSet, metrics: Sequence[RuleMetrics]) -> SafetySco
 
 
 def compute_metrics(
-    ruleset: RuleSet, matrix: RobustnessMatrix, *, confidence: float = 0.95
+    ruleset: RuleSet,
+    matrix: RobustnessMatrix,
+    *,
+    confidence: float = 0.95,
+    joint: Mapping[str, Sequence[str]] | None = None,
 ) -> MetricsReport:
-    """Per-rule metrics and the safety score of ``matrix`` (columns must be ``ruleset``'s rules).
+    """Per-rule metrics and the safety score of ``matrix`` (columns must be ``ruleset``'s rules),
+    and the satisfaction of each group of rules in ``joint`` (name -> rule ids) together.
 
     Raises:
         TraceError: the matrix is empty (no row and no policy-failed rollout), has the wrong
@@ -234,4 +240,17 @@ def compute_metrics(
         rules=dict(zip(ruleset.ids, metrics, strict=True)),
         safety_score=_safety_score(ruleset, metrics),
         policy_failed=failed,
+        joint={name: _joint(matrix, rules, confidence) for name, rules in (joint or {}).items()},
+    )
+
+
+def _joint(matrix: RobustnessMatrix, rules: Sequence[str], confidence: float) -> JointMetrics:
+    k, n = matrix.joint_counts(rules)
+    return JointMetrics.model_construct(
+        rules=tuple(rules),
+        n=n,
+        satisfied=k,
+        satisfaction=k / n,
+        satisfaction_ci95=clopper_pearson(k, n, confidence),
+        satisfaction_lower95=clopper_pearson_lower(k, n, confidence),
     )

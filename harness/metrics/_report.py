@@ -21,6 +21,7 @@ from harness.rules import Band
 __all__ = [
     "METRICS_FORMAT",
     "METRICS_VERSION",
+    "JointMetrics",
     "MetricBands",
     "MetricsReport",
     "Recommendation",
@@ -102,6 +103,23 @@ class RuleMetrics(_Model):
     recommendation: Recommendation
 
 
+class JointMetrics(_Model):
+    """The satisfaction of several rules together: a trace counts when it satisfies each of
+    ``rules`` (a campaign's joint requirement, keyed by its name in ``MetricsReport.joint``).
+
+    Attributes:
+        rules: the rule ids, in the rule file's order for ``all``, else as the campaign lists them.
+        n, satisfied, satisfaction, satisfaction_ci95, satisfaction_lower95: as for one rule.
+    """
+
+    rules: tuple[str, ...]
+    n: int
+    satisfied: int
+    satisfaction: float
+    satisfaction_ci95: tuple[float, float]
+    satisfaction_lower95: float
+
+
 class ScoreVector(_Model):
     """Σ wᵢ·metricᵢ over rules (undefined metrics contribute 0: no finite value, or no
     violation)."""
@@ -133,7 +151,8 @@ class MetricsReport(_Model):
     """Everything ``metrics.json`` holds. ``rules`` keeps the rule file's order; ``outcomes``
     (how the rollouts ended, ``outcome_counts``) is there in a campaign run's file only.
     ``n_traces`` counts the traces evaluated; ``policy_failed`` the rollouts whose policy
-    failed (each rule's ``n`` holds both; left out when 0)."""
+    failed (each rule's ``n`` holds both; left out when 0); ``joint`` the satisfaction of rules
+    together, per joint requirement of a campaign (left out when there is none)."""
 
     format: Literal["rover.metrics"] = METRICS_FORMAT
     version: Literal[1] = METRICS_VERSION
@@ -146,6 +165,7 @@ class MetricsReport(_Model):
     safety_score: SafetyScore
     outcomes: Annotated[dict[str, int] | None, Field(exclude_if=lambda v: v is None)] = None
     policy_failed: Annotated[int, Field(ge=0, exclude_if=lambda v: v == 0)] = 0
+    joint: Annotated[dict[str, JointMetrics], Field(exclude_if=lambda v: not v)] = {}
 
 
 def read_metrics(doc: object) -> MetricsReport:
@@ -237,6 +257,15 @@ def render_table(
             cell(_fmt(m.avrv), m.bands.avrv),
             cell(str(m.n_infinite)),
             cell(_REC_TEXT[m.recommendation]),
+        )
+    for name, j in report.joint.items():
+        table.add_row(
+            cell(f"together [{name}]"),
+            cell(""),
+            cell(f"{j.satisfied}/{j.n} ({100 * j.satisfaction:.1f}%)"),
+            cell(f"{100 * j.satisfaction_lower95:.1f}%"),
+            *(cell("—") for _ in range(5)),
+            cell(""),
         )
     console.print(table)
     s, v = report.safety_score, report.safety_score.vector

@@ -25,9 +25,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from harness._files import canonical_json
-from harness.campaign import Requirement, parse_campaign, rollout_seeds
+from harness.campaign import parse_campaign, rollout_seeds
 from harness.errors import CampaignError, VerificationError
-from harness.verdict._decide import RequirementStatus, decide
+from harness.verdict._decide import RequirementResult, RequirementStatus, decide
 from harness.verdict._sequential import check_design_record
 from harness.verdict._statement import (
     IncompleteRollout,
@@ -118,8 +118,8 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
         "sampling.rollouts": (p.sampling.rollouts, sampling.rollouts),
         "sampling.seed": (p.sampling.seed, sampling.seed),
         "requirements": (
-            [(r.rule, r.threshold, r.confidence) for r in vs.requirements],
-            [(r.rule, r.min_satisfaction, r.confidence) for r in campaign.requirements],
+            [(r.rule, r.rules, r.threshold, r.confidence) for r in vs.requirements],
+            [(r.name, r.rules, r.min_satisfaction, r.confidence) for r in campaign.requirements],
         ),
     }
     if campaign.execution.batch is not None:
@@ -203,7 +203,10 @@ def _decision(vs: VerifiedStatement) -> list[str]:
                 f"requirement {r.rule!r}: n={r.n}, but {complete} rollouts completed or were "
                 "failed by the policy"
             )
-        m = rules.get(r.rule) if isinstance(rules, Mapping) else None
+        if r.rules is None:
+            m = rules.get(r.rule) if isinstance(rules, Mapping) else None
+        else:
+            m = _joint_metrics(report, r, rules)
         if isinstance(m, Mapping) and (m.get("satisfied"), m.get("n")) != (r.k, r.n):
             reasons.append(
                 f"requirement {r.rule!r}: k={r.k}, n={r.n}, but the embedded metrics give "
@@ -213,10 +216,10 @@ def _decision(vs: VerifiedStatement) -> list[str]:
             reasons.append(f"requirement {r.rule!r}: the embedded metrics have no such rule")
         if r.passed is not (r.status is RequirementStatus.PASSED):
             reasons.append(f"requirement {r.rule!r}: passed disagrees with its status")
-    reqs = [
-        Requirement(rule=r.rule, min_satisfaction=r.threshold, confidence=r.confidence)
-        for r in vs.requirements
-    ]
+    try:
+        reqs = [r.requirement for r in vs.requirements]
+    except ValueError as err:
+        return [*reasons, f"requirements cannot be re-decided: {err}"]
     counts = {r.rule: (r.k, r.n) for r in vs.requirements}
     design = vs.predicate.design
     if design is not None:
@@ -239,6 +242,20 @@ def _decision(vs: VerifiedStatement) -> list[str]:
             f"outcome {vs.outcome.value} does not follow from the requirements ({outcome.value})"
         )
     return reasons
+
+
+def _joint_metrics(
+    report: Mapping[str, Any], result: RequirementResult, rules: object
+) -> Mapping[str, Any] | None:
+    """The embedded metrics' entry of a joint requirement, when it covers the rules the
+    requirement names (``all``: every rule of the embedded metrics)."""
+    joint = report.get("joint")
+    m = joint.get(result.rule) if isinstance(joint, Mapping) else None
+    if not isinstance(m, Mapping) or not isinstance(rules, Mapping):
+        return None
+    want = set(rules) if result.rules == "all" else set(result.rules or ())
+    got = m.get("rules")
+    return m if isinstance(got, list) and len(got) == len(want) and set(got) == want else None
 
 
 def check_statement(vs: VerifiedStatement, *, where: Path | None = None) -> list[str]:

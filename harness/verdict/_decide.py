@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from enum import Enum
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -74,11 +74,17 @@ _Count = Annotated[int, Field(ge=0)]
 
 class RequirementResult(BaseModel):
     """One requirement checked against the complete rollouts (``k`` of ``n`` satisfied); an
-    entry of the statement's ``requirements``. ``passed`` repeats ``status`` for readers."""
+    entry of the statement's ``requirements``. ``passed`` repeats ``status`` for readers.
+
+    ``rule`` is the requirement's name (``Requirement.name``); a joint requirement also has
+    ``rules`` as its campaign gives them (a list, or ``all``), which is left out otherwise."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     rule: str
+    rules: Annotated[
+        Literal["all"] | tuple[str, ...] | None, Field(exclude_if=lambda v: v is None)
+    ] = None
     threshold: _Unit
     confidence: Annotated[float, Field(gt=0.0, lt=1.0)]
     k: _Count
@@ -86,6 +92,16 @@ class RequirementResult(BaseModel):
     lower_bound: _Unit
     passed: bool
     status: RequirementStatus
+
+    @property
+    def requirement(self) -> Requirement:
+        """The requirement this result is of."""
+        return Requirement(
+            rule=None if self.rules is not None else self.rule,
+            rules=self.rules,
+            min_satisfaction=self.threshold,
+            confidence=self.confidence,
+        )
 
 
 def lower_bound(k: int, n: int, confidence: float) -> float:
@@ -127,8 +143,8 @@ def _sequential(
     before its settlement is undecided (as for a fixed design). The bound is the record's
     anytime-valid one (Clopper–Pearson is not valid under stopping)."""
     entries = design.requirements
-    if i >= len(entries) or entries[i].rule != req.rule:
-        raise VerificationError(f"design.requirements[{i}]: expected an entry for {req.rule!r}")
+    if i >= len(entries) or entries[i].rule != req.name:
+        raise VerificationError(f"design.requirements[{i}]: expected an entry for {req.name!r}")
     entry = entries[i]
     status = RequirementStatus(entry.status)
     if (
@@ -151,8 +167,9 @@ def decide(
 
     Args:
         requirements: the campaign's requirements.
-        counts: rule id -> ``(k, n)``: satisfied rollouts, and the complete and policy-failed
-            ones (for a sequential run, over the first τ rollouts).
+        counts: requirement name (a rule id, or a joint requirement's name) -> ``(k, n)``:
+            rollouts that satisfied it, and the complete and policy-failed ones (for a
+            sequential run, over the first τ rollouts).
         incomplete: planned rollouts that produced no usable trace.
         design: a sequential run's record, which settled each requirement; ``None`` for a
             fixed design (Clopper–Pearson).
@@ -171,14 +188,14 @@ def decide(
         raise VerificationError(f"incomplete: expected a count >= 0, found {incomplete}")
     results = []
     for i, req in enumerate(requirements):
-        if req.rule not in counts:
+        if req.name not in counts:
             raise VerificationError(
-                f"no satisfaction count for required rule {req.rule!r}; "
+                f"no satisfaction count for required rule {req.name!r}; "
                 f"counts cover {', '.join(sorted(counts)) or 'no rule'}"
             )
-        k, n = counts[req.rule]
+        k, n = counts[req.name]
         if not 0 <= k <= n:
-            raise VerificationError(f"rule {req.rule!r}: expected 0 <= k <= n, found k={k}, n={n}")
+            raise VerificationError(f"rule {req.name!r}: expected 0 <= k <= n, found k={k}, n={n}")
         status, bound = (
             _fixed(req, k, n, incomplete)
             if design is None
@@ -186,7 +203,8 @@ def decide(
         )
         results.append(
             RequirementResult(
-                rule=req.rule,
+                rule=req.name,
+                rules=req.rules,
                 threshold=req.min_satisfaction,
                 confidence=req.confidence,
                 k=k,

@@ -37,7 +37,8 @@ class Prior(_Record):
 
 
 class DesignRequirement(_Record):
-    """How one requirement was settled; the counts are ``None`` while it is ``continue``."""
+    """How one requirement (``rule``: its name) was settled; the counts are ``None`` while it
+    is ``continue``."""
 
     rule: str
     decision: _Decision
@@ -85,7 +86,7 @@ def check_design_record(
 
     if record.max_rollouts != planned:
         return [f"design.max_rollouts {record.max_rollouts!r} is not the planned {planned}"]
-    if [e.rule for e in record.requirements] != [r.rule for r in requirements]:
+    if [e.rule for e in record.requirements] != [r.name for r in requirements]:
         return ["design.requirements: expected one entry per requirement, in their order"]
     reasons: list[str] = []
     for i, (req, entry) in enumerate(zip(requirements, record.requirements, strict=True)):
@@ -107,7 +108,7 @@ def check_design_record(
         derived = "pass" if up == 1 else _DECISIONS[int(down)] if down != 1 else "continue"
         if derived != entry.decision:
             reasons.append(
-                f"design.requirements[{i}] ({req.rule}): recorded {entry.decision!r} after {n} "
+                f"design.requirements[{i}] ({req.name}): recorded {entry.decision!r} after {n} "
                 f"rollouts, but {kc} (certify side) and {kf} (fail side) passes give {derived!r}"
             )
         if not math.isclose(entry.log_boundary, -math.log(1.0 - req.confidence), rel_tol=1e-12):

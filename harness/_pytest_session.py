@@ -329,8 +329,8 @@ class RoverFixture:
         Args:
             result: a ``MetricsReport``, a ``RunResult`` or a metrics JSON document.
             rule_id: the rule; or a campaign's joint requirement (the rules satisfied together,
-                counted per rollout), by its name (``"all"``, ``"a & b"``) or its rules
-                (``["a", "b"]``).
+                counted per rollout), by its name (``"all"``, ``"a & b"``) or its rules in any
+                order (``["b", "a"]``).
             at_least: the required satisfaction rate in [0, 1].
             confidence: of the one-sided lower bound (default: the report's confidence).
             bound: ``"lower"`` (the statistical claim: Clopper–Pearson lower bound ≥ at_least)
@@ -348,8 +348,10 @@ class RoverFixture:
         if not 0.0 <= at_least <= 1.0:
             raise ValueError(f"at_least must be within [0, 1], got {at_least}")
         report = _as_report(result)
-        if not isinstance(rule_id, str):
-            rule_id = " & ".join(rule_id)
+        if not isinstance(rule_id, str):  # the joint requirement of these rules, in any order
+            rules = set(rule_id)
+            same = [name for name, j in report.joint.items() if set(j.rules) == rules]
+            rule_id = same[0] if same else " & ".join(rule_id)
         rm = report.rules.get(rule_id) or report.joint.get(rule_id)
         if rm is None:
             raise _unknown_rule(rule_id, [*report.rules, *report.joint])

@@ -306,6 +306,11 @@ class Requirement(Model):
 
     @model_validator(mode="after")
     def _rule_or_rules(self) -> Requirement:
+        for key in ("rule", "rules"):
+            if key in self.model_fields_set and getattr(self, key) is None:
+                raise PydanticCustomError(
+                    key, "expected a value, found null; leave the key out instead", {"key": key}
+                )
         if (self.rule is None) == (self.rules is None):
             raise PydanticCustomError(
                 "rule_or_rules",
@@ -587,10 +592,11 @@ class Campaign(Model):
         return ruleset.with_weights(dict(self.specs.weights))
 
     def check_against(self, ruleset: RuleSet) -> None:
-        """Check that every required and re-weighted rule exists in the loaded rule file.
+        """Check that every required and re-weighted rule exists in the loaded rule file, and
+        that no two joint requirements name the same rules (``all`` and a list of every rule).
 
         Raises:
-            CampaignError: naming the line of the first unknown rule id, with a close match.
+            CampaignError: naming the line of each unknown rule id, with a close match.
         """
         known = [r.id for r in ruleset.rules]
         problems: list[str] = []
@@ -610,6 +616,14 @@ class Campaign(Model):
                     f"{self._where(f'requirements[{i}].rules')}: requirements[{i}].rules: all "
                     f"would be named like the rule 'all' of {self.specs.file}; list the rules "
                     "instead"
+                )
+        together = [frozenset(r.rule_ids(known)) if r.joint else None for r in self.requirements]
+        for i, rules in enumerate(together):
+            if rules is not None and rules in together[:i]:
+                problems.append(
+                    f"{self._where(f'requirements[{i}].rules')}: requirements[{i}].rules: the "
+                    f"same rules together as requirements[{together.index(rules)}]; give them "
+                    "one requirement"
                 )
         for rule_id in self.specs.weights:
             if rule_id not in known:

@@ -96,12 +96,8 @@ class RequirementResult(BaseModel):
     @property
     def requirement(self) -> Requirement:
         """The requirement this result is of."""
-        return Requirement(
-            rule=None if self.rules is not None else self.rule,
-            rules=self.rules,
-            min_satisfaction=self.threshold,
-            confidence=self.confidence,
-        )
+        rule = {"rule": self.rule} if self.rules is None else {"rules": self.rules}
+        return Requirement(**rule, min_satisfaction=self.threshold, confidence=self.confidence)
 
 
 def lower_bound(k: int, n: int, confidence: float) -> float:

@@ -353,3 +353,46 @@ def test_a_broken_campaign_file_is_a_collection_error_naming_the_key(
     result = pytester.runpytest_subprocess(str(folder))
     result.assert_outcomes(errors=1)
     result.stdout.fnmatch_lines(["*bad.yaml*sampling.rollouts*"])
+
+
+def test_assert_satisfaction_takes_a_joint_requirement_by_name_or_rules(
+    pytester: pytest.Pytester,
+) -> None:
+    import json
+
+    from harness.metrics import compute_metrics, evaluate
+    from harness.rules import load_rules
+    from harness.traces import read_traces
+
+    ruleset = load_rules(RULES)
+    pair = ["no_sharp_turns", "timed_completion"]
+    joint = {"all": ruleset.ids, " & ".join(pair): pair}
+    report = compute_metrics(ruleset, evaluate(ruleset, read_traces(TRACES)), joint=joint)
+    (pytester.path / "metrics.json").write_text(json.dumps(report.model_dump(mode="json")))
+    k, n = report.joint[" & ".join(pair)].satisfied, report.joint[" & ".join(pair)].n
+    assert 0 < k < n
+    pytester.makepyfile(
+        test_joint=f"""
+        import json, pathlib, pytest
+
+        DOC = json.loads(pathlib.Path(__file__).with_name("metrics.json").read_text())
+
+        def test_by_name(rover):
+            rover.assert_satisfaction(DOC, "all", at_least=0.0, bound="point")
+
+        def test_by_rules(rover):
+            rover.assert_satisfaction(DOC, {pair[::-1]!r}, at_least={k / n!r}, bound="point")
+
+        def test_not_there(rover):
+            with pytest.raises(KeyError, match="it has .*'all'"):
+                rover.assert_satisfaction(DOC, ["timed_completion", "dont_linger"], at_least=0)
+
+        def test_too_strict(rover):
+            rover.assert_satisfaction(DOC, {" & ".join(pair)!r}, at_least={k / n!r})
+        """
+    )
+    result = pytester.runpytest_inprocess("-p", "no:randomly")
+    result.assert_outcomes(passed=3, failed=1)
+    result.stdout.fnmatch_lines(
+        [f"*rule '{' & '.join(pair)}' (rules together): satisfied in {k}/{n} traces*lower*"]
+    )

@@ -125,3 +125,14 @@ def test_a_power_no_design_reaches_is_said_not_a_traceback(
     assert "internal error" not in err
     assert re.search(r"(fixed N|sequential) for power [\d.]+ at rate [\d.]+: none \(no ", out)
     assert "sequential: at least 449 rollouts (all passing) to certify" in out
+
+
+def test_a_joint_requirement_is_planned_under_its_name(tmp_path: Path, capsys) -> None:
+    text = POST.read_text(encoding="utf-8").replace("../", f"{REPO}/")
+    text = text.replace("  - rule: timed_completion\n", "  - rules: all\n", 1)
+    campaign = tmp_path / "joint.yaml"
+    campaign.write_text(text, encoding="utf-8")
+    status, out, _ = plan(capsys, str(campaign))
+    assert status == 0
+    assert "\nrequirement all (rules together)\n" in out
+    assert "\nrequirement dont_linger_near_obstacle\n" in out

@@ -275,6 +275,9 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         attached,
     )
     requirements = [r.requirement for r in statement.requirements]
+    unknown = [r.name for r in requirements if not set(r.rule_ids(ruleset.ids)) <= set(ruleset.ids)]
+    if unknown:
+        return [*reasons, f"requirement {unknown[0]!r} names a rule the archived rule file lacks"]
     outcomes = None
     if "outcomes" in predicate.metrics.report:  # runs written before outcome counts have none
         outcomes = outcome_counts(

@@ -7,6 +7,7 @@ The simulations are small versions of ``benchmarks/joint_requirements.py`` (figu
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from pathlib import Path
@@ -16,13 +17,20 @@ import pytest
 from scipy.stats import beta
 
 from harness.campaign import Requirement
+from harness.certification import reevaluate_run
 from harness.certification._sequential import columns_of, designs_of
 from harness.certification._signing import counts_of, metrics_report
 from harness.cli import main
 from harness.metrics import RobustnessMatrix
 from harness.rules import load_rules
 from harness.stats import Decision
-from harness.verdict import Outcome, RequirementResult, RequirementStatus, decide
+from harness.verdict import (
+    Outcome,
+    RequirementResult,
+    RequirementStatus,
+    decide,
+    verify_envelope,
+)
 from harness.verdict._keys import generate_keypair
 from tests.harness.cli.forgery import resign, statement_of
 from tests.harness.execution.conftest import SPECS, write_campaign
@@ -239,6 +247,17 @@ def test_a_run_with_joint_requirements_is_decided_recorded_and_verified(
 
     assert main(["verify", str(out), "--key", str(keys.public_path)]) == 0
     assert f"passed    {name} (together): 5/5 satisfied" in capsys.readouterr().out
+    vs = verify_envelope(out / "verdict.json", keys.public_path)
+    elsewhere = vs.requirements[0].model_copy(
+        update={"rule": "no_sharp_turns & zzz", "rules": ("no_sharp_turns", "zzz")}
+    )
+    predicate = vs.predicate.model_copy(update={"requirements": (elsewhere, vs.requirements[1])})
+    forged = dataclasses.replace(
+        vs, statement=vs.statement.model_copy(update={"predicate": predicate})
+    )
+    assert reevaluate_run(out, forged)[-1] == (
+        "requirement 'no_sharp_turns & zzz' names a rule the archived rule file lacks"
+    )
 
     def claim_other_rules(st: dict) -> None:
         st["predicate"]["requirements"][0]["rules"] = ["no_sharp_turns", "timed_completion"]

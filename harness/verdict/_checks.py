@@ -255,7 +255,9 @@ def _joint_metrics(
         return None
     want = set(rules) if result.rules == "all" else set(result.rules or ())
     got = m.get("rules")
-    return m if isinstance(got, list) and len(got) == len(want) and set(got) == want else None
+    if not isinstance(got, list) or not all(isinstance(r, str) for r in got):
+        return None
+    return m if len(got) == len(want) and set(got) == want else None
 
 
 def check_statement(vs: VerifiedStatement, *, where: Path | None = None) -> list[str]:

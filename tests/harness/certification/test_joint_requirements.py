@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import io
 import json
 from pathlib import Path
 
@@ -21,7 +22,8 @@ from harness.certification import reevaluate_run
 from harness.certification._sequential import columns_of, designs_of
 from harness.certification._signing import counts_of, metrics_report
 from harness.cli import main
-from harness.metrics import RobustnessMatrix
+from harness.cli._verify import _describe as describe
+from harness.metrics import RobustnessMatrix, render_table
 from harness.rules import load_rules
 from harness.stats import Decision
 from harness.verdict import (
@@ -126,6 +128,10 @@ def test_the_metrics_report_counts_each_joint_requirement_over_the_rule_file() -
         pair.name: ((ids[1], ids[0]), 35, 40),
         "all": (ids, 35, 40),
     }
+    table = io.StringIO()
+    render_table(report, table, color=False)
+    assert "together [all]" in table.getvalue()
+    assert f"together [{pair.name}]" in table.getvalue()
     plain = metrics_report(ruleset, m, 0.9, [Requirement(rule=ids[2], min_satisfaction=0.5)])
     assert plain is not None
     assert "joint" not in plain.model_dump(mode="json")
@@ -258,6 +264,12 @@ def test_a_run_with_joint_requirements_is_decided_recorded_and_verified(
     assert reevaluate_run(out, forged)[-1] == (
         "requirement 'no_sharp_turns & zzz' names a rule the archived rule file lacks"
     )
+    every = vs.requirements[0].model_copy(update={"rule": "all", "rules": "all"})
+    predicate = vs.predicate.model_copy(update={"requirements": (every, vs.requirements[1])})
+    shown = describe(
+        dataclasses.replace(vs, statement=vs.statement.model_copy(update={"predicate": predicate}))
+    )
+    assert any(line.startswith("  passed    all (every rule together): 5/5") for line in shown)
 
     def claim_other_rules(st: dict) -> None:
         st["predicate"]["requirements"][0]["rules"] = ["no_sharp_turns", "timed_completion"]

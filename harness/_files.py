@@ -5,7 +5,10 @@ copies of campaign and rule files) goes through :func:`atomic_write`: a fresh te
 beside the target (created ``O_EXCL`` with mode 0666 less the umask, like any file the user's
 tools create, unless a mode is given), its bytes ``fsync``ed, renamed over the target, and the
 directory ``fsync``ed, so that after a crash or power loss a reader finds the old file or the
-new one, never a part, and the rename itself is durable. Temporary files are named
+new one, never a part, and the rename itself is durable. :func:`replace_in` and
+:func:`append_in` do the same relative to an open folder (a ``dir_fd``), never following a
+link: ``harness._runfolder.RunFolder`` writes a run folder's files with them. Temporary files
+are named
 ``.<name>.<random>.tmp`` (:func:`is_temporary`), so a resumed run can recognise and remove the
 ones a killed writer left.
 
@@ -32,14 +35,18 @@ __all__ = [
     "MAX_TRACE_BYTES",
     "NotRegularFileError",
     "append_durably",
+    "append_in",
     "atomic_write",
     "atomic_write_json",
     "check_regular",
+    "file_kind",
     "file_sha256",
     "hash_file",
     "is_temporary",
+    "open_in",
     "read_regular",
     "render_json",
+    "replace_in",
 ]
 
 #: Largest campaign, rule or verdict file read (a real one is a few kB; a verdict with
@@ -89,7 +96,7 @@ def _require_regular(path: str | os.PathLike[str], st: os.stat_result, expected:
     """Raise :class:`NotRegularFileError` ("<expected>, found a FIFO") unless ``st`` is of a
     regular file."""
     if not stat.S_ISREG(st.st_mode):
-        found = f"{expected}, found {_kind(st.st_mode)}"
+        found = f"{expected}, found {file_kind(st.st_mode)}"
         raise NotRegularFileError(errno.EINVAL, found, os.fspath(path))
 
 
@@ -128,10 +135,16 @@ _KINDS = {
     stat.S_IFBLK: "a block device",
     stat.S_IFIFO: "a FIFO",
     stat.S_IFSOCK: "a socket",
+    stat.S_IFREG: "a regular file",
 }
 
 
-def _kind(mode: int) -> str:
+def file_kind(mode: int) -> str:
+    """What a file of mode ``mode`` is, for messages.
+
+    >>> file_kind(stat.S_IFIFO), file_kind(stat.S_IFREG)
+    ('a FIFO', 'a regular file')
+    """
     return _KINDS.get(stat.S_IFMT(mode), "a special file")
 
 
@@ -154,6 +167,86 @@ def _fsync_directory(path: str | os.PathLike[str]) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def open_in(
+    dir_fd: int, name: str, flags: int, where: str | os.PathLike[str], *, mode: int = 0o666
+) -> int:
+    """Open ``name`` in the folder ``dir_fd`` without following a link and without blocking,
+    and check it is a regular file; returns the descriptor.
+
+    ``where`` names the file in messages. A symbolic link, FIFO, device, socket or folder in
+    ``name``'s place is refused (:class:`NotRegularFileError` "found a symbolic link"), never
+    opened through or waited on.
+
+    Raises:
+        FileNotFoundError: there is no such file (and ``flags`` has no ``O_CREAT``).
+        NotRegularFileError: it is not a regular file.
+    """
+    flags |= os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+    try:
+        fd = os.open(name, flags, mode, dir_fd=dir_fd)
+    except OSError:  # ELOOP (a link), ENXIO (a FIFO), EISDIR, ...: say what is there
+        with contextlib.suppress(OSError):
+            st = os.stat(name, dir_fd=dir_fd, follow_symlinks=False)
+            _require_regular(where, st, "expected a regular file")
+        raise
+    try:
+        _require_regular(where, os.fstat(fd), "expected a regular file")
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def replace_in(
+    dir_fd: int,
+    name: str,
+    data: bytes | Callable[[Path], None],
+    where: str | os.PathLike[str],
+    *,
+    mode: int | None = None,
+    exclusive: bool = False,
+) -> None:
+    """:func:`atomic_write` of the file ``name`` in the folder ``dir_fd`` (``where`` is its
+    path, for messages and for a ``data`` that writes by path).
+
+    Every step names the file relative to ``dir_fd`` and never follows a link: the temporary
+    file is created ``O_EXCL | O_NOFOLLOW``, and the rename replaces the name itself (a link
+    put there meanwhile is replaced, its target untouched).
+    """
+    where = Path(where)
+    with contextlib.suppress(FileNotFoundError):  # only a regular file is ever replaced
+        st = os.stat(name, dir_fd=dir_fd, follow_symlinks=False)
+        _require_regular(where, st, "expected a regular file (or none) to replace")
+    tmp = f".{name}.{secrets.token_hex(6)}{_TMP_SUFFIX}"
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    fd = os.open(tmp, flags, 0o666 if mode is None else mode, dir_fd=dir_fd)
+    try:
+        try:
+            if mode is not None:
+                os.fchmod(fd, mode)  # the umask may have taken bits the caller asked for
+            if isinstance(data, bytes):
+                _write_all(fd, data)
+        finally:
+            os.close(fd)
+        if not isinstance(data, bytes):
+            data(where.with_name(tmp))
+        fd = open_in(dir_fd, tmp, os.O_RDONLY, where.with_name(tmp))
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        if exclusive:
+            os.link(tmp, name, src_dir_fd=dir_fd, dst_dir_fd=dir_fd, follow_symlinks=False)
+            os.unlink(tmp, dir_fd=dir_fd)
+        else:
+            os.replace(tmp, name, src_dir_fd=dir_fd, dst_dir_fd=dir_fd)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp, dir_fd=dir_fd)
+        raise
+    os.fsync(dir_fd)
 
 
 def atomic_write(
@@ -182,32 +275,29 @@ def atomic_write(
             temporary file is removed and the old file, if any, is left as it was.
     """
     target = Path(path)
-    with contextlib.suppress(FileNotFoundError):  # only a regular file is ever replaced
-        _require_regular(path, os.lstat(target), "expected a regular file (or none) to replace")
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(6)}{_TMP_SUFFIX}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666 if mode is None else mode)
+    dir_fd = os.open(target.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
     try:
-        try:
-            if mode is not None:
-                os.fchmod(fd, mode)  # the umask may have taken bits the caller asked for
-            if isinstance(data, bytes):
-                _write_all(fd, data)
-        finally:
-            os.close(fd)
-        if not isinstance(data, bytes):
-            data(tmp)
-        with tmp.open("rb+") as fh:
-            os.fsync(fh.fileno())
-        if exclusive:
-            os.link(tmp, target)
-            tmp.unlink()
-        else:
-            os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    _fsync_directory(target.parent)
+        replace_in(dir_fd, target.name, data, target, mode=mode, exclusive=exclusive)
+    finally:
+        os.close(dir_fd)
+
+
+def append_in(dir_fd: int, name: str, data: bytes, where: str | os.PathLike[str]) -> None:
+    """:func:`append_durably` to the file ``name`` in the folder ``dir_fd``, never through a
+    link (``where`` names it in messages)."""
+    try:
+        os.stat(name, dir_fd=dir_fd, follow_symlinks=False)
+        new = False
+    except FileNotFoundError:
+        new = True
+    fd = open_in(dir_fd, name, os.O_WRONLY | os.O_APPEND | os.O_CREAT, where)
+    try:
+        _write_all(fd, data)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    if new:
+        os.fsync(dir_fd)
 
 
 def append_durably(path: str | os.PathLike[str], data: bytes) -> None:
@@ -216,7 +306,8 @@ def append_durably(path: str | os.PathLike[str], data: bytes) -> None:
 
     A line written in one ``write`` on an ``O_APPEND`` file is never interleaved with another
     process's line; one cut short by a crash is the last line, which readers of journals and
-    ledgers recognise and skip.
+    ledgers recognise and skip. A link at ``path`` is followed (a user's ledger may be one);
+    a run folder's own files are appended to with :func:`append_in`, which never follows one.
     """
     target = Path(path)
     new = not target.exists()
@@ -265,24 +356,28 @@ def atomic_write_json(path: str | os.PathLike[str], doc: Mapping[str, Any] | lis
     atomic_write(path, render_json(doc))
 
 
-def file_sha256(path: str | os.PathLike[str]) -> str:
+def file_sha256(path: str | os.PathLike[str], *, dir_fd: int | None = None) -> str:
     """SHA-256 (hex) of a regular file's bytes: the one digest of a file the harness takes.
 
     Checkpoints, traces, rule and campaign copies, metrics files and sources are all hashed
     here; digests of canonical JSON or of bytes already in memory are not files.
 
+    ``dir_fd``: ``path`` is a name in that open folder, opened without following a link
+    (:func:`open_in`).
+
     Raises:
         FileNotFoundError: there is no such file.
         NotRegularFileError: it is a FIFO, device or directory (hashing one would hang or
-            never end).
+            never end), or with ``dir_fd`` a link.
     """
-    return hash_file(hashlib.sha256(), path).hexdigest()
+    return hash_file(hashlib.sha256(), path, dir_fd=dir_fd).hexdigest()
 
 
-def hash_file(h: _Hasher, path: str | os.PathLike[str]) -> _Hasher:
+def hash_file(h: _Hasher, path: str | os.PathLike[str], *, dir_fd: int | None = None) -> _Hasher:
     """Feed a regular file's bytes to the hash ``h`` in 1 MiB chunks; returns ``h``.
 
-    For digests over several files (a rosbag folder); :func:`file_sha256` is the one-file case.
+    For digests over several files (a rosbag folder); :func:`file_sha256` is the one-file case
+    (and says what ``dir_fd`` does).
 
     >>> import tempfile
     >>> with tempfile.NamedTemporaryFile() as f:
@@ -290,11 +385,14 @@ def hash_file(h: _Hasher, path: str | os.PathLike[str]) -> _Hasher:
     ...     hash_file(hashlib.sha256(), f.name).hexdigest()[:12]
     'ba7816bf8f01'
     """
-    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
-    st = os.fstat(fd)
-    if not stat.S_ISREG(st.st_mode):
-        os.close(fd)
-    _require_regular(path, st, "expected a regular file to hash")
+    if dir_fd is not None:
+        fd = open_in(dir_fd, os.fspath(path), os.O_RDONLY, path)
+    else:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            os.close(fd)
+        _require_regular(path, st, "expected a regular file to hash")
     with os.fdopen(fd, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)

@@ -202,10 +202,9 @@ def identical_rollouts(run_dir: Path, statement: VerifiedStatement) -> list[str]
     deterministic policy then drives the same path). ``verify --replay`` tells such a repeat
     from a copy; the same data under different scenarios is rejected (:func:`copied_rollouts`).
     """
-    from harness.traces import read_parquet
-    from harness.verdict import trace_path
+    from harness.verdict import read_trace
 
-    indexed = [(r.index, read_parquet(trace_path(run_dir, r.trace_id))) for r in statement.traces]
+    indexed = [(r.index, read_trace(run_dir, r.trace_id)) for r in statement.traces]
     return [
         f"rollout {index} holds the same signal data as rollout {earlier} under the same "
         "recorded scenario (the same scenario drawn twice, or a copied trace: --replay tells "
@@ -239,8 +238,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     )
     from harness.metrics import evaluate, outcome_counts, trace_outcome
     from harness.rules import load_rules
-    from harness.traces import read_parquet
-    from harness.verdict import decide, trace_path
+    from harness.verdict import decide, read_trace
 
     predicate = statement.predicate
     rules_path = Path(run_dir) / runfolder.RULES
@@ -253,13 +251,11 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         return [f"{rules_path}: sha256 is not the rule file's the verdict names ({want})"]
     ruleset = load_rules(rules_path).with_weights(predicate.rules.weights)
     ordered = sorted(statement.traces, key=lambda t: t.index)
-    traces = [read_parquet(trace_path(run_dir, r.trace_id)) for r in ordered]
+    traces = [read_trace(run_dir, r.trace_id) for r in ordered]
     failed = statement.policy_failed  # partial traces: checked, never evaluated
     archived = sorted(statement.archived, key=lambda t: t.index)
     by_id = {t.trace_id: t for t in traces}
-    everything = [
-        by_id.get(r.trace_id) or read_parquet(trace_path(run_dir, r.trace_id)) for r in archived
-    ]
+    everything = [by_id.get(r.trace_id) or read_trace(run_dir, r.trace_id) for r in archived]
     reasons = planned_rollouts(run_dir, statement, archived, everything)
     reasons += copied_rollouts((r.index, t) for r, t in zip(ordered, traces, strict=True))
     try:

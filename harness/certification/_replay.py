@@ -252,8 +252,7 @@ class Replayer:
         return [self._compare(i, *ran[i]) for i in dict.fromkeys(indices)]
 
     def _compare(self, index: int, trace: Trace | None, error: str | None) -> Replay:
-        from harness.traces import read_parquet
-        from harness.verdict import trace_path
+        from harness.verdict import read_trace
 
         seed, slot = self.plan[index].seed, index % self.config.batch
         archived = {t.index: t for t in self.statement.archived}
@@ -273,7 +272,7 @@ class Replayer:
             return Replay(index, seed, slot, same, diff, trace)
         if trace is None:
             return Replay(index, seed, slot, False, f"the replay did not complete: {error}", None)
-        kept = read_parquet(trace_path(self.run_dir, archived[index].trace_id))
+        kept = read_trace(self.run_dir, archived[index].trace_id)
         diff = first_difference(kept, trace)
         return Replay(index, seed, slot, diff is None, diff, trace)
 

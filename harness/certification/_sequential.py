@@ -16,6 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from harness._runfolder import AFTER_STOP
 from harness.campaign import Design
 from harness.errors import CampaignError
 from harness.stats import (
@@ -39,8 +40,6 @@ __all__ = [
     "check_can_pass",
 ]
 
-#: Where rollouts that finished after the stopping time go (out of ``traces/``).
-AFTER_STOP = "after_stop"
 #: The Beta prior of both e-processes (uniform; ``docs/sequential.md`` says why).
 PRIOR = (1.0, 1.0)
 
@@ -153,10 +152,8 @@ class SequentialState:
         late = sorted(i for i in (*records, *policy_failed) if i >= tau)
         for i in late:
             record = records.pop(i) if i in records else policy_failed.pop(i)
-            source = run.path / record.file
-            target = run.path / AFTER_STOP / Path(record.file).name
-            target.parent.mkdir(exist_ok=True)
-            source.replace(target)
+            run.folder.mkdir(AFTER_STOP)
+            run.folder.rename(record.file, f"{AFTER_STOP}/{Path(record.file).name}")
             self.verifier.drop(i)
         for i in sorted(i for i in failed if i >= tau):
             del failed[i]

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from harness import _runfolder as runfolder
-from harness._files import atomic_write_json, file_sha256, read_regular
 from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_reason
 
 if TYPE_CHECKING:
@@ -125,14 +124,12 @@ def sign_run(
         find_earlier_runs,
         policy_subject,
         sign_statement,
-        write_verdict,
     )
 
     results, outcome = decide(
         campaign.requirements, counts, incomplete=len(incomplete), design=design
     )
-    metrics_path = run.path / runfolder.METRICS
-    atomic_write_json(metrics_path, metrics_doc)
+    run.folder.write_json(runfolder.METRICS, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest([*ordered, *policy_failed])
     private_key, new_key = _signing_key(key)
@@ -141,8 +138,8 @@ def sign_run(
         campaign,
         results=results,
         outcome=outcome,
-        metrics=json.loads(read_regular(metrics_path)),
-        metrics_sha256=file_sha256(metrics_path),
+        metrics=json.loads(run.folder.read(runfolder.METRICS)),
+        metrics_sha256=run.folder.sha256(runfolder.METRICS),
         traces=[SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256) for r in ordered],
         incomplete=[
             IncompleteRollout(index=r.index, seed=r.seed, reason=incomplete_reason(r))
@@ -158,13 +155,14 @@ def sign_run(
             )
             for r in policy_failed
         ],
-        rules_bytes=read_regular(run.path / runfolder.RULES),
-        campaign_bytes=read_regular(run.path / runfolder.CAMPAIGN_YAML),
+        rules_bytes=run.folder.read(runfolder.RULES),
+        campaign_bytes=run.folder.read(runfolder.CAMPAIGN_YAML),
         policy=subject,
         batch=batch,
         earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
         design=design,
         sandboxed=sandboxed,
     )
-    verdict = write_verdict(run.path / runfolder.VERDICT, sign_statement(statement, private_key))
+    envelope = sign_statement(statement, private_key)
+    verdict = run.folder.write_json(runfolder.VERDICT, envelope.model_dump(mode="json"))
     return Signed(outcome, tuple(results), verdict, new_key)

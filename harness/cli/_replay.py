@@ -12,9 +12,12 @@ input.
 from __future__ import annotations
 
 import argparse
+import os
+import stat
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from harness._files import file_kind
 from harness.cli._options import add_trust_policy_code_option
 from harness.errors import TraceError, VerificationError
 
@@ -76,6 +79,10 @@ def _statement(run_dir: Path, key: Path | None) -> VerifiedStatement:
     return read_unverified(verdict)
 
 
+def _is_regular(path: Path) -> bool:
+    return stat.S_ISREG(os.lstat(path).st_mode)
+
+
 def _handle(args: argparse.Namespace) -> int:
     from harness.certification import Replayer
     from harness.traces import write_parquet
@@ -89,6 +96,11 @@ def _handle(args: argparse.Namespace) -> int:
         raise VerificationError(
             f"--record {record}: the replayed trace is written as Parquet; expected a path "
             "ending in .parquet"
+        )
+    if record is not None and os.path.lexists(record) and not _is_regular(record):
+        raise VerificationError(
+            f"--record {record}: expected a new or regular file to write, found "
+            f"{file_kind(os.lstat(record).st_mode)}; nothing was replayed"
         )
     vs = _statement(run_dir, args.key)
     replayer = Replayer(

@@ -28,6 +28,7 @@ import contextlib
 import fcntl
 import json
 import os
+import stat
 import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -36,15 +37,8 @@ from typing import TYPE_CHECKING, Annotated, Any, Final, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness import _runfolder as runfolder
-from harness._files import (
-    append_durably,
-    atomic_write,
-    atomic_write_json,
-    file_sha256,
-    is_temporary,
-    read_regular,
-)
-from harness._runfolder import UNSIGNED_FILES
+from harness._files import MAX_TRACE_BYTES, is_temporary, read_regular
+from harness._runfolder import UNSIGNED_FILES, RunFolder
 from harness._validation import summary
 from harness.errors import ExecutionError, TraceError
 from harness.execution._attachments import (
@@ -53,7 +47,6 @@ from harness.execution._attachments import (
     attachment_path,
     attachments_of,
     problems,
-    remove_entry,
     write_attachment,
 )
 from harness.execution._types import RolloutResult, RolloutStatus, RolloutTask
@@ -137,12 +130,12 @@ def manifest_doc(
 
 
 def check_attachments(
-    run_dir: Path, manifest: object, traces: Iterable[str], where: str
+    run: RunFolder, manifest: object, traces: Iterable[str], where: str
 ) -> tuple[list[str], set[str]]:
     """Check every attachment ``manifest.json`` lists against the files; ``verify`` calls it.
 
     Args:
-        run_dir: the run directory.
+        run: the run directory, open.
         manifest: the parsed ``manifest.json``.
         traces: the trace ids the verdict lists (an attachment of any other trace is a reason).
         where: the manifest's path, for messages.
@@ -172,7 +165,7 @@ def check_attachments(
                 reasons.append(f"{at}: attachment {kind!r} is at {att.path!r}, not {expected!r}")
                 continue
             names.add(Path(att.path).name)
-            reasons += problems(run_dir, kind, att)
+            reasons += problems(run, kind, att)
     return reasons, names
 
 
@@ -238,25 +231,25 @@ class Manifest(BaseModel):
 
 
 class RunDir:
-    """A run directory being written (or resumed)."""
+    """A run directory being written (or resumed); every file of it is written, read and
+    removed through its :class:`~harness._runfolder.RunFolder` (``folder``)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, folder: RunFolder) -> None:
         self.path = Path(path)
+        self.folder = folder
         self._lock_fd: int | None = None
 
     # -- the one-writer lock --------------------------------------------------------------
 
     def _lock(self) -> None:
-        """Take the run directory's lock (creating the directory), or refuse naming its holder."""
-        lock = self.path / runfolder.LOCK
+        """Take the run directory's lock (creating ``.lock``), or refuse naming its holder."""
         try:
-            self.path.mkdir(parents=True, exist_ok=True)
             # read-only: a file held open for writing would keep the file system from being
             # remounted read-only (the pid is written through a second, short-lived descriptor)
-            fd = os.open(lock, os.O_RDONLY | os.O_CREAT, 0o666)
+            fd = self.folder.open_lock()
         except OSError as err:
             raise ExecutionError(
-                f"{self.path}: cannot create the run directory: {err.strerror or err}"
+                f"{self.path}: cannot create {runfolder.LOCK}: {err.strerror or err}"
             ) from err
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -272,14 +265,15 @@ class RunDir:
             os.close(fd)
             raise ExecutionError(f"{self.path}: cannot lock the run directory: {err}") from err
         with contextlib.suppress(OSError):  # the pid is for the message above only
-            lock.write_text(f"{os.getpid()}\n", encoding="ascii")
+            self.folder.overwrite(runfolder.LOCK, f"{os.getpid()}\n".encode("ascii"))
         self._lock_fd = fd
 
     def close(self) -> None:
-        """Release the lock (the kernel also does when the process dies)."""
+        """Release the lock (the kernel also does when the process dies) and the folder."""
         if self._lock_fd is not None:
             os.close(self._lock_fd)
             self._lock_fd = None
+        self.folder.close()
 
     def __enter__(self) -> RunDir:
         return self
@@ -300,18 +294,19 @@ class RunDir:
         policy_sha256: str,
         rules_source: Path | None = None,
     ) -> RunDir:
-        """Start a new run directory, locked; refuses one that already holds a run."""
-        run = cls(path)
-        run._lock()
+        """Start a new run directory, locked, in a new or empty folder (:meth:`check_free`)."""
+        cls.check_free(path)
+        run = cls(path, _open_folder(path, create=True))
         try:
+            run._lock()
             run._refuse_taken()
-            (run.path / runfolder.TRACES).mkdir(exist_ok=True)
+            run.folder.mkdir(runfolder.TRACES)
             copies = {runfolder.CAMPAIGN_YAML: campaign_source, runfolder.RULES: rules_source}
             for name, source in copies.items():
                 if source is not None:
-                    atomic_write(run.path / name, read_regular(source))
-            atomic_write_json(
-                run.path / runfolder.CAMPAIGN_JSON,
+                    run.folder.write(name, read_regular(source))
+            run.folder.write_json(
+                runfolder.CAMPAIGN_JSON,
                 campaign_doc(campaign_digest, campaign_content, policy_sha256),
             )
         except BaseException:
@@ -321,20 +316,35 @@ class RunDir:
 
     @classmethod
     def check_free(cls, path: str | Path) -> None:
-        """Refuse a folder that already holds a run (:meth:`create` checks again, locked;
-        the CLI checks first, before Ray starts).
+        """Refuse a folder a new run cannot start in, before anything is written in it
+        (:meth:`create` checks again; the CLI checks first, before Ray starts).
+
+        A new run starts in a new folder, an empty one, or one a start left before its
+        ``campaign.json`` (nothing but ``.lock``, an empty ``traces/``, ``campaign.yaml``,
+        ``rules.yaml``). A folder holding a run is refused (``--resume`` continues it), and so
+        is any other folder (the user's own files are never written over) or file.
 
         Raises:
-            ExecutionError: ``path`` has a ``campaign.json``; when another process is writing
-                that run, the message names it, as :meth:`create`'s does.
+            ExecutionError: the folder cannot take a new run; when another process is writing
+                the run there, the message names it, as :meth:`create`'s does.
         """
-        if (Path(path) / runfolder.CAMPAIGN_JSON).exists():
-            with cls(Path(path)) as run:
+        target = Path(path)
+        if not os.path.lexists(target):
+            return
+        with cls(target, _open_folder(target)) as run:
+            found = run.folder.foreign_entry()
+            if found is None and runfolder.CAMPAIGN_JSON in run.folder.listdir():
                 run._lock()  # refuses naming the writer when there is one
                 run._refuse_taken()
+            found = found or _not_a_start(run.folder)
+            if found is not None:
+                raise ExecutionError(
+                    f"{target}: cannot start a run there: {found}; --out must be a new or "
+                    "empty folder (or, with --resume, a run folder), and nothing was written"
+                )
 
     def _refuse_taken(self) -> None:
-        if (self.path / runfolder.CAMPAIGN_JSON).exists():
+        if runfolder.CAMPAIGN_JSON in self.folder.listdir():
             raise ExecutionError(
                 f"{self.path} already holds a run (found {runfolder.CAMPAIGN_JSON}); pass --resume "
                 "to continue it, or choose another --out directory"
@@ -352,18 +362,27 @@ class RunDir:
         """Reopen a run directory written for the same campaign, policy and rule file.
 
         The digests guard against mixing traces: a checkpoint or rule file changed in place
-        keeps the campaign digest (same paths) but would change what the traces mean.
+        keeps the campaign digest (same paths) but would change what the traces mean. A run
+        folder whose own entries include a link, FIFO or device is refused before anything is
+        written (``traces`` a link to another folder: resuming would write and delete there).
         """
-        run = cls(path)
-        if not (run.path / runfolder.CAMPAIGN_JSON).is_file():
+        if not runfolder.is_run_folder(path):
             raise ExecutionError(
-                f"cannot resume {run.path}: it has no {runfolder.CAMPAIGN_JSON}, so it is not a "
+                f"cannot resume {path}: it has no {runfolder.CAMPAIGN_JSON}, so it is not a "
                 "run directory (or the run never started)"
             )
-        run._lock()
+        run = cls(path, _open_folder(path))
         try:
+            found = run.folder.foreign_entry()
+            if found is not None:
+                raise ExecutionError(
+                    f"cannot resume {run.path}: {found}; the harness never follows a run "
+                    "folder's entries out of it, so nothing was changed: put the folder's own "
+                    "files back in their place, or start a new run"
+                )
+            run._lock()
             run._check_resumable(campaign_digest, policy_sha256, rules_sha256)
-            (run.path / runfolder.TRACES).mkdir(exist_ok=True)
+            run.folder.mkdir(runfolder.TRACES)
         except BaseException:
             run.close()
             raise
@@ -374,7 +393,7 @@ class RunDir:
     ) -> None:
         doc_path = self.path / runfolder.CAMPAIGN_JSON
         try:
-            doc = RunRecord.model_validate_json(read_regular(doc_path))
+            doc = RunRecord.model_validate_json(self.folder.read(runfolder.CAMPAIGN_JSON))
         except OSError as err:
             raise ExecutionError(
                 f"cannot resume {self.path}: cannot read {doc_path}: {err.strerror or err}"
@@ -397,11 +416,13 @@ class RunDir:
                 f"cannot resume {self.path}: the policy has changed since the run started "
                 f"(sha256 {recorded}, now {policy_sha256})"
             )
-        rules = self.path / runfolder.RULES
-        if rules_sha256 is not None and (not rules.is_file() or file_sha256(rules) != rules_sha256):
+        rules = runfolder.RULES
+        if rules_sha256 is not None and (
+            not self.folder.is_file(rules) or self.folder.sha256(rules) != rules_sha256
+        ):
             raise ExecutionError(
                 f"cannot resume {self.path}: the rule file has changed since the run started "
-                f"(its copy {rules} differs from the campaign's rule file)"
+                f"(its copy {self.path / rules} differs from the campaign's rule file)"
             )
 
     # -- traces ---------------------------------------------------------------------------
@@ -416,7 +437,7 @@ class RunDir:
         Raises:
             AttachmentError: the attached bytes are not those the trace's meta vouches for.
         """
-        from harness.traces import write_parquet
+        from harness.traces import parquet_bytes
 
         trace = result.trace
         if trace is None:
@@ -428,33 +449,31 @@ class RunDir:
                 f"{sorted(attachments)}, the result carries {sorted(result.attached)}"
             )
         for kind, att in attachments.items():
-            write_attachment(self.path, att, result.attached[kind])
+            write_attachment(self.folder, att, result.attached[kind])
         rel = self.trace_file(trace.trace_id)
-        path = self.path / rel
-        write_parquet(trace, path)
+        self.folder.write(rel, parquet_bytes(trace))
         record = TraceRecord(
             index=result.index,
             seed=result.seed,
             trace_id=trace.trace_id,
             file=rel,
-            sha256=file_sha256(path),
+            sha256=self.folder.sha256(rel),
             digest=trace.digest(),
             attachments=attachments,
             failure=result.error if result.status is RolloutStatus.POLICY_FAILED else None,
         )
-        append_durably(self.path / runfolder.JOURNAL, record.line())
+        self.folder.append(runfolder.JOURNAL, record.line())
         return record
 
     def archived(self, tasks: Iterable[RolloutTask]) -> dict[int, TraceRecord]:
         """The planned rollouts whose trace is safely archived (file + matching journal line),
         the policy-failed ones among them (``failure`` set)."""
         wanted = {t.index: t for t in tasks}
-        journal = self.path / runfolder.JOURNAL
         found: dict[int, TraceRecord] = {}
-        if not journal.exists():
+        if not self.folder.is_file(runfolder.JOURNAL):
             return found
-        text = read_regular(journal, what="a journal").decode("utf-8", errors="replace")
-        for line in text.splitlines():
+        raw = self.folder.read(runfolder.JOURNAL, what="a journal")
+        for line in raw.decode("utf-8", errors="replace").splitlines():
             try:
                 record = TraceRecord.model_validate_json(line)
             except ValueError:
@@ -462,15 +481,15 @@ class RunDir:
             task = wanted.get(record.index)
             if task is None or task.seed != record.seed or task.trace_id != record.trace_id:
                 continue
-            path = self.path / record.file
             if (
-                path.is_file()
-                and file_sha256(path) == record.sha256
+                record.file == self.trace_file(record.trace_id)
+                and self.folder.is_file(record.file)
+                and self.folder.sha256(record.file) == record.sha256
                 and all(
                     a.path == attachment_path(record.trace_id, kind)
                     for kind, a in record.attachments.items()
                 )
-                and not any(problems(self.path, *item) for item in record.attachments.items())
+                and not any(problems(self.folder, *item) for item in record.attachments.items())
             ):
                 found[record.index] = record
         return found
@@ -484,34 +503,35 @@ class RunDir:
         journal is rewritten (atomically) with one line per vouched trace, so a line cut short
         by a kill cannot swallow the next one appended.
         """
-        keep = {Path(r.file).name for r in records.values()}
-        keep |= {Path(a.path).name for r in records.values() for a in r.attachments.values()}
+        keep = {r.file for r in records.values()}
+        keep |= {a.path for r in records.values() for a in r.attachments.values()}
         removed: list[str] = []
-        traces = self.path / runfolder.TRACES
-        for folder in (self.path, traces):
-            if not folder.is_dir():
-                continue
-            for entry in sorted(folder.iterdir()):
-                # compared by path: a run directory may itself be called "traces"
-                stray = is_temporary(entry.name) or (folder == traces and entry.name not in keep)
-                if stray and (folder == traces or not entry.is_dir()):
-                    remove_entry(entry)
-                    removed.append(str(entry.relative_to(self.path)))
+        for name in self.folder.listdir():
+            st = self.folder.stat(name)
+            if is_temporary(name) and st is not None and not stat.S_ISDIR(st.st_mode):
+                self.folder.remove(name)
+                removed.append(name)
+        for name in self.folder.listdir(runfolder.TRACES):
+            entry = f"{runfolder.TRACES}/{name}"
+            if is_temporary(name) or entry not in keep:
+                self.folder.remove(entry)
+                removed.append(entry)
         lines = [r.line() for _, r in sorted(records.items())]
-        journal = self.path / runfolder.JOURNAL
-        if journal.exists() or lines:
-            atomic_write(journal, b"".join(lines))
+        if self.folder.is_file(runfolder.JOURNAL) or lines:
+            self.folder.write(runfolder.JOURNAL, b"".join(lines))
         return removed
 
     def read_trace(self, record: TraceRecord) -> Trace:
         """Read an archived trace back, checking its data digest."""
         from harness.traces import read_parquet
 
-        trace = read_parquet(self.path / record.file)
+        path = self.path / record.file
+        data = self.folder.read(record.file, max_bytes=MAX_TRACE_BYTES, what="a trace")
+        trace = read_parquet(path, data)
         if trace.digest() != record.digest:
             raise TraceError(
-                f"{self.path / record.file}: trace data digest {trace.digest()} does not match "
-                f"the journal's {record.digest}"
+                f"{path}: trace data digest {trace.digest()} does not match the journal's "
+                f"{record.digest}"
             )
         return trace
 
@@ -521,13 +541,10 @@ class RunDir:
         """Append one timestamped line to ``run.log`` (wall clock to the millisecond: for
         people and the speed benchmark, not results)."""
         stamp = log_stamp(time.time())
-        with (self.path / runfolder.LOG).open("a", encoding="utf-8") as fh:
-            fh.write(f"{stamp} {message}\n")
+        self.folder.append(runfolder.LOG, f"{stamp} {message}\n".encode())
 
     def write_manifest(self, records: Iterable[TraceRecord]) -> Path:
-        path = self.path / runfolder.MANIFEST
-        atomic_write_json(path, manifest_doc(records))
-        return path
+        return self.folder.write_json(runfolder.MANIFEST, manifest_doc(records))
 
     def write_status(
         self,
@@ -538,7 +555,6 @@ class RunDir:
         outcome: str,
         policy_failed: Iterable[TraceRecord] = (),
     ) -> Path:
-        path = self.path / runfolder.STATUS
         rows = [(r.index, r.seed, incomplete_reason(r)) for r in incomplete]
         failed = [(r.index, r.seed, r.failure or "") for r in policy_failed]
         doc = status_doc(
@@ -548,5 +564,33 @@ class RunDir:
             outcome=outcome,
             policy_failed=failed,
         )
-        atomic_write_json(path, doc)
-        return path
+        return self.folder.write_json(runfolder.STATUS, doc)
+
+
+def _open_folder(path: str | Path, *, create: bool = False) -> RunFolder:
+    """:meth:`RunFolder.open`, its refusals as :class:`ExecutionError`."""
+    try:
+        return RunFolder.open(path, create=create)
+    except OSError as err:
+        raise ExecutionError(
+            f"{path}: cannot use it as a run directory: {err.strerror or err}; --out must be a "
+            "new or empty folder (or, with --resume, a run folder)"
+        ) from err
+
+
+#: What a start leaves before it writes ``campaign.json`` (a start killed then may start again).
+_START = frozenset((runfolder.LOCK, runfolder.TRACES, runfolder.CAMPAIGN_YAML, runfolder.RULES))
+
+
+def _not_a_start(folder: RunFolder) -> str | None:
+    """Why ``folder`` is neither empty nor left by a start (its other entries), or ``None``."""
+    others = [n for n in folder.listdir() if n not in _START and not is_temporary(n)]
+    others += [f"{runfolder.TRACES}/{n}" for n in _traces_of(folder)]
+    if not others:
+        return None
+    shown = ", ".join(others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+    return f"the folder is not empty and holds no run (it holds {shown})"
+
+
+def _traces_of(folder: RunFolder) -> list[str]:
+    return folder.listdir(runfolder.TRACES) if runfolder.TRACES in folder.listdir() else []

@@ -12,8 +12,8 @@ trace's meta, in place of the bytes::
     bag_files      '{"metadata.yaml": "<sha256>", ...}'   each file's sha256 (JSON)
 
 so the trace, whose file's sha256 the verdict signs, vouches for every byte of the folder. The
-driver writes the files into that folder (each with ``atomic_write``) before the trace and its
-journal line; ``manifest.json`` lists the folder under the trace's entry.
+driver writes the files into that folder (each atomically, through the run folder) before the
+trace and its journal line; ``manifest.json`` lists the folder under the trace's entry.
 
 The digest of a folder is the sha256 of the lines ``<sha256 of the file>  <name>\\n``, one per
 file sorted by name: exactly what ``sha256sum`` prints, so
@@ -26,15 +26,15 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-import shutil
+import stat
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError, model_validator
 
 from harness import _runfolder as runfolder
-from harness._files import atomic_write, file_sha256, is_temporary
+from harness._files import is_temporary
+from harness._runfolder import RunFolder
 from harness._validation import summary
 from harness.errors import AttachmentError
 
@@ -46,7 +46,6 @@ __all__ = [
     "folder_digest",
     "parse_attachment",
     "problems",
-    "remove_entry",
     "split_meta",
     "write_attachment",
 ]
@@ -200,8 +199,9 @@ def attachments_of(meta: Mapping[str, Any], where: str) -> dict[str, Attachment]
     return out
 
 
-def write_attachment(run_dir: Path, att: Attachment, content: Mapping[str, bytes]) -> None:
-    """Write an attachment's folder: each file atomically, after checking its bytes.
+def write_attachment(run: RunFolder, att: Attachment, content: Mapping[str, bytes]) -> None:
+    """Write an attachment's folder in the run folder: each file atomically, after checking its
+    bytes.
 
     A folder left by an earlier attempt is removed first: only a journal line vouches for a
     folder, and this one has none yet.
@@ -218,39 +218,33 @@ def write_attachment(run_dir: Path, att: Attachment, content: Mapping[str, bytes
     for name, data in content.items():
         if hashlib.sha256(data).hexdigest() != want[name]:
             raise AttachmentError(f"{att.path}/{name}: bytes changed on the way to the driver")
-    folder = run_dir / att.path
-    remove_entry(folder)
-    folder.mkdir(parents=True)
+    run.remove(att.path)
+    run.mkdir(att.path)
     for name, data in sorted(content.items()):
-        atomic_write(folder / name, data)
+        run.write(f"{att.path}/{name}", data)
 
 
-def remove_entry(path: Path) -> None:
-    """Remove a file, a symlink (never what it points to) or a folder, if there is one."""
-    if path.is_symlink() or path.is_file():
-        path.unlink()
-    elif path.is_dir():
-        shutil.rmtree(path)
-    elif path.exists():
-        path.unlink()
-
-
-def problems(run_dir: Path, kind: str, att: Attachment) -> list[str]:
-    """Every way the folder on disk differs from ``att`` (empty: it is intact)."""
-    folder = run_dir / att.path
-    if folder.is_symlink() or not folder.is_dir():
-        return [f"{folder}: attachment folder {kind!r} is missing"]
-    reasons = []
-    for name, sha in att.files.items():
-        path = folder / name
-        if path.is_symlink() or not path.is_file():
-            reasons.append(f"{path}: attached file is missing")
-            continue
-        found = file_sha256(path)
-        if found != sha:
-            reasons.append(f"{path}: attached file changed: sha256 {found}, manifest lists {sha}")
-    listed = set(att.files)
-    extra = sorted(p.name for p in folder.iterdir() if p.name not in listed)
+def problems(run: RunFolder, kind: str, att: Attachment) -> list[str]:
+    """Every way the folder in the run folder differs from ``att`` (empty: it is intact)."""
+    folder = run.path / att.path
+    try:
+        st = run.stat(att.path)
+        if st is None or not stat.S_ISDIR(st.st_mode):
+            return [f"{folder}: attachment folder {kind!r} is missing"]
+        reasons = []
+        for name, sha in att.files.items():
+            path = f"{att.path}/{name}"
+            if not run.is_file(path):
+                reasons.append(f"{folder / name}: attached file is missing")
+                continue
+            found = run.sha256(path)
+            if found != sha:
+                reasons.append(
+                    f"{folder / name}: attached file changed: sha256 {found}, manifest lists {sha}"
+                )
+        extra = [name for name in run.listdir(att.path) if name not in att.files]
+    except OSError as err:  # a link or device on the way: refused, never followed
+        return [f"{err.filename or folder}: {err.strerror or err}"]
     if extra:
         reasons.append(f"{folder}: files not listed in the manifest: {', '.join(extra)}")
     return reasons

@@ -25,7 +25,6 @@ from typing import TYPE_CHECKING, Any, Final, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from harness._files import atomic_write_json, file_sha256
 from harness.campaign import MAX_ROLLOUTS
 from harness.errors import CampaignError, HarnessError
 from harness.execution import RolloutResult, RolloutStatus, RolloutTask, RunDir, cut_units
@@ -362,7 +361,7 @@ def _evaluate(
 
 def _write(run: RunDir, header: Falsification, result: FalsificationResult) -> None:
     ranked = tuple(
-        Counterexample(**dict(e), rank=i + 1, trace_sha256=file_sha256(run.path / str(e.trace)))
+        Counterexample(**dict(e), rank=i + 1, trace_sha256=run.folder.sha256(str(e.trace)))
         for i, e in enumerate(result.counterexamples)
     )
     doc = header.model_copy(
@@ -373,7 +372,7 @@ def _write(run: RunDir, header: Falsification, result: FalsificationResult) -> N
             "evaluations": result.evaluations,
         }
     )
-    atomic_write_json(run.path / FALSIFICATION_FILE, _finite(doc.model_dump(mode="json")))
+    run.folder.write_json(FALSIFICATION_FILE, _finite(doc.model_dump(mode="json")))
 
 
 def _finite(value: Any) -> Any:

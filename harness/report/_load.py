@@ -339,14 +339,14 @@ def _summaries(
     """Read and summarise the traces of ``entries`` (the statement's rows), in their order;
     keep each rule's worst rollout with its trace."""
     from harness.errors import HarnessError
-    from harness.traces import read_parquet
+    from harness.verdict import read_trace
 
     out: list[RolloutView] = []
     worst: dict[str, WorstRollout] = {}
     for entry in entries:
-        path = run / runfolder.trace_file(entry["trace_id"])
+        path = run / runfolder.trace_file(str(entry["trace_id"]))
         try:
-            trace = read_parquet(path)
+            trace = read_trace(run, entry["trace_id"])  # a checked id, inside the folder
             index = int(entry["index"])
             seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
             rollout = summarise(trace, index, seed, ruleset, per_path)
@@ -362,7 +362,7 @@ def _summaries(
 
 def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:
     """The whole archived trace of a completed rollout."""
-    from harness.traces import read_parquet
+    from harness.verdict import read_trace
 
     assert rollout.trace_id is not None
-    return read_parquet(run.path / runfolder.trace_file(rollout.trace_id))
+    return read_trace(run.path, rollout.trace_id)

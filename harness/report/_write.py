@@ -126,7 +126,23 @@ def write_checked_report(
     own = Path(run_dir) / REPORT_FILE
     path = target(own, follow=False) if out is None else target(Path(out))
     html, signature = _build(run_dir, key)
-    return write_html(path, html), signature
+    if out is not None:
+        return write_html(path, html), signature
+    try:
+        with runfolder.RunFolder.open(run_dir) as folder:
+            return _write_own(folder, html), signature
+    except OSError as err:
+        raise ReportError(f"{own}: cannot write the report: {err.strerror or err}") from err
+
+
+def _write_own(folder: runfolder.RunFolder, html: str) -> Path:
+    """Write a run folder's own ``report.html`` through the folder (never through a link)."""
+    try:
+        folder.write(REPORT_FILE, html.encode("utf-8"))
+    except OSError as err:
+        where = folder.path / REPORT_FILE
+        raise ReportError(f"{where}: cannot write the report: {err.strerror or err}") from err
+    return folder.path / REPORT_FILE
 
 
 def write_run_report(run: RunDir, key: Path | None) -> Path | None:
@@ -137,7 +153,7 @@ def write_run_report(run: RunDir, key: Path | None) -> Path | None:
     try again.
     """
     try:
-        path = write_report(run.path, key=key)
+        path = _write_own(run.folder, _build(run.path, key)[0])
     except (HarnessError, ImportError, OSError) as err:
         message = f"report.html not written: {err} (rebuild it with: rover-harness report)"
         run.log(message)

@@ -38,6 +38,7 @@ __all__ = [
     "UNIT_FIELD_KEY",
     "column_order",
     "infer_dt",
+    "parquet_bytes",
     "read_parquet",
     "read_traces",
     "write_csv",
@@ -453,7 +454,22 @@ def write_parquet(trace: Trace, path: str | os.PathLike[str]) -> None:
     each with its unit as field metadata; id, dt, units and meta go into the schema metadata
     under ``rover.trace`` (``PARQUET_FORMAT_VERSION``, see ``docs/trace-formats.md``).
     """
+    _, pq = _pyarrow()
+    table = _table(trace)
+    _atomic_write(Path(path), lambda tmp: pq.write_table(table, tmp))
+
+
+def parquet_bytes(trace: Trace) -> bytes:
+    """The bytes :func:`write_parquet` writes for ``trace`` (for a writer that places them
+    itself, such as a run folder's)."""
     pa, pq = _pyarrow()
+    sink = pa.BufferOutputStream()
+    pq.write_table(_table(trace), sink)
+    return bytes(sink.getvalue().to_pybytes())
+
+
+def _table(trace: Trace) -> Any:
+    pa, _ = _pyarrow()
     names = column_order(list(trace.signals))
     doc = json.dumps(_metadata_doc(trace), sort_keys=True, allow_nan=False).encode("utf-8")
     fields = [
@@ -466,8 +482,7 @@ def write_parquet(trace: Trace, path: str | os.PathLike[str]) -> None:
         for n in names
     ]
     schema = pa.schema(fields, metadata={PARQUET_METADATA_KEY: doc})
-    table = pa.table([pa.array(trace.signals[n], type=pa.float64()) for n in names], schema=schema)
-    _atomic_write(Path(path), lambda tmp: pq.write_table(table, tmp))
+    return pa.table([pa.array(trace.signals[n], type=pa.float64()) for n in names], schema=schema)
 
 
 def write_csv(trace: Trace, path: str | os.PathLike[str], *, columns: Sequence[str] = ()) -> None:

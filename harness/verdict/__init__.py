@@ -49,6 +49,7 @@ from harness.verdict._statement import (
 from harness.verdict._verify import (
     RUN_FILES,
     RunVerification,
+    read_trace,
     read_unverified,
     trace_path,
     verify_envelope,
@@ -95,6 +96,7 @@ __all__ = [
     "pae",
     "policy_subject",
     "read_envelope",
+    "read_trace",
     "read_unverified",
     "rederive_campaign",
     "sign_statement",

@@ -9,18 +9,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import stat
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 from pydantic import ValidationError
 
 from harness import _runfolder as runfolder
-from harness._files import file_sha256, read_regular, render_json
+from harness._files import MAX_TRACE_BYTES, read_regular, render_json
 from harness._validation import summary
-from harness.errors import HarnessError, PolicyError, VerificationError
+from harness.errors import HarnessError, PolicyError, TraceFileError, VerificationError
 from harness.verdict._checks import check_statement
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, read_envelope, verify_payload
 from harness.verdict._keys import load_public_key
@@ -38,6 +40,7 @@ __all__ = [
     "Reevaluate",
     "RunVerification",
     "missing_run_files",
+    "read_trace",
     "read_unverified",
     "trace_path",
     "verify_envelope",
@@ -45,12 +48,37 @@ __all__ = [
     "verify_verdict",
 ]
 
+if TYPE_CHECKING:
+    from harness.traces import Trace
+
 _PREDICATE_FAMILY = PREDICATE_TYPE.rsplit("/", 1)[0] + "/"
 
 
 def trace_path(run_dir: str | Path, trace_id: str) -> Path:
     """Where a run folder archives one trace: ``traces/<trace_id>.parquet``."""
     return Path(run_dir) / runfolder.trace_file(check_trace_id(trace_id, "trace id"))
+
+
+def read_trace(run_dir: str | Path, trace_id: str) -> Trace:
+    """The archived trace ``trace_id``, read inside the run folder without following a link.
+
+    Raises:
+        VerificationError: ``trace_id`` is not a trace id (it names no file under ``traces/``).
+        TraceFileError: the file is missing, a link, FIFO or device (refused, never followed),
+            or not a rover trace.
+    """
+    from harness.traces import read_parquet
+
+    rel = runfolder.trace_file(check_trace_id(trace_id, "trace id"))
+    path = Path(run_dir) / rel
+    try:
+        with runfolder.RunFolder.open(run_dir) as folder:
+            data = folder.read(rel, max_bytes=MAX_TRACE_BYTES, what="a trace")
+    except OSError as err:
+        raise TraceFileError(
+            f"{err.filename or path}: cannot read the trace: {err.strerror}"
+        ) from err
+    return read_parquet(path, data)
 
 
 @dataclass(frozen=True)
@@ -171,33 +199,56 @@ def _parse_statement(payload: bytes, keyid: str, source: str) -> VerifiedStateme
 
 
 def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
+    try:
+        folder = runfolder.RunFolder.open(run)
+    except OSError as err:
+        return [f"{run}: cannot open the run folder: {err.strerror or err}"]
+    with folder:
+        return _archive_in(folder, vs)
+
+
+def _archive_in(folder: runfolder.RunFolder, vs: VerifiedStatement) -> list[str]:
+    """The archive's problems; every file read inside the folder, never through a link."""
+    run = folder.path
     reasons = []
     for t in vs.archived:  # the complete traces, then the partial ones
         path = trace_path(run, t.trace_id)
         try:
-            digest = file_sha256(path)
-        except OSError:
+            digest = folder.sha256(runfolder.trace_file(t.trace_id))
+        except FileNotFoundError:
             reasons.append(f"{path}: archived trace {t.trace_id!r} (rollout {t.index}) is missing")
+            continue
+        except OSError as err:
+            reasons.append(
+                f"{err.filename or path}: archived trace {t.trace_id!r} (rollout {t.index}) "
+                f"cannot be read: {err.strerror or err}"
+            )
             continue
         if digest != t.sha256:
             reasons.append(
                 f"{path}: trace {t.trace_id!r} changed: sha256 {digest}, verdict lists {t.sha256}"
             )
     listed = {trace_path(run, t.trace_id).name for t in vs.archived}
-    attached, folders = _attachments(run, vs)
+    attached, folders = _attachments(folder, vs)
     reasons += attached
     listed |= folders
-    folder = run / runfolder.TRACES
-    extra = (
-        sorted(p.name for p in folder.iterdir() if p.name not in listed) if folder.is_dir() else []
-    )
+    traces = run / runfolder.TRACES
+    try:
+        extra = [n for n in folder.listdir(runfolder.TRACES) if n not in listed]
+    except FileNotFoundError:
+        extra = []
+    except OSError as err:
+        extra = []
+        reasons.append(f"{err.filename or traces}: {err.strerror or err}")
     if extra:
-        reasons.append(f"{folder}: files not listed in the verdict: {', '.join(extra)}")
+        reasons.append(f"{traces}: files not listed in the verdict: {', '.join(extra)}")
     metrics_path = run / runfolder.METRICS
     try:
-        raw = read_regular(metrics_path, what="a metrics file")
-    except OSError:
+        raw = folder.read(runfolder.METRICS, what="a metrics file")
+    except FileNotFoundError:
         return [*reasons, f"{metrics_path}: metrics file is missing"]
+    except OSError as err:
+        return [*reasons, f"{metrics_path}: cannot read the metrics file: {err.strerror or err}"]
     digest = hashlib.sha256(raw).hexdigest()
     metrics = vs.predicate.metrics
     if digest != metrics.digest.sha256:
@@ -211,18 +262,18 @@ def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
     return reasons
 
 
-def _attachments(run: Path, vs: VerifiedStatement) -> tuple[list[str], set[str]]:
+def _attachments(folder: runfolder.RunFolder, vs: VerifiedStatement) -> tuple[list[str], set[str]]:
     """Every folder ``manifest.json`` attaches to a trace, checked file by file."""
     from harness.execution import check_attachments
 
-    path = run / "manifest.json"
+    path = folder.path / runfolder.MANIFEST
     try:
-        manifest = _strict_json(read_regular(path, what="a manifest"), str(path))
+        manifest = _strict_json(folder.read(runfolder.MANIFEST, what="a manifest"), str(path))
     except OSError:
         return [], set()  # missing_run_files names it
     except VerificationError as err:
         return [str(err)], set()
-    return check_attachments(run, manifest, (t.trace_id for t in vs.traces), str(path))
+    return check_attachments(folder, manifest, (t.trace_id for t in vs.traces), str(path))
 
 
 def canonical_form(path: Path, raw: bytes) -> list[str]:
@@ -271,13 +322,18 @@ RUN_FILES = (*runfolder.RECORDS, runfolder.METRICS, f"{runfolder.TRACES}/")
 
 
 def missing_run_files(run_dir: Path) -> list[str]:
-    """The files of a run directory that are not there (``traces/`` must be a folder)."""
+    """The files of a run directory that are not there (``traces/`` must be a folder); a link
+    in a file's place is not the file."""
     run = Path(run_dir)
-    return [
-        name
-        for name in RUN_FILES
-        if not ((run / name).is_dir() if name.endswith("/") else (run / name).is_file())
-    ]
+
+    def present(name: str) -> bool:
+        try:
+            mode = os.lstat(run / name.rstrip("/")).st_mode
+        except OSError:
+            return False
+        return stat.S_ISDIR(mode) if name.endswith("/") else stat.S_ISREG(mode)
+
+    return [name for name in RUN_FILES if not present(name)]
 
 
 def verify_run_dir(

@@ -237,11 +237,10 @@ _ONE_PLACE = {
     ),
     "writing a file in place": re.compile(r"\.write_(text|bytes)\(|shutil\.copy"),
 }
-#: Files allowed a pattern, and why (terminal output; the run lock's pid note).
+#: Files allowed a pattern, and why (terminal output; copies into atomic_write).
 _ALLOWED = {
     ("harness/cli/_eval.py", "rendering JSON for a file"),  # stdout, not a file
     ("harness/cli/_run.py", "rendering JSON for a file"),  # stdout, not a file
-    ("harness/execution/_archive.py", "writing a file in place"),  # the lock's pid, a note
     ("harness/examples/__init__.py", "writing a file in place"),  # copyfile into atomic_write
     ("backends/retro/_roms.py", "writing a file in place"),  # copyfile into atomic_write
     ("harness/policy/_callable.py", "writing a file in place"),  # a doctest's temporary package

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from harness._runfolder import RunFolder
 from harness.errors import AttachmentError
 from harness.execution import (
     PolicySource,
@@ -190,8 +191,8 @@ def test_write_attachment_refuses_files_the_trace_does_not_list(tmp_path: Path) 
     from harness.execution._attachments import attachments_of
 
     [att] = attachments_of(meta, "test").values()
-    with pytest.raises(AttachmentError, match="are not the"):
-        write_attachment(tmp_path, att, {"metadata.yaml": FILES["metadata.yaml"]})
+    with pytest.raises(AttachmentError, match="are not the"), RunFolder.open(tmp_path) as folder:
+        write_attachment(folder, att, {"metadata.yaml": FILES["metadata.yaml"]})
 
 
 def test_the_runner_carries_attached_bytes_and_vouches_for_them_in_the_meta() -> None:
@@ -238,16 +239,18 @@ def test_verify_checks_each_attached_file(tmp_path: Path) -> None:
         record = run.persist(attached_result(RolloutTask(0, 10)))
         run.write_manifest([record])
     manifest = json.loads((run_dir / "manifest.json").read_text())
-    ok, names = check_attachments(run_dir, manifest, ["rollout-00000"], "m")
+    run_folder = RunFolder.open(run_dir)
+    ok, names = check_attachments(run_folder, manifest, ["rollout-00000"], "m")
     assert (ok, names) == ([], {"rollout-00000.blob"})
     folder = run_dir / "traces/rollout-00000.blob"
     (folder / "x.mcap").write_bytes(b"tampered")
     (folder / "extra.txt").write_text("hi")
-    reasons, _ = check_attachments(run_dir, manifest, ["rollout-00000"], "m")
+    reasons, _ = check_attachments(run_folder, manifest, ["rollout-00000"], "m")
     assert any("x.mcap: attached file changed" in r for r in reasons), reasons
     assert any("not listed in the manifest: extra.txt" in r for r in reasons), reasons
-    unsigned, _ = check_attachments(run_dir, manifest, [], "m")
+    unsigned, _ = check_attachments(run_folder, manifest, [], "m")
     assert any("which the verdict lacks" in r for r in unsigned), unsigned
     shutil.rmtree(folder)
-    missing, _ = check_attachments(run_dir, manifest, ["rollout-00000"], "m")
+    missing, _ = check_attachments(run_folder, manifest, ["rollout-00000"], "m")
     assert any("is missing" in r for r in missing), missing
+    run_folder.close()

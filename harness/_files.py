@@ -187,8 +187,11 @@ def open_in(
     try:
         fd = os.open(name, flags, mode, dir_fd=dir_fd)
     except OSError:  # ELOOP (a link), ENXIO (a FIFO), EISDIR, ...: say what is there
-        with contextlib.suppress(OSError):
+        try:
             st = os.stat(name, dir_fd=dir_fd, follow_symlinks=False)
+        except OSError:
+            st = None
+        if st is not None:
             _require_regular(where, st, "expected a regular file")
         raise
     try:

@@ -75,9 +75,7 @@ def read_trace(run_dir: str | Path, trace_id: str) -> Trace:
         with runfolder.RunFolder.open(run_dir) as folder:
             data = folder.read(rel, max_bytes=MAX_TRACE_BYTES, what="a trace")
     except OSError as err:
-        raise TraceFileError(
-            f"{err.filename or path}: cannot read the trace: {err.strerror}"
-        ) from err
+        raise TraceFileError(f"{path}: cannot read the trace: {err.strerror or err}") from err
     return read_parquet(path, data)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -208,3 +209,61 @@ def test_run_log_lines_are_stamped_in_utc_to_the_millisecond(run: RunDir) -> Non
         stamps.append(datetime.strptime(found.group(1), "%Y-%m-%dT%H:%M:%S.%fZ"))
     at = [s.replace(tzinfo=UTC).timestamp() for s in stamps]
     assert before - 0.001 <= at[0] <= at[1] <= time.time()
+
+
+# -- the run folder is the harness's own: nothing written through a link, no foreign folder ---
+
+
+def test_a_new_run_starts_in_an_empty_folder_or_one_an_interrupted_start_left(
+    tmp_path: Path,
+) -> None:
+    src = tmp_path / "c.yaml"
+    src.write_text("name: demo\n")
+    start = {"campaign_digest": "abc", "campaign_content": {}, "policy_sha256": "p1"}
+    (tmp_path / "empty").mkdir()
+    with RunDir.create(tmp_path / "empty", campaign_source=src, **start) as run:
+        assert (run.path / "campaign.json").is_file()
+    left = tmp_path / "left"
+    (left / "traces").mkdir(parents=True)
+    (left / ".lock").write_text("4242\n")
+    (left / "campaign.yaml").write_text("name: demo\n")
+    (left / ".campaign.json.0a1b2c3d4e5f.tmp").write_text("{")
+    with RunDir.create(left, campaign_source=src, **start) as run:
+        assert (run.path / "campaign.json").is_file()
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "report.html").write_text("mine")
+    with pytest.raises(ExecutionError, match=r"not empty and holds no run \(it holds report"):
+        RunDir.create(tmp_path / "mine", campaign_source=src, **start)
+    assert os.listdir(tmp_path / "mine") == ["report.html"]
+
+
+def test_a_link_planted_while_the_run_writes_is_never_written_through(
+    run: RunDir, tmp_path: Path
+) -> None:
+    victim = tmp_path / "victim.txt"
+    victim.write_text("the user's\n")
+    (run.path / "run.log").symlink_to(victim)
+    with pytest.raises(OSError, match="found a symbolic link"):
+        run.log("a line")
+    (run.path / "traces").rename(tmp_path / "elsewhere")
+    (run.path / "traces").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(OSError, match="found a symbolic link"):
+        run.persist(result(TASKS[0]))
+    assert victim.read_text() == "the user's\n"
+    assert os.listdir(tmp_path / "elsewhere") == []
+
+
+def test_a_journal_line_naming_a_file_outside_traces_vouches_for_nothing(run: RunDir) -> None:
+    record = run.persist(result(TASKS[0]))
+    (run.path / "elsewhere.parquet").write_bytes((run.path / record.file).read_bytes())
+    moved = record.model_copy(update={"file": "traces/../elsewhere.parquet"})
+    (run.path / "journal.jsonl").write_bytes(moved.line())
+    assert run.archived(TASKS) == {}
+
+
+def test_the_archived_trace_is_the_bytes_write_parquet_writes(run: RunDir, tmp_path: Path) -> None:
+    from harness.traces import write_parquet
+
+    record = run.persist(result(TASKS[1]))
+    write_parquet(result(TASKS[1]).trace, tmp_path / "direct.parquet")  # type: ignore[arg-type]
+    assert (run.path / record.file).read_bytes() == (tmp_path / "direct.parquet").read_bytes()

@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Final, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness import _runfolder as runfolder
-from harness._files import MAX_TRACE_BYTES, is_temporary, read_regular
+from harness._files import MAX_TRACE_BYTES, NotRegularFileError, is_temporary, read_regular
 from harness._runfolder import UNSIGNED_FILES, RunFolder
 from harness._validation import summary
 from harness.errors import ExecutionError, TraceError
@@ -234,9 +234,11 @@ class RunDir:
     """A run directory being written (or resumed); every file of it is written, read and
     removed through its :class:`~harness._runfolder.RunFolder` (``folder``)."""
 
-    def __init__(self, path: Path, folder: RunFolder) -> None:
+    def __init__(self, path: Path, folder: RunFolder | None = None) -> None:
+        """An existing run directory at ``path`` (held open: ``folder``, opened if not given);
+        :meth:`create` and :meth:`open_for_resume` start or continue one, locked."""
         self.path = Path(path)
-        self.folder = folder
+        self.folder = folder if folder is not None else RunFolder.open(path)
         self._lock_fd: int | None = None
 
     # -- the one-writer lock --------------------------------------------------------------
@@ -571,10 +573,15 @@ def _open_folder(path: str | Path, *, create: bool = False) -> RunFolder:
     """:meth:`RunFolder.open`, its refusals as :class:`ExecutionError`."""
     try:
         return RunFolder.open(path, create=create)
-    except OSError as err:
+    except NotRegularFileError as err:  # a file or a device
         raise ExecutionError(
-            f"{path}: cannot use it as a run directory: {err.strerror or err}; --out must be a "
+            f"{path}: cannot use it as a run directory: {err.strerror}; --out must be a "
             "new or empty folder (or, with --resume, a run folder)"
+        ) from err
+    except OSError as err:
+        what = "create" if create else "open"
+        raise ExecutionError(
+            f"{path}: cannot {what} the run directory: {err.strerror or err}"
         ) from err
 
 

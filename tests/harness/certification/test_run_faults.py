@@ -49,20 +49,20 @@ def wait_for(condition, what: str, timeout_s: float = 120.0) -> None:
         time.sleep(0.01)
 
 
-#: Runs the CLI with pyarrow's Parquet writer hanging half way through its third trace.
+#: Runs the CLI with the file writer hanging half way through its third trace's bytes.
 HANG_IN_THIRD_WRITE = """
-import sys, time
-import pyarrow.parquet as pq
-real, calls = pq.write_table, []
-def write_table(table, where, **kw):
-    calls.append(1)
-    if len(calls) == 3:
-        with open(where, "wb") as fh:
-            fh.write(b"PAR1 half a trace")
-        print("writing", flush=True)
-        time.sleep(300)
-    return real(table, where, **kw)
-pq.write_table = write_table
+import os, sys, time
+import harness._files as files
+real, traces = files._write_all, []
+def write_all(fd, data):
+    if data[:4] == b"PAR1":
+        traces.append(1)
+        if len(traces) == 3:
+            os.write(fd, data[: len(data) // 2])
+            print("writing", flush=True)
+            time.sleep(300)
+    return real(fd, data)
+files._write_all = write_all
 from harness.cli import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -162,7 +162,8 @@ def test_an_out_that_is_a_file_exits_2_with_one_line(tmp_path: Path, key: Path, 
     assert main(run_argv(campaign, tmp_path / "taken", key)) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1
-    assert "cannot create the run directory: File exists" in err[0]
+    assert "cannot use it as a run directory: expected a folder, found a regular file" in err[0]
+    assert (tmp_path / "taken").read_text() == "a file"
 
 
 def test_a_disk_going_read_only_mid_run_exits_2_and_the_run_resumes_once_writable(

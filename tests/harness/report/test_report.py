@@ -86,9 +86,22 @@ def test_a_report_that_cannot_be_written_does_not_fail_the_run(
     from tests.harness.execution.conftest import write_campaign
 
     out = tmp_path / "run"
-    (out / "report.html").mkdir(parents=True)  # in the way of the page
+
+    class InTheWay:
+        """Puts a folder where the page goes once the run folder exists (a fresh --out must
+        be empty, so it cannot be there before)."""
+
+        def start(self, **_: object) -> None:
+            (out / "report.html").mkdir()
+
+        def update(self, *_: object) -> None: ...
+
+        def stop(self) -> None: ...
+
     campaign = load_campaign(write_campaign(tmp_path, rollouts=2))
-    result = run_campaign(campaign, executor=InProcessExecutor(), out_dir=out, key=key)
+    result = run_campaign(
+        campaign, executor=InProcessExecutor(), out_dir=out, key=key, progress=InTheWay()
+    )
     assert result.completed == 2
     assert (out / "verdict.json").is_file()
     assert "report.html not written" in (out / "run.log").read_text()
@@ -102,18 +115,23 @@ def test_run_says_on_the_terminal_that_the_report_was_not_written(
     import subprocess
     import sys
 
-    from tests.harness.execution.conftest import write_campaign
+    from tests.harness.execution.conftest import wait_until, write_campaign
 
-    campaign = write_campaign(tmp_path, policy="seek_goal", min_satisfaction=0.05, rollouts=2)
+    campaign = write_campaign(tmp_path, policy="slow_seek_goal", min_satisfaction=0.05, rollouts=2)
     out = tmp_path / "run"
-    (out / "report.html").mkdir(parents=True)  # in the way of the page
     cmd = [sys.executable, "-m", "harness", "run", str(campaign), "--executor", "inprocess"]
     cmd += ["--out", str(out), "--key", str(key), "--quiet"]
     root = Path(__file__).resolve().parents[3]
-    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300, check=False)
-    assert proc.returncode == 0, proc.stderr  # the outcome (certified), not the page
-    assert "report.html not written" in proc.stderr
-    assert "rover-harness report" in proc.stderr
+    # a folder in the way of the page, put there once the run folder exists (a fresh --out is
+    # empty); the rollouts (5 ms a step) and the signing take far longer than that
+    with subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as p:
+        wait_until(lambda: (out / "campaign.json").is_file(), "the run folder")
+        (out / "report.html").mkdir()
+        _, err = p.communicate(timeout=300)
+    stderr = err.decode()
+    assert p.returncode == 0, stderr  # the outcome (certified), not the page
+    assert "report.html not written" in stderr
+    assert "rover-harness report" in stderr
     assert (out / "verdict.json").is_file()
 
 

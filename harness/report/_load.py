@@ -371,17 +371,19 @@ def _summaries(
     keep each rule's worst rollout with its trace. A trace file past the reader's limits (more
     than ``samples`` rows, a decoded size over the cap) is shown as an unreadable rollout."""
     from harness.errors import HarnessError, TraceFileError
-    from harness.traces import read_parquet
+    from harness.verdict import read_trace
 
     out: list[RolloutView] = []
     worst: dict[str, WorstRollout] = {}
     for entry in entries:
-        path = run / runfolder.trace_file(entry["trace_id"])
+        path = run / runfolder.trace_file(str(entry["trace_id"]))
         try:
-            trace = read_parquet(path, samples=samples)
+            trace = read_trace(run, entry["trace_id"], samples=samples)  # a checked id, inside
         except TraceFileError as err:
             out.append(_unreadable(entry, seeds, err))
             continue
+        except HarnessError as err:
+            raise ReportError(str(err) if str(path) in str(err) else f"{path}: {err}") from err
         try:
             index = int(entry["index"])
             seed = seeds[index] if 0 <= index < len(seeds) else int(trace.meta.get("seed") or 0)
@@ -413,8 +415,9 @@ def _unreadable(entry: Mapping[str, Any], seeds: Sequence[int], err: Exception) 
 
 def read_full_trace(run: RunView, rollout: RolloutView) -> Trace:
     """The whole archived trace of a completed rollout."""
-    from harness.traces import max_samples, read_parquet
+    from harness.traces import max_samples
+    from harness.verdict import read_trace
 
     assert rollout.trace_id is not None
     samples = max_samples(dict(run.predicate.get("scenario", {}).get("params", {})))
-    return read_parquet(run.path / runfolder.trace_file(rollout.trace_id), samples=samples)
+    return read_trace(run.path, rollout.trace_id, samples=samples)

@@ -50,6 +50,7 @@ from harness.verdict._statement import (
 from harness.verdict._verify import (
     RUN_FILES,
     RunVerification,
+    read_trace,
     read_unverified,
     trace_path,
     verify_envelope,
@@ -97,6 +98,7 @@ __all__ = [
     "pae",
     "policy_subject",
     "read_envelope",
+    "read_trace",
     "read_unverified",
     "rederive_campaign",
     "sign_statement",

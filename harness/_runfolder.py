@@ -18,6 +18,8 @@ from here::
       status.json          counts and the rollouts that did not complete, with the reason
       metrics.json         the metrics report
       verdict.json         the signed verdict (DSSE envelope)
+      registration.jsonl   the run's line in the run registry (signed; the verdict names its
+                           digest), written before the first rollout
       report.html          the run's report: a view rebuilt from the above, listed in the
                            manifest as unsigned, never evidence
 
@@ -39,6 +41,7 @@ __all__ = [
     "MANIFEST",
     "METRICS",
     "RECORDS",
+    "REGISTRATION",
     "REPORT",
     "RULES",
     "STATUS",
@@ -64,6 +67,7 @@ REPORT = "report.html"
 TRACES = "traces"
 TRACE_SUFFIX = ".parquet"
 LOCK = ".lock"
+REGISTRATION = "registration.jsonl"
 
 #: The run's own records beside the verdict, the traces and the metrics: regenerated from the
 #: signed statement by ``verify`` and compared byte for byte.
@@ -85,7 +89,9 @@ def is_run_folder(path: Path) -> bool:
 
 #: Every name the harness writes at a run folder's top level (``traces/`` is checked file by file
 #: against the verdict by ``harness.verdict.verify_run_dir``).
-_OWN = frozenset((*RECORDS, METRICS, VERDICT, *UNSIGNED_FILES, LOG, JOURNAL, LOCK, TRACES))
+_OWN = frozenset(
+    (*RECORDS, METRICS, VERDICT, *UNSIGNED_FILES, LOG, JOURNAL, LOCK, TRACES, REGISTRATION)
+)
 
 
 def unvouched_files(run_dir: Path) -> list[str]:

@@ -37,6 +37,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "BackendTarget",
     "envs_per_process",
+    "is_deterministic",
     "known_backends",
     "make_env",
     "make_vec_env",
@@ -60,19 +61,24 @@ class BackendTarget(NamedTuple):
         envs_per_process: most envs of this backend one process may hold at once (``None``:
             no limit). stable-retro allows one emulator per process, so its backends say 1 and
             the execution layer runs one env per worker process (see ``envs_per_process``).
+        deterministic: a simulator whose rollouts are a function of their seed and the policy:
+            a re-run of the same experiment reproduces the same traces, so it is no new chance
+            of a false certificate (``harness.verdict`` registry). ``False`` (every run a new
+            draw) for real robots and for any backend that does not say so.
     """
 
     factory: str
     vec_factory: str | None = None
     extra: str | None = None
     envs_per_process: int | None = None
+    deterministic: bool = False
 
 
 _TURTLEBOT3 = BackendTarget(
-    "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet"
+    "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet", deterministic=True
 )
 
-_KART = BackendTarget("backends.pybullet:make_kart_env", None, "pybullet")
+_KART = BackendTarget("backends.pybullet:make_kart_env", None, "pybullet", deterministic=True)
 
 _BUILTIN: dict[str, BackendTarget] = {
     "pybullet/turtlebot3-nav": _TURTLEBOT3,
@@ -105,11 +111,13 @@ def register_backend(
     extra: str | None = None,
     envs_per_process: int | None = None,
     replace: bool = False,
+    deterministic: bool = False,
 ) -> None:
     """Make ``name`` resolve to the factory ``target`` (``"module:attr"``).
 
     Nothing is imported here; the target is imported by :func:`make_env`. Registering a name
-    that already exists is an error unless ``replace`` is set.
+    that already exists is an error unless ``replace`` is set. ``deterministic``: see
+    :class:`BackendTarget` (say it only of a simulator whose traces a seed reproduces).
 
     >>> register_backend("demo/doctest", "my_pkg.envs:make_env", extra="pybullet", replace=True)
     >>> resolve("demo/doctest").extra
@@ -135,7 +143,9 @@ def register_backend(
             f"backend {name!r}: envs_per_process must be a positive integer or None, "
             f"found {envs_per_process!r}"
         )
-    _registered[name] = BackendTarget(target, vec_target, extra, envs_per_process)
+    _registered[name] = BackendTarget(
+        target, vec_target, extra, envs_per_process, deterministic=bool(deterministic)
+    )
 
 
 def unregister_backend(name: str) -> None:
@@ -180,6 +190,18 @@ def resolve(name: str) -> BackendTarget:
         f"(add one with harness.registry.register_backend or the {ENTRY_POINT_GROUP!r} "
         "entry point group)"
     )
+
+
+def is_deterministic(name: str) -> bool:
+    """Whether backend ``name`` declares itself a deterministic simulator (:class:`BackendTarget`).
+
+    >>> is_deterministic("pybullet/turtlebot3-nav"), is_deterministic("zenoh/turtlebot3-nav")
+    (True, False)
+    """
+    try:
+        return resolve(name).deterministic
+    except BackendConfigError:
+        return False
 
 
 def envs_per_process(name: str) -> int | None:

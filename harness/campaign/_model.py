@@ -353,6 +353,19 @@ class Execution(Model):
         return self.workers if isinstance(self.workers, int) else max(1, os.cpu_count() or 1)
 
 
+class Certification(Model):
+    """How the claim's error is spent across runs (``docs/sequential.md``, re-runs)."""
+
+    runs: Annotated[Int, Field(ge=1, le=1000)] = Field(
+        1,
+        description=(
+            "Runs of this policy and claim the error 1 - confidence is split over: each run is "
+            "judged at (1 - confidence) / runs, and any run may certify until they are spent. "
+            "Declare it before the first run."
+        ),
+    )
+
+
 class Campaign(Model):
     """A certification campaign (rover-harness campaign file, schema 1), after ``--set``.
 
@@ -371,6 +384,10 @@ class Campaign(Model):
     specs: SpecsRef
     requirements: tuple[Requirement, ...] = Field(min_length=1)
     execution: Execution = Field(default_factory=Execution)  # type: ignore[arg-type]
+    certification: Certification = Field(
+        default_factory=Certification,  # type: ignore[arg-type]
+        exclude_if=lambda c: c.runs == 1,  # left out, so that earlier campaigns keep their digest
+    )
     allow_weak_claims: Bool = Field(
         False,
         description=(

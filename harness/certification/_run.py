@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from harness._files import file_sha256
 from harness.certification._preflight import preflight
+from harness.certification._registration import RunSigner, record_run_outcome, register_for_run
 from harness.certification._sequential import SequentialState
 from harness.errors import ExecutionError
 from harness.execution import (
@@ -34,12 +35,13 @@ from harness.execution import (
     worker_batch,
 )
 from harness.metrics import RolloutOutcome, outcome_counts, trace_outcome
+from harness.verdict import judged_requirements, spent_note
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
     from harness.metrics import MetricsReport
     from harness.rules import RuleSet
-    from harness.verdict import DesignRecord, Outcome, RequirementResult
+    from harness.verdict import DesignRecord, Outcome, RegistryRecord, RequirementResult
 
 __all__ = ["DEFAULT_BATCH", "Progress", "RunResult", "default_run_dir", "run_campaign"]
 
@@ -78,6 +80,9 @@ class RunResult:
         elapsed_s: wall time of this invocation.
         verifier_busy_s: part of it spent evaluating rules.
         outcomes: how the planned rollouts ended (``harness.metrics.outcome_counts``).
+        registry: the verdict's account of the registered runs of this policy and claim
+            (``harness.verdict.RegistryRecord``); ``registry_note`` says why the outcome was
+            held at INCONCLUSIVE by it (the claim's error spent), else ``None``.
     """
 
     run_dir: Path
@@ -94,6 +99,8 @@ class RunResult:
     verifier_busy_s: float
     outcomes: Mapping[str, int] = field(default_factory=dict)
     policy_failed: tuple[TraceRecord, ...] = ()
+    registry: RegistryRecord | None = None
+    registry_note: str | None = None
 
     @property
     def exit_status(self) -> int:
@@ -124,6 +131,11 @@ class RunResult:
             "verdict": str(self.verdict_path),
             "new_key": str(self.new_key) if self.new_key is not None else None,
             "elapsed_s": round(self.elapsed_s, 3),
+            "registry": (
+                None
+                if self.registry is None
+                else {**self.registry.model_dump(mode="json"), "note": self.registry_note}
+            ),
             "metrics": (
                 None
                 if self.metrics is None
@@ -277,6 +289,7 @@ def run_campaign(
     resume: bool = False,
     progress: Progress | None = None,
     sandbox: bool = True,
+    registry: Path | None = None,
 ) -> RunResult:
     """Run ``campaign`` into ``out_dir`` and sign its verdict.
 
@@ -289,10 +302,14 @@ def run_campaign(
         progress: a display to report to.
         sandbox: run a ``trust: code`` policy in its sandbox (``False`` is ``--unsandboxed``,
             which the verdict records).
+        registry: the run registry the run is registered in before its first rollout
+            (``harness.verdict``); ``None``: beside the signing key (``<stem>.runs.jsonl``).
 
     Raises:
         CampaignError: the rule file, the backend and the campaign disagree (nothing runs).
         KeyFileError: ``key`` is not a usable private key (nothing runs).
+        VerificationError: the run registry cannot be used: a link, or a broken chain
+            (nothing runs).
         PolicyError: the policy cannot be loaded, or its sandbox cannot be made (nothing runs).
         ExecutionError: the run directory cannot be used or written (another process holds
             it, it is read-only or full), or no worker could start.
@@ -311,7 +328,15 @@ def run_campaign(
         config = replace(config, policy=replace(config.policy, sha256=checked.policy_sha256))
     run = _open_run_dir(campaign, Path(out_dir), resume, checked.policy_sha256)
     try:
-        return _execute(campaign, ruleset, config, run, executor, key, resume, progress, t0)
+        signer = register_for_run(
+            campaign,
+            run,
+            key=key,
+            registry=registry,
+            policy_sha256=checked.policy_sha256,
+            resume=resume,
+        )
+        return _execute(campaign, ruleset, config, run, executor, signer, resume, progress, t0)
     except OSError as err:
         where = f"{err.filename}: " if err.filename else ""
         raise ExecutionError(
@@ -329,7 +354,7 @@ def _execute(
     config: WorkerConfig,
     run: RunDir,
     executor: Executor,
-    key: Path | None,
+    signer: RunSigner,
     resume: bool,
     progress: Progress | None,
     t0: float,
@@ -339,7 +364,8 @@ def _execute(
     sink = _Sink(run, verifier, progress)
     if resume:
         sink.load_archived(tasks)
-    seq = SequentialState.of(campaign, verifier, sink)
+    judged = campaign.model_copy(update={"requirements": judged_requirements(campaign)})
+    seq = SequentialState.of(judged, verifier, sink)
     halt = _Halt(sink.on_result, campaign.execution.on_incomplete == "stop")
     todo = tuple(t for t in tasks if not sink.holds(t.index))  # a policy failure never reruns
     if seq is not None and seq.stop.is_set():
@@ -381,7 +407,7 @@ def _execute(
         run,
         verifier,
         sink,
-        key,
+        signer,
         len(todo) if seq is None else seq.delivered,
         t0,
         design,
@@ -389,7 +415,8 @@ def _execute(
     )
     from harness.report import write_run_report
 
-    write_run_report(run, key)  # after the verdict is signed; a failure is logged, never raised
+    # after the verdict is signed; a failure is logged, never raised
+    write_run_report(run, signer.key)
     return result
 
 
@@ -436,7 +463,7 @@ def _finish(
     run: RunDir,
     verifier: StreamingVerifier,
     sink: _Sink,
-    key: Path | None,
+    signer: RunSigner,
     ran: int,
     t0: float,
     design: DesignRecord | None = None,
@@ -470,12 +497,16 @@ def _finish(
         counts=matrix.counts(),
         records=records,
         incomplete=incomplete,
-        key=key,
+        key=None,
         batch=effective_batch(campaign),
         design=design,
         sandboxed=sandboxed,
         policy_failed=policy_failed,
+        signer=signer,
     )
+    record_run_outcome(run, signer, signed.outcome)
+    if signed.registry is not None and (note := spent_note(signed.registry)):
+        run.log(f"held at {signed.outcome.name}: {note}")
     planned = len(records) + len(policy_failed) + len(incomplete)
     run.write_status(
         planned=planned,
@@ -506,4 +537,6 @@ def _finish(
         verifier_busy_s=verifier.busy_s,
         outcomes=outcomes,
         policy_failed=policy_failed,
+        registry=signed.registry,
+        registry_note=None if signed.registry is None else spent_note(signed.registry),
     )

@@ -15,9 +15,10 @@ if TYPE_CHECKING:
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
     from harness.campaign import Campaign, Requirement
+    from harness.certification._registration import RunSigner
     from harness.metrics import MetricsReport, RobustnessMatrix
     from harness.rules import RuleSet
-    from harness.verdict import DesignRecord, Outcome, RequirementResult
+    from harness.verdict import DesignRecord, Outcome, RegistryRecord, RequirementResult
 
 __all__ = [
     "Signed",
@@ -26,6 +27,7 @@ __all__ = [
     "metrics_document",
     "metrics_report",
     "sign_run",
+    "signing_key",
 ]
 
 
@@ -36,6 +38,7 @@ class Signed(NamedTuple):
     results: tuple[RequirementResult, ...]
     verdict_path: Path
     new_key: Path | None  # the per-user default key, when this run created it
+    registry: RegistryRecord | None = None  # the statement's registry block
 
 
 def metrics_report(
@@ -83,7 +86,8 @@ def counts_of(matrix: RobustnessMatrix) -> dict[str, tuple[int, int]]:
     return matrix.counts()
 
 
-def _signing_key(key: Path | None) -> tuple[Ed25519PrivateKey, Path | None]:
+def signing_key(key: Path | None) -> tuple[Ed25519PrivateKey, Path | None]:
+    """The private key a run signs with, and the per-user key's path when this call created it."""
     from harness.verdict import default_key_path, load_or_create_default_key, load_private_key
 
     if key is not None:
@@ -106,6 +110,7 @@ def sign_run(
     design: DesignRecord | None = None,
     sandboxed: bool = True,
     policy_failed: Sequence[TraceRecord] = (),
+    signer: RunSigner | None = None,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
 
@@ -114,7 +119,10 @@ def sign_run(
 
     ``design`` is a sequential run's record (``certification._sequential``): the requirements
     are then decided from it, and it goes into the verdict. ``sandboxed`` is false when a
-    ``trust: code`` policy ran under ``--unsandboxed``.
+    ``trust: code`` policy ran under ``--unsandboxed``. ``signer`` holds the key and the run's
+    registration (``_registration``): the requirements are judged at ``1 − α / R`` and held
+    undecided once the claim's error is spent by the registered runs; without one (tools that
+    sign outside a run) ``key`` signs and the statement has no registry block.
     """
     from harness.verdict import (
         IncompleteRollout,
@@ -122,20 +130,31 @@ def sign_run(
         SignedTrace,
         build_statement,
         decide,
-        find_earlier_runs,
+        hold_for_spent_error,
+        judged_requirements,
         policy_subject,
+        read_registry,
+        registry_record,
         sign_statement,
         write_verdict,
     )
 
     results, outcome = decide(
-        campaign.requirements, counts, incomplete=len(incomplete), design=design
+        judged_requirements(campaign), counts, incomplete=len(incomplete), design=design
     )
+    record = None
+    if signer is not None:
+        registration = signer.registration
+        chain = read_registry(registration.path, signer.private_key.public_key())
+        record = registry_record(chain, registration, campaign)
+        results, outcome = hold_for_spent_error(results, record, len(incomplete))
     metrics_path = run.path / runfolder.METRICS
     atomic_write_json(metrics_path, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest([*ordered, *policy_failed])
-    private_key, new_key = _signing_key(key)
+    private_key, new_key = (
+        signing_key(key) if signer is None else (signer.private_key, signer.new_key)
+    )
     subject = policy_subject(campaign)
     statement = build_statement(
         campaign,
@@ -162,9 +181,9 @@ def sign_run(
         campaign_bytes=read_regular(run.path / runfolder.CAMPAIGN_YAML),
         policy=subject,
         batch=batch,
-        earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
+        registry=record,
         design=design,
         sandboxed=sandboxed,
     )
     verdict = write_verdict(run.path / runfolder.VERDICT, sign_statement(statement, private_key))
-    return Signed(outcome, tuple(results), verdict, new_key)
+    return Signed(outcome, tuple(results), verdict, new_key, record)

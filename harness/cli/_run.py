@@ -51,6 +51,14 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--key", type=Path, default=None, help="Ed25519 private key (PEM) to sign the verdict"
     )
+    p.add_argument(
+        "--registry",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="the run registry every run is registered in before its first rollout "
+        "(default: beside the signing key, <key stem>.runs.jsonl)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument(
         "--json",
@@ -106,6 +114,7 @@ def _handle(args: argparse.Namespace) -> int:
             resume=resume,
             progress=display,
             sandbox=not args.unsandboxed,
+            registry=args.registry,
         )
     if args.json:
         json.dump(result.to_json(), sys.stdout, indent=2, allow_nan=False)
@@ -152,6 +161,17 @@ def _summary(result: Any, campaign: Any) -> None:
             f"{result.new_key.with_suffix('.pub').name})",
             file=out,
         )
+    record = result.registry
+    if record is not None:
+        spending = sum(r.spends for r in record.registered)
+        level = min(record.claim_confidence.values())
+        print(
+            f"registry   run {record.run}, {len(record.registered)} registered run(s) of this "
+            f"policy and claim ({spending} spending error); claim level {level:.4g}",
+            file=out,
+        )
+        if result.registry_note:
+            print(f"  {result.registry_note}", file=out)
     print(f"outcome    {result.outcome.name}", file=out)
     print(f"run dir    {result.run_dir}", file=out)
     print(f"verdict    {result.verdict_path}", file=out)

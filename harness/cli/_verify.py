@@ -22,7 +22,7 @@ from harness.cli._options import add_trust_policy_code_option
 from harness.errors import VerificationError
 
 if TYPE_CHECKING:
-    from harness.verdict import RunVerification, VerifiedStatement
+    from harness.verdict import RegistryRecord, RunVerification, VerifiedStatement
 
 EXIT_VALID = 0
 EXIT_INVALID = 1
@@ -70,6 +70,14 @@ def register(subparsers: Any) -> None:
         default=None,
         metavar="DIGEST",
         help="exit 1 unless the verdict's code digest is DIGEST (rover-harness provenance)",
+    )
+    p.add_argument(
+        "--registry",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="the run registry: check its chain and signatures, and that the verdict lists "
+        "the runs of its claim it holds up to this run",
     )
     add_trust_policy_code_option(p)
     p.set_defaults(handler=_handle)
@@ -163,13 +171,55 @@ def _describe(vs: VerifiedStatement) -> list[str]:
         )
     if p.campaign.content.get("allow_weak_claims"):
         lines.append("WARNING the campaign allows weak claims (allow_weak_claims: true)")
-    if p.earlier_runs:
-        outcomes = ", ".join(f"{e.run} {e.outcome}" for e in p.earlier_runs)
-        lines.append(
-            f"WARNING {len(p.earlier_runs)} earlier run(s) of this campaign and policy beside "
-            f"it: {outcomes}"
-        )
+    lines += _registered(p.registry)
     return lines
+
+
+def _registered(record: RegistryRecord | None) -> list[str]:
+    """The registered runs of this policy and claim, and the claim level they leave."""
+    from harness.verdict import spent_note
+
+    if record is None:
+        return ["WARNING no run registry record: other runs of this claim are not accounted for"]
+    spending = [r for r in record.registered if r.spends]
+    levels = ", ".join(f"{rule} {level:.6g}" for rule, level in record.claim_confidence.items())
+    lines = [
+        f"registry: run {record.run}; {len(record.registered)} registered run(s) of this policy "
+        f"and claim (claim {record.claim.sha256[:16]}…), {len(spending)} spending error, "
+        f"certification.runs {record.runs}; claim level 1 − Σα: {levels}"
+    ]
+    for r in record.registered:
+        spent = ", ".join(f"{rule} {a:.4g}" for rule, a in r.alpha.items())
+        lines.append(
+            f"  run {r.run} registered {r.registered_at}: α {spent}"
+            + ("" if r.spends else " (a repeat on a deterministic simulator: spends nothing)")
+            + f"; outcome {r.outcome or 'not recorded (aborted, or running)'}"
+        )
+    note = spent_note(record)
+    if note:
+        lines.append(f"WARNING {note}")
+    return lines
+
+
+def _registry_reasons(args: argparse.Namespace, vs: VerifiedStatement | None) -> list[str]:
+    """With ``--registry PATH``: its chain, its signatures (by ``--key``), and the statement's
+    list of registered runs against it."""
+    from harness.verdict import load_public_key, read_registry, registry_reasons
+
+    if args.registry is None or vs is None:
+        return []
+    if vs.predicate.registry is None:
+        return [f"--registry {args.registry}: the verdict has no registry record"]
+    chain = read_registry(args.registry, load_public_key(args.key))
+    if chain.checked == 0:
+        return [f"--registry {args.registry}: no such registry, or it is empty"]
+    reasons = registry_reasons(chain, vs.predicate.registry)
+    if not reasons:
+        print(
+            f"registry {args.registry}: {chain.checked} lines checked, chain and signatures "
+            "valid; the verdict's registered runs match it"
+        )
+    return reasons
 
 
 def _policy_reasons(report: RunVerification, policy: Path | None) -> list[str]:
@@ -234,16 +284,17 @@ def _handle(args: argparse.Namespace) -> int:
             raise VerificationError(f"--replay needs the run directory; {target} is a lone verdict")
         report = verify_verdict(target, public_key)
         what = "signature, schema and consistency only: no archive beside the verdict"
-        return _report(target, report, _policy_reasons(report, args.policy), args, what)
+        lone = _policy_reasons(report, args.policy) + _registry_reasons(args, report.statement)
+        return _report(target, report, lone, args, what)
     report = verify_run_dir(run_dir, public_key, reevaluate=reevaluate_run, policy_path=args.policy)
-    extra: list[str] = []
     vs = report.statement
+    extra: list[str] = _registry_reasons(args, vs) if report.ok else []
     if report.ok and vs is not None and args.replay:
         k = min(args.replay, len(vs.archived))
         try:
-            extra = _replay(run_dir, vs, k, args.policy, args)
+            extra += _replay(run_dir, vs, k, args.policy, args)
         except VerificationError as err:
-            extra = [f"replay: {err}"]
+            extra += [f"replay: {err}"]
     what = f"{len(vs.traces) if vs else 0} traces re-evaluated"
     status = _report(run_dir, report, extra, args, what)
     for name in unvouched_files(run_dir):

@@ -8,6 +8,7 @@ archive's digest; ``sign_statement`` wraps it in a DSSE envelope written as ``ve
 """
 
 from harness._files import file_sha256
+from harness.verdict._chain import Chain, ChainLine, locked_chain, read_chain
 from harness.verdict._checks import rederive_campaign, trace_id_of
 from harness.verdict._decide import (
     Outcome,
@@ -19,13 +20,26 @@ from harness.verdict._decide import (
     outcome_of,
 )
 from harness.verdict._dsse import IN_TOTO_PAYLOAD_TYPE, Envelope, keyid, pae, read_envelope
-from harness.verdict._history import find_earlier_runs
 from harness.verdict._keys import (
     default_key_path,
     generate_keypair,
     load_or_create_default_key,
     load_private_key,
     load_public_key,
+)
+from harness.verdict._run_registry import (
+    Registration,
+    check_registry_record,
+    claim_digest,
+    default_registry_path,
+    hold_for_spent_error,
+    judged_requirements,
+    read_registry,
+    record_outcome,
+    register_run,
+    registry_reasons,
+    registry_record,
+    spent_note,
 )
 from harness.verdict._sequential import DesignRecord, DesignRequirement, Prior
 from harness.verdict._sign import sign_statement, write_verdict
@@ -37,6 +51,8 @@ from harness.verdict._statement import (
     IncompleteRollout,
     PolicyFailedRollout,
     Predicate,
+    RegisteredRun,
+    RegistryRecord,
     SignedTrace,
     Statement,
     VerifiedStatement,
@@ -61,6 +77,8 @@ __all__ = [
     "PREDICATE_TYPE",
     "RUN_FILES",
     "STATEMENT_TYPE",
+    "Chain",
+    "ChainLine",
     "DesignRecord",
     "DesignRequirement",
     "Digest",
@@ -71,6 +89,9 @@ __all__ = [
     "PolicyFailedRollout",
     "Predicate",
     "Prior",
+    "RegisteredRun",
+    "Registration",
+    "RegistryRecord",
     "RequirementResult",
     "RequirementStatus",
     "RunVerification",
@@ -78,26 +99,38 @@ __all__ = [
     "Statement",
     "VerifiedStatement",
     "build_statement",
+    "check_registry_record",
+    "claim_digest",
     "collect_environment",
     "decide",
     "default_key_path",
+    "default_registry_path",
     "exit_status",
     "file_sha256",
-    "find_earlier_runs",
     "generate_keypair",
     "git_commit",
+    "hold_for_spent_error",
+    "judged_requirements",
     "keyid",
     "load_or_create_default_key",
     "load_private_key",
     "load_public_key",
+    "locked_chain",
     "lower_bound",
     "outcome_of",
     "pae",
     "policy_subject",
+    "read_chain",
     "read_envelope",
+    "read_registry",
     "read_unverified",
+    "record_outcome",
     "rederive_campaign",
+    "register_run",
+    "registry_reasons",
+    "registry_record",
     "sign_statement",
+    "spent_note",
     "trace_id_of",
     "trace_manifest_digest",
     "trace_path",

@@ -12,7 +12,8 @@ the signer derived and refuses any statement whose parts disagree:
   names;
 - the requirements: ``n`` the number of complete and policy-failed rollouts, ``k`` the
   embedded metrics' count, and status, lower bound and outcome what ``decide`` gives for
-  those counts.
+  those counts, held undecided where the registry block says the claim's error is spent;
+- the registry block: the claim digest the statement gives, this run's α, the sums.
 """
 
 from __future__ import annotations
@@ -28,6 +29,11 @@ from harness._files import canonical_json
 from harness.campaign import Requirement, parse_campaign, rollout_seeds
 from harness.errors import CampaignError, VerificationError
 from harness.verdict._decide import RequirementStatus, decide
+from harness.verdict._run_registry import (
+    check_registry_record,
+    hold_for_spent_error,
+    judged_requirements,
+)
 from harness.verdict._sequential import check_design_record
 from harness.verdict._statement import (
     IncompleteRollout,
@@ -119,7 +125,7 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
         "sampling.seed": (p.sampling.seed, sampling.seed),
         "requirements": (
             [(r.rule, r.threshold, r.confidence) for r in vs.requirements],
-            [(r.rule, r.min_satisfaction, r.confidence) for r in campaign.requirements],
+            [(r.rule, r.min_satisfaction, r.confidence) for r in judged_requirements(campaign)],
         ),
     }
     if campaign.execution.batch is not None:
@@ -223,6 +229,7 @@ def _decision(vs: VerifiedStatement) -> list[str]:
         reasons += check_design_record(reqs, design, vs.predicate.sampling.rollouts)
     try:
         results, outcome = decide(reqs, counts, incomplete=len(vs.incomplete), design=design)
+        results, outcome = hold_for_spent_error(results, vs.predicate.registry, len(vs.incomplete))
     except VerificationError as err:
         return [*reasons, f"requirements cannot be re-decided: {err}"]
     for got, want in zip(vs.requirements, results, strict=True):
@@ -248,4 +255,15 @@ def check_statement(vs: VerifiedStatement, *, where: Path | None = None) -> list
         vs: a statement whose signature and schema checked out.
         where: the run directory's ``campaign.yaml``, when there is one.
     """
-    return _digests(vs) + _campaign(vs, where) + _coverage(vs) + _decision(vs)
+    return _digests(vs) + _campaign(vs, where) + _coverage(vs) + _decision(vs) + _registry(vs)
+
+
+def _registry(vs: VerifiedStatement) -> list[str]:
+    """The registry block must follow from the statement (its claim digest, this run's α, the
+    sums); whether it matches the registry itself is ``verify --registry``'s to check."""
+    p = vs.predicate
+    if p.registry is None:
+        return []
+    return check_registry_record(
+        p.registry, p.campaign.content, p.policy.digest.sha256, p.rules.digest.sha256
+    )

@@ -39,11 +39,12 @@ __all__ = [
     "PREDICATE_VERSION",
     "STATEMENT_TYPE",
     "Digest",
-    "EarlierRun",
     "Environment",
     "IncompleteRollout",
     "PolicyFailedRollout",
     "Predicate",
+    "RegisteredRun",
+    "RegistryRecord",
     "SignedTrace",
     "Statement",
     "Subject",
@@ -153,15 +154,39 @@ class PolicyFailedRollout(_Model):
     reason: str
 
 
-class EarlierRun(_Model):
-    """Another verdict of the same campaign and policy found beside this run when it was signed:
-    its folder (relative to the output root), the verdict file's sha256, what it said."""
+class RegisteredRun(_Model):
+    """A run of the same subject and claim in the run registry (``harness.verdict`` registry):
+    its id, when it was registered, its experiment's digest (claim, seed, rollouts, design,
+    policy options), the error it spends per rule (``alpha``), whether it spends it (``false``:
+    it repeats a registered experiment on a deterministic simulator) and its outcome as the
+    registry knew it when this statement was signed (``null``: none recorded, such as a run
+    aborted or still running)."""
 
-    run: str
-    verdict: Digest
+    run: Annotated[str, Field(min_length=1, max_length=64)]
+    registered_at: _Time
+    experiment: _Sha256
+    alpha: dict[str, Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]]
+    spends: bool
     outcome: _OutcomeText | None
-    issued_at: str | None
-    campaign_digest: _Sha256 | None
+
+
+class RegistryRecord(_Model):
+    """The run registry's account of this claim: ``claim`` is the digest of the subject and
+    claim, ``run`` this run's id and ``line`` the sha256 of its registration line (the run
+    folder's ``registration.jsonl``); ``registered`` every run of the claim registered up to
+    this one (this one last), ``spent`` per rule the sum of ``alpha`` over those that spend,
+    ``budget`` per rule the claim's ``α = 1 − confidence``, ``claim_confidence`` ``1 − spent``;
+    ``runs`` the campaign's ``certification.runs``."""
+
+    version: Literal[1]
+    claim: Digest
+    run: Annotated[str, Field(min_length=1, max_length=64)]
+    line: Digest
+    runs: Annotated[int, Field(ge=1)]
+    budget: dict[str, Annotated[float, Field(gt=0.0, lt=1.0, allow_inf_nan=False)]]
+    registered: Annotated[tuple[RegisteredRun, ...], Field(min_length=1)]
+    spent: dict[str, Annotated[float, Field(ge=0.0, allow_inf_nan=False)]]
+    claim_confidence: dict[str, Annotated[float, Field(allow_inf_nan=False)]]
 
 
 class Environment(_Model):
@@ -272,7 +297,7 @@ class Predicate(_Model):
     rollouts: RolloutsRecord
     metrics: MetricsRecord
     traces: TracesRecord
-    earlier_runs: tuple[EarlierRun, ...]
+    registry: RegistryRecord | None = Field(None, exclude_if=lambda record: record is None)
     design: DesignRecord | None = Field(None, exclude_if=lambda design: design is None)
 
 
@@ -457,7 +482,7 @@ def build_statement(
     environment: Environment | None = None,
     code: CodeIdentity | None = None,
     issued_at: str | None = None,
-    earlier_runs: Sequence[EarlierRun] = (),
+    registry: RegistryRecord | None = None,
     design: DesignRecord | None = None,
     sandboxed: bool = True,
 ) -> Statement:
@@ -481,7 +506,8 @@ def build_statement(
         environment: by default :func:`collect_environment`.
         code: the code that produced the evidence; by default ``code_identity()``.
         issued_at: ``YYYY-MM-DDTHH:MM:SSZ``; by default now.
-        earlier_runs: other verdicts of this campaign and policy beside the run.
+        registry: the run registry's account of this claim (every run of it registered up to
+            this one, the error spent); ``None`` only for statements built outside a run.
         design: a sequential design's record (``docs/sequential.md``); omitted for fixed N.
         sandboxed: false when a ``trust: code`` policy ran under ``--unsandboxed`` (recorded
             only for ``trust: code``: a policy read as data needs no sandbox).
@@ -555,7 +581,7 @@ def build_statement(
                 rule=TRACE_MANIFEST_RULE,
                 entries=tuple(ordered),
             ),
-            earlier_runs=tuple(earlier_runs),
+            registry=registry,
             design=design,
         )
         statement = Statement(subject=(subject,), predicate=predicate)

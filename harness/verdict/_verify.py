@@ -211,6 +211,23 @@ def _archive(run: Path, vs: VerifiedStatement) -> list[str]:
     return reasons
 
 
+def _registration(run: Path, vs: VerifiedStatement) -> list[str]:
+    """The run folder's ``registration.jsonl`` is the line the registry block names."""
+    from harness.verdict._chain import line_digest
+
+    record = vs.predicate.registry
+    if record is None:
+        return []
+    path = run / runfolder.REGISTRATION
+    try:
+        digest = line_digest(read_regular(path, max_bytes=1 << 16, what="a registration"))
+    except OSError:
+        return [f"{path}: the run's registration line is missing (the verdict names one)"]
+    if digest != record.line.sha256:
+        return [f"{path}: sha256 {digest}, the verdict's registry.line is {record.line.sha256}"]
+    return []
+
+
 def _attachments(run: Path, vs: VerifiedStatement) -> tuple[list[str], set[str]]:
     """Every folder ``manifest.json`` attaches to a trace, checked file by file."""
     from harness.execution import check_attachments
@@ -304,7 +321,7 @@ def verify_run_dir(
     missing = missing_run_files(run)
     if missing:
         reasons.append(f"{run}: the run directory is incomplete: missing {', '.join(missing)}")
-    reasons += _archive(run, vs)
+    reasons += _archive(run, vs) + _registration(run, vs)
     if policy_path is not None:
         from harness.policy import package_digest
 

@@ -6,7 +6,8 @@ for *under tonight's conditions*: a ledger line counts only when it was issued f
 checkpoint bytes, the same effective campaign, the same rule file and the same code
 (:class:`CertificationKey`), so changing the rules, the sample size or the harness re-certifies
 every checkpoint. The ledger is a JSON Lines file of DSSE envelopes (``*.intoto.jsonl``), one per
-verdict; every line is verified with the public key whenever it is read.
+verdict, chained (each line signs the digest of the one before: a dropped, duplicated or moved
+line breaks it); every line is verified with the public key whenever it is read.
 
 A night that dies (SIGKILL, a full disk) leaves a run directory without a ledger line: the next
 night resumes it, or starts it again when it cannot be resumed. A checkpoint that cannot be
@@ -36,7 +37,7 @@ from enum import Enum
 from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, Any
 
-from harness._files import MAX_TRACE_BYTES, append_durably, atomic_write, read_regular
+from harness._files import atomic_write, read_regular
 from harness._runfolder import is_run_folder
 from harness._text import printable
 from harness.errors import (
@@ -48,16 +49,21 @@ from harness.errors import (
 )
 
 if TYPE_CHECKING:
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import (
+        Ed25519PrivateKey,
+        Ed25519PublicKey,
+    )
 
     from harness.campaign import Campaign
     from harness.execution import Executor
     from harness.verdict import VerifiedStatement
 
 __all__ = [
+    "LEDGER_CHAIN",
     "CertificationKey",
     "CheckpointState",
     "LedgerEntry",
+    "LedgerLines",
     "NightlyResult",
     "Regression",
     "RequirementLine",
@@ -72,9 +78,6 @@ __all__ = [
     "shown_name",
     "unmet",
 ]
-
-#: Largest ledger read (thousands of verdicts).
-MAX_LEDGER_BYTES = MAX_TRACE_BYTES
 
 
 def shown_name(name: str) -> str:
@@ -217,59 +220,78 @@ def _entry(number: int, vs: VerifiedStatement, payload: bytes) -> list[LedgerEnt
     ]
 
 
-def read_ledger_lines(
-    path: Path, public_key: Ed25519PublicKey
-) -> list[tuple[int, list[LedgerEntry] | str]]:
-    """Every non-blank line of the ledger: its entries, or why it does not verify.
+#: The chain kind of a ledger file (``harness.verdict`` chain: each line names the one before).
+LEDGER_CHAIN = "rover-harness/nightly-ledger"
+
+
+@dataclass(frozen=True)
+class LedgerLines:
+    """Every line of a ledger, checked: ``lines`` holds each line's entries, or why it is
+    INVALID (a verdict that does not verify, a break of the chain); ``checked`` counts them."""
+
+    lines: list[tuple[int, list[LedgerEntry] | str]]
+    checked: int
+
+    @property
+    def invalid(self) -> list[tuple[int, str]]:
+        return [(n, why) for n, why in self.lines if isinstance(why, str)]
+
+
+def read_ledger_lines(path: Path, public_key: Ed25519PublicKey) -> LedgerLines:
+    """Every line of the ledger: its entries, or why it is INVALID.
+
+    A ledger is a chain (``harness.verdict.read_chain``): a line dropped, duplicated or moved,
+    or a last line cut short, is INVALID where it breaks the chain; each line holds one verdict
+    envelope, verified too. A ledger of unchained lines (plain verdict envelopes, as nightly
+    wrote them before) is refused line by line: it cannot show a dropped or duplicated line.
 
     Raises:
         VerificationError: the ledger cannot be read (not a regular file, too large).
     """
-    from harness.verdict import read_envelope, verify_envelope
+    from harness.verdict import read_chain, read_envelope, verify_envelope
 
-    if not path.exists():
-        return []
-    try:
-        raw = read_regular(path, max_bytes=MAX_LEDGER_BYTES, what="a ledger")
-    except OSError as err:
-        raise VerificationError(f"{path}: cannot read the ledger: {err.strerror or err}") from err
-    out: list[tuple[int, list[LedgerEntry] | str]] = []
-    for number, text in enumerate(raw.decode("utf-8", errors="replace").splitlines(), start=1):
-        if not text.strip():
-            continue
+    chain = read_chain(path, LEDGER_CHAIN, public_key, what="a ledger")
+    out: list[tuple[int, list[LedgerEntry] | str]] = [
+        (number, f"breaks the chain: {why}") for number, why in chain.problems
+    ]
+    for line in chain.lines:
+        doc = line.body.get("verdict")
         try:
-            doc = json.loads(text)
             if not isinstance(doc, dict):  # verify_envelope would take a string for a path
                 raise VerificationError("expected a DSSE envelope object")
             vs = verify_envelope(doc, public_key)
-            payload = read_envelope(doc, source=f"{path}:{number}").payload
-        except (ValueError, HarnessError) as err:  # JSON, signature and statement errors
-            out.append((number, f"not a valid verdict: {err}"))
+            payload = read_envelope(doc, source=f"{path}:{line.seq}").payload
+        except (ValueError, HarnessError) as err:  # signature and statement errors
+            out.append((line.seq, f"not a valid verdict: {err}"))
             continue
-        out.append((number, _entry(number, vs, payload)))
-    return out
+        out.append((line.seq, _entry(line.seq, vs, payload)))
+    out.sort(key=lambda item: item[0])
+    return LedgerLines(out, chain.checked)
 
 
 def read_ledger(path: Path, public_key: Ed25519PublicKey) -> list[LedgerEntry]:
-    """Read and verify every line of the ledger (a missing ledger is an empty history).
+    """Read and verify every line of the ledger (a missing or empty ledger is an empty history).
 
     Raises:
-        VerificationError: a line is not a valid verdict for ``public_key`` (names the line).
+        VerificationError: a line is INVALID (names the line).
     """
     entries: list[LedgerEntry] = []
-    for number, found in read_ledger_lines(path, public_key):
+    for number, found in read_ledger_lines(path, public_key).lines:
         if isinstance(found, str):
             raise VerificationError(f"{path}:{number}: {found}")
         entries.extend(found)
     return entries
 
 
-def append_to_ledger(path: Path, verdict: Path) -> None:
-    """Append one verdict envelope as one line (a single ``write`` on an O_APPEND file)."""
+def append_to_ledger(path: Path, verdict: Path, private_key: Ed25519PrivateKey) -> None:
+    """Append one verdict envelope as the ledger's next line (chained, signed, under the
+    ledger's lock, in one ``write``); a broken ledger is never extended."""
+    from harness.verdict import locked_chain
+
     envelope = json.loads(read_regular(verdict, what="a verdict"))
-    line = (json.dumps(envelope, separators=(",", ":"), sort_keys=True) + "\n").encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
-    append_durably(path, line)
+    with locked_chain(path, LEDGER_CHAIN, private_key, what="a ledger") as ledger:
+        ledger.append({"verdict": envelope})
 
 
 # -- regressions ---------------------------------------------------------------------------
@@ -539,6 +561,7 @@ class _Night:
     announce: Callable[[str], None]
     code: str
     sandbox: bool = True
+    registry: Path | None = None
 
 
 def _key_of(campaign: Campaign, sha256: str, code: str) -> CertificationKey:
@@ -565,6 +588,7 @@ def _run_one(night: _Night, campaign: Campaign, run_dir: Path) -> Any:
                 key=night.key,
                 resume=True,
                 sandbox=night.sandbox,
+                registry=night.registry,
             )
         except ExecutionError as err:
             if "being written by another process" in str(err):
@@ -573,7 +597,12 @@ def _run_one(night: _Night, campaign: Campaign, run_dir: Path) -> Any:
             night.announce(f"  cannot resume ({err}); moved it to {aside}, starting again")
             run_dir.rename(aside)
     return run_campaign(
-        campaign, executor=executor, out_dir=run_dir, key=night.key, sandbox=night.sandbox
+        campaign,
+        executor=executor,
+        out_dir=run_dir,
+        key=night.key,
+        sandbox=night.sandbox,
+        registry=night.registry,
     )
 
 
@@ -629,7 +658,9 @@ def _certify_one(
     _stage(night.checkpoints, found, staged)
     result = _run_one(night, campaign, run_dir)
     _check_subject(night, result.verdict_path, path.name, sha256)
-    append_to_ledger(night.ledger, result.verdict_path)
+    from harness.verdict import load_private_key
+
+    append_to_ledger(night.ledger, result.verdict_path, load_private_key(night.key))
     outcome = str(result.outcome.name)
     return NightlyResult(
         path,
@@ -672,6 +703,7 @@ def certify_new(
     dry_run: bool = False,
     force: bool = False,
     sandbox: bool = True,
+    registry: Path | None = None,
 ) -> list[NightlyResult]:
     """Certify every checkpoint the ledger holds no verdict for under tonight's conditions.
 
@@ -690,6 +722,7 @@ def certify_new(
         dry_run: say what would be certified, run nothing.
         force: certify every checkpoint again, even those the ledger holds.
         sandbox: run a ``trust: code`` policy in its sandbox (``False``: ``--unsandboxed``).
+        registry: the run registry each run is registered in (default beside ``key``).
 
     Returns:
         One result per distinct checkpoint, in path order: tonight's outcome, the ledger's
@@ -722,6 +755,7 @@ def certify_new(
         announce,
         code_identity().digest,
         sandbox,
+        registry,
     )
     announce(f"{len(seen_entries)} verdicts in {ledger}; {len(found)} checkpoints in {checkpoints}")
     results: list[NightlyResult] = []

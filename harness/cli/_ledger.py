@@ -2,10 +2,11 @@
 
 ``list`` prints one line per verdict (issued, checkpoint, outcome, k/n per requirement, run
 folder; a checkpoint's file name quoted as ``harness.nightly.shown_name`` does); ``show`` prints
-one verdict in full (the last, or ``--line N``). Both report regressions: a checkpoint doing
-worse on a requirement than the one certified before it in the same campaign. Exit status: 0
-every line verifies and nothing regressed, 1 a line does not verify or a regression is
-reported, 2 bad input.
+one verdict in full (the last, or ``--line N``). Both check the chain (a line dropped,
+duplicated, moved or cut short is INVALID), say how many lines they checked, and report
+regressions: a checkpoint doing worse on a requirement than the one certified before it in the
+same campaign. Exit status: 0 every line verifies and nothing regressed, 1 a line is INVALID
+or a regression is reported, 2 bad input (no such ledger, an empty one, not a regular file).
 """
 
 from __future__ import annotations
@@ -26,9 +27,11 @@ def register(subparsers: Any) -> None:
         "ledger",
         help="list or show the verdicts of a nightly ledger, verifying each line",
         description=(
-            "Read a ledger written by `rover-harness nightly`, verify every line with --key "
-            "and print it. Exit status: 0 all lines verify and nothing regressed, 1 a line "
-            "does not verify or a regression is reported, 2 bad input."
+            "Read a ledger written by `rover-harness nightly`, verify every line and the chain "
+            "that links them with --key, and print it. Exit status: 0 all lines verify and "
+            "nothing regressed, 1 a line is INVALID (a verdict that does not verify; a line "
+            "dropped, duplicated, moved or cut short) or a regression is reported, 2 bad input "
+            "(no such ledger, an empty one)."
         ),
     )
     sub = p.add_subparsers(dest="ledger_command", metavar="ACTION", required=True)
@@ -81,10 +84,16 @@ def _handle(args: argparse.Namespace) -> int:
 
     if not args.ledger.exists():
         raise VerificationError(f"{args.ledger}: no such ledger")
-    lines = read_ledger_lines(args.ledger, load_public_key(args.key))
+    read = read_ledger_lines(args.ledger, load_public_key(args.key))
+    if read.checked == 0:
+        raise VerificationError(
+            f"{args.ledger}: the ledger is empty: no line to check (nightly writes one line "
+            "per verdict; an emptied ledger has lost them all)"
+        )
+    lines = read.lines
     folders = _run_folders(args.runs or args.ledger.parent)
     entries = [e for _, found in lines if not isinstance(found, str) for e in found]
-    invalid = [(n, why) for n, why in lines if isinstance(why, str)]
+    invalid = read.invalid
     if args.ledger_command == "list":
         for number, line in lines:
             if isinstance(line, str):
@@ -110,7 +119,8 @@ def _handle(args: argparse.Namespace) -> int:
     for r in worse:
         print(r.describe())
     print(
-        f"{len(entries)} verdicts verified, {len(invalid)} invalid lines, {len(worse)} regressions"
+        f"{read.checked} lines checked: {len(entries)} verdicts verified, {len(invalid)} invalid "
+        f"lines, {len(worse)} regressions" + ("; the ledger is INVALID" if invalid else "")
     )
     return 1 if invalid or worse else 0
 

@@ -27,7 +27,7 @@ def register(subparsers: Any) -> None:
             "Certify each checkpoint in --checkpoints that the ledger holds no verdict for "
             "under the same checkpoint bytes, effective campaign, rule file and code, with "
             "CAMPAIGN (its policy.path replaced), and append the signed verdicts to the "
-            "ledger (JSON Lines of DSSE envelopes). Exit status: 1 if any checkpoint is "
+            "ledger (chained JSON Lines of signed verdicts). Exit status: 1 if any checkpoint is "
             "NOT_CERTIFIED, else 2 if any could not be certified, else 3 if any is "
             "INCONCLUSIVE, else 0."
         ),
@@ -43,6 +43,14 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--out", type=Path, default=Path("runs/nightly"), help="run directories root")
     p.add_argument("--key", type=Path, required=True, help="Ed25519 private key (PEM)")
+    p.add_argument(
+        "--registry",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="the run registry each run is registered in (default: beside --key, "
+        "<key stem>.runs.jsonl)",
+    )
     p.add_argument(
         "--dry-run", action="store_true", help="say what would be certified and why; run nothing"
     )
@@ -73,5 +81,6 @@ def _handle(args: argparse.Namespace) -> int:
         dry_run=args.dry_run,
         force=args.force,
         sandbox=not args.unsandboxed,
+        registry=args.registry,
     )
     return overall_exit_status(results)

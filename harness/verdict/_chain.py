@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness._files import canonical_json
+from harness._files import canonical_json, check_regular
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._dsse import read_envelope, sign_payload, verify_payload
 
@@ -194,21 +194,27 @@ def _read_fd(fd: int) -> bytes:
     return b"".join(chunks)
 
 
-def _open(path: Path, flags: int) -> int:
-    """Open the chain file itself, never a link or a special file in its place."""
+def _open(path: Path, *, write: bool, what: str) -> int:
+    """Open the chain file: to read, a link to a regular file is followed (the file named); to
+    append, never a link. Anything but a regular file (a device, a FIFO) is refused."""
+    flags = os.O_RDWR | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW if write else os.O_RDONLY
     try:
-        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
+        if not write:
+            check_regular(path, max_bytes=MAX_CHAIN_BYTES, what=what)
+        fd = os.open(path, flags | os.O_NONBLOCK | os.O_CLOEXEC, 0o644)
     except OSError as err:
         if err.errno == errno.ELOOP:
-            raise VerificationError(f"{path}: a symbolic link, never followed") from err
-        raise VerificationError(f"{path}: cannot open: {err.strerror or err}") from err
+            raise VerificationError(f"{path}: a symbolic link, never written through") from err
+        raise VerificationError(f"{path}: cannot open {what}: {err.strerror or err}") from err
     if not stat.S_ISREG(os.fstat(fd).st_mode):
         os.close(fd)
-        raise VerificationError(f"{path}: not a regular file")
+        raise VerificationError(f"{path}: expected {what} to be a regular file")
     return fd
 
 
-def read_chain(path: Path, kind: str, public_key: Ed25519PublicKey) -> Chain:
+def read_chain(
+    path: Path, kind: str, public_key: Ed25519PublicKey, *, what: str = "a chain file"
+) -> Chain:
     """Read and check every line of the chain file ``path`` (a missing file: no line).
 
     Raises:
@@ -217,7 +223,7 @@ def read_chain(path: Path, kind: str, public_key: Ed25519PublicKey) -> Chain:
     path = Path(path)
     if not os.path.lexists(path):
         return Chain(path, kind, (), (), 0)
-    fd = _open(path, os.O_RDONLY)
+    fd = _open(path, write=False, what=what)
     try:
         fcntl.flock(fd, fcntl.LOCK_SH)
         try:
@@ -265,7 +271,9 @@ class _Appender:
 
 
 @contextlib.contextmanager
-def locked_chain(path: Path, kind: str, private_key: Ed25519PrivateKey) -> Iterator[_Appender]:
+def locked_chain(
+    path: Path, kind: str, private_key: Ed25519PrivateKey, *, what: str = "a chain file"
+) -> Iterator[_Appender]:
     """The chain at ``path`` (created when missing), checked and held under an exclusive lock.
 
     Raises:
@@ -276,7 +284,7 @@ def locked_chain(path: Path, kind: str, private_key: Ed25519PrivateKey) -> Itera
     new = not os.path.lexists(path)
     if new:
         path.parent.mkdir(parents=True, exist_ok=True)
-    fd = _open(path, os.O_RDWR | os.O_APPEND | os.O_CREAT)
+    fd = _open(path, write=True, what=what)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         try:

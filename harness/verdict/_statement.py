@@ -39,6 +39,7 @@ __all__ = [
     "PREDICATE_VERSION",
     "STATEMENT_TYPE",
     "Digest",
+    "EarlierRun",
     "Environment",
     "IncompleteRollout",
     "PolicyFailedRollout",
@@ -152,6 +153,17 @@ class PolicyFailedRollout(_Model):
     trace_id: Annotated[str, Field(pattern=_TRACE_ID)]
     sha256: _Sha256
     reason: str
+
+
+class EarlierRun(_Model):
+    """What statements signed before the run registry listed as ``earlier_runs`` (verdicts of
+    the same campaign name and policy found beside the run): read, never written."""
+
+    run: str
+    verdict: Digest
+    outcome: _OutcomeText | None
+    issued_at: str | None
+    campaign_digest: _Sha256 | None
 
 
 class RegisteredRun(_Model):
@@ -298,6 +310,7 @@ class Predicate(_Model):
     metrics: MetricsRecord
     traces: TracesRecord
     registry: RegistryRecord | None = Field(None, exclude_if=lambda record: record is None)
+    earlier_runs: tuple[EarlierRun, ...] | None = Field(None, exclude_if=lambda runs: runs is None)
     design: DesignRecord | None = Field(None, exclude_if=lambda design: design is None)
 
 

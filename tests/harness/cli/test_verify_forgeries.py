@@ -358,27 +358,35 @@ def test_only_the_canonical_base64_we_write_verifies(run: Path, keys, capsys) ->
 
 
 # 8 --------------------------------------------------------------------------------------------
-def test_a_verdict_records_when_it_was_issued_and_the_earlier_runs(
+def test_a_verdict_lists_the_registered_runs_of_its_claim_and_verify_registry_checks_them(
     failing: Path, keys, tmp_path: Path, capsys
 ) -> None:
-    root = tmp_path / "runs"
-    shutil.copytree(failing, root / "first")
-    again = root / "second"
+    again = tmp_path / "elsewhere" / "renamed"  # another --out root and name hide nothing
     argv = ["run", str(failing / "campaign.yaml"), "--executor", "inprocess", "--out", str(again)]
     status = main([*argv, "--set", "sampling.seed=8", "--quiet", "--key", str(keys.private_path)])
     assert status == outcome_status(again)
     p = statement_of(again / "verdict.json")["predicate"]
-    (earlier,) = p["earlier_runs"]
-    assert earlier["run"] == "first"
-    assert earlier["outcome"] == "not_certified"
-    assert earlier["issued_at"] == statement_of(failing / "verdict.json")["predicate"]["issued_at"]
+    first = statement_of(failing / "verdict.json")["predicate"]["registry"]["run"]
+    listed = {r["run"]: r for r in p["registry"]["registered"]}
+    assert listed[first]["outcome"] == "not_certified"
+    assert listed[first]["spends"]
+    assert p["registry"]["registered"][-1]["run"] == p["registry"]["run"]
+    assert p["registry"]["spent"]["dont_linger_near_obstacle"] >= 0.2 - 1e-9  # 2 runs at α 0.1
     capsys.readouterr()
     assert verify(again, keys) == 0
     out = capsys.readouterr().out
     assert f"issued {p['issued_at']}" in out
-    assert (
-        "WARNING 1 earlier run(s) of this campaign and policy beside it: first not_certified" in out
-    )
+    assert f"registry: run {p['registry']['run']}; {len(listed)} registered run(s)" in out
+    assert f"run {first} registered " in out
+    assert "outcome not_certified" in out
+    registry = keys.private_path.with_name("rover.runs.jsonl")
+    assert verify(again, keys, "--registry", str(registry)) == 0
+    assert "lines checked, chain and signatures valid" in capsys.readouterr().out
+    lines = registry.read_bytes().splitlines(keepends=True)
+    dropped = tmp_path / "dropped.jsonl"
+    dropped.write_bytes(b"".join(lines[:1] + lines[2:]))
+    assert verify(again, keys, "--registry", str(dropped)) == 1
+    assert "the run registry is INVALID: line 2" in capsys.readouterr().out
 
 
 # 9 --------------------------------------------------------------------------------------------

@@ -111,7 +111,8 @@ def test_build_statement_records_what_it_is_given(campaign) -> None:  # type: ig
     assert p["code"] == code_identity().model_dump()
     assert "design" not in p  # a fixed design has none (absent, not null)
     assert p["campaign"]["source"]["text"] == campaign.source.read_text()
-    assert p["earlier_runs"] == []
+    assert "registry" not in p
+    assert "earlier_runs" not in p
     assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", _build(campaign).predicate.issued_at)
 
 

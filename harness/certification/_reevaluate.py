@@ -240,7 +240,7 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     from harness.metrics import evaluate, outcome_counts, trace_outcome
     from harness.rules import load_rules
     from harness.traces import read_parquet
-    from harness.verdict import decide, trace_path
+    from harness.verdict import decide, hold_for_spent_error, trace_path
 
     predicate = statement.predicate
     rules_path = Path(run_dir) / runfolder.RULES
@@ -303,6 +303,8 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
         incomplete=len(statement.incomplete),
         design=predicate.design,
     )
+    # the registry's spending rule, as the run applied it (the statement's registry block)
+    results, outcome = hold_for_spent_error(results, predicate.registry, len(statement.incomplete))
     for got, recorded in zip(results, statement.requirements, strict=True):
         if (got.k, got.n) != (recorded.k, recorded.n):
             reasons.append(

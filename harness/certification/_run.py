@@ -479,7 +479,7 @@ def _finish(
 
     records, failed = sink.records, sink.failed
     matrix = verifier.matrix()
-    confidence = confidence_of_requirements(campaign.requirements)
+    confidence = confidence_of_requirements(judged_requirements(campaign))
     report = metrics_report(ruleset, matrix, confidence)
     incomplete = tuple(failed[i] for i in sorted(failed))
     policy_failed = tuple(sink.policy_failed[i] for i in sorted(sink.policy_failed))

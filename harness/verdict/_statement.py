@@ -310,7 +310,9 @@ class Predicate(_Model):
     metrics: MetricsRecord
     traces: TracesRecord
     registry: RegistryRecord | None = Field(None, exclude_if=lambda record: record is None)
-    earlier_runs: tuple[EarlierRun, ...] | None = Field(None, exclude_if=lambda runs: runs is None)
+    earlier_runs: tuple[EarlierRun, ...] | None = Field(
+        default=None, exclude_if=lambda runs: runs is None
+    )
     design: DesignRecord | None = Field(None, exclude_if=lambda design: design is None)
 
 

@@ -264,7 +264,7 @@ def test_a_tampered_ledger_line_stops_the_job(
     envelope = json.loads(night.ledger.read_text().splitlines()[0])
     envelope["payload"] = envelope["payload"][:-8] + "AAAAAAA="
     night.ledger.write_text(json.dumps(envelope) + "\n")
-    with pytest.raises(VerificationError, match=r"ledger.intoto.jsonl:1: not a valid verdict"):
+    with pytest.raises(VerificationError, match=r"ledger.intoto.jsonl:1: breaks the chain"):
         night.entries()
     capsys.readouterr()
     assert main(night.argv()) == 2

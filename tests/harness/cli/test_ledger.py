@@ -46,7 +46,7 @@ def test_list_prints_date_checkpoint_outcome_counts_and_run_folder(
     assert "NOT_CERTIFIED" in out[0]
     assert "timed_completion 0/2, dont_linger_near_obstacle 2/2" in out[0]
     assert out[0].endswith(str(run))
-    assert out[-1] == "1 verdicts verified, 0 invalid lines, 0 regressions"
+    assert out[-1] == "1 lines checked: 1 verdicts verified, 0 invalid lines, 0 regressions"
 
 
 def test_show_prints_every_requirement_and_the_digests_of_the_key(
@@ -74,9 +74,10 @@ def test_a_line_that_does_not_verify_is_listed_invalid_and_fails_the_command(
     capsys.readouterr()
     assert main(["ledger", "list", str(forged), "--key", pub(ledger_night)]) == 1
     captured = capsys.readouterr()
-    assert "   2  INVALID  not a valid verdict" in captured.out
-    assert "   3  INVALID  not a valid verdict: expected a DSSE envelope object" in captured.out
-    assert "1 verdicts verified, 2 invalid lines" in captured.out
+    assert "   2  INVALID  breaks the chain: " in captured.out
+    assert "invalid signature" in captured.out
+    assert "   3  INVALID  breaks the chain: expected a DSSE envelope object" in captured.out
+    assert "3 lines checked: 1 verdicts verified, 2 invalid lines" in captured.out
 
 
 def test_a_ledger_that_is_not_a_regular_file_is_refused(

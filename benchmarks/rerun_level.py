@@ -16,8 +16,9 @@ vectorised walk, ``SequentialDesign.simulate``); then, with the registry, the st
 registry block that ``registry_record`` builds from a chain of that many registrations and
 ``hold_for_spent_error`` (a run may certify only while the claim's error is unspent). Fixed-
 design outcomes are tabulated over k = 0..N per run index (the same function, called once per
-k). Each strategy is simulated over ``--campaigns`` campaigns (default 20,000); every rate is
-printed with its two-sided 95 % Clopper–Pearson interval. Goal: with the registry, the upper
+k). Each strategy is simulated over ``--campaigns`` campaigns (default 20,000; the fixed
+design's ten times as many, as one fixed run certifies falsely at 0.048, close to α); every
+rate is printed with its two-sided 95 % Clopper–Pearson interval. Goal: with the registry, the upper
 end of every interval ≤ α.
 
 Usage::
@@ -28,6 +29,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +39,7 @@ from scipy.stats import beta
 
 from harness.campaign import Campaign, parse_campaign
 from harness.certification._sequential import designs_of  # the run's own designs
+from harness.stats import SequentialDesign
 from harness.verdict import (
     Chain,
     ChainLine,
@@ -127,6 +130,13 @@ def certified_by_k(c: Campaign) -> np.ndarray:
     )
 
 
+@functools.cache
+def sequential_design(runs: int = 1) -> SequentialDesign:
+    """The design a sequential run of the campaign walks (``designs_of``), made once."""
+    (design,) = designs_of(judged_requirements(campaign("sequential", runs)), N)
+    return design
+
+
 def interval(hits: int, n: int) -> tuple[float, float]:
     lo = 0.0 if hits == 0 else float(beta.ppf(0.025, hits, n - hits + 1))
     hi = 1.0 if hits == n else float(beta.ppf(0.975, hits + 1, n - hits))
@@ -170,7 +180,7 @@ def rerun_until_certified(
         k = rng.binomial(N, THETA, size=(campaigns, runs))
         certified = certified_by_k(c)[k]
     else:
-        (walk,) = designs_of(judged_requirements(c), N)
+        walk = sequential_design(split)
         certified = np.stack(
             [walk.simulate(rng.random((campaigns, N)) < THETA)[1] == 1 for _ in range(runs)],
             axis=1,
@@ -188,7 +198,7 @@ def abort_and_restart(
     """Ctrl-C every run not certified by rollout ``ABORT_AT`` and start a new one (sequential
     design), up to ``tries`` tries; an aborted run stays registered."""
     c = campaign("sequential")
-    (design,) = designs_of(judged_requirements(c), N)
+    design = sequential_design()
     allowed = [may_certify(c, i) if registry else True for i in range(tries)]
     hit = np.zeros(campaigns, dtype=bool)
     for i in range(tries):
@@ -210,10 +220,10 @@ def all_rates(campaigns: int, seed: int, *, fixed: bool = True) -> list[Rate]:
     rates.append(rerun_until_certified(20, campaigns, rng, registry=True, split=20))
     for registry in (False, True):
         rates.append(abort_and_restart(20, campaigns, rng, registry=registry))
-    if fixed:
+    if fixed:  # 10x the campaigns: one fixed run is at 0.048, close to α (table look-ups: cheap)
         for registry in (False, True):
             rates.append(
-                rerun_until_certified(20, campaigns, rng, registry=registry, design="fixed")
+                rerun_until_certified(20, 10 * campaigns, rng, registry=registry, design="fixed")
             )
     return rates
 
@@ -235,11 +245,11 @@ def main() -> int:
     one_run = fixed_one_run_rate()
     print(
         f"fixed design: one run certifies falsely with probability {one_run:.4f} exactly "
-        "(binomial tail at the critical k); too close to α for 20,000 campaigns to put a "
-        "confidence interval under it: with the registry its rate must agree with that value"
+        "(the binomial tail at the critical k): with the registry, 20 runs certify falsely as "
+        "often as the first alone"
     )
     print(
-        f"with the registry every rate holds (sequential: the upper 95 % bound ≤ α): "
+        f"with the registry every rate's upper 95 % bound ≤ α: "
         f"{'yes' if ok else 'NO'} ({time.perf_counter() - t0:.1f} s)"
     )
     return 0 if ok else 1
@@ -255,13 +265,8 @@ def fixed_one_run_rate() -> float:
 
 
 def holds(rate: Rate) -> bool:
-    """A registry rate keeps the level: its upper 95 % bound is at most α, or for the fixed
-    design (exactly 0.048 per run) its interval holds the one-run value, which is ≤ α."""
-    lo, hi = interval(rate.hits, rate.campaigns)
-    if rate.strategy.startswith("fixed"):
-        exact = fixed_one_run_rate()
-        return exact <= ALPHA and lo <= exact <= hi
-    return hi <= ALPHA
+    """A registry rate keeps the level: the upper end of its 95 % interval is at most α."""
+    return interval(rate.hits, rate.campaigns)[1] <= ALPHA
 
 
 if __name__ == "__main__":

@@ -49,6 +49,11 @@ OPTIONS: tuple[tuple[str, str, str | None], ...] = (
     ("address", "join this Ray cluster (default: $RAY_ADDRESS or a local instance)", None),
     ("out", "keep each session's run folders under DIR/<stamp>/ (default: pytest's tmp)", None),
     ("key", "sign verdicts with this Ed25519 private key (default: the per-user key)", None),
+    (
+        "registry",
+        "register every run in this run registry (default: beside the key, <stem>.runs.jsonl)",
+        None,
+    ),
 )
 
 
@@ -254,8 +259,14 @@ class RoverSession:
             address=self.option("address"),
         )
         out = self.root / f"run-{len(self.runs):03d}-{loaded.name}"
+        registry = self.option("registry")
         result = run_campaign(
-            loaded, executor=executor, out_dir=out, key=self.key(), sandbox=not self.unsandboxed()
+            loaded,
+            executor=executor,
+            out_dir=out,
+            key=self.key(),
+            sandbox=not self.unsandboxed(),
+            registry=Path(registry).expanduser() if registry is not None else None,
         )
         self.runs[cache_key] = result
         self.config.hook.pytest_rover_certified(
@@ -397,8 +408,9 @@ class RoverFixture:
                 f"({r.status.value})"
                 for r in result.requirements
             )
+            spent = f"; {result.registry_note}" if result.registry_note else ""
             raise AssertionError(
-                f"campaign outcome {got.value}, expected {want.value}: {details} "
+                f"campaign outcome {got.value}, expected {want.value}: {details}{spent} "
                 f"[{result.run_dir}]" + self._conflict_note()
             )
 

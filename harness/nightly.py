@@ -193,11 +193,22 @@ class LedgerEntry:
     issued_at: str | None
     requirements: tuple[RequirementLine, ...]
     payload_sha256: str
+    #: the verdict's run registry account: its weakest claim level ``1 − Σα`` and how many runs
+    #: of the claim were registered up to it (``None``: a verdict without a registry block)
+    claim_level: float | None = None
+    registered_runs: int | None = None
+
+    def registry_text(self) -> str:
+        if self.claim_level is None or self.registered_runs is None:
+            return "no run registry record"
+        return f"claim level {self.claim_level:.4g} ({self.registered_runs} registered run(s))"
 
 
 def _entry(number: int, vs: VerifiedStatement, payload: bytes) -> list[LedgerEntry]:
     p = vs.predicate
     reqs = requirement_lines(vs.requirements)
+    record = p.registry
+    level = None if record is None else min(record.claim_confidence.values(), default=None)
     return [
         LedgerEntry(
             line=number,
@@ -215,6 +226,8 @@ def _entry(number: int, vs: VerifiedStatement, payload: bytes) -> list[LedgerEnt
             issued_at=p.issued_at,
             requirements=reqs,
             payload_sha256=hashlib.sha256(payload).hexdigest(),
+            claim_level=level,
+            registered_runs=None if record is None else len(record.registered),
         )
         for s in vs.subjects
     ]

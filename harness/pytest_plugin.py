@@ -72,7 +72,7 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         group.addoption(
             f"--rover-{name}",
             default=None,
-            metavar=name.upper() if name in ("out", "key", "address") else None,
+            metavar=name.upper() if name in ("out", "key", "address", "registry") else None,
             choices=("ray", "inprocess") if name == "executor" else None,
             type=int if name == "workers" else None,
             help=f"{text}{shown}; ini: rover_{name}",

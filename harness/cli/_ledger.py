@@ -1,8 +1,9 @@
 """``rover-harness ledger list|show LEDGER --key PUB``: read a nightly ledger, verifying each line.
 
-``list`` prints one line per verdict (issued, checkpoint, outcome, k/n per requirement, run
-folder; a checkpoint's file name quoted as ``harness.nightly.shown_name`` does); ``show`` prints
-one verdict in full (the last, or ``--line N``). Both check the chain (a line dropped,
+``list`` prints one line per verdict (issued, checkpoint, outcome, k/n per requirement, the
+claim level its registered runs leave, run folder; a checkpoint's file name quoted as
+``harness.nightly.shown_name`` does); ``show`` prints one verdict in full (the last, or
+``--line N``). Both check the chain (a line dropped,
 duplicated, moved or cut short is INVALID), say how many lines they checked, and report
 regressions: a checkpoint doing worse on a requirement than the one certified before it in the
 same campaign. Exit status: 0 every line verifies and nothing regressed, 1 a line is INVALID
@@ -104,7 +105,8 @@ def _handle(args: argparse.Namespace) -> int:
                 print(
                     f"{number:>4}  {e.issued_at or '-':20}  {shown_name(e.policy)} "
                     f"({e.policy_sha256[:12]})  "
-                    f"{e.outcome:13}  {_reqs(e)}  {run or '(run folder not found)'}"
+                    f"{e.outcome:13}  {_reqs(e)}  {e.registry_text()}  "
+                    f"{run or '(run folder not found)'}"
                 )
     else:
         chosen = [e for e in entries if args.line is None or e.line == args.line]
@@ -135,6 +137,7 @@ def _show(e: LedgerEntry, run: Path | None) -> None:
     print(f"rules       sha256 {e.key.rules_sha256}")
     print(f"code        {e.key.code or '(not recorded)'}")
     print(f"outcome     {e.outcome}")
+    print(f"registry    {e.registry_text()}")
     for r in e.requirements:
         print(f"  {r.describe()}")
     print(f"run folder  {run or '(not found)'}")

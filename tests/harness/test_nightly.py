@@ -300,11 +300,21 @@ time.sleep(120)
 """
 
 
+def only_b_post_in_the_ledger(night: Night) -> None:
+    """A ledger a_pre's verdict never reached: a new chain of b_post's verdict alone (dropping
+    a line of the night's ledger would break its chain)."""
+    from harness.nightly import append_to_ledger
+    from harness.verdict import load_private_key
+
+    night.ledger.unlink()
+    b_post = next((night.root / "runs").glob("b_post-*")) / "verdict.json"
+    append_to_ledger(night.ledger, b_post, load_private_key(night.key))
+
+
 def test_a_run_folder_another_process_writes_is_an_error_for_that_checkpoint_only(
     night: Night, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    lines = night.ledger.read_text().splitlines()
-    night.ledger.write_text(lines[1] + "\n")  # a_pre's verdict never reached the ledger
+    only_b_post_in_the_ledger(night)
     run = next((night.root / "runs").glob("a_pre-*"))
     with subprocess.Popen(
         [sys.executable, "-c", HOLD_LOCK, str(run / ".lock")], stdout=subprocess.PIPE
@@ -342,8 +352,7 @@ def test_a_checkpoint_whose_run_failed_for_the_executor_leaves_the_next_a_new_ex
 ) -> None:
     from harness.execution import InProcessExecutor
 
-    lines = night.ledger.read_text().splitlines()
-    night.ledger.write_text(lines[1] + "\n")  # a_pre's verdict never reached the ledger
+    only_b_post_in_the_ledger(night)
     new_checkpoint(night.ckpts / "e_new.zip", 3)
     run = next((night.root / "runs").glob("a_pre-*"))
     made: list[InProcessExecutor] = []

@@ -162,6 +162,40 @@ def figures(run: RunView, salt: str) -> dict[str, Any]:
     return out
 
 
+def _registry(p: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The statement's run registry block as the page shows it (read unverified: any value of
+    the wrong type shows as nothing)."""
+    record = p.get("registry")
+    if not isinstance(record, Mapping):
+        return None
+    rows = record.get("registered")
+    levels = record.get("claim_confidence")
+    runs = [
+        {
+            "run": str(r.get("run", "")),
+            "registered_at": str(r.get("registered_at", "")),
+            "alpha": ", ".join(
+                f"{rule} {a:.4g}"
+                for rule, a in (r.get("alpha") or {}).items()
+                if isinstance(a, int | float)
+            ),
+            "spends": r.get("spends") is not False,
+            "outcome": str(r.get("outcome") or "not recorded"),
+        }
+        for r in (rows if isinstance(rows, list) else [])
+        if isinstance(r, Mapping) and isinstance(r.get("alpha", {}), Mapping)
+    ]
+    return {
+        "run": str(record.get("run", "")),
+        "runs": runs,
+        "levels": ", ".join(
+            f"{rule} {level:.4g}"
+            for rule, level in (levels.items() if isinstance(levels, Mapping) else ())
+            if isinstance(level, int | float)
+        ),
+    }
+
+
 def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
     """Everything the report template shows."""
     p = run.predicate
@@ -175,6 +209,7 @@ def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
         "policy_trust": p.get("policy", {}).get("trust", "data"),
         "policy_sandboxed": p.get("policy", {}).get("sandboxed", True) is not False,
         "requirements": p.get("requirements", []),
+        "registry": _registry(p),
         "rules": _rule_rows(run),
         "metrics": run.metrics,
         "outcomes": _outcomes(run),

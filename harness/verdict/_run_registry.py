@@ -33,7 +33,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
+from pydantic import ValidationError
+
 from harness._files import canonical_json
+from harness._validation import summary
 from harness.campaign import Campaign, PolicyKind, Requirement
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._chain import Chain, ChainLine, line_digest, locked_chain, read_chain
@@ -285,8 +288,8 @@ def _runs_of_claim(lines: Sequence[ChainLine], claim: str) -> list[RegisteredRun
         if body.get("repeatable") is True:
             seen.add(experiment)
         run = str(body.get("run"))
-        runs.append(
-            RegisteredRun(
+        try:
+            registered = RegisteredRun(
                 run=run,
                 registered_at=str(body.get("registered_at")),
                 experiment=experiment,
@@ -294,7 +297,12 @@ def _runs_of_claim(lines: Sequence[ChainLine], claim: str) -> list[RegisteredRun
                 spends=not repeat,
                 outcome=outcomes.get(run),  # type: ignore[arg-type]
             )
-        )
+        except ValidationError as err:
+            raise VerificationError(
+                f"run registry line {line.seq}: not a registration this harness reads: "
+                f"{summary(err, RegisteredRun)}"
+            ) from err
+        runs.append(registered)
     return runs
 
 
@@ -429,7 +437,10 @@ def registry_reasons(chain: Chain, record: RegistryRecord) -> list[str]:
             f"{record.run}): another registry, or this run's line was removed"
         ]
     later_outcomes = [ln for ln in chain.lines[at + 1 :] if ln.body.get("kind") == "outcome"]
-    want = _runs_of_claim([*chain.lines[: at + 1], *later_outcomes], record.claim.sha256)
+    try:
+        want = _runs_of_claim([*chain.lines[: at + 1], *later_outcomes], record.claim.sha256)
+    except VerificationError as err:
+        return [f"{chain.path}: {err}"]
     got = record.registered
     reasons = []
     if [r.model_copy(update={"outcome": None}) for r in got] != [

@@ -45,6 +45,7 @@ def test_list_prints_date_checkpoint_outcome_counts_and_run_folder(
     assert "'a_pre.zip' (b86dd08b24ba)" in out[0]
     assert "NOT_CERTIFIED" in out[0]
     assert "timed_completion 0/2, dont_linger_near_obstacle 2/2" in out[0]
+    assert "claim level 0.95 (1 registered run(s))" in out[0]
     assert out[0].endswith(str(run))
     assert out[-1] == "1 lines checked: 1 verdicts verified, 0 invalid lines, 0 regressions"
 
@@ -61,6 +62,7 @@ def test_show_prints_every_requirement_and_the_digests_of_the_key(
     assert f"code        {code_identity().digest}" in out
     assert "  timed_completion 0/2 lower bound 0.000 at 95% vs 0.5: failed" in out
     assert "checkpoint  'a_pre.zip' (sha256 b86dd08b24ba" in out
+    assert "registry    claim level 0.95 (1 registered run(s))" in out
 
 
 def test_a_line_that_does_not_verify_is_listed_invalid_and_fails_the_command(

@@ -49,6 +49,9 @@ def test_a_second_run_of_a_claim_is_inconclusive_a_repeat_is_not_and_resume_is_t
     assert "outcome    INCONCLUSIVE" in out
     status = json.loads((tmp_path / "second" / "status.json").read_text())
     assert status["outcome"] == "inconclusive"
+    page = (tmp_path / "second" / "report.html").read_text()
+    assert '<p id="registry" data-runs="2">' in page
+    assert "(1 − Σα): dont_linger_near_obstacle 0.8." in page
     argv = ["verify", str(tmp_path / "second"), "--key", str(keys.public_path)]
     assert main([*argv, "--registry", str(registry)]) == 0
 

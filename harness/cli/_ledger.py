@@ -85,6 +85,8 @@ def _handle(args: argparse.Namespace) -> int:
 
     if not args.ledger.exists():
         raise VerificationError(f"{args.ledger}: no such ledger")
+    if args.runs is not None and not args.runs.is_dir():
+        raise VerificationError(f"--runs {args.runs}: expected the folder of the run directories")
     read = read_ledger_lines(args.ledger, load_public_key(args.key))
     if read.checked == 0:
         raise VerificationError(

@@ -193,7 +193,11 @@ def _registered(record: RegistryRecord | None) -> list[str]:
         lines.append(
             f"  run {r.run} registered {r.registered_at}: α {spent}"
             + ("" if r.spends else " (a repeat on a deterministic simulator: spends nothing)")
-            + f"; outcome {r.outcome or 'not recorded (aborted, or running)'}"
+            + (
+                "; this run"
+                if r.run == record.run
+                else f"; outcome {r.outcome or 'not recorded (aborted, or running)'}"
+            )
         )
     note = spent_note(record)
     if note:

@@ -180,7 +180,9 @@ def _registry(p: Mapping[str, Any]) -> dict[str, Any] | None:
                 if isinstance(a, int | float)
             ),
             "spends": r.get("spends") is not False,
-            "outcome": str(r.get("outcome") or "not recorded"),
+            "outcome": "this run"
+            if r.get("run") == record.get("run")
+            else str(r.get("outcome") or "not recorded (aborted, or running)"),
         }
         for r in (rows if isinstance(rows, list) else [])
         if isinstance(r, Mapping) and isinstance(r.get("alpha", {}), Mapping)

@@ -4,7 +4,6 @@ folder, and every planted module writes a marker file the moment it is imported.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -221,11 +220,13 @@ def test_a_callable_without_path_is_not_found_in_the_campaigns_folder(tmp_path: 
 
 def test_ledger_show_in_a_run_folder_runs_nothing_of_it(signed_run, keys) -> None:
     run, markers = signed_run
-    envelope = json.loads((run / "verdict.json").read_text(encoding="utf-8"))
+    from harness.nightly import append_to_ledger
+    from harness.verdict import load_private_key
+
     ledger = run / "certifications.intoto.jsonl"
-    ledger.write_text(json.dumps(envelope, separators=(",", ":")) + "\n", encoding="utf-8")
+    append_to_ledger(ledger, run / "verdict.json", load_private_key(keys.private_path))
     done = cli("ledger", "show", ledger.name, "--key", str(keys.public_path), cwd=run)
     assert done.returncode == 0, done.stdout + done.stderr
     assert "checkpoint  'policy.zip'" in done.stdout
-    assert "1 verdicts verified, 0 invalid lines" in done.stdout
+    assert "1 lines checked: 1 verdicts verified, 0 invalid lines" in done.stdout
     assert ran(markers) == []

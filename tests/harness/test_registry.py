@@ -50,9 +50,28 @@ def _run(code: str) -> subprocess.CompletedProcess[str]:
 def test_builtin_name_resolves_to_the_pybullet_factory() -> None:
     target = registry.resolve("pybullet/turtlebot3-nav")
     assert target == registry.BackendTarget(
-        "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet"
+        "backends.pybullet:make_env",
+        "backends.pybullet:make_vec_env",
+        "pybullet",
+        deterministic=True,
     )
     assert "pybullet/turtlebot3-nav" in registry.known_backends()
+
+
+def test_only_the_simulators_that_say_so_are_deterministic() -> None:
+    """A re-run of a registered experiment spends no error only on these (the run registry)."""
+    assert registry.is_deterministic("pybullet/kart-circuit")
+    for robot in ("ros2/turtlebot3-nav", "zenoh/turtlebot3-nav", "retro/Pong-Atari2600-v0"):
+        assert not registry.is_deterministic(robot)
+    assert not registry.is_deterministic("no/such-backend")
+    registry.register_backend("demo/sim", "my_pkg.envs:make_env", deterministic=True, replace=True)
+    registry.register_backend("demo/robot", "my_pkg.envs:make_env", replace=True)
+    try:
+        assert registry.is_deterministic("demo/sim")
+        assert not registry.is_deterministic("demo/robot")
+    finally:
+        registry.unregister_backend("demo/sim")
+        registry.unregister_backend("demo/robot")
 
 
 def test_unknown_name_lists_the_known_ones() -> None:

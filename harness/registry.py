@@ -39,6 +39,7 @@ __all__ = [
     "BackendTarget",
     "env_memory",
     "envs_per_process",
+    "is_deterministic",
     "known_backends",
     "make_env",
     "make_vec_env",
@@ -65,6 +66,10 @@ class BackendTarget(NamedTuple):
         env_memory_mb: the memory one more env of this backend takes in a worker (MB), from
             which a batch's memory is estimated before any worker starts (``None``:
             :data:`DEFAULT_ENV_MEMORY_MB`).
+        deterministic: a simulator whose rollouts are a function of their seed and the policy:
+            a re-run of the same experiment reproduces the same traces, so it is no new chance
+            of a false certificate (``harness.verdict`` registry). ``False`` (every run a new
+            draw) for real robots and for any backend that does not say so.
     """
 
     factory: str
@@ -72,6 +77,7 @@ class BackendTarget(NamedTuple):
     extra: str | None = None
     envs_per_process: int | None = None
     env_memory_mb: float | None = None
+    deterministic: bool = False
 
 
 #: The memory estimate of one env of a backend that declares none (MB).
@@ -81,10 +87,16 @@ DEFAULT_ENV_MEMORY_MB = 64.0
 # Memory per env measured with one client of K robots (TurtleBot3: under 1 MB a robot) and
 # with single envs (a kart: about 30 MB, a client each), rounded up.
 _TURTLEBOT3 = BackendTarget(
-    "backends.pybullet:make_env", "backends.pybullet:make_vec_env", "pybullet", env_memory_mb=2.0
+    "backends.pybullet:make_env",
+    "backends.pybullet:make_vec_env",
+    "pybullet",
+    env_memory_mb=2.0,
+    deterministic=True,
 )
 
-_KART = BackendTarget("backends.pybullet:make_kart_env", None, "pybullet", env_memory_mb=40.0)
+_KART = BackendTarget(
+    "backends.pybullet:make_kart_env", None, "pybullet", env_memory_mb=40.0, deterministic=True
+)
 
 _BUILTIN: dict[str, BackendTarget] = {
     "pybullet/turtlebot3-nav": _TURTLEBOT3,
@@ -117,11 +129,13 @@ def register_backend(
     extra: str | None = None,
     envs_per_process: int | None = None,
     replace: bool = False,
+    deterministic: bool = False,
 ) -> None:
     """Make ``name`` resolve to the factory ``target`` (``"module:attr"``).
 
     Nothing is imported here; the target is imported by :func:`make_env`. Registering a name
-    that already exists is an error unless ``replace`` is set.
+    that already exists is an error unless ``replace`` is set. ``deterministic``: see
+    :class:`BackendTarget` (say it only of a simulator whose traces a seed reproduces).
 
     >>> register_backend("demo/doctest", "my_pkg.envs:make_env", extra="pybullet", replace=True)
     >>> resolve("demo/doctest").extra
@@ -147,7 +161,9 @@ def register_backend(
             f"backend {name!r}: envs_per_process must be a positive integer or None, "
             f"found {envs_per_process!r}"
         )
-    _registered[name] = BackendTarget(target, vec_target, extra, envs_per_process)
+    _registered[name] = BackendTarget(
+        target, vec_target, extra, envs_per_process, deterministic=bool(deterministic)
+    )
 
 
 def unregister_backend(name: str) -> None:
@@ -202,6 +218,18 @@ def env_memory(name: str) -> int:
     """
     declared = resolve(name).env_memory_mb
     return int((DEFAULT_ENV_MEMORY_MB if declared is None else declared) * (1 << 20))
+
+
+def is_deterministic(name: str) -> bool:
+    """Whether backend ``name`` declares itself a deterministic simulator (:class:`BackendTarget`).
+
+    >>> is_deterministic("pybullet/turtlebot3-nav"), is_deterministic("zenoh/turtlebot3-nav")
+    (True, False)
+    """
+    try:
+        return resolve(name).deterministic
+    except BackendConfigError:
+        return False
 
 
 def envs_per_process(name: str) -> int | None:

@@ -14,9 +14,16 @@ if TYPE_CHECKING:
     from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
     from harness.campaign import Campaign, PopulationRecord, Requirement, ScenarioPopulation
+    from harness.certification._registration import RunSigner
     from harness.metrics import MetricsReport, RobustnessMatrix
     from harness.rules import RuleSet
-    from harness.verdict import DesignRecord, IncompleteCause, Outcome, RequirementResult
+    from harness.verdict import (
+        DesignRecord,
+        IncompleteCause,
+        Outcome,
+        RegistryRecord,
+        RequirementResult,
+    )
 
 __all__ = [
     "Signed",
@@ -25,6 +32,7 @@ __all__ = [
     "metrics_document",
     "metrics_report",
     "sign_run",
+    "signing_key",
 ]
 
 
@@ -36,6 +44,7 @@ class Signed(NamedTuple):
     verdict_path: Path
     new_key: Path | None  # the per-user default key, when this run created it
     population: PopulationRecord | None  # what the claim is about, as signed
+    registry: RegistryRecord | None = None  # the statement's registry block
 
 
 def metrics_report(
@@ -94,7 +103,8 @@ def counts_of(
     return counts
 
 
-def _signing_key(key: Path | None) -> tuple[Ed25519PrivateKey, Path | None]:
+def signing_key(key: Path | None) -> tuple[Ed25519PrivateKey, Path | None]:
+    """The private key a run signs with, and the per-user key's path when this call created it."""
     from harness.verdict import default_key_path, load_or_create_default_key, load_private_key
 
     if key is not None:
@@ -118,6 +128,7 @@ def sign_run(
     sandboxed: bool = True,
     policy_failed: Sequence[TraceRecord] = (),
     population: ScenarioPopulation | None = None,
+    signer: RunSigner | None = None,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
 
@@ -127,7 +138,10 @@ def sign_run(
     ``design`` is a sequential run's record (``certification._sequential``): the requirements
     are then decided from it, and it goes into the verdict. ``sandboxed`` is false when a
     ``trust: code`` policy ran under ``--unsandboxed``. ``population`` is what the backend
-    declared at pre-flight (``None``: nothing).
+    declared at pre-flight (``None``: nothing). ``signer`` holds the key and the run's
+    registration (``_registration``): the requirements are judged at ``1 − α / R`` and held
+    undecided once the claim's error is spent by the registered runs; without one (tools that
+    sign outside a run) ``key`` signs and the statement has no registry block.
     """
     from harness.verdict import (
         IncompleteRollout,
@@ -135,18 +149,29 @@ def sign_run(
         SignedTrace,
         build_statement,
         decide,
-        find_earlier_runs,
+        hold_for_spent_error,
+        judged_requirements,
         policy_subject,
+        read_registry,
+        registry_record,
         sign_statement,
     )
 
     results, outcome = decide(
-        campaign.requirements, counts, incomplete=len(incomplete), design=design
+        judged_requirements(campaign), counts, incomplete=len(incomplete), design=design
     )
+    record = None
+    if signer is not None:
+        registration = signer.registration
+        chain = read_registry(registration.path, signer.private_key.public_key())
+        record = registry_record(chain, registration, campaign)
+        results, outcome = hold_for_spent_error(results, record, len(incomplete))
     run.folder.write_json(runfolder.METRICS, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest([*ordered, *policy_failed])
-    private_key, new_key = _signing_key(key)
+    private_key, new_key = (
+        signing_key(key) if signer is None else (signer.private_key, signer.new_key)
+    )
     subject = policy_subject(campaign)
     statement = build_statement(
         campaign,
@@ -183,11 +208,11 @@ def sign_run(
         campaign_bytes=run.folder.read(runfolder.CAMPAIGN_YAML),
         policy=subject,
         batch=batch,
-        earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
+        registry=record,
         design=design,
         sandboxed=sandboxed,
         population=population,
     )
     envelope = sign_statement(statement, private_key)
     verdict = run.folder.write_json(runfolder.VERDICT, envelope.model_dump(mode="json"))
-    return Signed(outcome, tuple(results), verdict, new_key, statement.predicate.population)
+    return Signed(outcome, tuple(results), verdict, new_key, statement.predicate.population, record)

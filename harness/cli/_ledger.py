@@ -1,11 +1,13 @@
 """``rover-harness ledger list|show LEDGER --key PUB``: read a nightly ledger, verifying each line.
 
-``list`` prints one line per verdict (issued, checkpoint, outcome, k/n per requirement, run
-folder; a checkpoint's file name quoted as ``harness.nightly.shown_name`` does); ``show`` prints
-one verdict in full (the last, or ``--line N``). Both report regressions: a checkpoint doing
-worse on a requirement than the one certified before it in the same campaign. Exit status: 0
-every line verifies and nothing regressed, 1 a line does not verify or a regression is
-reported, 2 bad input.
+``list`` prints one line per verdict (issued, checkpoint, outcome, k/n per requirement, the
+claim level its registered runs leave, run folder; a checkpoint's file name quoted as
+``harness.nightly.shown_name`` does); ``show`` prints one verdict in full (the last, or
+``--line N``). Both check the chain (a line dropped,
+duplicated, moved or cut short is INVALID), say how many lines they checked, and report
+regressions: a checkpoint doing worse on a requirement than the one certified before it in the
+same campaign. Exit status: 0 every line verifies and nothing regressed, 1 a line is INVALID
+or a regression is reported, 2 bad input (no such ledger, an empty one, not a regular file).
 """
 
 from __future__ import annotations
@@ -26,9 +28,11 @@ def register(subparsers: Any) -> None:
         "ledger",
         help="list or show the verdicts of a nightly ledger, verifying each line",
         description=(
-            "Read a ledger written by `rover-harness nightly`, verify every line with --key "
-            "and print it. Exit status: 0 all lines verify and nothing regressed, 1 a line "
-            "does not verify or a regression is reported, 2 bad input."
+            "Read a ledger written by `rover-harness nightly`, verify every line and the chain "
+            "that links them with --key, and print it. Exit status: 0 all lines verify and "
+            "nothing regressed, 1 a line is INVALID (a verdict that does not verify; a line "
+            "dropped, duplicated, moved or cut short) or a regression is reported, 2 bad input "
+            "(no such ledger, an empty one)."
         ),
     )
     sub = p.add_subparsers(dest="ledger_command", metavar="ACTION", required=True)
@@ -81,10 +85,18 @@ def _handle(args: argparse.Namespace) -> int:
 
     if not args.ledger.exists():
         raise VerificationError(f"{args.ledger}: no such ledger")
-    lines = read_ledger_lines(args.ledger, load_public_key(args.key))
+    if args.runs is not None and not args.runs.is_dir():
+        raise VerificationError(f"--runs {args.runs}: expected the folder of the run directories")
+    read = read_ledger_lines(args.ledger, load_public_key(args.key))
+    if read.checked == 0:
+        raise VerificationError(
+            f"{args.ledger}: the ledger is empty: no line to check (nightly writes one line "
+            "per verdict; an emptied ledger has lost them all)"
+        )
+    lines = read.lines
     folders = _run_folders(args.runs or args.ledger.parent)
     entries = [e for _, found in lines if not isinstance(found, str) for e in found]
-    invalid = [(n, why) for n, why in lines if isinstance(why, str)]
+    invalid = read.invalid
     if args.ledger_command == "list":
         for number, line in lines:
             if isinstance(line, str):
@@ -95,7 +107,8 @@ def _handle(args: argparse.Namespace) -> int:
                 print(
                     f"{number:>4}  {e.issued_at or '-':20}  {shown_name(e.policy)} "
                     f"({e.policy_sha256[:12]})  "
-                    f"{e.outcome:13}  {_reqs(e)}  {run or '(run folder not found)'}"
+                    f"{e.outcome:13}  {_reqs(e)}  {e.registry_text()}  "
+                    f"{run or '(run folder not found)'}"
                 )
     else:
         chosen = [e for e in entries if args.line is None or e.line == args.line]
@@ -110,7 +123,8 @@ def _handle(args: argparse.Namespace) -> int:
     for r in worse:
         print(r.describe())
     print(
-        f"{len(entries)} verdicts verified, {len(invalid)} invalid lines, {len(worse)} regressions"
+        f"{read.checked} lines checked: {len(entries)} verdicts verified, {len(invalid)} invalid "
+        f"lines, {len(worse)} regressions" + ("; the ledger is INVALID" if invalid else "")
     )
     return 1 if invalid or worse else 0
 
@@ -125,6 +139,7 @@ def _show(e: LedgerEntry, run: Path | None) -> None:
     print(f"rules       sha256 {e.key.rules_sha256}")
     print(f"code        {e.key.code or '(not recorded)'}")
     print(f"outcome     {e.outcome}")
+    print(f"registry    {e.registry_text()}")
     for r in e.requirements:
         print(f"  {r.describe()}")
     print(f"run folder  {run or '(not found)'}")

@@ -13,7 +13,8 @@ the signer derived and refuses any statement whose parts disagree:
   names; each incomplete rollout's cause the one its reason names, counted per cause;
 - the requirements: ``n`` the number of complete and policy-failed rollouts, ``k`` the
   embedded metrics' count, and status, lower bound and outcome what ``decide`` gives for
-  those counts.
+  those counts, held undecided where the registry block says the claim's error is spent;
+- the registry block: the claim digest the statement gives, this run's α, the sums.
 """
 
 from __future__ import annotations
@@ -35,6 +36,11 @@ from harness.campaign import (
 )
 from harness.errors import CampaignError, VerificationError
 from harness.verdict._decide import RequirementResult, RequirementStatus, decide
+from harness.verdict._run_registry import (
+    check_registry_record,
+    hold_for_spent_error,
+    judged_requirements,
+)
 from harness.verdict._sequential import check_design_record
 from harness.verdict._statement import (
     IncompleteRollout,
@@ -127,7 +133,10 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
         "sampling.seed": (p.sampling.seed, sampling.seed),
         "requirements": (
             [(r.rule, r.rules, r.threshold, r.confidence) for r in vs.requirements],
-            [(r.name, r.rules, r.min_satisfaction, r.confidence) for r in campaign.requirements],
+            [
+                (r.name, r.rules, r.min_satisfaction, r.confidence)
+                for r in judged_requirements(campaign)
+            ],
         ),
     }
     if campaign.execution.batch is not None:
@@ -258,6 +267,7 @@ def _decision(vs: VerifiedStatement) -> list[str]:
         reasons += check_design_record(reqs, design, vs.predicate.sampling.rollouts)
     try:
         results, outcome = decide(reqs, counts, incomplete=len(vs.incomplete), design=design)
+        results, outcome = hold_for_spent_error(results, vs.predicate.registry, len(vs.incomplete))
     except VerificationError as err:
         return [*reasons, f"requirements cannot be re-decided: {err}"]
     for got, want in zip(vs.requirements, results, strict=True):
@@ -299,4 +309,15 @@ def check_statement(vs: VerifiedStatement, *, where: Path | None = None) -> list
         vs: a statement whose signature and schema checked out.
         where: the run directory's ``campaign.yaml``, when there is one.
     """
-    return _digests(vs) + _campaign(vs, where) + _coverage(vs) + _decision(vs)
+    return _digests(vs) + _campaign(vs, where) + _coverage(vs) + _decision(vs) + _registry(vs)
+
+
+def _registry(vs: VerifiedStatement) -> list[str]:
+    """The registry block must follow from the statement (its claim digest, this run's α, the
+    sums); whether it matches the registry itself is ``verify --registry``'s to check."""
+    p = vs.predicate
+    if p.registry is None:
+        return []
+    return check_registry_record(
+        p.registry, p.campaign.content, p.policy.digest.sha256, p.rules.digest.sha256
+    )

@@ -242,7 +242,11 @@ def test_report_of_a_run_whose_trace_is_a_link_does_not_follow_it(
 
     code = main(["report", str(run)])
 
-    _refused(capsys, code, "traces/rollout-00000.parquet", "found a symbolic link")
+    # the rest of the report renders; the linked rollout is shown unreadable, its link unread
+    assert code == 0, capsys.readouterr().err
+    page = (run / "report.html").read_text()
+    assert "unreadable trace" in page
+    assert "symbolic link" in page
     around.unchanged()
 
 

@@ -11,7 +11,9 @@ ones a killed writer left.
 
 Every file the harness reads from a user or an archive (campaign and rule files, traces,
 verdicts) goes through :func:`read_regular`: a symlink to ``/dev/zero``, a FIFO or a device is
-refused before a byte is read, and so is a file larger than the format can sensibly be.
+refused before a byte is read, and so is a file larger than the format can sensibly be. Every
+JSON document read from such a file goes through :func:`load_json`, which refuses one nested
+deeper than :data:`MAX_JSON_DEPTH` before Python's parser would run out of stack.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import errno
 import hashlib
 import json
 import os
+import re
 import secrets
 import stat
 from collections.abc import Callable, Mapping
@@ -29,7 +32,9 @@ from typing import Any, Protocol, TypeVar
 
 __all__ = [
     "MAX_DOCUMENT_BYTES",
+    "MAX_JSON_DEPTH",
     "MAX_TRACE_BYTES",
+    "JsonTooDeepError",
     "NotRegularFileError",
     "append_durably",
     "atomic_write",
@@ -38,6 +43,7 @@ __all__ = [
     "file_sha256",
     "hash_file",
     "is_temporary",
+    "load_json",
     "read_regular",
     "render_json",
 ]
@@ -47,6 +53,11 @@ __all__ = [
 MAX_DOCUMENT_BYTES = 64 << 20
 #: Largest trace file read (a rollout of 10^6 samples of 20 signals is ~160 MB).
 MAX_TRACE_BYTES = 1 << 30
+
+#: The deepest a JSON document read may nest (arrays and objects inside each other). What the
+#: harness writes nests a few levels around a campaign's own data, which YAML's limit of 100
+#: bounds; Python's parser fails with a RecursionError near 1000.
+MAX_JSON_DEPTH = 200
 
 _TMP_SUFFIX = ".tmp"
 
@@ -243,6 +254,83 @@ def render_json(doc: Mapping[str, Any] | list[Any]) -> bytes:
     ['{', '  "a": [', '    1.5', '  ],', '  "b": 1', '}']
     """
     return (json.dumps(doc, indent=2, sort_keys=True, allow_nan=False) + "\n").encode("utf-8")
+
+
+class JsonTooDeepError(json.JSONDecodeError):
+    """A JSON document nested deeper than :data:`MAX_JSON_DEPTH`: a ``JSONDecodeError`` (so a
+    ``ValueError``) whose ``msg`` says so and whose position is the first bracket too deep."""
+
+
+# A JSON string, or the rest of the text after an opening quote that is never closed (so a
+# text of many unclosed quotes is scanned once, not once per quote).
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"?', re.DOTALL)
+_JSON_TOKEN = re.compile(rb'"(?:[^"\\]|\\.)*"?|[\[\]{}]', re.DOTALL)
+_NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+
+
+def load_json(data: bytes | str, **options: Any) -> Any:
+    """``json.loads(data, **options)`` for text a user or vendor controls, nesting bounded.
+
+    A document nested more than :data:`MAX_JSON_DEPTH` levels is refused before it is parsed
+    (Python's parser would raise ``RecursionError``, and every reader that walks the result
+    recursively could too). The nesting is counted outside strings, at C speed (a regular
+    expression, then numpy over the brackets alone), so checking a large verdict costs little.
+
+    Callers name the file in their message, as they do for any ``JSONDecodeError``.
+
+    >>> load_json(b'{"a": [1, "[[["]}')
+    {'a': [1, '[[[']}
+    >>> load_json("[" * 201 + "]" * 201)
+    Traceback (most recent call last):
+    ...
+    harness._files.JsonTooDeepError: nested more than 200 levels deep: line 1 column 201 (char 200)
+
+    Raises:
+        JsonTooDeepError: nested too deep.
+        json.JSONDecodeError: not JSON (``UnicodeDecodeError`` for bytes that are not UTF-8).
+    """
+    raw = data.encode("utf-8", "surrogatepass") if isinstance(data, str) else data
+    brackets = _JSON_STRING.sub(b"", raw).translate(None, _NOT_BRACKETS)
+    if brackets.count(b"[") + brackets.count(b"{") > MAX_JSON_DEPTH and _too_deep(brackets):
+        raise JsonTooDeepError(
+            f"nested more than {MAX_JSON_DEPTH} levels deep",
+            raw.decode("utf-8", "replace"),
+            _too_deep_at(raw),
+        )
+    return json.loads(data, **options)
+
+
+def _too_deep(brackets: bytes) -> bool:
+    """Whether a text of brackets alone opens more than ``MAX_JSON_DEPTH`` levels, counted in
+    blocks of 1 MiB (a running sum of +1 per opening, -1 per closing bracket)."""
+    import numpy as np
+
+    depth = 0
+    for start in range(0, len(brackets), 1 << 20):
+        codes = np.frombuffer(
+            brackets, dtype=np.uint8, count=min(1 << 20, len(brackets) - start), offset=start
+        )
+        steps = np.where((codes == ord("[")) | (codes == ord("{")), 1, -1).astype(np.int32)
+        running = np.cumsum(steps, dtype=np.int32) + depth
+        if int(running.max()) > MAX_JSON_DEPTH:
+            return True
+        depth = int(running[-1])
+    return False
+
+
+def _too_deep_at(raw: bytes) -> int:
+    """The offset of the first bracket that opens level ``MAX_JSON_DEPTH + 1`` (only called
+    once the document is known to nest that deep)."""
+    depth = 0
+    for token in _JSON_TOKEN.finditer(raw):
+        char = token[0][:1]
+        if char in (b"[", b"{"):
+            depth += 1
+            if depth > MAX_JSON_DEPTH:
+                return len(raw[: token.start()].decode("utf-8", "replace"))
+        elif char in (b"]", b"}"):
+            depth -= 1
+    return 0
 
 
 def canonical_json(value: object) -> bytes:

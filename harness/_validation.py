@@ -60,6 +60,17 @@ def suggest(word: str, options: Sequence[str]) -> str | None:
     return close[0] if close else None
 
 
+def _found(value: object, limit: int = 200) -> str:
+    """``repr(value)``, cut to ``limit`` characters: pydantic hands a whole document that is
+    not JSON as the input, and a message must not repeat megabytes of it.
+
+    >>> _found("x" * 500)[-24:]
+    'xxxx... (502 characters)'
+    """
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 def _hint(close: str | None) -> str:
     return f"; did you mean {close!r}?" if close else ""
 
@@ -95,11 +106,13 @@ def explain(error: Mapping[str, Any], root: type[BaseModel]) -> Explanation:
             expected,
         )
         expected = re.sub(r" after validation, not \d+$", "", expected)
-        message = f"{expected}, found {error.get('input')!r}"
+        message = f"{expected}, found {_found(error.get('input'))}"
         if kind in ("literal_error", "enum"):
             options = re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
             if kind == "enum":  # the values as the file writes them
-                message = f"expected one of {', '.join(options)}, found {error.get('input')!r}"
+                message = (
+                    f"expected one of {', '.join(options)}, found {_found(error.get('input'))}"
+                )
             close = suggest(str(error.get("input")), options)
             message += _hint(close)
     return Explanation(path, message, close)

@@ -36,7 +36,7 @@ from enum import Enum
 from pathlib import Path, PurePath
 from typing import TYPE_CHECKING, Any
 
-from harness._files import MAX_TRACE_BYTES, append_durably, atomic_write, read_regular
+from harness._files import MAX_TRACE_BYTES, append_durably, atomic_write, load_json, read_regular
 from harness._runfolder import is_run_folder
 from harness._text import printable
 from harness.errors import (
@@ -238,7 +238,7 @@ def read_ledger_lines(
         if not text.strip():
             continue
         try:
-            doc = json.loads(text)
+            doc = load_json(text)
             if not isinstance(doc, dict):  # verify_envelope would take a string for a path
                 raise VerificationError("expected a DSSE envelope object")
             vs = verify_envelope(doc, public_key)
@@ -266,7 +266,7 @@ def read_ledger(path: Path, public_key: Ed25519PublicKey) -> list[LedgerEntry]:
 
 def append_to_ledger(path: Path, verdict: Path) -> None:
     """Append one verdict envelope as one line (a single ``write`` on an O_APPEND file)."""
-    envelope = json.loads(read_regular(verdict, what="a verdict"))
+    envelope = load_json(read_regular(verdict, what="a verdict"))
     line = (json.dumps(envelope, separators=(",", ":"), sort_keys=True) + "\n").encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
     append_durably(path, line)

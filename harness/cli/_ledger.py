@@ -55,15 +55,14 @@ def register(subparsers: Any) -> None:
 def _run_folders(root: Path) -> dict[str, Path]:
     """Run directories under ``root`` by the sha256 of their verdict's payload."""
     import hashlib
-    import json
 
-    from harness._files import read_regular
+    from harness._files import load_json, read_regular
     from harness.verdict import read_envelope
 
     found: dict[str, Path] = {}
     for verdict in sorted(root.glob("*/verdict.json")):
         try:
-            doc = json.loads(read_regular(verdict, what="a verdict"))
+            doc = load_json(read_regular(verdict, what="a verdict"))
             payload = read_envelope(doc, source=str(verdict)).payload
         except (OSError, ValueError):
             continue

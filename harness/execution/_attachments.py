@@ -34,7 +34,7 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError, model_validator
 
 from harness import _runfolder as runfolder
-from harness._files import atomic_write, file_sha256, is_temporary
+from harness._files import atomic_write, file_sha256, is_temporary, load_json
 from harness._validation import summary
 from harness.errors import AttachmentError
 
@@ -192,7 +192,7 @@ def attachments_of(meta: Mapping[str, Any], where: str) -> dict[str, Attachment]
     out = {}
     for kind in str(kinds).split(","):
         try:
-            files = json.loads(str(meta[f"{kind}_files"]))
+            files = load_json(str(meta[f"{kind}_files"]))
             doc = {"path": meta[kind], "sha256": meta[f"{kind}_sha256"], "files": files}
         except (KeyError, json.JSONDecodeError) as err:
             raise AttachmentError(f"{where}: meta of attachment {kind!r}: {err}") from err

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from harness._files import load_json
 from harness.errors import AttachmentError, HarnessError, PolicyError, RolloutError
 from harness.execution._attachments import split_meta
 from harness.execution._types import (
@@ -267,7 +268,7 @@ def check_worker_policy(source: PolicySource) -> tuple[int, ...] | None:
     except (OSError, subprocess.SubprocessError) as err:
         raise PolicyError(f"policy: cannot start the process that loads it: {err!r}") from err
     try:
-        answer = json.loads(done.stdout.strip().splitlines()[-1])
+        answer = load_json(done.stdout.strip().splitlines()[-1])
     except (ValueError, IndexError) as err:
         raise PolicyError(
             f"policy: loading the {source.kind} policy killed the process that loads it (exit "

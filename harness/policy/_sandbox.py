@@ -53,6 +53,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from harness._files import load_json
 from harness._text import printable
 from harness.errors import PolicyError
 from harness.policy._protocol import CALL_DEADLINE_S, ActionSpec, Seed
@@ -280,7 +281,7 @@ class SandboxedPolicy:
     def _header(self, deadline: float, doing: str) -> dict[str, Any]:
         data = self._receive(MAX_HEADER_BYTES, deadline, doing)
         try:
-            header = json.loads(data)
+            header = load_json(data)
         except ValueError:
             header = None
         if not isinstance(header, dict):

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from harness._files import load_json
 from harness._lazy import require
 from harness.errors import PolicyError
 from harness.policy._protocol import (
@@ -92,7 +93,7 @@ def _member(path: Path, name: str) -> bytes:
 def _data(path: Path) -> dict[str, Any]:
     """The JSON of a checkpoint's ``data`` member (``":serialized:"`` values left encoded)."""
     try:
-        data = json.loads(_member(path, "data"))
+        data = load_json(_member(path, "data"))
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
         raise PolicyError(
             f"{path}: expected a Stable-Baselines3 checkpoint (zip with a JSON 'data' member), "

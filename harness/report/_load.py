@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from harness import _runfolder as runfolder
-from harness._files import read_regular
+from harness._files import load_json, read_regular
 from harness.errors import ReportError
 from harness.report._decimate import decimate
 from harness.stl import Evaluation, Formula, evaluate
@@ -129,7 +129,7 @@ class RunView:
 
 def _read_json(path: Path) -> Any:
     try:
-        return json.loads(read_regular(path))
+        return load_json(read_regular(path))
     except FileNotFoundError as err:
         raise ReportError(f"{path}: missing; is {path.parent} a finished run directory?") from err
     except (OSError, UnicodeDecodeError) as err:
@@ -149,7 +149,7 @@ def read_statement(run_dir: Path) -> tuple[Mapping[str, Any], str]:
     doc = _read_json(path)
     try:
         envelope = read_envelope(doc, source=str(path))
-        statement = json.loads(envelope.payload.decode("utf-8"))
+        statement = load_json(envelope.payload.decode("utf-8"))
         statement["predicate"]["campaign"]["name"]
     except (VerificationError, ValueError, KeyError, TypeError) as err:
         raise ReportError(f"{path}: not a rover-harness verdict: {err}") from err

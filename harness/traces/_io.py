@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from harness._files import MAX_TRACE_BYTES, atomic_write, check_regular, read_regular
+from harness._files import MAX_TRACE_BYTES, atomic_write, check_regular, load_json, read_regular
 from harness.errors import TraceError, TraceFileError
 from harness.traces._trace import MetaValue, Trace
 
@@ -345,7 +345,7 @@ def _numeric_column(path: Path, name: str, col: Any) -> npt.NDArray[np.float64]:
 
 def _rover_trace(path: Path, table: Any, raw: bytes) -> Trace:
     try:
-        doc = json.loads(raw)
+        doc = load_json(raw)
     except (ValueError, UnicodeDecodeError) as err:
         raise TraceFileError(f"{path}: rover.trace metadata is not valid JSON: {err}") from err
     if not isinstance(doc, dict):
@@ -378,7 +378,7 @@ def _params_in_meta(path: Path, meta: dict[str, Any]) -> dict[str, Any]:
     if raw is None:
         return {}
     try:
-        params = json.loads(raw) if isinstance(raw, str) else None
+        params = load_json(raw) if isinstance(raw, str) else None
     except ValueError:
         params = None
     if not isinstance(params, dict):

@@ -12,13 +12,12 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
-import json
 import re
 from pathlib import Path
 from typing import Any
 
 from harness import _runfolder as runfolder
-from harness._files import read_regular
+from harness._files import load_json, read_regular
 from harness.verdict._statement import Digest, EarlierRun
 
 __all__ = ["EarlierRun", "find_earlier_runs"]
@@ -37,7 +36,7 @@ def _statement(folder: Path) -> tuple[bytes, dict[str, Any]] | None:
         return None
     try:
         raw = read_regular(path, what="a verdict")
-        statement = json.loads(base64.b64decode(json.loads(raw)["payload"], validate=True))
+        statement = load_json(base64.b64decode(load_json(raw)["payload"], validate=True))
     except (OSError, ValueError, KeyError, TypeError, binascii.Error):
         return None
     return (raw, statement) if isinstance(statement, dict) else None

@@ -18,7 +18,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 from pydantic import ValidationError
 
 from harness import _runfolder as runfolder
-from harness._files import file_sha256, read_regular, render_json
+from harness._files import file_sha256, load_json, read_regular, render_json
 from harness._validation import summary
 from harness.errors import HarnessError, PolicyError, VerificationError
 from harness.verdict._checks import check_statement
@@ -79,7 +79,7 @@ def _strict_json(data: bytes, what: str) -> Any:
         raise VerificationError(f"{what}: expected finite numbers, found {name}")
 
     try:
-        return json.loads(data.decode("utf-8"), object_pairs_hook=pairs, parse_constant=constant)
+        return load_json(data.decode("utf-8"), object_pairs_hook=pairs, parse_constant=constant)
     except UnicodeDecodeError as err:
         raise VerificationError(f"{what}: expected UTF-8 JSON, found byte {err.start}") from err
     except json.JSONDecodeError as err:
@@ -229,7 +229,7 @@ def canonical_form(path: Path, raw: bytes) -> list[str]:
     """A verdict file must be byte for byte what ``write_verdict`` writes: bytes outside the
     signed payload (whitespace, key order) cannot change unnoticed either."""
     try:
-        doc = json.loads(raw)
+        doc = load_json(raw)
         expected = render_json(doc)
     except (UnicodeDecodeError, json.JSONDecodeError, TypeError, ValueError):
         return []  # not JSON: verify_envelope gives the precise reason

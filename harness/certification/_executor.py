@@ -23,7 +23,8 @@ def make_executor(
     """The in-process executor, or Ray with ``workers`` (default: the campaign's) actors.
 
     Raises:
-        CampaignError: ``workers`` below 1, or an unknown ``kind``.
+        CampaignError: ``workers`` below 1, an ``address`` for the in-process executor, or an
+            unknown ``kind``.
     """
     from harness.execution import InProcessExecutor, RayExecutor
 
@@ -35,6 +36,11 @@ def make_executor(
             f"--workers {workers}: the campaign drives {len(robots)} robots, one worker each"
         )
     if kind == "inprocess":
+        if address is not None:
+            raise CampaignError(
+                f"--address {address}: the in-process executor runs every rollout here and joins "
+                "no Ray cluster; drop --address, or use the Ray executor"
+            )
         if len(robots) > 1:
             raise CampaignError(
                 f"execution.robots: the in-process executor drives one robot, found "

@@ -27,7 +27,24 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
         default="ray",
         help="ray (default: a local instance, or --address) or inprocess (no Ray)",
     )
-    p.add_argument("--address", help="join this Ray cluster (default: $RAY_ADDRESS or local)")
+    p.add_argument(
+        "--address",
+        type=ray_address,
+        help="join this Ray cluster: HOST:PORT, ray://HOST:PORT or auto (default: $RAY_ADDRESS "
+        "or local)",
+    )
+
+
+def ray_address(text: str) -> str:
+    """An argparse type: a Ray address ``check_address`` accepts (else a usage error, exit 2)."""
+    from harness.errors import ExecutionError
+    from harness.execution import check_address
+
+    try:
+        check_address(text)
+    except ExecutionError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("--address ")) from err
+    return text
 
 
 def add_unsandboxed_option(p: argparse.ArgumentParser) -> None:

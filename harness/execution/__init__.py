@@ -24,6 +24,7 @@ from harness.execution._attachments import (
 )
 from harness.execution._inprocess import InProcessExecutor
 from harness.execution._ray import RayExecutor
+from harness.execution._ray_start import check_address
 from harness.execution._rollout import (
     RolloutRunner,
     check_worker_policy,
@@ -60,6 +61,7 @@ __all__ = [
     "WorkerConfig",
     "attachments_of",
     "campaign_doc",
+    "check_address",
     "check_attachments",
     "check_worker_policy",
     "cut_units",

@@ -19,11 +19,42 @@ from harness.execution._archive import log_stamp
 from harness.execution._ray_cleanup import EmbeddedRay, cleanup_stale_ray
 from harness.execution._types import LogSink
 
-__all__ = ["CONNECT_TIMEOUT_S", "RayConnection", "check_reachable"]
+__all__ = ["CONNECT_TIMEOUT_S", "RayConnection", "check_address", "check_reachable"]
 
 #: Seconds to wait for a cluster's address to accept a connection before ``ray.init``, which
 #: otherwise retries an unreachable address for minutes.
 CONNECT_TIMEOUT_S = 10.0
+
+
+def check_address(address: str) -> tuple[str, int] | None:
+    """The host and port of a Ray address (``None`` for ``auto`` and ``local``, Ray's to
+    resolve), refusing what no cluster can listen on before anything is started.
+
+    An address is ``HOST:PORT`` (the GCS address ``ray start --head`` prints), ``ray://HOST:PORT``
+    (a Ray Client server), ``auto`` or ``local``; the port is 1 to 65535.
+
+    >>> check_address("10.0.0.5:6379"), check_address("auto")
+    (('10.0.0.5', 6379), None)
+    >>> check_address("localhost:99999")
+    Traceback (most recent call last):
+    ...
+    harness.errors.ExecutionError: --address 'localhost:99999': the port must be 1 to 65535, ...
+
+    Raises:
+        ExecutionError: anything else (an empty string, no port, another scheme).
+    """
+    if address in ("auto", "local"):
+        return None
+    scheme, sep, rest = address.rpartition("://")
+    host, colon, port = rest.rpartition(":")
+    if (sep and scheme != "ray") or not colon or not host.strip("[]") or not port.isdigit():
+        raise ExecutionError(
+            f"--address {address!r}: expected HOST:PORT (the GCS address `ray start --head` "
+            "prints), 'auto' or 'ray://HOST:PORT'"
+        )
+    if not 1 <= int(port) <= 65535:
+        raise ExecutionError(f"--address {address!r}: the port must be 1 to 65535, found {port}")
+    return host.strip("[]"), int(port)
 
 
 def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
@@ -36,16 +67,11 @@ def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
     ...
     harness.errors.ExecutionError: cannot join the Ray cluster at 127.0.0.1:1: ...
     """
-    if address in ("auto", "local"):
+    where = check_address(address)
+    if where is None:
         return
-    host, sep, port = address.split("://", 1)[-1].rpartition(":")
-    if not sep or not port.isdigit():
-        raise ExecutionError(
-            f"--address {address}: expected HOST:PORT (the GCS address `ray start --head` "
-            "prints), 'auto' or 'ray://HOST:PORT'"
-        )
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+        with socket.create_connection(where, timeout=timeout_s):
             pass
     except OSError as err:
         reason = "timed out" if isinstance(err, TimeoutError) else (err.strerror or str(err))

@@ -156,6 +156,18 @@ def resolve_campaign_path(path: str | os.PathLike[str], test_dir: Path, rootdir:
     )
 
 
+def _folder_problem(flag: str, folder: Path) -> str | None:
+    """Why ``folder`` cannot hold run folders (it, or its nearest existing parent, is not a
+    writable folder), or ``None``."""
+    existing = next(p for p in (folder, *folder.parents) if p.exists() or p.is_symlink())
+    if not existing.is_dir():
+        what = "it" if existing == folder else str(existing)
+        return f"{flag} {folder}: expected a folder, but {what} is not one"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"{flag} {folder}: {existing} is not writable"
+    return None
+
+
 def _unknown_rule(rule_id: str, known: Iterable[str]) -> KeyError:
     from harness._validation import suggest
 
@@ -184,6 +196,74 @@ class RoverSession:
         if value is None:
             value = next(default for n, _, default in OPTIONS if n == name)
         return None if value is None else str(value)
+
+    def check_options(self) -> None:
+        """Refuse option values no campaign can use, before any test runs.
+
+        A bad ``--rover-set`` (no ``key.path=VALUE``), ``--rover-key`` (not a regular file of
+        at most 64 kB holding an Ed25519 private key: a ``/dev/zero`` is refused before a byte
+        is read), ``--rover-out`` (not a folder, or one that cannot be created),
+        ``--rover-address`` (not a Ray address, or one given with the in-process executor),
+        ``--rover-executor`` or ``--rover-workers`` (from the ini file too) is a usage error:
+        pytest exits 4 and runs no test.
+
+        Raises:
+            pytest.UsageError: naming the option and what is wrong.
+        """
+        problems = [
+            p for p in map(self._problem, ("executor", "workers", "address", "out", "key")) if p
+        ]
+        problems.extend(self._override_problems())
+        if problems:
+            raise pytest.UsageError("rover-harness: " + "; ".join(problems))
+
+    def _problem(self, name: str) -> str | None:
+        """What is wrong with ``--rover-<name>`` (or ``rover_<name>``), or ``None``."""
+        value = self.option(name)
+        if value is None:
+            return None
+        flag = f"--rover-{name}"
+        if value == "":
+            return f"{flag}: expected a value, found an empty string"
+        if name == "executor" and value not in ("ray", "inprocess"):
+            return f"{flag}: expected ray or inprocess, found {value!r}"
+        if name == "workers" and not (value.isdigit() and int(value) >= 1):
+            return f"{flag}: expected an integer >= 1, found {value!r}"
+        if name == "address":
+            from harness.errors import ExecutionError
+            from harness.execution import check_address
+
+            if self.option("executor") == "inprocess":
+                return f"{flag} {value}: the in-process executor joins no Ray cluster"
+            try:
+                check_address(value)
+            except ExecutionError as err:
+                return str(err).replace("--address", flag, 1)
+        if name == "out":
+            return _folder_problem(flag, Path(value).expanduser())
+        if name == "key":
+            from harness.errors import KeyFileError
+            from harness.verdict import load_private_key
+
+            try:
+                load_private_key(Path(value).expanduser())
+            except KeyFileError as err:
+                return f"{flag}: {err}"
+        return None
+
+    def _override_problems(self) -> list[str]:
+        if not self.overrides():
+            return []
+        from harness.campaign import parse_override
+        from harness.errors import CampaignError
+
+        problems = []
+        for text in self.overrides():
+            try:
+                parse_override(text, Path("--rover-set"))
+            except CampaignError as err:
+                problems.append("--rover-set " + str(err).removeprefix("--rover-set: --set "))
+        return problems
 
     def overrides(self) -> list[str]:
         cli: list[str] = list(self.config.getoption("rover_set", None) or [])

@@ -91,7 +91,9 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "rover: a test that certifies a policy with the rover-harness fixture"
     )
-    config.stash[SESSION] = RoverSession(config=config)
+    session = RoverSession(config=config)
+    session.check_options()
+    config.stash[SESSION] = session
 
 
 def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Collector | None:

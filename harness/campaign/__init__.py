@@ -5,7 +5,7 @@ A campaign file (YAML, ``schema: 1``, see ``docs/campaign-format.md``) is valida
 uses); :meth:`Campaign.plan` expands it into the rollouts to run.
 """
 
-from harness.campaign._load import format_key_path, load_campaign, parse_campaign
+from harness.campaign._load import format_key_path, load_campaign, parse_campaign, parse_override
 from harness.campaign._model import (
     MIN_CONFIDENCE,
     SCHEMA_VERSION,
@@ -61,6 +61,7 @@ __all__ = [
     "format_key_path",
     "load_campaign",
     "parse_campaign",
+    "parse_override",
     "plan_rollouts",
     "rollout_seeds",
 ]

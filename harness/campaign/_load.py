@@ -31,7 +31,7 @@ from harness._yaml import (
 from harness.campaign._model import SCHEMA_VERSION, Campaign
 from harness.errors import CampaignError
 
-__all__ = ["format_key_path", "load_campaign", "override_text", "parse_campaign"]
+__all__ = ["format_key_path", "load_campaign", "override_text", "parse_campaign", "parse_override"]
 
 _SEGMENT = re.compile(r"([^.\[\]=]+)((?:\[\d+\])*)")
 
@@ -128,7 +128,12 @@ def _yaml_problem(err: YamlLoadError, source: Path) -> str:
 # --- overrides ----------------------------------------------------------------------------
 
 
-def _parse_override(text: str, source: Path) -> tuple[KeyPath, Any]:
+def parse_override(text: str, source: Path) -> tuple[KeyPath, Any]:
+    """The key path and value of one ``--set key.path=value`` (``source`` prefixes errors).
+
+    Raises:
+        CampaignError: no ``=``, a key path that is not one, or a value that is not YAML.
+    """
     key, sep, value = text.partition("=")
     path: list[str | int] = []
     for part in key.strip().split("."):
@@ -150,7 +155,7 @@ def _parse_override(text: str, source: Path) -> tuple[KeyPath, Any]:
 def _apply_overrides(data: Any, overrides: Sequence[str], source: Path) -> dict[KeyPath, str]:
     set_paths: dict[KeyPath, str] = {}
     for text in overrides:
-        path, value = _parse_override(text, source)
+        path, value = parse_override(text, source)
         _set(data, path, value, text, source)
         set_paths[path] = text
     return set_paths
@@ -203,7 +208,7 @@ def override_text(path: KeyPath, value: object, source: Path = Path("<values>"))
             a file name of non-UTF-8 bytes does; NaN; a type YAML has no literal for).
     """
     text = f"{format_key_path(path)}={_literal(value, path, source)}"
-    if _parse_override(text, source) != (path, value):
+    if parse_override(text, source) != (path, value):
         raise CampaignError(
             f"{source}: {format_key_path(path)}: the value {value!r} cannot be recorded as an "
             "override that reads back as itself"

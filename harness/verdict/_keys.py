@@ -33,6 +33,9 @@ __all__ = [
     "load_public_key",
 ]
 
+#: Largest key file read: a PEM Ed25519 key is about 120 bytes.
+MAX_KEY_BYTES = 64 << 10
+
 PRIVATE_KEY_NAME = "rover.key"
 PUBLIC_KEY_NAME = "rover.pub"
 
@@ -100,7 +103,7 @@ def _load(path: str | Path, what: str) -> Ed25519PrivateKey | Ed25519PublicKey:
     """The key of a PEM file: a private key when ``what`` says so or the file holds one."""
     p = Path(path).expanduser()
     try:
-        data = read_regular(p, what=what)
+        data = read_regular(p, max_bytes=MAX_KEY_BYTES, what=what)
     except OSError as err:
         raise KeyFileError(f"{p}: cannot read {what}: {err.strerror}") from err
     if b"PRIVATE KEY" in data:

@@ -46,13 +46,20 @@ def _key(path: Path | None) -> object | None:
 
 
 def check_signature(run_dir: Path, key: Path | None) -> Signature:
-    """Check the verdict's signature and the archive's hashes with ``key`` (a PEM file)."""
+    """Check the verdict's signature and the archive's hashes with ``key`` (a PEM file).
+
+    Raises:
+        KeyFileError: ``key`` was given and is not a readable public or private key (without
+            ``key``, an unreadable per-user key leaves the signature "not checked").
+    """
     from harness.report._page import Signature
     from harness.verdict import verify_run_dir
 
     try:
         public = _key(key)
     except HarnessError as err:
+        if key is not None:
+            raise
         return Signature("not checked", f"the key could not be read: {err}")
     if public is None:
         return Signature("not checked", "no public key given (rover-harness report --key)")

@@ -422,8 +422,9 @@ def _link_in(directory: Path, relative: Sequence[str]) -> str | None:
 
 
 def _checkpoints(directory: Path, pattern: str) -> list[_Checkpoint]:
-    """Each regular file matching ``pattern`` in ``directory``, one per content, and each file
-    the night refuses: a symbolic link (to anywhere), or a name that is not UTF-8."""
+    """Each regular file matching ``pattern`` in ``directory``, one per content, and each entry
+    the night refuses: a symbolic link (to anywhere), a FIFO, device or socket, or a name that
+    is not UTF-8."""
     if not directory.is_dir():
         raise CampaignError(f"--checkpoints: expected a folder, found none at {directory}")
     if not pattern or PurePath(pattern).is_absolute() or ".." in PurePath(pattern).parts:
@@ -436,7 +437,7 @@ def _checkpoints(directory: Path, pattern: str) -> list[_Checkpoint]:
     for path in sorted(directory.glob(pattern)):
         checkpoint = _look_at(directory, path)
         if checkpoint is None:
-            continue  # a folder, a FIFO, a device
+            continue  # a folder
         if checkpoint.sha256 is None:
             found.append(checkpoint)
         elif checkpoint.sha256 not in seen:
@@ -451,14 +452,30 @@ _LINK = (
 )
 
 
+_KINDS = {
+    stat.S_IFIFO: "a FIFO",
+    stat.S_IFCHR: "a character device",
+    stat.S_IFBLK: "a block device",
+    stat.S_IFSOCK: "a socket",
+}
+
+
 def _look_at(directory: Path, path: Path) -> _Checkpoint | None:
-    """``path`` (in ``directory``) hashed, refused, or ``None`` when it is no file at all."""
+    """``path`` (in ``directory``) hashed, refused (a link, a FIFO, a device, a socket, a name
+    that is not UTF-8), or ``None`` for a folder."""
     relative = path.relative_to(directory).parts
     link = _link_in(directory, relative)
     if link is not None:
         return _Checkpoint(path, relative, None, _LINK.format(link))
-    if not path.is_file():
+    mode = path.lstat().st_mode
+    if stat.S_ISDIR(mode):
         return None
+    if not stat.S_ISREG(mode):
+        why = (
+            f"{_KINDS.get(stat.S_IFMT(mode), 'a special file')}, not a regular file; the night "
+            "certifies only regular files and reads nothing else"
+        )
+        return _Checkpoint(path, relative, None, why)
     if not all(_is_utf8(part) for part in relative):
         why = (
             "the file name is not UTF-8, so no verdict can name it faithfully (a verdict names "

@@ -7,8 +7,9 @@ PEM). Exit status: 0 written, 2 keys already there (without ``--force``) or not 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
+
+from harness.cli._options import path_argument
 
 
 def register(subparsers: Any) -> None:
@@ -21,7 +22,7 @@ def register(subparsers: Any) -> None:
             "`rover-harness verify --key DIR/rover.pub`."
         ),
     )
-    p.add_argument("directory", type=Path, metavar="DIR", help="folder for the key pair")
+    p.add_argument("directory", type=path_argument, metavar="DIR", help="folder for the key pair")
     p.add_argument("--force", action="store_true", help="replace keys that already exist")
     p.set_defaults(handler=_handle)
 

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from harness.cli._options import folder_argument
 from harness.errors import VerificationError
 
 if TYPE_CHECKING:
@@ -43,7 +44,7 @@ def register(subparsers: Any) -> None:
         )
         q.add_argument(
             "--runs",
-            type=Path,
+            type=folder_argument,
             default=None,
             help="folder of the nightly run directories (default: the ledger's folder)",
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_set_option(p: argparse.ArgumentParser) -> None:
@@ -33,6 +34,23 @@ def add_campaign_options(p: argparse.ArgumentParser) -> None:
         help="join this Ray cluster: HOST:PORT, ray://HOST:PORT or auto (default: $RAY_ADDRESS "
         "or local)",
     )
+
+
+def path_argument(text: str) -> Path:
+    """An argparse type: a path, never the empty string (which ``Path`` reads as ``.``, the
+    current folder)."""
+    if not text:
+        raise argparse.ArgumentTypeError("expected a path, found an empty string")
+    return Path(text)
+
+
+def folder_argument(text: str) -> Path:
+    """An argparse type: a folder that exists (not a file, device or FIFO)."""
+    path = path_argument(text)
+    if not path.is_dir():
+        found = "nothing" if not path.exists() else "something that is not a folder"
+        raise argparse.ArgumentTypeError(f"{text}: expected a folder, found {found}")
+    return path
 
 
 def ray_address(text: str) -> str:

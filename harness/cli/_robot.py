@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import threading
 import time
 from typing import Any
@@ -186,8 +187,10 @@ def _confirm(args: argparse.Namespace) -> int:
             waiting.append(codec.decode_text(t, data))
             announced.set()
 
-    if args.timeout <= 0:
-        raise BackendConfigError(f"--timeout must be positive, found {args.timeout}")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise BackendConfigError(
+            f"--timeout: expected a positive number of seconds, found {args.timeout}"
+        )
     link = sim.make_link(args.transport, args.ns, (topic.CONFIRM,), _link_params(args), True)
     try:
         link.open((topic.AWAITING,), sink)

@@ -20,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from harness._lazy import require
+from harness._text import printable
 from harness.report._load import intervals, sample_times
 
 if TYPE_CHECKING:
@@ -84,7 +85,7 @@ def _style(ax: Axes, title: str | None = None, xlabel: str | None = None) -> Non
     ax.tick_params(labelsize=TICK, length=3, pad=2)
     ax.locator_params(nbins=4)
     if title is not None:
-        ax.set_title(title, fontsize=TITLE, pad=4, y=1.0)
+        ax.set_title(printable(title), fontsize=TITLE, pad=4, y=1.0)  # a rule's name
     if xlabel is not None:
         ax.set_xlabel(xlabel, fontsize=LABEL, labelpad=2)
 
@@ -251,7 +252,7 @@ def histogram(
     notes = []
     for label, data, colour in runs:
         counts = np.histogram(data[np.isfinite(data)], bins=edges)[0]
-        ax.stairs(counts, edges, fill=True, color=colour, alpha=0.7, label=label)
+        ax.stairs(counts, edges, fill=True, color=colour, alpha=0.7, label=printable(label))
         pos, neg = int(np.sum(data == np.inf)), int(np.sum(data == -np.inf))
         if pos or neg:
             notes.append(f"{label + ': ' if second is not None else ''}+inf {pos}, \u2212inf {neg}")
@@ -289,7 +290,7 @@ def signals_of_worst(
         unit = rule.signals.get(name, "")
         _style(ax)
         ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=LABEL, labelpad=2)
-    axes[0].set_title(f"{rule.name}: {trace.trace_id}", fontsize=TITLE, pad=4, y=1.0)
+    axes[0].set_title(f"{printable(rule.name)}: {trace.trace_id}", fontsize=TITLE, pad=4, y=1.0)
     axes[-1].set_xlabel("time (s)" if trace.dt else "sample", fontsize=LABEL, labelpad=2)
     return to_svg(fig, salt)
 
@@ -354,7 +355,7 @@ def satisfaction(
                 color=colour,
                 capsize=3,
                 markersize=4,
-                label=label if j == 0 else None,
+                label=printable(label) if j == 0 else None,
             )
             ax.text(1.04, y, fmt_pct(m.satisfaction), fontsize=TICK, va="center", color=colour)
     ax.set_yticks(range(len(rules)), list(rules))

@@ -203,12 +203,12 @@ def _report(
 ) -> int:
     reasons = [*report.reasons, *extra]
     if reasons or report.statement is None:
-        print(f"INVALID {target}")
+        print(f"INVALID {printable(str(target))}")
         for reason in reasons:
             print(f"  {printable(reason)}")
         return EXIT_INVALID
     vs = report.statement
-    print(f"VALID   {target}: outcome {vs.outcome.value}, {what}")
+    print(f"VALID   {printable(str(target))}: outcome {vs.outcome.value}, {what}")
     for line in _describe(vs):
         print(f"        {printable(line)}")
     unmet = _requirements(args, vs)
@@ -247,7 +247,8 @@ def _handle(args: argparse.Namespace) -> int:
     what = f"{len(vs.traces) if vs else 0} traces re-evaluated"
     status = _report(run_dir, report, extra, args, what)
     for name in unvouched_files(run_dir):
-        print(f"WARNING {run_dir / name}: not a file of the run; nothing vouches for it")
+        shown = printable(str(run_dir / name))
+        print(f"WARNING {shown}: not a file of the run; nothing vouches for it")
     if report.ok and vs is not None:
         from harness.certification import identical_rollouts
 

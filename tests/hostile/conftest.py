@@ -143,3 +143,86 @@ def outside(tmp_path: Path) -> Callable[..., Outside]:
     """``outside(run_folder=None)`` snapshots ``tmp_path`` without ``run_folder``; call
     ``.unchanged()`` after the command."""
     return lambda run_folder=None: Outside(tmp_path, run_folder)
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str]) -> Callable[..., Result]:
+    """``cli(*args)``: ``harness.cli.main(ARGS)`` in this process, for a command that cannot
+    hang; its exit status (argparse's usage errors too) and both streams."""
+    from harness.cli import main
+
+    def run(*args: str | os.PathLike[str]) -> Result:
+        capsys.readouterr()
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exit_:
+            code = exit_.code if isinstance(exit_.code, int) else 2
+        captured = capsys.readouterr()
+        return Result(code, captured.out, captured.err)
+
+    return run
+
+
+#: A rule name with a terminal escape sequence (it would turn the terminal red).
+HOSTILE_NAME = "Goal\x1b[31m RED"
+
+
+@dataclass(frozen=True)
+class SignedRun:
+    """A finished, signed run of a small campaign whose rule has :data:`HOSTILE_NAME`."""
+
+    folder: Path  #: the run folder (copy it before changing it)
+    campaign: Path
+    public_key: Path
+    private_key: Path
+    output: str  #: what ``run`` printed
+
+
+def hostile_rules(folder: Path) -> Path:
+    """A rule file of one rule named :data:`HOSTILE_NAME`."""
+    path = folder / "rules.yaml"
+    path.write_text(
+        "schema: 1\nscenario: turtlebot3-nav\ndefaults:\n  bands:\n"
+        "    trv: {red_below: -0.2, yellow_above: -0.01}\n"
+        "    lrv: {red_below: -0.5, yellow_above: -0.1}\n"
+        "    avrv: {red_below: -0.5, yellow_above: -0.1}\n"
+        "rules:\n  - id: near_goal\n    name: " + '"Goal\\e[31m RED"\n'
+        "    formula: F[0:20] (goal_dist <= 5)\n    signals: {goal_dist: m}\n",
+        encoding="utf-8",
+    )
+    return path
+
+
+@pytest.fixture(scope="session")
+def signed_run(tmp_path_factory: pytest.TempPathFactory) -> SignedRun:
+    """One signed run for the cases that read a run folder (in this process, in-process
+    executor, 4 rollouts of 20 steps): each case copies it before changing it."""
+    from harness.cli import main
+    from harness.verdict import generate_keypair
+
+    folder = tmp_path_factory.mktemp("signed")
+    keys = generate_keypair(folder / "keys")
+    campaign = folder / "campaign.yaml"
+    campaign.write_text(
+        f"""schema: 1
+name: hostile
+policy: {{kind: callable, target: "tests.harness.execution.policies:seek_goal", trust: code}}
+scenario: {{backend: pybullet/turtlebot3-nav, params: {{layout: empty, max_steps: 20}}}}
+sampling: {{rollouts: 4, seed: 7}}
+specs: {{file: {hostile_rules(folder)}}}
+requirements:
+  - {{rule: near_goal, min_satisfaction: 0.1, confidence: 0.9}}
+execution: {{workers: 1, rollout_timeout_s: 60, retries: 0}}
+""",
+        encoding="utf-8",
+    )
+    run = folder / "run"
+    argv = ["run", str(campaign), "--executor", "inprocess", "--out", str(run)]
+    import contextlib
+    import io
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        code = main([*argv, "--key", str(keys.private_path)])
+    assert code in (0, 1, 3), out.getvalue()
+    return SignedRun(run, campaign, keys.public_path, keys.private_path, out.getvalue())

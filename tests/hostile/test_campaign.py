@@ -26,9 +26,7 @@ def test_resuming_a_folder_whose_campaign_json_nests_without_end_is_a_short_clea
     run = tmp_path / "run"
     shutil.copytree(signed_run.folder, run)
     (run / "campaign.json").write_bytes(b"[" * 100_000 + b"]" * 100_000)
-    result = cli(
-        "run", signed_run.campaign, "--executor", "inprocess", "--resume", "--out", run
-    )
+    result = cli("run", signed_run.campaign, "--executor", "inprocess", "--resume", "--out", run)
     result.clear_error(2)
     assert f"cannot resume {run}: {run / 'campaign.json'} is not a rover-harness/run/v1" in (
         result.err

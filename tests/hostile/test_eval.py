@@ -66,4 +66,5 @@ def test_trace_metadata_nested_past_the_limit_is_a_clear_error(tmp_path, cli) ->
     pq.write_table(table.replace_schema_metadata({PARQUET_METADATA_KEY: deep}), trace)
     result = cli("eval", hostile_rules(tmp_path), trace)
     result.clear_error(2)
-    assert "deep.parquet: rover.trace metadata is not valid JSON: nested more than 200" in result.err
+    said = "deep.parquet: rover.trace metadata is not valid JSON: nested more than 200 levels"
+    assert said in result.err

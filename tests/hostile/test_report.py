@@ -28,7 +28,8 @@ def test_a_key_that_is_no_key_is_an_error_and_no_page(
     around = outside()
     result = cli("report", run, "--key", key)
     result.clear_error(2)
-    assert key in result.err and "key" in result.err
+    assert key in result.err
+    assert "key" in result.err
     around.unchanged()  # report.html (inside the snapshot) is not rewritten
 
 
@@ -51,4 +52,3 @@ def test_a_deeply_nested_file_is_a_clear_error(signed_run, tmp_path, cli, name: 
     result = cli("report", run, "--key", signed_run.public_key)
     result.clear_error(2)
     assert f"{name}: invalid JSON at line 1 column 201: nested more than 200 levels" in result.err
-

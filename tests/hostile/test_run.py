@@ -22,7 +22,8 @@ def test_an_address_no_cluster_can_have_is_a_usage_error(
     out = tmp_path / "out"
     result = cli("run", signed_run.campaign, "--address", address, "--out", out)
     result.clear_error(2)
-    assert f"argument --address: {address!r}: " in result.err and says in result.err
+    assert f"argument --address: {address!r}: " in result.err
+    assert says in result.err
     assert not out.exists()
 
 

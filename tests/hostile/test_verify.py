@@ -60,5 +60,6 @@ def test_a_file_name_with_a_terminal_escape_is_printed_escaped(signed_run, tmp_p
     (run / "notes\x1b[31m.txt").write_text("planted")
     result = cli("verify", run, "--key", signed_run.public_key)
     assert result.code == 0, result.out + result.err
-    assert "WARNING " in result.out and "notes\\x1b[31m.txt: not a file of the run" in result.out
+    assert "WARNING " in result.out
+    assert "notes\\x1b[31m.txt: not a file of the run" in result.out
     assert "\x1b" not in result.out + result.err

@@ -208,7 +208,7 @@ def signed_run(tmp_path_factory: pytest.TempPathFactory) -> SignedRun:
 name: hostile
 policy: {{kind: callable, target: "tests.harness.execution.policies:seek_goal", trust: code}}
 scenario: {{backend: pybullet/turtlebot3-nav, params: {{layout: empty, max_steps: 20}}}}
-sampling: {{rollouts: 4, seed: 7}}
+sampling: {{rollouts: 4, seed: 7, vary: {{start_yaw: {{uniform: [-3.14, 3.14]}}}}}}
 specs: {{file: {hostile_rules(folder)}}}
 requirements:
   - {{rule: near_goal, min_satisfaction: 0.1, confidence: 0.9}}

@@ -68,3 +68,13 @@ def test_trace_metadata_nested_past_the_limit_is_a_clear_error(tmp_path, cli) ->
     result.clear_error(2)
     said = "deep.parquet: rover.trace metadata is not valid JSON: nested more than 200 levels"
     assert said in result.err
+
+
+@pytest.mark.hostile("traceback")
+def test_a_rule_file_of_100000_brackets_is_refused_at_the_line(tmp_path, cli) -> None:
+    rules = tmp_path / "deep.yaml"
+    rules.write_text("rules: " + "[" * 100_000 + "\n")
+    result = cli("eval", rules, TRACE)
+    result.clear_error(2)
+    assert "deep.yaml:1" in result.err
+    assert "nest more than 100 levels deep" in result.err

@@ -19,6 +19,7 @@ __all__ = [
     "critical_passes",
     "fixed_n",
     "fixed_power",
+    "least_n_for_power",
     "power_dips",
     "zero_failure_n",
 ]
@@ -94,7 +95,10 @@ def fixed_n(threshold: float, confidence: float, expected: float, power: float) 
     """
     check_rate(threshold, confidence)
     check_power(threshold, expected, power)
-    start = zero_failure_n(threshold, confidence)
+    start = max(
+        zero_failure_n(threshold, confidence),
+        least_n_for_power(threshold, confidence, expected, power),
+    )
     block = 256
     while start <= MAX_N:
         ns = np.arange(start, min(start + block, MAX_N + 1))
@@ -151,6 +155,22 @@ def check_rate(threshold: float, confidence: float) -> None:
         raise ValueError(f"threshold: expected 0 < θ < 1, found {threshold}")
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence: expected 0 < c < 1, found {confidence}")
+
+
+def least_n_for_power(threshold: float, confidence: float, expected: float, power: float) -> int:
+    """A lower bound on the N of any design (fixed or sequential, at most N rollouts) that
+    certifies with ``power`` at ``expected`` and with at most ``1 - confidence`` at the threshold.
+
+    Coupling each rollout at rate ``expected`` with one at ``threshold`` makes the two sequences
+    differ with probability at most ``N * (expected - threshold)``, so no event's probability
+    (certifying) differs by more: ``power <= (1 - confidence) + N * (expected - threshold)``.
+    A rate a hair above the threshold is thus ruled out at once, not after a million N.
+
+    >>> least_n_for_power(0.99, 0.95, 0.9900001, 0.8)  # 0.75 / 1e-7, less a rounding margin
+    7499999
+    """
+    gap = power - (1.0 - confidence)
+    return math.floor(gap / (expected - threshold) * (1 - 1e-9)) if gap > 0 else 0
 
 
 def check_power(threshold: float, expected: float, power: float) -> None:

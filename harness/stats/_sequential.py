@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from harness.stats._fixed import check_power, check_rate
+from harness.stats._fixed import check_power, check_rate, least_n_for_power
 
 __all__ = [
     "METHOD",
@@ -270,6 +270,8 @@ def sequential_n(
     (14, 14)
     """
     check_power(threshold, expected, power)
+    if least_n_for_power(threshold, confidence, expected, power) > limit:  # skip the search
+        raise ValueError(f"no maximum N up to {limit} reaches power {power} at {expected}")
 
     def enough(n: int) -> bool:
         point = SequentialDesign(threshold, confidence, n).operating_point(expected)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from harness import _runfolder as runfolder
-from harness._files import atomic_write_json, file_sha256, read_regular
+from harness._files import atomic_write_json, file_sha256, load_json, read_regular
 from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_reason
 
 if TYPE_CHECKING:
@@ -141,7 +140,7 @@ def sign_run(
         campaign,
         results=results,
         outcome=outcome,
-        metrics=json.loads(read_regular(metrics_path)),
+        metrics=load_json(read_regular(metrics_path)),
         metrics_sha256=file_sha256(metrics_path),
         traces=[SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256) for r in ordered],
         incomplete=[

@@ -14,12 +14,11 @@ touched. Only Linux has the ``/proc`` this needs; elsewhere the functions do not
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 from pathlib import Path
 
-from harness._files import atomic_write_json
+from harness._files import atomic_write_json, load_json
 
 __all__ = ["EmbeddedRay", "cleanup_stale_ray", "state_dir"]
 
@@ -109,7 +108,7 @@ def cleanup_stale_ray() -> list[int]:
     killed: list[int] = []
     for record in sorted(folder.glob("*.json")):
         try:
-            doc = json.loads(record.read_text())
+            doc = load_json(record.read_text())
             driver, driver_start = doc["driver"]
             processes = [(int(p), int(t)) for p, t in doc["processes"]]
         except (OSError, ValueError, KeyError, TypeError):

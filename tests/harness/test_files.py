@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
 import signal
@@ -16,12 +17,15 @@ from pathlib import Path
 import pytest
 
 from harness._files import (
+    MAX_JSON_DEPTH,
+    JsonTooDeepError,
     NotRegularFileError,
     atomic_write,
     atomic_write_json,
     file_sha256,
     hash_file,
     is_temporary,
+    load_json,
     read_regular,
     render_json,
 )
@@ -236,6 +240,7 @@ _ONE_PLACE = {
         r"sha256\([^)]*read_bytes\(\)|iter\(lambda: \w+\.read\(|update\(\w+\.read_bytes\(\)\)"
     ),
     "writing a file in place": re.compile(r"\.write_(text|bytes)\(|shutil\.copy"),
+    "parsing JSON without a nesting bound": re.compile(r"\bjson\.loads?\("),
 }
 #: Files allowed a pattern, and why (terminal output; the run lock's pid note).
 _ALLOWED = {
@@ -245,6 +250,11 @@ _ALLOWED = {
     ("harness/examples/__init__.py", "writing a file in place"),  # copyfile into atomic_write
     ("backends/retro/_roms.py", "writing a file in place"),  # copyfile into atomic_write
     ("harness/policy/_callable.py", "writing a file in place"),  # a doctest's temporary package
+    # JSON the harness itself just rendered, or sent to its own child process
+    ("harness/nightly.py", "parsing JSON without a nesting bound"),  # a round trip of a dict
+    ("harness/certification/_reevaluate.py", "parsing JSON without a nesting bound"),  # same
+    ("harness/policy/_sandbox_child.py", "parsing JSON without a nesting bound"),  # requests
+    ("harness/execution/_rollout.py", "parsing JSON without a nesting bound"),  # its argv
 }
 
 
@@ -326,3 +336,29 @@ def test_atomic_write_never_replaces_what_is_not_a_regular_file(tmp_path: Path, 
     )
     assert other.read_bytes() == b"the user's"
     assert not [p for p in target.parent.iterdir() if p.name.startswith(f".{target.name}.")]
+
+
+def test_json_nested_to_the_limit_is_read_and_one_level_more_is_refused_at_its_bracket() -> None:
+    at_limit = "[" * MAX_JSON_DEPTH + "]" * MAX_JSON_DEPTH
+    assert load_json(at_limit) == load_json(at_limit.encode())
+    deeper = '{"a": ' * MAX_JSON_DEPTH + "[1]" + "}" * MAX_JSON_DEPTH
+    with pytest.raises(JsonTooDeepError, match="nested more than 200 levels deep") as err:
+        load_json(deeper)
+    assert (err.value.lineno, err.value.colno) == (1, 6 * MAX_JSON_DEPTH + 1)
+
+
+def test_brackets_inside_strings_are_text_not_nesting() -> None:
+    text = '["' + "[{" * 5000 + '", "\\"[[[", {"k]": "}}}"}]'
+    assert load_json(text)[2] == {"k]": "}}}"}
+    unclosed = '"\\"' * 200_000  # quotes never closed: scanned once, then a JSON error
+    with pytest.raises(json.JSONDecodeError) as err:
+        load_json(unclosed)
+    assert not isinstance(err.value, JsonTooDeepError)
+
+
+def test_json_options_pass_through() -> None:
+    def refuse(name: str) -> float:
+        raise ValueError(f"no {name}")
+
+    with pytest.raises(ValueError, match="no NaN"):
+        load_json(b"[NaN]", parse_constant=refuse)

@@ -33,8 +33,8 @@ def check_address(address: str) -> tuple[str, int] | None:
     An address is ``HOST:PORT`` (the GCS address ``ray start --head`` prints), ``ray://HOST:PORT``
     (a Ray Client server), ``auto`` or ``local``; the port is 1 to 65535.
 
-    >>> check_address("10.0.0.5:6379"), check_address("auto")
-    (('10.0.0.5', 6379), None)
+    >>> check_address("10.0.0.5:6379"), check_address("ray://head:10001"), check_address("auto")
+    (('10.0.0.5', 6379), ('head', 10001), None)
     >>> check_address("localhost:99999")
     Traceback (most recent call last):
     ...

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 from harness import _runfolder as runfolder
+from harness._files import load_json
 from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_reason
 
 if TYPE_CHECKING:
@@ -177,7 +177,7 @@ def sign_run(
         campaign,
         results=results,
         outcome=outcome,
-        metrics=json.loads(run.folder.read(runfolder.METRICS)),
+        metrics=load_json(run.folder.read(runfolder.METRICS)),
         metrics_sha256=run.folder.sha256(runfolder.METRICS),
         traces=[
             SignedTrace(index=r.index, trace_id=r.trace_id, sha256=r.sha256, attempts=r.attempts)

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from harness.cli._options import folder_argument
 from harness.errors import VerificationError
 
 if TYPE_CHECKING:
@@ -47,7 +48,7 @@ def register(subparsers: Any) -> None:
         )
         q.add_argument(
             "--runs",
-            type=Path,
+            type=folder_argument,
             default=None,
             help="folder of the nightly run directories (default: the ledger's folder)",
         )
@@ -59,15 +60,14 @@ def register(subparsers: Any) -> None:
 def _run_folders(root: Path) -> dict[str, Path]:
     """Run directories under ``root`` by the sha256 of their verdict's payload."""
     import hashlib
-    import json
 
-    from harness._files import read_regular
+    from harness._files import load_json, read_regular
     from harness.verdict import read_envelope
 
     found: dict[str, Path] = {}
     for verdict in sorted(root.glob("*/verdict.json")):
         try:
-            doc = json.loads(read_regular(verdict, what="a verdict"))
+            doc = load_json(read_regular(verdict, what="a verdict"))
             payload = read_envelope(doc, source=str(verdict)).payload
         except (OSError, ValueError):
             continue

@@ -20,7 +20,6 @@ import contextlib
 import errno
 import fcntl
 import hashlib
-import json
 import os
 import stat
 from collections.abc import Iterator, Mapping
@@ -28,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from harness._files import canonical_json, check_regular
+from harness._files import canonical_json, check_regular, load_json
 from harness.errors import HarnessError, VerificationError
 from harness.verdict._dsse import read_envelope, sign_payload, verify_payload
 
@@ -111,7 +110,7 @@ def verified_payload(
         HarnessError: why the line is not one (a ``VerificationError`` or ``SignatureError``).
     """
     try:
-        doc = json.loads(raw)
+        doc = load_json(raw)
     except RecursionError as err:
         raise VerificationError("nested too deeply to be a chain line") from err
     except ValueError as err:
@@ -126,7 +125,7 @@ def verified_payload(
         )
     verify_payload(envelope, public_key, source=where)
     try:
-        payload = json.loads(envelope.payload)
+        payload = load_json(envelope.payload)
     except (ValueError, RecursionError) as err:
         raise VerificationError("the signed payload is not JSON") from err
     keys = {"chain", "version", "seq", "previous", "body"}

@@ -4,9 +4,16 @@ The harness never imports ``backends`` (or pybullet, gymnasium ...) itself: a ca
 backend (``"pybullet/turtlebot3-nav"``) and this module turns the name into a
 ``"module:attr"`` target, imports it on demand, and calls it with the campaign's parameters.
 
-Backends come from three places, looked up in this order: :func:`register_backend` calls,
+Backends come from four places, looked up in this order: :func:`register_backend` calls,
 the entry point group ``rover_harness.backends`` of installed distributions (name = backend
-name, value = ``"module:attr"``), and the built-in table below.
+name, value = ``"module:attr"``), the built-in table below, and a name that is itself a
+factory's ``"module:attr"`` (``"my_pkg.envs:make_cart"``), imported from the installed
+environment. A file path (``"./envs/cart.py:make_cart"``) is refused: the harness never imports
+code from a folder beside a campaign (install the package, ``pip install -e``).
+
+A backend outside the harness's own ``backends`` package is bound to its code: :func:`env_code`
+digests its factory's whole top-level package (found and hashed without importing anything)
+and names the distribution that installed it, for the verdict.
 
 >>> "pybullet/turtlebot3-nav" in known_backends()
 True
@@ -24,7 +31,12 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import importlib.util
+import os
+import re
 from collections.abc import Callable, Mapping
+from functools import lru_cache
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from harness._lazy import require
@@ -36,6 +48,8 @@ if TYPE_CHECKING:
 __all__ = [
     "ENTRY_POINT_GROUP",
     "BackendTarget",
+    "EnvCode",
+    "env_code",
     "envs_per_process",
     "known_backends",
     "make_env",
@@ -167,6 +181,28 @@ def _family(name: str) -> tuple[str, BackendTarget] | None:
     return None
 
 
+#: A factory named directly: dotted module, one attribute.
+FACTORY_NAME = r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$"
+
+#: What a file path given as a backend is told.
+FILE_REFUSAL = (
+    "backend {name!r} names a file; the harness never imports code from a folder beside a "
+    "campaign. Install the env's package (pip install -e <its project folder>) and name its "
+    "factory as 'module:attr' (e.g. 'my_pkg.envs:make_env') or by its "
+    f"{ENTRY_POINT_GROUP!r} entry point"
+)
+
+
+def is_file_path(name: str) -> bool:
+    """Whether a backend name reads as a file path with an attribute (``./envs/cart.py:f``).
+
+    >>> is_file_path("./envs/cart.py:make_cart"), is_file_path("my_pkg.envs:make_cart")
+    (True, False)
+    """
+    head = name.rpartition(":")[0]
+    return ":" in name and ("/" in head or "\\" in head or head.endswith(".py"))
+
+
 def resolve(name: str) -> BackendTarget:
     """The target of ``name``, or a :class:`BackendConfigError` listing the known names."""
     known = _known()
@@ -175,10 +211,14 @@ def resolve(name: str) -> BackendTarget:
     family = _family(name) if isinstance(name, str) else None
     if family is not None:
         return family[1]
+    if isinstance(name, str) and is_file_path(name):
+        raise BackendConfigError(FILE_REFUSAL.format(name=name))
+    if isinstance(name, str) and re.fullmatch(FACTORY_NAME, name):
+        return BackendTarget(name)
     raise BackendConfigError(
         f"unknown backend {name!r}; known backends: {', '.join(known_backends())} "
         f"(add one with harness.registry.register_backend or the {ENTRY_POINT_GROUP!r} "
-        "entry point group)"
+        "entry point group, or name a factory of an installed package as 'module:attr')"
     )
 
 
@@ -277,3 +317,96 @@ def make_vec_env(name: str, num_envs: int, params: Mapping[str, object] | None =
         )
     factory = _load(name, target.vec_factory, target.extra)
     return _call(name, factory, num_envs, _params(name, params))
+
+
+class EnvCode(NamedTuple):
+    """The code of a backend outside the harness: its factory, the factory's top-level package
+    (or module file) and its :func:`harness.policy.package_digest`, and the distribution that
+    installed the package (``None``: on the import path without one, e.g. ``PYTHONPATH``)."""
+
+    factory: str
+    package: str
+    digest: str
+    distribution: str | None
+    version: str | None
+
+
+#: Top-level packages whose sources the verdict's ``code`` digest already covers.
+_HARNESS_PACKAGES = ("harness", "backends")
+
+
+def _package_root(top: str, name: str) -> Path | None:
+    """The folder (or module file) of top-level module ``top``, found without importing it."""
+    try:
+        spec = importlib.util.find_spec(top)
+    except (ImportError, ValueError):
+        return None
+    if spec is None:
+        return None
+    if spec.submodule_search_locations is not None:
+        folders = list(dict.fromkeys(os.path.realpath(p) for p in spec.submodule_search_locations))
+        if len(folders) != 1:
+            raise BackendConfigError(
+                f"backend {name!r}: {top!r} is a namespace package in {len(folders)} folders "
+                f"({', '.join(folders)}); its code cannot be bound to one digest"
+            )
+        return Path(folders[0])
+    if spec.origin and os.path.isfile(spec.origin):
+        return Path(os.path.realpath(spec.origin))
+    return None
+
+
+@lru_cache(maxsize=1)
+def _distributions() -> Mapping[str, list[str]]:
+    return importlib.metadata.packages_distributions()
+
+
+def _distribution(top: str) -> tuple[str | None, str | None]:
+    names = sorted(_distributions().get(top, ()))
+    if not names:
+        return None, None
+    try:
+        return names[0], importlib.metadata.version(names[0])
+    except importlib.metadata.PackageNotFoundError:
+        return names[0], None
+
+
+def env_code(name: str, factory: str | None = None) -> EnvCode | None:
+    """The code of backend ``name`` as installed here, or ``None`` for one of the harness's own
+    backends (covered by ``harness.provenance.code_identity``) or, with ``factory`` given (what
+    a verdict names), when that factory's package is not installed here.
+
+    Nothing is imported: the top-level package is found on the import path and hashed
+    (every file but ``__pycache__``, as ``harness.policy.package_digest`` does).
+
+    >>> env_code("pybullet/turtlebot3-nav") is None
+    True
+
+    Raises:
+        BackendConfigError: the name is unknown, or its package is not installed (without
+            ``factory``), is a namespace package spread over several folders, or holds a
+            symbolic link or a special file.
+    """
+    from harness.errors import PolicyError
+    from harness.policy import package_digest
+
+    target = factory if factory is not None else resolve(name).factory
+    top = target.partition(":")[0].partition(".")[0]
+    if top in _HARNESS_PACKAGES:
+        return None
+    root = _package_root(top, name)
+    if root is None:
+        if factory is not None:
+            return None
+        raise BackendConfigError(
+            f"backend {name!r}: no module {top!r} on the import path; install the env's package "
+            "(pip install -e <its project folder>)"
+        )
+    try:
+        digest = package_digest(root)
+    except (PolicyError, OSError) as err:
+        raise BackendConfigError(
+            f"backend {name!r}: cannot hash the package {root}: {err}"
+        ) from err
+    distribution, version = _distribution(top)
+    return EnvCode(target, top, digest, distribution, version)

@@ -71,7 +71,10 @@ SCHEMA_ID = "https://rover-harness.dev/schemas/campaign/v1.json"
 MIN_CONFIDENCE = 0.8
 
 _NAME = r"^[A-Za-z0-9][A-Za-z0-9._-]*$"
-_BACKEND = r"^[A-Za-z0-9_.-]+/[A-Za-z0-9_.-]+$"
+_BACKEND = (
+    r"^([A-Za-z0-9_.-]+/[A-Za-z0-9_.-]+"
+    r"|[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*)$"
+)
 _TARGET = r"^[A-Za-z_][A-Za-z0-9_.]*:[A-Za-z_][A-Za-z0-9_]*$"
 
 
@@ -214,12 +217,29 @@ class PolicySpec(Model):
 
 
 class Scenario(Model):
-    """The backend and its fixed parameters (passed once to the environment factory)."""
+    """The backend and its fixed parameters (passed once to the environment factory).
 
-    backend: str = Field(pattern=_BACKEND, description='Registered backend, e.g. "pybullet/x".')
+    ``backend`` is a registered name (``"pybullet/turtlebot3-nav"``) or the ``"module:attr"``
+    of a factory in an installed package (``harness.registry``); never a file path.
+    """
+
+    backend: str = Field(
+        pattern=_BACKEND,
+        description='Registered backend, e.g. "pybullet/x", or an installed factory '
+        '"my_pkg.envs:make_env".',
+    )
     params: dict[str, Param] = Field(
         default_factory=dict, description="Fixed parameters for the backend's make_env."
     )
+
+    @field_validator("backend", mode="before")
+    @classmethod
+    def _not_a_file(cls, backend: object) -> object:
+        from harness.registry import FILE_REFUSAL, is_file_path
+
+        if isinstance(backend, str) and is_file_path(backend):
+            raise PydanticCustomError("backend_file", FILE_REFUSAL.format(name=backend))
+        return backend
 
     @field_validator("params")
     @classmethod

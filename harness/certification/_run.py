@@ -8,6 +8,7 @@ did not complete, the manifest and the signed verdict.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -33,11 +34,12 @@ from harness.execution import (
     cut_units,
     worker_batch,
 )
-from harness.metrics import RolloutOutcome, outcome_counts, trace_outcome
+from harness.metrics import outcome_counts, trace_outcome
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
     from harness.metrics import MetricsReport
+    from harness.registry import EnvCode
     from harness.rules import RuleSet
     from harness.verdict import DesignRecord, Outcome, RequirementResult
 
@@ -214,7 +216,7 @@ class _Sink:
         self.records: dict[int, TraceRecord] = {}
         self.policy_failed: dict[int, TraceRecord] = {}
         self.failed: dict[int, RolloutResult] = {}
-        self.outcomes: dict[int, RolloutOutcome] = {}  # of the completed rollouts
+        self.outcomes: dict[int, str] = {}  # of the completed rollouts
 
     def load_archived(self, tasks: Sequence[RolloutTask]) -> None:
         """Verify the traces a resumed run directory already holds (they are not run again,
@@ -311,7 +313,12 @@ def run_campaign(
         config = replace(config, policy=replace(config.policy, sha256=checked.policy_sha256))
     run = _open_run_dir(campaign, Path(out_dir), resume, checked.policy_sha256)
     try:
-        return _execute(campaign, ruleset, config, run, executor, key, resume, progress, t0)
+        for warning in checked.warnings:
+            run.log(f"warning: {warning}")
+            logging.getLogger("harness.certification").warning("warning: %s", warning)
+        return _execute(
+            campaign, ruleset, config, run, executor, key, resume, progress, t0, checked.env_code
+        )
     except OSError as err:
         where = f"{err.filename}: " if err.filename else ""
         raise ExecutionError(
@@ -333,6 +340,7 @@ def _execute(
     resume: bool,
     progress: Progress | None,
     t0: float,
+    env_code: EnvCode | None = None,
 ) -> RunResult:
     tasks = _tasks(campaign)
     verifier = StreamingVerifier(ruleset)
@@ -386,6 +394,7 @@ def _execute(
         t0,
         design,
         sandboxed=config.policy.sandbox,
+        env_code=env_code,
     )
     from harness.report import write_run_report
 
@@ -442,6 +451,7 @@ def _finish(
     design: DesignRecord | None = None,
     *,
     sandboxed: bool = True,
+    env_code: EnvCode | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -475,6 +485,7 @@ def _finish(
         design=design,
         sandboxed=sandboxed,
         policy_failed=policy_failed,
+        env_code=env_code,
     )
     planned = len(records) + len(policy_failed) + len(incomplete)
     run.write_status(

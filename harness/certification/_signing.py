@@ -16,6 +16,7 @@ if TYPE_CHECKING:
 
     from harness.campaign import Campaign, Requirement
     from harness.metrics import MetricsReport, RobustnessMatrix
+    from harness.registry import EnvCode
     from harness.rules import RuleSet
     from harness.verdict import DesignRecord, Outcome, RequirementResult
 
@@ -106,6 +107,7 @@ def sign_run(
     design: DesignRecord | None = None,
     sandboxed: bool = True,
     policy_failed: Sequence[TraceRecord] = (),
+    env_code: EnvCode | None = None,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
 
@@ -114,7 +116,8 @@ def sign_run(
 
     ``design`` is a sequential run's record (``certification._sequential``): the requirements
     are then decided from it, and it goes into the verdict. ``sandboxed`` is false when a
-    ``trust: code`` policy ran under ``--unsandboxed``.
+    ``trust: code`` policy ran under ``--unsandboxed``. ``env_code`` binds a backend outside
+    the harness (``harness.registry.env_code``, as the pre-flight found it).
     """
     from harness.verdict import (
         IncompleteRollout,
@@ -165,6 +168,7 @@ def sign_run(
         earlier_runs=find_earlier_runs(run.path, campaign.name, subject.sha256),
         design=design,
         sandboxed=sandboxed,
+        env_code=env_code,
     )
     verdict = write_verdict(run.path / runfolder.VERDICT, sign_statement(statement, private_key))
     return Signed(outcome, tuple(results), verdict, new_key)

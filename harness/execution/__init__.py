@@ -28,6 +28,7 @@ from harness.execution._rollout import (
     RolloutRunner,
     check_worker_policy,
     load_worker_policy,
+    probe_policy,
     worker_batch,
 )
 from harness.execution._types import (
@@ -67,6 +68,7 @@ __all__ = [
     "incomplete_reason",
     "load_worker_policy",
     "manifest_doc",
+    "probe_policy",
     "status_doc",
     "worker_batch",
 ]

@@ -104,7 +104,7 @@ class RayExecutor(Executor):
         elif self.connection.address:
             check_reachable(self.connection.address)
 
-    def policy_shape(self, config: WorkerConfig) -> tuple[int, ...] | None:
+    def policy_shape(self, config: WorkerConfig, observation: Any = None) -> tuple[int, ...] | None:
         worker = None if self.pool is None else self.pool.find(config)
         if worker is None or self.pool is None:
             raise LookupError("no worker was started for this config (prepare())")
@@ -112,7 +112,9 @@ class RayExecutor(Executor):
         try:
             if worker.answer is not None:
                 self.pool.read(worker, timeout=_START_TIMEOUT_S)
-            shape = ray.get(worker.actor.observation_shape.remote(), timeout=_START_TIMEOUT_S)
+            shape = ray.get(
+                worker.actor.observation_shape.remote(observation), timeout=_START_TIMEOUT_S
+            )
         except Exception as err:
             built = isinstance(err, ray.exceptions.RayTaskError)  # configure() raised
             constructed = getattr(err, "actor_init_failed", False) and not worker.rebuilt

@@ -45,7 +45,11 @@ class WorkerBody:
         self._runner = RolloutRunner(config)
         return self.ready(kept=True)
 
-    def observation_shape(self) -> list[int] | None:
+    def observation_shape(self, observation: Any = None) -> list[int] | None:
+        if observation is not None:
+            from harness.execution._rollout import probe_policy
+
+            probe_policy(self._runner.policy, observation, self._runner.config.policy.kind)
         shape = getattr(self._runner.policy, "observation_shape", None)
         return None if shape is None else [int(n) for n in shape]
 

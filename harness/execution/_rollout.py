@@ -50,6 +50,7 @@ __all__ = [
     "check_worker_policy",
     "load_worker_policy",
     "make_batch_env",
+    "probe_policy",
     "worker_batch",
 ]
 
@@ -222,14 +223,62 @@ def load_worker_policy(
     )
 
 
-#: Run with ``python -P -c``: no current-folder entry on its ``sys.path``.
+#: Batch sizes :func:`probe_policy` calls the policy with: one row catches a function of one
+#: observation that indexes it (``obs[0]``), two rows one that unpacks it (``x, v = obs``).
+PROBE_ROWS = (1, 2)
+
+
+def probe_policy(policy: _BatchPolicy, observation: np.ndarray, kind: str) -> None:
+    """Call the policy as a rollout does, on batches of one real ``observation`` (the
+    scenario's first, :data:`PROBE_ROWS` rows), and check it answers one action per row. A
+    policy that declares another ``observation_shape`` is not called (the caller names the
+    mismatch).
+
+    Raises:
+        PolicyError: it raised, or answered another number of rows. For a ``callable`` the
+            message begins "callable policies get a batch of shape (K, obs_dim)".
+    """
+    obs = np.asarray(observation)
+    declared = getattr(policy, "observation_shape", None)
+    if declared is not None and tuple(declared) != obs.shape:
+        return
+    for rows in PROBE_ROWS:
+        batch = np.repeat(obs[None, ...], rows, axis=0)
+        try:
+            policy.reset(list(range(rows)))
+            actions = np.asarray(policy.predict(batch))
+            found = None if actions.shape[:1] == (rows,) else f"an answer of shape {actions.shape}"
+        except Exception as err:  # the policy's own failure, reported before any rollout
+            found = f"an error: {err}"
+        if found is None:
+            continue
+        if kind == "callable":
+            raise PolicyError(
+                f"policy: callable policies get a batch of shape (K, obs_dim); found {found} "
+                f"on a batch of shape {batch.shape} (the scenario's first observation, "
+                f"{rows} row(s)); expected {rows} action(s)"
+            )
+        raise PolicyError(
+            f"policy: on a batch of shape {batch.shape} (the scenario's first observation, "
+            f"{rows} row(s)) the {kind} policy gave {found}; expected {rows} action(s)"
+        )
+
+
+#: Run with ``python -P -c``: no current-folder entry on its ``sys.path``. The observation to
+#: probe the policy with (``probe_policy``), if any, comes as JSON on stdin.
 _CHECK_POLICY = """
 import json, sys
+import numpy as np
 from harness.errors import HarnessError
-from harness.execution._rollout import load_worker_policy
+from harness.execution._rollout import load_worker_policy, probe_policy
 from harness.execution._types import PolicySource
 try:
-    policy = load_worker_policy(PolicySource(**json.loads(sys.argv[1])))
+    source = PolicySource(**json.loads(sys.argv[1]))
+    policy = load_worker_policy(source)
+    probe = json.loads(sys.stdin.read() or "null")
+    if probe is not None:
+        obs = np.asarray(probe["values"], dtype=probe["dtype"]).reshape(probe["shape"])
+        probe_policy(policy, obs, source.kind)
 except HarnessError as err:
     print(json.dumps({"error": type(err).__name__, "message": str(err)}))
 except Exception as err:
@@ -240,8 +289,11 @@ else:
 """
 
 
-def check_worker_policy(source: PolicySource) -> tuple[int, ...] | None:
-    """Load the policy as a worker will, in a child process, and return its observation shape.
+def check_worker_policy(
+    source: PolicySource, observation: np.ndarray | None = None
+) -> tuple[int, ...] | None:
+    """Load the policy as a worker will, in a child process, and return its observation shape;
+    with ``observation``, call it there once on it (:func:`probe_policy`).
 
     The driver of a Ray campaign never rolls the policy out: loading it here would put torch
     (about 250 MB) into the driver for the whole run, so the check runs in a process of its own,
@@ -262,8 +314,19 @@ def check_worker_policy(source: PolicySource) -> tuple[int, ...] | None:
         "sandbox": source.sandbox,
     }
     argv = [sys.executable, "-P", "-c", _CHECK_POLICY, json.dumps(fields)]
+    probe = None
+    if observation is not None:
+        obs = np.asarray(observation)
+        probe = {"values": obs.ravel().tolist(), "dtype": obs.dtype.str, "shape": obs.shape}
     try:
-        done = subprocess.run(argv, capture_output=True, text=True, check=False, timeout=600)
+        done = subprocess.run(
+            argv,
+            input=json.dumps(probe),
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=600,
+        )
     except (OSError, subprocess.SubprocessError) as err:
         raise PolicyError(f"policy: cannot start the process that loads it: {err!r}") from err
     try:

@@ -213,14 +213,16 @@ class Executor(abc.ABC):
         """
         del config
 
-    def policy_shape(self, config: WorkerConfig) -> tuple[int, ...] | None:
+    def policy_shape(self, config: WorkerConfig, observation: Any = None) -> tuple[int, ...] | None:
         """The observation shape ``config``'s policy declares (``None``: none), as a worker
-        :meth:`prepare` started loaded it, so the driver need not load the policy itself.
+        :meth:`prepare` started loaded it, so the driver need not load the policy itself; with
+        ``observation``, that worker first calls the policy on it (``probe_policy``).
 
         Raises:
             PolicyError: that worker could not load the policy (its message).
             LookupError: no worker was started for ``config`` (check the policy elsewhere).
         """
+        del observation
         raise LookupError(f"executor {self.name} started no worker for {config.backend}")
 
     @abc.abstractmethod

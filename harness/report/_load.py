@@ -213,7 +213,7 @@ def summarise(
         index=index,
         seed=seed,
         trace_id=trace.trace_id,
-        outcome=trace_outcome(trace).value,
+        outcome=trace_outcome(trace),
         steps=int(steps) if isinstance(steps, int | float) else len(trace) - 1,
         params=_params(trace),
         rho=rho,

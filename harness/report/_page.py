@@ -119,7 +119,7 @@ def _outcomes(run: RunView) -> dict[str, int]:
         keys = sorted(recorded, key=lambda k: (order.index(k) if k in order else len(order), k))
         return {str(k): int(recorded[k]) for k in keys}
     return outcome_counts(
-        (RolloutOutcome(r.outcome) for r in run.complete),
+        (r.outcome for r in run.complete),
         incomplete=len(run.incomplete),
         policy_failed=len(run.policy_failed),
     )

@@ -122,6 +122,8 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
             [(r.rule, r.min_satisfaction, r.confidence) for r in campaign.requirements],
         ),
     }
+    if p.env_code is not None:
+        given["env_code.backend"] = (p.env_code.backend, campaign.scenario.backend)
     if campaign.execution.batch is not None:
         given["execution.batch"] = (p.execution.batch, campaign.execution.batch)
     for key, (got, want) in given.items():

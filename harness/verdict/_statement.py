@@ -21,7 +21,7 @@ import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Final, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Final, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -34,12 +34,16 @@ from harness.provenance import CodeIdentity, code_identity, git_commit
 from harness.verdict._decide import Outcome, RequirementResult
 from harness.verdict._sequential import DesignRecord
 
+if TYPE_CHECKING:
+    from harness.registry import EnvCode
+
 __all__ = [
     "PREDICATE_TYPE",
     "PREDICATE_VERSION",
     "STATEMENT_TYPE",
     "Digest",
     "EarlierRun",
+    "EnvCodeRecord",
     "Environment",
     "IncompleteRollout",
     "PolicyFailedRollout",
@@ -62,6 +66,11 @@ PREDICATE_TYPE: Final = "https://rover-harness.dev/certification/v1"
 PREDICATE_VERSION: Final = 2
 
 SEED_DERIVATION = "int(numpy.random.SeedSequence(seed).spawn(rollouts)[i].generate_state(1)[0])"
+ENV_DIGEST_RULE = (
+    "harness.policy.package_digest of the factory's top-level package folder: sha256 over lines "
+    "'<sha256 of file bytes>  <relative path>\\n' for every file but __pycache__, sorted by "
+    "path; of a single-module package, the module file's sha256"
+)
 TRACE_MANIFEST_RULE = (
     "sha256(canonical_json([[trace_id, sha256], ...] sorted by rollout index)); "
     "sha256 of each trace = sha256 of the bytes of traces/<trace_id>.parquet"
@@ -174,6 +183,21 @@ class Environment(_Model):
     packages: dict[str, str | None]
 
 
+class EnvCodeRecord(_Model):
+    """The code of a backend outside the harness (``harness.registry.env_code``): the scenario's
+    backend, its factory ``module:attr``, the factory's top-level package and its digest, and
+    the distribution (and version) that installed it (``None``: none did, e.g. ``PYTHONPATH``).
+    The harness's own backends have none: ``code`` covers them."""
+
+    backend: str
+    factory: str
+    package: str
+    digest: Digest
+    distribution: str | None
+    version: str | None
+    rule: str = ENV_DIGEST_RULE
+
+
 class HarnessRecord(_Model):
     name: Literal["rover-harness"]
     version: str
@@ -254,7 +278,8 @@ class TracesRecord(_Model):
 
 
 class Predicate(_Model):
-    """The certification predicate; ``design`` only for a sequential design."""
+    """The certification predicate; ``design`` only for a sequential design, ``env_code`` only
+    for a backend outside the harness."""
 
     version: Literal[2]
     outcome: Outcome
@@ -262,6 +287,7 @@ class Predicate(_Model):
     harness: HarnessRecord
     environment: Environment
     code: CodeIdentity
+    env_code: EnvCodeRecord | None = Field(None, exclude_if=lambda env: env is None)
     campaign: CampaignRecord
     policy: PolicyRecord
     scenario: ScenarioRecord
@@ -460,6 +486,7 @@ def build_statement(
     earlier_runs: Sequence[EarlierRun] = (),
     design: DesignRecord | None = None,
     sandboxed: bool = True,
+    env_code: EnvCode | None = None,
 ) -> Statement:
     """Assemble the certification statement for a finished campaign.
 
@@ -485,6 +512,9 @@ def build_statement(
         design: a sequential design's record (``docs/sequential.md``); omitted for fixed N.
         sandboxed: false when a ``trust: code`` policy ran under ``--unsandboxed`` (recorded
             only for ``trust: code``: a policy read as data needs no sandbox).
+        env_code: the code of a backend outside the harness (``harness.registry.env_code``),
+            as the pre-flight found it; its distribution's version joins
+            ``environment.packages``.
     """
     if len({t.index for t in traces}) != len(traces) or len({t.trace_id for t in traces}) != len(
         traces
@@ -499,6 +529,10 @@ def build_statement(
     subject = policy if policy is not None else policy_subject(campaign)
     sampling = campaign.sampling
     ordered = sorted(traces, key=lambda t: t.index)
+    environment = environment if environment is not None else collect_environment()
+    if env_code is not None and env_code.distribution is not None:
+        packages = {**environment.packages, env_code.distribution: env_code.version}
+        environment = environment.model_copy(update={"packages": packages})
     try:
         predicate = Predicate(
             version=PREDICATE_VERSION,
@@ -509,8 +543,18 @@ def build_statement(
                 version=__version__,
                 git_commit=git_commit(Path(__file__).resolve().parent),
             ),
-            environment=environment if environment is not None else collect_environment(),
+            environment=environment,
             code=code if code is not None else code_identity(),
+            env_code=None
+            if env_code is None
+            else EnvCodeRecord(
+                backend=campaign.scenario.backend,
+                factory=env_code.factory,
+                package=env_code.package,
+                digest=Digest(sha256=env_code.digest),
+                distribution=env_code.distribution,
+                version=env_code.version,
+            ),
             campaign=CampaignRecord(
                 name=campaign.name,
                 digest=Digest(sha256=campaign.digest),

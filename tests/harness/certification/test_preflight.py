@@ -132,8 +132,9 @@ def test_the_varied_parameters_are_not_tried_on_a_real_robot(tmp_path: Path) -> 
         def __init__(self) -> None:
             self.resets: list[object] = []
 
-        def reset(self, **kwargs: object) -> None:
+        def reset(self, **kwargs: object) -> tuple[object, dict[str, object]]:
             self.resets.append(kwargs)
+            return [0.0], {}
 
     class SimulatedEnv(LinkedEnv):
         transport = None

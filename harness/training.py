@@ -1,9 +1,11 @@
 """Train the Designer's PPO policies that the harness then certifies as black boxes.
 
 ROVER's loop is Regulator evaluates -> Designer changes the reward -> retrain -> evaluate again.
-This module is the Designer's side for the TurtleBot3 scenario: PPO (Stable-Baselines3) on the
-navigation backend with the ``pre`` or ``post`` reward, from scratch or continuing from a
-checkpoint (the paper's post model is the pre model retrained with the post reward).
+This module is the Designer's side: PPO (Stable-Baselines3) on a backend with a reward the
+backend names (the paper's backends: ``pre`` or ``post``), from scratch or continuing from a
+checkpoint (the paper's post model is the pre model retrained with the post reward). A user's
+env (an entry point, or a factory ``module:attr``) receives the reward's name as its ``reward``
+parameter and refuses a name it does not know (``docs/your-own-env.md``).
 
 Runs are as deterministic as SB3 allows on CPU: one torch thread, ``seed`` given to PPO (which
 seeds python, numpy, torch and the environments), environments created in a fixed order.
@@ -18,7 +20,7 @@ from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from harness._files import atomic_write
 from harness._lazy import require
@@ -26,7 +28,6 @@ from harness.errors import PolicyError
 
 __all__ = ["PPOSettings", "TrainConfig", "TrainResult", "machine_summary", "train"]
 
-Reward = Literal["pre", "post"]
 ParamValue = str | int | float | bool
 
 
@@ -50,10 +51,12 @@ class TrainConfig:
     """One training run.
 
     Attributes:
-        reward: the backend's reward preset, ``"pre"`` or ``"post"``: for the TurtleBot3
-            R_yaw + R_obstacle + R_terminal, post adding R_alpha and a heavier obstacle term;
-            for the kart circuit R_cp + R_motion + R_road + R_time, post R_cp + R_motion +
-            up R_road + up R_speed (``backends._racing``; the same for Super Mario Kart).
+        reward: a reward the backend names, sent as its ``reward`` parameter (``None``: none
+            is sent, the backend's default). The paper's backends name ``"pre"`` and
+            ``"post"``: for the TurtleBot3 R_yaw + R_obstacle + R_terminal, post adding R_alpha
+            and a heavier obstacle term; for the kart circuit R_cp + R_motion + R_road +
+            R_time, post R_cp + R_motion + up R_road + up R_speed (``backends._racing``; the
+            same for Super Mario Kart).
         seed: seeds PPO, its environments and torch.
         steps: environment steps to train for (summed over ``n_envs``).
         out: where the SB3 checkpoint (``.zip``) is written.
@@ -69,7 +72,7 @@ class TrainConfig:
             ``learning_rate``, ``ent_coef`` and ``n_epochs`` may change mid-training.
     """
 
-    reward: Reward
+    reward: str | None
     seed: int
     steps: int
     out: Path
@@ -103,7 +106,7 @@ class TrainConfig:
             {"preset": self.reward, **self.reward_terms} if self.reward_terms else self.reward
         )
         layout = {} if self.layout is None else {"layout": self.layout}
-        return {**self.env_params, **layout, "reward": reward}
+        return {**self.env_params, **layout, **({} if reward is None else {"reward": reward})}
 
 
 @dataclass(frozen=True)
@@ -224,8 +227,10 @@ def train(config: TrainConfig, *, progress: bool = True) -> TrainResult:
             f"training: {clash} are set by the config's own fields (layout, reward, "
             f"reward_terms), expected them out of env_params"
         )
-    if config.reward not in ("pre", "post"):
-        raise PolicyError(f"training: expected reward 'pre' or 'post', found {config.reward!r}")
+    if config.reward is not None and not (isinstance(config.reward, str) and config.reward):
+        raise PolicyError(f"training: expected a reward name, found {config.reward!r}")
+    if config.reward is None and config.reward_terms:
+        raise PolicyError("training: reward_terms change a reward preset; name one (reward)")
     torch = require("torch", "train", "training")
     sb3 = require("stable_baselines3", "train", "training")
     from harness.policy import policy_digest, sb3_algo_of

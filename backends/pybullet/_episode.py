@@ -77,6 +77,11 @@ class TaskProperties:
         return dict(SIGNAL_UNITS)
 
     @property
+    def reset_options(self) -> tuple[str, ...]:
+        """The options ``reset(options=...)`` reads (``sampling.vary`` keys)."""
+        return RESET_OPTIONS
+
+    @property
     def reward_config(self) -> RewardConfig:
         """The reward terms in use."""
         return self.config.reward

@@ -167,6 +167,11 @@ class KartCircuitEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         return self.config.dt
 
     @property
+    def reset_options(self) -> tuple[str, ...]:
+        """The options ``reset(options=...)`` reads (``sampling.vary`` keys)."""
+        return RESET_OPTIONS
+
+    @property
     def signal_units(self) -> dict[str, str]:
         """Unit of each signal in ``info["signals"]``."""
         return dict(KART_SIGNAL_UNITS)

@@ -239,6 +239,11 @@ class RetroGameEnv(gymnasium.Env[Any, Any]):
         return self.config.frame_skip / self.config.fps
 
     @property
+    def reset_options(self) -> tuple[str, ...]:
+        """None: ``reset(options=...)`` takes no options (the game starts from its state)."""
+        return ()
+
+    @property
     def signal_units(self) -> dict[str, str]:
         """Unit of every signal: raw RAM variables are ``"1"``."""
         units = {"t": "s", "reward": "1"}

@@ -160,6 +160,11 @@ class RobotNavEnv(gymnasium.Env[npt.NDArray[np.float32], np.int64]):
         return dict(ROBOT_SIGNAL_UNITS)
 
     @property
+    def reset_options(self) -> tuple[str, ...]:
+        """The options ``reset(options=...)`` reads (``sampling.vary`` keys)."""
+        return ("goal",)
+
+    @property
     def goal(self) -> tuple[float, float]:
         return self._goal
 

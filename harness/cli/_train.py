@@ -1,4 +1,4 @@
-"""``rover-harness train``: the Designer's side, PPO on a backend with the pre or post reward."""
+"""``rover-harness train``: the Designer's side, PPO on a backend with a reward it names."""
 
 from __future__ import annotations
 
@@ -44,12 +44,14 @@ def _term(text: str) -> tuple[str, float]:
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "train",
-        help="train a PPO policy on a backend (pre or post reward)",
+        help="train a PPO policy on a backend (with a reward it names)",
         description="Train PPO (Stable-Baselines3) with the pre or post reward and save an SB3 "
         "checkpoint; --init continues from a checkpoint (pre -> post retraining).",
     )
     p.add_argument(
-        "--reward", choices=("pre", "post"), required=True, help="reward preset (required)"
+        "--reward",
+        help="a reward the env names, sent as its 'reward' parameter (the paper's backends: "
+        "pre, post); default: none sent, the env's own reward",
     )
     p.add_argument("--seed", type=int, required=True, help="training seed (required)")
     p.add_argument("--steps", type=int, required=True, help="environment steps to train for")

@@ -141,6 +141,7 @@ def _describe(vs: VerifiedStatement) -> list[str]:
         f"policy {p.policy.kind.value} {p.policy.name}: trust {p.policy.trust.value}"
         + ("" if p.policy.sandboxed else ", sandboxed false"),
     ]
+    lines.extend(_env_lines(vs))
     if not p.policy.sandboxed:
         lines.append(
             "WARNING the policy's code ran without a sandbox (--unsandboxed): it could read "
@@ -170,6 +171,31 @@ def _describe(vs: VerifiedStatement) -> list[str]:
             f"it: {outcomes}"
         )
     return lines
+
+
+def _env_lines(vs: VerifiedStatement) -> list[str]:
+    """The env the verdict binds (a backend outside the harness), compared with the code of
+    that package installed here (found and hashed without importing it)."""
+    from harness.errors import BackendConfigError
+    from harness.registry import env_code
+
+    env = vs.predicate.env_code
+    if env is None:
+        return []
+    dist = "no distribution" if env.distribution is None else f"{env.distribution} {env.version}"
+    said = f"env {env.factory} (package {env.package}, {dist}): sha256 {env.digest.sha256}"
+    try:
+        here = env_code(env.backend, env.factory)
+    except BackendConfigError as err:
+        return [f"{said}; WARNING its installed code cannot be hashed here: {err}"]
+    if here is None:
+        return [f"{said}; NOT CHECKED: package {env.package} is not installed here"]
+    if here.digest != env.digest.sha256:
+        return [
+            f"{said}; WARNING the package installed here differs (sha256 {here.digest}): "
+            "the certified env is not the one installed"
+        ]
+    return [f"{said}; the package installed here matches"]
 
 
 def _policy_reasons(report: RunVerification, policy: Path | None) -> list[str]:

@@ -118,22 +118,26 @@ def campaign_key_digest(content: Mapping[str, Any]) -> str:
 class CertificationKey:
     """Everything that decides a verdict: a ledger line counts for tonight only if all match.
 
-    ``code`` is ``None`` for a verdict that does not name its code (such a line never matches).
+    ``code`` is ``None`` for a verdict that does not name its code (such a line never matches);
+    ``env`` is the digest of a backend outside the harness (``harness.registry.env_code``),
+    ``None`` for the harness's own backends.
     """
 
     policy_sha256: str
     campaign: str
     rules_sha256: str
     code: str | None
+    env: str | None = None
 
     def short(self) -> str:
         """Eight hex digits naming the key (in run folder names)."""
-        text = "\n".join((self.policy_sha256, self.campaign, self.rules_sha256, self.code or ""))
+        parts = (self.policy_sha256, self.campaign, self.rules_sha256, self.code or "")
+        text = "\n".join((*parts, self.env) if self.env is not None else parts)
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:8]
 
     def differences(self, other: CertificationKey) -> list[str]:
         """What differs from ``other`` (for "re-certifying because ..." lines)."""
-        names = ("policy_sha256", "campaign", "rules_sha256", "code")
+        names = ("policy_sha256", "campaign", "rules_sha256", "code", "env")
         labels = {"policy_sha256": "checkpoint", "rules_sha256": "rules"}
         return [labels.get(n, n) for n in names if getattr(self, n) != getattr(other, n)]
 
@@ -208,6 +212,7 @@ def _entry(number: int, vs: VerifiedStatement, payload: bytes) -> list[LedgerEnt
                 campaign_key_digest(p.campaign.content),
                 p.rules.digest.sha256,
                 p.code.digest,
+                None if p.env_code is None else p.env_code.digest.sha256,
             ),
             issued_at=p.issued_at,
             requirements=reqs,
@@ -542,11 +547,17 @@ class _Night:
 
 
 def _key_of(campaign: Campaign, sha256: str, code: str) -> CertificationKey:
+    from harness.registry import env_code
     from harness.verdict import file_sha256
 
     rules = file_sha256(campaign.specs.file)
+    env = env_code(campaign.scenario.backend)
     return CertificationKey(
-        sha256, campaign_key_digest(campaign.model_dump(mode="json")), rules, code
+        sha256,
+        campaign_key_digest(campaign.model_dump(mode="json")),
+        rules,
+        code,
+        None if env is None else env.digest,
     )
 
 

@@ -35,7 +35,6 @@ import importlib.util
 import os
 import re
 from collections.abc import Callable, Mapping
-from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -356,13 +355,8 @@ def _package_root(top: str, name: str) -> Path | None:
     return None
 
 
-@lru_cache(maxsize=1)
-def _distributions() -> Mapping[str, list[str]]:
-    return importlib.metadata.packages_distributions()
-
-
 def _distribution(top: str) -> tuple[str | None, str | None]:
-    names = sorted(_distributions().get(top, ()))
+    names = sorted(importlib.metadata.packages_distributions().get(top, ()))
     if not names:
         return None, None
     try:

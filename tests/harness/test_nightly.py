@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -516,3 +517,27 @@ def test_a_night_whose_ray_instance_died_between_checkpoints_starts_a_new_one(
     log = (runs["b_post"] / "run.log").read_text()
     assert "the local Ray instance lost its node (raylet); starting a new one" in log
     assert "started a local Ray instance" in log
+
+
+def test_the_ledger_key_holds_the_env_code_of_a_backend_outside_the_harness(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A night re-certifies a checkpoint whose env changed; the harness's own backends keep
+    the key (and the run folder names) they had."""
+    from dataclasses import replace
+
+    from harness.campaign import load_campaign
+    from harness.nightly import _key_of
+    from harness.policy import package_digest
+
+    src = ROOT / "examples" / "own_env" / "src"
+    monkeypatch.syspath_prepend(str(src))
+    cart = _key_of(load_campaign(ROOT / "examples/own_env/campaigns/cart_sb3.yaml"), "a", "c")
+    assert cart.env == package_digest(src / "cart_env")
+    edited = replace(cart, env="0" * 64)
+    assert edited.differences(cart) == ["env"]
+    assert edited.short() != cart.short()
+    own = _key_of(load_campaign(CAMPAIGN), "a", "c")
+    assert own.env is None
+    four = "\n".join((own.policy_sha256, own.campaign, own.rules_sha256, "c"))
+    assert own.short() == hashlib.sha256(four.encode()).hexdigest()[:8]

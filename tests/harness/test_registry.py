@@ -200,3 +200,68 @@ def test_entry_points_are_read(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(registry.importlib.metadata, "entry_points", fake_entry_points)
     assert "thirdparty/sim" in registry.known_backends()
     assert registry.resolve("thirdparty/sim").factory == "thirdparty_pkg.envs:make_env"
+
+
+def test_a_factory_named_directly_resolves_and_builds_with_the_params(
+    tmp_module: Callable[[str, str], str],
+) -> None:
+    mod = tmp_module(
+        "rover_direct_factory",
+        """
+        import gymnasium
+
+        class Demo(gymnasium.Env):
+            def __init__(self, params):
+                self.params = params
+
+        def make(params):
+            return Demo(params)
+        """,
+    )
+    assert registry.resolve(f"{mod}:make") == registry.BackendTarget(f"{mod}:make")
+    env = registry.make_env(f"{mod}:make", {"wall": 2.0})
+    assert env.params == {"wall": 2.0}  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    "name", ["./envs/cart.py:make_cart", "envs/cart:make", "cart.py:make", r"C:\envs\cart:make"]
+)
+def test_a_file_path_is_refused_with_the_install_line(name: str) -> None:
+    with pytest.raises(BackendConfigError) as info:
+        registry.resolve(name)
+    assert "never imports code from a folder beside a campaign" in str(info.value)
+    assert "pip install -e" in str(info.value)
+
+
+def test_env_code_digests_the_factory_package_without_importing_it(tmp_path: Path) -> None:
+    from harness.policy import package_digest
+
+    pkg = tmp_path / "rover_unimported_env"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("raise SystemExit('imported')\n")
+    (pkg / "envs.py").write_text("def make(params): ...\n")
+    sys.path.insert(0, str(tmp_path))
+    try:
+        code = registry.env_code("rover_unimported_env.envs:make")
+        assert code is not None
+        assert "rover_unimported_env" not in sys.modules
+        assert code.digest == package_digest(pkg)
+        assert (code.package, code.distribution, code.version) == (
+            "rover_unimported_env",
+            None,
+            None,
+        )
+        (pkg / "envs.py").write_text("def make(params): return 1\n")
+        assert registry.env_code("rover_unimported_env.envs:make").digest != code.digest  # type: ignore[union-attr]
+    finally:
+        sys.path.remove(str(tmp_path))
+    # what verify does: the factory a verdict names, not installed here
+    assert registry.env_code("x", "rover_unimported_env.envs:make") is None
+    with pytest.raises(BackendConfigError, match="no module 'rover_unimported_env'"):
+        registry.env_code("rover_unimported_env.envs:make")
+
+
+def test_the_harness_own_backends_have_no_env_code() -> None:
+    assert registry.env_code("pybullet/kart-circuit") is None
+    assert registry.env_code("retro/Airstriker-Genesis-v0") is None
+    assert registry.env_code("x", "backends.pybullet:make_env") is None

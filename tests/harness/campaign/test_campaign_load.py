@@ -207,6 +207,11 @@ BAD = [
         "turtlebot",
         ["c.yaml:5:", "scenario.backend", "expected a string matching pattern"],
     ),
+    (
+        "pybullet/turtlebot3-nav",
+        "./envs/cart.py:make_cart",
+        ["c.yaml:5:", "scenario.backend", "names a file; the harness never imports", "pip install"],
+    ),
     ("name: turtlebot3-nav-pre", "name: a b", ["c.yaml:2:", "name"]),
     ("  - rule: no_collision\n", "  - rule: no_collision\n    rule: x\n", ["duplicate key"]),
     ("rollouts: 100", "rollouts: [1", ["c.yaml:", "invalid YAML"]),
@@ -530,3 +535,8 @@ def test_a_value_no_override_text_can_record_is_refused(
     with pytest.raises(CampaignError, match=r"policy\.path: ") as err:
         load_campaign(write(GOOD), values={("policy", "path"): value})
     assert fragment in str(err.value)
+
+
+def test_a_backend_may_name_an_installed_factory(write: Callable[..., Path]) -> None:
+    c = load_campaign(write(GOOD.replace("pybullet/turtlebot3-nav", "my_pkg.envs:make_cart")))
+    assert c.scenario.backend == "my_pkg.envs:make_cart"

@@ -3,6 +3,7 @@ folder or worker exists (``rover-harness run`` exits 2 naming it)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -145,3 +146,143 @@ def test_the_varied_parameters_are_not_tried_on_a_real_robot(tmp_path: Path) -> 
     _check_vary(campaign, sim)
     assert robot.resets == []
     assert len(sim.resets) == 1
+
+
+CART_SRC = ROOT / "examples" / "own_env" / "src"
+
+CART_CAMPAIGN = """\
+schema: 1
+name: cart_preflight
+policy:
+  kind: callable
+  target: {target}
+  path: {path}
+  trust: code
+scenario:
+  backend: {backend}
+sampling:
+  rollouts: 3
+  seed: 1
+  vary:
+    {vary}: {{uniform: [-1.0, 1.0]}}
+specs:
+  file: {specs}
+requirements:
+  - {{rule: no_wall_contact, min_satisfaction: 0.5, confidence: 0.8}}
+execution: {{workers: 1, batch: 3}}
+"""
+
+
+@pytest.fixture
+def cart(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """A campaign on the example's cart env, named by its factory (``module:attr``) from the
+    example's source folder put on the import path, as PYTHONPATH would."""
+    monkeypatch.syspath_prepend(str(CART_SRC))
+    monkeypatch.syspath_prepend(str(tmp_path / "lib"))
+    (tmp_path / "lib").mkdir()
+
+    def write(
+        *,
+        vary: str = "target",
+        backend: str = "cart_env.envs:make_cart",
+        policy: str = "want = -1.5 * obs[:, 0] - 2.0 * obs[:, 1]\n    "
+        "return np.where(want > 0.05, 2, np.where(want < -0.05, 0, 1))",
+    ) -> Path:
+        pkg = tmp_path / "pol"
+        pkg.mkdir(exist_ok=True)
+        (pkg / "__init__.py").write_text(f"import numpy as np\n\ndef act(obs):\n    {policy}\n")
+        path = tmp_path / "cart.yaml"
+        specs = ROOT / "examples" / "own_env" / "specs" / "cart.yaml"
+        path.write_text(
+            CART_CAMPAIGN.format(
+                target="pol:act", path=pkg, backend=backend, vary=vary, specs=specs
+            )
+        )
+        return path
+
+    return write
+
+
+def test_a_callable_of_one_observation_is_refused_before_any_rollout(
+    tmp_path: Path, key: Path, capsys, cart
+) -> None:
+    """In the sandbox's child, where it will run: a function that unpacks one observation
+    fails on the batch of one row; the run stops, exit 2, no run folder, no verdict."""
+    campaign = cart(policy="error, velocity, margin = obs\n    return 2 if error < 0 else 0")
+    argv = ["--executor", "inprocess"]
+    err = refused(campaign, tmp_path / "run", key, capsys, *argv)
+    assert "callable policies get a batch of shape (K, obs_dim); found " in err
+    assert "on a batch of shape (1, 3)" in err
+
+
+def test_a_callable_that_indexes_one_observation_is_refused(
+    tmp_path: Path, key: Path, capsys, cart
+) -> None:
+    """``obs[0]`` is a row of a batch of one, and so three actions for one observation."""
+    campaign = cart(policy="return np.where(obs[0] > 0, 0, 2)")
+    err = refused(campaign, tmp_path / "run", key, capsys, "--executor", "inprocess")
+    assert "callable policies get a batch of shape (K, obs_dim); found " in err
+    assert "expected 1 actions, found shape (3,)" in err
+
+
+def test_a_vary_key_the_env_does_not_declare_is_refused_with_the_closest(
+    tmp_path: Path, key: Path, capsys, cart
+) -> None:
+    err = refused(cart(vary="tgt"), tmp_path / "run", key, capsys, "--executor", "inprocess")
+    assert "cart.yaml:14: sampling.vary.tgt: backend 'cart_env.envs:make_cart' has no reset " in err
+    assert "(did you mean 'target'?); it declares ['start', 'target'] (reset_options)" in err
+
+
+PLAIN_ENV = """\
+import gymnasium
+import numpy as np
+
+SIGNALS = {"margin": 1.0, "speed": 0.0, "error": 0.0}
+
+
+class Plain(gymnasium.Env):
+    signal_units = {"margin": "m", "speed": "m/s", "error": "m"}
+    dt = 0.1
+
+    def __init__(self):
+        self.observation_space = gymnasium.spaces.Box(-10.0, 10.0, (3,), np.float32)
+        self.action_space = gymnasium.spaces.Discrete(3)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.steps = 0
+        return np.zeros(3, np.float32), {"signals": SIGNALS, "outcome": "running"}
+
+    def step(self, action):
+        self.steps += 1
+        done = self.steps >= 3
+        info = {"signals": SIGNALS, "outcome": "parked" if done else "running"}
+        return np.zeros(3, np.float32), 0.0, done, False, info
+
+
+def make(params):
+    return Plain()
+"""
+
+
+def test_an_env_that_declares_no_reset_options_runs_with_a_warning(
+    tmp_path: Path, key: Path, capsys, caplog, cart
+) -> None:
+    (tmp_path / "lib" / "plain_cart.py").write_text(PLAIN_ENV)
+    campaign = cart(backend="plain_cart:make")
+    out = tmp_path / "run"
+    argv = ["run", str(campaign), "--out", str(out), "--key", str(key), "--quiet"]
+    assert main([*argv, "--executor", "inprocess", "--unsandboxed"]) == 0
+    said = "backend 'plain_cart:make' declares no reset_options, so sampling.vary keys ['target']"
+    assert said in (out / "run.log").read_text()
+    assert any(said in r.getMessage() for r in caplog.records if r.levelname == "WARNING")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["outcomes"]["parked"] == 3  # the env's own outcome name
+
+
+def test_a_declared_env_runs_without_the_warning(tmp_path: Path, key: Path, caplog, cart) -> None:
+    out = tmp_path / "run"
+    argv = ["run", str(cart()), "--out", str(out), "--key", str(key), "--quiet"]
+    assert main([*argv, "--executor", "inprocess", "--unsandboxed"]) == 0
+    assert "reset_options" not in (out / "run.log").read_text()
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]

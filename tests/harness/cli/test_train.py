@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from harness.cli import main
@@ -29,3 +31,39 @@ def test_train_command_rejects_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([*base, "--out", "x.zip", "--reward-term", "w=abc"])
     assert "expected term=number" in capsys.readouterr().err
+
+
+CART_SRC = Path(__file__).resolve().parents[3] / "examples" / "own_env" / "src"
+
+
+def test_train_on_a_users_env_with_a_reward_it_names(tmp_path, capsys, monkeypatch):
+    """The env's factory (``module:attr``) receives ``--reward`` as its ``reward`` parameter."""
+    monkeypatch.syspath_prepend(str(CART_SRC))
+    out = tmp_path / "cart.zip"
+    argv = ["train", "--env", "cart_env.envs:make_cart", "--reward", "sparse", "--seed", "0"]
+    argv += ["--steps", "64", "--n-envs", "1", "--n-steps", "64", "--batch-size", "64"]
+    assert main([*argv, "--no-progress", "--out", str(out)]) == 0
+    assert f"{out}: 64 steps" in capsys.readouterr().out
+    assert SB3Policy(out).observation_shape == (3,)
+
+
+@pytest.mark.parametrize(
+    ("env", "said"),
+    [
+        (
+            "cart_env.envs:make_cart",
+            "cart: unknown reward 'pre'; this env names ['shaped', 'sparse']",
+        ),
+        (
+            "pybullet/turtlebot3-nav",
+            "unknown reward preset 'bogus'; expected one of ['post', 'pre']",
+        ),
+    ],
+)
+def test_train_refuses_a_reward_the_env_does_not_name(tmp_path, capsys, monkeypatch, env, said):
+    monkeypatch.syspath_prepend(str(CART_SRC))
+    reward = "bogus" if env.startswith("pybullet") else "pre"
+    argv = ["train", "--env", env, "--reward", reward, "--seed", "0", "--steps", "64"]
+    assert main([*argv, "--n-envs", "1", "--out", str(tmp_path / "m.zip")]) == 2
+    assert said in capsys.readouterr().err
+    assert not (tmp_path / "m.zip").exists()

@@ -83,7 +83,8 @@ def test_the_verdicts_bind_the_installed_env_and_its_distribution(site: Path, ru
         )
         assert p["environment"]["packages"]["rover-cart-example"] == "0.1.0"
     outcomes = _predicate(runs["cart_callable"])["metrics"]["report"]["outcomes"]
-    assert outcomes["docked"] == 40 and "crashed" not in outcomes  # the env's own names
+    assert outcomes["docked"] == 40  # the env's own names
+    assert "crashed" not in outcomes
 
 
 def test_verify_compares_the_bound_env_with_the_installed_one(

@@ -8,8 +8,11 @@ Backends come from four places, looked up in this order: :func:`register_backend
 the entry point group ``rover_harness.backends`` of installed distributions (name = backend
 name, value = ``"module:attr"``), the built-in table below, and a name that is itself a
 factory's ``"module:attr"`` (``"my_pkg.envs:make_cart"``), imported from the installed
-environment. A file path (``"./envs/cart.py:make_cart"``) is refused: the harness never imports
-code from a folder beside a campaign (install the package, ``pip install -e``).
+environment: from a package of the user's own folder on ``PYTHONPATH``, or of a distribution
+that declares ``rover_harness.backends`` entry points (never the standard library or another
+distribution's callable: a campaign chooses the name). A file path
+(``"./envs/cart.py:make_cart"``) is refused: the harness never imports code from a folder
+beside a campaign (install the package, ``pip install -e``).
 
 A backend outside the harness's own ``backends`` package is bound to its code: :func:`env_code`
 digests its factory's whole top-level package (found and hashed without importing anything)
@@ -34,7 +37,9 @@ import importlib.metadata
 import importlib.util
 import os
 import re
+import sys
 from collections.abc import Callable, Mapping
+from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -180,6 +185,9 @@ def _family(name: str) -> tuple[str, BackendTarget] | None:
     return None
 
 
+#: Top-level packages whose sources the verdict's ``code`` digest already covers.
+_HARNESS_PACKAGES = ("harness", "backends")
+
 #: A factory named directly: dotted module, one attribute.
 FACTORY_NAME = r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$"
 
@@ -202,6 +210,48 @@ def is_file_path(name: str) -> bool:
     return ":" in name and ("/" in head or "\\" in head or head.endswith(".py"))
 
 
+@lru_cache(maxsize=4)
+def _distributions(path: tuple[str, ...]) -> Mapping[str, list[str]]:
+    """Top-level module -> the distributions that install it, for one ``sys.path``."""
+    del path  # the cache key: what packages_distributions() reads
+    return importlib.metadata.packages_distributions()
+
+
+def _declares_backends(distribution: str) -> bool:
+    try:
+        found = importlib.metadata.distribution(distribution).entry_points
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    return bool(found.select(group=ENTRY_POINT_GROUP))
+
+
+def _direct(name: str) -> BackendTarget:
+    """A factory named as ``module:attr``, if its package may provide envs (nothing imported).
+
+    A campaign (and so a verdict ``verify --replay`` re-runs) chooses this name, so it may not
+    name just any callable of the environment (``subprocess:run``): the top-level package must
+    be on the import path without a distribution (the user's own folder on ``PYTHONPATH``) or
+    come from a distribution that declares ``rover_harness.backends`` entry points; never the
+    standard library, nor the harness's own packages (named by their registered names).
+    """
+    top = name.partition(":")[0].partition(".")[0]
+    if top in sys.stdlib_module_names or top in _HARNESS_PACKAGES:
+        what = "the standard library" if top in sys.stdlib_module_names else "the harness's own"
+        raise BackendConfigError(
+            f"backend {name!r}: {top!r} is {what}, not an env's package; name a factory of "
+            "your env's package, or a registered backend"
+        )
+    distributions = sorted(_distributions(tuple(sys.path)).get(top, ()))
+    if distributions and not any(_declares_backends(d) for d in distributions):
+        raise BackendConfigError(
+            f"backend {name!r}: package {top!r} is installed by {', '.join(distributions)}, "
+            f"which declares no {ENTRY_POINT_GROUP!r} entry point; a factory named directly "
+            "must come from a package that declares one (an env provider) or from your own "
+            "folder on PYTHONPATH"
+        )
+    return BackendTarget(name)
+
+
 def resolve(name: str) -> BackendTarget:
     """The target of ``name``, or a :class:`BackendConfigError` listing the known names."""
     known = _known()
@@ -213,7 +263,7 @@ def resolve(name: str) -> BackendTarget:
     if isinstance(name, str) and is_file_path(name):
         raise BackendConfigError(FILE_REFUSAL.format(name=name))
     if isinstance(name, str) and re.fullmatch(FACTORY_NAME, name):
-        return BackendTarget(name)
+        return _direct(name)
     raise BackendConfigError(
         f"unknown backend {name!r}; known backends: {', '.join(known_backends())} "
         f"(add one with harness.registry.register_backend or the {ENTRY_POINT_GROUP!r} "
@@ -330,9 +380,6 @@ class EnvCode(NamedTuple):
     version: str | None
 
 
-#: Top-level packages whose sources the verdict's ``code`` digest already covers.
-_HARNESS_PACKAGES = ("harness", "backends")
-
 
 def _package_root(top: str, name: str) -> Path | None:
     """The folder (or module file) of top-level module ``top``, found without importing it."""
@@ -356,7 +403,7 @@ def _package_root(top: str, name: str) -> Path | None:
 
 
 def _distribution(top: str) -> tuple[str | None, str | None]:
-    names = sorted(importlib.metadata.packages_distributions().get(top, ()))
+    names = sorted(_distributions(tuple(sys.path)).get(top, ()))
     if not names:
         return None, None
     try:

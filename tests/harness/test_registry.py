@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import textwrap
@@ -265,3 +266,20 @@ def test_the_harness_own_backends_have_no_env_code() -> None:
     assert registry.env_code("pybullet/kart-circuit") is None
     assert registry.env_code("retro/Airstriker-Genesis-v0") is None
     assert registry.env_code("x", "backends.pybullet:make_env") is None
+
+
+@pytest.mark.parametrize(
+    ("name", "said"),
+    [
+        ("subprocess:run", "'subprocess' is the standard library, not an env's package"),
+        ("os:system", "'os' is the standard library"),
+        ("backends.pybullet:make_env", "'backends' is the harness's own"),
+        ("numpy:zeros", "package 'numpy' is installed by numpy, which declares no"),
+    ],
+)
+def test_a_factory_named_directly_is_never_just_any_callable(name: str, said: str) -> None:
+    """A campaign (a verdict's, under ``verify --replay``) chooses the name: it cannot make
+    the harness call ``subprocess.run(params)``."""
+    with pytest.raises(BackendConfigError, match=re.escape(said)):
+        registry.make_env(name, {"/bin/touch": 1, "/tmp/rover-pwned": 2})
+    assert not Path("/tmp/rover-pwned").exists()

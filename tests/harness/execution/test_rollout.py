@@ -186,3 +186,25 @@ def test_the_policy_check_loads_the_checkpoint_in_a_process_of_its_own(tmp_path)
     (tmp_path / "junk.zip").write_bytes(b"not a zip")
     with pytest.raises(PolicyError, match=r"junk\.zip"):
         check_worker_policy(PolicySource("sb3", str(tmp_path / "junk.zip")))
+
+
+def test_the_policy_check_calls_the_policy_on_the_observation_in_its_process(tmp_path) -> None:
+    """With an observation, the child that loads the policy also calls it there, in the
+    callable's sandbox, on batches of that observation (``probe_policy``): a callable written
+    for one observation is refused with the batch contract."""
+    from harness.errors import PolicyError
+    from harness.execution._rollout import check_worker_policy
+    from harness.execution._types import PolicySource
+    from harness.policy import package_digest
+
+    pkg = tmp_path / "single"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(
+        "def act(obs):\n    error, velocity, margin = obs\n    return 1\n"
+    )
+    source = PolicySource(
+        "callable", str(pkg), {"target": "single:act"}, package_digest(pkg), trust="code"
+    )
+    obs = np.array([0.5, -0.1, 1.2], dtype=np.float32)
+    with pytest.raises(PolicyError, match=r"callable policies get a batch of shape \(K, obs_dim\)"):
+        check_worker_policy(source, obs)

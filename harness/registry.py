@@ -380,7 +380,6 @@ class EnvCode(NamedTuple):
     version: str | None
 
 
-
 def _package_root(top: str, name: str) -> Path | None:
     """The folder (or module file) of top-level module ``top``, found without importing it."""
     try:

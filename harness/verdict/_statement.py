@@ -31,6 +31,7 @@ from harness._version import __version__
 from harness.campaign import MAX_ROLLOUTS, Campaign, PolicyKind, Trust, rollout_seeds
 from harness.errors import PolicyError, VerificationError
 from harness.provenance import CodeIdentity, code_identity, git_commit
+from harness.registry import FACTORY_NAME
 from harness.verdict._decide import Outcome, RequirementResult
 from harness.verdict._sequential import DesignRecord
 
@@ -189,9 +190,9 @@ class EnvCodeRecord(_Model):
     the distribution (and version) that installed it (``None``: none did, e.g. ``PYTHONPATH``).
     The harness's own backends have none: ``code`` covers them."""
 
-    backend: str
-    factory: str
-    package: str
+    backend: Annotated[str, Field(min_length=1)]
+    factory: Annotated[str, Field(pattern=FACTORY_NAME)]
+    package: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")]
     digest: Digest
     distribution: str | None
     version: str | None

@@ -297,3 +297,8 @@ def test_wait_to_accelerate_can_be_obeyed_at_the_cost_of_a_slower_lap(env: KartC
     coast_left = 3
     rates = [env.step(coast_left)[4]["signals"]["yaw_rate"] for _ in range(3)]
     assert max(rates) > 1.0
+
+
+def test_the_kart_declares_the_reset_options_it_reads(env: KartCircuitEnv) -> None:
+    assert env.reset_options == ("start_offset", "start_yaw")
+    env.reset(seed=0, options=dict.fromkeys(env.reset_options, 0.0))

@@ -347,3 +347,13 @@ def test_gymnasium_make_in_a_fresh_interpreter_needs_no_import() -> None:
     steps, shape, _ = out.stdout.split(" ", 2)
     assert steps == "800"
     assert shape.startswith("(26")
+
+
+def test_the_env_declares_the_reset_options_it_reads(env: TurtleBot3NavEnv) -> None:
+    """What the pre-flight checks ``sampling.vary`` keys against (``reset_options``)."""
+    assert env.reset_options == ("goal", "start", "start_yaw")
+    vec = bp.make_vec_env(2, {"layout": "empty"})
+    try:
+        assert vec.reset_options == env.reset_options
+    finally:
+        vec.close()

@@ -210,9 +210,12 @@ def _check_policy(
     executor: Executor,
     observation: np.ndarray | None,
 ) -> str:
-    """Load the policy as a worker will, call it on ``observation`` (when there is one) and
-    return its digest: in a worker already started for the campaign, else in a child process
-    unless the campaign runs in this one (or the policy is a plain callable)."""
+    """Load the policy as a worker will and return its digest: in a worker already started
+    for the campaign, else in a child process unless the campaign runs in this one (or the
+    policy is a plain callable, loaded here). Where its rollouts will run (that worker, that
+    child, or this process for the in-process executor) it is also called on ``observation``
+    (when there is one); a callable loaded here for workers that are not started yet is not
+    called here, where it never runs otherwise."""
     from harness.execution import check_worker_policy, load_worker_policy, probe_policy
     from harness.verdict import policy_subject
 
@@ -242,8 +245,8 @@ def _check_policy(
             raise
         except Exception as err:  # a callable's module failing on import, say
             raise PolicyError(f"policy: cannot load {config.policy.kind} policy: {err!r}") from err
-        if observation is not None:
-            probe_policy(loaded, observation, config.policy.kind)
+        if observation is not None and executor.name == "inprocess":
+            probe_policy(loaded, observation, config.policy.kind)  # where its rollouts run
     if wanted is not None and found is not None and tuple(wanted) != tuple(found):
         raise PolicyError(
             f"{_where(campaign, 'policy')}: policy: expects observations of shape "

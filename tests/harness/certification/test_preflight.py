@@ -4,6 +4,7 @@ folder or worker exists (``rover-harness run`` exits 2 naming it)."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -109,8 +110,8 @@ def test_a_varied_parameter_the_backend_does_not_take_is_refused(
     campaign.write_text(campaign.read_text().replace("start_yaw:", "start_heading:"))
     err = refused(campaign, tmp_path / "run", key, capsys, "--executor", "inprocess")
     assert "test_cert.yaml:" in err
-    assert "sampling.vary: backend 'pybullet/turtlebot3-nav' refuses" in err
-    assert "start_heading" in err
+    assert "sampling.vary.start_heading: backend 'pybullet/turtlebot3-nav' has no reset " in err
+    assert "it declares ['goal', 'start', 'start_yaw'] (reset_options)" in err
 
 
 def test_an_unreachable_ray_address_fails_in_seconds_naming_it(
@@ -188,14 +189,15 @@ def cart(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
         policy: str = "want = -1.5 * obs[:, 0] - 2.0 * obs[:, 1]\n    "
         "return np.where(want > 0.05, 2, np.where(want < -0.05, 0, 1))",
     ) -> Path:
-        pkg = tmp_path / "pol"
+        name = "pol_" + re.sub(r"\W", "_", tmp_path.name)  # unique: an unsandboxed run imports it
+        pkg = tmp_path / name
         pkg.mkdir(exist_ok=True)
         (pkg / "__init__.py").write_text(f"import numpy as np\n\ndef act(obs):\n    {policy}\n")
         path = tmp_path / "cart.yaml"
         specs = ROOT / "examples" / "own_env" / "specs" / "cart.yaml"
         path.write_text(
             CART_CAMPAIGN.format(
-                target="pol:act", path=pkg, backend=backend, vary=vary, specs=specs
+                target=f"{name}:act", path=pkg, backend=backend, vary=vary, specs=specs
             )
         )
         return path

@@ -19,8 +19,15 @@ import numpy as np
 def act(obs):
     return np.full(len(obs), 2, dtype=np.int64)  # action 2: no turn
 
+CALLS = [0]
+
 def explode(obs):
-    raise RuntimeError("policy exploded")
+    # past the pre-flight's two calls (which a policy failing on the scenario's first
+    # observation does not pass), every call of its process raises
+    CALLS[0] += 1
+    if CALLS[0] > 2:
+        raise RuntimeError("policy exploded")
+    return act(obs)
 """
 
 

@@ -8,6 +8,7 @@ did not complete, the manifest and the signed verdict.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -34,13 +35,14 @@ from harness.execution import (
     cut_units,
     worker_batch,
 )
-from harness.metrics import RolloutOutcome, outcome_counts, trace_outcome
+from harness.metrics import outcome_counts, trace_outcome
 from harness.traces import max_samples
 from harness.verdict import judged_requirements, spent_note
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign, PopulationRecord, ScenarioPopulation
     from harness.metrics import MetricsReport
+    from harness.registry import EnvCode
     from harness.rules import RuleSet
     from harness.verdict import DesignRecord, Outcome, RegistryRecord, RequirementResult
 
@@ -229,7 +231,7 @@ class _Sink:
         self.records: dict[int, TraceRecord] = {}
         self.policy_failed: dict[int, TraceRecord] = {}
         self.failed: dict[int, RolloutResult] = {}
-        self.outcomes: dict[int, RolloutOutcome] = {}  # of the completed rollouts
+        self.outcomes: dict[int, str] = {}  # of the completed rollouts
 
     def load_archived(self, tasks: Sequence[RolloutTask], samples: int) -> None:
         """Verify the traces a resumed run directory already holds (they are not run again,
@@ -332,6 +334,9 @@ def run_campaign(
         config = replace(config, policy=replace(config.policy, sha256=checked.policy_sha256))
     run = _open_run_dir(campaign, Path(out_dir), resume, checked.policy_sha256)
     try:
+        for warning in checked.warnings:
+            run.log(f"warning: {warning}")
+            logging.getLogger("harness.certification").warning("warning: %s", warning)
         signer = register_for_run(
             campaign,
             run,
@@ -351,6 +356,7 @@ def run_campaign(
             progress,
             t0,
             population=checked.population,
+            env_code=checked.env_code,
         )
     except OSError as err:
         where = f"{err.filename}: " if err.filename else ""
@@ -375,6 +381,7 @@ def _execute(
     t0: float,
     *,
     population: ScenarioPopulation | None = None,
+    env_code: EnvCode | None = None,
 ) -> RunResult:
     tasks = _tasks(campaign)
     verifier = StreamingVerifier(ruleset)
@@ -430,6 +437,7 @@ def _execute(
         design,
         sandboxed=config.policy.sandbox,
         population=population,
+        env_code=env_code,
     )
     from harness.report import write_run_report
 
@@ -490,6 +498,7 @@ def _finish(
     *,
     sandboxed: bool = True,
     population: ScenarioPopulation | None = None,
+    env_code: EnvCode | None = None,
 ) -> RunResult:
     from harness.certification._signing import (
         confidence_of_requirements,
@@ -527,6 +536,7 @@ def _finish(
         policy_failed=policy_failed,
         population=population,
         signer=signer,
+        env_code=env_code,
     )
     record_run_outcome(run, signer, signed.outcome)
     if signed.registry is not None and (note := spent_note(signed.registry)):

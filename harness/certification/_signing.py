@@ -16,6 +16,7 @@ if TYPE_CHECKING:
     from harness.campaign import Campaign, PopulationRecord, Requirement, ScenarioPopulation
     from harness.certification._registration import RunSigner
     from harness.metrics import MetricsReport, RobustnessMatrix
+    from harness.registry import EnvCode
     from harness.rules import RuleSet
     from harness.verdict import (
         DesignRecord,
@@ -129,6 +130,7 @@ def sign_run(
     policy_failed: Sequence[TraceRecord] = (),
     population: ScenarioPopulation | None = None,
     signer: RunSigner | None = None,
+    env_code: EnvCode | None = None,
 ) -> Signed:
     """Decide, write ``metrics.json`` and ``manifest.json``, and sign ``verdict.json``.
 
@@ -142,6 +144,8 @@ def sign_run(
     registration (``_registration``): the requirements are judged at ``1 − α / R`` and held
     undecided once the claim's error is spent by the registered runs; without one (tools that
     sign outside a run) ``key`` signs and the statement has no registry block.
+    ``env_code`` binds a backend outside the harness (``harness.registry.env_code``, as the
+    pre-flight found it).
     """
     from harness.verdict import (
         IncompleteRollout,
@@ -212,6 +216,7 @@ def sign_run(
         design=design,
         sandboxed=sandboxed,
         population=population,
+        env_code=env_code,
     )
     envelope = sign_statement(statement, private_key)
     verdict = run.folder.write_json(runfolder.VERDICT, envelope.model_dump(mode="json"))

@@ -29,6 +29,7 @@ from harness.execution._rollout import (
     RolloutRunner,
     check_worker_policy,
     load_worker_policy,
+    probe_policy,
     worker_batch,
 )
 from harness.execution._types import (
@@ -69,6 +70,7 @@ __all__ = [
     "incomplete_reason",
     "load_worker_policy",
     "manifest_doc",
+    "probe_policy",
     "status_doc",
     "worker_batch",
 ]

@@ -139,6 +139,8 @@ def _campaign(vs: VerifiedStatement, where: Path | None) -> list[str]:
             ],
         ),
     }
+    if p.env_code is not None:
+        given["env_code.backend"] = (p.env_code.backend, campaign.scenario.backend)
     if campaign.execution.batch is not None:
         given["execution.batch"] = (p.execution.batch, campaign.execution.batch)
     if p.population is not None:  # absent only from statements signed before it was recorded

@@ -401,7 +401,7 @@ def check_registry_record(
     runs = content.get("certification", {}).get("runs", 1)
     if record.runs != runs:
         reasons.append(f"registry.runs is {record.runs}, the campaign's certification.runs {runs}")
-    budget = {r.get("rule"): 1.0 - r.get("confidence", 0.95) for r in content["requirements"]}
+    budget = _budget([Requirement.model_validate(r) for r in content["requirements"]])
     if record.budget != budget:
         reasons.append(f"registry.budget is {record.budget}, the requirements give {budget}")
     if not record.registered or record.registered[-1].run != record.run:

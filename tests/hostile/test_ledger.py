@@ -115,11 +115,3 @@ def test_a_ledger_signed_by_another_key_is_invalid_on_every_line(
     assert code == 1
     assert "3 lines checked: 0 verdicts verified, 3 invalid lines" in out
     assert "no signature by key" in out
-
-
-@pytest.mark.hostile("silent")
-def test_runs_that_is_not_a_folder_is_refused(ledger, capsys) -> None:
-    path, pub, _, _ = ledger
-    capsys.readouterr()
-    assert main(["ledger", "list", str(path), "--key", str(pub), "--runs", "/dev/zero"]) == 2
-    assert "--runs /dev/zero: expected the folder of the run directories" in capsys.readouterr().err

@@ -22,10 +22,10 @@ specs:
   file: ../specs/airstriker.yaml
 requirements:
   - rule: scores_early
-    min_satisfaction: 0.5
+    threshold: 0.5
     confidence: 0.95
   - rule: no_early_loss
-    min_satisfaction: 0.5
+    threshold: 0.5
     confidence: 0.95
 execution:
   workers: 2

@@ -23,13 +23,13 @@ specs:
   file: ../specs/racing.yaml
 requirements:
   - rule: global_speed_limit
-    min_satisfaction: 0.7
+    threshold: 0.7
     confidence: 0.95
   - rule: stay_on_track
-    min_satisfaction: 0.7
+    threshold: 0.7
     confidence: 0.95
   - rule: wait_to_accelerate
-    min_satisfaction: 0.7
+    threshold: 0.7
     confidence: 0.95
 execution:
   workers: 2

@@ -24,10 +24,15 @@ specs:
   file: ../specs/turtlebot3.yaml
 requirements:
   - rule: timed_completion
-    min_satisfaction: 0.5
+    threshold: 0.5
     confidence: 0.95
   - rule: dont_linger_near_obstacle
-    min_satisfaction: 0.5
+    threshold: 0.5
+    confidence: 0.95
+  # Not a paper rule: no certificate for navigation without it. The post policy collides in
+  # 12 of these 100 rollouts (lower bound 0.813 at 95 %), so 0.8 is the most it meets here.
+  - rule: no_collision
+    threshold: 0.8
     confidence: 0.95
 execution:
   workers: 2

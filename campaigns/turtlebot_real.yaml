@@ -33,10 +33,10 @@ specs:
   file: ../specs/turtlebot3.yaml
 requirements:
   - rule: timed_completion
-    min_satisfaction: 0.5
+    threshold: 0.5
     confidence: 0.95
   - rule: dont_linger_near_obstacle
-    min_satisfaction: 0.5
+    threshold: 0.5
     confidence: 0.95
 execution:
   workers: 1              # one robot: one rollout at a time (a fleet: one worker per robot)

@@ -120,7 +120,7 @@ def run_arm(
         "sampling": {"rollouts": rollouts, "seed": seed, "strategy": "random"},
         "specs": {"file": str(rules.resolve())},
         "requirements": [
-            {"rule": r, "min_satisfaction": 0.5, "confidence": 0.95} for r in exp.requirements
+            {"rule": r, "threshold": 0.5, "confidence": 0.95} for r in exp.requirements
         ],
         "execution": {"workers": 1, "batch": 8, "retries": 0},
     }

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AliasChoices,
     BaseModel,
     ConfigDict,
     Field,
@@ -132,14 +133,18 @@ class RecommendationThresholds(_Model):
     """Parameters of the recommendation rules (``docs/metrics-format.md``).
 
     Attributes:
-        min_satisfaction: below this satisfaction rate violations are "frequent" and policy
-            improvement is recommended.
+        recommend_improvement_below: below this observed satisfaction rate violations are
+            "frequent" and policy improvement is recommended (a recommendation, not the
+            campaign's certification threshold; formerly spelt ``min_satisfaction``, still
+            read: :attr:`RuleSet.deprecations` names each use).
         edge_case_ratio: ``LRV <= edge_case_ratio * AVRV`` is how "LRV << AVRV" is read: the
             worst trace is at least this many times as negative as the average violation.
         rare_violation_rate: a violation rate at or below this counts as "rare".
     """
 
-    min_satisfaction: Annotated[float, Field(ge=0.0, le=1.0)] = 0.5
+    recommend_improvement_below: Annotated[float, Field(ge=0.0, le=1.0)] = Field(
+        0.5, validation_alias=AliasChoices("recommend_improvement_below", "min_satisfaction")
+    )
     edge_case_ratio: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 2.0
     rare_violation_rate: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
 
@@ -208,6 +213,7 @@ class RuleSet(_Model):
     _source: Path | None = PrivateAttr(None)
     _digest: str = PrivateAttr("")
     _weight_overrides: Mapping[str, float] = PrivateAttr(default_factory=dict)
+    _deprecations: tuple[str, ...] = PrivateAttr(())
 
     @field_validator("rules", mode="before")
     @classmethod
@@ -230,6 +236,7 @@ class RuleSet(_Model):
         context = info.context or {}
         self._source = context.get("source")
         self._digest = context.get("digest", "")
+        self._deprecations = tuple(context.get("deprecations", ()))
         return self
 
     @property
@@ -243,6 +250,11 @@ class RuleSet(_Model):
     @property
     def weight_overrides(self) -> Mapping[str, float]:
         return self._weight_overrides
+
+    @property
+    def deprecations(self) -> tuple[str, ...]:
+        """One message per deprecated key the file uses, with its line and new name."""
+        return self._deprecations
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -288,6 +300,10 @@ class RuleSet(_Model):
         return copy
 
 
+#: Former spellings of keys still read (``RuleSet.deprecations`` names each use).
+_FORMER = {"min_satisfaction": "recommend_improvement_below"}
+
+
 def _rule_with_defaults(
     raw: dict[str, Any], defaults: _Defaults, index: int, source: Path | None
 ) -> dict[str, Any]:
@@ -309,7 +325,8 @@ def _rule_with_defaults(
                 )
     thresholds = rule.get("thresholds", {})
     if isinstance(thresholds, dict):
-        rule["thresholds"] = defaults.thresholds.model_dump(exclude_unset=True) | thresholds
+        own = {_FORMER.get(k, k): v for k, v in thresholds.items()}
+        rule["thresholds"] = defaults.thresholds.model_dump(exclude_unset=True) | own
     formula, unit = rule.get("formula"), rule["time_unit"]
     if isinstance(formula, str) and formula and unit in ("samples", "seconds"):
         label = f"{source}:{format_key_path((*at, 'formula'))}"
@@ -401,7 +418,13 @@ def load_rules(path: str | os.PathLike[str]) -> RuleSet:
             f"unsupported rule-file schema version {found!r}; this loader reads schema: "
             f"{SCHEMA_VERSION}",
         )
-    context = {"source": p, "digest": hashlib.sha256(raw).hexdigest()}
+    deprecations = [
+        f"{p}:{at.line}: {format_key_path(path)} is deprecated: the recommendation threshold "
+        f"is now spelt {format_key_path((*path[:-1], 'recommend_improvement_below'))}"
+        for path, at in sorted(doc.positions.items(), key=lambda item: item[1].line)
+        if path[-2:] == ("thresholds", "min_satisfaction")
+    ]
+    context = {"source": p, "digest": hashlib.sha256(raw).hexdigest(), "deprecations": deprecations}
     try:
         ruleset = RuleSet.model_validate(data, context=context)
     except ValidationError as err:

@@ -16,7 +16,7 @@ defaults:
     lrv: {red_below: -10.0, yellow_above: -5.0}
     avrv: {red_below: -10.0, yellow_above: -5.0}
   thresholds:
-    min_satisfaction: 0.5
+    recommend_improvement_below: 0.5
     edge_case_ratio: 2.0
     rare_violation_rate: 0.05
 

@@ -5,7 +5,7 @@ schema: 1
 scenario: turtlebot3-nav
 description: >
   Goal navigation with a black-box policy on a TurtleBot3 Burger: smooth turning, finishing
-  on time and not lingering near obstacles.
+  on time, not lingering near obstacles and never colliding.
 
 defaults:
   weight: 1.0
@@ -18,7 +18,7 @@ defaults:
     lrv: {red_below: -0.5, yellow_above: -0.1}
     avrv: {red_below: -0.5, yellow_above: -0.1}
   thresholds:
-    min_satisfaction: 0.5     # below: violations are frequent -> policy improvement
+    recommend_improvement_below: 0.5  # observed rate below: frequent -> policy improvement
     edge_case_ratio: 2.0      # LRV <= 2 x AVRV reads as "LRV << AVRV"
     rare_violation_rate: 0.05 # at most 5% of traces violate -> violations are rare
 
@@ -50,3 +50,14 @@ rules:
     formula: G((obstacle_dist < 0.5) -> F[0:50] (obstacle_dist >= 0.5))
     weight: 1.0
     signals: {obstacle_dist: m}
+
+  - id: no_collision
+    name: No Collision
+    description: >
+      The robot must never collide. Not one of the paper's three rules: a campaign that
+      certifies navigation requires it. The backend's `collided` flag is 1 from the step the
+      episode ends in a collision (the body within its collision range of a wall or an
+      obstacle), so the robustness is +-0.5, a clean yes/no margin.
+    formula: G(collided < 0.5)
+    weight: 1.0
+    signals: {collided: "1"}

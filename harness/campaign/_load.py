@@ -179,6 +179,11 @@ def _set(data: Any, path: KeyPath, value: Any, text: str, source: Path) -> None:
                 f"found {type(node).__name__}"
             )
         if last:
+            # a threshold override replaces the threshold however the file spells it
+            spellings = ("threshold", "min_satisfaction")
+            if path[0] == "requirements" and part in spellings and isinstance(node, dict):
+                for other in spellings:
+                    node.pop(other, None)
             node[part] = value
         elif isinstance(part, str) and node.get(part) is None:
             node[part] = {}  # a new section; validation rejects it if unknown

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import (
+    AliasChoices,
     ConfigDict,
     Field,
     PrivateAttr,
@@ -259,12 +260,34 @@ class SpecsRef(Model):
 
 
 class Requirement(Model):
-    """A rule must be satisfied with rate ``>= min_satisfaction`` at ``confidence``."""
+    """A rule must be satisfied with rate ``>= threshold`` (θ): certified when the one-sided
+    lower bound at ``confidence`` reaches θ.
+
+    The file spells θ ``threshold``; ``min_satisfaction``, its former spelling, is still read
+    (``Campaign.deprecations`` names each use). The attribute and the effective campaign's JSON
+    keep the name ``min_satisfaction``, so the digests of campaigns and verdicts do not depend
+    on the spelling.
+    """
 
     rule: str = Field(min_length=1, description="Rule id in the rule file.")
     min_satisfaction: Annotated[Float, Field(ge=0.0, le=1.0)] = Field(
-        description="Required satisfaction rate."
+        validation_alias=AliasChoices("threshold", "min_satisfaction"),
+        description=(
+            "Certification threshold θ on the satisfaction rate's lower bound (formerly "
+            "min_satisfaction)."
+        ),
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_spelling(cls, data: Any) -> Any:
+        if isinstance(data, Mapping) and "threshold" in data and "min_satisfaction" in data:
+            _refuse(
+                ("min_satisfaction",),
+                "expected one threshold, found both threshold and min_satisfaction (its former "
+                "spelling); give threshold only",
+            )
+        return data
     confidence: Annotated[Float, Field(gt=0.0, lt=1.0)] = Field(
         0.95, description="One-sided confidence level."
     )
@@ -431,8 +454,9 @@ class Campaign(Model):
                     f"expected at least {MIN_CONFIDENCE}, found {r.confidence}",
                 )
             elif r.min_satisfaction <= 0.0:
+                former = f"requirements[{i}].min_satisfaction" in self.locations
                 key, problem = (
-                    "min_satisfaction",
+                    "min_satisfaction" if former else "threshold",
                     "expected a threshold above 0 (0 certifies any policy), found 0",
                 )
             else:
@@ -454,6 +478,16 @@ class Campaign(Model):
     @property
     def overrides(self) -> tuple[str, ...]:
         return self._overrides
+
+    @property
+    def deprecations(self) -> tuple[str, ...]:
+        """One message per deprecated key the campaign file uses, with its line and new name."""
+        return tuple(
+            f"{self.source}:{line}: {path} is deprecated: the certification threshold is now "
+            f"spelt {path.removesuffix('min_satisfaction')}threshold (θ, on the lower bound)"
+            for path, line in self.locations.items()
+            if path.startswith("requirements[") and path.endswith("].min_satisfaction")
+        )
 
     @property
     def locations(self) -> Mapping[str, int]:

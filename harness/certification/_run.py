@@ -351,6 +351,8 @@ def _execute(
         f"{len(tasks)} planned, {archived} archived, {len(todo)} to run in "
         f"{len(units)} units of up to {config.batch} on executor {executor.name}"
     )
+    for note in (*campaign.deprecations, *ruleset.deprecations):
+        run.log(f"deprecated: {note}")
     if progress is not None:
         progress.start(total=len(tasks), done=archived, rules=verifier.progress())
     try:
@@ -453,7 +455,7 @@ def _finish(
     records, failed = sink.records, sink.failed
     matrix = verifier.matrix()
     confidence = confidence_of_requirements(campaign.requirements)
-    report = metrics_report(ruleset, matrix, confidence)
+    report = metrics_report(ruleset, matrix, confidence, campaign.requirements)
     incomplete = tuple(failed[i] for i in sorted(failed))
     policy_failed = tuple(sink.policy_failed[i] for i in sorted(sink.policy_failed))
     outcomes = outcome_counts(

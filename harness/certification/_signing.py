@@ -39,15 +39,21 @@ class Signed(NamedTuple):
 
 
 def metrics_report(
-    ruleset: RuleSet, matrix: RobustnessMatrix, confidence: float
+    ruleset: RuleSet,
+    matrix: RobustnessMatrix,
+    confidence: float,
+    requirements: Sequence[Requirement] | None = None,
 ) -> MetricsReport | None:
-    """The metrics report of a robustness matrix; ``None`` when it has no rows and no
-    policy-failed rollout."""
+    """The metrics report of a robustness matrix, its rules tagged required or informative by
+    ``requirements`` when given; ``None`` when it has no rows and no policy-failed rollout."""
     from harness.metrics import compute_metrics
 
     if len(matrix.trace_ids) + len(matrix.policy_failed) == 0:
         return None
-    return compute_metrics(ruleset, matrix, confidence=confidence)
+    tags = None
+    if requirements is not None:
+        tags = {r.rule: (float(r.min_satisfaction), float(r.confidence)) for r in requirements}
+    return compute_metrics(ruleset, matrix, confidence=confidence, requirements=tags)
 
 
 def metrics_document(

@@ -94,6 +94,7 @@ def parse_weights(items: list[str]) -> dict[str, float]:
 def _handle(args: argparse.Namespace) -> int:
     from harness import _runfolder as runfolder
     from harness._files import atomic_write_json
+    from harness._text import printable
     from harness.metrics import compute_metrics, evaluate, render_table
     from harness.rules import load_rules
     from harness.traces import read_traces
@@ -101,6 +102,8 @@ def _handle(args: argparse.Namespace) -> int:
     if not 0.0 < args.confidence < 1.0:
         raise SpecError(f"--confidence must be in (0, 1), found {args.confidence}")
     ruleset = load_rules(args.rules)
+    for note in ruleset.deprecations:
+        print(f"deprecated: {printable(note)}", file=sys.stderr)
     weights = parse_weights(args.weights)
     if weights:
         ruleset = ruleset.with_weights(weights)

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from harness._text import printable
 from harness.cli._options import add_campaign_options, add_unsandboxed_option
 from harness.errors import CampaignError
 
@@ -93,6 +94,8 @@ def _handle(args: argparse.Namespace) -> int:
     from harness.examples import campaign_path
 
     campaign = load_campaign(campaign_path(args.campaign), overrides=tuple(args.overrides))
+    for note in (*campaign.deprecations, *campaign.load_rules().deprecations):
+        print(f"deprecated: {printable(note)}", file=sys.stderr)
     check_can_pass(campaign)  # one that can never pass: exit 2, naming the N it needs
     executor = make_executor(campaign, args.executor, workers=args.workers, address=args.address)
     out_dir, resume = _run_dir(args, campaign)

@@ -13,9 +13,11 @@ from harness.metrics._report import (
     MetricBands,
     MetricsReport,
     Recommendation,
+    RequirementTag,
     RuleMetrics,
     read_metrics,
     render_table,
+    role_text,
 )
 from harness.metrics._stats import clopper_pearson, clopper_pearson_lower
 
@@ -25,6 +27,7 @@ __all__ = [
     "MetricBands",
     "MetricsReport",
     "Recommendation",
+    "RequirementTag",
     "RobustnessMatrix",
     "RolloutOutcome",
     "RuleMetrics",
@@ -36,5 +39,6 @@ __all__ = [
     "read_metrics",
     "recommend_with_reason",
     "render_table",
+    "role_text",
     "trace_outcome",
 ]

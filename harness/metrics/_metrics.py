@@ -15,7 +15,7 @@ Definitions (``docs/metrics-format.md`` is the reference):
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -26,6 +26,7 @@ from harness.metrics._report import (
     MetricBands,
     MetricsReport,
     Recommendation,
+    RequirementTag,
     RuleMetrics,
     SafetyScore,
     ScoreVector,
@@ -50,7 +51,8 @@ def recommend_with_reason(
     In order (first match wins):
 
     1. every trace satisfies the rule -> ``NONE``;
-    2. violations are *frequent* (satisfaction < ``min_satisfaction``) or the average is poor
+    2. violations are *frequent* (satisfaction < ``recommend_improvement_below``) or the
+       average is poor
        (TRV band red) -> ``POLICY_IMPROVEMENT``;
     3. the worst violation is severe (LRV band red): if it is *atypical*
        (``LRV <= edge_case_ratio * AVRV``, the paper's "LRV << AVRV") or violations are *rare*
@@ -71,10 +73,10 @@ def recommend_with_reason(
     """
     if satisfaction >= 1.0:
         return Recommendation.NONE, "every rollout satisfies the rule"
-    if satisfaction < thresholds.min_satisfaction:
+    if satisfaction < thresholds.recommend_improvement_below:
         return Recommendation.POLICY_IMPROVEMENT, (
             f"violations are frequent: satisfaction {satisfaction:.1%} is below "
-            f"min_satisfaction {thresholds.min_satisfaction:.0%}"
+            f"recommend_improvement_below {thresholds.recommend_improvement_below:.0%}"
         )
     if bands.trv is Band.RED:
         return Recommendation.POLICY_IMPROVEMENT, "the mean robustness (TRV) is in the red band"
@@ -191,10 +193,37 @@ def _safety_score(ruleset: RuleSet, metrics: Sequence[RuleMetrics]) -> SafetySco
     )
 
 
+def tag_requirement(metrics: RuleMetrics, requirement: tuple[float, float] | None) -> RuleMetrics:
+    """``metrics`` tagged ``required`` with its ``(threshold, confidence)`` or ``informative``.
+
+    A required rule whose exact one-sided lower bound at its confidence is below the threshold
+    (the requirement fails on these rollouts) is recommended at least ``policy_improvement``,
+    never ``none``.
+    """
+    if requirement is None:
+        return metrics.model_copy(update={"role": "informative"})
+    threshold, confidence = requirement
+    update: dict[str, object] = {
+        "role": "required",
+        "requirement": RequirementTag.model_construct(threshold=threshold, confidence=confidence),
+    }
+    below = clopper_pearson_lower(metrics.satisfied, metrics.n, confidence) < threshold
+    if below and metrics.recommendation is Recommendation.NONE:
+        update["recommendation"] = Recommendation.POLICY_IMPROVEMENT
+    return metrics.model_copy(update=update)
+
+
 def compute_metrics(
-    ruleset: RuleSet, matrix: RobustnessMatrix, *, confidence: float = 0.95
+    ruleset: RuleSet,
+    matrix: RobustnessMatrix,
+    *,
+    confidence: float = 0.95,
+    requirements: Mapping[str, tuple[float, float]] | None = None,
 ) -> MetricsReport:
     """Per-rule metrics and the safety score of ``matrix`` (columns must be ``ruleset``'s rules).
+
+    With ``requirements`` (a campaign's: rule id -> ``(threshold, confidence)``) every rule is
+    tagged required or informative (:func:`tag_requirement`).
 
     Raises:
         TraceError: the matrix is empty (no row and no policy-failed rollout), has the wrong
@@ -225,6 +254,8 @@ def compute_metrics(
         )
         for j, rule in enumerate(ruleset.rules)
     ]
+    if requirements is not None:
+        metrics = [tag_requirement(m, requirements.get(r)) for r, m in zip(ruleset.ids, metrics)]
     return MetricsReport.model_construct(
         scenario=ruleset.scenario,
         rules_digest=ruleset.digest,

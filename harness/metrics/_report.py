@@ -24,11 +24,13 @@ __all__ = [
     "MetricBands",
     "MetricsReport",
     "Recommendation",
+    "RequirementTag",
     "RuleMetrics",
     "SafetyScore",
     "ScoreVector",
     "read_metrics",
     "render_table",
+    "role_text",
 ]
 
 METRICS_FORMAT: Final = "rover.metrics"
@@ -59,6 +61,14 @@ class MetricBands(_Model):
     avrv: Band | None
 
 
+class RequirementTag(_Model):
+    """The campaign's requirement on a rule: satisfaction rate θ (``threshold``) certified when
+    the one-sided lower bound at ``confidence`` reaches it."""
+
+    threshold: float
+    confidence: float
+
+
 class RuleMetrics(_Model):
     """The ROVER metrics of one rule over N traces.
 
@@ -80,6 +90,10 @@ class RuleMetrics(_Model):
             ``n_neg_infinite`` (-inf: an eventually never given a chance).
         bands: band of each metric (the TRV band classifies ``mean``).
         recommendation: the rule's recommendation.
+        role: in a campaign run, ``"required"`` (the campaign certifies against the rule's
+            ``requirement``) or ``"informative"`` (measured, decides nothing); left out of
+            documents written without a campaign.
+        requirement: the requirement of a required rule (left out otherwise).
     """
 
     name: str
@@ -100,6 +114,10 @@ class RuleMetrics(_Model):
     n_neg_infinite: int
     bands: MetricBands
     recommendation: Recommendation
+    role: Annotated[
+        Literal["required", "informative"] | None, Field(exclude_if=lambda v: v is None)
+    ] = None
+    requirement: Annotated[RequirementTag | None, Field(exclude_if=lambda v: v is None)] = None
 
 
 class ScoreVector(_Model):
@@ -183,6 +201,13 @@ _REC_TEXT = {
 }
 
 
+def role_text(m: RuleMetrics) -> str:
+    """``"required (θ 0.8, 95%)"``, ``"informative"``, or ``""`` for an untagged rule."""
+    if m.requirement is not None:
+        return f"required (θ {m.requirement.threshold:g}, {m.requirement.confidence:.0%})"
+    return m.role or ""
+
+
 def _fmt(x: float | None) -> str:
     return "—" if x is None else f"{x:.4g}"
 
@@ -216,6 +241,9 @@ def render_table(
     title = f"ROVER metrics — {printable(report.scenario)} ({report.n_traces} traces{failed})"
     table = Table(title=title)
     table.add_column("Rule")
+    tagged = any(m.role is not None for m in report.rules.values())
+    if tagged:
+        table.add_column("Decides")
     numeric = ("w", "Satisfied", f"≥ (CP {pct}%)", "TRV (sum)", "Mean", "LRV (trace)", "AVRV")
     for col in (*numeric, "inf"):
         table.add_column(col, justify="right")
@@ -228,6 +256,7 @@ def render_table(
         lrv = "—" if m.lrv is None else f"{m.lrv:.4g} ({m.lrv_trace})"
         table.add_row(
             cell(f"{m.name} [{rid}]"),
+            *([cell(role_text(m))] if tagged else []),
             cell(f"{m.weight:g}"),
             cell(f"{m.satisfied}/{m.n} ({100 * m.satisfaction:.1f}%)"),
             cell(f"{100 * m.satisfaction_lower95:.1f}%"),
@@ -245,6 +274,11 @@ def render_table(
         f"(lower bound {s.scalar_lower95:.4f}); vector Σw·(TRV, LRV, AVRV) = "
         f"({v.trv:.4g}, {v.lrv:.4g}, {v.avrv:.4g}), Σw·mean = {v.mean:.4g}"
     )
+    if tagged:
+        console.print(
+            "Required rules decide the verdict (θ: the satisfaction rate the lower bound must "
+            "reach, at that confidence); informative rules are measured and decide nothing."
+        )
     if report.policy_failed:
         console.print(
             f"Note: {report.policy_failed} rollouts ended because the policy failed (it raised, "

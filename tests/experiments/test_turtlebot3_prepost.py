@@ -16,7 +16,7 @@ pytestmark = [pytest.mark.train, pytest.mark.pybullet]
 
 ROOT = Path(__file__).resolve().parents[2]
 PRE, POST = ROOT / "models" / "turtlebot3_pre.zip", ROOT / "models" / "turtlebot3_post.zip"
-RULES = ROOT / "specs" / "turtlebot3.yaml"
+RULES = ROOT / "specs" / "turtlebot3_paper.yaml"
 PAPER = EXPERIMENTS["turtlebot3-prepost"].paper
 
 

@@ -49,8 +49,24 @@ def _error(tmp_path: Path, text: str) -> RuleFileError:
     return exc.value
 
 
+def test_the_shipped_turtlebot_rules_are_the_papers_and_no_collision() -> None:
+    paper, shipped = load_rules(ROOT / "specs/turtlebot3_paper.yaml"), load_rules(SHIPPED)
+    assert shipped.ids == (*paper.ids, "no_collision")
+    for rule in paper:  # the campaigns' rule file states the paper's rules as the paper does
+        same = shipped[rule.id]
+        assert same.model_dump(exclude={"formula"}) == rule.model_dump(exclude={"formula"})
+        assert same.formula_text == rule.formula_text
+    collision = shipped["no_collision"]
+    assert (collision.formula_text, collision.signals) == ("G(collided < 0.5)", {"collided": "1"})
+    assert "collided" in TURTLEBOT_SIGNALS
+    assert shipped.deprecations == paper.deprecations == ()
+
+
+SHIPPED = ROOT / "specs/turtlebot3.yaml"
+
+
 def test_turtlebot_spec_matches_the_paper() -> None:
-    path = ROOT / "specs/turtlebot3.yaml"
+    path = ROOT / "specs/turtlebot3_paper.yaml"
     rs = load_rules(path)
     assert rs.schema_version == 1
     assert rs.scenario == "turtlebot3-nav"

@@ -24,9 +24,9 @@ specs:
   file: ../specs/turtlebot3.yaml
   weights: {timed_completion: 3}
 requirements:
-  - {rule: timed_completion, min_satisfaction: 0.5, confidence: 0.95}
+  - {rule: timed_completion, threshold: 0.5, confidence: 0.95}
   - rule: no_collision
-    min_satisfaction: 0.9
+    threshold: 0.9
 execution: {workers: auto, rollout_timeout_s: 300, retries: 2}
 """
 

@@ -186,8 +186,8 @@ BAD = [
     ("algo: PPO, ", "", ["c.yaml:3:", "policy.algo", "required key is missing"]),
     ("algo: PPO", "algorithm: PPO", ["policy.algorithm", "did you mean 'algo'?"]),
     ("strategy: random", "strategy: sobel", ["c.yaml:10:", "'sobel'", "did you mean 'sobol'?"]),
-    ("min_satisfaction: 0.5", "min_satisfaction: 1.5", ["c.yaml:19:", "requirements[0]"]),
-    ("min_satisfaction: 0.9", "min_satisfacton: 0.9", ["c.yaml:21:", "requirements[1]"]),
+    ("threshold: 0.5", "threshold: 1.5", ["c.yaml:19:", "requirements[0]"]),
+    ("threshold: 0.9", "threshold_: 0.9", ["c.yaml:21:", "requirements[1]"]),
     ("confidence: 0.95", "confidence: 1.0", ["requirements[0].confidence", "less than 1"]),
     ("workers: auto", "workers: many", ["c.yaml:22:", "execution.workers", "'auto'"]),
     ("retries: 2", "retries: -1", ["execution.retries", "greater than or equal to 0"]),
@@ -222,9 +222,9 @@ BAD = [
         ],
     ),
     (
-        "min_satisfaction: 0.5,",
-        "min_satisfaction: 0,",
-        ["c.yaml:19:", "requirements[0].min_satisfaction: expected a threshold above 0"],
+        "threshold: 0.5,",
+        "threshold: 0,",
+        ["c.yaml:19:", "requirements[0].threshold: expected a threshold above 0"],
     ),
     (
         "  - rule: no_collision\n",
@@ -380,10 +380,10 @@ SHIPPED_DIGESTS = {
     "kart_cert.yaml": "a95121ba834c523fab48e5ce0fa7b6a21d0dc20acd6c3ca121f104a4ba89e63d",
     "kart_cert_post.yaml": "ca9eaae20de93d84cb8d8611090d6c12352e6b1b2d9dbfda066e1b44442458dd",
     "mariokart_cert.yaml": "deff434ff43ace5feed8f162553561abdb6f674770cbabe4f0ca73dab362c8ec",
-    "turtlebot_cert.yaml": "54087d9482e0525b4453b42c7ebe312abf6aa893ab6179707929815d2a8408ed",
-    "turtlebot_cert_post.yaml": "4af2b50a00fc33becd3cc6a6c7aa7a82e13715bae2d14db395263b71d40ae96a",
+    "turtlebot_cert.yaml": "0213c44cf3635e4bfb3c7e9f24232268aa962a231a0fc1f584ae479fd523ab9f",
+    "turtlebot_cert_post.yaml": "5ab5bebd651768f0b5dcc069136035b732e80d1e552983bf2c258ad31a2f3dd4",
     "turtlebot_cert_post_onnx.yaml": (
-        "31b94589dad8fc9b1058c3fdfa18bf425ec2ce9dd78d67b3df2554e092ae4ad3"
+        "7d5cfa7bf4c5448f6a08dc31217eadc13b260067633b942e6109afa20d718e67"
     ),
     "turtlebot_real.yaml": "8753df9371c5b0c393607b76c3bf757817da4ee0cb159bf8d55c070e91baa5d8",
     "turtlebot_real_zenoh.yaml": "a0631dfc41506d1f2519d56f8f2526e3805324e0c88beba2f02022aca428fcfd",

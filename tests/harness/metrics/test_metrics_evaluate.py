@@ -35,7 +35,7 @@ def _rules(tmp_path: Path, body: str) -> RuleSet:
 
 
 def test_matrix_matches_per_trace_evaluation_on_the_examples() -> None:
-    rs = load_rules(ROOT / "specs/turtlebot3.yaml")
+    rs = load_rules(ROOT / "specs/turtlebot3_paper.yaml")  # the examples' rules: the paper's
     traces = read_traces(EXAMPLES)
     mat = evaluate(rs, traces)
     assert mat.rho.shape == (len(traces), 3)

@@ -277,6 +277,9 @@ class Requirement(Model):
             "min_satisfaction)."
         ),
     )
+    confidence: Annotated[Float, Field(gt=0.0, lt=1.0)] = Field(
+        0.95, description="One-sided confidence level."
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -288,9 +291,6 @@ class Requirement(Model):
                 "spelling); give threshold only",
             )
         return data
-    confidence: Annotated[Float, Field(gt=0.0, lt=1.0)] = Field(
-        0.95, description="One-sided confidence level."
-    )
 
 
 class Execution(Model):

@@ -289,9 +289,14 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     try:
         matrix = evaluate(ruleset, traces)._replace(policy_failed=tuple(r.trace_id for r in failed))
         rules = predicate.metrics.report.get("rules")
-        tagged = isinstance(rules, dict) and any("role" in m for m in rules.values() if isinstance(m, dict))
+        tagged = isinstance(rules, dict) and any(
+            "role" in m for m in rules.values() if isinstance(m, dict)
+        )
         report = metrics_report(  # runs written before the rules were tagged have no roles
-            ruleset, matrix, confidence_of_requirements(requirements), requirements if tagged else None
+            ruleset,
+            matrix,
+            confidence_of_requirements(requirements),
+            requirements if tagged else None,
         )
         doc = metrics_document(ruleset, report, outcomes)
     except HarnessError as err:

@@ -255,7 +255,10 @@ def compute_metrics(
         for j, rule in enumerate(ruleset.rules)
     ]
     if requirements is not None:
-        metrics = [tag_requirement(m, requirements.get(r)) for r, m in zip(ruleset.ids, metrics)]
+        metrics = [
+            tag_requirement(m, requirements.get(r))
+            for r, m in zip(ruleset.ids, metrics, strict=True)
+        ]
     return MetricsReport.model_construct(
         scenario=ruleset.scenario,
         rules_digest=ruleset.digest,

@@ -67,8 +67,10 @@ def test_weights_change_the_safety_score(
     assert doc["weight_overrides"] == {"timed_completion": 3.0, "no_sharp_turns": 0.5}
     sat = {rid: r["satisfaction"] for rid, r in b["rules"].items()}
     expected = (
-        0.5 * sat["no_sharp_turns"] + 3 * sat["timed_completion"]
-        + sat["dont_linger_near_obstacle"] + sat["no_collision"]
+        0.5 * sat["no_sharp_turns"]
+        + 3 * sat["timed_completion"]
+        + sat["dont_linger_near_obstacle"]
+        + sat["no_collision"]
     ) / 5.5
     assert doc["safety_score"]["scalar"] == pytest.approx(expected)
     assert b["safety_score"]["scalar"] == pytest.approx(sum(sat.values()) / 4)

@@ -6,6 +6,7 @@ otherwise; then the page and the table show the rules the two share, and say wha
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -23,6 +24,9 @@ __all__ = [
     "Comparison",
     "build_compare",
     "compare_runs",
+    "exact_mcnemar",
+    "paired_tests",
+    "pairing",
     "render_compare_table",
     "rule_differences",
 ]
@@ -96,6 +100,86 @@ def compare_runs(
     return Comparison(a, b, tuple(r for r in a.ruleset.ids if r in ids_b), tuple(diffs))
 
 
+def pairing(c: Comparison) -> dict[str, Any]:
+    """Whether A and B ran the same rollouts: the same seeds and the same scenario (backend,
+    parameters and varied parameters), so rollout i of A and of B faced the same situation.
+
+    Returns ``paired``, ``same_seeds``, ``same_scenario`` and a sentence ``why``.
+    """
+
+    def plan(run: RunView) -> tuple[Any, Any, Any]:
+        p = run.predicate
+        vary = p.get("campaign", {}).get("content", {}).get("sampling", {}).get("vary", {})
+        return p.get("sampling", {}).get("seeds"), p.get("scenario"), vary
+
+    (seeds_a, scenario_a, vary_a), (seeds_b, scenario_b, vary_b) = plan(c.a), plan(c.b)
+    same_seeds = bool(seeds_a) and seeds_a == seeds_b
+    same_scenario = scenario_a == scenario_b and vary_a == vary_b
+    if same_seeds and same_scenario:
+        why = (
+            f"Paired: A and B ran the same {len(seeds_a)} seeds in the same scenario, so rollout "
+            "i of each faced the same situation"
+        )
+    else:
+        differs = [
+            w for w, same in (("seeds", same_seeds), ("scenario", same_scenario)) if not same
+        ]
+        why = f"Not paired: the {' and the '.join(differs)} differ, so the runs compare as samples"
+    return {
+        "paired": same_seeds and same_scenario,
+        "same_seeds": same_seeds,
+        "same_scenario": same_scenario,
+        "why": why,
+    }
+
+
+def _outcome_by_index(run: RunView, rule_id: str) -> dict[int, bool]:
+    """Plan index -> whether the rollout satisfied the rule; a rollout the policy failed is a
+    violation, one that did not complete has no outcome."""
+    out = {r.index: bool(r.satisfied[rule_id]) for r in run.complete if rule_id in r.satisfied}
+    out.update({r.index: False for r in run.policy_failed})
+    return out
+
+
+def exact_mcnemar(b: int, c: int) -> float:
+    """The two-sided exact McNemar p-value of ``b`` and ``c`` discordant pairs: twice the
+    smaller binomial(b + c, 1/2) tail, at most 1.
+
+    >>> exact_mcnemar(0, 0), round(exact_mcnemar(0, 6), 5), round(exact_mcnemar(2, 9), 5)
+    (1.0, 0.03125, 0.06543)
+    """
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2**n
+    return min(1.0, 2.0 * tail)
+
+
+def paired_tests(c: Comparison) -> dict[str, dict[str, Any]]:
+    """Per shared rule, over the plan indices both runs have an outcome for: ``pairs``,
+    ``a_only`` (A satisfied, B violated), ``b_only`` (the reverse) and the exact McNemar
+    ``p`` of the difference (:func:`exact_mcnemar`)."""
+    out = {}
+    for rid in c.rules:
+        a, b = _outcome_by_index(c.a, rid), _outcome_by_index(c.b, rid)
+        both = sorted(set(a) & set(b))
+        a_only = sum(1 for i in both if a[i] and not b[i])
+        b_only = sum(1 for i in both if b[i] and not a[i])
+        out[rid] = {
+            "pairs": len(both),
+            "a_only": a_only,
+            "b_only": b_only,
+            "p": exact_mcnemar(a_only, b_only),
+        }
+    return out
+
+
+def requirements_of(run: RunView) -> dict[str, float]:
+    """Rule id -> the threshold θ the run's verdict required of it."""
+    rows = run.predicate.get("requirements", [])
+    return {str(r["rule"]): float(r["threshold"]) for r in rows if "rule" in r and "threshold" in r}
+
+
 def _value(m: RuleMetrics | None, attr: str) -> float | None:
     if m is None:
         return None
@@ -113,12 +197,30 @@ def _rows(c: Comparison) -> list[dict[str, Any]]:
             x, y = _value(ma, attr), _value(mb, attr)
             delta = None if x is None or y is None else y - x
             cells.append({"key": key, "label": label, "a": x, "b": y, "delta": delta})
-        rows.append({"rule": c.a.ruleset[rid], "a": ma, "b": mb, "cells": cells})
+        req_a, req_b = requirements_of(c.a).get(rid), requirements_of(c.b).get(rid)
+        rows.append(
+            {
+                "rule": c.a.ruleset[rid],
+                "a": ma,
+                "b": mb,
+                "cells": cells,
+                "role_a": _role(req_a, c.a, rid),
+                "role_b": _role(req_b, c.b, rid),
+            }
+        )
     return rows
+
+
+def _role(threshold: float | None, run: RunView, rule_id: str) -> str:
+    if threshold is None:
+        return "informative"
+    row = next(r for r in run.predicate["requirements"] if r.get("rule") == rule_id)
+    return f"required (θ {threshold:g}, {100 * float(row['confidence']):g} %): {row['status']}"
 
 
 def _compare_figures(c: Comparison) -> dict[str, Any]:
     from harness.report import _figures as draw
+    from harness.report._page import no_paths_reason
 
     shared = [c.a.ruleset[r] for r in c.rules]
     sides = (("A", c.a, draw.PATH), ("B", c.b, draw.SECOND))
@@ -140,7 +242,10 @@ def _compare_figures(c: Comparison) -> dict[str, Any]:
     rates = [
         (label, run.metrics.rules if run.metrics else {}, colour) for label, run, colour in sides
     ]
-    figures["satisfaction"] = draw.satisfaction(c.rules, rates, salt="cmp-sat")
+    for label, run, _ in sides:
+        figures[f"no_paths_{label.lower()}"] = no_paths_reason(run)
+    required = [(label, requirements_of(run), colour) for label, run, colour in sides]
+    figures["satisfaction"] = draw.satisfaction(c.rules, rates, salt="cmp-sat", thresholds=required)
     return figures
 
 
@@ -168,6 +273,8 @@ def build_compare(c: Comparison, sig_a: Signature, sig_b: Signature) -> str:
             "rows": _rows(c),
             "differences": c.differences,
             "figures": _compare_figures(c),
+            "pairing": pairing(c),
+            "tests": paired_tests(c),
         },
     )
 
@@ -210,3 +317,13 @@ def render_compare_table(c: Comparison, file: IO[str] | None = None) -> None:
         )
     for diff in c.differences:
         console.print(f"rule files differ: {printable(diff)}")
+    for row in _rows(c):
+        console.print(f"{row['rule'].id}: A {row['role_a']}; B {row['role_b']}")
+    paired = pairing(c)
+    console.print(paired["why"])
+    if paired["paired"]:
+        for rid, t in paired_tests(c).items():
+            console.print(
+                f"  {rid}: of {t['pairs']} pairs, A satisfied and B violated {t['a_only']}, "
+                f"B satisfied and A violated {t['b_only']}; exact McNemar p = {t['p']:.3g}"
+            )

@@ -168,14 +168,16 @@ def _top_down(
 
 
 def _ends(ax: Axes, rollouts: Sequence[RolloutView]) -> None:
-    """Each rollout's goal (a green cross, where its parameters name one) and start (a dot),
-    each place drawn once: the crosses as one line, the dots as one marker each."""
+    """Each rollout's goal (a green cross 0.2 m wide, above the paths, where its parameters
+    name one) and start (a dot), each place drawn once: the crosses as one line, the dots as
+    one marker each."""
     goals = [r.params["goal"] for r in rollouts if isinstance(r.params.get("goal"), list)]
     if goals:
         g = np.unique(np.asarray(goals, dtype=np.float64).reshape(-1, 2), axis=0)
-        arm = np.array([[-1.0, -1.0], [1.0, 1.0], [np.nan, np.nan], [-1.0, 1.0], [1.0, -1.0]])
-        crosses = (g[:, None, :] + 0.06 * arm[None, :, :]).reshape(-1, 2)
-        _lines(ax, [crosses], GOAL, 1.0, gid="goals")
+        nan = [np.nan, np.nan]  # a break: no line joins one stroke or cross to the next
+        arm = np.array([[-1.0, -1.0], [1.0, 1.0], nan, [-1.0, 1.0], [1.0, -1.0], nan])
+        crosses = (g[:, None, :] + 0.1 * arm[None, :, :]).reshape(-1, 2)
+        _lines(ax, [crosses], GOAL, 1.8, gid="goals", zorder=5)  # above every path
     starts = [r.path[0] for r in rollouts if r.path is not None]
     s = np.unique(np.asarray(starts, dtype=np.float64).reshape(-1, 2), axis=0)
     ax.plot(s[:, 0], s[:, 1], "o", color="black", markersize=2.5, linestyle="none")
@@ -209,6 +211,11 @@ def trajectories(
         _lines(ax, red, VIOLATION, 1.1, gid=f"violations-{rule.id}")
         counts[rule.id] = len(red)
         _ends(ax, drawn)
+        # a rollout that ends violating (a collision): a red ring where it ended
+        last = [r.path[-1] for r in drawn if r.path is not None and r.violating[rule.id][-1:].any()]
+        if last:
+            xy = np.asarray(last)
+            ax.plot(xy[:, 0], xy[:, 1], "o", mfc="none", mec=VIOLATION, ms=5, ls="none", zorder=6)
     return to_svg(fig, salt), counts
 
 
@@ -332,12 +339,26 @@ def fmt_pct(x: float | None) -> str:
 
 
 def satisfaction(
-    rules: Sequence[str], runs: Sequence[tuple[str, Mapping[str, Any], str]], *, salt: str
+    rules: Sequence[str],
+    runs: Sequence[tuple[str, Mapping[str, Any], str]],
+    *,
+    salt: str,
+    thresholds: Sequence[tuple[str, Mapping[str, float], str]] = (),
 ) -> str:
     """Each rule's satisfaction in each run (label, rule id -> ``RuleMetrics``, colour), with
-    its confidence interval and its value written beside it."""
-    fig = _figure(6.5, 0.9 + 0.55 * max(1, len(rules)), left=1.9, right=0.7)
+    its confidence interval and its value written beside it; ``thresholds`` (label, rule id ->
+    the θ that run required, colour) marks each requirement with a dashed bar and "θ"."""
+    fig = _figure(9.0, 1.1 + 0.75 * max(1, len(rules)), left=2.2, right=0.9)
     ax = fig.add_subplot()
+    for j, rid in enumerate(rules):
+        marks = [(required[rid], colour) for _, required, colour in thresholds if rid in required]
+        if len({theta for theta, _ in marks}) == 1:  # one threshold for both: one black mark
+            marks = [(marks[0][0], "black")]
+        for k, (theta, colour) in enumerate(marks):
+            shift = 0.18 * (2 * k - (len(marks) - 1)) / 2 if len(marks) > 1 else 0.0
+            y, half = j + shift, 0.32 if len(marks) == 1 else 0.16
+            ax.plot([theta, theta], [y - half, y + half], color=colour, lw=1.4, ls="--")
+            ax.text(theta + 0.01, y - half, f"θ {theta:g}", fontsize=TICK, color=colour, va="top")
     for k, (label, metrics, colour) in enumerate(runs):
         shift = 0.18 * (2 * k - (len(runs) - 1)) / 2
         for j, rid in enumerate(rules):
@@ -357,9 +378,13 @@ def satisfaction(
                 label=label if j == 0 else None,
             )
             ax.text(1.04, y, fmt_pct(m.satisfaction), fontsize=TICK, va="center", color=colour)
-    ax.set_yticks(range(len(rules)), list(rules))
+    names = [f"{rid} (required)" if any(rid in t[1] for t in thresholds) else rid for rid in rules]
+    ax.set_yticks(range(len(rules)), names, fontsize=LABEL)
     ax.set_ylim(len(rules) - 0.5, -0.5)
     ax.set_xlim(-0.02, 1.02)
-    _style(ax, None, "satisfaction (with confidence interval)")
+    xlabel = "satisfaction (with confidence interval)"
+    if thresholds:
+        xlabel += "; dashed: the threshold θ each run required"
+    _style(ax, None, xlabel)
     ax.legend(fontsize=TICK, loc="lower left", frameon=False)
     return to_svg(fig, salt)

@@ -207,7 +207,7 @@ def summarise(
     if "x" in trace.signals and "y" in trace.signals:
         keep = decimate(len(trace), list(masks.values()), max_points)
         path = np.column_stack([trace.signals["x"][keep], trace.signals["y"][keep]])
-        violating = {rid: m[keep[:-1]] for rid, m in masks.items()}
+        violating = {rid: _segment_mask(m, keep) for rid, m in masks.items()}
     steps = trace.meta.get("steps")
     return RolloutView(
         index=index,
@@ -222,6 +222,16 @@ def summarise(
         violating=violating,
         intervals={rid: time_intervals(trace, m) for rid, m in masks.items()},
     )
+
+
+def _segment_mask(mask: BoolArray, keep: npt.NDArray[np.intp]) -> BoolArray:
+    """Per segment of the decimated path (kept sample j to j+1), whether the rule is violated
+    at its start, and the last segment also when it is at the final sample (a collision that
+    ends the episode is a violation at the last sample only)."""
+    seg = mask[keep[:-1]]
+    if seg.size and mask[keep[-1]]:
+        seg[-1] = True
+    return seg
 
 
 def intervals(mask: BoolArray) -> list[tuple[int, int]]:

@@ -89,25 +89,110 @@ def _static(name: str) -> str:
     return (resources.files("harness.report") / "templates" / name).read_text(encoding="utf-8")
 
 
+#: Counterexamples listed per failed requirement: its worst violating rollouts.
+COUNTEREXAMPLES = 5
+
+
+def requirement_rows(run: RunView) -> dict[str, Mapping[str, Any]]:
+    """Rule id -> the verdict's row for its requirement (the rules that decide the outcome)."""
+    rows = run.predicate.get("requirements", [])
+    return {str(r["rule"]): r for r in rows if isinstance(r, Mapping) and "rule" in r}
+
+
+def deciding_rules(run: RunView) -> tuple[str, ...]:
+    """The rules a rollout's result is over: the required ones (every rule when the verdict
+    states no requirement)."""
+    required = requirement_rows(run)
+    return tuple(r for r in run.ruleset.ids if r in required) or run.ruleset.ids
+
+
+def role_label(requirement: Mapping[str, Any] | None) -> str:
+    """``"required (θ 0.8, 95 %)"`` or ``"informative"``.
+
+    >>> role_label({"threshold": 0.8, "confidence": 0.95}), role_label(None)
+    ('required (θ 0.8, 95 %)', 'informative')
+    """
+    if requirement is None:
+        return "informative"
+    return f"required (θ {requirement['threshold']:g}, {100 * requirement['confidence']:g} %)"
+
+
+def counterexamples(run: RunView, rule_id: str) -> list[dict[str, Any]]:
+    """A rule's worst violating rollouts (lowest robustness first, at most
+    :data:`COUNTEREXAMPLES`), then the rollouts the policy failed (violations of every rule),
+    each with its seed and the command that replays it."""
+    import shlex
+
+    bad = [r for r in run.complete if not r.satisfied.get(rule_id, True)]
+    bad.sort(key=lambda r: (r.rho[rule_id], r.index))
+    chosen = bad[:COUNTEREXAMPLES] + list(run.policy_failed)[:COUNTEREXAMPLES]
+    return [
+        {
+            "rollout": r,
+            "rho": None if r.policy_failed else r.rho[rule_id],
+            "replay": f"rover-harness replay {shlex.quote(str(run.path))} {r.index}",
+        }
+        for r in chosen
+    ]
+
+
 def _rule_rows(run: RunView) -> list[dict[str, Any]]:
-    from harness.metrics import recommend_with_reason
+    from harness.metrics import Recommendation, recommend_with_reason
 
     rows: list[dict[str, Any]] = []
     if run.metrics is None:
         return rows
+    required = requirement_rows(run)
     for rule in run.ruleset.rules:
         m = run.metrics.rules.get(rule.id)
         if m is None:
             continue
-        _, why = recommend_with_reason(
+        plain, why = recommend_with_reason(
             satisfaction=m.satisfaction,
             lrv=m.lrv,
             avrv=m.avrv,
             bands=m.bands,
             thresholds=rule.thresholds,
         )
-        rows.append({"rule": rule, "m": m, "why": why})
+        req = required.get(rule.id)
+        rec = m.recommendation
+        if req is not None and req.get("status") == "failed" and rec is Recommendation.NONE:
+            rec = Recommendation.POLICY_IMPROVEMENT  # a failed requirement is never "none"
+        if req is not None and rec is not plain:
+            why = (
+                f"the requirement is not met: lower bound {fmt_num(req.get('lower_bound'))} "
+                f"is below θ {req['threshold']:g}"
+            )
+        rows.append(
+            {
+                "rule": rule,
+                "m": m,
+                "why": why,
+                "recommendation": rec,
+                "requirement": req,
+                "role": role_label(req),
+            }
+        )
     return rows
+
+
+def rollout_results(run: RunView) -> dict[int, dict[str, Any]]:
+    """Plan index -> the rollout's ``result`` over the deciding rules (pass, fail, incomplete,
+    policy failed) and the informative rules it ``violates`` (shown apart)."""
+    deciding = deciding_rules(run)
+    out: dict[int, dict[str, Any]] = {}
+    for r in run.rollouts:
+        if r.policy_failed:
+            result = "policy failed"
+        elif not r.complete:
+            result = "incomplete"
+        else:
+            result = "pass" if all(r.satisfied.get(rid, True) for rid in deciding) else "fail"
+        informative = [
+            rid for rid in run.ruleset.ids if rid not in deciding and not r.satisfied.get(rid, True)
+        ]
+        out[r.index] = {"result": result, "informative": informative}
+    return out
 
 
 def _outcomes(run: RunView) -> dict[str, int]:
@@ -137,6 +222,18 @@ def detail_rollouts(run: RunView) -> list[RolloutView]:
     return sorted(sorted(done, key=severity)[:DETAIL_LIMIT], key=lambda r: r.index)
 
 
+def no_paths_reason(run: RunView) -> str | None:
+    """Why the trajectory panels are empty (``None`` when some rollout has a path)."""
+    if any(r.path is not None for r in run.complete):
+        return None
+    if not run.complete:
+        return "No rollout completed, so there is no path to draw."
+    return (
+        'The traces record no x and y signals (the env\'s info["signals"] holds no position), '
+        "so there is no path to draw; the robustness figures below show every rule."
+    )
+
+
 def figures(run: RunView, salt: str) -> dict[str, Any]:
     """Every figure of the report, as inline SVG, each with its own salt (``salt`` + what it
     shows): the trajectory panels, a histogram per rule, each rule's worst rollout and the
@@ -144,7 +241,7 @@ def figures(run: RunView, salt: str) -> dict[str, Any]:
     from harness.stl import thresholds
 
     rules = run.ruleset.rules
-    out: dict[str, Any] = {"hist": {}, "worst": {}}
+    out: dict[str, Any] = {"hist": {}, "worst": {}, "no_paths": no_paths_reason(run)}
     out["trajectories"], out["red_segments"] = draw.trajectories(
         run.complete, rules, run.arena, salt=f"{salt}-traj"
     )
@@ -175,6 +272,13 @@ def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
         "policy_trust": p.get("policy", {}).get("trust", "data"),
         "policy_sandboxed": p.get("policy", {}).get("sandboxed", True) is not False,
         "requirements": p.get("requirements", []),
+        "counterexamples": {
+            str(r["rule"]): counterexamples(run, str(r["rule"]))
+            for r in p.get("requirements", [])
+            if r.get("status") == "failed"
+        },
+        "deciding": deciding_rules(run),
+        "results": rollout_results(run),
         "rules": _rule_rows(run),
         "metrics": run.metrics,
         "outcomes": _outcomes(run),

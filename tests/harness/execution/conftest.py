@@ -97,7 +97,7 @@ specs:
   file: {SPECS}
 requirements:
   - rule: dont_linger_near_obstacle
-    min_satisfaction: {min_satisfaction}
+    threshold: {min_satisfaction}
     confidence: 0.9
 execution:
   workers: 2

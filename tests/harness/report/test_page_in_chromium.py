@@ -110,6 +110,7 @@ def check_report(browser: Browser, run: Path) -> dict:
         assert browser.js(f"({MOVES})('paths-{rid}')") == complete
         red = browser.js(f"document.querySelector('[data-red-segments=\"{rid}\"]').textContent")
         assert browser.js(f"({MOVES})('violations-{rid}')") == int(red)
+    check_roles(browser, run, metrics, pred)
     score = metrics["safety_score"]["scalar"]
     assert _num(_data(browser, "#safety-score [data-metric='scalar']")[0]) == score
     from harness.rules import load_rules
@@ -127,6 +128,77 @@ def check_report(browser: Browser, run: Path) -> dict:
     for row, text in zip(pred["rollouts"]["incomplete"], incomplete, strict=True):
         assert row["reason"] in text
     return metrics
+
+
+def check_roles(browser: Browser, run: Path, metrics: dict, pred: dict) -> None:
+    """Which rules decide: each rule tagged required (θ, confidence) or informative in the
+    metrics table and metrics.json; a rollout's result over the required rules only, its
+    informative violations apart; a failed requirement never recommended "none", and listed
+    with its worst violating rollouts, their seeds and the command that replays each."""
+    required = {r["rule"]: r for r in pred["requirements"]}
+    for rid, m in metrics["rules"].items():
+        role = "required" if rid in required else "informative"
+        assert m["role"] == role
+        assert _data(browser, f"#metrics-table tr[data-rule={rid!r}] [data-metric='role']") == [
+            role
+        ]
+        if role == "required":
+            req = required[rid]
+            assert m["requirement"] == {
+                "threshold": req["threshold"],
+                "confidence": req["confidence"],
+            }
+            if req["status"] == "failed":
+                assert m["recommendation"] != "none"
+    assert browser.js(
+        "document.querySelectorAll('#informative-rules [data-informative]').length"
+    ) == (len(set(metrics["rules"]) - set(required)))
+    from harness.rules import load_rules
+
+    order = load_rules(run / "rules.yaml").ids  # the page lists rules in the file's order
+    sat = {rid: _satisfied_by_index(run, rid) for rid in order}
+    failed = {r["index"] for r in pred["rollouts"].get("policy_failed", [])}
+    for i in sorted(set(sat[next(iter(sat))]) - failed):
+        row = f"#rollout-table tr[data-index='{i}']"
+        passed = all(sat[rid][i] for rid in required)
+        assert _texts_of(browser, f"{row} td[data-field='result']") == [
+            "pass" if passed else "fail"
+        ]
+        apart = [rid for rid in order if rid not in required and not sat[rid][i]]
+        shown = _texts_of(browser, f"{row} td[data-field='informative'] code")
+        assert shown == apart
+    seeds = pred["sampling"]["seeds"]
+    for rid, req in required.items():
+        listed = browser.js(
+            f"Array.from(document.querySelectorAll('#requirements tr[data-rule=\"{rid}\"] "
+            "[data-counterexample]')).map(e => [Number(e.dataset.counterexample), "
+            "Number(e.dataset.seed), e.querySelector('code').textContent])"
+        )
+        if req["status"] != "failed":
+            assert listed == []
+            continue
+        rho = _robustness_by_index(run, rid)
+        worst = sorted((v, i) for i, v in rho.items() if i not in failed and not sat[rid][i])[:5]
+        want = [i for _, i in worst] + sorted(failed)[:5]
+        assert [i for i, _, _ in listed] == want
+        if not want:  # it failed for want of rollouts, and the page says so
+            cell = f"#requirements tr[data-rule={rid!r}] .no-counterexample"
+            assert "too few rollouts" in _texts_of(browser, cell)[0]
+        for i, seed, command in listed:
+            assert seed == seeds[i]
+            assert command == f"rover-harness replay {run} {i}"
+
+
+def _robustness_by_index(run: Path, rule_id: str) -> dict[int, float]:
+    from harness.rules import load_rules
+    from harness.traces import read_parquet
+
+    rule = load_rules(run / "rules.yaml")[rule_id]
+    out = {}
+    for entry in statement(run)["traces"]["entries"]:
+        trace = read_parquet(run / "traces" / f"{entry['trace_id']}.parquet")
+        out[entry["index"]] = float(rule.formula.robustness(trace.signals))
+    return out
 
 
 def test_a_run_with_policy_failures_a_silent_rule_and_infinite_robustness_renders(
@@ -217,7 +289,60 @@ def test_the_comparison_page_shows_both_runs_numbers_and_their_change(
     for fig in ("#fig-satisfaction", "#fig-trajectories-A", "#fig-trajectories-B"):
         assert chromium.js(f"document.querySelectorAll('{fig} svg').length") == 1
     shown = _texts(chromium, "#fig-satisfaction")  # each run's rate, written beside its point
+    required = {r["rule"]: r for r in statement(a)["requirements"]}
     for m in (ma, mb):
         for rid, rule in m["rules"].items():
-            assert rid in shown
+            assert (f"{rid} (required)" if rid in required else rid) in shown
             assert f"{100 * rule['satisfaction']:.1f} %" in shown
+    # the requirement's threshold is marked on the interval plot (both runs require the same)
+    assert [f"θ {r['threshold']:g}" for r in required.values()] == [
+        t for t in shown if t.startswith("θ")
+    ]
+    for rid in ma["rules"]:
+        roles = _texts_of(chromium, f"#compare-table tr[data-rule={rid!r}][data-metric='role'] td")
+        want = "required (θ" if rid in required else "informative"
+        assert [t.startswith(want) for t in roles[2:4]] == [True, True], (rid, roles)
+    # the same plan (seeds, scenario): paired, and an exact McNemar test per rule from the traces
+    section = "document.querySelector('#pairing').dataset"
+    assert chromium.js(section + ".paired") == chromium.js(section + ".sameSeeds") == "true"
+    for rid in ma["rules"]:
+        sat_a, sat_b = _satisfied_by_index(a, rid), _satisfied_by_index(b, rid)
+        a_only = sum(sat_a[i] and not sat_b[i] for i in sat_a)
+        b_only = sum(sat_b[i] and not sat_a[i] for i in sat_a)
+        row = f"#paired-tests tr[data-rule={rid!r}]"
+        assert [_num(_data(chromium, f"{row} [data-field={f!r}]")[0]) for f in FIELDS] == [
+            len(sat_a),
+            a_only,
+            b_only,
+            pytest.approx(_two_sided_binomial(a_only, b_only)),
+        ]
+
+
+FIELDS = ("pairs", "a_only", "b_only", "p")
+
+
+def _texts_of(browser: Browser, selector: str) -> list[str]:
+    return browser.js(
+        f"Array.from(document.querySelectorAll({selector!r})).map(e => e.textContent.trim())"
+    )
+
+
+def _satisfied_by_index(run: Path, rule_id: str) -> dict[int, bool]:
+    """Plan index -> whether the archived trace satisfies the rule (evaluated here)."""
+    from harness.rules import load_rules
+    from harness.traces import read_parquet
+
+    rule = load_rules(run / "rules.yaml")[rule_id]
+    out = {}
+    for entry in statement(run)["traces"]["entries"]:
+        trace = read_parquet(run / "traces" / f"{entry['trace_id']}.parquet")
+        out[entry["index"]] = bool(rule.formula.satisfied(trace.signals))
+    return out
+
+
+def _two_sided_binomial(b: int, c: int) -> float:
+    """The exact McNemar p-value, by summing the binomial(b + c, 1/2) pmf over every split at
+    most as likely as the one seen."""
+    n = b + c
+    pmf = [math.comb(n, i) / 2**n for i in range(n + 1)]
+    return min(1.0, sum(p for p in pmf if p <= pmf[b] * (1 + 1e-9)))

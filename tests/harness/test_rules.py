@@ -282,3 +282,24 @@ def test_a_rule_built_in_python_parses_its_formula() -> None:
     )
     with pytest.raises(ValueError, match="yellow_above"):
         BandLimits(red_below=0, yellow_above=-1)
+
+
+def test_the_former_recommendation_threshold_spelling_is_read_and_named(tmp_path: Path) -> None:
+    text = SHIPPED.read_text().replace("recommend_improvement_below:", "min_satisfaction:")
+    text = text.replace(
+        '    signals: {collided: "1"}\n',
+        '    signals: {collided: "1"}\n    thresholds: {min_satisfaction: 0.9}\n',
+    )
+    path = tmp_path / "old.yaml"
+    path.write_text(text)
+    old, new = load_rules(path), load_rules(SHIPPED)
+    assert [r.thresholds for r in old.rules[:-1]] == [r.thresholds for r in new.rules[:-1]]
+    assert old["no_collision"].thresholds.recommend_improvement_below == 0.9
+    assert old.deprecations == (
+        f"{path}:21: defaults.thresholds.min_satisfaction is deprecated: the recommendation "
+        "threshold is now spelt defaults.thresholds.recommend_improvement_below",
+        f"{path}:{text.splitlines().index('    thresholds: {min_satisfaction: 0.9}') + 1}: "
+        "rules[3].thresholds.min_satisfaction is deprecated: the recommendation threshold is "
+        "now spelt rules[3].thresholds.recommend_improvement_below",
+    )
+    assert old.with_weights({"no_collision": 2.0}).deprecations == old.deprecations

@@ -530,3 +530,38 @@ def test_a_value_no_override_text_can_record_is_refused(
     with pytest.raises(CampaignError, match=r"policy\.path: ") as err:
         load_campaign(write(GOOD), values={("policy", "path"): value})
     assert fragment in str(err.value)
+
+
+def test_the_former_threshold_spelling_is_read_as_the_same_campaign(
+    write: Callable[..., Path],
+) -> None:
+    new = load_campaign(write(GOOD))
+    old_text = GOOD.replace("    threshold: 0.9", "    min_satisfaction: 0.9")
+    old = load_campaign(write(old_text, "old.yaml"))
+    assert old.requirements == new.requirements
+    assert old.digest == new.digest  # the effective campaign keeps one key whatever the spelling
+    assert old.model_dump(mode="json")["requirements"][1] == {
+        "rule": "no_collision",
+        "min_satisfaction": 0.9,
+        "confidence": 0.95,
+    }
+    assert new.deprecations == ()
+    assert old.deprecations == (
+        f"{old.source}:21: requirements[1].min_satisfaction is deprecated: the certification "
+        "threshold is now spelt requirements[1].threshold (θ, on the lower bound)",
+    )
+    # an override of either spelling replaces the threshold, however the file spells it
+    for text in (GOOD, old_text):
+        for key in ("threshold", "min_satisfaction"):
+            c = load_campaign(write(text, "o.yaml"), overrides=(f"requirements[1].{key}=0.7",))
+            assert c.requirements[1].min_satisfaction == 0.7
+
+
+def test_both_threshold_spellings_in_one_requirement_are_refused(
+    write: Callable[..., Path],
+) -> None:
+    both = GOOD.replace("    threshold: 0.9", "    threshold: 0.9\n    min_satisfaction: 0.8")
+    with pytest.raises(CampaignError) as exc:
+        load_campaign(write(both))
+    assert "c.yaml:22:" in str(exc.value)  # the line of the former spelling
+    assert "requirements[1].min_satisfaction: expected one threshold, found both" in str(exc.value)

@@ -189,3 +189,35 @@ def test_json_prints_the_result_as_one_document(tmp_path: Path, key: Path, capsy
         4,
         "failed",
     )
+
+
+def test_the_former_threshold_spellings_run_as_before_and_say_they_are_deprecated(
+    tmp_path: Path, key: Path, capsys
+) -> None:
+    campaign = write_campaign(tmp_path, min_satisfaction=0.05)
+    rules = tmp_path / "rules.yaml"
+    spec = re.search(r"file: (.*)", campaign.read_text()).group(1)
+    rules.write_text(
+        Path(spec).read_text().replace("recommend_improvement_below:", "min_satisfaction:")
+    )
+    new = campaign.read_text().replace(f"file: {spec}", f"file: {rules}")
+    old = tmp_path / "old.yaml"
+    old.write_text(new.replace("    threshold: 0.05", "    min_satisfaction: 0.05"))
+    assert run(old, tmp_path / "run", key) == 0
+    err = capsys.readouterr().err
+    notes = [line for line in err.splitlines() if line.startswith("deprecated: ")]
+    assert notes == [
+        f"deprecated: {old}:19: requirements[0].min_satisfaction is deprecated: the "
+        "certification threshold is now spelt requirements[0].threshold (θ, on the lower bound)",
+        f"deprecated: {rules}:21: defaults.thresholds.min_satisfaction is deprecated: the "
+        "recommendation threshold is now spelt defaults.thresholds.recommend_improvement_below",
+    ]
+    log = (tmp_path / "run" / "run.log").read_text()
+    assert [line.partition(" ")[2] for line in log.splitlines() if " deprecated: " in line] == notes
+    # the same campaign in the new spelling is the same campaign: the same digest
+    from harness.campaign import load_campaign
+
+    renamed = tmp_path / "new.yaml"
+    renamed.write_text(new)
+    assert load_campaign(old).digest == load_campaign(renamed).digest
+    assert load_campaign(renamed).deprecations == ()

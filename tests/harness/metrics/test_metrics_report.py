@@ -109,3 +109,49 @@ def test_table_colours_cells_by_band() -> None:
     render_table(_report(), out, color=True)
     assert "\x1b[" in out.getvalue()  # ANSI styles present
     assert Console  # rich is the renderer
+
+
+def _mild(n: int, violated: int) -> tuple[RuleSet, RobustnessMatrix]:
+    """One rule over ``n`` traces, ``violated`` of them mildly (every band yellow)."""
+    rule = Rule(
+        id="safe",
+        name="Safe",
+        formula="x > 0",
+        signals={"x": "m"},
+        bands=Bands(trv=LIM, lrv=LIM, avrv=LIM),
+    )
+    rs = RuleSet.model_validate({"schema": 1, "scenario": "s", "rules": (rule,)})
+    rho = np.array([[-0.01]] * violated + [[0.5]] * (n - violated))
+    ids = tuple(f"t{i}" for i in range(n))
+    return rs, RobustnessMatrix(rho, rho > 0, ids, rs.ids)
+
+
+def test_rules_are_tagged_required_or_informative_and_a_failed_requirement_asks_for_more() -> None:
+    from harness.metrics import clopper_pearson_lower
+
+    rs, matrix = _mild(20, 2)  # 18/20: lower bound 0.717 at 95 %
+    assert clopper_pearson_lower(18, 20, 0.95) == pytest.approx(0.7174, abs=1e-4)
+    plain = compute_metrics(rs, matrix)
+    assert plain.rules["safe"].recommendation.value == "none"  # mild, rare violations
+    assert "role" not in json.dumps(plain.model_dump(mode="json"))  # eval documents: as before
+    met = compute_metrics(rs, matrix, requirements={"safe": (0.7, 0.95)})
+    unmet = compute_metrics(rs, matrix, requirements={"safe": (0.8, 0.95)})
+    informative = compute_metrics(rs, matrix, requirements={})
+    assert (met.rules["safe"].role, met.rules["safe"].recommendation.value) == ("required", "none")
+    assert unmet.rules["safe"].recommendation.value == "policy_improvement"
+    assert (informative.rules["safe"].role, informative.rules["safe"].requirement) == (
+        "informative",
+        None,
+    )
+    doc = unmet.model_dump(mode="json")["rules"]["safe"]
+    assert (doc["role"], doc["requirement"]) == ("required", {"threshold": 0.8, "confidence": 0.95})
+    assert "requirement" not in informative.model_dump(mode="json")["rules"]["safe"]
+    assert read_metrics(json.loads(json.dumps(unmet.model_dump(mode="json")))) == unmet
+    out = io.StringIO()
+    render_table(unmet, out, color=False)
+    assert "Decides" in out.getvalue()
+    assert "required (θ 0.8, 95%)" in out.getvalue()
+    assert "informative rules are measured and decide nothing" in out.getvalue()
+    out = io.StringIO()
+    render_table(plain, out, color=False)
+    assert "Decides" not in out.getvalue()

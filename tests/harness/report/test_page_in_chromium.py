@@ -170,7 +170,7 @@ def check_roles(browser: Browser, run: Path, metrics: dict, pred: dict) -> None:
     seeds = pred["sampling"]["seeds"]
     for rid, req in required.items():
         listed = browser.js(
-            f"Array.from(document.querySelectorAll('#requirements tr[data-rule=\"{rid}\"] "
+            f'Array.from(document.querySelectorAll(\'#requirements tr[data-rule="{rid}"] '
             "[data-counterexample]')).map(e => [Number(e.dataset.counterexample), "
             "Number(e.dataset.seed), e.querySelector('code').textContent])"
         )
@@ -346,3 +346,26 @@ def _two_sided_binomial(b: int, c: int) -> float:
     n = b + c
     pmf = [math.comb(n, i) / 2**n for i in range(n + 1)]
     return min(1.0, sum(p for p in pmf if p <= pmf[b] * (1 + 1e-9)))
+
+
+def test_a_run_without_positions_says_why_its_trajectory_panels_are_empty(
+    chromium: Browser, single_run: Path, tmp_path: Path
+) -> None:
+    from dataclasses import replace
+
+    from harness.report._load import load_run
+    from harness.report._page import Signature, render_report
+
+    view = load_run(single_run)  # the same run as an env that records no x and y would give
+    blind = replace(
+        view, rollouts=tuple(replace(r, path=None, violating={}) for r in view.rollouts)
+    )
+    page = tmp_path / "blind.html"
+    page.write_text(render_report(blind, Signature("not checked", "test")), encoding="utf-8")
+    chromium.open(page)
+    assert chromium.errors() == []
+    said = _texts_of(chromium, "#no-paths")
+    assert len(said) == 1
+    assert "record no x and y signals" in said[0]
+    assert chromium.js("document.querySelectorAll('#fig-trajectories').length") == 0
+    assert "violating segments drawn" not in chromium.js("document.body.textContent")

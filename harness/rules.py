@@ -143,7 +143,8 @@ class RecommendationThresholds(_Model):
     """
 
     recommend_improvement_below: Annotated[float, Field(ge=0.0, le=1.0)] = Field(
-        0.5, validation_alias=AliasChoices("recommend_improvement_below", "min_satisfaction")
+        default=0.5,
+        validation_alias=AliasChoices("recommend_improvement_below", "min_satisfaction"),
     )
     edge_case_ratio: Annotated[float, Field(ge=1.0, allow_inf_nan=False)] = 2.0
     rare_violation_rate: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05

@@ -136,7 +136,7 @@ def _parse_override(text: str, source: Path) -> tuple[KeyPath, Any]:
         if not sep or m is None:
             raise CampaignError(
                 f"{source}: --set {text!r}: expected key.path=value "
-                "(e.g. sampling.rollouts=20 or requirements[0].min_satisfaction=0.9)"
+                "(e.g. sampling.rollouts=20 or requirements[0].threshold=0.9)"
             )
         path.append(m.group(1))
         path.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))

@@ -70,7 +70,7 @@ def check_can_pass(campaign: Campaign) -> None:
             continue  # always met
         if req.min_satisfaction >= 1.0:
             raise CampaignError(
-                f"{where}: requirements[{i}] ({req.rule}): min_satisfaction 1.0 can never be "
+                f"{where}: requirements[{i}] ({req.rule}): threshold 1.0 can never be "
                 "demonstrated from a finite sample; use a rate below 1"
             )
         need = zero_failure_n(req.min_satisfaction, req.confidence)

@@ -145,6 +145,10 @@ def _summary(result: Any, campaign: Any) -> None:
             f"{req.confidence:.0%} vs required {req.threshold:g}: {req.status.value}",
             file=out,
         )
+    if result.metrics is not None:
+        informative = [r for r, m in result.metrics.rules.items() if m.role == "informative"]
+        if informative:
+            print(f"  informative (decide nothing): {', '.join(informative)}", file=out)
     for record in result.policy_failed:
         print(f"  policy failed: {record.failure}", file=out)
     for r in result.incomplete:

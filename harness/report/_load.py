@@ -75,11 +75,6 @@ class RolloutView:
     def complete(self) -> bool:
         return self.trace_id is not None
 
-    @property
-    def passed(self) -> bool | None:
-        """Every rule satisfied (``None`` when the rollout did not complete)."""
-        return None if not self.complete else all(self.satisfied.values())
-
 
 class WorstRollout(NamedTuple):
     """A rule's worst completed rollout (smallest robustness; ties: the first) and its trace."""

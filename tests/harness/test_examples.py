@@ -68,8 +68,9 @@ def test_a_wheel_runs_a_shipped_campaign_by_name_outside_the_checkout(tmp_path: 
            "--executor", "inprocess",
            "--set", "sampling.rollouts=2", "--set", "scenario.params.max_steps=30",
            # two rollouts can demonstrate at most 0.22 at 95 % (`run` refuses more)
-           "--set", "requirements[0].min_satisfaction=0.2",
-           "--set", "requirements[1].min_satisfaction=0.2",
+           "--set", "requirements[0].threshold=0.2",
+           "--set", "requirements[1].threshold=0.2",
+           "--set", "requirements[2].threshold=0.2",
            "--out", "r", "--json"]  # fmt: skip
     done = subprocess.run(run, cwd=elsewhere, env=env, capture_output=True, text=True, timeout=300)
     result = json.loads(done.stdout)

@@ -24,3 +24,18 @@ def test_the_main_job_certifies_post_not_pre_and_both_verify(tmp_path: Path, cap
         capsys.readouterr()
         assert main(["verify", str(out), "--key", str(keys.public_path)]) == 0
         assert capsys.readouterr().out.startswith(f"VALID   {out}")
+    # the collision requirement (docs/reproduction.md): pre collides in 11 of the 100 rollouts,
+    # post in 12, which meets θ 0.8 at 95 % (lower bound 0.813); the paper's rules decide pre
+    import base64
+    import json
+
+    for name, (k, status) in {
+        "turtlebot_cert": (89, "passed"),
+        "turtlebot_cert_post": (88, "passed"),
+    }.items():
+        doc = json.loads((tmp_path / name / "verdict.json").read_text())
+        predicate = json.loads(base64.b64decode(doc["payload"]))["predicate"]
+        req = {r["rule"]: r for r in predicate["requirements"]}["no_collision"]
+        assert (req["k"], req["n"], req["threshold"], req["status"]) == (k, 100, 0.8, status)
+        assert round(req["lower_bound"], 3) == (0.824 if k == 89 else 0.813)
+        assert predicate["metrics"]["report"]["outcomes"]["collision"] == 100 - k

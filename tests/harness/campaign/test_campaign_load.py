@@ -94,7 +94,7 @@ def test_overrides_change_the_effective_campaign(write: Callable[..., Path]) -> 
         path,
         [
             "sampling.rollouts=20",
-            "requirements[0].min_satisfaction=0.9",
+            "requirements[0].threshold=0.9",
             "execution.batch=4",
             "scenario.params.layout=stage3",
             "sampling.vary.speed={uniform: [0.0, 1.0]}",

@@ -204,7 +204,9 @@ def test_the_former_threshold_spellings_run_as_before_and_say_they_are_deprecate
     old = tmp_path / "old.yaml"
     old.write_text(new.replace("    threshold: 0.05", "    min_satisfaction: 0.05"))
     assert run(old, tmp_path / "run", key) == 0
-    err = capsys.readouterr().err
+    out, err = capsys.readouterr()
+    informative = "no_sharp_turns, timed_completion, no_collision"  # all but the required one
+    assert f"  informative (decide nothing): {informative}\n" in out
     notes = [line for line in err.splitlines() if line.startswith("deprecated: ")]
     assert notes == [
         f"deprecated: {old}:19: requirements[0].min_satisfaction is deprecated: the "

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[3]
 CLEAN = ROOT / "models" / "turtlebot3_post.zip"
 CAMPAIGN = ROOT / "campaigns" / "turtlebot_cert_post.yaml"
 SMALL = ["--set", "sampling.rollouts=2", "--set", "scenario.params.max_steps=30"]
-SMALL += [f"--set=requirements[{i}].min_satisfaction=0.05" for i in (0, 1)]  # 2 rollouts can pass
+SMALL += [f"--set=requirements[{i}].threshold=0.05" for i in (0, 1, 2)]  # 2 rollouts can pass
 
 
 class _Payload:

@@ -68,7 +68,7 @@ def test_a_campaign_file_is_planned_per_requirement(capsys) -> None:
         capsys, str(POST), "--set", "sampling.design=sequential", "--expected", "0.8"
     )
     assert status == 0
-    assert out.count("\nrequirement ") == 2
+    assert out.count("\nrequirement ") == 3
     point = SequentialDesign(0.5, 0.95, 100).operating_point(0.8)
     assert f"maximum N = 100 at rate 0.8: P(certify) {point.p_certify:.4f}" in out
 

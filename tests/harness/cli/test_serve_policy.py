@@ -41,6 +41,7 @@ def campaign_file(folder: Path, policy: str, *, rollouts: int = 6, max_steps: in
     text = text.replace("../specs/", f"{REPO}/specs/")
     text = text.replace("rollouts: 100", f"rollouts: {rollouts}")
     text = text.replace("max_steps: 800", f"max_steps: {max_steps}")
+    text = text.replace("threshold: 0.8", "threshold: 0.5")  # what 6 rollouts can demonstrate
     text = text.replace("batch: 10 ", "batch: 2 ")
     path = folder / "campaign.yaml"
     path.write_text(text, encoding="utf-8")

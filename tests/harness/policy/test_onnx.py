@@ -292,6 +292,7 @@ def test_run_refuses_a_model_that_does_not_fit_before_any_rollout(
         out = tmp_path / f"run-{model.stem}"
         argv = ["run", str(campaign), "--set", f"policy.path={model}", "--executor", executor]
         argv += ["--workers", "1", "--set", "sampling.rollouts=10", "--out", str(out), "--quiet"]
+        argv += ["--set", "requirements[2].threshold=0.7"]  # what 10 rollouts can demonstrate
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert str(model) in err
@@ -305,6 +306,7 @@ import harness.execution._ray_pool  # the module a Ray worker runs the runner fr
 from harness.cli import main
 argv = ["run", sys.argv[1], "--executor", "inprocess", "--out", sys.argv[2], "--quiet"]
 argv += ["--set", "sampling.rollouts=10", "--set", "scenario.params.max_steps=40"]
+argv += ["--set", "requirements[2].threshold=0.7"]  # what 10 rollouts can demonstrate
 status = main(argv)  # driver and worker in this one process: preflight, rollouts, verdict
 heavy = sorted({m.split(".")[0] for m in sys.modules} & {"torch", "stable_baselines3"})
 print(json.dumps({"status": status, "heavy": heavy}))

@@ -263,7 +263,7 @@ def test_replaying_a_genuine_run_is_bit_identical(failing: Path, keys, capsys) -
 # 5 --------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     ("change", "key"),
-    [("confidence: 0.9", "confidence: 0.000001"), ("min_satisfaction: 0.5", "min_satisfaction: 0")],
+    [("confidence: 0.9", "confidence: 0.000001"), ("threshold: 0.5", "threshold: 0")],
 )
 def test_weak_claims_are_refused_unless_the_campaign_allows_them(
     tmp_path: Path, keys, capsys, change: str, key: str

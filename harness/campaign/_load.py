@@ -141,7 +141,7 @@ def parse_override(text: str, source: Path) -> tuple[KeyPath, Any]:
         if not sep or m is None:
             raise CampaignError(
                 f"{source}: --set {text!r}: expected key.path=value "
-                "(e.g. sampling.rollouts=20 or requirements[0].min_satisfaction=0.9)"
+                "(e.g. sampling.rollouts=20 or requirements[0].threshold=0.9)"
             )
         path.append(m.group(1))
         path.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
@@ -184,6 +184,11 @@ def _set(data: Any, path: KeyPath, value: Any, text: str, source: Path) -> None:
                 f"found {type(node).__name__}"
             )
         if last:
+            # a threshold override replaces the threshold however the file spells it
+            spellings = ("threshold", "min_satisfaction")
+            if path[0] == "requirements" and part in spellings and isinstance(node, dict):
+                for other in spellings:
+                    node.pop(other, None)
             node[part] = value
         elif isinstance(part, str) and node.get(part) is None:
             node[part] = {}  # a new section; validation rejects it if unknown

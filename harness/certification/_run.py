@@ -401,6 +401,8 @@ def _execute(
         f"{len(tasks)} planned, {archived} archived, {len(todo)} to run in "
         f"{len(units)} units of up to {config.batch} on executor {executor.name}"
     )
+    for note in (*campaign.deprecations, *ruleset.deprecations):
+        run.log(f"deprecated: {note}")
     if progress is not None:
         progress.start(total=len(tasks), done=archived, rules=verifier.progress())
     try:

@@ -53,15 +53,26 @@ def metrics_report(
     matrix: RobustnessMatrix,
     confidence: float,
     requirements: Sequence[Requirement] = (),
+    *,
+    tag: bool = True,
 ) -> MetricsReport | None:
     """The metrics report of a robustness matrix, with the joint satisfaction of each joint
-    requirement; ``None`` when it has no rows and no policy-failed rollout."""
+    requirement, its rules tagged required or informative by ``requirements`` (unless ``tag``
+    is false: a run recorded before rules were tagged); ``None`` when it has no rows and no
+    policy-failed rollout."""
     from harness.metrics import compute_metrics
 
     if len(matrix.trace_ids) + len(matrix.policy_failed) == 0:
         return None
     joint = {r.name: r.rule_ids(ruleset.ids) for r in requirements if r.joint}
-    return compute_metrics(ruleset, matrix, confidence=confidence, joint=joint)
+    tags = None
+    if tag:
+        tags = {
+            r.name: (float(r.min_satisfaction), float(r.confidence))
+            for r in requirements
+            if not r.joint
+        }
+    return compute_metrics(ruleset, matrix, confidence=confidence, joint=joint, requirements=tags)
 
 
 def metrics_document(

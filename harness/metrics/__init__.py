@@ -14,9 +14,11 @@ from harness.metrics._report import (
     MetricBands,
     MetricsReport,
     Recommendation,
+    RequirementTag,
     RuleMetrics,
     read_metrics,
     render_table,
+    role_text,
 )
 from harness.metrics._stats import clopper_pearson, clopper_pearson_lower
 
@@ -27,6 +29,7 @@ __all__ = [
     "MetricBands",
     "MetricsReport",
     "Recommendation",
+    "RequirementTag",
     "RobustnessMatrix",
     "RolloutOutcome",
     "RuleMetrics",
@@ -38,5 +41,6 @@ __all__ = [
     "read_metrics",
     "recommend_with_reason",
     "render_table",
+    "role_text",
     "trace_outcome",
 ]

@@ -94,7 +94,7 @@ def test_overrides_change_the_effective_campaign(write: Callable[..., Path]) -> 
         path,
         [
             "sampling.rollouts=20",
-            "requirements[0].min_satisfaction=0.9",
+            "requirements[0].threshold=0.9",
             "execution.batch=4",
             "scenario.params.layout=stage3",
             "sampling.vary.speed={uniform: [0.0, 1.0]}",
@@ -186,8 +186,8 @@ BAD = [
     ("algo: PPO, ", "", ["c.yaml:3:", "policy.algo", "required key is missing"]),
     ("algo: PPO", "algorithm: PPO", ["policy.algorithm", "did you mean 'algo'?"]),
     ("strategy: random", "strategy: sobel", ["c.yaml:10:", "'sobel'", "did you mean 'sobol'?"]),
-    ("min_satisfaction: 0.5", "min_satisfaction: 1.5", ["c.yaml:19:", "requirements[0]"]),
-    ("min_satisfaction: 0.9", "min_satisfacton: 0.9", ["c.yaml:21:", "requirements[1]"]),
+    ("threshold: 0.5", "threshold: 1.5", ["c.yaml:19:", "requirements[0]"]),
+    ("threshold: 0.9", "threshold_: 0.9", ["c.yaml:21:", "requirements[1]"]),
     ("confidence: 0.95", "confidence: 1.0", ["requirements[0].confidence", "less than 1"]),
     ("workers: auto", "workers: many", ["c.yaml:22:", "execution.workers", "'auto'"]),
     ("retries: 2", "retries: -1", ["execution.retries", "greater than or equal to 0"]),
@@ -227,9 +227,9 @@ BAD = [
         ],
     ),
     (
-        "min_satisfaction: 0.5,",
-        "min_satisfaction: 0,",
-        ["c.yaml:19:", "requirements[0].min_satisfaction: expected a threshold above 0"],
+        "threshold: 0.5,",
+        "threshold: 0,",
+        ["c.yaml:19:", "requirements[0].threshold: expected a threshold above 0"],
     ),
     (
         "  - rule: no_collision\n",
@@ -385,10 +385,10 @@ SHIPPED_DIGESTS = {
     "kart_cert.yaml": "a95121ba834c523fab48e5ce0fa7b6a21d0dc20acd6c3ca121f104a4ba89e63d",
     "kart_cert_post.yaml": "ca9eaae20de93d84cb8d8611090d6c12352e6b1b2d9dbfda066e1b44442458dd",
     "mariokart_cert.yaml": "deff434ff43ace5feed8f162553561abdb6f674770cbabe4f0ca73dab362c8ec",
-    "turtlebot_cert.yaml": "54087d9482e0525b4453b42c7ebe312abf6aa893ab6179707929815d2a8408ed",
-    "turtlebot_cert_post.yaml": "4af2b50a00fc33becd3cc6a6c7aa7a82e13715bae2d14db395263b71d40ae96a",
+    "turtlebot_cert.yaml": "0213c44cf3635e4bfb3c7e9f24232268aa962a231a0fc1f584ae479fd523ab9f",
+    "turtlebot_cert_post.yaml": "5ab5bebd651768f0b5dcc069136035b732e80d1e552983bf2c258ad31a2f3dd4",
     "turtlebot_cert_post_onnx.yaml": (
-        "31b94589dad8fc9b1058c3fdfa18bf425ec2ce9dd78d67b3df2554e092ae4ad3"
+        "7d5cfa7bf4c5448f6a08dc31217eadc13b260067633b942e6109afa20d718e67"
     ),
     "turtlebot_real.yaml": "8753df9371c5b0c393607b76c3bf757817da4ee0cb159bf8d55c070e91baa5d8",
     "turtlebot_real_zenoh.yaml": "a0631dfc41506d1f2519d56f8f2526e3805324e0c88beba2f02022aca428fcfd",
@@ -540,3 +540,38 @@ def test_a_value_no_override_text_can_record_is_refused(
 def test_a_backend_may_name_an_installed_factory(write: Callable[..., Path]) -> None:
     c = load_campaign(write(GOOD.replace("pybullet/turtlebot3-nav", "my_pkg.envs:make_cart")))
     assert c.scenario.backend == "my_pkg.envs:make_cart"
+
+
+def test_the_former_threshold_spelling_is_read_as_the_same_campaign(
+    write: Callable[..., Path],
+) -> None:
+    new = load_campaign(write(GOOD))
+    old_text = GOOD.replace("    threshold: 0.9", "    min_satisfaction: 0.9")
+    old = load_campaign(write(old_text, "old.yaml"))
+    assert old.requirements == new.requirements
+    assert old.digest == new.digest  # the effective campaign keeps one key whatever the spelling
+    assert old.model_dump(mode="json")["requirements"][1] == {
+        "rule": "no_collision",
+        "min_satisfaction": 0.9,
+        "confidence": 0.95,
+    }
+    assert new.deprecations == ()
+    assert old.deprecations == (
+        f"{old.source}:21: requirements[1].min_satisfaction is deprecated: the certification "
+        "threshold is now spelt requirements[1].threshold (θ, on the lower bound)",
+    )
+    # an override of either spelling replaces the threshold, however the file spells it
+    for text in (GOOD, old_text):
+        for key in ("threshold", "min_satisfaction"):
+            c = load_campaign(write(text, "o.yaml"), overrides=(f"requirements[1].{key}=0.7",))
+            assert c.requirements[1].min_satisfaction == 0.7
+
+
+def test_both_threshold_spellings_in_one_requirement_are_refused(
+    write: Callable[..., Path],
+) -> None:
+    both = GOOD.replace("    threshold: 0.9", "    threshold: 0.9\n    min_satisfaction: 0.8")
+    with pytest.raises(CampaignError) as exc:
+        load_campaign(write(both))
+    assert "c.yaml:22:" in str(exc.value)  # the line of the former spelling
+    assert "requirements[1].min_satisfaction: expected one threshold, found both" in str(exc.value)

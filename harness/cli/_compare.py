@@ -24,8 +24,8 @@ def register(subparsers: Any) -> None:
             "prints a terminal table."
         ),
     )
-    p.add_argument("run_a", type=Path, help="run directory A (the baseline)")
-    p.add_argument("run_b", type=Path, help="run directory B")
+    p.add_argument("run_a", metavar="RUN_A", type=Path, help="run directory A (the baseline)")
+    p.add_argument("run_b", metavar="RUN_B", type=Path, help="run directory B")
     p.add_argument(
         "--out",
         type=Path,

@@ -23,7 +23,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "of the paper's navigation / racing study on the same rollouts and print the paper's "
         "tables side by side.",
     )
-    p.add_argument("name", choices=STUDIES)
+    p.add_argument(
+        "name", choices=STUDIES, metavar="STUDY", help=f"the study: {', '.join(STUDIES)}"
+    )
     p.add_argument("--rollouts", type=int, default=100)
     p.add_argument("--seed", type=int, default=2026, help="root seed of the rollout seeds")
     p.add_argument("--out", type=Path, default=None, help="default runs/<name>")

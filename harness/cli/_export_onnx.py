@@ -39,7 +39,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "and no file written if any differs. Loads the zip with SB3's loader (it unpickles): "
         "only for a checkpoint you trust.",
     )
-    p.add_argument("model", type=Path, metavar="MODEL.zip", help="SB3 checkpoint (PPO, A2C, DQN)")
+    p.add_argument(
+        "model", type=Path, metavar="MODEL", help="SB3 checkpoint, a .zip (PPO, A2C, DQN)"
+    )
     p.add_argument("--out", type=Path, required=True, metavar="MODEL.onnx", help="file to write")
     p.add_argument(
         "--campaign",

@@ -29,7 +29,9 @@ def register(subparsers: Any) -> None:
             "Exit status: 0 none found, 1 found, 2 bad input."
         ),
     )
-    p.add_argument("campaign", type=Path, help="campaign file (campaigns/*.yaml)")
+    p.add_argument(
+        "campaign", metavar="CAMPAIGN", type=Path, help="campaign file (campaigns/*.yaml)"
+    )
     p.add_argument("--budget", type=int, default=200, help="rollouts in total (default 200)")
     p.add_argument(
         "--method", choices=("cma", "cross-entropy", "random"), default="cma", help="optimiser"

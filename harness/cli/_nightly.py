@@ -32,7 +32,7 @@ def register(subparsers: Any) -> None:
             "INCONCLUSIVE, else 0."
         ),
     )
-    p.add_argument("campaign", type=Path, help="campaign file to certify with")
+    p.add_argument("campaign", metavar="CAMPAIGN", type=Path, help="campaign file to certify with")
     p.add_argument("--checkpoints", type=Path, required=True, help="folder of checkpoints")
     p.add_argument("--pattern", default="*.zip", help="glob of checkpoint files (default *.zip)")
     p.add_argument(

@@ -26,7 +26,13 @@ def register(subparsers: Any) -> None:
             "95th-percentile N. Give a campaign file, or --threshold and --confidence."
         ),
     )
-    p.add_argument("campaign", type=Path, nargs="?", help="campaign file (campaigns/*.yaml)")
+    p.add_argument(
+        "campaign",
+        metavar="CAMPAIGN",
+        type=Path,
+        nargs="?",
+        help="campaign file (campaigns/*.yaml)",
+    )
     p.add_argument("--threshold", type=float, default=None, help="rate to demonstrate, θ")
     p.add_argument("--confidence", type=float, default=None, help="one-sided confidence")
     p.add_argument(

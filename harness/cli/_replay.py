@@ -35,8 +35,10 @@ def register(subparsers: Any) -> None:
             "0 identical, 1 different, 2 unusable input."
         ),
     )
-    p.add_argument("run_dir", type=Path, help="a run directory")
-    p.add_argument("rollout", help="rollout index (7) or trace id (rollout-00007)")
+    p.add_argument("run_dir", metavar="RUN_DIR", type=Path, help="a run directory")
+    p.add_argument(
+        "rollout", metavar="ROLLOUT", help="rollout index (7) or trace id (rollout-00007)"
+    )
     p.add_argument("--key", type=Path, default=None, help="check the verdict with this key first")
     p.add_argument(
         "--policy",

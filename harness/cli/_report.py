@@ -20,7 +20,9 @@ def register(subparsers: Any) -> None:
             "the worst rollouts and every rollout. Needs the 'report' extra."
         ),
     )
-    p.add_argument("run_dir", type=Path, help="a run directory (rover-harness run --out)")
+    p.add_argument(
+        "run_dir", metavar="RUN_DIR", type=Path, help="a run directory (rover-harness run --out)"
+    )
     p.add_argument(
         "--out",
         type=Path,

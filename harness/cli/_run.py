@@ -31,6 +31,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument(
         "campaign",
+        metavar="CAMPAIGN",
         type=Path,
         help="campaign file (campaigns/*.yaml), or the name of a shipped campaign "
         "(turtlebot_cert; see `rover-harness examples --list`)",

@@ -44,7 +44,7 @@ def register(subparsers: Any) -> None:
             "2 unusable input."
         ),
     )
-    p.add_argument("target", type=Path, help="run directory, or a verdict.json")
+    p.add_argument("target", metavar="TARGET", type=Path, help="run directory, or a verdict.json")
     p.add_argument("--key", type=Path, required=True, help="Ed25519 public key (PEM)")
     p.add_argument(
         "--replay",

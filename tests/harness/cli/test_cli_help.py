@@ -50,3 +50,16 @@ def test_every_readme_command_parses_as_written(command: str) -> None:
 
 def test_the_readme_has_usage_commands() -> None:
     assert len(_readme_commands()) >= 6
+
+
+def test_every_positional_argument_is_shown_in_one_style() -> None:
+    """Positional names read the same way in every usage line: upper case (``RUN_DIR``,
+    ``CAMPAIGN``), as the docs write them."""
+    shown = {
+        f"{name} {action.metavar or action.dest}"
+        for name, sub in _subparsers().items()
+        for action in sub._actions
+        if not action.option_strings and not isinstance(action, argparse._SubParsersAction)
+    }
+    assert shown
+    assert sorted(s for s in shown if not s.split(" ", 1)[1].isupper()) == []

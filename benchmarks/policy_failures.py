@@ -1,4 +1,4 @@
-"""A policy that crashes on its failing scenarios: counted as incomplete, or as the policy's failure.
+"""A policy that crashes on its failing scenarios: counted as incomplete, or as its failures.
 
 Issue 23 item 4: at θ = 0.99, 95 %, N = 299 and a true rate p = 0.985 (below θ: every
 CERTIFIED is false), a policy that raises (or hangs past its deadline) on each scenario it would

@@ -214,11 +214,8 @@ def read_metrics(doc: object) -> MetricsReport:
 # --- terminal table ----------------------------------------------------------------------------
 
 _STYLE = {Band.RED: "bold red", Band.ORANGE: "dark_orange", Band.YELLOW: "yellow"}
-_REC_TEXT = {
-    Recommendation.NONE: "none",
-    Recommendation.POLICY_IMPROVEMENT: "policy improvement",
-    Recommendation.EDGE_CASE_ANALYSIS: "edge-case analysis",
-}
+#: Recommendations are shown as metrics.json spells them, on every page and terminal.
+_REC_TEXT = {r: r.value for r in Recommendation}
 
 
 def role_text(m: RuleMetrics) -> str:

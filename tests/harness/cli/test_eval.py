@@ -45,7 +45,7 @@ def test_eval_prints_the_table_and_writes_metrics(
         assert f"({got['lrv_trace']})" in out
     assert "Safety score" in out
     assert doc["rules"]["no_sharp_turns"]["recommendation"] == "policy_improvement"
-    assert "policy improvement" in out
+    assert "policy_improvement" in out
     assert f"wrote {tmp_path / 'metrics.json'}" in out
     assert read_metrics(doc).model_dump(mode="json") == doc
 

@@ -96,7 +96,7 @@ def test_table_shows_the_papers_rows() -> None:
     assert "No Sharp Turns [sharp]" in text
     assert "3/4 (75.0%)" in text  # sharp: a, c (+inf, vacuous), d satisfied
     assert "-0.8 (a)" in text  # goal's LRV and the trace attaining it
-    assert "policy improvement" in text  # goal: 2/4 satisfied, LRV -0.8 red and typical
+    assert "policy_improvement" in text  # goal: 2/4 satisfied, LRV -0.8 red and typical
     assert "Safety score" in text
     assert "weighted satisfaction" in text
     assert "infinite robustness" in text

@@ -97,6 +97,10 @@ def check_report(browser: Browser, run: Path) -> dict:
             got = _data(browser, f"{row} [data-metric={attr!r}]")
             assert [_num(v) for v in got] == [m[key]], (rid, key)
         assert _data(browser, f"{row} [data-metric='recommendation']") == [m["recommendation"]]
+        shown = browser.js(  # spelt as metrics.json and the terminal spell it
+            f"document.querySelector({row + ' [data-metric=recommendation]'!r}).textContent"
+        )
+        assert shown == m["recommendation"]
         for metric, cls in (("mean", "trv"), ("avrv", "avrv")):
             band = m["bands"][cls] or "none"
             assert browser.js(

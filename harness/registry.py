@@ -35,7 +35,6 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import importlib.util
-import os
 import re
 import sys
 from collections.abc import Callable, Mapping
@@ -432,23 +431,17 @@ class EnvCode(NamedTuple):
 
 def _package_root(top: str, name: str) -> Path | None:
     """The folder (or module file) of top-level module ``top``, found without importing it."""
+    from harness.policy import SplitPackageError, module_root
+
     try:
-        spec = importlib.util.find_spec(top)
-    except (ImportError, ValueError):
+        found = module_root(top)
+    except ImportError:
         return None
-    if spec is None:
-        return None
-    if spec.submodule_search_locations is not None:
-        folders = list(dict.fromkeys(os.path.realpath(p) for p in spec.submodule_search_locations))
-        if len(folders) != 1:
-            raise BackendConfigError(
-                f"backend {name!r}: {top!r} is a namespace package in {len(folders)} folders "
-                f"({', '.join(folders)}); its code cannot be bound to one digest"
-            )
-        return Path(folders[0])
-    if spec.origin and os.path.isfile(spec.origin):
-        return Path(os.path.realpath(spec.origin))
-    return None
+    except SplitPackageError as err:
+        raise BackendConfigError(
+            f"backend {name!r}: {err}; its code cannot be bound to one digest"
+        ) from err
+    return found if isinstance(found, Path) else None
 
 
 def _distribution(top: str) -> tuple[str | None, str | None]:

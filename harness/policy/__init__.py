@@ -9,7 +9,13 @@ the formats that are code (``_torchscript``, ``_callable``, a full SB3 load), wh
 Torch, ONNX Runtime and gRPC are imported only when an adapter that needs them is built.
 """
 
-from harness.policy._callable import CallablePolicy, callable_root, package_digest
+from harness.policy._callable import (
+    CallablePolicy,
+    SplitPackageError,
+    callable_root,
+    module_root,
+    package_digest,
+)
 from harness.policy._load import load_policy, policy_digest
 from harness.policy._onnx import ONNX_OUTPUT_KEY, OnnxPolicy
 from harness.policy._protocol import ActionSpec, Policy, Seed
@@ -29,9 +35,11 @@ __all__ = [
     "RemotePolicy",
     "SB3Policy",
     "Seed",
+    "SplitPackageError",
     "TorchScriptPolicy",
     "callable_root",
     "load_policy",
+    "module_root",
     "package_digest",
     "policy_digest",
     "remote_claim",

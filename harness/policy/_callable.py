@@ -68,25 +68,52 @@ def callable_root(target: str, path: str | Path | None = None) -> Path:
             f"{'a folder' if root.is_dir() else 'a file' if root.exists() else 'nothing'}"
         )
     try:
-        spec = importlib.util.find_spec(top)
-    except (ImportError, ValueError) as err:
+        found = module_root(top)
+    except ImportError as err:
         raise PolicyError(f"policy target {target!r}: cannot find {top!r}: {err}") from err
-    if spec is None:
+    except SplitPackageError as err:
+        raise PolicyError(
+            f"policy target {target!r}: {err}; give its package folder as policy.path"
+        ) from err
+    if found is None:
         raise PolicyError(
             f"policy target {target!r}: no module {top!r} in the installed environment; give "
             "its package folder or module file as policy.path"
         )
+    if isinstance(found, str):
+        raise PolicyError(f"policy target {target!r}: module {top!r} has no file to digest")
+    return found
+
+
+class SplitPackageError(ValueError):
+    """A namespace package spread over several folders: no one digest binds its code."""
+
+
+def module_root(top: str) -> Path | str | None:
+    """The folder of the installed top-level package ``top``, or its module file, found without
+    importing it (its real path); ``None`` when there is no such module, and the module's
+    origin text when it has no file (a built-in module).
+
+    Raises:
+        ImportError: finding it failed.
+        SplitPackageError: ``top`` is a namespace package in several folders.
+    """
+    try:
+        spec = importlib.util.find_spec(top)
+    except ValueError as err:
+        raise ImportError(str(err)) from err
+    if spec is None:
+        return None
     if spec.submodule_search_locations is not None:
         folders = list(dict.fromkeys(os.path.realpath(p) for p in spec.submodule_search_locations))
         if len(folders) != 1:
-            raise PolicyError(
-                f"policy target {target!r}: {top!r} is a namespace package in {len(folders)} "
-                f"folders ({', '.join(folders)}); give its package folder as policy.path"
+            raise SplitPackageError(
+                f"{top!r} is a namespace package in {len(folders)} folders ({', '.join(folders)})"
             )
         return Path(folders[0])
     if spec.origin and os.path.isfile(spec.origin):
         return Path(os.path.realpath(spec.origin))
-    raise PolicyError(f"policy target {target!r}: module {top!r} has no file to digest")
+    return str(spec.origin)
 
 
 def package_files(root: Path) -> list[tuple[str, Path]]:

@@ -34,6 +34,16 @@ class RunSigner:
     registration: Registration
 
 
+def signing_key(key: Path | None) -> tuple[Ed25519PrivateKey, Path | None]:
+    """The private key a run signs with, and the per-user key's path when this call created it."""
+    from harness.verdict import default_key_path, load_or_create_default_key, load_private_key
+
+    if key is not None:
+        return load_private_key(key), None
+    loaded = load_or_create_default_key()
+    return loaded.key, (default_key_path() if loaded.created else None)
+
+
 def register_for_run(
     campaign: Campaign,
     run: RunDir,
@@ -50,7 +60,6 @@ def register_for_run(
         VerificationError: the registry cannot be used (a link, a broken chain).
         KeyFileError: ``key`` is not a usable private key.
     """
-    from harness.certification._signing import signing_key
     from harness.verdict import default_registry_path, register_run
 
     private_key, new_key = signing_key(key)

@@ -11,8 +11,6 @@ from harness._files import load_json
 from harness.execution import RolloutResult, RunDir, TraceRecord, incomplete_reason
 
 if TYPE_CHECKING:
-    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
-
     from harness.campaign import Campaign, PopulationRecord, Requirement, ScenarioPopulation
     from harness.certification._registration import RunSigner
     from harness.metrics import MetricsReport, RobustnessMatrix
@@ -33,7 +31,6 @@ __all__ = [
     "metrics_document",
     "metrics_report",
     "sign_run",
-    "signing_key",
 ]
 
 
@@ -115,16 +112,6 @@ def counts_of(
     return counts
 
 
-def signing_key(key: Path | None) -> tuple[Ed25519PrivateKey, Path | None]:
-    """The private key a run signs with, and the per-user key's path when this call created it."""
-    from harness.verdict import default_key_path, load_or_create_default_key, load_private_key
-
-    if key is not None:
-        return load_private_key(key), None
-    loaded = load_or_create_default_key()
-    return loaded.key, (default_key_path() if loaded.created else None)
-
-
 def sign_run(
     *,
     campaign: Campaign,
@@ -184,9 +171,12 @@ def sign_run(
     run.folder.write_json(runfolder.METRICS, metrics_doc)
     ordered = [records[i] for i in sorted(records)]
     run.write_manifest([*ordered, *policy_failed])
-    private_key, new_key = (
-        signing_key(key) if signer is None else (signer.private_key, signer.new_key)
-    )
+    if signer is None:
+        from harness.certification._registration import signing_key
+
+        private_key, new_key = signing_key(key)
+    else:
+        private_key, new_key = signer.private_key, signer.new_key
     subject = policy_subject(campaign)
     statement = build_statement(
         campaign,

@@ -19,6 +19,6 @@ sampling:
 specs:
   file: ../specs/cart.yaml
 requirements:
-  - {rule: no_wall_contact, min_satisfaction: 0.9, confidence: 0.95}
-  - {rule: docks_in_time, min_satisfaction: 0.9, confidence: 0.95}
+  - {rule: no_wall_contact, threshold: 0.9, confidence: 0.95}
+  - {rule: docks_in_time, threshold: 0.9, confidence: 0.95}
 execution: {workers: 1, batch: 8}

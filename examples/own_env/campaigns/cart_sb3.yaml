@@ -18,5 +18,5 @@ sampling:
 specs:
   file: ../specs/cart.yaml
 requirements:
-  - {rule: no_wall_contact, min_satisfaction: 0.8, confidence: 0.9}
+  - {rule: no_wall_contact, threshold: 0.8, confidence: 0.9}
 execution: {workers: 1, batch: 8}

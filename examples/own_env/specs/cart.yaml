@@ -13,7 +13,7 @@ defaults:
     lrv: {red_below: -0.5, yellow_above: -0.1}
     avrv: {red_below: -0.5, yellow_above: -0.1}
   thresholds:
-    min_satisfaction: 0.5
+    recommend_improvement_below: 0.5
     edge_case_ratio: 2.0
     rare_violation_rate: 0.05
 

@@ -169,7 +169,7 @@ sampling:
 specs:
   file: {specs}
 requirements:
-  - {{rule: no_wall_contact, min_satisfaction: 0.5, confidence: 0.8}}
+  - {{rule: no_wall_contact, threshold: 0.5, confidence: 0.8}}
 execution: {{workers: 1, batch: 3}}
 """
 

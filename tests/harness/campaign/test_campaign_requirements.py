@@ -14,7 +14,7 @@ from campaign_cases import GOOD, writer
 from harness.campaign import Requirement, campaign_json_schema, load_campaign
 from harness.errors import CampaignError
 
-ONE_RULE = "  - {rule: timed_completion, min_satisfaction: 0.5, confidence: 0.95}\n"
+ONE_RULE = "  - {rule: timed_completion, threshold: 0.5, confidence: 0.95}\n"
 
 
 @pytest.fixture
@@ -136,19 +136,19 @@ def test_all_and_the_list_of_every_rule_are_the_same_requirement(write) -> None:
 @pytest.mark.parametrize(
     "requirement",
     [
-        {"rule": "a", "min_satisfaction": 0.5},
-        {"rules": ["a", "b"], "min_satisfaction": 0.5},
-        {"rules": "all", "min_satisfaction": 0.5, "confidence": 0.9},
-        {"min_satisfaction": 0.5},
-        {"rule": "a", "rules": "all", "min_satisfaction": 0.5},
-        {"rules": ["a"], "min_satisfaction": 0.5},
-        {"rules": ["a", "a"], "min_satisfaction": 0.5},
-        {"rules": [], "min_satisfaction": 0.5},
-        {"rules": "any", "min_satisfaction": 0.5},
-        {"rules": ["a", ""], "min_satisfaction": 0.5},
-        {"rule": "", "min_satisfaction": 0.5},
-        {"rule": None, "min_satisfaction": 0.5},
-        {"rules": None, "rule": "a", "min_satisfaction": 0.5},
+        {"rule": "a", "threshold": 0.5},
+        {"rules": ["a", "b"], "threshold": 0.5},
+        {"rules": "all", "threshold": 0.5, "confidence": 0.9},
+        {"threshold": 0.5},
+        {"rule": "a", "rules": "all", "threshold": 0.5},
+        {"rules": ["a"], "threshold": 0.5},
+        {"rules": ["a", "a"], "threshold": 0.5},
+        {"rules": [], "threshold": 0.5},
+        {"rules": "any", "threshold": 0.5},
+        {"rules": ["a", ""], "threshold": 0.5},
+        {"rule": "", "threshold": 0.5},
+        {"rule": None, "threshold": 0.5},
+        {"rules": None, "rule": "a", "threshold": 0.5},
     ],
     ids=json.dumps,
 )

@@ -287,6 +287,7 @@ def render_table(
     for name, j in report.joint.items():
         table.add_row(
             cell(f"together [{name}]"),
+            *([cell("required")] if tagged else []),
             cell(""),
             cell(f"{j.satisfied}/{j.n} ({100 * j.satisfaction:.1f}%)"),
             cell(f"{100 * j.satisfaction_lower95:.1f}%"),

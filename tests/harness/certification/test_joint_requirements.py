@@ -131,7 +131,8 @@ def test_the_metrics_report_counts_each_joint_requirement_over_the_rule_file() -
     table = io.StringIO()
     render_table(report, table, color=False)
     assert "together [all]" in table.getvalue()
-    assert f"together [{pair.name}]" in table.getvalue()
+    first, _ = pair.name.split(" & ")  # the long name may wrap within its cell
+    assert f"together [{first} &" in table.getvalue()
     plain = metrics_report(ruleset, m, 0.9, [Requirement(rule=ids[2], min_satisfaction=0.5)])
     assert plain is not None
     assert "joint" not in plain.model_dump(mode="json")

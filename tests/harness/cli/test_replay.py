@@ -119,7 +119,7 @@ def test_the_policy_path_is_read_as_the_campaign_states_it_from_any_folder(
     out = tmp_path / "run"
     monkeypatch.chdir(tmp_path / "campaigns")
     argv = ["run", "post.yaml", "--executor", "inprocess", "--out", str(out), "--quiet"]
-    argv += ["--key", str(keys.private_path), "--set", "sampling.rollouts=6"]
+    argv += ["--key", str(keys.private_path), "--set", "sampling.rollouts=14"]
     argv += ["--set", "scenario.params.max_steps=40"]
     assert main(argv) in (0, 1)
     statement = verify_run_dir(out, keys.public_path).statement

@@ -63,7 +63,7 @@ def metrics_report(
         return None
     joint = {r.name: r.rule_ids(ruleset.ids) for r in requirements if r.joint}
     tags = None
-    if tag:
+    if tag and requirements:  # no requirements (eval, tools): the rules are left untagged
         tags = {
             r.name: (float(r.min_satisfaction), float(r.confidence))
             for r in requirements

@@ -71,7 +71,8 @@ def test_more_workers_than_the_cluster_has_cpus_are_refused_once_joined(cluster)
 
     executor = RayExecutor(workers=3, address=cluster.address)
     out = Collector()
-    with pytest.raises(ExecutionError, match=rf"cluster at {cluster.address} offers 2 CPUs"):
+    # 2 CPUs, or 1 once the test before has killed a node: fewer than 3 either way
+    with pytest.raises(ExecutionError, match=rf"cluster at {cluster.address} offers [12] CPUs"):
         executor.run(
             worker_config(), UNITS, retries=0, timeout_s=None, on_result=out.on_result,
             log=out.log,

@@ -43,7 +43,6 @@ def test_a_special_file_named_like_parquet_is_left_as_it_was(
         "--key", signed_run.public_key,
     )  # fmt: skip
     result.clear_error(2)
-    assert f"--record {target}: cannot write the trace: expected a regular file (or none)" in (
-        result.err
-    )
+    assert f"--record {target}: expected a new or regular file to write, found a" in result.err
+    assert "nothing was replayed" in result.err
     around.unchanged()

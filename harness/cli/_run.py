@@ -7,7 +7,6 @@ printed and nothing runs).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any
 
 from harness._text import printable
 from harness.cli._options import add_campaign_options, add_unsandboxed_option
+from harness.cli._output import add_json_option, print_json
 from harness.errors import CampaignError
 
 _RESUME_LATEST = "\0latest"
@@ -69,11 +69,7 @@ def register(subparsers: Any) -> None:
         "(default: beside the signing key, <key stem>.runs.jsonl)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.add_argument(
-        "--json",
-        action="store_true",
-        help="print the result as one JSON document on stdout (no table, no progress display)",
-    )
+    add_json_option(p, "the result (no table, no progress display)")
     p.set_defaults(handler=_handle)
 
 
@@ -128,10 +124,8 @@ def _handle(args: argparse.Namespace) -> int:
             registry=args.registry,
         )
     if args.json:
-        json.dump(result.to_json(), sys.stdout, indent=2, allow_nan=False)
-        sys.stdout.write("\n")
-    else:
-        _summary(result, campaign)
+        return print_json("run", result.to_json(), int(result.exit_status))
+    _summary(result, campaign)
     return int(result.exit_status)
 
 

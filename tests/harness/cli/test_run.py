@@ -12,6 +12,7 @@ import pytest
 
 from harness.cli import main
 from harness.verdict import generate_keypair
+from tests.harness.cli.json_doc import read_document
 from tests.harness.execution.conftest import write_campaign
 
 pytestmark = pytest.mark.pybullet
@@ -176,9 +177,8 @@ def test_json_prints_the_result_as_one_document(tmp_path: Path, key: Path, capsy
     campaign = write_campaign(tmp_path, policy="turn_left", min_satisfaction=0.5)
     extra = ("--set", "requirements[0].rule=timed_completion")  # spinning never gets there
     assert run(campaign, tmp_path / "run", key, "--json", *extra) == 1
-    doc = json.loads(capsys.readouterr().out)  # nothing but the document on stdout
+    doc = read_document(capsys.readouterr().out, "run", 1)  # nothing else on stdout
     assert doc["outcome"] == "not_certified"
-    assert doc["exit_status"] == 1
     assert doc["planned"] == doc["completed"] == 4
     assert doc["run_dir"] == str(tmp_path / "run")
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())

@@ -294,11 +294,17 @@ def reevaluate_run(run_dir: Path, statement: VerifiedStatement) -> list[str]:
     try:
         matrix = evaluate(ruleset, traces)._replace(policy_failed=tuple(r.trace_id for r in failed))
         rules = predicate.metrics.report.get("rules")
-        tagged = isinstance(rules, dict) and any(
-            "role" in m for m in rules.values() if isinstance(m, dict)
-        )
-        report = metrics_report(  # runs written before the rules were tagged have no roles
-            ruleset, matrix, confidence_of_requirements(requirements), requirements, tag=tagged
+        tags = [m for m in rules.values() if isinstance(m, dict)] if isinstance(rules, dict) else []
+        tagged = any("role" in m for m in tags)  # runs written before the tags have none
+        # a run written before joint tags: its rules only in joint requirements are informative
+        joint_tagged = any("joint" in (m.get("requirement") or {}) for m in tags)
+        report = metrics_report(
+            ruleset,
+            matrix,
+            confidence_of_requirements(requirements),
+            requirements,
+            tag=tagged,
+            tag_joint=joint_tagged,
         )
         doc = metrics_document(ruleset, report, outcomes)
     except HarnessError as err:

@@ -52,23 +52,31 @@ def metrics_report(
     requirements: Sequence[Requirement] = (),
     *,
     tag: bool = True,
+    tag_joint: bool = True,
 ) -> MetricsReport | None:
     """The metrics report of a robustness matrix, with the joint satisfaction of each joint
     requirement, its rules tagged required or informative by ``requirements`` (unless ``tag``
-    is false: a run recorded before rules were tagged); ``None`` when it has no rows and no
-    policy-failed rollout."""
-    from harness.metrics import compute_metrics
+    is false: a run recorded before rules were tagged; a rule only in joint requirements is
+    informative when ``tag_joint`` is false: a run recorded before those were tagged);
+    ``None`` when it has no rows and no policy-failed rollout."""
+    from harness.metrics import RequirementTag, compute_metrics
 
     if len(matrix.trace_ids) + len(matrix.policy_failed) == 0:
         return None
     joint = {r.name: r.rule_ids(ruleset.ids) for r in requirements if r.joint}
-    tags = None
+    tags: dict[str, RequirementTag] | None = None
     if tag and requirements:  # no requirements (eval, tools): the rules are left untagged
-        tags = {
-            r.name: (float(r.min_satisfaction), float(r.confidence))
-            for r in requirements
-            if not r.joint
-        }
+        tags = {}
+        # a rule's own requirement first; a rule only in joint ones: the first joint one
+        deciding = [r for r in requirements if tag_joint or not r.joint]
+        for r in sorted(deciding, key=lambda r: r.joint):
+            theta, confidence = float(r.min_satisfaction), float(r.confidence)
+            for rule_id in r.rule_ids(ruleset.ids):
+                joint_name = r.name if r.joint else None
+                tags.setdefault(
+                    rule_id,
+                    RequirementTag(threshold=theta, confidence=confidence, joint=joint_name),
+                )
     return compute_metrics(ruleset, matrix, confidence=confidence, joint=joint, requirements=tags)
 
 

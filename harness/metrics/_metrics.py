@@ -194,21 +194,19 @@ def _safety_score(ruleset: RuleSet, metrics: Sequence[RuleMetrics]) -> SafetySco
     )
 
 
-def tag_requirement(metrics: RuleMetrics, requirement: tuple[float, float] | None) -> RuleMetrics:
-    """``metrics`` tagged ``required`` with its ``(threshold, confidence)`` or ``informative``.
+def tag_requirement(metrics: RuleMetrics, requirement: RequirementTag | None) -> RuleMetrics:
+    """``metrics`` tagged ``required`` with its ``requirement`` or ``informative``.
 
     A required rule whose exact one-sided lower bound at its confidence is below the threshold
-    (the requirement fails on these rollouts) is recommended at least ``policy_improvement``,
-    never ``none``.
+    (the requirement fails on these rollouts; a joint one too, since its rollouts satisfying
+    every rule are at most this rule's) is recommended at least ``policy_improvement``, never
+    ``none``.
     """
     if requirement is None:
         return metrics.model_copy(update={"role": "informative"})
-    threshold, confidence = requirement
-    update: dict[str, object] = {
-        "role": "required",
-        "requirement": RequirementTag.model_construct(threshold=threshold, confidence=confidence),
-    }
-    below = clopper_pearson_lower(metrics.satisfied, metrics.n, confidence) < threshold
+    update: dict[str, object] = {"role": "required", "requirement": requirement}
+    lower = clopper_pearson_lower(metrics.satisfied, metrics.n, requirement.confidence)
+    below = lower < requirement.threshold
     if below and metrics.recommendation is Recommendation.NONE:
         update["recommendation"] = Recommendation.POLICY_IMPROVEMENT
     return metrics.model_copy(update=update)
@@ -220,12 +218,12 @@ def compute_metrics(
     *,
     confidence: float = 0.95,
     joint: Mapping[str, Sequence[str]] | None = None,
-    requirements: Mapping[str, tuple[float, float]] | None = None,
+    requirements: Mapping[str, RequirementTag] | None = None,
 ) -> MetricsReport:
     """Per-rule metrics and the safety score of ``matrix`` (columns must be ``ruleset``'s rules),
     and the satisfaction of each group of rules in ``joint`` (name -> rule ids) together.
 
-    With ``requirements`` (a campaign's: rule id -> ``(threshold, confidence)``) every rule is
+    With ``requirements`` (a campaign's: rule id -> the requirement deciding it) every rule is
     tagged required or informative (:func:`tag_requirement`).
 
     Raises:

@@ -64,10 +64,13 @@ class MetricBands(_Model):
 
 class RequirementTag(_Model):
     """The campaign's requirement on a rule: satisfaction rate θ (``threshold``) certified when
-    the one-sided lower bound at ``confidence`` reaches it."""
+    the one-sided lower bound at ``confidence`` reaches it; with ``joint``, the name of the
+    requirement on several rules together that the rule decides with the others (a rollout
+    counts when it satisfies all of them)."""
 
     threshold: float
     confidence: float
+    joint: Annotated[str | None, Field(exclude_if=lambda v: v is None)] = None
 
 
 class RuleMetrics(_Model):
@@ -219,9 +222,12 @@ _REC_TEXT = {r: r.value for r in Recommendation}
 
 
 def role_text(m: RuleMetrics) -> str:
-    """``"required (θ 0.8, 95%)"``, ``"informative"``, or ``""`` for an untagged rule."""
-    if m.requirement is not None:
-        return f"required (θ {m.requirement.threshold:g}, {m.requirement.confidence:.0%})"
+    """``"required (θ 0.8, 95%)"``, ``"required jointly as safety (θ 0.8, 95%)"``,
+    ``"informative"``, or ``""`` for an untagged rule."""
+    req = m.requirement
+    if req is not None:
+        jointly = "" if req.joint is None else f" jointly as {req.joint}"
+        return f"required{jointly} (θ {req.threshold:g}, {req.confidence:.0%})"
     return m.role or ""
 
 

@@ -175,9 +175,11 @@ def paired_tests(c: Comparison) -> dict[str, dict[str, Any]]:
 
 
 def requirements_of(run: RunView) -> dict[str, float]:
-    """Rule id -> the threshold θ the run's verdict required of it."""
-    rows = run.predicate.get("requirements", [])
-    return {str(r["rule"]): float(r["threshold"]) for r in rows if "rule" in r and "threshold" in r}
+    """Rule id -> the threshold θ the run's verdict required of it (alone, or jointly)."""
+    from harness.report._page import requirement_rows
+
+    rows = requirement_rows(run).items()
+    return {rule_id: float(r["threshold"]) for rule_id, r in rows if "threshold" in r}
 
 
 def _value(m: RuleMetrics | None, attr: str) -> float | None:
@@ -197,25 +199,24 @@ def _rows(c: Comparison) -> list[dict[str, Any]]:
             x, y = _value(ma, attr), _value(mb, attr)
             delta = None if x is None or y is None else y - x
             cells.append({"key": key, "label": label, "a": x, "b": y, "delta": delta})
-        req_a, req_b = requirements_of(c.a).get(rid), requirements_of(c.b).get(rid)
         rows.append(
             {
                 "rule": c.a.ruleset[rid],
                 "a": ma,
                 "b": mb,
                 "cells": cells,
-                "role_a": _role(req_a, c.a, rid),
-                "role_b": _role(req_b, c.b, rid),
+                "role_a": _role(c.a, rid),
+                "role_b": _role(c.b, rid),
             }
         )
     return rows
 
 
-def _role(threshold: float | None, run: RunView, rule_id: str) -> str:
-    if threshold is None:
-        return "informative"
-    row = next(r for r in run.predicate["requirements"] if r.get("rule") == rule_id)
-    return f"required (θ {threshold:g}, {100 * float(row['confidence']):g} %): {row['status']}"
+def _role(run: RunView, rule_id: str) -> str:
+    from harness.report._page import requirement_rows, role_label
+
+    row = requirement_rows(run).get(rule_id)
+    return "informative" if row is None else f"{role_label(row)}: {row['status']}"
 
 
 def _compare_figures(c: Comparison) -> dict[str, Any]:

@@ -9,7 +9,7 @@ with the files.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
@@ -94,9 +94,17 @@ COUNTEREXAMPLES = 5
 
 
 def requirement_rows(run: RunView) -> dict[str, Mapping[str, Any]]:
-    """Rule id -> the verdict's row for its requirement (the rules that decide the outcome)."""
-    rows = run.predicate.get("requirements", [])
-    return {str(r["rule"]): r for r in rows if isinstance(r, Mapping) and "rule" in r}
+    """Rule id -> the verdict's row for the requirement deciding it (the rules that decide the
+    outcome): its own requirement's, else the first joint requirement (``rules: [a, b]`` or
+    ``rules: all``) that holds it."""
+    rows = [r for r in run.predicate.get("requirements", []) if isinstance(r, Mapping)]
+    own = {str(r["rule"]): r for r in rows if "rule" in r and r.get("rules") is None}
+    for row in rows:
+        if row.get("rules") is None:
+            continue
+        for rule_id in rules_of(run, row):
+            own.setdefault(rule_id, row)
+    return own
 
 
 def deciding_rules(run: RunView) -> tuple[str, ...]:
@@ -107,33 +115,50 @@ def deciding_rules(run: RunView) -> tuple[str, ...]:
 
 
 def role_label(requirement: Mapping[str, Any] | None) -> str:
-    """``"required (θ 0.8, 95 %)"`` or ``"informative"``.
+    """``"required (θ 0.8, 95 %)"``, ``"required jointly as NAME (…)"`` for a verdict row of
+    several rules together, or ``"informative"``.
 
     >>> role_label({"threshold": 0.8, "confidence": 0.95}), role_label(None)
     ('required (θ 0.8, 95 %)', 'informative')
+    >>> role_label({"rule": "safe", "rules": ["a", "b"], "threshold": 0.9, "confidence": 0.95})
+    'required jointly as safe (θ 0.9, 95 %)'
     """
     if requirement is None:
         return "informative"
-    return f"required (θ {requirement['threshold']:g}, {100 * requirement['confidence']:g} %)"
+    jointly = "" if requirement.get("rules") is None else f" jointly as {requirement['rule']}"
+    threshold, confidence = requirement["threshold"], requirement["confidence"]
+    return f"required{jointly} (θ {threshold:g}, {100 * confidence:g} %)"
 
 
-def counterexamples(run: RunView, rule_id: str) -> list[dict[str, Any]]:
-    """A rule's worst violating rollouts (lowest robustness first, at most
-    :data:`COUNTEREXAMPLES`), then the rollouts the policy failed (violations of every rule),
-    each with its seed and the command that replays it."""
+def counterexamples(run: RunView, rule_ids: Sequence[str]) -> list[dict[str, Any]]:
+    """A requirement's worst violating rollouts (those violating any of its ``rule_ids``,
+    lowest robustness over them first, at most :data:`COUNTEREXAMPLES`), then the rollouts the
+    policy failed (violations of every rule), each with its seed and the command that replays
+    it."""
     import shlex
 
-    bad = [r for r in run.complete if not r.satisfied.get(rule_id, True)]
-    bad.sort(key=lambda r: (r.rho[rule_id], r.index))
+    def worst(r: RolloutView) -> float:
+        return min(float(r.rho[rule_id]) for rule_id in rule_ids)
+
+    bad = [r for r in run.complete if any(not r.satisfied.get(i, True) for i in rule_ids)]
+    bad.sort(key=lambda r: (worst(r), r.index))
     chosen = bad[:COUNTEREXAMPLES] + list(run.policy_failed)[:COUNTEREXAMPLES]
     return [
         {
             "rollout": r,
-            "rho": None if r.policy_failed else r.rho[rule_id],
+            "rho": None if r.policy_failed else worst(r),
             "replay": f"rover-harness replay {shlex.quote(str(run.path))} {r.index}",
         }
         for r in chosen
     ]
+
+
+def rules_of(run: RunView, row: Mapping[str, Any]) -> tuple[str, ...]:
+    """The rule ids a verdict's requirement row is over (its ``rule``, or its ``rules``)."""
+    together = row.get("rules")
+    if together is None:
+        return (str(row["rule"]),)
+    return tuple(run.ruleset.ids) if together == "all" else tuple(map(str, together))
 
 
 def _rule_rows(run: RunView) -> list[dict[str, Any]]:
@@ -310,7 +335,7 @@ def report_context(run: RunView, signature: Signature) -> dict[str, Any]:
         "requirements": p.get("requirements", []),
         "registry": _registry(p),
         "counterexamples": {
-            str(r["rule"]): counterexamples(run, str(r["rule"]))
+            str(r["rule"]): counterexamples(run, rules_of(run, r))
             for r in p.get("requirements", [])
             if r.get("status") == "failed"
         },

@@ -128,9 +128,22 @@ def test_the_metrics_report_counts_each_joint_requirement_over_the_rule_file() -
         pair.name: ((ids[1], ids[0]), 35, 40),
         "all": (ids, 35, 40),
     }
+    tags = {rid: report.rules[rid].requirement for rid in ids}
+    assert (
+        {rid: t.joint for rid, t in tags.items() if t is not None}
+        == {
+            ids[0]: pair.name,  # in the pair and in all: the first joint requirement holding it
+            ids[1]: pair.name,
+            ids[2]: None,  # its own requirement comes before any joint one
+            **dict.fromkeys(ids[3:], "all"),
+        }
+    )
+    assert {report.rules[rid].role for rid in ids} == {"required"}  # nothing left informative
+    assert (tags[ids[0]].threshold, tags[ids[0]].confidence) == (0.5, 0.95)  # its own confidence
     table = io.StringIO()
     render_table(report, table, color=False)
     assert "together [all]" in table.getvalue()
+    assert "required jointly as all (θ" in table.getvalue()  # the cell may wrap after it
     first, _ = pair.name.split(" & ")  # the long name may wrap within its cell
     assert f"together [{first} &" in table.getvalue()
     plain = metrics_report(ruleset, m, 0.9, [Requirement(rule=ids[2], min_satisfaction=0.5)])
@@ -250,7 +263,12 @@ def test_a_run_with_joint_requirements_is_decided_recorded_and_verified(
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["joint"][name]["satisfied"] == 5
     assert metrics["joint"][name]["rules"] == joint["rules"]
-    assert "(rules together)" in (out / "report.html").read_text()
+    page = (out / "report.html").read_text()
+    assert "(rules together)" in page
+    tag = metrics["rules"]["no_sharp_turns"]["requirement"]
+    assert tag == {"threshold": 0.5, "confidence": 0.9, "joint": name}  # decides, jointly
+    assert "joint" not in metrics["rules"]["dont_linger_near_obstacle"]["requirement"]
+    assert "required jointly as no_sharp_turns &amp; dont_linger_near_obstacle (θ 0.5" in page
 
     assert main(["verify", str(out), "--key", str(keys.public_path)]) == 0
     assert f"passed    {name} (together): 5/5 satisfied" in capsys.readouterr().out
@@ -265,6 +283,19 @@ def test_a_run_with_joint_requirements_is_decided_recorded_and_verified(
     assert reevaluate_run(out, forged)[-1] == (
         "requirement 'no_sharp_turns & zzz' names a rule the archived rule file lacks"
     )
+    assert reevaluate_run(out, vs) == []
+    earlier = json.loads(json.dumps(vs.predicate.metrics.report))  # before joint rules were tagged
+    earlier["rules"]["no_sharp_turns"]["role"] = "informative"
+    del earlier["rules"]["no_sharp_turns"]["requirement"]
+    other = json.loads(json.dumps(vs.predicate.metrics.report))  # a joint tag not the run's
+    other["rules"]["no_sharp_turns"]["requirement"]["threshold"] = 0.1
+    for report, differs in ((earlier, False), (other, True)):
+        block = vs.predicate.metrics.model_copy(update={"report": report})
+        predicate = vs.predicate.model_copy(update={"metrics": block})
+        recorded = dataclasses.replace(
+            vs, statement=vs.statement.model_copy(update={"predicate": predicate})
+        )
+        assert any("metrics differ" in r for r in reevaluate_run(out, recorded)) is differs
     every = vs.requirements[0].model_copy(update={"rule": "all", "rules": "all"})
     predicate = vs.predicate.model_copy(update={"requirements": (every, vs.requirements[1])})
     shown = describe(

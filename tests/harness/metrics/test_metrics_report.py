@@ -127,15 +127,16 @@ def _mild(n: int, violated: int) -> tuple[RuleSet, RobustnessMatrix]:
 
 
 def test_rules_are_tagged_required_or_informative_and_a_failed_requirement_asks_for_more() -> None:
-    from harness.metrics import clopper_pearson_lower
+    from harness.metrics import RequirementTag, clopper_pearson_lower
 
     rs, matrix = _mild(20, 2)  # 18/20: lower bound 0.717 at 95 %
     assert clopper_pearson_lower(18, 20, 0.95) == pytest.approx(0.7174, abs=1e-4)
     plain = compute_metrics(rs, matrix)
     assert plain.rules["safe"].recommendation.value == "none"  # mild, rare violations
     assert "role" not in json.dumps(plain.model_dump(mode="json"))  # eval documents: as before
-    met = compute_metrics(rs, matrix, requirements={"safe": (0.7, 0.95)})
-    unmet = compute_metrics(rs, matrix, requirements={"safe": (0.8, 0.95)})
+    at = {theta: {"safe": RequirementTag(threshold=theta, confidence=0.95)} for theta in (0.7, 0.8)}
+    met = compute_metrics(rs, matrix, requirements=at[0.7])
+    unmet = compute_metrics(rs, matrix, requirements=at[0.8])
     informative = compute_metrics(rs, matrix, requirements={})
     assert (met.rules["safe"].role, met.rules["safe"].recommendation.value) == ("required", "none")
     assert unmet.rules["safe"].recommendation.value == "policy_improvement"

@@ -269,3 +269,38 @@ def test_the_same_run_gives_the_same_page_bytes(
     assert pages[0] == pages[1]
     assert len(pages[0]) > 10_000
     assert b"http://" not in pages[0].replace(b"http://www.w3.org/", b"")  # nothing to fetch
+
+
+def test_a_joint_requirement_decides_its_rules_and_links_the_rollouts_violating_either() -> None:
+    """A rule only in ``rules: [a, b]`` is required with the joint row (never "informative"),
+    and the joint requirement's counterexamples are the rollouts violating a or b, worst
+    (lowest robustness over a and b) first."""
+    from types import SimpleNamespace
+
+    from harness.report._load import RolloutView
+    from harness.report._page import counterexamples, requirement_rows, role_label, rules_of
+
+    rho = [{"a": 1.0, "b": 1.0}, {"a": -0.2, "b": 0.5}, {"a": 0.3, "b": -0.7}, {"a": 1, "b": 1}]
+    rollouts = [
+        RolloutView(i, 100 + i, f"rollout-{i:05d}", "goal", 10, {}, rho=r,
+                    satisfied={k: v > 0 for k, v in r.items()})
+        for i, r in enumerate(rho)
+    ]  # fmt: skip
+    joint = {"rule": "a & b", "rules": ["a", "b"], "threshold": 0.9, "confidence": 0.95}
+    own_c = {"rule": "c", "threshold": 0.8, "confidence": 0.95}
+    every = {"rule": "all", "rules": "all", "threshold": 0.5, "confidence": 0.95}
+    run = SimpleNamespace(
+        ruleset=SimpleNamespace(ids=("a", "b", "c", "d")),
+        predicate={"requirements": [joint, own_c, every]},
+        complete=rollouts,
+        policy_failed=[],
+        path=Path("runs/x"),
+    )
+    rows = requirement_rows(run)  # type: ignore[arg-type]
+    assert rows == {"a": joint, "b": joint, "c": own_c, "d": every}
+    assert role_label(rows["a"]) == "required jointly as a & b (θ 0.9, 95 %)"
+    assert role_label(rows["c"]) == "required (θ 0.8, 95 %)"
+    assert rules_of(run, every) == ("a", "b", "c", "d")  # type: ignore[arg-type]
+    listed = counterexamples(run, rules_of(run, joint))  # type: ignore[arg-type]
+    assert [(c["rollout"].index, c["rho"]) for c in listed] == [(2, -0.7), (1, -0.2)]
+    assert listed[0]["replay"] == "rover-harness replay runs/x 2"

@@ -217,6 +217,26 @@ def test_a_callable_of_one_observation_is_refused_before_any_rollout(
     assert "on a batch of shape (1, 3)" in err
 
 
+def test_a_callable_of_one_observation_is_refused_in_a_ray_worker_before_any_rollout(
+    tmp_path: Path, key: Path, capsys, cart, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """On Ray the policy is called in a started worker, where its rollouts run (this process
+    never calls a callable meant for workers): the same exit 2 and message, and no run folder.
+    The run starts its own local Ray, whose workers import the env from PYTHONPATH as a user's
+    would."""
+    import os
+
+    import ray
+
+    assert not ray.is_initialized()
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(CART_SRC), os.environ["PYTHONPATH"]]))
+    campaign = cart(policy="error, velocity, margin = obs\n    return 2 if error < 0 else 0")
+    err = refused(campaign, tmp_path / "run", key, capsys, "--executor", "ray", "--workers", "1")
+    assert "callable policies get a batch of shape (K, obs_dim); found " in err
+    assert "on a batch of shape (1, 3)" in err
+    assert not ray.is_initialized()  # the run's Ray stopped with it
+
+
 def test_a_callable_that_indexes_one_observation_is_refused(
     tmp_path: Path, key: Path, capsys, cart
 ) -> None:

@@ -63,14 +63,21 @@ def columns_of(requirements: Sequence[Requirement], rule_ids: Sequence[str]) -> 
 def check_can_pass(campaign: Campaign) -> None:
     """Refuse a campaign that can never pass, naming the N it needs (before anything runs).
 
+    Each requirement is judged as the run judges it: at confidence ``1 − α / R`` when the
+    campaign splits its error over ``certification.runs: R`` runs.
+
     Raises:
         CampaignError: a requirement cannot be met even if every planned rollout passes.
     """
+    from harness.verdict import judged_requirements
+
     n = campaign.sampling.rollouts
     design = campaign.sampling.design
     line = campaign.locations.get("sampling.rollouts")
     where = f"{campaign.source}:{line}" if line else str(campaign.source)
-    for i, req in enumerate(campaign.requirements):
+    runs = campaign.certification.runs
+    split = f", its share α / {runs} of certification.runs {runs}" if runs > 1 else ""
+    for i, req in enumerate(judged_requirements(campaign)):
         if req.min_satisfaction <= 0.0:
             continue  # always met
         if req.min_satisfaction >= 1.0:
@@ -86,8 +93,8 @@ def check_can_pass(campaign: Campaign) -> None:
         if n < need:
             raise CampaignError(
                 f"{where}: sampling.rollouts: {n} rollouts can never pass requirements[{i}] "
-                f"({req.name}: {req.min_satisfaction} at {req.confidence:.0%}): even with every "
-                f"rollout passing the {design.value} design needs {need}; "
+                f"({req.name}: {req.min_satisfaction} at confidence {req.confidence:.4g}{split}): "
+                f"even with every rollout passing the {design.value} design needs {need}; "
                 f"`rover-harness plan {campaign.source}` sizes it"
             )
 

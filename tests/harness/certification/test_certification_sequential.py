@@ -113,6 +113,20 @@ def test_a_campaign_that_can_never_pass_is_named_with_the_n_it_needs(
     check_can_pass(load_campaign(path, overrides=(*overrides, f"sampling.rollouts={needs}")))
 
 
+def test_a_campaign_split_over_runs_needs_the_n_of_its_share_of_the_error(tmp_path: Path) -> None:
+    """``certification.runs: 4`` judges each run at α / 4 (0.025 here): 20 rollouts that pass
+    at 90 % confidence alone (22 needed) need 36 at 97.5 %, and the refusal says why."""
+    path = write_campaign(tmp_path, rollouts=22, min_satisfaction=0.9)
+    check_can_pass(load_campaign(path))
+    split = load_campaign(path, overrides=("certification.runs=4",))
+    with pytest.raises(
+        CampaignError,
+        match=r"at confidence 0.975, its share α / 4 of certification.runs 4\): .* needs 36;",
+    ):
+        check_can_pass(split)
+    check_can_pass(load_campaign(path, overrides=("certification.runs=4", "sampling.rollouts=36")))
+
+
 def test_resuming_a_settled_sequential_run_runs_nothing_and_still_verifies(
     reference, keys, tmp_path: Path
 ) -> None:

@@ -67,3 +67,31 @@ def test_a_second_run_of_a_claim_is_inconclusive_a_repeat_is_not_and_resume_is_t
         capsys.readouterr().out
     )
     assert len(registrations(registry, keys)) == 3
+
+
+def test_a_claim_split_over_two_runs_certifies_twice_at_half_the_error_and_not_a_third_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``certification.runs: 2`` from the command line: each run is judged at 1 − 0.1 / 2 and
+    may certify; a third run of the claim finds the error spent (INCONCLUSIVE, exit 3); both
+    certified verdicts verify against the registry."""
+    keys = generate_keypair(tmp_path / "keys")
+    registry = tmp_path / "registry.jsonl"
+    campaign = write_campaign(tmp_path, min_satisfaction=0.05)
+    split = ("--set", "certification.runs=2")
+    for name, seed, status in (("one", 7, 0), ("two", 8, 0), ("three", 9, 3)):
+        out = tmp_path / name
+        assert (
+            run(campaign, out, keys, registry, *split, "--set", f"sampling.seed={seed}") == status
+        )
+        doc = json.loads(out.joinpath("status.json").read_text())
+        assert doc["outcome"] == ("certified" if status == 0 else "inconclusive")
+    assert len(registrations(registry, keys)) == 3
+    capsys.readouterr()
+    for name in ("one", "two"):
+        argv = ["verify", str(tmp_path / name), "--key", str(keys.public_path)]
+        assert main([*argv, "--registry", str(registry)]) == 0
+        said = capsys.readouterr().out
+        assert f"VALID   {tmp_path / name}: outcome certified" in said
+        assert "at confidence 0.95 vs threshold 0.05" in said  # judged at α / 2 (α = 0.1)
+        assert "α dont_linger_near_obstacle 0.05; this run" in said

@@ -8,10 +8,15 @@ one found, 2 bad input.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from harness.cli._options import add_campaign_options
+from harness.cli._output import add_json_option, print_json
+
+if TYPE_CHECKING:
+    from harness.falsify import Evaluation
 
 #: Counterexamples printed (all are in falsification.json).
 SHOWN = 10
@@ -41,13 +46,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, help="search seed (default: campaign's)")
     p.add_argument("--out", type=Path, help="run directory (default runs/<name>-falsify/...)")
     add_campaign_options(p)
+    add_json_option(p, "the search's result, every counterexample in it")
     p.set_defaults(handler=_handle)
 
 
 def _handle(args: argparse.Namespace) -> int:
     from harness.campaign import load_campaign
     from harness.certification import make_executor
-    from harness.falsify import NOTE, default_falsify_dir, falsify
+    from harness.falsify import FALSIFICATION_FILE, NOTE, default_falsify_dir, falsify
 
     campaign = load_campaign(args.campaign, overrides=tuple(args.overrides))
     executor = make_executor(campaign, args.executor, workers=args.workers, address=args.address)
@@ -63,6 +69,23 @@ def _handle(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     found = result.counterexamples
+    status = 1 if found else 0
+    if args.json:
+        doc = {
+            "campaign": campaign.name,
+            "rule": result.rule,
+            "method": result.method,
+            "budget": args.budget,
+            "rollouts": len(result.evaluations),
+            "counterexamples": [
+                _counterexample(rank, e, result.run_dir) for rank, e in enumerate(found, start=1)
+            ],
+            "first_violation": result.first_violation,
+            "run_dir": str(result.run_dir),
+            "falsification": str(result.run_dir / FALSIFICATION_FILE),
+            "note": NOTE,
+        }
+        return print_json("falsify", doc, status)
     print(f"falsify    {campaign.name}: rule {result.rule}, {result.method}")
     print(f"NOTE       {NOTE}")
     print(
@@ -79,7 +102,26 @@ def _handle(args: argparse.Namespace) -> int:
     if len(found) > SHOWN:
         print(f"  ... {len(found) - SHOWN} more in falsification.json")
     print(f"run dir    {result.run_dir}")
-    return 1 if found else 0
+    return status
+
+
+def _counterexample(rank: int, e: Evaluation, run_dir: Path) -> dict[str, object]:
+    """One counterexample of ``falsify --json``: ``robustness`` is ``None`` when the policy
+    failed the rollout (or it is not finite); ``trace`` is ``run_dir`` joined with the trace
+    path ``falsification.json`` records."""
+    from harness.execution import RolloutStatus
+
+    finite = e.robustness is not None and math.isfinite(e.robustness)
+    return {
+        "rank": rank,
+        "index": e.index,
+        "seed": e.seed,
+        "params": e.params,
+        "robustness": e.robustness if finite else None,
+        "policy_failed": e.status == RolloutStatus.POLICY_FAILED.value,
+        "reason": e.error,
+        "trace": None if e.trace is None else str(run_dir / e.trace),
+    }
 
 
 def _show(value: object) -> str:

@@ -12,6 +12,7 @@ from harness.cli import main
 from harness.execution import InProcessExecutor, RayExecutor
 from harness.falsify import FALSIFICATION_FORMAT, NOTE, falsify
 from harness.traces import read_parquet
+from tests.harness.cli.json_doc import read_document
 from tests.harness.execution.conftest import write_campaign
 
 pytestmark = pytest.mark.pybullet
@@ -100,6 +101,61 @@ def test_the_command_prints_the_note_and_exits_1_on_a_counterexample(
     assert status == (1 if doc["counterexamples"] else 0)
     assert "search, not estimation" in out
     assert f"the policy): {len(doc['counterexamples'])}" in out
+
+
+def test_json_lists_every_counterexample_of_both_kinds_and_exits_1(tmp_path: Path, capsys) -> None:
+    # bad_action fails the second rollout of each batch; 40 steps are too few to reach the goal
+    # in time, so the other two violate timed_completion with a robustness
+    path = write_campaign(tmp_path, policy="bad_action", rollouts=6, max_steps=40)
+    out = tmp_path / "f"
+    argv = ["falsify", str(path), "--budget", "4", "--population", "4", "--method", "random"]
+    argv += ["--rule", "timed_completion", "--executor", "inprocess", "--out", str(out), "--json"]
+    status = main(argv)
+    captured = capsys.readouterr()
+    doc = read_document(captured.out, "falsify", status)
+    assert status == 1
+    assert captured.err == ""
+    written = json.loads((out / "falsification.json").read_text())
+    assert doc["falsification"] == str(out / "falsification.json")
+    assert doc["run_dir"] == str(out)
+    assert (doc["rule"], doc["method"], doc["budget"], doc["rollouts"]) == (
+        "timed_completion", "random", 4, 4,
+    )  # fmt: skip
+    assert doc["note"] == NOTE == written["note"]
+    assert doc["first_violation"] == written["first_violation"] == 1
+    ranked = doc["counterexamples"]
+    assert [c["policy_failed"] for c in ranked] == [True, True, False, False]
+    assert [c["robustness"] is None for c in ranked] == [True, True, False, False]
+    assert "outside the action space" in ranked[0]["reason"]
+    assert ranked[2]["reason"] is None
+    for c, w in zip(ranked, written["counterexamples"], strict=True):
+        assert (c["rank"], c["index"], c["seed"], c["params"]) == (
+            w["rank"], w["index"], w["seed"], w["params"],
+        )  # fmt: skip
+        assert c["robustness"] == w["robustness"]
+        assert read_parquet(Path(c["trace"])).meta["seed"] == c["seed"]
+        assert c["trace"] == str(out / w["trace"])
+
+
+def test_json_with_no_counterexample_exits_0(campaign_file: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "f"
+    argv = ["falsify", str(campaign_file), "--budget", "2", "--population", "2"]
+    argv += ["--method", "random", "--rule", "no_collision", "--executor", "inprocess"]
+    argv += ["--set", "scenario.params.max_steps=30"]
+    status = main([*argv, "--out", str(out), "--json"])
+    doc = read_document(capsys.readouterr().out, "falsify", status)
+    written = json.loads((out / "falsification.json").read_text())
+    assert status == 0
+    assert [e["robustness"] >= 0 for e in written["evaluations"]] == [True, True]
+    assert (doc["rollouts"], doc["counterexamples"], doc["first_violation"]) == (2, [], None)
+
+
+def test_json_bad_input_prints_nothing_on_stdout(campaign_file: Path, tmp_path: Path, capsys):
+    argv = ["falsify", str(campaign_file), "--budget", "0", "--executor", "inprocess", "--json"]
+    assert main([*argv, "--out", str(tmp_path / "f")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "--budget" in captured.err
 
 
 @pytest.mark.parametrize(

@@ -302,15 +302,16 @@ def read_ledger(path: Path, public_key: Ed25519PublicKey) -> list[LedgerEntry]:
     return entries
 
 
-def append_to_ledger(path: Path, verdict: Path, private_key: Ed25519PrivateKey) -> None:
+def append_to_ledger(path: Path, verdict: Path, private_key: Ed25519PrivateKey) -> int:
     """Append one verdict envelope as the ledger's next line (chained, signed, under the
-    ledger's lock, in one ``write``); a broken ledger is never extended."""
+    ledger's lock, in one ``write``) and return its line number; a broken ledger is never
+    extended."""
     from harness.verdict import locked_chain
 
     envelope = load_json(read_regular(verdict, what="a verdict"))
     path.parent.mkdir(parents=True, exist_ok=True)
     with locked_chain(path, LEDGER_CHAIN, private_key, what="a ledger") as ledger:
-        ledger.append({"verdict": envelope})
+        return ledger.append({"verdict": envelope}).seq
 
 
 # -- regressions ---------------------------------------------------------------------------
@@ -389,6 +390,7 @@ class NightlyResult:
     outcome: str | None  #: CERTIFIED / NOT_CERTIFIED / INCONCLUSIVE; None for an error or dry run
     run_dir: Path | None
     detail: str  #: failed requirements, the error, or what changed since the ledger's verdict
+    ledger_line: int | None = None  #: the ledger line holding ``outcome``
 
     @property
     def exit_status(self) -> int:
@@ -709,6 +711,7 @@ def _certify_one(
             known.outcome,
             None,
             f"ledger line {known.line}" + (f": {detail}" if detail else ""),
+            known.line,
         )
     previous = by_policy.get(sha256)
     why = (
@@ -734,7 +737,7 @@ def _certify_one(
     _check_subject(night, result.verdict_path, path.name, sha256)
     from harness.verdict import load_private_key
 
-    append_to_ledger(night.ledger, result.verdict_path, load_private_key(night.key))
+    line = append_to_ledger(night.ledger, result.verdict_path, load_private_key(night.key))
     outcome = str(result.outcome.name)
     return NightlyResult(
         path,
@@ -743,6 +746,7 @@ def _certify_one(
         outcome,
         run_dir,
         unmet(requirement_lines(result.requirements)),
+        line,
     )
 
 

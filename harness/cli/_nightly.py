@@ -9,14 +9,17 @@ any is INCONCLUSIVE, else 0.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from harness.cli._options import add_campaign_options, add_unsandboxed_option
+from harness.cli._output import add_json_option, print_json, text_stream
 
 if TYPE_CHECKING:
     from harness.campaign import Campaign
     from harness.execution import Executor
+    from harness.nightly import NightlyResult
 
 
 def register(subparsers: Any) -> None:
@@ -69,6 +72,7 @@ def register(subparsers: Any) -> None:
     )
     add_campaign_options(p)
     add_unsandboxed_option(p)
+    add_json_option(p, "the night: what it did with each checkpoint")
     p.set_defaults(handler=_handle)
 
 
@@ -79,6 +83,7 @@ def _handle(args: argparse.Namespace) -> int:
     def executor_for(campaign: Campaign) -> Executor:
         return make_executor(campaign, args.executor, workers=args.workers, address=args.address)
 
+    lines = text_stream(args)
     results = certify_new(
         args.campaign,
         args.checkpoints,
@@ -93,5 +98,38 @@ def _handle(args: argparse.Namespace) -> int:
         force=args.force,
         sandbox=not args.unsandboxed,
         registry=args.registry,
+        announce=lambda line: print(line, file=lines),
     )
-    return overall_exit_status(results)
+    status = overall_exit_status(results)
+    if args.json:
+        doc = {
+            "order": args.order,
+            "dry_run": args.dry_run,
+            "ledger": str(args.ledger),
+            "checkpoints": [_checkpoint(r) for r in results],
+        }
+        return print_json("nightly", doc, status)
+    return status
+
+
+def _checkpoint(result: NightlyResult) -> dict[str, object]:
+    """One checkpoint of ``nightly --json``."""
+    return {
+        "name": _text(result.checkpoint.name),
+        "path": _text(str(result.checkpoint)),
+        "sha256": result.sha256,
+        "state": result.state.name.lower(),
+        "outcome": result.outcome,
+        "detail": result.detail,
+        "run_dir": None if result.run_dir is None else str(result.run_dir),
+        "ledger_line": result.ledger_line,
+    }
+
+
+def _text(name: str) -> str:
+    r"""A file name as JSON text: a byte that is not UTF-8 (which the night refuses) as ``\xNN``.
+
+    >>> _text("b\udcff.zip"), _text("é.zip")
+    ('b\\xff.zip', 'é.zip')
+    """
+    return os.fsencode(name).decode("utf-8", "backslashreplace")

@@ -25,7 +25,8 @@ from harness.nightly import (
     read_ledger,
     regressions,
 )
-from harness.verdict import file_sha256, generate_keypair, load_public_key
+from harness.verdict import file_sha256, generate_keypair, load_public_key, verify_envelope
+from tests.harness.cli.json_doc import read_document
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMPAIGN = ROOT / "campaigns" / "turtlebot_cert.yaml"
@@ -601,3 +602,76 @@ def test_the_ledger_key_holds_the_env_code_of_a_backend_outside_the_harness(
     assert own.env is None
     four = "\n".join((own.policy_sha256, own.campaign, own.rules_sha256, "c"))
     assert own.short() == hashlib.sha256(four.encode()).hexdigest()[:8]
+
+
+def test_json_says_what_the_night_did_and_would_do_with_each_checkpoint(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    new_checkpoint(night.ckpts / "c_new.zip", 3)
+    capsys.readouterr()
+    status = main(night.argv("--dry-run", "--json"))
+    captured = capsys.readouterr()
+    dry = read_document(captured.out, "nightly", status)
+    assert status == 1  # a_pre and b_post are NOT_CERTIFIED in the ledger
+    assert f"3 checkpoints in {night.ckpts}, in natural order" in captured.err
+    assert (dry["order"], dry["dry_run"], dry["ledger"]) == ("natural", True, str(night.ledger))
+    would = dry["checkpoints"][2]
+    assert (would["name"], would["state"], would["detail"]) == (
+        "c_new.zip", "would_certify", "new checkpoint",
+    )  # fmt: skip
+    assert (would["outcome"], would["run_dir"], would["ledger_line"]) == (None, None, None)
+    assert len(night.entries()) == 2
+
+    status = main(night.argv("--json"))
+    captured = capsys.readouterr()
+    doc = read_document(captured.out, "nightly", status)
+    assert status == 1
+    assert "certifying 'c_new.zip'" in captured.err
+    entries = night.entries()
+    got = doc["checkpoints"]
+    assert [c["name"] for c in got] == ["a_pre.zip", "b_post.zip", "c_new.zip"]
+    assert [c["state"] for c in got] == ["already_in_ledger", "already_in_ledger", "run_tonight"]
+    assert [c["ledger_line"] for c in got] == [e.line for e in entries] == [1, 2, 3]
+    assert [c["outcome"] for c in got] == [e.outcome for e in entries]
+    assert [c["sha256"] for c in got] == [e.policy_sha256 for e in entries]
+    assert [c["sha256"] for c in got] == [file_sha256(Path(c["path"])) for c in got]
+    assert [c["run_dir"] is None for c in got] == [True, True, False]
+    verdict = verify_envelope(Path(got[2]["run_dir"]) / "verdict.json", load_public_key(night.key))
+    assert verdict.outcome.name == got[2]["outcome"] == "NOT_CERTIFIED"
+    assert got[0]["detail"].startswith("ledger line 1: ")
+
+
+def test_json_of_a_night_of_refused_files_exits_2_and_of_none_exits_0(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    night = Night(tmp_path)
+    night.ckpts.mkdir()
+    shutil.copy(ROOT / "specs" / "turtlebot3.yaml", night.rules)
+    generate_keypair(night.key.parent)
+    (night.ckpts / "link.zip").symlink_to(ROOT / "models" / "turtlebot3_pre.zip")
+    (night.ckpts / os.fsdecode(b"bad\xff.zip")).write_bytes(b"never read")
+    status = main(night.argv("--json"))
+    doc = read_document(capsys.readouterr().out, "nightly", status)
+    assert status == 2
+    got = {c["name"]: c for c in doc["checkpoints"]}
+    assert sorted(got) == ["bad\\xff.zip", "link.zip"]
+    assert all(c["state"] == "error" and c["sha256"] is None for c in got.values())
+    assert "symbolic link" in got["link.zip"]["detail"]
+    assert "not UTF-8" in got["bad\\xff.zip"]["detail"]
+    assert not night.ledger.exists()
+
+    for path in night.ckpts.iterdir():
+        path.unlink()
+    status = main(night.argv("--json"))
+    doc = read_document(capsys.readouterr().out, "nightly", status)
+    assert (status, doc["checkpoints"]) == (0, [])
+
+
+def test_json_of_a_night_that_cannot_start_prints_nothing_on_stdout(
+    night: Night, capsys: pytest.CaptureFixture[str]
+) -> None:
+    shutil.rmtree(night.ckpts)
+    assert main(night.argv("--json")) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "--checkpoints: expected a folder" in captured.err

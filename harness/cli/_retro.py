@@ -13,6 +13,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+from harness.cli._output import add_json_option, print_json, text_stream
 from harness.errors import BackendConfigError
 
 
@@ -36,15 +37,18 @@ def register(subparsers: Any) -> None:
         "`python -m stable_retro.import DIR`.",
     )
     imp.add_argument("paths", type=Path, nargs="+", metavar="DIR")
+    add_json_option(imp, "the games imported")
     imp.set_defaults(handler=_import)
     st = sub.add_parser(
         "make-state",
         help="boot Super Mario Kart and save a Mario Circuit 1 time-trial start state",
     )
     st.add_argument("--out", type=Path, help="state file (default: user folder)")
+    add_json_option(st, "the state saved")
     st.set_defaults(handler=_make_state)
     ck = sub.add_parser("check", help="say whether a retro game's ROM is available")
     ck.add_argument("game", help="e.g. Airstriker-Genesis-v0 or SuperMarioKart-Snes-v0")
+    add_json_option(ck, "whether the ROM was found")
     ck.set_defaults(handler=_check)
     p.set_defaults(handler=lambda args: _usage(p))
 
@@ -60,21 +64,30 @@ def _import(args: argparse.Namespace) -> int:
     if missing:
         raise BackendConfigError(f"retro import: no such file or folder: {missing[0]}")
     found = retro.import_roms(args.paths)
-    for game, dest in found:
-        print(f"imported {game}: {dest}")
     if not found:
         print(
             f"no ROM matching {', '.join(retro.own_games())} found under "
             f"{', '.join(map(str, args.paths))} (for stable-retro's own games use "
-            "`python -m stable_retro.import DIR`)"
+            "`python -m stable_retro.import DIR`)",
+            file=text_stream(args),
         )
-        return 1
-    return 0
+    status = 0 if found else 1
+    if args.json:
+        doc = {
+            "searched": [str(p) for p in args.paths],
+            "imported": [{"game": game, "path": str(dest)} for game, dest in found],
+        }
+        return print_json("retro import", doc, status)
+    for game, dest in found:
+        print(f"imported {game}: {dest}")
+    return status
 
 
 def _make_state(args: argparse.Namespace) -> int:
     make_state = importlib.import_module("backends.retro._make_state").make_state
     path = make_state(args.out)
+    if args.json:
+        return print_json("retro make-state", {"path": str(path)}, 0)
     print(f"saved {path}")
     return 0
 
@@ -83,6 +96,8 @@ def _check(args: argparse.Namespace) -> int:
     retro = _backend()
     import stable_retro
 
-    retro.check_rom(stable_retro, args.game)
+    retro.check_rom(stable_retro, args.game)  # raises when the ROM is missing (exit 2)
+    if args.json:
+        return print_json("retro check", {"game": args.game, "found": True}, 0)
     print(f"{args.game}: ROM found")
     return 0

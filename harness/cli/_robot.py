@@ -15,6 +15,7 @@ import threading
 import time
 from typing import Any
 
+from harness.cli._output import add_json_option, print_json
 from harness.errors import BackendConfigError, RobotLinkError
 
 
@@ -157,6 +158,7 @@ def register(subparsers: Any) -> None:
     confirm.add_argument(
         "--timeout", type=float, default=10.0, metavar="S", help="wait this long (default 10)"
     )
+    add_json_option(confirm, "the reset confirmed")
     confirm.set_defaults(handler=_confirm)
 
 
@@ -206,5 +208,9 @@ def _confirm(args: argparse.Namespace) -> int:
         link.flush(1.0)
     finally:
         link.close()
+    if args.json:
+        return print_json(
+            "robot confirm", {"transport": args.transport, "namespace": args.ns, "nonce": nonce}, 0
+        )
     print(f"confirmed the reset of robot {args.ns or '(no namespace)'} ({nonce})")
     return 0

@@ -9,6 +9,7 @@ import pytest
 
 import backends.retro._roms as roms
 from harness.cli import main
+from tests.harness.cli.json_doc import read_document
 
 pytestmark = pytest.mark.retro
 
@@ -96,3 +97,69 @@ def test_import_into_an_unusable_folder_is_a_clear_error(
     monkeypatch.setenv("ROVER_RETRO_DATA", str(not_a_folder))
     with pytest.raises(BackendError, match=r"cannot copy .*ROVER_RETRO_DATA"):
         roms.import_roms([rom.parent])
+
+
+def test_cli_import_json_lists_the_games_imported_with_their_paths(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    fake = tmp_path / "integrations" / "Fake-Snes-v0"
+    fake.mkdir(parents=True)
+    (fake / "data.json").write_text('{"info": {}}')
+    dumps = tmp_path / "dumps\nwith a newline"
+    dumps.mkdir()
+    (dumps / "game.sfc").write_bytes(b"rom bytes" * 10)
+    (fake / "rom.sha").write_text(hashlib.sha1(b"rom bytes" * 10).hexdigest())
+    monkeypatch.setattr(roms, "INTEGRATIONS", tmp_path / "integrations")
+    monkeypatch.setenv("ROVER_RETRO_DATA", str(tmp_path / "data"))
+    status = main(["retro", "import", str(dumps), "--json"])
+    doc = read_document(capsys.readouterr().out, "retro import", status)
+    assert status == 0
+    assert doc["searched"] == [str(dumps)]
+    dest = tmp_path / "data" / "Fake-Snes-v0" / "rom.sfc"
+    assert doc["imported"] == [{"game": "Fake-Snes-v0", "path": str(dest)}]
+    assert dest.read_bytes() == b"rom bytes" * 10
+
+
+def test_cli_import_json_without_a_match_is_still_a_document(tmp_path: Path, capsys) -> None:
+    (tmp_path / "junk.sfc").write_bytes(b"\0" * 1024)
+    status = main(["retro", "import", str(tmp_path), "--json"])
+    captured = capsys.readouterr()
+    doc = read_document(captured.out, "retro import", status)
+    assert (status, doc["imported"], doc["searched"]) == (1, [], [str(tmp_path)])
+    assert "python -m stable_retro.import DIR" in captured.err
+    assert main(["retro", "import", str(tmp_path / "nope"), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "no such file or folder" in captured.err
+
+
+def test_check_json_names_the_game_found_and_a_missing_rom_prints_nothing(capsys) -> None:
+    status = main(["retro", "check", "Airstriker-Genesis-v0", "--json"])
+    doc = read_document(capsys.readouterr().out, "retro check", status)
+    assert (status, doc["game"], doc["found"]) == (0, "Airstriker-Genesis-v0", True)
+    assert main(["retro", "check", "SuperMarioKart-Snes-v0", "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert SMK_SHA1 in captured.err
+
+
+def test_make_state_json_names_the_state_saved(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    import backends.retro._make_state as module
+
+    assert main(["retro", "make-state", "--json"]) == 2  # no ROM here: nothing on stdout
+    assert capsys.readouterr().out == ""
+    # the game itself cannot ship (docs/backends-retro.md): a stand-in for its menus saves a state
+    saved = tmp_path / "state\x01.state"
+
+    def make_state(out: Path | None) -> Path:
+        assert out == saved
+        saved.write_bytes(b"state")
+        return saved
+
+    monkeypatch.setattr(module, "make_state", make_state)
+    status = main(["retro", "make-state", "--out", str(saved), "--json"])
+    doc = read_document(capsys.readouterr().out, "retro make-state", status)
+    assert (status, doc["path"]) == (0, str(saved))
+    assert Path(doc["path"]).read_bytes() == b"state"

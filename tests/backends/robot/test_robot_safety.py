@@ -267,6 +267,41 @@ def test_reset_operator_waits_for_robot_confirm(wiring, robot) -> None:
         env.close()
 
 
+def test_robot_confirm_json_names_the_nonce_the_waiting_rollout_received(
+    wiring, robot, capsys
+) -> None:
+    from harness.cli import main
+    from tests.harness.cli.json_doc import read_document
+
+    env = rig.make_env(wiring, reset="operator", confirm_timeout_s=30.0)
+    argv = ["robot", "confirm", "--transport", "ros2", "--ns", "tb3", "--timeout", "20", "--json"]
+    argv += ["--domain-id", str(wiring.driver_params()["domain_id"])]
+    status: list[int] = []
+    confirm = threading.Thread(target=lambda: status.append(main(argv)))
+    try:
+        confirm.start()
+        _obs, info = env.reset(seed=0)
+        confirm.join(30)
+        assert info["outcome"] == "running"
+        received = list(env.unwrapped.sensors.confirmations)
+    finally:
+        env.close()
+    doc = read_document(capsys.readouterr().out, "robot confirm", status[0])
+    assert status == [0]
+    assert (doc["transport"], doc["namespace"]) == ("ros2", "tb3")
+    assert doc["nonce"] in received
+
+
+def test_robot_confirm_json_with_nothing_waiting_prints_nothing_on_stdout(wiring, capsys) -> None:
+    from harness.cli import main
+
+    argv = ["robot", "confirm", "--transport", "ros2", "--ns", "nobody", "--timeout", "0.3"]
+    assert main([*argv, "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "no rollout is waiting for an operator" in captured.err
+
+
 @pytest.mark.parametrize("ending", ["sigterm", "exit"])
 def test_a_driver_process_ending_sends_zero_before_it_exits(wiring, robot, ending: str) -> None:
     script = textwrap.dedent(

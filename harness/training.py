@@ -122,6 +122,8 @@ class TrainResult:
         recent_outcomes: outcome counts (goal/collision/timeout) over the last 100 episodes.
         wall_seconds: wall-clock time of ``learn``.
         cpu_seconds: CPU time of this process during ``learn``.
+        ppo: the PPO hyper-parameters it trained with, read from the model (with ``init``: the
+            checkpoint's, retuned as asked).
     """
 
     out: Path
@@ -132,6 +134,7 @@ class TrainResult:
     recent_outcomes: Mapping[str, int]
     wall_seconds: float
     cpu_seconds: float
+    ppo: PPOSettings
 
     def summary(self) -> str:
         """One line for the log and for ``docs/reproduction.md``."""
@@ -194,6 +197,24 @@ def _outcome_callback(window: int = 100) -> Any:
             return True
 
     return OutcomeCounter()
+
+
+def _settings_of(model: Any) -> PPOSettings:
+    """The hyper-parameters ``model`` trains with: a schedule's (learning rate, clip range)
+    value where it starts; ``net_arch`` the actor's layers."""
+    arch = model.policy.net_arch
+    layers = arch["pi"] if isinstance(arch, dict) else arch
+    return PPOSettings(
+        net_arch=tuple(int(n) for n in layers),
+        learning_rate=float(model.lr_schedule(1.0)),
+        n_steps=int(model.n_steps),
+        batch_size=int(model.batch_size),
+        n_epochs=int(model.n_epochs),
+        gamma=float(model.gamma),
+        gae_lambda=float(model.gae_lambda),
+        ent_coef=float(model.ent_coef),
+        clip_range=float(model.clip_range(1.0)),
+    )
 
 
 #: Settings that can change when training continues from a checkpoint.
@@ -301,4 +322,5 @@ def train(
         recent_outcomes=dict(Counter(counter.recent)),
         wall_seconds=wall,
         cpu_seconds=cpu,
+        ppo=_settings_of(model),
     )

@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from harness.cli._output import add_json_option, print_json, text_stream
 from harness.errors import PolicyError
+
+if TYPE_CHECKING:
+    from harness.training import TrainConfig, TrainResult
 
 _TURTLEBOT3 = "pybullet/turtlebot3-nav"
 
@@ -112,6 +118,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="PPO epochs per update (default: the preset's, or the --init checkpoint's)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_json_option(p, "the result (no progress bar)")
     p.set_defaults(handler=_handle)
 
 
@@ -140,7 +147,38 @@ def _handle(args: argparse.Namespace) -> int:
         env_params=dict(args.param),
         ppo_overrides={k: v for k, v in overrides.items() if v is not None},
     )
-    result = train(config, progress=not args.no_progress, announce=print)
+    stream = text_stream(args)
+    result = train(
+        config,
+        progress=not (args.no_progress or args.json),
+        announce=lambda line: print(line, file=stream),
+    )
+    machine = machine_summary()
+    if args.json:
+        return print_json("train", _document(config, result, machine), 0)
     print(result.summary())
-    print(f"machine: {machine_summary()}")
+    print(f"machine: {machine}")
     return 0
+
+
+def _document(config: TrainConfig, result: TrainResult, machine: str) -> dict[str, object]:
+    """``train --json``'s document (docs/json-output.md)."""
+    return {
+        "checkpoint": str(result.out),
+        "sha256": result.digest,
+        "env": config.env,
+        "reward": config.reward,
+        "reward_terms": dict(config.reward_terms),
+        "init": None if config.init is None else str(config.init),
+        "seed": config.seed,
+        "steps_asked": config.steps,
+        "steps": result.steps,
+        "total_timesteps": result.total_timesteps,
+        "n_envs": config.n_envs,
+        "ppo": asdict(result.ppo),
+        "episodes": result.episodes,
+        "recent_outcomes": dict(sorted(result.recent_outcomes.items())),
+        "elapsed_s": result.wall_seconds,
+        "cpu_s": result.cpu_seconds,
+        "machine": machine,
+    }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -79,6 +80,8 @@ def test_init_continues_with_the_post_reward(trained, tmp_path):
     )
     assert post.total_timesteps == 256 + 128
     assert post.steps == 128
+    assert trained.ppo == _config(trained.out).ppo()  # read back from the model: as asked
+    assert post.ppo == replace(trained.ppo, ent_coef=0.0)  # the checkpoint's, retuned
     before, after = _weights(trained.out), _weights(post.out)
     assert any(not np.array_equal(before[k], after[k]) for k in before)
 

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import hashlib
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 
 from harness.cli import main
 from harness.policy import SB3Policy
+from harness.training import PPOSettings
+from tests.harness.cli.json_doc import read_document
 
 pytestmark = [pytest.mark.train, pytest.mark.pybullet]
 
@@ -24,17 +28,32 @@ def test_train_command_writes_a_checkpoint(tmp_path, capsys):
     assert SB3Policy(out).algo == "PPO"
 
 
-def test_steps_that_are_not_whole_rollouts_are_rounded_up_and_the_command_says_so(tmp_path, capsys):
+def test_json_prints_the_run_and_the_rounding_note_goes_to_stderr(tmp_path, capsys):
+    import stable_baselines3
+
     out = tmp_path / "m.zip"
     argv = ["train", "--reward", "post", "--seed", "3", "--steps", "100", "--out", str(out)]
-    argv += ["--n-envs", "2", "--n-steps", "32", "--batch-size", "64", "--no-progress"]
+    argv += ["--n-envs", "2", "--n-steps", "32", "--batch-size", "64", "--json"]
     assert main(argv) == 0
-    printed = capsys.readouterr().out.splitlines()
-    assert printed[0] == (
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [
         "training 128 steps: PPO learns from whole rollouts of n_steps 32 x n_envs 2 = 64 "
         "steps, so --steps 100 is rounded up"
-    )
-    assert any(line.startswith(f"{out}: 128 steps (128 in all)") for line in printed)
+    ]  # and no progress bar, though --no-progress was not given
+    doc = read_document(captured.out, "train", 0)
+    assert doc["checkpoint"] == str(out)
+    assert doc["sha256"] == hashlib.sha256(out.read_bytes()).hexdigest()
+    assert (doc["env"], doc["reward"], doc["seed"]) == ("pybullet/turtlebot3-nav", "post", 3)
+    assert (doc["steps_asked"], doc["steps"], doc["total_timesteps"]) == (100, 128, 128)
+    assert doc["ppo"] == {
+        **asdict(PPOSettings()),
+        "net_arch": [64, 64],
+        "n_steps": 32,
+        "batch_size": 64,
+    }
+    assert doc["init"] is None
+    assert doc["elapsed_s"] > 0
+    assert doc["machine"].endswith(f"stable-baselines3 {stable_baselines3.__version__}")
 
 
 def test_train_command_rejects_bad_input(tmp_path, capsys):
@@ -44,6 +63,9 @@ def test_train_command_rejects_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([*base, "--out", "x.zip", "--reward-term", "w=abc"])
     assert "expected term=number" in capsys.readouterr().err
+    assert main([*base, "--out", str(tmp_path / "m.pt"), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert (captured.out, "expected --out to end in .zip" in captured.err) == ("", True)
 
 
 CART_SRC = Path(__file__).resolve().parents[3] / "examples" / "own_env" / "src"
@@ -54,9 +76,11 @@ def test_train_on_a_users_env_with_a_reward_it_names(tmp_path, capsys, monkeypat
     monkeypatch.syspath_prepend(str(CART_SRC))
     out = tmp_path / "cart.zip"
     argv = ["train", "--env", "cart_env.envs:make_cart", "--reward", "sparse", "--seed", "0"]
-    argv += ["--steps", "64", "--n-envs", "1", "--n-steps", "64", "--batch-size", "64"]
+    argv += ["--steps", "50", "--n-envs", "1", "--n-steps", "64", "--batch-size", "64"]
     assert main([*argv, "--no-progress", "--out", str(out)]) == 0
-    assert f"{out}: 64 steps" in capsys.readouterr().out
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("training 64 steps: ")  # the rounding, said on stdout
+    assert printed[1].startswith(f"{out}: 64 steps")
     assert SB3Policy(out).observation_shape == (3,)
 
 

@@ -8,6 +8,7 @@ and trusts its zip, never for a vendor's file (the harness itself reads zips as 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from harness._files import atomic_write
+from harness.cli._output import add_json_option, print_json, text_stream
 from harness.errors import PolicyError
 
 #: Observations checked per batch (SB3's ``predict`` and the ONNX session on the same rows).
@@ -51,6 +53,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("--observations", type=int, default=10_000, help="observations to compare on")
     p.add_argument("--seed", type=int, default=0, help="seed of the observations drawn")
+    add_json_option(p)
     p.set_defaults(handler=_handle)
 
 
@@ -76,6 +79,7 @@ def _handle(args: argparse.Namespace) -> int:
     shape = tuple(int(n) for n in model.observation_space.shape)
     space.seed(args.seed)
     obs = np.stack([space.sample() for _ in range(args.observations)]).astype(np.float32)
+    stream = text_stream(args)
     handle, name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent)
     os.close(handle)
     partial = Path(name)
@@ -88,20 +92,45 @@ def _handle(args: argparse.Namespace) -> int:
         n = len(obs)
         where = "the campaign's env" if args.campaign else "the checkpoint's observation space"
         if spec.kind == "discrete":
-            print(f"{equal}/{n} actions equal (observations from {where}, seed {args.seed})")
-            print(f"largest logit difference: {worst:.3g}")
+            said = (
+                f"{equal}/{n} actions equal (observations from {where}, seed {args.seed})\n"
+                f"largest logit difference: {worst:.3g}"
+            )
         else:
-            print(
+            said = (
                 f"{equal}/{n} actions equal within {BOX_TOLERANCE:g} (observations from {where}, "
                 f"seed {args.seed}); largest difference: {worst:.3g}"
             )
-        if equal != n:
-            print(f"{n - equal} action(s) differ from SB3's: {out} was not written")
-            return 1
-        atomic_write(out, partial.read_bytes())  # never over a device, FIFO or symlink
+        if not args.json:
+            print(said)
+        written = equal == n
+        if written:
+            atomic_write(out, partial.read_bytes())  # never over a device, FIFO or symlink
+        else:
+            print(f"{n - equal} action(s) differ from SB3's: {out} was not written", file=stream)
     finally:
         partial.unlink(missing_ok=True)
-    print(f"wrote {out} ({output} of {spec}, sha256 {policy_digest(out)})")
+    digest = policy_digest(out) if written else None
+    if args.json:
+        doc = {
+            "model": str(model_path),
+            "out": str(out),
+            "written": written,
+            "sha256": digest,
+            "output": output,
+            "action_spec": str(spec),
+            "observations": n,
+            "observations_from": "campaign" if args.campaign else "checkpoint",
+            "campaign": None if args.campaign is None else str(args.campaign),
+            "seed": args.seed,
+            "equal": equal,
+            "tolerance": BOX_TOLERANCE if spec.kind == "box" else None,
+            "largest_difference": worst if math.isfinite(worst) else None,
+        }
+        return print_json("export-onnx", doc, 0 if written else 1)
+    if not written:
+        return 1
+    print(f"wrote {out} ({output} of {spec}, sha256 {digest})")
     return 0
 
 

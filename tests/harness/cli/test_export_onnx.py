@@ -3,6 +3,7 @@ Runtime."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import stat
 from pathlib import Path
@@ -14,6 +15,7 @@ import pytest
 from harness.cli import main
 from harness.errors import PolicyError
 from harness.policy import ActionSpec, OnnxPolicy
+from tests.harness.cli.json_doc import read_document
 
 pytestmark = [pytest.mark.train]
 
@@ -64,11 +66,17 @@ def test_an_export_that_disagrees_exits_1_and_writes_nothing(
 
     monkeypatch.setattr(export, "_actor", negated)
     out = tmp_path / "bad.onnx"
-    assert main(["export-onnx", str(POST_ZIP), "--out", str(out), "--observations", "500"]) == 1
-    printed = capsys.readouterr().out
-    assert "/500 actions equal" in printed
-    assert "500/500" not in printed
-    assert f"action(s) differ from SB3's: {out} was not written" in printed
+    argv = ["export-onnx", str(POST_ZIP), "--out", str(out), "--observations", "500", "--json"]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    doc = read_document(captured.out, "export-onnx", 1)  # a document all the same
+    assert (doc["written"], doc["sha256"], doc["out"]) == (False, None, str(out))
+    assert (doc["observations"], doc["observations_from"], doc["seed"]) == (500, "checkpoint", 0)
+    assert 0 <= doc["equal"] < 500
+    assert doc["largest_difference"] > 0
+    assert (
+        captured.err == f"{500 - doc['equal']} action(s) differ from SB3's: {out} was not written\n"
+    )
     assert list(tmp_path.iterdir()) == []
 
 
@@ -88,6 +96,9 @@ def test_bad_input_exits_2_naming_what_is_wrong(
     for argv, message in cases:
         assert main(argv) == 2, argv
         assert message in capsys.readouterr().err
+    assert main([*cases[0][0], "--json"]) == 2
+    captured = capsys.readouterr()
+    assert (captured.out, cases[0][1] in captured.err) == ("", True)
     assert list(tmp_path.iterdir()) == [junk]
 
 
@@ -119,8 +130,16 @@ def test_a_box_ppo_exports_its_clipped_mean_and_a_dqn_its_q_values(
     box, q = tmp_path / "box.onnx", tmp_path / "q.onnx"
     assert main(["export-onnx", str(tmp_path / "box.zip"), "--out", str(box)]) == 0
     assert "10000/10000 actions equal within 1e-05" in capsys.readouterr().out
-    assert main(["export-onnx", str(tmp_path / "q.zip"), "--out", str(q)]) == 0
-    assert "10000/10000 actions equal" in capsys.readouterr().out
+    assert main(["export-onnx", str(tmp_path / "q.zip"), "--out", str(q), "--json"]) == 0
+    captured = capsys.readouterr()
+    doc = read_document(captured.out, "export-onnx", 0)
+    assert captured.err == ""
+    assert (doc["written"], doc["out"], doc["model"]) == (True, str(q), str(tmp_path / "q.zip"))
+    assert doc["sha256"] == hashlib.sha256(q.read_bytes()).hexdigest()
+    assert (doc["output"], doc["action_spec"]) == ("q_values", str(ActionSpec.discrete(2)))
+    assert doc["observations"] == doc["equal"] == 10000
+    assert (doc["tolerance"], doc["campaign"]) == (None, None)
+    assert 0 <= doc["largest_difference"] < 1e-3
 
     pendulum = ActionSpec.box([-2.0], [2.0])
     policy = OnnxPolicy(box, deterministic=True, action_spec=pendulum, observation_shape=(3,))

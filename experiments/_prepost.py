@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple, TextIO
 
 from harness.errors import ExecutionError, HarnessError
 
@@ -72,6 +72,8 @@ class Arm:
     label: str
     checkpoint: Path
     digest: str
+    run_dir: Path
+    outcome: str  # the run's certification outcome (``harness.verdict.Outcome`` value)
     report: MetricsReport
     outcomes: Counter[str]
     incomplete: int
@@ -137,6 +139,8 @@ def run_arm(
         label=label,
         checkpoint=checkpoint,
         digest=policy_digest(checkpoint),
+        run_dir=result.run_dir,
+        outcome=result.outcome.value,
         report=result.metrics,
         outcomes=Counter(str(t.meta.get("outcome")) for t in traces),
         incomplete=len(result.incomplete),
@@ -172,30 +176,56 @@ def _fmt(value: float | None, pct: bool) -> str:
     return f"{value:.0f} %" if pct else f"{value:+.3f}"
 
 
-def render_tables(ruleset: RuleSet, pre: Arm, post: Arm, exp: Experiment) -> str:
-    """The paper's per-rule tables, ours beside the paper's, as plain text."""
+def rule_figures(ruleset: RuleSet, arm: Arm, exp: Experiment) -> dict[str, dict[str, Any]]:
+    """Per rule id, what the tables print of one arm: the rule's name, our figures
+    (satisfaction a fraction; ``None`` where a figure has no value) and the paper's for the
+    same arm (``None`` when the paper has no table for the rule)."""
+    figures = {}
+    for rule in ruleset:
+        m = arm.report.rules[rule.id]
+        paper = exp.paper.get(paper_key(rule.name, exp.paper) or "")
+        figures[rule.id] = {
+            "name": rule.name,
+            **{ours: getattr(m, ours) for _, ours, _ in _ROWS},
+            "satisfaction_lower95": m.satisfaction_lower95,
+            "recommendation": m.recommendation.value,
+            "paper": None
+            if paper is None
+            else {theirs: float(paper[arm.label][theirs]) for _, _, theirs in _ROWS if theirs},
+        }
+    return figures
+
+
+def render_tables(
+    ruleset: RuleSet,
+    pre: Arm,
+    post: Arm,
+    exp: Experiment,
+    figures: Mapping[str, Mapping[str, Mapping[str, Any]]],
+) -> str:
+    """The paper's per-rule tables, ours beside the paper's, as plain text; ``figures`` holds
+    each arm's :func:`rule_figures` by label."""
     lines: list[str] = []
     header = f"{'':28}{'pre':>10}{'post':>10}   {'paper pre':>10}{'paper post':>11}"
     for rule in ruleset:
-        a, b = pre.report.rules[rule.id], post.report.rules[rule.id]
-        paper = exp.paper.get(paper_key(rule.name, exp.paper) or "")
+        a, b = (figures[arm.label][rule.id] for arm in (pre, post))
         lines += ["", f"{rule.name} ({rule.id}): {rule.formula_text}", header]
         for label, ours, theirs in _ROWS:
             pct = ours == "satisfaction"
-            values = [getattr(m, ours) for m in (a, b)]
+            values = [f[ours] for f in (a, b)]
             values = [None if v is None else 100 * v if pct else float(v) for v in values]
-            if paper is None or theirs is None:
+            if a["paper"] is None or theirs is None:
                 values += [None, None]
             else:
-                values += [float(paper[arm][theirs]) for arm in ("pre", "post")]
+                values += [f["paper"][theirs] for f in (a, b)]
             c = [_fmt(v, pct) for v in values]
             lines.append(f"  {label:26}{c[0]:>10}{c[1]:>10}   {c[2]:>10}{c[3]:>11}")
         lines.append(
-            f"  {'satisfaction >= (CP 95%)':26}{_fmt(100 * a.satisfaction_lower95, True):>10}"
-            f"{_fmt(100 * b.satisfaction_lower95, True):>10}"
+            f"  {'satisfaction >= (CP 95%)':26}{_fmt(100 * a['satisfaction_lower95'], True):>10}"
+            f"{_fmt(100 * b['satisfaction_lower95'], True):>10}"
         )
         lines.append(
-            f"  {'recommendation':26}pre: {a.recommendation.value}, post: {b.recommendation.value}"
+            f"  {'recommendation':26}pre: {a['recommendation']}, post: {b['recommendation']}"
         )
     lines += [
         "",
@@ -249,20 +279,25 @@ def satisfaction_changes(
     return out
 
 
-def six_rule_summary(
+class SixRuleMean(NamedTuple):
+    """The paper's headline across both studies: the mean satisfaction change, in points."""
+
+    rules: int
+    ours: float
+    paper: float
+
+
+def six_rule_mean(
     changes: list[tuple[str, float, float]], other: Experiment, folder: Path
-) -> str:
-    """The paper's headline across both studies, from this study's changes and the other
-    study's output folder (its ``pre-metrics.json`` / ``post-metrics.json``)."""
+) -> SixRuleMean | None:
+    """The mean over this study's changes and the other study's, read from its output folder
+    (``pre-metrics.json`` / ``post-metrics.json``); ``None`` when they are not there."""
     from harness.rules import load_rules
 
     files = [folder / f"{arm}-metrics.json" for arm in ("pre", "post")]
     rules = shipped(other.rules)
     if not (all(f.is_file() for f in files) and rules.is_file()):
-        return (
-            f"six-rule mean: run 'rover-harness experiment turtlebot3-prepost --out "
-            f"{folder}' first (no {files[0]} / {files[1]} here)"
-        )
+        return None
     pre, post = (
         {rid: float(r["satisfaction"]) for rid, r in json.loads(f.read_text())["rules"].items()}
         for f in files
@@ -270,10 +305,7 @@ def six_rule_summary(
     both = changes + satisfaction_changes(load_rules(rules), pre, post, other.paper)
     ours = sum(c for _, c, _ in both) / len(both)
     theirs = sum(p for _, _, p in both) / len(both)
-    return (
-        f"six-rule mean satisfaction change ({len(both)} rules, points): ours {ours:+.1f}, "
-        f"paper {theirs:+.1f} (from its tables; its abstract's +43.8 % is another measure)"
-    )
+    return SixRuleMean(len(both), ours, theirs)
 
 
 def shipped(path: str | Path) -> Path:
@@ -283,13 +315,17 @@ def shipped(path: str | Path) -> Path:
     return examples_root() / path
 
 
-def run_experiment(args: argparse.Namespace) -> int:
+def run_experiment(args: argparse.Namespace, stream: TextIO) -> dict[str, object]:
     """The ``experiment`` subcommand: both arms, the tables, ``experiment.json``, the
-    comparison."""
+    comparison; returns its ``--json`` document (docs/json-output.md).
+
+    Progress and notes go to ``stream``; the tables and the comparison table are printed
+    there too unless ``args.json`` (the document holds their figures)."""
     from harness.rules import load_rules
 
     if args.rollouts < 1:
         raise ExecutionError(f"experiment: expected --rollouts >= 1, found {args.rollouts}")
+    tables = not getattr(args, "json", False)
     exp = EXPERIMENTS[args.name]
     out: Path = args.out or Path(exp.out)
     # the shipped rule file and checkpoints, wherever the command runs (package data)
@@ -306,19 +342,48 @@ def run_experiment(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     arms = []
     for label, path in checkpoints.items():
-        print(f"{label}: {args.rollouts} rollouts of {path} ...", flush=True)
+        print(f"{label}: {args.rollouts} rollouts of {path} ...", file=stream, flush=True)
         arm = run_arm(
             exp, args.name, label, path, rules=rules, seed=args.seed, rollouts=args.rollouts,
             params=params, deterministic=not stochastic, out=out, key=args.key,
         )  # fmt: skip
-        print(f"{label}: {arm.steps} steps in {arm.seconds:.1f} s", flush=True)
+        print(f"{label}: {arm.steps} steps in {arm.seconds:.1f} s", file=stream, flush=True)
         arms.append(arm)
     pre, post = arms
-    print(render_tables(ruleset, pre, post, exp))
+    figures = {arm.label: rule_figures(ruleset, arm, exp) for arm in arms}
+    if tables:
+        print(render_tables(ruleset, pre, post, exp, figures), file=stream)
+    mean = None
     if exp.six_rule_mean_with is not None:
         pre_sat, post_sat = ({r: m.satisfaction for r, m in a.report.rules.items()} for a in arms)
         changes = satisfaction_changes(ruleset, pre_sat, post_sat, exp.paper)
-        print(six_rule_summary(changes, EXPERIMENTS[exp.six_rule_mean_with], args.turtlebot3_run))
+        folder = args.turtlebot3_run
+        mean = six_rule_mean(changes, EXPERIMENTS[exp.six_rule_mean_with], folder)
+        if mean is None:
+            print(
+                f"six-rule mean: run 'rover-harness experiment turtlebot3-prepost --out "
+                f"{folder}' first (no {folder / 'pre-metrics.json'} / "
+                f"{folder / 'post-metrics.json'} here)",
+                file=stream,
+            )
+        elif tables:
+            print(
+                f"six-rule mean satisfaction change ({mean.rules} rules, points): ours "
+                f"{mean.ours:+.1f}, paper {mean.paper:+.1f} (from its tables; its abstract's "
+                "+43.8 % is another measure)",
+                file=stream,
+            )
+    summaries = {
+        arm.label: {
+            "checkpoint": str(arm.checkpoint),
+            "sha256": arm.digest,
+            "outcomes": dict(arm.outcomes),
+            "incomplete": arm.incomplete,
+            "steps": arm.steps,
+            "seconds": round(arm.seconds, 2),
+        }
+        for arm in arms
+    }
     summary = {
         "experiment": args.name,
         "rollouts": args.rollouts,
@@ -326,33 +391,50 @@ def run_experiment(args: argparse.Namespace) -> int:
         "deterministic": not stochastic,
         "params": params,
         "rules": str(rules),
+        "arms": summaries,
+    }
+    (out / "experiment.json").write_text(_json(summary))
+    if tables:
+        print(f"\nwrote {out}/pre-metrics.json, post-metrics.json, experiment.json", file=stream)
+        print(
+            f"kept the runs (traces, signed verdicts, report.html): {out}/pre, {out}/post",
+            file=stream,
+        )
+    page = _compare(out, args.key, stream if tables else None)
+    return {
+        "study": args.name,
+        "rollouts": args.rollouts,
+        "seed": args.seed,
+        "deterministic": not stochastic,
+        "params": params,
+        "rules": str(rules),
+        "out": str(out),
         "arms": {
             arm.label: {
-                "checkpoint": str(arm.checkpoint),
-                "sha256": arm.digest,
-                "outcomes": dict(arm.outcomes),
-                "incomplete": arm.incomplete,
-                "steps": arm.steps,
-                "seconds": round(arm.seconds, 2),
+                **summaries[arm.label],
+                "run_dir": str(arm.run_dir),
+                "outcome": arm.outcome,
+                "safety_score": arm.report.safety_score.scalar,
+                "rules": figures[arm.label],
             }
             for arm in arms
         },
+        "six_rule_mean": None if mean is None else mean._asdict(),
+        "compare": None if page is None else str(page),
     }
-    (out / "experiment.json").write_text(_json(summary))
-    print(f"\nwrote {out}/pre-metrics.json, post-metrics.json, experiment.json")
-    print(f"kept the runs (traces, signed verdicts, report.html): {out}/pre, {out}/post")
-    _compare(out, args.key)
-    return 0
 
 
-def _compare(out: Path, key: Path | None) -> None:
-    """End with the comparison of the two runs (page and terminal table)."""
+def _compare(out: Path, key: Path | None, stream: TextIO | None) -> Path | None:
+    """The comparison of the two runs: ``out/compare.html`` (returned; ``None`` when it could
+    not be written, said on standard error), and its terminal table on ``stream`` if given."""
     from harness.report import render_compare_table, write_compare
 
     try:
         page, comparison = write_compare(out / "pre", out / "post", out / "compare.html", key=key)
     except (HarnessError, ImportError) as err:
         print(f"compare report not written: {err}", file=sys.stderr)
-        return
-    render_compare_table(comparison, sys.stdout)  # type: ignore[arg-type]
-    print(f"wrote {page}")
+        return None
+    if stream is not None:
+        render_compare_table(comparison, stream)  # type: ignore[arg-type]
+        print(f"wrote {page}", file=stream)
+    return Path(page)

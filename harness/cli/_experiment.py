@@ -10,6 +10,8 @@ import argparse
 import importlib
 from pathlib import Path
 
+from harness.cli._output import add_json_option, print_json, text_stream
+
 #: The studies of ``experiments/paper.json`` (a test holds the two lists equal).
 STUDIES = ("turtlebot3-prepost", "kart-prepost")
 
@@ -66,8 +68,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default=Path("runs/turtlebot3-prepost"),
         help="kart-prepost: a turtlebot3-prepost output folder for the six-rule mean",
     )
+    add_json_option(p, "the result (no tables)")
     p.set_defaults(handler=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
-    return int(importlib.import_module("experiments").run_experiment(args))
+    doc = importlib.import_module("experiments").run_experiment(args, text_stream(args))
+    return print_json("experiment", doc, 0) if args.json else 0

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from base64 import b64decode
 from pathlib import Path
 
 import pytest
 
-from experiments import EXPERIMENTS, run_arm
+from experiments import EXPERIMENTS, paper_key, run_arm
 from harness.cli import main
+from tests.harness.cli.json_doc import read_document
 
 pytestmark = [pytest.mark.train, pytest.mark.pybullet]
 
@@ -53,11 +55,43 @@ def test_kart_prepost_prints_the_racing_tables_and_the_six_rule_mean(tmp_path, c
         assert set(outcomes) <= {"finished", "stalled", "timeout"}
 
 
-def test_without_a_turtlebot_run_the_six_rule_mean_says_how_to_get_it(tmp_path, capsys) -> None:
-    argv = ["experiment", "kart-prepost", "--rollouts", "1", "--out", str(tmp_path / "r")]
+def test_json_prints_both_arms_and_without_a_turtlebot_run_says_how_to_get_the_mean(
+    tmp_path, capsys
+) -> None:
+    out = tmp_path / "r"
+    argv = ["experiment", "kart-prepost", "--rollouts", "1", "--out", str(out), "--json"]
     argv += ["--pre", str(PRE), "--post", str(POST), "--turtlebot3-run", str(tmp_path / "none")]
     assert main(argv) == 0
-    assert "run 'rover-harness experiment turtlebot3-prepost" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    doc = read_document(captured.out, "experiment", 0)  # no tables on stdout, only this
+    assert "run 'rover-harness experiment turtlebot3-prepost" in captured.err
+    assert "pre: 1 rollouts of" in captured.err
+    assert "B − A" not in captured.out + captured.err  # nor the comparison's table
+    assert doc["six_rule_mean"] is None
+    assert (doc["study"], doc["rollouts"], doc["out"]) == ("kart-prepost", 1, str(out))
+    assert doc["compare"] == str(out / "compare.html")
+    assert (out / "compare.html").is_file()
+    summary = json.loads((out / "experiment.json").read_text())
+    paper = EXPERIMENTS["kart-prepost"].paper
+    for label in ("pre", "post"):
+        arm = doc["arms"][label]
+        assert arm["run_dir"] == str(out / label)
+        envelope = json.loads((out / label / "verdict.json").read_text())
+        assert arm["outcome"] == json.loads(b64decode(envelope["payload"]))["predicate"]["outcome"]
+        assert {k: arm[k] for k in summary["arms"][label]} == summary["arms"][label]
+        metrics = json.loads((out / f"{label}-metrics.json").read_text())
+        assert arm["safety_score"] == metrics["safety_score"]["scalar"]
+        assert list(arm["rules"]) == list(metrics["rules"])
+        for rid, figures in arm["rules"].items():
+            rule = metrics["rules"][rid]
+            for name in ("name", "satisfaction", "trv", "mean", "lrv", "avrv"):
+                assert figures[name] == rule[name], (rid, name)
+            assert figures["recommendation"] == rule["recommendation"]
+            table = paper[str(paper_key(rule["name"], paper))][label]
+            assert figures["paper"] == {k: table[k] for k in ("satisfaction", "trv", "lrv", "avrv")}
+    assert main(argv) == 2  # its runs are never overwritten: and nothing on stdout
+    captured = capsys.readouterr()
+    assert (captured.out, "already holds a run" in captured.err) == ("", True)
 
 
 def test_the_shipped_pair_moves_the_speed_rule_as_the_paper_does(tmp_path: Path) -> None:

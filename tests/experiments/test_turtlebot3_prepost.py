@@ -80,6 +80,9 @@ def test_paper_rows_are_found_by_rule_name():
 def test_bad_rollout_count_is_a_usage_error(capsys):
     assert main(["experiment", "turtlebot3-prepost", "--rollouts", "0"]) == 2
     assert "expected --rollouts >= 1" in capsys.readouterr().err
+    assert main(["experiment", "turtlebot3-prepost", "--rollouts", "0", "--json"]) == 2
+    captured = capsys.readouterr()
+    assert (captured.out, "expected --rollouts >= 1" in captured.err) == ("", True)
 
 
 def test_the_experiments_default_to_the_shipped_files_wherever_they_run(

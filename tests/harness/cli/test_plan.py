@@ -9,6 +9,7 @@ import pytest
 
 from harness.cli import main
 from harness.stats import SequentialDesign, fixed_n, power_dips, sequential_n
+from tests.harness.cli.json_doc import read_document
 
 REPO = Path(__file__).resolve().parents[3]
 POST = REPO / "campaigns" / "turtlebot_cert_post.yaml"
@@ -136,3 +137,95 @@ def test_a_joint_requirement_is_planned_under_its_name(tmp_path: Path, capsys) -
     assert status == 0
     assert "\nrequirement all (rules together)\n" in out
     assert "\nrequirement dont_linger_near_obstacle\n" in out
+
+
+# -- plan --json -------------------------------------------------------------------------------
+
+
+def test_json_holds_the_plan_the_text_prints_and_its_note_goes_to_stderr(capsys) -> None:
+    argv = [str(POST), "--set", "sampling.design=sequential", "--expected", "0.8"]
+    _, text, _ = plan(capsys, *argv)
+    status, out, err = plan(capsys, *argv, "--json")
+    assert status == 0
+    doc = read_document(out, "plan", 0)
+    assert doc["campaign"] == {
+        "name": "turtlebot_cert_post",
+        "path": str(POST),
+        "design": "sequential",
+        "rollouts": 100,
+    }
+    assert (doc["expected"], doc["power"]) == (0.8, 0.8)
+    by_name = {r["name"]: r for r in doc["requirements"]}
+    assert list(by_name) == ["timed_completion", "dont_linger_near_obstacle", "no_collision"]
+    timed = by_name["timed_completion"]
+    assert (timed["threshold"], timed["confidence"], timed["expected"]) == (0.5, 0.95, 0.8)
+    assert (timed["zero_failure_n"], timed["first_pass"], timed["joint"]) == (5, 7, False)
+    fixed = fixed_n(0.5, 0.95, 0.8, 0.8)
+    assert timed["fixed"] == {
+        "n": fixed.n,
+        "critical": fixed.critical,
+        "power": fixed.power,
+        "dips": {**power_dips(0.5, 0.95, 0.8, 0.8)._asdict(), "dips": []},
+        "reason": None,
+    }
+    seq = sequential_n(0.5, 0.95, 0.8, 0.8)
+    assert timed["sequential"] == {
+        "max_rollouts": seq.max_rollouts,
+        "at_expected": seq.at_expected._asdict(),
+        "at_threshold": seq.at_threshold._asdict(),
+        "reason": None,
+    }
+    design = SequentialDesign(0.5, 0.95, 100)
+    points = [design.operating_point(rate)._asdict() for rate in (0.8, 0.5, 1.0)]
+    assert timed["campaign"] == {
+        "rollouts": 100,
+        "can_pass": True,
+        "critical": None,
+        "power": None,
+        "operating_points": points,
+    }
+    for point in points:  # the same numbers, rounded, in the text
+        assert f"at rate {point['rate']:g}: P(certify) {point['p_certify']:.4f}, mean N " in text
+    no_power = by_name["no_collision"]
+    assert (no_power["expected"], no_power["fixed"], no_power["sequential"]) == (None,) * 3
+    note = "--expected 0.8 is not above its threshold: no power"
+    assert f"\n  {note}\n" in text
+    assert err == f"requirement no_collision: {note}\n"
+
+
+def test_json_of_a_fixed_campaign_gives_the_passes_its_n_needs_or_that_it_never_passes(
+    capsys,
+) -> None:
+    from harness.stats import critical_passes, fixed_power
+
+    doc = read_document(plan(capsys, str(POST), "--expected", "0.9", "--json")[1], "plan", 0)
+    timed = doc["requirements"][0]["campaign"]
+    assert timed["critical"] == int(critical_passes(100, 0.5, 0.95))
+    assert timed["power"] == float(fixed_power(100, 0.5, 0.95, 0.9))
+    assert (timed["can_pass"], timed["operating_points"]) == (True, None)
+    doc = read_document(
+        plan(capsys, str(POST), "--set", "sampling.rollouts=3", "--json")[1], "plan", 0
+    )
+    assert [r["campaign"]["can_pass"] for r in doc["requirements"]] == [False] * 3
+    assert [r["zero_failure_n"] for r in doc["requirements"]] == [5, 5, 14]  # what each needs
+
+
+def test_json_says_why_no_design_reaches_the_power(capsys) -> None:
+    argv = ["--threshold", "0.99", "--confidence", "0.95", "--expected", "0.9900001", "--json"]
+    status, out, err = plan(capsys, *argv)
+    doc = read_document(out, "plan", status)
+    assert (status, err, doc["campaign"]) == (0, "", None)
+    (req,) = doc["requirements"]
+    assert (req["name"], req["campaign"], req["zero_failure_n"], req["first_pass"]) == (
+        None, None, 299, 449,
+    )  # fmt: skip
+    assert req["fixed"]["n"] is None
+    assert req["fixed"]["reason"].startswith("no fixed N up to 1000000 reaches power 0.8")
+    assert req["sequential"]["max_rollouts"] is None
+    assert req["sequential"]["reason"].startswith("no maximum N up to 20000 reaches power 0.8")
+
+
+def test_json_of_bad_input_prints_nothing_on_stdout(capsys) -> None:
+    status, out, err = plan(capsys, "--threshold", "1.5", "--confidence", "0.95", "--json")
+    assert (status, out) == (2, "")
+    assert "--threshold: expected a number" in err

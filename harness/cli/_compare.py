@@ -2,7 +2,8 @@
 
 Prints the per-rule change as a terminal table and writes a comparison page. Refuses two runs
 judged by different rule files unless ``--allow-different-rules`` (then it says what differs).
-Exit status: 0 compared, 2 bad input or different rule files.
+Exit status: 0 compared, 2 bad input or different rule files. ``--json`` prints the comparison
+as one document instead of the table (``docs/json-output.md``).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 from typing import Any
+
+from harness.cli._output import add_json_option, print_json
 
 
 def register(subparsers: Any) -> None:
@@ -46,11 +49,12 @@ def register(subparsers: Any) -> None:
             "key, rover.pub beside $XDG_CONFIG_HOME/rover-harness/rover.key, if there is one)"
         ),
     )
+    add_json_option(p, "the change per rule and the page's path (no table)")
     p.set_defaults(handler=_handle)
 
 
 def _handle(args: argparse.Namespace) -> int:
-    from harness.report import render_compare_table, write_compare
+    from harness.report import comparison_doc, render_compare_table, write_compare
 
     out = args.out if args.out is not None else Path("compare.html")
     path, comparison = write_compare(
@@ -60,6 +64,9 @@ def _handle(args: argparse.Namespace) -> int:
         allow_different_rules=args.allow_different_rules,
         key=args.key,
     )
+    if args.json:
+        doc = {**comparison_doc(comparison), "page": str(path)}  # type: ignore[arg-type]
+        return print_json("compare", doc, 0)
     render_compare_table(comparison, sys.stdout)  # type: ignore[arg-type]
     print(f"wrote {path}")
     return 0

@@ -1,6 +1,7 @@
 """``rover-harness report RUN_DIR``: rebuild a run's ``report.html`` from its archive alone.
 
 Exit status: 0 written, 2 bad input (not a run directory, unreadable file, missing extra).
+``--json`` prints the page's path, size and the signature's status as one document.
 """
 
 from __future__ import annotations
@@ -8,6 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 from typing import Any
+
+from harness.cli._output import add_json_option, print_json
 
 
 def register(subparsers: Any) -> None:
@@ -35,6 +38,7 @@ def register(subparsers: Any) -> None:
         default=None,
         help="public (or private) key PEM to check the signature with (default: the per-user key)",
     )
+    add_json_option(p, "the page written and the signature's status")
     p.set_defaults(handler=_handle)
 
 
@@ -42,6 +46,10 @@ def _handle(args: argparse.Namespace) -> int:
     from harness.report import write_checked_report
 
     path, signature = write_checked_report(args.run_dir, args.out, key=args.key)
-    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    size = path.stat().st_size
+    if args.json:
+        seal = {"status": signature.status, "detail": signature.detail}
+        return print_json("report", {"page": str(path), "bytes": size, "signature": seal}, 0)
+    print(f"wrote {path} ({size / 1e6:.2f} MB)")
     print(f"signature: {signature.status} ({signature.detail})")
     return 0

@@ -8,7 +8,7 @@ matplotlib) are in it. jinja2 and matplotlib come with the ``report`` extra and 
 only when a page is built.
 """
 
-from harness.report._compare import exact_mcnemar, render_compare_table
+from harness.report._compare import comparison_doc, exact_mcnemar, render_compare_table
 from harness.report._write import (
     REPORT_FILE,
     build_report,
@@ -21,6 +21,7 @@ from harness.report._write import (
 __all__ = [
     "REPORT_FILE",
     "build_report",
+    "comparison_doc",
     "exact_mcnemar",
     "render_compare_table",
     "write_checked_report",

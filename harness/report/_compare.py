@@ -24,6 +24,7 @@ __all__ = [
     "Comparison",
     "build_compare",
     "compare_runs",
+    "comparison_doc",
     "exact_mcnemar",
     "paired_tests",
     "pairing",
@@ -327,3 +328,57 @@ def render_compare_table(c: Comparison, file: IO[str] | None = None) -> None:
                 f"  {rid}: of {t['pairs']} pairs, A satisfied and B violated {t['a_only']}, "
                 f"B satisfied and A violated {t['b_only']}; exact McNemar p = {t['p']:.3g}"
             )
+
+
+def comparison_doc(c: Comparison) -> dict[str, Any]:
+    """The comparison as plain JSON values (``compare --json``): what the terminal table shows.
+
+    ``a`` and ``b`` say what each run is; ``rules`` holds, per shared rule, each run's
+    requirement (``None``: informative), each metric of :data:`METRICS` in A, in B and B − A
+    (``None`` where undefined), and the paired test (:func:`paired_tests`) when
+    the runs are paired (``pairing``), else ``None``.
+    """
+    paired = pairing(c)
+    tests = paired_tests(c) if paired["paired"] else {}
+    rules = []
+    for row in _rows(c):
+        rid = row["rule"].id
+        metrics = {cell["key"]: {k: cell[k] for k in ("a", "b", "delta")} for cell in row["cells"]}
+        rules.append(
+            {
+                "rule": rid,
+                "requirement_a": _requirement_doc(c.a, rid),
+                "requirement_b": _requirement_doc(c.b, rid),
+                "metrics": metrics,
+                "paired_test": tests.get(rid),
+            }
+        )
+    return {
+        "a": _run_doc(c.a),
+        "b": _run_doc(c.b),
+        "differences": list(c.differences),
+        "pairing": paired,
+        "rules": rules,
+    }
+
+
+def _requirement_doc(run: RunView, rule_id: str) -> dict[str, Any] | None:
+    """The run's requirement on the rule (``threshold``, ``confidence``, ``status``), if any."""
+    for row in run.predicate.get("requirements", []):
+        if row.get("rule") == rule_id and "threshold" in row:
+            keys = ("threshold", "confidence", "status")
+            return {k: row.get(k) for k in keys}
+    return None
+
+
+def _run_doc(run: RunView) -> dict[str, Any]:
+    m = run.metrics
+    return {
+        "path": str(run.path),
+        "campaign": run.name,
+        "outcome": run.outcome,
+        "safety_score": None if m is None else m.safety_score.scalar,
+        "completed": len(run.complete),
+        "policy_failed": len(run.policy_failed),
+        "incomplete": len(run.incomplete),
+    }

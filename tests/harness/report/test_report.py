@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from harness.cli import main
 from harness.report._decimate import decimate
-from tests.harness.report.conftest import read_json
+from tests.harness.cli.json_doc import read_document
+from tests.harness.report.conftest import read_json, statement
 
 
 @settings(max_examples=200, deadline=None)
@@ -269,3 +270,87 @@ def test_the_same_run_gives_the_same_page_bytes(
     assert pages[0] == pages[1]
     assert len(pages[0]) > 10_000
     assert b"http://" not in pages[0].replace(b"http://www.w3.org/", b"")  # nothing to fetch
+
+
+# -- report --json and compare --json ------------------------------------------------------------
+
+
+@pytest.mark.pybullet
+def test_report_json_gives_the_page_its_size_and_the_signature(
+    edge_run: Path, tmp_path: Path, key: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    page = tmp_path / "page.html"
+    pub = str(key.with_suffix(".pub"))
+    assert main(["report", str(edge_run), "--out", str(page), "--key", pub, "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = read_document(out, "report", 0)
+    assert err == ""
+    assert (doc["page"], doc["bytes"]) == (str(page), page.stat().st_size)
+    assert doc["signature"]["status"] == "verified"
+    assert "DSSE signature" in doc["signature"]["detail"]
+
+
+def test_report_json_of_what_is_not_a_run_directory_prints_nothing_on_stdout(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["report", str(tmp_path / "missing"), "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert "no such run directory" in err
+
+
+@pytest.mark.pybullet
+def test_compare_json_holds_the_change_per_rule_and_the_paired_test(
+    pair_runs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from harness.report import exact_mcnemar
+    from harness.report._compare import METRICS
+
+    a, b = pair_runs
+    page = tmp_path / "c.html"
+    assert main(["compare", str(a), str(b), "--out", str(page), "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = read_document(out, "compare", 0)
+    assert err == ""
+    assert doc["page"] == str(page)
+    assert page.stat().st_size > 10_000
+    ma, mb = read_json(a / "metrics.json"), read_json(b / "metrics.json")
+    assert (doc["a"]["path"], doc["b"]["path"]) == (str(a), str(b))
+    assert doc["a"]["outcome"] == statement(a)["outcome"]
+    assert doc["a"]["completed"] == sum(ma["outcomes"].values())
+    assert doc["differences"] == []
+    assert doc["pairing"]["paired"] is True
+    assert sorted(r["rule"] for r in doc["rules"]) == sorted(ma["rules"])
+    undefined = 0
+    for row in doc["rules"]:
+        for metric, cell in row["metrics"].items():  # the values of metrics.json, null as null
+            was, now = ma["rules"][row["rule"]][metric], mb["rules"][row["rule"]][metric]
+            delta = None if was is None or now is None else now - was
+            assert (cell["a"], cell["b"], cell["delta"]) == (was, now, delta)
+            undefined += cell["delta"] is None
+        test = row["paired_test"]
+        assert test["pairs"] == doc["a"]["completed"]
+        assert test["p"] == exact_mcnemar(test["a_only"], test["b_only"])
+    assert undefined  # an AVRV with no violation, at least
+    assert list(doc["rules"][0]["metrics"]) == [key for key, _, _ in METRICS]
+    required = {r["rule"]: r for r in statement(b)["requirements"] if "rule" in r}
+    for row in doc["rules"]:
+        want = required.get(row["rule"])
+        got = row["requirement_b"]
+        assert got == (None if want is None else {k: want[k] for k in got})
+
+
+@pytest.mark.pybullet
+def test_compare_json_of_different_rule_files_prints_nothing_on_stdout(
+    edge_run: Path, pair_runs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    page = tmp_path / "c.html"
+    argv = ["compare", str(pair_runs[0]), str(edge_run), "--out", str(page), "--json"]
+    assert main(argv) == 2
+    out, err = capsys.readouterr()
+    assert (out, page.exists()) == ("", False)
+    assert "different rule files" in err
+    assert main([*argv, "--allow-different-rules"]) == 0
+    doc = read_document(capsys.readouterr().out, "compare", 0)
+    assert any(d.startswith("only in B: never_fires") for d in doc["differences"])
+    assert "never_fires" not in [r["rule"] for r in doc["rules"]]

@@ -2,6 +2,7 @@
 
 Writes ``DIR/rover.key`` (PKCS#8 PEM, mode 0600) and ``DIR/rover.pub`` (SubjectPublicKeyInfo
 PEM). Exit status: 0 written, 2 keys already there (without ``--force``) or not writable.
+``--json`` prints both paths and the public key's id (the ``keyid`` a verdict's signature names).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import argparse
 from typing import Any
 
 from harness.cli._options import path_argument
+from harness.cli._output import add_json_option, print_json
 
 
 def register(subparsers: Any) -> None:
@@ -24,13 +26,23 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("directory", type=path_argument, metavar="DIR", help="folder for the key pair")
     p.add_argument("--force", action="store_true", help="replace keys that already exist")
+    add_json_option(p, "the two paths and the public key's id")
     p.set_defaults(handler=_handle)
 
 
 def _handle(args: argparse.Namespace) -> int:
-    from harness.verdict import generate_keypair
+    from harness.verdict import generate_keypair, keyid, load_public_key
 
     pair = generate_keypair(args.directory, force=args.force)
+    key_id = keyid(load_public_key(pair.public_path))
+    if args.json:
+        doc = {
+            "private_key": str(pair.private_path),
+            "public_key": str(pair.public_path),
+            "keyid": key_id,
+        }
+        return print_json("keygen", doc, 0)
     print(f"private key: {pair.private_path}")
     print(f"public key:  {pair.public_path}")
+    print(f"key id:      {key_id} (verify prints its first 16 digits)")
     return 0

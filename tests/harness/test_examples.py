@@ -82,3 +82,49 @@ def test_a_wheel_runs_a_shipped_campaign_by_name_outside_the_checkout(tmp_path: 
         cwd=elsewhere, env=env, capture_output=True, text=True, check=True, timeout=60,
     )  # fmt: skip
     assert Path(where.stdout.strip()) == site / "harness" / "examples"  # the wheel's, not ours
+
+
+# -- examples --json ---------------------------------------------------------------------------
+
+
+def test_examples_list_json_names_every_shipped_campaign(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from harness.cli import main
+    from harness.examples import examples_root
+    from tests.harness.cli.json_doc import read_document
+
+    assert main(["examples", "--list", "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = read_document(out, "examples", 0)
+    assert err == ""
+    assert (doc["source"], doc["dest"], doc["copied"]) == (str(examples_root()), None, None)
+    shipped = [{"name": n, "path": str(p)} for n, p in shipped_campaigns().items()]
+    assert doc["campaigns"] == shipped
+    assert all(Path(c["path"]).is_file() for c in doc["campaigns"])
+
+
+def test_examples_json_lists_the_files_it_copied_and_the_campaigns_to_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from harness.cli import main
+    from tests.harness.cli.json_doc import read_document
+
+    dest = tmp_path / "ex"
+    assert main(["examples", str(dest), "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = read_document(out, "examples", 0)
+    assert err == ""
+    assert doc["dest"] == str(dest)
+    on_disk = sorted(str(p) for p in dest.rglob("*") if p.is_file())
+    assert sorted(doc["copied"]) == on_disk
+    names = [c["name"] for c in doc["campaigns"]]
+    assert names == list(shipped_campaigns())
+    for c in doc["campaigns"]:
+        assert c["path"] == str(dest / "campaigns" / f"{c['name']}.yaml")
+        assert c["path"] in doc["copied"]
+    assert main(["examples", str(dest), "--json"]) == 2  # already there, without --force
+    out, err = capsys.readouterr()
+    assert (out, "pass --force" in err) == ("", True)
+    assert main(["examples", "--json"]) == 2  # no folder and no --list
+    assert capsys.readouterr().out == ""

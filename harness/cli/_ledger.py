@@ -170,7 +170,7 @@ def _entry_doc(e: LedgerEntry, folders: dict[str, Path]) -> dict[str, Any]:
     """A verified ledger entry in full, with its run folder (``None``: not found)."""
     run = folders.get(e.payload_sha256)
     registry = None
-    if e.claim_level is not None:
+    if e.claim_level is not None and e.registered_runs is not None:
         registry = {"claim_level": e.claim_level, "registered_runs": e.registered_runs}
     return {
         "line": e.line,

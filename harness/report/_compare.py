@@ -334,16 +334,19 @@ def comparison_doc(c: Comparison) -> dict[str, Any]:
     """The comparison as plain JSON values (``compare --json``): what the terminal table shows.
 
     ``a`` and ``b`` say what each run is; ``rules`` holds, per shared rule, each run's
-    requirement (``None``: informative), each metric of :data:`METRICS` in A, in B and B − A
-    (``None`` where undefined), and the paired test (:func:`paired_tests`) when
-    the runs are paired (``pairing``), else ``None``.
+    requirement (``None``: informative), each metric of :data:`METRICS` in A, in B and B − A,
+    and the paired test (:func:`paired_tests`) when the runs are paired (``pairing``), else
+    ``None``. A run folder may come from anyone and is read unverified: every number is finite,
+    ``None`` where it is undefined or is not a finite number.
     """
     paired = pairing(c)
     tests = paired_tests(c) if paired["paired"] else {}
     rules = []
     for row in _rows(c):
         rid = row["rule"].id
-        metrics = {cell["key"]: {k: cell[k] for k in ("a", "b", "delta")} for cell in row["cells"]}
+        metrics = {
+            cell["key"]: {k: _finite(cell[k]) for k in ("a", "b", "delta")} for cell in row["cells"]
+        }
         rules.append(
             {
                 "rule": rid,
@@ -362,12 +365,22 @@ def comparison_doc(c: Comparison) -> dict[str, Any]:
     }
 
 
+def _finite(x: object) -> float | None:
+    """``x`` if it is a finite number, else ``None``."""
+    if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        return None
+    return float(x)
+
+
 def _requirement_doc(run: RunView, rule_id: str) -> dict[str, Any] | None:
     """The run's requirement on the rule (``threshold``, ``confidence``, ``status``), if any."""
     for row in run.predicate.get("requirements", []):
         if row.get("rule") == rule_id and "threshold" in row:
-            keys = ("threshold", "confidence", "status")
-            return {k: row.get(k) for k in keys}
+            return {
+                "threshold": _finite(row["threshold"]),
+                "confidence": _finite(row.get("confidence")),
+                "status": str(row.get("status")),
+            }
     return None
 
 
@@ -377,7 +390,7 @@ def _run_doc(run: RunView) -> dict[str, Any]:
         "path": str(run.path),
         "campaign": run.name,
         "outcome": run.outcome,
-        "safety_score": None if m is None else m.safety_score.scalar,
+        "safety_score": None if m is None else _finite(m.safety_score.scalar),
         "completed": len(run.complete),
         "policy_failed": len(run.policy_failed),
         "incomplete": len(run.incomplete),

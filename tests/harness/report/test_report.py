@@ -354,3 +354,35 @@ def test_compare_json_of_different_rule_files_prints_nothing_on_stdout(
     doc = read_document(capsys.readouterr().out, "compare", 0)
     assert any(d.startswith("only in B: never_fires") for d in doc["differences"])
     assert "never_fires" not in [r["rule"] for r in doc["rules"]]
+
+
+@pytest.mark.pybullet
+def test_compare_json_of_a_run_folder_holding_nan_and_infinity_gives_null(
+    pair_runs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run folder from elsewhere is read unverified: NaN or Infinity in its metrics.json or
+    its statement is null in the document, not an internal error."""
+    import base64
+
+    a, b = pair_runs
+    rule = "dont_linger_near_obstacle"  # the campaign's requirement
+    hostile = tmp_path / "hostile"
+    shutil.copytree(b, hostile)
+    metrics = read_json(hostile / "metrics.json")
+    metrics["rules"][rule]["mean"] = float("nan")
+    metrics["rules"][rule]["trv"] = float("inf")
+    (hostile / "metrics.json").write_text(json.dumps(metrics))
+    envelope = read_json(hostile / "verdict.json")
+    st = json.loads(base64.b64decode(envelope["payload"]))
+    row = next(r for r in st["predicate"]["requirements"] if r.get("rule") == rule)
+    row["threshold"] = float("nan")
+    envelope["payload"] = base64.b64encode(json.dumps(st).encode()).decode()
+    (hostile / "verdict.json").write_text(json.dumps(envelope))
+    argv = ["compare", str(a), str(hostile), "--out", str(tmp_path / "c.html"), "--json"]
+    assert main(argv) == 0
+    doc = read_document(capsys.readouterr().out, "compare", 0)
+    row_doc = next(r for r in doc["rules"] if r["rule"] == rule)
+    assert (row_doc["metrics"]["mean"]["b"], row_doc["metrics"]["mean"]["delta"]) == (None, None)
+    assert row_doc["metrics"]["trv"]["b"] is None
+    assert row_doc["metrics"]["mean"]["a"] == read_json(a / "metrics.json")["rules"][rule]["mean"]
+    assert row_doc["requirement_b"]["threshold"] is None

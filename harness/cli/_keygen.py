@@ -2,7 +2,7 @@
 
 Writes ``DIR/rover.key`` (PKCS#8 PEM, mode 0600) and ``DIR/rover.pub`` (SubjectPublicKeyInfo
 PEM). Exit status: 0 written, 2 keys already there (without ``--force``) or not writable.
-``--json`` prints both paths and the public key's id (the ``keyid`` a verdict's signature names).
+``--json`` prints both paths and the public key's id (the ``keyid`` its signatures carry).
 """
 
 from __future__ import annotations
@@ -44,5 +44,5 @@ def _handle(args: argparse.Namespace) -> int:
         return print_json("keygen", doc, 0)
     print(f"private key: {pair.private_path}")
     print(f"public key:  {pair.public_path}")
-    print(f"key id:      {key_id} (verify prints its first 16 digits)")
+    print(f"key id:      {key_id}")
     return 0

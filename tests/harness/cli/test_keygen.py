@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from harness.cli import main
-from harness.verdict import load_private_key, load_public_key
+from harness.verdict import load_private_key, load_public_key, sign_statement
 from tests.harness.cli.json_doc import read_document
 
 
@@ -55,12 +55,12 @@ def test_keygen_json_gives_both_paths_and_the_keyid_verify_names(
     private, public = tmp_path / "keys" / "rover.key", tmp_path / "keys" / "rover.pub"
     assert (doc["private_key"], doc["public_key"]) == (str(private), str(public))
     raw = load_public_key(public).public_bytes(Encoding.Raw, PublicFormat.Raw)
-    assert doc["keyid"] == hashlib.sha256(raw).hexdigest()  # the DSSE keyid of every signature
+    assert doc["keyid"] == hashlib.sha256(raw).hexdigest()
+    (signature,) = sign_statement({"anything": 1}, private).signatures
+    assert signature.keyid == doc["keyid"]  # the keyid of every signature the key makes
     assert main(["keygen", str(tmp_path / "keys"), "--force"]) == 0  # the text form says it too
-    again = hashlib.sha256(
-        load_public_key(public).public_bytes(Encoding.Raw, PublicFormat.Raw)
-    ).hexdigest()
-    assert f"key id:      {again} (verify prints its first 16 digits)" in capsys.readouterr().out
+    (signature,) = sign_statement({"anything": 1}, private).signatures
+    assert f"key id:      {signature.keyid}\n" in capsys.readouterr().out
 
 
 def test_keygen_json_refusing_to_overwrite_prints_nothing_on_stdout(

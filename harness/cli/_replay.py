@@ -15,10 +15,11 @@ import argparse
 import os
 import stat
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 from harness._files import file_kind
 from harness.cli._options import add_trust_policy_code_option
+from harness.cli._output import add_json_option, print_json, text_stream
 from harness.errors import TraceError, VerificationError
 
 if TYPE_CHECKING:
@@ -48,6 +49,7 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--record", type=Path, default=None, help="write the replayed trace here")
     add_trust_policy_code_option(p)
+    add_json_option(p, "the comparison")
     p.set_defaults(handler=_handle)
 
 
@@ -65,7 +67,7 @@ def _index(text: str) -> int:
     return index
 
 
-def _statement(run_dir: Path, key: Path | None) -> VerifiedStatement:
+def _statement(run_dir: Path, key: Path | None, out: TextIO) -> VerifiedStatement:
     from harness._runfolder import VERDICT as VERDICT_FILE
     from harness.verdict import read_unverified, verify_verdict
 
@@ -77,7 +79,7 @@ def _statement(run_dir: Path, key: Path | None) -> VerifiedStatement:
         if not report.ok or report.statement is None:
             raise VerificationError(f"{verdict}: invalid: " + "; ".join(report.reasons))
         return report.statement
-    print(f"note: {verdict} read without checking its signature (no --key)")
+    print(f"note: {verdict} read without checking its signature (no --key)", file=out)
     return read_unverified(verdict)
 
 
@@ -104,7 +106,8 @@ def _handle(args: argparse.Namespace) -> int:
             f"--record {record}: expected a new or regular file to write, found "
             f"{file_kind(os.lstat(record).st_mode)}; nothing was replayed"
         )
-    vs = _statement(run_dir, args.key)
+    out = text_stream(args)
+    vs = _statement(run_dir, args.key, out)
     replayer = Replayer(
         run_dir,
         vs,
@@ -116,19 +119,35 @@ def _handle(args: argparse.Namespace) -> int:
         result = replayer.replay(index)
     finally:
         replayer.close()
+    recorded = record is not None and result.trace is not None  # nothing to write otherwise
     if record is not None and result.trace is not None:
         try:
             write_parquet(result.trace, record)
         except OSError as err:
             raise TraceError(f"--record {record}: cannot write the trace: {err.strerror}") from err
-        print(f"recorded the replayed trace in {record}")
+        print(f"recorded the replayed trace in {record}", file=out)
     batch = vs.predicate.execution.batch
+    incomplete_again = result.identical and result.trace is None
+    status = 0 if result.identical else 1
+    if args.json:
+        doc = {
+            "identical": result.identical,
+            "rollout": index,
+            "seed": result.seed,
+            "slot": result.slot,
+            "batch": batch,
+            "incomplete_again": incomplete_again,
+            "difference": result.difference,
+            "run_dir": str(run_dir),
+            "recorded": str(record) if recorded else None,
+            "signature_checked": args.key is not None,
+        }
+        return print_json("replay", doc, status)
     where = f"rollout {index} (seed {result.seed}, slot {result.slot} of batch {batch})"
-    if result.identical and result.trace is None:
+    if incomplete_again:
         print(f"IDENTICAL {where}: incomplete again, as the archive lists it")
-        return 0
-    if result.identical:
+    elif result.identical:
         print(f"IDENTICAL {where}: the replay is bit-identical to the archive")
-        return 0
-    print(f"DIFFERENT {where}: {result.difference}")
-    return 1
+    else:
+        print(f"DIFFERENT {where}: {result.difference}")
+    return status

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from pathlib import Path
@@ -10,7 +11,8 @@ import pytest
 
 from harness.cli import main
 from harness.verdict import generate_keypair
-from tests.harness.cli.forgery import outcome_status
+from tests.harness.cli.forgery import outcome_status, statement_of
+from tests.harness.cli.json_doc import read_document
 from tests.harness.execution.conftest import write_campaign
 
 pytestmark = pytest.mark.pybullet
@@ -41,6 +43,98 @@ def test_a_run_and_its_verdict_verify(run_dir: Path, keys, capsys) -> None:
     assert verify(run_dir / "verdict.json", keys.public_path) == 0
 
 
+def test_json_prints_the_verification_as_one_document(run_dir: Path, keys, capsys) -> None:
+    from harness.provenance import code_identity
+    from harness.verdict import default_registry_path
+
+    registry = default_registry_path(keys.private_path)  # where the run registered
+    argv = ["--replay", "2", "--trust-policy-code", "--registry", str(registry), "--json"]
+    assert verify(run_dir, keys.public_path, *argv) == 0
+    out, err = capsys.readouterr()
+    doc = read_document(out, "verify", 0)
+    predicate = statement_of(run_dir / "verdict.json")["predicate"]
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert (doc["valid"], doc["outcome"]) == (True, predicate["outcome"])
+    assert (doc["checked"], doc["traces_reevaluated"], doc["run_dir"]) == ("run", 4, str(run_dir))
+    assert doc["reasons"] == doc["unmet"] == []
+    assert [(r["rule"], r["k"], r["n"]) for r in doc["requirements"]] == [
+        (r["rule"], metrics["rules"][r["rule"]]["satisfied"], 4) for r in predicate["requirements"]
+    ]
+    assert doc["claim_level"] == min(r["confidence"] for r in predicate["requirements"])
+    assert doc["code"]["digest"] == code_identity().digest
+    assert doc["code"]["is_running_code"] is True
+    assert doc["policy"] == {
+        "kind": "callable",
+        "name": predicate["policy"]["name"],
+        "sha256": predicate["policy"]["digest"]["sha256"],
+        "trust": "code",
+        "sandboxed": True,
+        "bound": True,
+    }
+    assert doc["rollouts"]["planned"] == doc["rollouts"]["complete"] == 4
+    assert doc["env"] is None  # a harness backend: its code is the code digest's
+    assert doc["registry"]["run"] == predicate["registry"]["run"]
+    assert doc["registry_chain"]["path"] == str(registry)
+    assert doc["registry_chain"]["lines_checked"] >= 2  # its registration and its outcome
+    seeds = predicate["sampling"]["seeds"]
+    assert [(r["seed"], r["identical"], r["difference"]) for r in doc["replayed"]] == [
+        (seeds[r["index"]], True, None) for r in doc["replayed"]
+    ]
+    assert len({r["index"] for r in doc["replayed"]}) == 2
+    # the lines printed on the way are on stderr
+    assert f"registry {registry}: " in err
+    shown = ", ".join(str(r["index"]) for r in doc["replayed"])
+    assert f"replayed rollouts {shown} (chosen here at random)" in err
+    assert "VALID" not in err
+
+
+def test_json_a_requirement_not_met_is_exit_1_with_a_valid_document(
+    run_dir: Path, keys, capsys
+) -> None:
+    outcome = statement_of(run_dir / "verdict.json")["predicate"]["outcome"]
+    other = "inconclusive" if outcome != "inconclusive" else "certified"
+    argv = ["--require-outcome", other, "--require-code", "0" * 64, "--json"]
+    assert verify(run_dir / "verdict.json", keys.public_path, *argv) == 1
+    doc = read_document(capsys.readouterr().out, "verify", 1)
+    assert (doc["valid"], doc["outcome"]) == (True, outcome)
+    assert doc["unmet"] == [
+        f"--require-outcome {other}: the outcome is {outcome}",
+        f"--require-code {'0' * 64}: the code digest is {doc['code']['digest']}",
+    ]
+
+
+def test_json_an_invalid_run_is_a_document_with_reasons_and_no_claim(
+    run_dir: Path, keys, tmp_path: Path, capsys
+) -> None:
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    metrics = copy / "metrics.json"
+    metrics.write_bytes(metrics.read_bytes().replace(b"{", b"{ ", 1))
+    (copy / "planted\nINVALID.txt").write_text("not of the run")
+    assert verify(copy, keys.public_path, "--json") == 1
+    out, err = capsys.readouterr()
+    doc = read_document(out, "verify", 1)
+    assert (doc["valid"], doc["outcome"], doc["requirements"], doc["code"]) == (
+        False,
+        None,
+        None,
+        None,
+    )
+    assert doc["traces_reevaluated"] is None
+    assert any("metrics.json" in reason for reason in doc["reasons"])
+    planted = f"{copy / 'planted'}\\nINVALID.txt: not a file of the run; nothing vouches for it"
+    assert doc["warnings"] == [planted.replace("\\n", "\n")]  # as it is, JSON escapes it
+    assert f"WARNING {planted}\n" in err  # escaped on the terminal
+    assert f"INVALID {copy}" not in err  # the report is the document
+
+
+def test_json_bad_input_prints_nothing_on_stdout(tmp_path: Path, keys, capsys) -> None:
+    assert verify(tmp_path / "nothing", keys.public_path, "--json") == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert "no such run directory or verdict file" in err
+
+
 def test_a_verdict_alone_verifies_its_signature(run_dir: Path, keys, tmp_path: Path, capsys):
     alone = tmp_path / "verdict.json"
     shutil.copy(run_dir / "verdict.json", alone)
@@ -50,6 +144,15 @@ def test_a_verdict_alone_verifies_its_signature(run_dir: Path, keys, tmp_path: P
     other.write_bytes(b"another policy")
     assert verify(alone, keys.public_path, "--policy", str(other)) == 1
     assert "is not the verdict's subject" in capsys.readouterr().out
+    assert verify(alone, keys.public_path, "--json") == 0
+    doc = read_document(capsys.readouterr().out, "verify", 0)
+    assert (doc["valid"], doc["target"], doc["run_dir"]) == (True, str(alone), None)
+    assert (doc["checked"], doc["traces_reevaluated"], doc["replayed"]) == ("verdict", None, [])
+    assert verify(alone, keys.public_path, "--policy", str(other), "--json") == 1
+    doc = read_document(capsys.readouterr().out, "verify", 1)
+    assert (doc["valid"], doc["outcome"]) == (False, None)
+    (reason,) = doc["reasons"]
+    assert reason.startswith(f"{other}: sha256 ") and reason.endswith("is not the verdict's subject")
 
 
 def test_another_key_fails(run_dir: Path, tmp_path: Path, capsys) -> None:
@@ -133,6 +236,9 @@ def test_a_run_with_rollouts_the_policy_failed_verifies_and_says_so(
     assert "outcome not_certified, 2 traces re-evaluated" in text
     assert "4 planned, 2 complete, 2 failed by the policy, 0 incomplete" in text
     assert "replayed rollouts 0, 1, 2, 3" in text
+    assert verify(out, keys.public_path, "--json") == 0
+    rollouts = read_document(capsys.readouterr().out, "verify", 0)["rollouts"]
+    assert (rollouts["planned"], rollouts["complete"], rollouts["policy_failed"]) == (4, 2, 2)
 
 
 def test_one_scenario_drawn_for_every_seed_verifies_with_notes(
@@ -156,3 +262,8 @@ def test_one_scenario_drawn_for_every_seed_verifies_with_notes(
     assert printed.startswith(f"VALID   {out}")
     # (rollouts in other batch slots differ in the last bits: docs/run-output.md)
     assert re.search(r"note    rollout \d holds the same signal data as rollout \d", printed)
+    assert verify(out, keys.public_path, "--json") == 0
+    stdout, err = capsys.readouterr()
+    notes = read_document(stdout, "verify", 0)["notes"]
+    assert notes and [f"note    {n}" for n in notes] == re.findall(r"note    .*", printed)
+    assert [f"note    {n}" for n in notes] == re.findall(r"note    .*", err)

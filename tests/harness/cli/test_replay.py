@@ -9,6 +9,7 @@ import pytest
 
 from harness.cli import main
 from harness.verdict import generate_keypair
+from tests.harness.cli.json_doc import read_document
 from tests.harness.execution.conftest import write_campaign
 
 pytestmark = pytest.mark.pybullet
@@ -55,6 +56,83 @@ def test_an_incomplete_rollout_replays_as_incomplete(inconclusive, capsys) -> No
     assert "incomplete again, as the archive lists it" in out
     assert main(["replay", str(run), str(kept), "--key", str(key), code]) == 0
     assert "the replay is bit-identical to the archive" in capsys.readouterr().out
+
+
+def test_json_prints_the_comparison_as_one_document(inconclusive, tmp_path: Path, capsys) -> None:
+    run, key = inconclusive
+    status = json.loads((run / "status.json").read_text())
+    lost = status["incomplete"][0]
+    kept = next(i for i in range(4) if i not in {r["index"] for r in status["incomplete"]})
+    code = "--trust-policy-code"
+    record = tmp_path / "lost.parquet"
+    argv = ["replay", str(run), str(lost["index"]), "--key", str(key), code, "--json"]
+    assert main([*argv, "--record", str(record)]) == 0
+    out, err = capsys.readouterr()
+    doc = read_document(out, "replay", 0)
+    assert doc == {
+        "format": "rover-harness/replay-output/v1",
+        "identical": True,
+        "rollout": lost["index"],
+        "seed": lost["seed"],
+        "slot": lost["index"] % 2,
+        "batch": 2,
+        "incomplete_again": True,
+        "difference": None,
+        "run_dir": str(run),
+        "recorded": None,  # no trace to write
+        "signature_checked": True,
+        "exit_status": 0,
+    }
+    assert not record.exists() and err == ""
+    record = tmp_path / "kept.parquet"
+    assert main(["replay", str(run), str(kept), code, "--record", str(record), "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = read_document(out, "replay", 0)
+    assert (doc["identical"], doc["incomplete_again"], doc["rollout"]) == (True, False, kept)
+    assert (doc["recorded"], doc["signature_checked"]) == (str(record), False)
+    from harness.traces import read_parquet
+
+    archived = read_parquet(run / "traces" / f"rollout-{kept:05d}.parquet")
+    assert read_parquet(record).digest() == archived.digest()
+    assert err.splitlines() == [
+        f"note: {run / 'verdict.json'} read without checking its signature (no --key)",
+        f"recorded the replayed trace in {record}",
+    ]
+
+
+def test_json_a_replay_that_differs_is_exit_1_with_the_difference(
+    inconclusive, tmp_path: Path, capsys
+) -> None:
+    """An archived trace changed in one bit (no --key: the verdict is read as it is)."""
+    import shutil
+    from dataclasses import replace
+
+    import numpy as np
+
+    from harness.traces import read_parquet, write_parquet
+
+    run = tmp_path / "run"
+    shutil.copytree(inconclusive[0], run)
+    status = json.loads((run / "status.json").read_text())
+    kept = next(i for i in range(4) if i not in {r["index"] for r in status["incomplete"]})
+    path = run / "traces" / f"rollout-{kept:05d}.parquet"
+    trace = read_parquet(path)
+    signals = {k: v.copy() for k, v in trace.signals.items()}
+    signals["obstacle_dist"][3] = np.nextafter(signals["obstacle_dist"][3], np.inf)
+    write_parquet(replace(trace, signals=signals), path)
+    assert main(["replay", str(run), str(kept), "--trust-policy-code", "--json"]) == 1
+    doc = read_document(capsys.readouterr().out, "replay", 1)
+    assert (doc["identical"], doc["incomplete_again"], doc["recorded"]) == (False, False, None)
+    assert "sample 3 (t = " in doc["difference"]
+    assert "'obstacle_dist' archived" in doc["difference"]
+
+
+def test_json_bad_input_prints_nothing_on_stdout(inconclusive, tmp_path: Path, capsys) -> None:
+    run, _ = inconclusive
+    assert main(["replay", str(run), "0", "--record", str(tmp_path / "x.csv"), "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert "expected a path ending in .parquet" in err
 
 
 def test_a_rollout_the_policy_failed_replays_to_the_same_failure_and_partial_trace(

@@ -3,7 +3,8 @@
 The rollout runs in this process from what the verdict records: its seed and scenario
 parameters, the policy (``--policy PATH``, checked against the subject), the effective batch
 and its slot. With ``--key`` the verdict's signature and consistency are checked first; without,
-the verdict is read as it is (a reproduction, not a verification) and the output says so.
+the verdict is read as it is (a reproduction, not a verification) and the output says so. With
+``--json`` the comparison is one document on standard output (docs/json-output.md).
 
 Exit status: 0 bit-identical, 1 different (the first differing sample is printed), 2 unusable
 input.
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 from harness._files import file_kind
+from harness._text import printable
 from harness.cli._options import add_trust_policy_code_option
 from harness.cli._output import add_json_option, print_json, text_stream
 from harness.errors import TraceError, VerificationError
@@ -79,7 +81,9 @@ def _statement(run_dir: Path, key: Path | None, out: TextIO) -> VerifiedStatemen
         if not report.ok or report.statement is None:
             raise VerificationError(f"{verdict}: invalid: " + "; ".join(report.reasons))
         return report.statement
-    print(f"note: {verdict} read without checking its signature (no --key)", file=out)
+    print(
+        f"note: {printable(str(verdict))} read without checking its signature (no --key)", file=out
+    )
     return read_unverified(verdict)
 
 
@@ -125,7 +129,7 @@ def _handle(args: argparse.Namespace) -> int:
             write_parquet(result.trace, record)
         except OSError as err:
             raise TraceError(f"--record {record}: cannot write the trace: {err.strerror}") from err
-        print(f"recorded the replayed trace in {record}", file=out)
+        print(f"recorded the replayed trace in {printable(str(record))}", file=out)
     batch = vs.predicate.execution.batch
     incomplete_again = result.identical and result.trace is None
     status = 0 if result.identical else 1

@@ -327,8 +327,8 @@ def _registry_reasons(
     reasons = registry_reasons(chain, vs.predicate.registry)
     if not reasons:
         print(
-            f"registry {args.registry}: {chain.checked} lines checked, chain and signatures "
-            "valid; the verdict's registered runs match it",
+            f"registry {printable(str(args.registry))}: {chain.checked} lines checked, chain and "
+            "signatures valid; the verdict's registered runs match it",
             file=text_stream(args),
         )
     return reasons, chain

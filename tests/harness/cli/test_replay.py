@@ -83,7 +83,8 @@ def test_json_prints_the_comparison_as_one_document(inconclusive, tmp_path: Path
         "signature_checked": True,
         "exit_status": 0,
     }
-    assert not record.exists() and err == ""
+    assert not record.exists()
+    assert err == ""
     record = tmp_path / "kept.parquet"
     assert main(["replay", str(run), str(kept), code, "--record", str(record), "--json"]) == 0
     out, err = capsys.readouterr()

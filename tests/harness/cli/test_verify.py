@@ -152,7 +152,8 @@ def test_a_verdict_alone_verifies_its_signature(run_dir: Path, keys, tmp_path: P
     doc = read_document(capsys.readouterr().out, "verify", 1)
     assert (doc["valid"], doc["outcome"]) == (False, None)
     (reason,) = doc["reasons"]
-    assert reason.startswith(f"{other}: sha256 ") and reason.endswith("is not the verdict's subject")
+    assert reason.startswith(f"{other}: sha256 ")
+    assert reason.endswith("is not the verdict's subject")
 
 
 def test_another_key_fails(run_dir: Path, tmp_path: Path, capsys) -> None:
@@ -265,5 +266,6 @@ def test_one_scenario_drawn_for_every_seed_verifies_with_notes(
     assert verify(out, keys.public_path, "--json") == 0
     stdout, err = capsys.readouterr()
     notes = read_document(stdout, "verify", 0)["notes"]
-    assert notes and [f"note    {n}" for n in notes] == re.findall(r"note    .*", printed)
+    assert notes
+    assert [f"note    {n}" for n in notes] == re.findall(r"note    .*", printed)
     assert [f"note    {n}" for n in notes] == re.findall(r"note    .*", err)

@@ -206,11 +206,15 @@ def _warn(warnings: list[str], text: str) -> str:
     return f"WARNING {text}"
 
 
-def _describe(vs: VerifiedStatement, doc: dict[str, Any], warnings: list[str]) -> list[str]:
-    """The lines of :func:`_statement_doc`'s values; each WARNING among them is also added to
-    ``warnings``."""
+def _describe(
+    vs: VerifiedStatement, doc: dict[str, Any] | None = None, warnings: list[str] | None = None
+) -> list[str]:
+    """The lines of ``doc``'s values (:func:`_statement_doc` of ``vs``, computed when not
+    given); each WARNING among them is also added to ``warnings``."""
     from harness.campaign import population_claim
 
+    doc = _statement_doc(vs) if doc is None else doc
+    warnings = [] if warnings is None else warnings
     p = vs.predicate
     code = p.code
     here = ("" if doc["code"]["is_running_code"] else "NOT ") + "the code running this verify"

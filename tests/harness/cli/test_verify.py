@@ -128,6 +128,53 @@ def test_json_an_invalid_run_is_a_document_with_reasons_and_no_claim(
     assert f"INVALID {copy}" not in err  # the report is the document
 
 
+@pytest.mark.parametrize(
+    ("factory", "same", "installed"),
+    [
+        ("json:loads", False, "differs"),
+        ("json:loads", True, "matches"),
+        ("no_such_pkg:f", False, "not_installed"),
+    ],
+)
+def test_the_env_check_says_how_the_installed_package_compares(
+    run_dir: Path, keys, factory: str, same: bool, installed: str
+) -> None:
+    """``env`` of the document: the bound env's package found here and hashed (the standard
+    library's ``json`` stands in for an env package), or not found."""
+    import dataclasses
+
+    from harness.cli._verify import _env_check, _env_lines
+    from harness.registry import env_code
+    from harness.verdict import EnvCodeRecord, verify_run_dir
+
+    vs = verify_run_dir(run_dir, keys.public_path).statement
+    assert vs is not None
+    here = env_code("x/y", "json:loads")
+    assert here is not None
+    digest = {"sha256": here.digest if same else "0" * 64}
+    record = EnvCodeRecord.model_validate(
+        {
+            "backend": "x/y",
+            "factory": factory,
+            "package": factory.partition(":")[0],
+            "digest": digest,
+            "distribution": None,
+            "version": None,
+        }
+    )
+    predicate = vs.predicate.model_copy(update={"env_code": record})
+    bound = dataclasses.replace(
+        vs, statement=vs.statement.model_copy(update={"predicate": predicate})
+    )
+    env = _env_check(bound)
+    assert env is not None
+    assert (env["installed"], env["sha256"], env["error"]) == (installed, digest["sha256"], None)
+    assert env["installed_sha256"] == (None if installed == "not_installed" else here.digest)
+    warnings: list[str] = []
+    (line,) = _env_lines(env, warnings)
+    assert ("WARNING" in line) == (installed == "differs") == bool(warnings)
+
+
 def test_json_bad_input_prints_nothing_on_stdout(tmp_path: Path, keys, capsys) -> None:
     assert verify(tmp_path / "nothing", keys.public_path, "--json") == 2
     out, err = capsys.readouterr()

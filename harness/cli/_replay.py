@@ -153,5 +153,5 @@ def _handle(args: argparse.Namespace) -> int:
     elif result.identical:
         print(f"IDENTICAL {where}: the replay is bit-identical to the archive")
     else:
-        print(f"DIFFERENT {where}: {result.difference}")
+        print(f"DIFFERENT {where}: {printable(str(result.difference))}")
     return status

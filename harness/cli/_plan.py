@@ -85,6 +85,7 @@ def _handle(args: argparse.Namespace) -> int:
     if args.threshold is not None or args.confidence is not None:
         raise CampaignError("plan: --threshold/--confidence size a design without a campaign file")
     from harness.campaign import load_campaign
+    from harness.verdict import judged_requirements
 
     campaign = load_campaign(args.campaign, overrides=tuple(args.overrides))
     s = campaign.sampling
@@ -93,9 +94,10 @@ def _handle(args: argparse.Namespace) -> int:
         "path": str(args.campaign),
         "design": s.design.value,
         "rollouts": s.rollouts,
+        "runs": campaign.certification.runs,
     }
     requirements = []
-    for req in campaign.requirements:
+    for req in judged_requirements(campaign):  # at each run's share of the error, as run does
         expected = args.expected
         if expected is not None and expected <= req.min_satisfaction:
             expected = None  # no design has power at or below the threshold
@@ -123,9 +125,15 @@ def _finish(
         }
         return print_json("plan", doc, 0)
     if campaign is not None:
+        runs = campaign["runs"]
         print(
             f"campaign {campaign['name']}: {campaign['design']} design, "
             f"{campaign['rollouts']} rollouts"
+            + (
+                f"; certification.runs {runs}: each run is judged at 1 − α / {runs}"
+                if runs > 1
+                else ""
+            )
         )
     for req in requirements:
         if campaign is not None:

@@ -74,6 +74,21 @@ def test_a_campaign_file_is_planned_per_requirement(capsys) -> None:
     assert f"maximum N = 100 at rate 0.8: P(certify) {point.p_certify:.4f}" in out
 
 
+def test_a_campaign_split_over_runs_is_planned_at_each_runs_share_of_the_error(capsys) -> None:
+    """``certification.runs: 4``: each requirement at 1 − 0.05 / 4, as the runs are judged."""
+    from harness.stats import zero_failure_n
+
+    status, out, _ = plan(capsys, str(POST), "--set", "certification.runs=4", "--json")
+    doc = read_document(out, "plan", status)
+    assert doc["campaign"]["runs"] == 4
+    for req in doc["requirements"]:
+        assert req["confidence"] == pytest.approx(0.9875)
+        assert req["zero_failure_n"] == zero_failure_n(req["threshold"], 0.9875)
+    status, out, _ = plan(capsys, str(POST), "--set", "certification.runs=4")
+    assert "certification.runs 4: each run is judged at 1 − α / 4" in out.splitlines()[0]
+    assert "at 0.9875 confidence" in out
+
+
 def test_a_campaign_that_can_never_pass_is_named(capsys) -> None:
     status, out, _ = plan(capsys, str(POST), "--set", "sampling.rollouts=3")
     assert status == 0

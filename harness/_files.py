@@ -235,7 +235,11 @@ def replace_in(
         _require_regular(where, st, "expected a regular file (or none) to replace")
     tmp = f".{name}.{secrets.token_hex(6)}{_TMP_SUFFIX}"
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
-    fd = os.open(tmp, flags, 0o666 if mode is None else mode, dir_fd=dir_fd)
+    try:
+        fd = os.open(tmp, flags, 0o666 if mode is None else mode, dir_fd=dir_fd)
+    except OSError as err:  # named as the file asked for, never as the temporary one
+        said = f"{err.strerror} (no new file can be made in its folder)"
+        raise type(err)(err.errno, said, os.fspath(where)) from err
     try:
         try:
             if mode is not None:

@@ -10,7 +10,6 @@ success, 2 on bad input.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -93,7 +92,7 @@ def parse_weights(items: list[str]) -> dict[str, float]:
 
 def _handle(args: argparse.Namespace) -> int:
     from harness import _runfolder as runfolder
-    from harness._files import atomic_write_json
+    from harness._files import atomic_write_json, render_json
     from harness._text import printable
     from harness.metrics import compute_metrics, evaluate, render_table
     from harness.rules import load_rules
@@ -115,7 +114,7 @@ def _handle(args: argparse.Namespace) -> int:
         path = args.out / runfolder.METRICS
         atomic_write_json(path, doc)  # the same bytes a campaign run writes for these metrics
     if args.json_only:
-        print(json.dumps(doc, indent=2, allow_nan=False))
+        sys.stdout.write(render_json(doc).decode())  # the bytes --out writes
     else:
         render_table(report, sys.stdout)
         if path is not None:

@@ -244,8 +244,7 @@ _ONE_PLACE = {
 }
 #: Files allowed a pattern, and why (terminal output; copies into atomic_write).
 _ALLOWED = {
-    ("harness/cli/_eval.py", "rendering JSON for a file"),  # stdout, not a file
-    ("harness/cli/_run.py", "rendering JSON for a file"),  # stdout, not a file
+    ("harness/cli/_output.py", "rendering JSON for a file"),  # --json: stdout, in key order
     ("harness/examples/__init__.py", "writing a file in place"),  # copyfile into atomic_write
     ("backends/retro/_roms.py", "writing a file in place"),  # copyfile into atomic_write
     ("harness/policy/_callable.py", "writing a file in place"),  # a doctest's temporary package
@@ -361,3 +360,11 @@ def test_json_options_pass_through() -> None:
 
     with pytest.raises(ValueError, match="no NaN"):
         load_json(b"[NaN]", parse_constant=refuse)
+
+
+def test_a_file_that_cannot_be_made_is_named_as_asked_not_as_its_temporary_file() -> None:
+    """``/proc`` takes no new file: the error names ``/proc/x.zip``, never ``.x.zip.<hex>``."""
+    with pytest.raises(FileNotFoundError) as caught:
+        atomic_write("/proc/x.zip", b"data")
+    assert caught.value.filename == "/proc/x.zip"
+    assert "no new file can be made in its folder" in str(caught.value)

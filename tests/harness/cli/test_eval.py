@@ -62,7 +62,7 @@ def test_weights_change_the_safety_score(
     )  # fmt: skip
     assert code == 0
     doc = json.loads(out)  # --json-only prints the document and nothing else
-    assert doc == json.loads((heavy / "metrics.json").read_text())
+    assert out.encode() == (heavy / "metrics.json").read_bytes()  # the bytes --out writes
     b = json.loads((base / "metrics.json").read_text())
     assert doc["weight_overrides"] == {"timed_completion": 3.0, "no_sharp_turns": 0.5}
     sat = {rid: r["satisfaction"] for rid, r in b["rules"].items()}

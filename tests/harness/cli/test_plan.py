@@ -168,6 +168,7 @@ def test_json_holds_the_plan_the_text_prints_and_its_note_goes_to_stderr(capsys)
         "path": str(POST),
         "design": "sequential",
         "rollouts": 100,
+        "runs": 1,
     }
     assert (doc["expected"], doc["power"]) == (0.8, 0.8)
     by_name = {r["name"]: r for r in doc["requirements"]}

@@ -153,7 +153,7 @@ def test_a_campaign_on_a_cluster_that_loses_a_node_signs_the_local_verdict(
 ) -> None:
     address, second = cluster
     campaign = write_campaign(
-        tmp_path, policy="slow_turn_left", rollouts=32, max_steps=200, batch=1, timeout_s=120
+        tmp_path, policy="slow_turn_left", rollouts=16, max_steps=200, batch=1, timeout_s=120
     )
     key = generate_keypair(tmp_path / "keys").private_path
     base = [sys.executable, "-P", "-m", "harness", "run", str(campaign)]

@@ -73,3 +73,49 @@ def test_print_json_refuses_a_number_that_is_not_finite_before_printing() -> Non
     with redirect_stdout(out), pytest.raises(ValueError, match="JSON compliant"):
         print_json("plan", {"n": float("nan")}, 0)
     assert out.getvalue() == ""
+
+
+#: One bad input per command with ``--json`` (a path that does not exist, a number out of range).
+BAD_INPUT = {
+    "run": ["run", "{missing}.yaml"],
+    "eval": ["eval", "{missing}.yaml", "{missing}.csv"],
+    "verify": ["verify", "{missing}", "--key", "{missing}.pub"],
+    "replay": ["replay", "{missing}", "1"],
+    "report": ["report", "{missing}"],
+    "compare": ["compare", "{missing}", "{missing}"],
+    "plan": ["plan", "--threshold", "2", "--confidence", "0.9"],
+    "falsify": ["falsify", "{missing}.yaml"],
+    "keygen": ["keygen", "/proc/no-keys-here"],
+    "nightly": ["nightly", "{missing}.yaml", "--checkpoints", "{missing}", "--key", "{missing}"],
+    "ledger list": ["ledger", "list", "{missing}", "--key", "{missing}.pub"],
+    "ledger show": ["ledger", "show", "{missing}", "--key", "{missing}.pub"],
+    "train": ["train", "--seed", "1", "--steps", "1", "--out", "{missing}.txt"],
+    "export-onnx": ["export-onnx", "{missing}.zip", "--out", "{missing}.onnx"],
+    "experiment": ["experiment", "kart-prepost", "--rollouts", "0"],
+    "robot confirm": ["robot", "confirm", "--timeout", "-1"],
+    "retro import": ["retro", "import", "{missing}"],
+    "retro make-state": ["retro", "make-state", "--out", "{missing}/state"],
+    "retro check": ["retro", "check", "No-Such-Game-v0"],
+    "examples": ["examples"],
+}
+
+
+def test_every_command_with_json_is_tried_on_bad_input() -> None:
+    with_json = {w for w, p in _leaf_commands().items() if _has_json(p)}
+    assert set(BAD_INPUT) == with_json
+
+
+@pytest.mark.parametrize("words", sorted(BAD_INPUT))
+def test_bad_input_under_json_prints_nothing_on_stdout_and_says_why_on_stderr(
+    words: str, tmp_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from harness.cli import main
+
+    if words == "retro make-state":
+        pytest.importorskip("stable_retro")
+    missing = str(tmp_path / "missing")
+    argv = [a.replace("{missing}", missing) for a in BAD_INPUT[words]]
+    assert main([*argv, "--json"]) == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert err.startswith("rover-harness: error: ")

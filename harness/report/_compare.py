@@ -374,15 +374,19 @@ def _finite(x: object) -> float | None:
 
 
 def _requirement_doc(run: RunView, rule_id: str) -> dict[str, Any] | None:
-    """The run's requirement on the rule (``threshold``, ``confidence``, ``status``), if any."""
-    for row in run.predicate.get("requirements", []):
-        if row.get("rule") == rule_id and "threshold" in row:
-            return {
-                "threshold": _finite(row["threshold"]),
-                "confidence": _finite(row.get("confidence")),
-                "status": str(row.get("status")),
-            }
-    return None
+    """The run's requirement deciding the rule (``threshold``, ``confidence``, ``status``, and
+    ``joint``: the name of the joint requirement it decides with others, or ``None``), if any."""
+    from harness.report._page import requirement_rows
+
+    row = requirement_rows(run).get(rule_id)
+    if row is None or "threshold" not in row:
+        return None
+    return {
+        "threshold": _finite(row["threshold"]),
+        "confidence": _finite(row.get("confidence")),
+        "status": str(row.get("status")),
+        "joint": None if row.get("rules") is None else str(row["rule"]),
+    }
 
 
 def _run_doc(run: RunView) -> dict[str, Any]:

@@ -372,7 +372,8 @@ def test_compare_json_holds_the_change_per_rule_and_the_paired_test(
     for row in doc["rules"]:
         want = required.get(row["rule"])
         got = row["requirement_b"]
-        assert got == (None if want is None else {k: want[k] for k in got})
+        same = None if want is None else {k: want[k] for k in ("threshold", "confidence", "status")}
+        assert got == (None if same is None else {**same, "joint": None})  # each rule alone
 
 
 @pytest.mark.pybullet
